@@ -1,0 +1,396 @@
+"""Hybrid dynamics of the spring-legged quadcopter as Warp kernels.
+
+The model is the two-body system of the USD asset: a free main body (6 DOF) and a leg that slides
+along body +Z (1 DOF, compression ``q_s``), with the leg's own mass and inertia. One fused kernel
+advances one 100 Hz control step for every environment: the motor chain (delay, first-order lag,
+thrust map, wrench map) once, then ``substeps`` statically unrolled physics substeps. Static
+unrolling keeps the step differentiable with ``wp.Tape`` (Warp's adjoint of a dynamic loop that
+overwrites loop-carried values is wrong).
+
+Equations of motion (docs/dynamics.md derives them). With ``A`` the main body's COM acceleration in
+body coordinates, ``alpha`` the body angular acceleration, ``s = leg_com_z + q_s`` the leg COM height
+relative to the body COM and ``M = m_b + m_l``, the 7x7 mass matrix decouples exactly into three
+2x2 blocks and one scalar because the leg COM lies on the body Z axis and inertias are diagonal:
+
+    z block      [M, m_l; m_l, m_l]            [A_z, qdd_s]
+    x / pitch    [M, m_l s; m_l s, J_yy + m_l s^2]   [A_x, alpha_y]
+    y / roll     [M, -m_l s; -m_l s, J_xx + m_l s^2] [A_y, alpha_x]
+    yaw          J_zz alpha_z
+
+so a substep needs no general linear solve.
+
+Integrator per substep (time step h):
+  1. smooth accelerations: gravity, rotor wrench, centripetal/Coriolis/gyroscopic terms (``c``) and
+     the spring-damper ``F_s = -k_s q_s - d_s qd_s`` (clamped to the drive's force limit);
+  2. velocities ``nu+ = nu + h (nudot_c + nudot_s)``;
+  3. "effective" velocities ``nu_e = nu+ - h/2 nudot_c``: positions advance with ``nu_e`` so the
+     state-independent part of the motion is integrated exactly (free flight is exact), while the
+     stiff spring stays symplectic Euler (stable);
+  4. constraints on ``nu_e`` by projected Gauss-Seidel on impulses: the foot-ground contact as a
+     speculative, unilateral, zero-restitution constraint ``gap + h v_n >= 0`` (no penetration at
+     any touchdown speed), regularised Coulomb friction, and the joint's inelastic end stops;
+  5. ``nu+ = nu_e + h/2 nudot_c``, joint speed clamp, then ``p += h v_e``, ``q <- q (x) exp(h w_e / 2)``,
+     ``q_s += h qd_e``.
+"""
+
+from __future__ import annotations
+
+import warp as wp
+
+
+@wp.struct
+class HopperParams:
+    """Physical parameters read from the USD asset plus integrator settings (SI units)."""
+
+    gravity: wp.vec3
+    """World gravity [m/s^2]."""
+    body_mass: float
+    """Main body mass m_b [kg]."""
+    leg_mass: float
+    """Leg mass m_l [kg]."""
+    inertia: wp.vec3
+    """Body + leg principal inertia about their own COMs, summed [kg m^2] (same orientation)."""
+    leg_com_z: float
+    """Leg COM in the leg frame (the body frame at q_s = 0), Z component [m], negative."""
+    foot_z: float
+    """Foot contact point in the leg frame, Z component [m] (-0.295 for the paper's robot)."""
+    q_lower: float
+    """Lower compression stop [m]."""
+    q_upper: float
+    """Upper compression stop [m]."""
+    joint_max_force: float
+    """Drive force limit [N]."""
+    joint_max_vel: float
+    """Joint speed limit [m/s]."""
+    friction: float
+    """Coulomb coefficient mu of the foot-ground pair."""
+    contact_threshold: float
+    """c_t = 1[q_s > contact_threshold] [m]."""
+    rotor_x: wp.vec4
+    """Rotor hub x in the body frame [m], motors M1..M4."""
+    rotor_y: wp.vec4
+    """Rotor hub y in the body frame [m]."""
+    thrust_c2: wp.vec4
+    """Thrust map quadratic coefficient [N]."""
+    thrust_c1: wp.vec4
+    """Thrust map linear coefficient [N]."""
+    thrust_c0: wp.vec4
+    """Thrust map offset [N]."""
+    yaw_coeff: wp.vec4
+    """spin_i * K_tau [N m]; tau_z = -sum(yaw_coeff_i u_i^2)."""
+    dt: float
+    """Control interval [s]."""
+    baumgarte: float
+    """Fraction of an existing penetration removed per substep."""
+    friction_reg: float
+    """Friction regularisation: the smooth saturation keeps gradients at stick/slip transitions."""
+
+
+# ------------------------------------------------------------------------------------------------
+# helpers
+
+
+@wp.func
+def thrust_map(P: HopperParams, u: wp.vec4):
+    """Per-rotor thrust F_i(u_i) = c2 u^2 + c1 u + c0 [N] (paper eq. 7)."""
+    return wp.vec4(
+        (P.thrust_c2[0] * u[0] + P.thrust_c1[0]) * u[0] + P.thrust_c0[0],
+        (P.thrust_c2[1] * u[1] + P.thrust_c1[1]) * u[1] + P.thrust_c0[1],
+        (P.thrust_c2[2] * u[2] + P.thrust_c1[2]) * u[2] + P.thrust_c0[2],
+        (P.thrust_c2[3] * u[3] + P.thrust_c1[3]) * u[3] + P.thrust_c0[3],
+    )
+
+
+@wp.struct
+class MassBlocks:
+    """The decoupled 7x7 mass matrix at one compression (see module docstring)."""
+
+    M: float
+    """Total mass m_b + m_l [kg]."""
+    mls: float
+    """m_l s: leg mass times leg COM height relative to the body COM [kg m]."""
+    a22: float
+    """J_yy + m_l s^2 [kg m^2] (x / pitch block)."""
+    b22: float
+    """J_xx + m_l s^2 [kg m^2] (y / roll block)."""
+    inv1: float
+    """1 / det of the x / pitch block."""
+    inv2: float
+    """1 / det of the y / roll block."""
+
+
+@wp.func
+def mass_blocks(P: HopperParams, s: float):
+    """Mass-matrix blocks for leg COM height ``s`` relative to the body COM [m]."""
+    b = MassBlocks()
+    b.M = P.body_mass + P.leg_mass
+    b.mls = P.leg_mass * s
+    b.a22 = P.inertia[1] + b.mls * s
+    b.b22 = P.inertia[0] + b.mls * s
+    b.inv1 = 1.0 / (b.M * b.a22 - b.mls * b.mls)
+    b.inv2 = 1.0 / (b.M * b.b22 - b.mls * b.mls)
+    return b
+
+
+@wp.func
+def solve_accel(P: HopperParams, b: MassBlocks, F: wp.vec3, F_leg: float, T: wp.vec3):
+    """Solve M(q_s) nudot = f for the generalized acceleration (or impulse response).
+
+    Args:
+        F: force on the whole system in body coordinates [N].
+        F_leg: generalized force on the leg coordinate (force on the leg along body +Z) [N].
+        T: torque about the body COM in body coordinates [N m].
+
+    Returns:
+        (A, alpha, qdd): body COM acceleration in body coordinates [m/s^2], body angular
+        acceleration [rad/s^2], leg compression acceleration [m/s^2].
+    """
+    A = wp.vec3(
+        (b.a22 * F[0] - b.mls * T[1]) * b.inv1,
+        (b.b22 * F[1] + b.mls * T[0]) * b.inv2,
+        (F[2] - F_leg) / P.body_mass,
+    )
+    alpha = wp.vec3(
+        (b.M * T[0] + b.mls * F[1]) * b.inv2,
+        (b.M * T[1] - b.mls * F[0]) * b.inv1,
+        T[2] / P.inertia[2],
+    )
+    qdd = (b.M * F_leg - P.leg_mass * F[2]) / (P.leg_mass * P.body_mass)
+    return A, alpha, qdd
+
+
+@wp.func
+def foot_response(b: MassBlocks, h_f: float, inv_ml: float):
+    """Diagonal of the foot point's inverse effective mass in body coordinates [1/kg].
+
+    ``h_f`` is the foot point's height relative to the body COM [m]. The matrix is diagonal
+    because of the decoupled mass matrix: a foot impulse along body Z moves only the leg (the
+    joint is free), one along body X couples to pitch, one along Y to roll.
+    """
+    hh = b.M * h_f * h_f - 2.0 * b.mls * h_f
+    return wp.vec3((b.a22 + hh) * b.inv1, (b.b22 + hh) * b.inv2, inv_ml)
+
+
+@wp.func
+def saturate2(p: wp.vec2, limit: float, reg: float):
+    """Smooth Coulomb cap: ~p for |p| << limit, |result| -> limit for |p| >> limit.
+
+    ``p / sqrt(1 + (|p|/limit)^2)`` is differentiable everywhere (including limit -> 0), unlike a
+    hard projection onto the friction disc; ``reg`` keeps the square root away from zero.
+    """
+    L = wp.max(limit, 0.0)
+    n2 = wp.dot(p, p)
+    return p * (L / wp.sqrt(L * L + n2 + reg * reg))
+
+
+# ------------------------------------------------------------------------------------------------
+# the fused control step
+
+
+def make_step_kernel(substeps: int, pgs_iterations: int):
+    """Build the fused control-step kernel for a static substep and PGS iteration count.
+
+    One Warp module per (substeps, pgs_iterations) pair; module names derive from the function's
+    qualified name and the static values, so they do not depend on Python's hash seed.
+    """
+    S = int(substeps)
+    K = int(pgs_iterations)
+
+    @wp.kernel(module="unique")
+    def step_kernel(
+        P: HopperParams,
+        # model (per environment)
+        leg_ke: wp.array(dtype=float),
+        leg_kd: wp.array(dtype=float),
+        motor_tau: wp.array(dtype=float),
+        motor_delay: wp.array(dtype=wp.int32),
+        eff_force: wp.array(dtype=float),
+        eff_torque: wp.array(dtype=wp.vec3),
+        # state in
+        body_p: wp.array(dtype=wp.vec3),
+        body_v: wp.array(dtype=wp.vec3),
+        body_q: wp.array(dtype=wp.quat),
+        body_w: wp.array(dtype=wp.vec3),
+        leg_q: wp.array(dtype=float),
+        leg_qd: wp.array(dtype=float),
+        motor_u: wp.array(dtype=wp.vec4),
+        motor_hist: wp.array2d(dtype=wp.vec4),
+        # control
+        u_target: wp.array(dtype=wp.vec4),
+        rotors_on: float,
+        # state out
+        out_p: wp.array(dtype=wp.vec3),
+        out_v: wp.array(dtype=wp.vec3),
+        out_q: wp.array(dtype=wp.quat),
+        out_w: wp.array(dtype=wp.vec3),
+        out_leg_q: wp.array(dtype=float),
+        out_leg_qd: wp.array(dtype=float),
+        out_u: wp.array(dtype=wp.vec4),
+        out_hist: wp.array2d(dtype=wp.vec4),
+        out_thrust: wp.array(dtype=wp.vec4),
+        out_foot: wp.array(dtype=wp.vec3),
+        out_contact: wp.array(dtype=float),
+        out_ground: wp.array(dtype=float),
+    ):
+        i = wp.tid()
+
+        # ---- motor chain (paper eq. 6): delay d steps, then first-order lag
+        d = motor_delay[i]
+        H = motor_hist.shape[1]
+        ut = u_target[i]
+        u_del = ut
+        if d > 0:
+            u_del = motor_hist[i, d - 1]
+        for j in range(H - 1):
+            out_hist[i, H - 1 - j] = motor_hist[i, H - 2 - j]
+        out_hist[i, 0] = ut
+        alpha_m = P.dt / (motor_tau[i] + P.dt)
+        u = alpha_m * u_del + (1.0 - alpha_m) * motor_u[i]
+        out_u[i] = u
+
+        # ---- rotor wrench (paper eq. 8), body frame, held over the control step
+        Fr = thrust_map(P, u) * rotors_on
+        u2 = wp.cw_mul(u, u)
+        Fz = (Fr[0] + Fr[1] + Fr[2] + Fr[3]) / eff_force[i]
+        et = eff_torque[i]
+        tau_rotor = wp.vec3(
+            wp.dot(P.rotor_y, Fr) / et[0],
+            -wp.dot(P.rotor_x, Fr) / et[1],
+            -wp.dot(P.yaw_coeff, u2) * rotors_on / et[2],
+        )
+        out_thrust[i] = Fr
+
+        ke = leg_ke[i]
+        kd = leg_kd[i]
+        ml = P.leg_mass
+        mb = P.body_mass
+        M = mb + ml
+        inv_mb = 1.0 / mb
+        inv_ml = 1.0 / ml
+        w_stop = M * inv_mb * inv_ml  # inverse mass of the joint coordinate
+        h = P.dt / float(S)
+        inv_h = 1.0 / h
+        g_mag = P.gravity[2]
+
+        p = body_p[i]
+        v = body_v[i]
+        q = body_q[i]
+        w = body_w[i]
+        qs = leg_q[i]
+        qsd = leg_qd[i]
+        lam_n = float(0.0)
+
+        for _sub in range(wp.static(S)):
+            R = wp.quat_to_matrix(q)
+            s = P.leg_com_z + qs
+            mls = ml * s
+            # mass-matrix blocks at this compression, shared by forces and impulses
+            mb_blk = mass_blocks(P, s)
+
+            # 1. smooth generalized forces (body frame). Gravity is world -Z: g_B = g_z * (row 3 of R).
+            gB = wp.vec3(R[2, 0], R[2, 1], R[2, 2]) * g_mag
+            # leg COM velocity-product acceleration: w x (w x r) + 2 qd_s (w x e3), r = s e3
+            kin = wp.vec3(
+                s * w[0] * w[2] + 2.0 * qsd * w[1],
+                s * w[1] * w[2] - 2.0 * qsd * w[0],
+                -s * (w[0] * w[0] + w[1] * w[1]),
+            )
+            Jw = wp.cw_mul(P.inertia, w)
+            Fc = gB * M - kin * ml + wp.vec3(0.0, 0.0, Fz)
+            Fc_leg = ml * (gB[2] - kin[2])
+            gk = gB - kin
+            Tc = tau_rotor - wp.cross(w, Jw) + wp.vec3(-mls * gk[1], mls * gk[0], 0.0)
+            Ac, alc, qddc = solve_accel(P, mb_blk, Fc, Fc_leg, Tc)
+            Fs = wp.clamp(-ke * qs - kd * qsd, -P.joint_max_force, P.joint_max_force)
+
+            # 2.-3. effective velocities for the position update (spring: symplectic Euler)
+            Ac_w = R * Ac
+            bz = wp.vec3(R[0, 2], R[1, 2], R[2, 2])  # body Z axis in world
+            v_e = v + Ac_w * (0.5 * h) - bz * (Fs * inv_mb * h)
+            w_e = w + alc * (0.5 * h)
+            qsd_e = qsd + (0.5 * qddc + Fs * w_stop) * h
+
+            # 4. constraints: PGS in constraint space (foot velocity, world; joint rate), then
+            #    one generalized-impulse application. Delassus blocks:
+            #    foot-foot W = R diag(Wd) R^T, foot-joint bz / m_l, joint-joint w_stop.
+            h_f = P.foot_z + qs
+            pf = p + bz * h_f
+            gap = pf[2]
+            target_n = -wp.max(gap, 0.0) * inv_h - P.baumgarte * wp.min(gap, 0.0) * inv_h
+            cf = bz * inv_ml
+            wxr = wp.vec3(w_e[1] * h_f, -w_e[0] * h_f, qsd_e)  # w_e x (h_f e3) + qd_e e3
+            vf = v_e + R * wxr
+            qd = qsd_e
+            lam_n = float(0.0)
+            lam_t = wp.vec2(0.0, 0.0)
+            Ls = float(0.0)
+            if vf[2] < target_n:
+                # the foot reaches the ground within this substep: full PGS over foot and stops
+                Wd = foot_response(mb_blk, h_f, inv_ml)
+                RW = wp.matrix_from_cols(
+                    wp.vec3(R[0, 0], R[1, 0], R[2, 0]) * Wd[0],
+                    wp.vec3(R[0, 1], R[1, 1], R[2, 1]) * Wd[1],
+                    bz * Wd[2],
+                )
+                W = RW * wp.transpose(R)
+                detW = W[0, 0] * W[1, 1] - W[0, 1] * W[0, 1]
+                lam_lo = float(0.0)
+                lam_hi = float(0.0)
+                for _it in range(wp.static(K)):
+                    # foot normal (world +Z): unilateral, speculative
+                    dl = wp.max(lam_n + (target_n - vf[2]) / W[2, 2], 0.0) - lam_n
+                    lam_n = lam_n + dl
+                    vf = vf + wp.vec3(W[0, 2], W[1, 2], W[2, 2]) * dl
+                    qd = qd + cf[2] * dl
+                    # friction (world X, Y): stick impulse, smoothly capped at mu * lam_n
+                    stick = wp.vec2(W[1, 1] * vf[0] - W[0, 1] * vf[1], W[0, 0] * vf[1] - W[0, 1] * vf[0]) * (-1.0 / detW)
+                    lt_new = saturate2(lam_t + stick, P.friction * lam_n, P.friction_reg)
+                    dlt = lt_new - lam_t
+                    lam_t = lt_new
+                    vf = vf + wp.vec3(W[0, 0], W[1, 0], W[2, 0]) * dlt[0] + wp.vec3(W[0, 1], W[1, 1], W[2, 1]) * dlt[1]
+                    qd = qd + cf[0] * dlt[0] + cf[1] * dlt[1]
+                    # joint end stops, inelastic: q_s + h qd stays in [q_lower, q_upper]
+                    dlo = wp.max(lam_lo + ((P.q_lower - qs) * inv_h - qd) / w_stop, 0.0) - lam_lo
+                    lam_lo = lam_lo + dlo
+                    dhi = wp.max(lam_hi + (qd - (P.q_upper - qs) * inv_h) / w_stop, 0.0) - lam_hi
+                    lam_hi = lam_hi + dhi
+                    dls = dlo - dhi
+                    vf = vf + cf * dls
+                    qd = qd + w_stop * dls
+                Ls = lam_lo - lam_hi
+            else:
+                # airborne: only a joint stop can act, and one at a time, so one exact projection
+                Ls = wp.max(((P.q_lower - qs) * inv_h - qd) / w_stop, 0.0) - wp.max(
+                    (qd - (P.q_upper - qs) * inv_h) / w_stop, 0.0
+                )
+                qd = qd + w_stop * Ls
+            # apply the accumulated impulses to the generalized velocities
+            Lw = wp.vec3(lam_t[0], lam_t[1], lam_n)
+            PB = wp.transpose(R) * Lw
+            TB = wp.vec3(-h_f * PB[1], h_f * PB[0], 0.0)
+            FL = PB[2] + Ls  # the joint rate already holds the impulses' effect (qd)
+            dA, dal, _dq = solve_accel(P, mb_blk, PB, FL, TB)
+            v_e = v_e + R * dA
+            w_e = w_e + dal
+            qsd_e = qd
+
+            # 5. new velocities, joint speed limit, positions
+            v = v_e + Ac_w * (0.5 * h)
+            w = w_e + alc * (0.5 * h)
+            qsd = wp.clamp(qsd_e + 0.5 * qddc * h, -P.joint_max_vel, P.joint_max_vel)
+            p = p + v_e * h
+            dq4 = q * wp.quat(w_e[0], w_e[1], w_e[2], 0.0)
+            q = wp.normalize(q + dq4 * (0.5 * h))
+            qs = qs + qsd_e * h
+
+        out_p[i] = p
+        out_v[i] = v
+        out_q[i] = q
+        out_w[i] = w
+        out_leg_q[i] = qs
+        out_leg_qd[i] = qsd
+        out_foot[i] = p + wp.quat_rotate(q, wp.vec3(0.0, 0.0, P.foot_z + qs))
+        out_contact[i] = wp.where(qs > P.contact_threshold, 1.0, 0.0)
+        out_ground[i] = wp.where(lam_n > 0.0, 1.0, 0.0)
+
+    return step_kernel

@@ -1,0 +1,298 @@
+"""Host side of the simulator: Model / State / Control and ``Simulator.step``.
+
+Follows Newton's split: a :class:`Model` holds what does not change during a rollout (the asset's
+parameters as a ``HopperParams`` struct plus per-environment arrays that domain randomisation or
+gradient-based tuning may change), a :class:`State` holds what does, a :class:`Control` holds the
+motor command. ``Simulator.step(state_in, state_out, control)`` advances one control step
+(``model.dt`` = 0.01 s) with one kernel launch; double-buffered states keep it differentiable.
+
+Arrays live on the simulator's device (``cpu`` by default, ``cuda`` unchanged). ``State.torch()``
+gives zero-copy torch views for the env.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import Sequence
+
+import numpy as np
+import warp as wp
+
+from warphop.asset import HopperAsset, load_asset
+from warphop.kernels.dynamics import HopperParams, make_step_kernel
+
+__all__ = ["SimConfig", "Model", "State", "Control", "Simulator"]
+
+
+@dataclasses.dataclass
+class SimConfig:
+    """Integrator settings (not physics: the physics is in the USD asset)."""
+
+    substeps: int = 8
+    """Physics substeps per 10 ms control step (1.25 ms each). tests/test_dynamics.py shows
+    halving the substep changes the passive rebound apex by well under 1%."""
+    pgs_iterations: int = 2
+    """Projected Gauss-Seidel sweeps over contact, friction and joint stops per substep."""
+    baumgarte: float = 0.2
+    """Fraction of an existing penetration corrected per substep (speculative contacts prevent
+    most penetration; this only mops up rotation-induced residue)."""
+    friction_reg: float = 1e-6
+    """Smoothing of the friction cap [N s] so gradients exist through stick/slip."""
+    requires_grad: bool = False
+    """Allocate gradient buffers for states and the differentiable model arrays."""
+
+
+def _vec(v) -> wp.vec3:
+    return wp.vec3(float(v[0]), float(v[1]), float(v[2]))
+
+
+def make_params(asset: HopperAsset, config: SimConfig) -> HopperParams:
+    """Build the kernel parameter struct from an asset (all physics) and a config (numerics)."""
+    P = HopperParams()
+    P.gravity = _vec(asset.gravity)
+    P.body_mass = asset.body_mass
+    P.leg_mass = asset.leg_mass
+    P.inertia = _vec(np.add(asset.body_inertia, asset.leg_inertia))
+    P.leg_com_z = asset.leg_com[2]
+    P.foot_z = -asset.foot_offset
+    P.q_lower = asset.joint_lower
+    P.q_upper = asset.joint_upper
+    P.joint_max_force = asset.joint_max_force
+    P.joint_max_vel = asset.joint_max_velocity
+    P.friction = asset.friction_dynamic
+    P.contact_threshold = asset.contact_threshold
+    R = asset.rotors
+    P.rotor_x = wp.vec4(*[r.position[0] for r in R])
+    P.rotor_y = wp.vec4(*[r.position[1] for r in R])
+    P.thrust_c2 = wp.vec4(*[r.thrust_coeffs[0] for r in R])
+    P.thrust_c1 = wp.vec4(*[r.thrust_coeffs[1] for r in R])
+    P.thrust_c0 = wp.vec4(*[r.thrust_coeffs[2] for r in R])
+    P.yaw_coeff = wp.vec4(*[r.spin * r.yaw_coeff for r in R])
+    P.dt = asset.control_dt
+    P.baumgarte = config.baumgarte
+    P.friction_reg = config.friction_reg
+    return P
+
+
+class Model:
+    """Static description of N hoppers: the asset's parameters and per-environment arrays.
+
+    Per-environment arrays (shape (num_envs,)) start at the asset's nominal values; domain
+    randomisation and tuning overwrite them:
+
+    * ``leg_ke`` spring stiffness k_s [N/m], ``leg_kd`` damping d_s [N s/m]
+    * ``motor_tau`` motor time constant tau_m [s], ``motor_delay`` delay d [control steps]
+    * ``eff_force`` thrust effectiveness eta_F, ``eff_torque`` torque effectiveness eta_tau (vec3)
+    """
+
+    def __init__(self, asset: HopperAsset, num_envs: int, config: SimConfig, device: str | None = None):
+        if num_envs < 1:
+            raise ValueError(f"num_envs must be >= 1, got {num_envs}")
+        self.asset = asset
+        self.num_envs = int(num_envs)
+        self.config = config
+        self.device = wp.get_device(device)
+        self.params = make_params(asset, config)
+        self.dt = asset.control_dt
+        self.max_delay = int(asset.motor_delay_range[1])
+        rg = config.requires_grad
+        n, d = self.num_envs, self.device
+
+        def full(value, dtype=float, grad=rg):
+            return wp.array(np.full(n, value, dtype=np.float32 if dtype is float else np.int32), dtype=dtype,
+                            device=d, requires_grad=grad)
+
+        self.leg_ke = full(asset.spring_stiffness)
+        self.leg_kd = full(asset.spring_damping)
+        self.motor_tau = full(asset.motor_time_constant)
+        self.motor_delay = full(asset.motor_delay_steps, dtype=wp.int32, grad=False)
+        self.eff_force = full(1.0)
+        self.eff_torque = wp.array(np.ones((n, 3), np.float32), dtype=wp.vec3, device=d, requires_grad=rg)
+
+    def set_motor_delay(self, delay) -> None:
+        """Set the per-environment delay (int or array of ints in [0, max_delay])."""
+        arr = np.broadcast_to(np.asarray(delay, dtype=np.int64), (self.num_envs,))
+        if arr.min() < 0 or arr.max() > self.max_delay:
+            raise ValueError(f"motor delay must lie in [0, {self.max_delay}] steps (asset warphop:motorDelayRange), "
+                             f"got {arr.min()}..{arr.max()}")
+        self.motor_delay.assign(arr.astype(np.int32))
+
+    @property
+    def history_len(self) -> int:
+        return max(self.max_delay, 1)
+
+
+class State:
+    """Dynamic state of N hoppers (all arrays shape (num_envs,) unless noted).
+
+    * ``body_p`` main-body COM position, world [m]; ``body_v`` its velocity, world [m/s]
+    * ``body_q`` orientation, ``wp.quat`` (x, y, z, w; files and observations use w, x, y, z)
+    * ``body_w`` angular velocity, body frame [rad/s]
+    * ``leg_q`` compression q_s [m]; ``leg_qd`` its rate [m/s]
+    * ``motor_u`` realized commands u_t in [0, 1]; ``motor_hist`` past targets, shape (num_envs, H):
+      column j holds u_target of step t-1-j
+    * outputs of the last step: ``rotor_thrust`` F_i [N], ``foot_p`` foot contact point, world [m],
+      ``contact`` c_t = 1[q_s > 0.002 m] (paper eq. 8), ``ground`` 1 if the foot touched the
+      ground in the last substep
+    """
+
+    FIELDS = ("body_p", "body_v", "body_q", "body_w", "leg_q", "leg_qd", "motor_u", "motor_hist",
+              "rotor_thrust", "foot_p", "contact", "ground")
+
+    def __init__(self, model: Model, requires_grad: bool = False):
+        n, d, rg = model.num_envs, model.device, requires_grad
+        self.body_p = wp.zeros(n, dtype=wp.vec3, device=d, requires_grad=rg)
+        self.body_v = wp.zeros(n, dtype=wp.vec3, device=d, requires_grad=rg)
+        self.body_q = wp.array(np.tile(np.array([0, 0, 0, 1], np.float32), (n, 1)), dtype=wp.quat, device=d,
+                               requires_grad=rg)
+        self.body_w = wp.zeros(n, dtype=wp.vec3, device=d, requires_grad=rg)
+        self.leg_q = wp.zeros(n, dtype=float, device=d, requires_grad=rg)
+        self.leg_qd = wp.zeros(n, dtype=float, device=d, requires_grad=rg)
+        self.motor_u = wp.zeros(n, dtype=wp.vec4, device=d, requires_grad=rg)
+        self.motor_hist = wp.zeros((n, model.history_len), dtype=wp.vec4, device=d, requires_grad=rg)
+        self.rotor_thrust = wp.zeros(n, dtype=wp.vec4, device=d, requires_grad=rg)
+        self.foot_p = wp.zeros(n, dtype=wp.vec3, device=d, requires_grad=rg)
+        self.contact = wp.zeros(n, dtype=float, device=d, requires_grad=rg)
+        self.ground = wp.zeros(n, dtype=float, device=d, requires_grad=rg)
+        self.model = model
+
+    def assign(self, other: "State") -> None:
+        """Copy every array of ``other`` into this state (same shapes)."""
+        for f in self.FIELDS:
+            getattr(self, f).assign(getattr(other, f))
+
+    def numpy(self) -> dict[str, np.ndarray]:
+        """Host copies of every array; quaternions converted to (w, x, y, z)."""
+        out = {f: getattr(self, f).numpy().copy() for f in self.FIELDS}
+        out["body_q"] = out["body_q"][:, [3, 0, 1, 2]]
+        return out
+
+    def torch(self) -> dict:
+        """Zero-copy torch views of every array (quaternions stay x, y, z, w)."""
+        return {f: wp.to_torch(getattr(self, f)) for f in self.FIELDS}
+
+
+class Control:
+    """Motor command for one control step.
+
+    * ``u_target`` normalized target commands in [0, 1] (PWM / 1000), shape (num_envs,) of vec4
+    * ``rotors_on``: False switches the rotors off entirely (no thrust-map offset), for the
+      passive analytic checks; the ``off`` controller of ``warphop simulate``.
+    """
+
+    def __init__(self, model: Model, requires_grad: bool = False):
+        self.u_target = wp.zeros(model.num_envs, dtype=wp.vec4, device=model.device, requires_grad=requires_grad)
+        self.rotors_on = True
+
+
+class Simulator:
+    """N hoppers stepped by the fused Warp kernel.
+
+    Example::
+
+        sim = Simulator(num_envs=1024)
+        s0, s1 = sim.state(), sim.state()
+        sim.reset(s0, pos=(0, 0, 1.2))
+        c = sim.control()
+        for _ in range(200):
+            sim.step(s0, s1, c)
+            s0, s1 = s1, s0
+    """
+
+    def __init__(
+        self,
+        num_envs: int = 1,
+        asset: HopperAsset | str | None = None,
+        config: SimConfig | None = None,
+        device: str | None = "cpu",
+    ):
+        self.config = config or SimConfig()
+        if self.config.substeps < 1 or self.config.pgs_iterations < 1:
+            raise ValueError(f"substeps and pgs_iterations must be >= 1, got {self.config.substeps}, "
+                             f"{self.config.pgs_iterations}")
+        if not isinstance(asset, HopperAsset):
+            asset = load_asset(asset)
+        self.asset = asset
+        self.model = Model(asset, num_envs, self.config, device)
+        self.device = self.model.device
+        self.num_envs = self.model.num_envs
+        self.dt = self.model.dt
+        self._kernel = make_step_kernel(self.config.substeps, self.config.pgs_iterations)
+
+    # -- allocation ------------------------------------------------------------------------
+    def state(self, requires_grad: bool | None = None) -> State:
+        rg = self.config.requires_grad if requires_grad is None else requires_grad
+        return State(self.model, requires_grad=rg)
+
+    def control(self, requires_grad: bool | None = None) -> Control:
+        rg = self.config.requires_grad if requires_grad is None else requires_grad
+        return Control(self.model, requires_grad=rg)
+
+    # -- initial conditions -----------------------------------------------------------------
+    def reset(
+        self,
+        state: State,
+        pos: Sequence[float] | np.ndarray = (0.0, 0.0, 1.0),
+        vel: Sequence[float] | np.ndarray = (0.0, 0.0, 0.0),
+        quat_wxyz: Sequence[float] | np.ndarray = (1.0, 0.0, 0.0, 0.0),
+        omega: Sequence[float] | np.ndarray = (0.0, 0.0, 0.0),
+        u0: float | np.ndarray = 0.0,
+    ) -> None:
+        """Set every environment's state (arguments broadcast over environments).
+
+        The leg starts uncompressed and at rest, motors at ``u0`` with a history of ``u0``.
+        """
+        n = self.num_envs
+        pos = np.broadcast_to(np.asarray(pos, np.float32), (n, 3))
+        vel = np.broadcast_to(np.asarray(vel, np.float32), (n, 3))
+        q = np.broadcast_to(np.asarray(quat_wxyz, np.float64), (n, 4)).copy()
+        norm = np.linalg.norm(q, axis=1, keepdims=True)
+        if not np.all(np.isfinite(q)) or np.any(norm < 1e-9):
+            raise ValueError("quat_wxyz must be a finite non-zero quaternion (w, x, y, z)")
+        q = (q / norm)[:, [1, 2, 3, 0]].astype(np.float32)
+        om = np.broadcast_to(np.asarray(omega, np.float32), (n, 3))
+        for name, arr in (("pos", pos), ("vel", vel), ("omega", om)):
+            if not np.all(np.isfinite(arr)):
+                raise ValueError(f"{name} must be finite, got {arr[~np.isfinite(arr).all(axis=1)][0]}")
+        u0 = np.broadcast_to(np.asarray(u0, np.float32), (n,))
+        state.body_p.assign(pos)
+        state.body_v.assign(vel)
+        state.body_q.assign(q)
+        state.body_w.assign(om)
+        state.leg_q.zero_()
+        state.leg_qd.zero_()
+        u4 = np.repeat(u0[:, None], 4, axis=1)
+        state.motor_u.assign(u4)
+        state.motor_hist.assign(np.repeat(u4[:, None, :], self.model.history_len, axis=1))
+        state.rotor_thrust.zero_()
+        foot = pos.copy()
+        foot[:, 2] -= self.asset.foot_offset
+        state.foot_p.assign(foot)
+        state.contact.zero_()
+        state.ground.zero_()
+
+    # -- stepping ---------------------------------------------------------------------------
+    def step(self, state_in: State, state_out: State, control: Control, dt: float | None = None) -> None:
+        """Advance one control step from ``state_in`` into ``state_out`` (distinct objects)."""
+        if dt is not None and not math.isclose(dt, self.dt, rel_tol=1e-9):
+            raise ValueError(f"dt is fixed by the asset's warphop:controlDt = {self.dt} s, got {dt}")
+        if state_in is state_out:
+            raise ValueError("step needs distinct state_in and state_out (double buffering keeps it differentiable)")
+        m = self.model
+        wp.launch(
+            self._kernel,
+            dim=self.num_envs,
+            inputs=[
+                m.params, m.leg_ke, m.leg_kd, m.motor_tau, m.motor_delay, m.eff_force, m.eff_torque,
+                state_in.body_p, state_in.body_v, state_in.body_q, state_in.body_w,
+                state_in.leg_q, state_in.leg_qd, state_in.motor_u, state_in.motor_hist,
+                control.u_target, 1.0 if control.rotors_on else 0.0,
+            ],
+            outputs=[
+                state_out.body_p, state_out.body_v, state_out.body_q, state_out.body_w,
+                state_out.leg_q, state_out.leg_qd, state_out.motor_u, state_out.motor_hist,
+                state_out.rotor_thrust, state_out.foot_p, state_out.contact, state_out.ground,
+            ],
+            device=self.device,
+        )
