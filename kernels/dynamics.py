@@ -35,6 +35,8 @@ Integrator per substep (time step h):
 
 from __future__ import annotations
 
+import functools
+
 import warp as wp
 
 
@@ -187,6 +189,7 @@ def saturate2(p: wp.vec2, limit: float, reg: float):
 # the fused control step
 
 
+@functools.lru_cache(maxsize=None)
 def make_step_kernel(substeps: int, pgs_iterations: int):
     """Build the fused control-step kernel for a static substep and PGS iteration count.
 

@@ -1,0 +1,194 @@
+"""The ``warphop`` command line (SPEC section 9).
+
+Subcommands present now: ``simulate``, ``bench``, ``demo``. Each measuring command has ``--json``
+for a machine-readable summary on stdout. Errors in user input (a bad asset, a bad flag value)
+exit with status 2 and a message naming the problem.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import sys
+
+import numpy as np
+
+
+def _finite_floats(name):
+    def conv(s):
+        try:
+            x = float(s)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{name}: {s!r} is not a number") from None
+        if not math.isfinite(x):
+            raise argparse.ArgumentTypeError(f"{name}: {s!r} must be finite")
+        return x
+    return conv
+
+
+def _positive_int(name):
+    def conv(s):
+        try:
+            x = int(s)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{name}: {s!r} is not an integer") from None
+        if x < 1:
+            raise argparse.ArgumentTypeError(f"{name}: must be >= 1, got {x}")
+        return x
+    return conv
+
+
+def _progress_printer(enabled: bool, label: str):
+    if not enabled:
+        return None
+    state = {"last": -1}
+
+    def cb(k, n):
+        pct = int(100 * k / n)
+        if pct // 10 != state["last"] // 10 or k == n:
+            state["last"] = pct
+            print(f"\r{label}: {k}/{n} steps ({pct}%)", end="" if k < n else "\n", file=sys.stderr, flush=True)
+    return cb
+
+
+def summarize(arrays: dict, dt: float, g: float) -> dict:
+    """Per-environment event summary of a trajectory (first environment and means)."""
+    from warphop import metrics
+
+    n = arrays["p"].shape[1]
+    out = {"num_envs": n, "duration_s": float(arrays["t"][-1]), "envs": []}
+    for i in range(min(n, 8)):
+        vz = arrays["v"][:, i, 2]
+        fz = arrays["foot"][:, i, 2]
+        td = metrics.touchdown_speeds(vz, fz, accel=-g)
+        st = metrics.stance_intervals(arrays["t"], arrays["qs"][:, i], fz)
+        ap = metrics.apexes(arrays["t"], arrays["p"][:, i, 2], arrays["contact"][:, i])
+        out["envs"].append({
+            "touchdown_speeds": [float(x) for x in td],
+            "stance_durations": [b - a for a, b in st],
+            "apex_heights": [h for _, h in ap],
+            "final_z": float(arrays["p"][-1, i, 2]),
+            "max_penetration": float(max(0.0, -fz.min())),
+        })
+    return out
+
+
+def cmd_simulate(args) -> int:
+    import warphop
+    from warphop.controllers import parse_controller
+    from warphop.rollout import run_rollout
+    from warphop.trajectory import save_trajectory
+
+    controller = parse_controller(args.controller)
+    asset = warphop.load_asset(args.asset)
+    if args.backend == "fused":
+        sim = warphop.Simulator(num_envs=args.num_envs, asset=asset,
+                                config=warphop.SimConfig(substeps=args.substeps or 8), device=args.device)
+        substeps = sim.config.substeps
+    else:
+        from warphop.newton_backend import NewtonSimulator
+
+        kw = {"substeps": args.substeps} if args.substeps else {}
+        sim = NewtonSimulator(num_envs=args.num_envs, asset=asset, device=args.device, **kw)
+        substeps = sim.substeps
+    if args.estimated:
+        raise SystemExit("warphop simulate: --estimated needs the deployment stack (issue 8), not built yet")
+    arrays = run_rollout(sim, controller, args.duration, init_pos=args.init_pos, target=args.target,
+                         progress=_progress_printer(not args.json and args.progress, "simulate"))
+    meta = {"asset": args.asset or "assets/usd/hopper.usda",
+            "dt": sim.dt, "substeps": substeps, "seed": args.seed, "controller": controller.name,
+            "backend": args.backend, "num_envs": args.num_envs, "device": args.device,
+            "init_pos": list(args.init_pos), "target": list(args.target)}
+    if args.out:
+        save_trajectory(args.out, arrays, meta)
+    summary = summarize(arrays, sim.dt, asset.g)
+    summary["meta"] = meta
+    if args.out:
+        summary["out"] = args.out
+    if args.json:
+        print(json.dumps(summary, indent=2))
+    else:
+        e = summary["envs"][0]
+        td = ", ".join(f"{x:.3f}" for x in e["touchdown_speeds"][:4]) or "none"
+        ap = ", ".join(f"{x:.3f}" for x in e["apex_heights"][:4]) or "none"
+        print(f"{controller.name} [{args.backend}], {args.duration:g} s, {args.num_envs} env(s)")
+        print(f"  env 0: touchdown speeds [m/s] {td}; apexes [m] {ap}; final z {e['final_z']:.3f} m")
+        if args.out:
+            print(f"  wrote {args.out}")
+    return 0
+
+
+def cmd_bench(args) -> int:
+    from warphop.bench import format_bench, run_bench
+
+    res = run_bench(sizes=tuple(args.num_envs), steps=args.steps, substeps=args.substeps,
+                    newton=not args.no_newton, newton_steps=args.newton_steps, device=args.device)
+    print(json.dumps(res, indent=2) if args.json else format_bench(res))
+    return 0
+
+
+def cmd_demo(args) -> int:
+    from warphop.demo import run_demo
+
+    run_demo(args.out_dir)
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="warphop", description=__doc__.splitlines()[0])
+    sub = p.add_subparsers(dest="command", required=True)
+
+    s = sub.add_parser("simulate", help="simulate hoppers under a controller and save the trajectory")
+    s.add_argument("--controller", default="off",
+                   help="off | zero | constant:U | constant:U1,U2,U3,U4 (u in [0, 1]); default off")
+    s.add_argument("--asset", default=None, help="USD file of the robot (default: the shipped assets/usd/hopper.usda)")
+    s.add_argument("--init-pos", nargs=3, type=_finite_floats("--init-pos"), default=[0.0, 0.0, 1.0],
+                   metavar=("X", "Y", "Z"), help="initial body COM position [m] (default 0 0 1)")
+    s.add_argument("--target", nargs=3, type=_finite_floats("--target"), default=[0.0, 0.0, 1.3],
+                   metavar=("X", "Y", "Z"), help="commanded (x*, y*, apex z*) [m] (default 0 0 1.3)")
+    s.add_argument("--duration", type=_finite_floats("--duration"), default=2.0, help="simulated seconds (default 2)")
+    s.add_argument("--num-envs", type=_positive_int("--num-envs"), default=1, help="environments (default 1)")
+    s.add_argument("--backend", choices=["fused", "newton"], default="fused", help="fused Warp kernels or Newton")
+    s.add_argument("--substeps", type=_positive_int("--substeps"), default=None,
+                   help="physics substeps per control step (default: 8 fused, the Newton backend's own default)")
+    s.add_argument("--estimated", action="store_true", help="run the controller on estimated state (issue 8)")
+    s.add_argument("--seed", type=int, default=0, help="random seed (noise, randomisation)")
+    s.add_argument("--device", default="cpu", help="Warp device: cpu (default) or cuda")
+    s.add_argument("--out", default=None, help="write the trajectory .npz here")
+    s.add_argument("--json", action="store_true", help="print a JSON summary")
+    s.add_argument("--no-progress", dest="progress", action="store_false", help="no progress display")
+    s.set_defaults(func=cmd_simulate)
+
+    b = sub.add_parser("bench", help="control steps/s of the fused kernels vs Newton, same USD, same process")
+    b.add_argument("--num-envs", nargs="+", type=_positive_int("--num-envs"), default=[1024, 4096])
+    b.add_argument("--steps", type=_positive_int("--steps"), default=200, help="timed control steps (fused)")
+    b.add_argument("--newton-steps", type=_positive_int("--newton-steps"), default=20, help="timed control steps (Newton)")
+    b.add_argument("--substeps", type=_positive_int("--substeps"), default=8)
+    b.add_argument("--no-newton", action="store_true", help="skip the Newton comparison")
+    b.add_argument("--device", default="cpu")
+    b.add_argument("--json", action="store_true")
+    b.set_defaults(func=cmd_bench)
+
+    d = sub.add_parser("demo", help="what `make demo` runs")
+    d.add_argument("--out-dir", default="out/demo")
+    d.set_defaults(func=cmd_demo)
+    return p
+
+
+def main(argv=None) -> int:
+    from warphop.asset import AssetError
+    from warphop.controllers import ControllerSpecError
+    from warphop.trajectory import TrajectoryError
+
+    args = build_parser().parse_args(argv)
+    try:
+        return args.func(args)
+    except (AssetError, ControllerSpecError, TrajectoryError, ValueError) as exc:
+        print(f"warphop {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())
