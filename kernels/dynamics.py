@@ -52,6 +52,12 @@ class HopperParams:
     """Leg mass m_l [kg]."""
     inertia: wp.vec3
     """Body + leg principal inertia about their own COMs, summed [kg m^2] (same orientation)."""
+    inv_body_mass: float
+    """1 / m_b [1/kg] (precomputed: divisions dominate a substep's cost)."""
+    inv_leg_mass: float
+    """1 / m_l [1/kg]."""
+    inv_inertia_z: float
+    """1 / (J_zz,body + J_zz,leg) [1/(kg m^2)]."""
     leg_com_z: float
     """Leg COM in the leg frame (the body frame at q_s = 0), Z component [m], negative."""
     foot_z: float
@@ -150,14 +156,14 @@ def solve_accel(P: HopperParams, b: MassBlocks, F: wp.vec3, F_leg: float, T: wp.
     A = wp.vec3(
         (b.a22 * F[0] - b.mls * T[1]) * b.inv1,
         (b.b22 * F[1] + b.mls * T[0]) * b.inv2,
-        (F[2] - F_leg) / P.body_mass,
+        (F[2] - F_leg) * P.inv_body_mass,
     )
     alpha = wp.vec3(
         (b.M * T[0] + b.mls * F[1]) * b.inv2,
         (b.M * T[1] - b.mls * F[0]) * b.inv1,
-        T[2] / P.inertia[2],
+        T[2] * P.inv_inertia_z,
     )
-    qdd = (b.M * F_leg - P.leg_mass * F[2]) / (P.leg_mass * P.body_mass)
+    qdd = (b.M * F_leg - P.leg_mass * F[2]) * P.inv_body_mass * P.inv_leg_mass
     return A, alpha, qdd
 
 
@@ -199,7 +205,8 @@ def make_step_kernel(substeps: int, pgs_iterations: int):
     S = int(substeps)
     K = int(pgs_iterations)
 
-    @wp.kernel(module="unique")
+    # -O3 (Warp's CPU default is -O2): ~10 % faster airborne substeps, measured by `warphop bench`
+    @wp.kernel(module="unique", module_options={"optimization_level": 3})
     def step_kernel(
         P: HopperParams,
         # model (per environment)
@@ -268,9 +275,10 @@ def make_step_kernel(substeps: int, pgs_iterations: int):
         ml = P.leg_mass
         mb = P.body_mass
         M = mb + ml
-        inv_mb = 1.0 / mb
-        inv_ml = 1.0 / ml
+        inv_mb = P.inv_body_mass
+        inv_ml = P.inv_leg_mass
         w_stop = M * inv_mb * inv_ml  # inverse mass of the joint coordinate
+        m_stop = 1.0 / w_stop
         h = P.dt / float(S)
         inv_h = 1.0 / h
         g_mag = P.gravity[2]
@@ -336,26 +344,27 @@ def make_step_kernel(substeps: int, pgs_iterations: int):
                     bz * Wd[2],
                 )
                 W = RW * wp.transpose(R)
-                detW = W[0, 0] * W[1, 1] - W[0, 1] * W[0, 1]
+                inv_detW = -1.0 / (W[0, 0] * W[1, 1] - W[0, 1] * W[0, 1])
+                m_n = 1.0 / W[2, 2]
                 lam_lo = float(0.0)
                 lam_hi = float(0.0)
                 for _it in range(wp.static(K)):
                     # foot normal (world +Z): unilateral, speculative
-                    dl = wp.max(lam_n + (target_n - vf[2]) / W[2, 2], 0.0) - lam_n
+                    dl = wp.max(lam_n + (target_n - vf[2]) * m_n, 0.0) - lam_n
                     lam_n = lam_n + dl
                     vf = vf + wp.vec3(W[0, 2], W[1, 2], W[2, 2]) * dl
                     qd = qd + cf[2] * dl
                     # friction (world X, Y): stick impulse, smoothly capped at mu * lam_n
-                    stick = wp.vec2(W[1, 1] * vf[0] - W[0, 1] * vf[1], W[0, 0] * vf[1] - W[0, 1] * vf[0]) * (-1.0 / detW)
+                    stick = wp.vec2(W[1, 1] * vf[0] - W[0, 1] * vf[1], W[0, 0] * vf[1] - W[0, 1] * vf[0]) * inv_detW
                     lt_new = saturate2(lam_t + stick, P.friction * lam_n, P.friction_reg)
                     dlt = lt_new - lam_t
                     lam_t = lt_new
                     vf = vf + wp.vec3(W[0, 0], W[1, 0], W[2, 0]) * dlt[0] + wp.vec3(W[0, 1], W[1, 1], W[2, 1]) * dlt[1]
                     qd = qd + cf[0] * dlt[0] + cf[1] * dlt[1]
                     # joint end stops, inelastic: q_s + h qd stays in [q_lower, q_upper]
-                    dlo = wp.max(lam_lo + ((P.q_lower - qs) * inv_h - qd) / w_stop, 0.0) - lam_lo
+                    dlo = wp.max(lam_lo + ((P.q_lower - qs) * inv_h - qd) * m_stop, 0.0) - lam_lo
                     lam_lo = lam_lo + dlo
-                    dhi = wp.max(lam_hi + (qd - (P.q_upper - qs) * inv_h) / w_stop, 0.0) - lam_hi
+                    dhi = wp.max(lam_hi + (qd - (P.q_upper - qs) * inv_h) * m_stop, 0.0) - lam_hi
                     lam_hi = lam_hi + dhi
                     dls = dlo - dhi
                     vf = vf + cf * dls
@@ -363,8 +372,8 @@ def make_step_kernel(substeps: int, pgs_iterations: int):
                 Ls = lam_lo - lam_hi
             else:
                 # airborne: only a joint stop can act, and one at a time, so one exact projection
-                Ls = wp.max(((P.q_lower - qs) * inv_h - qd) / w_stop, 0.0) - wp.max(
-                    (qd - (P.q_upper - qs) * inv_h) / w_stop, 0.0
+                Ls = wp.max(((P.q_lower - qs) * inv_h - qd) * m_stop, 0.0) - wp.max(
+                    (qd - (P.q_upper - qs) * inv_h) * m_stop, 0.0
                 )
                 qd = qd + w_stop * Ls
             # apply the accumulated impulses to the generalized velocities

@@ -54,6 +54,9 @@ def make_params(asset: HopperAsset, config: SimConfig) -> HopperParams:
     P.body_mass = asset.body_mass
     P.leg_mass = asset.leg_mass
     P.inertia = _vec(np.add(asset.body_inertia, asset.leg_inertia))
+    P.inv_body_mass = 1.0 / asset.body_mass
+    P.inv_leg_mass = 1.0 / asset.leg_mass
+    P.inv_inertia_z = 1.0 / (asset.body_inertia[2] + asset.leg_inertia[2])
     P.leg_com_z = asset.leg_com[2]
     P.foot_z = -asset.foot_offset
     P.q_lower = asset.joint_lower

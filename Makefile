@@ -1,0 +1,32 @@
+# warphop: two commands do all the setup on a fresh machine.
+#   make demo   creates .venv, installs everything, runs the demo (plots in out/demo/)
+#   make test   creates .venv, installs everything, runs the test suite
+PY ?= python3
+VENV := .venv
+BIN := $(VENV)/bin
+STAMP := $(VENV)/.installed
+export WARPHOP_KERNEL_CACHE := $(CURDIR)/.cache/warp
+
+.PHONY: demo test bench install clean
+
+$(STAMP): pyproject.toml
+	$(PY) -m venv $(VENV)
+	$(BIN)/python -m pip install --upgrade pip
+	# torch first, pinned, so nothing else pulls a multi-gigabyte CUDA build
+	$(BIN)/python -m pip install torch==2.13.0
+	$(BIN)/python -m pip install -e ".[newton,learn,view,test]"
+	touch $(STAMP)
+
+install: $(STAMP)
+
+demo: $(STAMP)
+	$(BIN)/warphop demo --out-dir out/demo
+
+test: $(STAMP)
+	$(BIN)/python -m pytest -q tests
+
+bench: $(STAMP)
+	$(BIN)/warphop bench --json
+
+clean:
+	rm -rf $(VENV) .cache out *.egg-info
