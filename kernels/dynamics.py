@@ -370,20 +370,20 @@ def make_step_kernel(substeps: int, pgs_iterations: int):
                     vf = vf + cf * dls
                     qd = qd + w_stop * dls
                 Ls = lam_lo - lam_hi
+                # apply the accumulated impulses to the generalized velocities (the joint rate
+                # already holds their effect: qd)
+                PB = wp.transpose(R) * wp.vec3(lam_t[0], lam_t[1], lam_n)
+                TB = wp.vec3(-h_f * PB[1], h_f * PB[0], 0.0)
+                dA, dal, _dq = solve_accel(P, mb_blk, PB, PB[2] + Ls, TB)
+                v_e = v_e + R * dA
+                w_e = w_e + dal
             else:
                 # airborne: only a joint stop can act, and one at a time, so one exact projection
                 Ls = wp.max(((P.q_lower - qs) * inv_h - qd) * m_stop, 0.0) - wp.max(
                     (qd - (P.q_upper - qs) * inv_h) * m_stop, 0.0
                 )
                 qd = qd + w_stop * Ls
-            # apply the accumulated impulses to the generalized velocities
-            Lw = wp.vec3(lam_t[0], lam_t[1], lam_n)
-            PB = wp.transpose(R) * Lw
-            TB = wp.vec3(-h_f * PB[1], h_f * PB[0], 0.0)
-            FL = PB[2] + Ls  # the joint rate already holds the impulses' effect (qd)
-            dA, dal, _dq = solve_accel(P, mb_blk, PB, FL, TB)
-            v_e = v_e + R * dA
-            w_e = w_e + dal
+                v_e = v_e - bz * (Ls * inv_mb)  # the stop's reaction on the body
             qsd_e = qd
 
             # 5. new velocities, joint speed limit, positions

@@ -24,7 +24,7 @@ __all__ = ["bench_fused", "bench_backward", "run_bench", "FLOPS_PER_SUBSTEP"]
 
 # Floating-point operations of one substep of kernels/dynamics.py, counted by hand from the kernel
 # source (docs/benchmarks.md lists the count term by term). Airborne substeps skip the contact PGS.
-FLOPS_PER_SUBSTEP = {"airborne": 236, "contact": 236 + 221}
+FLOPS_PER_SUBSTEP = {"airborne": 300, "contact": 580}
 
 
 def _workload(sim: Simulator, seed: int):
