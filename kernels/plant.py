@@ -1,0 +1,231 @@
+"""Electrical plant of the hopper as Warp kernels: four PWM-driven brushed DC motors on one 1S LiPo.
+
+This stands in for the paper's INA260 bench (SPEC section 5, docs/power.md). Per motor j, with PWM
+duty ``D_j = clip(u_j, 0, 1)``, rotor speed ``W_j`` [rad/s] and battery terminal voltage ``V``:
+
+    back-EMF          e_j = k_e W_j
+    motor current     i_j = max(0, (D_j V - e_j) / R)          R = armature + driver resistance
+    rotor             J dW_j/dt = k_e i_j - k_Q W_j^2 - b W_j   (aero drag torque + viscous friction)
+    thrust            T_j = t2 W_j^2 + t1 W_j + t0              (identified static-thrust curve)
+    battery current   I = I_q + sum_j D_j i_j                   (chopper: the battery sees the motor
+                                                                 current only during the on-time)
+    terminal voltage  V = OCV(soc) - R_int I
+    state of charge   d soc/dt = -OCV(soc) I / E_cap             (E_cap in joules)
+    measured power    P = V I
+
+The motor inductance is neglected (L/R ~ 0.1 ms << the 1 ms substep) and the driver is a
+single low-side switch with a freewheeling diode, so the motor current cannot reverse: when the
+back-EMF exceeds the average drive voltage (a PWM step down) the rotor coasts on its drag with
+i = 0. Current and voltage are coupled through the battery; the kernel solves that algebraic loop
+exactly for the set of conducting motors with three statically unrolled active-set passes.
+
+``OCV(soc)`` is a table on a uniform soc grid (the host resamples the asset's table onto it).
+
+Kernels:
+  * :func:`make_plant_step_kernel` -- one control step for N environments, ``substeps`` explicit
+    Euler substeps statically unrolled; double-buffered state, differentiable with ``wp.Tape``
+    with respect to the command (and the parameters' arrays).
+  * :func:`make_plant_series_kernel` -- a whole PWM time series per environment in one launch
+    (dynamic time loop, not for tapes): the bench and validation records use it.
+"""
+
+from __future__ import annotations
+
+import functools
+
+import warp as wp
+
+
+@wp.struct
+class PlantParams:
+    """Electrical plant parameters read from the asset's ``/Hopper/Power`` prim (SI units)."""
+
+    r_total: float
+    """Armature + driver (switch, wiring) resistance in the motor loop [ohm]."""
+    k_e: float
+    """Back-EMF constant = torque constant [V s/rad] = [N m/A]."""
+    j_rotor: float
+    """Rotor + propeller inertia about the spin axis [kg m^2]."""
+    k_drag: float
+    """Aerodynamic drag torque coefficient: Q = k_drag W^2 [N m s^2]."""
+    b_visc: float
+    """Viscous bearing/brush friction [N m s]."""
+    thrust_c2: float
+    """Static thrust curve T = c2 W^2 + c1 W + c0: c2 [N s^2]."""
+    thrust_c1: float
+    """c1 [N s]."""
+    thrust_c0: float
+    """c0 [N] (the same empirical regression offset as the paper's thrust map)."""
+    r_int: float
+    """Battery internal resistance (cell + connector) [ohm]."""
+    i_quiescent: float
+    """Flight controller, radio and driver quiescent current [A]."""
+    e_cap: float
+    """Usable battery energy from soc 1 to 0 [J]."""
+
+
+@wp.func
+def ocv_lookup(soc: float, table: wp.array(dtype=float)):
+    """Open-circuit voltage on a uniform soc grid over [0, 1] (linear interpolation, clamped)."""
+    n = table.shape[0]
+    x = wp.clamp(soc, 0.0, 1.0) * float(n - 1)
+    k = wp.min(int(x), n - 2)
+    f = x - float(k)
+    return table[k] * (1.0 - f) + table[k + 1] * f
+
+
+@wp.func
+def _active(D: float, e: float, V: float):
+    if D * V > e:
+        return 1.0
+    return 0.0
+
+
+@wp.func
+def battery_pass(P: PlantParams, D: wp.vec4, e: wp.vec4, ocv: float, Vg: float):
+    """One active-set pass: the terminal voltage given which motors conduct at voltage ``Vg``."""
+    a = wp.vec4(_active(D[0], e[0], Vg), _active(D[1], e[1], Vg), _active(D[2], e[2], Vg), _active(D[3], e[3], Vg))
+    g = P.r_int / P.r_total
+    num = ocv - P.r_int * P.i_quiescent
+    den = 1.0
+    for j in range(wp.static(4)):
+        num = num + g * a[j] * D[j] * e[j]
+        den = den + g * a[j] * D[j] * D[j]
+    return num / den
+
+
+@wp.func
+def electrical(P: PlantParams, D: wp.vec4, W: wp.vec4, ocv: float):
+    """Terminal voltage V, battery current I and motor currents i for duties D and speeds W."""
+    e = P.k_e * W
+    V = ocv
+    V = battery_pass(P, D, e, ocv, V)
+    V = battery_pass(P, D, e, ocv, V)
+    V = battery_pass(P, D, e, ocv, V)
+    i = wp.vec4(
+        wp.max(0.0, (D[0] * V - e[0]) / P.r_total),
+        wp.max(0.0, (D[1] * V - e[1]) / P.r_total),
+        wp.max(0.0, (D[2] * V - e[2]) / P.r_total),
+        wp.max(0.0, (D[3] * V - e[3]) / P.r_total),
+    )
+    I = P.i_quiescent + wp.dot(D, i)
+    V = ocv - P.r_int * I
+    return V, I, i
+
+
+@wp.func
+def rotor_rate(P: PlantParams, W: wp.vec4, i: wp.vec4):
+    """dW/dt [rad/s^2] from motor torque, aerodynamic drag and friction."""
+    drag = P.k_drag * wp.cw_mul(W, W) + P.b_visc * W
+    return (P.k_e * i - drag) / P.j_rotor
+
+
+@wp.func
+def thrust_curve(P: PlantParams, W: wp.vec4):
+    one = wp.vec4(1.0, 1.0, 1.0, 1.0)
+    return P.thrust_c2 * wp.cw_mul(W, W) + P.thrust_c1 * W + P.thrust_c0 * one
+
+
+@wp.func
+def clip_duty(u: wp.vec4):
+    return wp.vec4(wp.clamp(u[0], 0.0, 1.0), wp.clamp(u[1], 0.0, 1.0), wp.clamp(u[2], 0.0, 1.0),
+                   wp.clamp(u[3], 0.0, 1.0))
+
+
+@wp.func
+def nonneg4(W: wp.vec4):
+    return wp.vec4(wp.max(W[0], 0.0), wp.max(W[1], 0.0), wp.max(W[2], 0.0), wp.max(W[3], 0.0))
+
+
+@functools.lru_cache(maxsize=None)
+def make_plant_step_kernel(substeps: int):
+    """Kernel advancing the plant of every environment by one step ``dt`` with the duty held.
+
+    Reported voltage, current, power, thrust and motor currents are those at the end of the step
+    (state after the step, duty of the step), like an instantaneous INA260 reading.
+    """
+    S = int(substeps)
+
+    @wp.kernel(module="unique")
+    def plant_step(
+        P: PlantParams,
+        ocv_table: wp.array(dtype=float),
+        u_cmd: wp.array(dtype=wp.vec4),
+        dt: float,
+        w_in: wp.array(dtype=wp.vec4),
+        soc_in: wp.array(dtype=float),
+        w_out: wp.array(dtype=wp.vec4),
+        soc_out: wp.array(dtype=float),
+        v_out: wp.array(dtype=float),
+        i_out: wp.array(dtype=float),
+        p_out: wp.array(dtype=float),
+        thrust_out: wp.array(dtype=wp.vec4),
+        imotor_out: wp.array(dtype=wp.vec4),
+    ):
+        n = wp.tid()
+        D = clip_duty(u_cmd[n])
+        W = w_in[n]
+        soc = soc_in[n]
+        h = dt / float(S)
+        for _s in range(wp.static(S)):
+            ocv = ocv_lookup(soc, ocv_table)
+            V, I, i = electrical(P, D, W, ocv)
+            W = nonneg4(W + h * rotor_rate(P, W, i))
+            soc = wp.max(soc - h * ocv * I / P.e_cap, 0.0)
+        ocv = ocv_lookup(soc, ocv_table)
+        V, I, i = electrical(P, D, W, ocv)
+        w_out[n] = W
+        soc_out[n] = soc
+        v_out[n] = V
+        i_out[n] = I
+        p_out[n] = V * I
+        thrust_out[n] = thrust_curve(P, W)
+        imotor_out[n] = i
+
+    return plant_step
+
+
+@functools.lru_cache(maxsize=None)
+def make_plant_series_kernel(substeps: int):
+    """Kernel running a (N, T) series of duties: sample k holds the state after step k."""
+    S = int(substeps)
+
+    @wp.kernel(module="unique")
+    def plant_series(
+        P: PlantParams,
+        ocv_table: wp.array(dtype=float),
+        u_series: wp.array2d(dtype=wp.vec4),
+        dt: float,
+        w0: wp.array(dtype=wp.vec4),
+        soc0: wp.array(dtype=float),
+        w_out: wp.array2d(dtype=wp.vec4),
+        soc_out: wp.array2d(dtype=float),
+        v_out: wp.array2d(dtype=float),
+        i_out: wp.array2d(dtype=float),
+        p_out: wp.array2d(dtype=float),
+        thrust_out: wp.array2d(dtype=wp.vec4),
+        imotor_out: wp.array2d(dtype=wp.vec4),
+    ):
+        n = wp.tid()
+        W = w0[n]
+        soc = soc0[n]
+        h = dt / float(S)
+        T = u_series.shape[1]
+        for t in range(T):
+            D = clip_duty(u_series[n, t])
+            for _s in range(wp.static(S)):
+                ocv = ocv_lookup(soc, ocv_table)
+                V, I, i = electrical(P, D, W, ocv)
+                W = nonneg4(W + h * rotor_rate(P, W, i))
+                soc = wp.max(soc - h * ocv * I / P.e_cap, 0.0)
+            ocv = ocv_lookup(soc, ocv_table)
+            V, I, i = electrical(P, D, W, ocv)
+            w_out[n, t] = W
+            soc_out[n, t] = soc
+            v_out[n, t] = V
+            i_out[n, t] = I
+            p_out[n, t] = V * I
+            thrust_out[n, t] = thrust_curve(P, W)
+            imotor_out[n, t] = i
+
+    return plant_series

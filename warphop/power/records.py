@@ -1,0 +1,125 @@
+"""Plant records the estimator never saw (Fig. 9 validation) and a scripted hopping controller.
+
+* :func:`hopping_record` -- the "independent 1.3 m hopping record" of Fig. 9(A). PPO and PID do not
+  exist yet (issues 4, 5), so a scripted, height-regulated pulse controller makes the hops: u = 0 in
+  stance until the body moves up (positive rebound velocity, as the paper's PID), then a pulse at
+  u = 0.9 whose length adapts once per cycle to the last apex error, then u = 0.15 in flight until
+  touchdown. It runs in :class:`warphop.Simulator`; the PWM at the motors (the target command
+  delayed by the motor delay, 3 steps) drives the plant; the plant is logged like the bench and
+  resampled at 20 ms. It will be replaced by the PPO record once issue 4 lands.
+* :func:`heldout_record` -- the separate held-out record of Fig. 9(C): a different protocol (random
+  PWM levels in [0, 850] counts with random 0.2-1.5 s holds and the bench's perturbations), a
+  different seed, 1082 samples (paper: 1,082).
+
+Every record starts from a fully charged battery (soc = 1, consistent with s_0 = 0 of eq. 14).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import warp as wp
+
+from warphop.power.bench import PLANT_DT, RESAMPLE_DT, Record, load_record, simulate_log, write_log
+
+__all__ = ["ScriptedHopper", "hopping_pwm", "hopping_record", "heldout_pwm", "heldout_record"]
+
+
+class ScriptedHopper:
+    """One-environment scripted hopper (host logic: a record generator, not a hot path)."""
+
+    def __init__(self, target_apex=1.3, u_pulse=0.9, pulse_s=0.17, u_air=0.15, gain=0.15, pulse_lim=(0.03, 0.5)):
+        self.target, self.u_pulse, self.pulse_s, self.u_air = target_apex, u_pulse, pulse_s, u_air
+        self.gain, self.lim = gain, pulse_lim
+        self.phase, self.t_fire, self.apex, self.apexes = "air", 0.0, 0.0, []
+
+    def __call__(self, t, z, vz, contact):
+        if self.phase == "air":
+            self.apex = max(self.apex, z)
+            if contact:
+                if self.apex > 0:
+                    self.apexes.append((t, self.apex))
+                    err = self.target - self.apex
+                    self.pulse_s = float(np.clip(self.pulse_s + self.gain * err, *self.lim))
+                self.phase = "stance"
+                self.apex = 0.0
+        if self.phase == "stance":
+            if vz > 0:
+                self.phase, self.t_fire = "pulse", t
+        if self.phase == "pulse":
+            if t - self.t_fire < self.pulse_s:
+                return self.u_pulse
+            self.phase = "air"
+        if self.phase == "air":
+            return self.u_air if self.apexes or t > 0.05 else 0.0
+        return 0.0
+
+
+def hopping_pwm(duration: float = 35.1, target_apex: float = 1.3, init_z: float = 1.0, asset=None):
+    """Simulate scripted hopping; returns (PWM counts at the motors (T, 4) at 100 Hz, sim arrays)."""
+    import warphop
+
+    sim = warphop.Simulator(num_envs=1, asset=asset)
+    ctrl = ScriptedHopper(target_apex)
+    s0, s1 = sim.state(), sim.state()
+    sim.reset(s0, pos=(0.0, 0.0, init_z))
+    c = sim.control()
+    steps = int(round(duration / sim.dt))
+    d = int(sim.asset.motor_delay_steps)
+    ut, z_log, c_log = [], [], []
+    for k in range(steps):
+        st = s0.numpy()
+        z, vz = float(st["body_p"][0, 2]), float(st["body_v"][0, 2])
+        u = ctrl(k * sim.dt, z, vz, st["contact"][0] > 0.5)
+        c.u_target.fill_(wp.vec4(u, u, u, u))
+        ut.append(u)
+        z_log.append(z)
+        c_log.append(float(st["contact"][0]))
+        sim.step(s0, s1, c)
+        s0, s1 = s1, s0
+    ut = np.asarray(ut)
+    pwm_motor = np.concatenate([np.zeros(d), ut[:len(ut) - d]])  # u_target[t - d] reaches the driver
+    pwm = np.repeat(np.round(1000 * pwm_motor)[:, None], 4, axis=1)
+    return pwm, {"t": np.arange(steps) * sim.dt, "z": np.asarray(z_log), "contact": np.asarray(c_log),
+                 "apexes": ctrl.apexes, "u_target": ut}
+
+
+def _log_and_load(pwm_100hz, seed, path, comment, asset=None, plant_dt=PLANT_DT, src_dt=0.01):
+    rep = int(round(src_dt / plant_dt))
+    pwm = np.repeat(pwm_100hz, rep, axis=0)
+    log, _ = simulate_log(pwm, plant_dt, seed, asset=asset)
+    write_log(path, log, comment=comment)
+    return load_record(path)
+
+
+def hopping_record(path: str, seed: int = 1, duration: float = 35.1, target_apex: float = 1.3, asset=None):
+    """Write the hopping record's bench-schema CSV to ``path``; returns (Record, info)."""
+    pwm, sim = hopping_pwm(duration, target_apex, asset=asset)
+    rec = _log_and_load(pwm, seed, path, f"warphop scripted hopping record, target apex {target_apex} m, seed {seed}",
+                        asset)
+    ap = np.array([h for t, h in sim["apexes"] if t > 3.0])
+    info = {"samples": len(rec), "duration_s": float(rec.t[-1]), "apex_mean_m": float(ap.mean()) if len(ap) else None,
+            "apex_std_m": float(ap.std()) if len(ap) else None, "hops": int(len(sim["apexes"]))}
+    return rec, info, sim
+
+
+def heldout_pwm(seed: int, n_samples: int = 1082, lo=0.0, hi=850.0, hold=(0.2, 1.5), common=30.0, per_motor=20.0,
+                segment_s=0.3, dt=0.01):
+    rng = np.random.default_rng([int(seed), 7])
+    T = int(np.ceil(n_samples * RESAMPLE_DT / dt)) + 10
+    out, seg = [], int(round(segment_s / dt))
+    while sum(len(b) for b in out) < T:
+        level = rng.uniform(lo, hi)
+        n_hold = int(round(rng.uniform(*hold) / dt))
+        k = 0
+        while k < n_hold:
+            m = min(seg, n_hold - k)
+            val = np.clip(level + rng.uniform(-common, common) + rng.uniform(-per_motor, per_motor, 4), 0, 1000)
+            out.append(np.repeat(np.round(val)[None], m, axis=0))
+            k += m
+    return np.concatenate(out)[:T]
+
+
+def heldout_record(path: str, seed: int = 2, n_samples: int = 1082, asset=None) -> Record:
+    pwm = heldout_pwm(seed, n_samples)
+    rec = _log_and_load(pwm, seed, path, f"warphop held-out record (random levels/holds), seed {seed}", asset)
+    return rec.slice(0, n_samples)
