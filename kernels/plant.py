@@ -229,3 +229,20 @@ def make_plant_series_kernel(substeps: int):
             imotor_out[n, t] = i
 
     return plant_series
+
+
+@wp.kernel
+def delayed_command(
+    motor_hist: wp.array2d(dtype=wp.vec4),
+    motor_delay: wp.array(dtype=wp.int32),
+    u_target: wp.array(dtype=wp.vec4),
+    out: wp.array(dtype=wp.vec4),
+):
+    """PWM at the motor driver during the next simulator step: u_target[t - d] (the simulator's
+    history column d - 1 before the step; this step's target when d = 0)."""
+    i = wp.tid()
+    d = motor_delay[i]
+    if d > 0:
+        out[i] = motor_hist[i, d - 1]
+    else:
+        out[i] = u_target[i]

@@ -151,3 +151,22 @@ def test_usd_value_changes_the_plant(tmp_path):
     a = steady_state(load_plant_spec(), np.array([0.669]))
     b = steady_state(load_plant_spec(p), np.array([0.669]))
     assert b["rotor_speed"][0] < 0.9 * a["rotor_speed"][0]
+
+
+def test_pwm_from_sim_is_the_delayed_target(spec):
+    sim = warphop.Simulator(num_envs=3)
+    sim.model.set_motor_delay([0, 2, 3])
+    plant = PowerPlant(spec, 3, "cpu")
+    s0, s1 = sim.state(), sim.state()
+    sim.reset(s0, pos=(0, 0, 1.0))
+    c = sim.control()
+    targets = [0.1 * (k + 1) for k in range(6)]
+    pwm = None
+    for k, u in enumerate(targets):
+        c.u_target.fill_(wp.vec4(u, u, u, u))
+        pwm = plant.pwm_from_sim(sim.model, s0, c, pwm)
+        got = pwm.numpy()[:, 0]
+        expect = [u, targets[k - 2] if k >= 2 else 0.0, targets[k - 3] if k >= 3 else 0.0]
+        np.testing.assert_allclose(got, expect, atol=1e-6)
+        sim.step(s0, s1, c)
+        s0, s1 = s1, s0

@@ -1,4 +1,4 @@
-"""``warphop power bench|train|validate|proxy`` (register with :func:`add_power_subcommands`).
+"""``warphop power bench|train|validate|proxy|calibrate`` (register with :func:`add_power_subcommands`).
 
 Standalone: ``python -m warphop.power.cli power train ...`` works the same.
 """
@@ -121,6 +121,21 @@ def cmd_proxy(args) -> int:
     return 0
 
 
+def cmd_calibrate(args) -> int:
+    from warphop.power.calibration import run_calibration
+
+    res = run_calibration(args.out_dir, asset=args.asset, plots=not args.no_plots)
+    if args.json:
+        print(json.dumps(res, indent=2))
+    else:
+        print(f"thrust map max error on u in [0.2, 1]: {100 * res['thrust_map_max_rel_err_u_0.2_1']:.2f}%; spin-up "
+              f"tau {res['spin_up_tau_s']['0_to_0.669']:.3f} s; hover {res['hover_u0.669']['power_w']:.1f} W; "
+              f"step inrush x{res['step_0.2_to_0.8']['overshoot_ratio']:.2f}; hover endurance "
+              f"{res['endurance']['fixed_u_min']:.2f} min (fixed u), {res['endurance']['thrust_holding_min']} min "
+              f"(thrust holding); wrote {args.out_dir}")
+    return 0
+
+
 def add_power_subcommands(subparsers) -> argparse.ArgumentParser:
     """Register ``power`` with its ``bench|train|validate|proxy`` subcommands on an argparse
     subparsers object; each leaf sets ``func(args) -> int``."""
@@ -161,6 +176,13 @@ def add_power_subcommands(subparsers) -> argparse.ArgumentParser:
     v.add_argument("--no-plots", action="store_true")
     v.add_argument("--json", action="store_true", help="print the Fig. 9 table as JSON")
     v.set_defaults(func=cmd_validate)
+
+    c = sub.add_parser("calibrate", help="the plant's calibration figures (thrust map, spin-up, hover power, transient)")
+    c.add_argument("--out-dir", default="out/power_calibration")
+    c.add_argument("--asset", default=None)
+    c.add_argument("--no-plots", action="store_true")
+    c.add_argument("--json", action="store_true")
+    c.set_defaults(func=cmd_calibrate)
 
     x = sub.add_parser("proxy", help="the Power Proxy constant k for an estimator (ratio of means, seed 20260718)")
     x.add_argument("--estimator", default=None)

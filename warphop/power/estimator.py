@@ -250,10 +250,19 @@ class BatchedPowerEstimator:
         return torch.cat([hist, h[:, :15].mean(1), h.mean(1), self.s[:, None]], dim=1)
 
     @torch.no_grad()
-    def update(self, u) -> torch.Tensor:
-        """Push this step's commands (N, 4) in [0, 1] and return P_hat (N,) [W] on the device."""
+    def push(self, u) -> None:
+        """Append this step's commands (N, 4) in [0, 1] to the history (no evaluation)."""
         u = self._as_torch(u).to(self.device, torch.float32).reshape(self.N, 4)
         self.ptr = (self.ptr + 1) % self.L
         self.buf[:, self.ptr] = u
         self.s += S_GAIN * u.sum(1) / self.stride
+
+    @torch.no_grad()
+    def estimate(self) -> torch.Tensor:
+        """P_hat (N,) [W] for the current history, on the device."""
         return self.model(self.features())
+
+    def update(self, u) -> torch.Tensor:
+        """Push this step's commands (N, 4) in [0, 1] and return P_hat (N,) [W] on the device."""
+        self.push(u)
+        return self.estimate()

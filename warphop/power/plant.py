@@ -17,7 +17,7 @@ import numpy as np
 import warp as wp
 
 from warphop.asset import AssetError, default_asset_path
-from warphop.kernels.plant import PlantParams, make_plant_series_kernel, make_plant_step_kernel
+from warphop.kernels.plant import PlantParams, delayed_command, make_plant_series_kernel, make_plant_step_kernel
 
 __all__ = ["PlantSpec", "PlantState", "PowerPlant", "load_plant_spec", "run_pwm_series", "steady_state",
            "OCV_GRID"]
@@ -278,6 +278,21 @@ class PowerPlant:
                      state_out.thrust, state_out.motor_current],
             device=self.device,
         )
+
+
+    def pwm_from_sim(self, sim_model, sim_state_in, sim_control, out: wp.array | None = None) -> wp.array:
+        """The PWM duty that drives the plant during ``Simulator.step(sim_state_in, ...)``: the delayed
+        target ``u_target[t-d]`` per environment (one kernel launch). Typical use::
+
+            pwm = plant.pwm_from_sim(sim.model, s0, control, pwm)
+            sim.step(s0, s1, control); plant.step(p0, p1, pwm, sim.dt)
+        """
+        if out is None:
+            out = wp.zeros(self.num_envs, dtype=wp.vec4, device=self.device)
+        wp.launch(delayed_command, dim=self.num_envs,
+                  inputs=[sim_state_in.motor_hist, sim_model.motor_delay, sim_control.u_target], outputs=[out],
+                  device=self.device)
+        return out
 
 
 def run_pwm_series(u, dt: float, spec: PlantSpec | str | None = None, soc0=1.0, w0=None, substeps: int = 10,

@@ -40,10 +40,9 @@ def compute_k(estimator=None, n: int = 4096, steps: int = 250, seed: int = PROXY
     u = proxy_sequences(n, steps, seed)
     est = BatchedPowerEstimator(model, n, dt=0.01)
     est.reset(u0=0.0)
-    p = None
     for t in range(1, steps + 1):
-        p = est.update(torch.from_numpy(u[t]))
-    p = p.double().numpy()
+        est.push(torch.from_numpy(u[t]))
+    p = est.estimate().double().numpy()  # terminal sample only (paper)
     s2 = (u[-1].astype(np.float64) ** 2).sum(axis=1)
     k = float(p.mean() / s2.mean())
     return {"k_w": k, "n": n, "steps": steps, "seed": seed, "mean_p_hat_w": float(p.mean()),
