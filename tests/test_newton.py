@@ -1,0 +1,213 @@
+"""Cross-check of the fused kernel (warphop.Simulator) against Newton (warphop.newton_backend).
+
+The same USD asset, the same scripted open-loop command sequences, two engines:
+
+* passive drop: body COM from 1.2 m at rest, rotors off (``rotors_on = False``), through the first
+  touchdown, stance and rebound to the next apex;
+* thrust pulse: the same drop with the rotors on at u_target = 0 through descent and stance, a
+  0.15 s pulse of u_target = 0.9 on all motors from the first control step after the body starts
+  moving up in stance (each engine triggers on its own state; the trigger steps must agree), then
+  u_target = 0.15 in flight, to the next apex.
+
+Compared, per run: touchdown speed (within 1%), stance duration (within 5%), next apex (within 5%).
+How they are measured from the 100 Hz samples (the same code for both engines):
+
+* touchdown speed: from the last sample before the foot touches, extrapolated along the flight
+  parabola to foot height 0: ``sqrt(v_z^2 + 2 a f_z)`` with ``a = g - F_rotor / m_total``;
+* stance duration: from touchdown (the same parabola's zero crossing of the foot height) to the
+  zero crossing of q_s (q_s > 0 in stance) linearly extrapolated from the last in-stance sample
+  with its rate q_s / -qd_s (interpolating q_s between samples would be biased: q_s sits at 0
+  on the stop after liftoff);
+* apex: the sampled maximum of the body height after liftoff, refined by a parabola through the
+  three samples around it.
+
+A third check flies both engines with an asymmetric command to compare the rotor wrench's
+sign and size (roll, pitch, yaw) through Newton's ``body_f``.
+
+Run time: one Newton simulator (Featherstone, 100 substeps) built once, ~210 control steps,
+well under a minute on two CPU cores.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+pytest.importorskip("newton")
+
+import warphop  # noqa: E402
+from warphop import Simulator  # noqa: E402
+from warphop.newton_backend import NewtonSimulator  # noqa: E402
+
+pytestmark = pytest.mark.newton
+
+PULSE_STEPS = 15  # 0.15 s at 100 Hz
+
+
+@pytest.fixture(scope="module")
+def asset():
+    return warphop.load_asset()
+
+
+@pytest.fixture(scope="module")
+def fused(asset):
+    return Simulator(1, asset=asset)
+
+
+@pytest.fixture(scope="module")
+def newton_sim(asset):
+    return NewtonSimulator(1, asset=asset)
+
+
+def rollout(sim, steps, policy, **reset):
+    """Run ``steps`` control steps; ``policy(k, last_sample) -> (rotors_on, u_target)``."""
+    s0, s1 = sim.state(), sim.state()
+    sim.reset(s0, **reset)
+    c = sim.control()
+    samples = [s0.numpy()]
+    for k in range(steps):
+        on, u = policy(k, samples[-1])
+        c.rotors_on = bool(on)
+        c.u_target.assign(np.broadcast_to(np.asarray(u, np.float32), (1, 4)).copy())
+        sim.step(s0, s1, c)
+        s0, s1 = s1, s0
+        samples.append(s0.numpy())
+    return {key: np.stack([s[key][0] for s in samples]) for key in samples[0]}
+
+
+def hop_metrics(L, asset, dt):
+    g = asset.g
+    m = asset.total_mass
+    z, vz = L["body_p"][:, 2].astype(np.float64), L["body_v"][:, 2].astype(np.float64)
+    fz = L["foot_p"][:, 2].astype(np.float64)
+    qs, qsd = L["leg_q"].astype(np.float64), L["leg_qd"].astype(np.float64)
+    touching = (L["ground"] > 0) | (qs > 1e-4)
+    i_td = int(np.argmax(touching))
+    assert touching[i_td] and i_td > 0, "no touchdown in the run"
+    j = i_td - 1  # last flight sample
+    a = g - L["rotor_thrust"][i_td].sum() / m  # flight deceleration over the touchdown step
+    v_td = math.sqrt(vz[j] ** 2 + 2.0 * a * fz[j])
+    t_td = dt * j + (vz[j] + v_td) / a  # foot height zero crossing on the parabola
+    # stance end: first sample at or below q_s = 0 after max compression
+    i_max = i_td + int(np.argmax(qs[i_td:]))
+    i_end = i_max + int(np.argmax(qs[i_max:] <= 0.0))
+    assert i_end > i_max, "the stance did not end in the run"
+    b = i_end - 1
+    t_lo = dt * b + qs[b] / max(-qsd[b], 1e-9)
+    # apex: first local maximum of z after liftoff, parabola through 3 samples
+    k = i_end + int(np.argmax(vz[i_end:] < 0.0))
+    assert k > i_end and k + 1 < len(z), "no apex in the run"
+    i = k - 1 if z[k - 1] >= z[k] else k
+    y0, y1, y2 = z[i - 1], z[i], z[i + 1]
+    den = y0 - 2.0 * y1 + y2
+    apex = y1 - 0.125 * (y0 - y2) ** 2 / den if den < 0 else y1
+    return {"v_td": v_td, "t_td": t_td, "stance": t_lo - t_td, "apex": apex, "t_apex": dt * i,
+            "qs_max_sampled": float(qs.max())}
+
+
+def _report(name, mf, mn):
+    print(f"\n{name}:")
+    for key in ("v_td", "t_td", "stance", "apex", "t_apex", "qs_max_sampled"):
+        rel = (mn[key] - mf[key]) / mf[key]
+        print(f"  {key:15s} fused {mf[key]:.5f}  newton {mn[key]:.5f}  rel diff {rel:+.3%}")
+
+
+def _assert_close(mf, mn):
+    assert mn["v_td"] == pytest.approx(mf["v_td"], rel=0.01)
+    assert mn["stance"] == pytest.approx(mf["stance"], rel=0.05)
+    assert mn["apex"] == pytest.approx(mf["apex"], rel=0.05)
+
+
+def test_passive_drop_matches(asset, fused, newton_sim):
+    def off(k, s):
+        return False, 0.0
+
+    Lf = rollout(fused, 85, off, pos=(0.0, 0.0, 1.2))
+    Ln = rollout(newton_sim, 85, off, pos=(0.0, 0.0, 1.2))
+    mf = hop_metrics(Lf, asset, fused.dt)
+    mn = hop_metrics(Ln, asset, newton_sim.dt)
+    _report("passive drop from 1.2 m, rotors off", mf, mn)
+    # both against the ballistic touchdown speed
+    v_ref = math.sqrt(2 * asset.g * (1.2 - asset.foot_offset))
+    assert mf["v_td"] == pytest.approx(v_ref, rel=0.005)
+    assert mn["v_td"] == pytest.approx(v_ref, rel=0.005)
+    _assert_close(mf, mn)
+    # a real hop: stance of tens of ms, rebound 40-60% of the drop height (SPEC section 3)
+    for m in (mf, mn):
+        assert 0.04 < m["stance"] < 0.08
+        assert 0.4 < (m["apex"] - asset.foot_offset) / (1.2 - asset.foot_offset) < 0.6
+    assert np.all(np.isfinite(Ln["body_p"]))
+    assert np.abs(Ln["body_p"][:, :2]).max() < 1e-4  # a vertical drop stays vertical
+
+
+def _pulse_policy():
+    trig = {}
+
+    def policy(k, s):
+        if "k" not in trig and s["leg_q"][0] > 0.002 and s["body_v"][0, 2] > 0.0:
+            trig["k"] = k
+        if "k" not in trig:
+            return True, 0.0
+        return True, (0.9 if k < trig["k"] + PULSE_STEPS else 0.15)
+
+    return policy, trig
+
+
+def test_thrust_pulse_matches(asset, fused, newton_sim):
+    pf, tf = _pulse_policy()
+    pn, tn = _pulse_policy()
+    Lf = rollout(fused, 115, pf, pos=(0.0, 0.0, 1.2))
+    Ln = rollout(newton_sim, 115, pn, pos=(0.0, 0.0, 1.2))
+    print(f"\npulse trigger step: fused {tf.get('k')}  newton {tn.get('k')}")
+    assert tf.get("k") is not None and tf.get("k") == tn.get("k")
+    mf = hop_metrics(Lf, asset, fused.dt)
+    mn = hop_metrics(Ln, asset, newton_sim.dt)
+    _report("drop from 1.2 m, u=0, pulse 0.9 for 0.15 s, then 0.15", mf, mn)
+    _assert_close(mf, mn)
+    # the pulse adds energy: the apex is above the drop height
+    assert mf["apex"] > 1.2 and mn["apex"] > 1.2
+    # the same motor chain in both engines
+    np.testing.assert_allclose(Ln["motor_u"], Lf["motor_u"], atol=1e-5)
+    np.testing.assert_allclose(Ln["rotor_thrust"], Lf["rotor_thrust"], atol=1e-5)
+
+
+def test_rotor_wrench_in_flight_matches(asset, fused, newton_sim):
+    """An asymmetric command in free flight: roll, pitch and yaw rates agree in sign and size."""
+    u = (0.75, 0.70, 0.62, 0.72)
+
+    def policy(k, s):
+        return True, u
+
+    kw = dict(pos=(0.0, 0.0, 2.0), u0=0.669)
+    Lf = rollout(fused, 10, policy, **kw)
+    Ln = rollout(newton_sim, 10, policy, **kw)
+    wf, wn = Lf["body_w"][-1], Ln["body_w"][-1]
+    vf, vn = Lf["body_v"][-1], Ln["body_v"][-1]
+    print(f"\nbody_w after 0.1 s: fused {wf}  newton {wn}\nbody_v: fused {vf}  newton {vn}")
+    # paper wrench map: tau_x = L(F1+F4-F2-F3) > 0, tau_y = L(F1+F2-F3-F4) > 0,
+    # tau_z = -K(u1^2+u3^2-u2^2-u4^2) > 0 for this command
+    assert np.all(wf > 0) and np.all(wn > 0)
+    np.testing.assert_allclose(wn, wf, rtol=0.02)
+    np.testing.assert_allclose(vn, vf, rtol=0.02, atol=2e-3)
+    np.testing.assert_allclose(Ln["body_q"][-1], Lf["body_q"][-1], atol=2e-4)
+
+
+def test_reset_round_trip(newton_sim):
+    """reset() maps warphop's conventions (w, x, y, z quaternion, body-frame omega) onto Newton's."""
+    s = newton_sim.state()
+    q = np.array([0.9, 0.2, -0.3, 0.1])
+    q /= np.linalg.norm(q)
+    newton_sim.reset(s, pos=(0.1, -0.2, 1.0), vel=(0.3, 0.2, -1.0), quat_wxyz=q, omega=(1.0, -2.0, 0.5), u0=0.3)
+    d = s.numpy()
+    np.testing.assert_allclose(d["body_p"][0], (0.1, -0.2, 1.0), atol=1e-6)
+    np.testing.assert_allclose(d["body_v"][0], (0.3, 0.2, -1.0), atol=1e-6)
+    np.testing.assert_allclose(d["body_q"][0], q, atol=1e-6)
+    np.testing.assert_allclose(d["body_w"][0], (1.0, -2.0, 0.5), atol=1e-5)
+    assert d["leg_q"][0] == pytest.approx(0.0, abs=1e-6) and d["leg_qd"][0] == pytest.approx(0.0, abs=1e-5)
+    np.testing.assert_allclose(d["motor_u"][0], 0.3)
+    # foot contact point 0.295 m below the COM along body -Z
+    w, x, y, z = q
+    ez = np.array([2 * (x * z + w * y), 2 * (y * z - w * x), 1 - 2 * (x * x + y * y)])
+    np.testing.assert_allclose(d["foot_p"][0], np.array((0.1, -0.2, 1.0)) - 0.295 * ez, atol=1e-5)
