@@ -389,11 +389,19 @@ def make_step_kernel(substeps: int, pgs_iterations: int):
             # 5. new velocities, joint speed limit, positions
             v = v_e + Ac_w * (0.5 * h)
             w = w_e + alc * (0.5 * h)
-            qsd = wp.clamp(qsd_e + 0.5 * qddc * h, -P.joint_max_vel, P.joint_max_vel)
+            kick = 0.5 * qddc * h
+            # A stop that acted this substep also holds the half kick, so the stored joint rate
+            # stays consistent with it (else a leg resting on its stop under thrust would report
+            # qd_s = -h F_z / (2 m_b)): cancel the kick with a stop impulse and its body reaction.
+            if (Ls > 0.0 and kick < 0.0) or (Ls < 0.0 and kick > 0.0):
+                v = v + bz * (kick * m_stop * inv_mb)
+                kick = 0.0
+            qsd = wp.clamp(qsd_e + kick, -P.joint_max_vel, P.joint_max_vel)
             p = p + v_e * h
             dq4 = q * wp.quat(w_e[0], w_e[1], w_e[2], 0.0)
             q = wp.normalize(q + dq4 * (0.5 * h))
-            qs = qs + qsd_e * h
+            # the stops are hard: remove the float rounding of q_s + h (q_stop - q_s) / h
+            qs = wp.clamp(qs + qsd_e * h, P.q_lower, P.q_upper)
 
         out_p[i] = p
         out_v[i] = v

@@ -4,7 +4,7 @@ Smooth segments only: a flight segment and a stance segment with a fixed contact
 contact events the gradient is the one-sided derivative of the discrete map (docs/dynamics.md).
 
 The kernels run in float32, whose rounding over hundreds of substeps puts ~1e-7 m of noise on a
-position; finite-difference steps are therefore large (0.02 in u, 1 % in k_s) and the smooth
+position; finite-difference steps are therefore large (0.02-0.04 in u, 1 % in k_s) and the smooth
 segments make the O(eps^2) truncation error negligible.
 """
 
@@ -60,7 +60,7 @@ def test_flight_gradient_wrt_commands():
     g = ro.u_seq.grad.numpy().reshape(K, 1, 4)
     assert np.all(np.isfinite(g))
     for idx in [(2, 0, 0), (10, 0, 1), (10, 0, 3), (20, 0, 2)]:
-        fd = _fd_commands(ro, u, idx, fn, eps=2e-2)
+        fd = _fd_commands(ro, u, idx, fn, eps=4e-2)
         assert abs(g[idx]) > 1e-4
         assert _rel_err(g[idx], fd) < 1e-2, (idx, g[idx], fd)
 

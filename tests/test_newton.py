@@ -92,7 +92,7 @@ def hop_metrics(L, asset, dt):
     t_td = dt * j + (vz[j] + v_td) / a  # foot height zero crossing on the parabola
     # stance end: first sample at or below q_s = 0 after max compression
     i_max = i_td + int(np.argmax(qs[i_td:]))
-    i_end = i_max + int(np.argmax(qs[i_max:] <= 0.0))
+    i_end = i_max + int(np.argmax(qs[i_max:] <= 1e-9))  # float rounding at the stop
     assert i_end > i_max, "the stance did not end in the run"
     b = i_end - 1
     t_lo = dt * b + qs[b] / max(-qsd[b], 1e-9)

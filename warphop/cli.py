@@ -1,6 +1,7 @@
 """The ``warphop`` command line (SPEC section 9).
 
-Subcommands present now: ``simulate``, ``bench``, ``demo``. Each measuring command has ``--json``
+Subcommands present now: ``simulate``, ``bench``, ``power {bench,train,validate,proxy,calibrate}``,
+``demo``. Each measuring command has ``--json``
 for a machine-readable summary on stdout. Errors in user input (a bad asset, a bad flag value)
 exit with status 2 and a message naming the problem.
 """
@@ -170,6 +171,10 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--device", default="cpu")
     b.add_argument("--json", action="store_true")
     b.set_defaults(func=cmd_bench)
+
+    from warphop.power.cli import add_power_subcommands
+
+    add_power_subcommands(sub)
 
     d = sub.add_parser("demo", help="what `make demo` runs")
     d.add_argument("--out-dir", default="out/demo")

@@ -12,11 +12,13 @@ __all__ = ["run_rollout"]
 
 def run_rollout(sim, controller, duration: float, init_pos=(0.0, 0.0, 1.0), target=(0.0, 0.0, 1.3),
                 init_vel=(0.0, 0.0, 0.0), init_quat_wxyz=(1.0, 0.0, 0.0, 0.0), u0: float = 0.0,
-                progress=None) -> dict[str, np.ndarray]:
+                progress=None, plant: bool = True, soc0: float = 1.0) -> dict[str, np.ndarray]:
     """Simulate ``duration`` seconds from one initial condition (broadcast over environments).
 
     Works with any simulator that has the ``Simulator`` API (fused kernels or the Newton backend).
-    Returns the trajectory arrays of :mod:`warphop.trajectory`.
+    With ``plant`` (default) the electrical plant (warphop.power) runs beside the dynamics, driven
+    by the delayed target command, and the trajectory gets ``power_plant`` [W],
+    ``battery_voltage`` [V] and ``soc`` [T, N]. Returns the arrays of :mod:`warphop.trajectory`.
     """
     if not np.isfinite(duration) or duration <= 0:
         raise ValueError(f"duration must be a positive number of seconds, got {duration}")
@@ -29,11 +31,38 @@ def run_rollout(sim, controller, duration: float, init_pos=(0.0, 0.0, 1.0), targ
                    device=sim.device)
     rec = Recorder(steps, sim.num_envs, sim.dt, device=sim.device)
     rec.record(0, s0, control.u_target, tgt)
+    pl = None
+    if plant:
+        from warphop.power import PowerPlant
+
+        pl = PowerPlant(sim.asset.path, sim.num_envs, sim.device)
+        p0, p1 = pl.state(), pl.state()
+        pl.reset(p0, soc=soc0)
+        pwm = wp.zeros(sim.num_envs, dtype=wp.vec4, device=sim.device)
+        n = sim.num_envs
+        pbuf = {k: wp.zeros((steps + 1) * n, dtype=float, device=sim.device) for k in ("power", "voltage", "soc")}
+
+        def rec_plant(t, ps):
+            for k in pbuf:
+                wp.copy(pbuf[k], getattr(ps, k), dest_offset=t * n, count=n)
+        rec_plant(0, p0)
     for t in range(steps):
         controller.compute(sim, s0, t, control)
+        if pl is not None:
+            pl.pwm_from_sim(sim.model if hasattr(sim.model, "motor_delay") else sim, s0, control, pwm)
         sim.step(s0, s1, control)
         s0, s1 = s1, s0
         rec.record(t + 1, s0, control.u_target, tgt)
+        if pl is not None:
+            pl.step(p0, p1, pwm, sim.dt)
+            p0, p1 = p1, p0
+            rec_plant(t + 1, p0)
         if progress is not None:
             progress(t + 1, steps)
-    return rec.arrays()
+    out = rec.arrays()
+    if pl is not None:
+        shape = (steps + 1, sim.num_envs)
+        out["power_plant"] = pbuf["power"].numpy().reshape(shape)
+        out["battery_voltage"] = pbuf["voltage"].numpy().reshape(shape)
+        out["soc"] = pbuf["soc"].numpy().reshape(shape)
+    return out
