@@ -117,6 +117,8 @@ def run_bench(sizes=(1024, 4096), steps: int = 200, substeps: int = 8, newton: b
                     r = bench_newton(num_envs=n, control_steps=newton_steps, substeps=substeps, solver=solver)
                     out[key][str(n)] = r["steps_per_s"]
                     out[key.replace("steps_per_s", "compile_s")][str(n)] = r["compile_s"]
+                    # Newton's explicit penalty contact needs ~0.1 ms substeps; at ours it may diverge
+                    out.setdefault(key.replace("steps_per_s", "finite"), {})[str(n)] = bool(r.get("finite", True))
             out["fused_over_featherstone"] = {
                 str(n): out["fused_steps_per_s"][str(n)] / out["newton_steps_per_s"][str(n)] for n in sizes}
     bb = bench_backward(num_envs=min(sizes), steps=100, substeps=substeps, device=device)
