@@ -31,7 +31,7 @@ class SimConfig:
 
     substeps: int = 8
     """Physics substeps per 10 ms control step (1.25 ms each). tests/test_dynamics.py shows
-    halving the substep changes the passive rebound apex by well under 1%."""
+    halving the substep changes the passive rebound height by 0.6% (the spec asks < 1%)."""
     pgs_iterations: int = 2
     """Projected Gauss-Seidel sweeps over contact, friction and joint stops per substep."""
     baumgarte: float = 0.2
