@@ -69,3 +69,17 @@ def test_trajectory_loader_rejects_bad_files(tmp_path):
     txt.write_text("not numpy")
     with pytest.raises(TrajectoryError, match="not a trajectory"):
         load_trajectory(txt)
+
+
+def test_rollouts_record_plant_and_estimated_power(tmp_path):
+    """Every rollout records the plant's power, battery voltage, soc and the estimator's P_hat."""
+    out = tmp_path / "hover.npz"
+    r = _run("simulate", "--controller", "constant:0.669", "--duration", "1.5", "--out", str(out))
+    assert r.returncode == 0, r.stderr
+    a, _ = load_trajectory(out)
+    for k in ("power_plant", "power_est", "battery_voltage", "soc"):
+        assert a[k].shape == (151, 1), k
+    # SPEC section 5: four motors at hover draw about 50 W; the estimator agrees at steady state
+    assert a["power_plant"][-1, 0] == pytest.approx(50, rel=0.1)
+    assert a["power_est"][-1, 0] == pytest.approx(a["power_plant"][-1, 0], rel=0.05)
+    assert np.all(np.diff(a["soc"][:, 0]) <= 0) and a["soc"][-1, 0] < 1.0

@@ -18,7 +18,8 @@ def run_rollout(sim, controller, duration: float, init_pos=(0.0, 0.0, 1.0), targ
     Works with any simulator that has the ``Simulator`` API (fused kernels or the Newton backend).
     With ``plant`` (default) the electrical plant (warphop.power) runs beside the dynamics, driven
     by the delayed target command, and the trajectory gets ``power_plant`` [W],
-    ``battery_voltage`` [V] and ``soc`` [T, N]. Returns the arrays of :mod:`warphop.trajectory`.
+    ``battery_voltage`` [V], ``soc`` and ``power_est`` (the shipped history-aware estimator on the
+    same PWM) [T, N]. Returns the arrays of :mod:`warphop.trajectory`.
     """
     if not np.isfinite(duration) or duration <= 0:
         raise ValueError(f"duration must be a positive number of seconds, got {duration}")
@@ -46,10 +47,18 @@ def run_rollout(sim, controller, duration: float, init_pos=(0.0, 0.0, 1.0), targ
             for k in pbuf:
                 wp.copy(pbuf[k], getattr(ps, k), dest_offset=t * n, count=n)
         rec_plant(0, p0)
+        # the shipped history-aware estimator sees the same PWM the plant does (batched, on device)
+        from warphop.power.estimator import BatchedPowerEstimator
+        import torch
+
+        est = BatchedPowerEstimator(None, n, dt=sim.dt, device=str(sim.device))
+        est.reset(u0=float(np.mean(u0)))
+        est_buf = torch.zeros(steps + 1, n, device=est.device)
     for t in range(steps):
         controller.compute(sim, s0, t, control)
         if pl is not None:
             pl.pwm_from_sim(sim.model if hasattr(sim.model, "motor_delay") else sim, s0, control, pwm)
+            est_buf[t + 1] = est.update(pwm)
         sim.step(s0, s1, control)
         s0, s1 = s1, s0
         rec.record(t + 1, s0, control.u_target, tgt)
@@ -65,4 +74,5 @@ def run_rollout(sim, controller, duration: float, init_pos=(0.0, 0.0, 1.0), targ
         out["power_plant"] = pbuf["power"].numpy().reshape(shape)
         out["battery_voltage"] = pbuf["voltage"].numpy().reshape(shape)
         out["soc"] = pbuf["soc"].numpy().reshape(shape)
+        out["power_est"] = est_buf.cpu().numpy()
     return out

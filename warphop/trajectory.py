@@ -15,6 +15,10 @@ foot               [T, N, 3]    foot contact point, world [m]
 u_target, u        [T, N, 4]    target and realized motor commands in [0, 1]
 thrust             [T, N, 4]    rotor thrusts F_i [N]
 target             [T, N, 3]    commanded (x*, y*, z*) [m]
+power_plant        [T, N]       electrical power of the plant model, P = V_bat I [W] ("measured")
+power_est          [T, N]       history-aware estimator's P_hat on the same PWM [W]
+battery_voltage    [T, N]       battery terminal voltage [V]
+soc                [T, N]       battery state of charge in [0, 1]
 meta               scalar str   JSON: asset, dt, substeps, seed, controller, backend, ...
 =================  ===========  ==========================================================
 
