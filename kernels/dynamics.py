@@ -109,6 +109,49 @@ def thrust_map(P: HopperParams, u: wp.vec4):
     )
 
 
+@wp.func
+def motor_chain(
+    dt: float,
+    tau_m: float,
+    delay: int,
+    u_target: wp.vec4,
+    u_prev: wp.vec4,
+    hist: wp.array2d(dtype=wp.vec4),
+    out_hist: wp.array2d(dtype=wp.vec4),
+    i: int,
+):
+    """Delay d steps, then first-order lag (paper eq. 6); shifts env i's target history.
+
+    Returns the realized command u_t = alpha u_target,t-d + (1 - alpha) u_t-1, alpha = dt/(tau_m+dt).
+    Column j of the history holds u_target of step t-1-j.
+    """
+    H = hist.shape[1]
+    u_del = u_target
+    if delay > 0:
+        u_del = hist[i, delay - 1]
+    for j in range(H - 1):
+        out_hist[i, H - 1 - j] = hist[i, H - 2 - j]
+    out_hist[i, 0] = u_target
+    alpha_m = dt / (tau_m + dt)
+    return alpha_m * u_del + (1.0 - alpha_m) * u_prev
+
+
+@wp.func
+def rotor_wrench(P: HopperParams, u: wp.vec4, rotors_on: float, eta_f: float, eta_t: wp.vec3):
+    """Rotor thrusts F_i [N] and the body-frame wrench (F_z [N], tau [N m]) of paper eq. 8, with the
+    effectiveness factors F_z / eta_F and tau_j / eta_tau,j. ``rotors_on = 0`` removes even the
+    thrust map's offset."""
+    Fr = thrust_map(P, u) * rotors_on
+    u2 = wp.cw_mul(u, u)
+    Fz = (Fr[0] + Fr[1] + Fr[2] + Fr[3]) / eta_f
+    tau = wp.vec3(
+        wp.dot(P.rotor_y, Fr) / eta_t[0],
+        -wp.dot(P.rotor_x, Fr) / eta_t[1],
+        -wp.dot(P.yaw_coeff, u2) * rotors_on / eta_t[2],
+    )
+    return Fr, Fz, tau
+
+
 @wp.struct
 class MassBlocks:
     """The decoupled 7x7 mass matrix at one compression (see module docstring)."""
@@ -244,30 +287,10 @@ def make_step_kernel(substeps: int, pgs_iterations: int):
     ):
         i = wp.tid()
 
-        # ---- motor chain (paper eq. 6): delay d steps, then first-order lag
-        d = motor_delay[i]
-        H = motor_hist.shape[1]
-        ut = u_target[i]
-        u_del = ut
-        if d > 0:
-            u_del = motor_hist[i, d - 1]
-        for j in range(H - 1):
-            out_hist[i, H - 1 - j] = motor_hist[i, H - 2 - j]
-        out_hist[i, 0] = ut
-        alpha_m = P.dt / (motor_tau[i] + P.dt)
-        u = alpha_m * u_del + (1.0 - alpha_m) * motor_u[i]
+        # ---- motor chain (paper eq. 6) and rotor wrench (eq. 8), body frame, held over the step
+        u = motor_chain(P.dt, motor_tau[i], motor_delay[i], u_target[i], motor_u[i], motor_hist, out_hist, i)
         out_u[i] = u
-
-        # ---- rotor wrench (paper eq. 8), body frame, held over the control step
-        Fr = thrust_map(P, u) * rotors_on
-        u2 = wp.cw_mul(u, u)
-        Fz = (Fr[0] + Fr[1] + Fr[2] + Fr[3]) / eff_force[i]
-        et = eff_torque[i]
-        tau_rotor = wp.vec3(
-            wp.dot(P.rotor_y, Fr) / et[0],
-            -wp.dot(P.rotor_x, Fr) / et[1],
-            -wp.dot(P.yaw_coeff, u2) * rotors_on / et[2],
-        )
+        Fr, Fz, tau_rotor = rotor_wrench(P, u, rotors_on, eff_force[i], eff_torque[i])
         out_thrust[i] = Fr
 
         ke = leg_ke[i]

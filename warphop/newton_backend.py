@@ -96,6 +96,7 @@ import warphop  # noqa: F401  (configures Warp's kernel cache before newton init
 import warp as wp
 
 from warphop.asset import HopperAsset, load_asset
+from warphop.kernels.dynamics import HopperParams, motor_chain, rotor_wrench
 
 __all__ = ["NewtonConfig", "NewtonSimulator", "NewtonState", "NewtonControl", "bench_newton"]
 
@@ -139,6 +140,7 @@ class NewtonConfig:
 
 @wp.kernel
 def _motor_chain_kernel(
+    P: HopperParams,
     u_target: wp.array(dtype=wp.vec4),
     rotors_on: float,
     motor_tau: wp.array(dtype=float),
@@ -147,47 +149,17 @@ def _motor_chain_kernel(
     eff_torque: wp.array(dtype=wp.vec3),
     motor_u: wp.array(dtype=wp.vec4),
     motor_hist: wp.array2d(dtype=wp.vec4),
-    dt: float,
-    rotor_x: wp.vec4,
-    rotor_y: wp.vec4,
-    c2: wp.vec4,
-    c1: wp.vec4,
-    c0: wp.vec4,
-    yaw: wp.vec4,
     # outputs
     out_u: wp.array(dtype=wp.vec4),
     out_hist: wp.array2d(dtype=wp.vec4),
     out_thrust: wp.array(dtype=wp.vec4),
     wrench_body: wp.array(dtype=wp.spatial_vector),
 ):
-    """Delay + first-order lag, thrust and wrench map (body frame); same as kernels/dynamics.py."""
+    """Delay + first-order lag, thrust and wrench map (body frame): the fused kernel's own functions."""
     i = wp.tid()
-    d = motor_delay[i]
-    H = motor_hist.shape[1]
-    ut = u_target[i]
-    u_del = ut
-    if d > 0:
-        u_del = motor_hist[i, d - 1]
-    for j in range(H - 1):
-        out_hist[i, H - 1 - j] = motor_hist[i, H - 2 - j]
-    out_hist[i, 0] = ut
-    a = dt / (motor_tau[i] + dt)
-    u = a * u_del + (1.0 - a) * motor_u[i]
+    u = motor_chain(P.dt, motor_tau[i], motor_delay[i], u_target[i], motor_u[i], motor_hist, out_hist, i)
     out_u[i] = u
-    F = wp.vec4(
-        (c2[0] * u[0] + c1[0]) * u[0] + c0[0],
-        (c2[1] * u[1] + c1[1]) * u[1] + c0[1],
-        (c2[2] * u[2] + c1[2]) * u[2] + c0[2],
-        (c2[3] * u[3] + c1[3]) * u[3] + c0[3],
-    ) * rotors_on
-    u2 = wp.cw_mul(u, u)
-    et = eff_torque[i]
-    Fz = (F[0] + F[1] + F[2] + F[3]) / eff_force[i]
-    tau = wp.vec3(
-        wp.dot(rotor_y, F) / et[0],
-        -wp.dot(rotor_x, F) / et[1],
-        -wp.dot(yaw, u2) * rotors_on / et[2],
-    )
+    F, Fz, tau = rotor_wrench(P, u, rotors_on, eff_force[i], eff_torque[i])
     out_thrust[i] = F
     wrench_body[i] = wp.spatial_vector(wp.vec3(0.0, 0.0, Fz), tau)
 
@@ -450,15 +422,10 @@ class NewtonSimulator:
         self.eff_force = wp.array(np.ones(n, np.float32), dtype=float, device=d)
         self.eff_torque = wp.array(np.ones((n, 3), np.float32), dtype=wp.vec3, device=d)
         self._wrench = wp.zeros(n, dtype=wp.spatial_vector, device=d)
-        R = asset.rotors
-        self._rotor = dict(
-            rotor_x=wp.vec4(*[r.position[0] for r in R]),
-            rotor_y=wp.vec4(*[r.position[1] for r in R]),
-            c2=wp.vec4(*[r.thrust_coeffs[0] for r in R]),
-            c1=wp.vec4(*[r.thrust_coeffs[1] for r in R]),
-            c0=wp.vec4(*[r.thrust_coeffs[2] for r in R]),
-            yaw=wp.vec4(*[r.spin * r.yaw_coeff for r in R]),
-        )
+        # the rotor and motor parameters, as the fused kernel sees them (same struct, same functions)
+        from warphop.sim import SimConfig, make_params
+
+        self._params = make_params(asset, SimConfig())
 
     # -- import checks ----------------------------------------------------------------------
     def _robot_path(self) -> str:
@@ -596,12 +563,10 @@ class NewtonSimulator:
         if state_in is state_out:
             raise ValueError("step needs distinct state_in and state_out")
         d = self.device
-        rp = self._rotor
         wp.launch(
             _motor_chain_kernel, dim=self.num_envs,
-            inputs=[control.u_target, 1.0 if control.rotors_on else 0.0, self.motor_tau, self.motor_delay,
-                    self.eff_force, self.eff_torque, state_in.motor_u, state_in.motor_hist, self.dt,
-                    rp["rotor_x"], rp["rotor_y"], rp["c2"], rp["c1"], rp["c0"], rp["yaw"]],
+            inputs=[self._params, control.u_target, 1.0 if control.rotors_on else 0.0, self.motor_tau,
+                    self.motor_delay, self.eff_force, self.eff_torque, state_in.motor_u, state_in.motor_hist],
             outputs=[state_out.motor_u, state_out.motor_hist, state_out.rotor_thrust, self._wrench],
             device=d,
         )
