@@ -164,7 +164,7 @@ def test_pwm_from_sim_is_the_delayed_target(spec):
     pwm = None
     for k, u in enumerate(targets):
         c.u_target.fill_(wp.vec4(u, u, u, u))
-        pwm = plant.pwm_from_sim(sim.model, s0, c, pwm)
+        pwm = plant.pwm_from_sim(sim.actuation, s0, c, pwm)
         got = pwm.numpy()[:, 0]
         expect = [u, targets[k - 2] if k >= 2 else 0.0, targets[k - 3] if k >= 3 else 0.0]
         np.testing.assert_allclose(got, expect, atol=1e-6)

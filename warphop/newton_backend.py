@@ -97,6 +97,7 @@ import warp as wp
 
 from warphop.asset import HopperAsset, load_asset
 from warphop.kernels.dynamics import HopperParams, motor_chain, rotor_wrench
+from warphop.sim import Actuation, SimConfig, initial_conditions, make_params
 
 __all__ = ["NewtonConfig", "NewtonSimulator", "NewtonState", "NewtonControl", "bench_newton"]
 
@@ -362,8 +363,6 @@ class NewtonSimulator:
         self.device = wp.get_device(device)
         self.dt = asset.control_dt
         self.sim_dt = self.dt / self.substeps
-        self.max_delay = int(asset.motor_delay_range[1])
-        self.history_len = max(self.max_delay, 1)
         cfg = self.config
 
         # ---- the robot, from the USD, minus the ground
@@ -415,16 +414,15 @@ class NewtonSimulator:
         self._newton_control = self.model.control()  # spring target 0 (the drive's targetPosition)
         self._scratch = (self.model.state(), self.model.state())
 
-        # ---- per-environment motor / effectiveness arrays (as warphop.sim.Model)
+        # ---- per-environment motor / effectiveness arrays: the fused simulator's own class
+        self.actuation = Actuation(asset, self.num_envs, self.device)
+        self.motor_tau, self.motor_delay = self.actuation.motor_tau, self.actuation.motor_delay
+        self.eff_force, self.eff_torque = self.actuation.eff_force, self.actuation.eff_torque
+        self.max_delay, self.history_len = self.actuation.max_delay, self.actuation.history_len
+        self.set_motor_delay = self.actuation.set_motor_delay
         n, d = self.num_envs, self.device
-        self.motor_tau = wp.array(np.full(n, asset.motor_time_constant, np.float32), dtype=float, device=d)
-        self.motor_delay = wp.array(np.full(n, asset.motor_delay_steps, np.int32), dtype=wp.int32, device=d)
-        self.eff_force = wp.array(np.ones(n, np.float32), dtype=float, device=d)
-        self.eff_torque = wp.array(np.ones((n, 3), np.float32), dtype=wp.vec3, device=d)
         self._wrench = wp.zeros(n, dtype=wp.spatial_vector, device=d)
         # the rotor and motor parameters, as the fused kernel sees them (same struct, same functions)
-        from warphop.sim import SimConfig, make_params
-
         self._params = make_params(asset, SimConfig())
 
     # -- import checks ----------------------------------------------------------------------
@@ -493,12 +491,6 @@ class NewtonSimulator:
     def control(self) -> NewtonControl:
         return NewtonControl(self)
 
-    def set_motor_delay(self, delay) -> None:
-        arr = np.broadcast_to(np.asarray(delay, dtype=np.int64), (self.num_envs,))
-        if arr.min() < 0 or arr.max() > self.max_delay:
-            raise ValueError(f"motor delay must lie in [0, {self.max_delay}] steps, got {arr.min()}..{arr.max()}")
-        self.motor_delay.assign(arr.astype(np.int32))
-
     # -- initial conditions -----------------------------------------------------------------
     def reset(
         self,
@@ -513,18 +505,7 @@ class NewtonSimulator:
         import newton
 
         n = self.num_envs
-        pos = np.ascontiguousarray(np.broadcast_to(np.asarray(pos, np.float32), (n, 3)))
-        vel = np.ascontiguousarray(np.broadcast_to(np.asarray(vel, np.float32), (n, 3)))
-        q = np.broadcast_to(np.asarray(quat_wxyz, np.float64), (n, 4)).copy()
-        norm = np.linalg.norm(q, axis=1, keepdims=True)
-        if not np.all(np.isfinite(q)) or np.any(norm < 1e-9):
-            raise ValueError("quat_wxyz must be a finite non-zero quaternion (w, x, y, z)")
-        q = np.ascontiguousarray((q / norm)[:, [1, 2, 3, 0]].astype(np.float32))
-        om = np.ascontiguousarray(np.broadcast_to(np.asarray(omega, np.float32), (n, 3)))
-        for name, arr in (("pos", pos), ("vel", vel), ("omega", om)):
-            if not np.all(np.isfinite(arr)):
-                raise ValueError(f"{name} must be finite")
-        u0 = np.broadcast_to(np.asarray(u0, np.float32), (n,))
+        pos, vel, q, om, u0 = initial_conditions(n, pos, vel, quat_wxyz, omega, u0)
         d = self.device
         ns = state.sim_state
         wp.launch(

@@ -57,7 +57,7 @@ def run_rollout(sim, controller, duration: float, init_pos=(0.0, 0.0, 1.0), targ
     for t in range(steps):
         controller.compute(sim, s0, t, control)
         if pl is not None:
-            pl.pwm_from_sim(sim.model if hasattr(sim.model, "motor_delay") else sim, s0, control, pwm)
+            pl.pwm_from_sim(sim.actuation, s0, control, pwm)
             est_buf[t + 1] = est.update(pwm)
         sim.step(s0, s1, control)
         s0, s1 = s1, s0

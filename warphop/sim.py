@@ -22,7 +22,7 @@ import warp as wp
 from warphop.asset import HopperAsset, load_asset
 from warphop.kernels.dynamics import HopperParams, make_step_kernel
 
-__all__ = ["SimConfig", "Model", "State", "Control", "Simulator"]
+__all__ = ["SimConfig", "Actuation", "Model", "State", "Control", "Simulator", "initial_conditions"]
 
 
 @dataclasses.dataclass
@@ -78,39 +78,27 @@ def make_params(asset: HopperAsset, config: SimConfig) -> HopperParams:
     return P
 
 
-class Model:
-    """Static description of N hoppers: the asset's parameters and per-environment arrays.
+class Actuation:
+    """Per-environment actuation arrays, shape (num_envs,), at the asset's nominal values.
 
-    Per-environment arrays (shape (num_envs,)) start at the asset's nominal values; domain
-    randomisation and tuning overwrite them:
+    Shared by the fused :class:`Model` and the Newton backend, so domain randomisation and tuning
+    address both engines the same way:
 
-    * ``leg_ke`` spring stiffness k_s [N/m], ``leg_kd`` damping d_s [N s/m]
     * ``motor_tau`` motor time constant tau_m [s], ``motor_delay`` delay d [control steps]
     * ``eff_force`` thrust effectiveness eta_F, ``eff_torque`` torque effectiveness eta_tau (vec3)
     """
 
-    def __init__(self, asset: HopperAsset, num_envs: int, config: SimConfig, device: str | None = None):
+    def __init__(self, asset: HopperAsset, num_envs: int, device=None, requires_grad: bool = False):
         if num_envs < 1:
             raise ValueError(f"num_envs must be >= 1, got {num_envs}")
-        self.asset = asset
         self.num_envs = int(num_envs)
-        self.config = config
         self.device = wp.get_device(device)
-        self.params = make_params(asset, config)
-        self.dt = asset.control_dt
         self.max_delay = int(asset.motor_delay_range[1])
-        rg = config.requires_grad
-        n, d = self.num_envs, self.device
-
-        def full(value, dtype=float, grad=rg):
-            return wp.array(np.full(n, value, dtype=np.float32 if dtype is float else np.int32), dtype=dtype,
-                            device=d, requires_grad=grad)
-
-        self.leg_ke = full(asset.spring_stiffness)
-        self.leg_kd = full(asset.spring_damping)
-        self.motor_tau = full(asset.motor_time_constant)
-        self.motor_delay = full(asset.motor_delay_steps, dtype=wp.int32, grad=False)
-        self.eff_force = full(1.0)
+        n, d, rg = self.num_envs, self.device, requires_grad
+        self.motor_tau = wp.array(np.full(n, asset.motor_time_constant, np.float32), dtype=float, device=d,
+                                  requires_grad=rg)
+        self.motor_delay = wp.array(np.full(n, asset.motor_delay_steps, np.int32), dtype=wp.int32, device=d)
+        self.eff_force = wp.array(np.ones(n, np.float32), dtype=float, device=d, requires_grad=rg)
         self.eff_torque = wp.array(np.ones((n, 3), np.float32), dtype=wp.vec3, device=d, requires_grad=rg)
 
     def set_motor_delay(self, delay) -> None:
@@ -123,7 +111,50 @@ class Model:
 
     @property
     def history_len(self) -> int:
+        """Columns of the target-command history (the longest delay, at least 1)."""
         return max(self.max_delay, 1)
+
+
+class Model(Actuation):
+    """Static description of N hoppers: the asset's parameters and per-environment arrays.
+
+    Besides the :class:`Actuation` arrays, ``leg_ke`` (spring stiffness k_s [N/m]) and ``leg_kd``
+    (damping d_s [N s/m]), shape (num_envs,), start at the asset's values; domain randomisation and
+    tuning overwrite them.
+    """
+
+    def __init__(self, asset: HopperAsset, num_envs: int, config: SimConfig, device: str | None = None):
+        super().__init__(asset, num_envs, device, config.requires_grad)
+        self.asset = asset
+        self.config = config
+        self.params = make_params(asset, config)
+        self.dt = asset.control_dt
+        n, d, rg = self.num_envs, self.device, config.requires_grad
+        self.leg_ke = wp.array(np.full(n, asset.spring_stiffness, np.float32), dtype=float, device=d, requires_grad=rg)
+        self.leg_kd = wp.array(np.full(n, asset.spring_damping, np.float32), dtype=float, device=d, requires_grad=rg)
+
+
+def initial_conditions(num_envs: int, pos, vel, quat_wxyz, omega, u0):
+    """Validate and broadcast ``reset`` arguments over environments (shared by both backends).
+
+    Returns float32 contiguous arrays: pos (N, 3), vel (N, 3), quat (N, 4) in Warp's (x, y, z, w)
+    order, normalised, omega (N, 3), u0 (N,).
+    """
+    n = num_envs
+
+    def vec3(name, x):
+        a = np.ascontiguousarray(np.broadcast_to(np.asarray(x, np.float32), (n, 3)))
+        if not np.all(np.isfinite(a)):
+            raise ValueError(f"{name} must be finite, got {a[~np.isfinite(a).all(axis=1)][0]}")
+        return a
+
+    q = np.broadcast_to(np.asarray(quat_wxyz, np.float64), (n, 4)).copy()
+    norm = np.linalg.norm(q, axis=1, keepdims=True)
+    if not np.all(np.isfinite(q)) or np.any(norm < 1e-9):
+        raise ValueError("quat_wxyz must be a finite non-zero quaternion (w, x, y, z)")
+    q = np.ascontiguousarray((q / norm)[:, [1, 2, 3, 0]].astype(np.float32))
+    u0 = np.ascontiguousarray(np.broadcast_to(np.asarray(u0, np.float32), (n,)))
+    return vec3("pos", pos), vec3("vel", vel), q, vec3("omega", omega), u0
 
 
 class State:
@@ -221,6 +252,7 @@ class Simulator:
         self.device = self.model.device
         self.num_envs = self.model.num_envs
         self.dt = self.model.dt
+        self.actuation: Actuation = self.model  # the per-env actuation arrays (same name on the Newton backend)
         self._kernel = make_step_kernel(self.config.substeps, self.config.pgs_iterations)
 
     # -- allocation ------------------------------------------------------------------------
@@ -246,19 +278,7 @@ class Simulator:
 
         The leg starts uncompressed and at rest, motors at ``u0`` with a history of ``u0``.
         """
-        n = self.num_envs
-        pos = np.broadcast_to(np.asarray(pos, np.float32), (n, 3))
-        vel = np.broadcast_to(np.asarray(vel, np.float32), (n, 3))
-        q = np.broadcast_to(np.asarray(quat_wxyz, np.float64), (n, 4)).copy()
-        norm = np.linalg.norm(q, axis=1, keepdims=True)
-        if not np.all(np.isfinite(q)) or np.any(norm < 1e-9):
-            raise ValueError("quat_wxyz must be a finite non-zero quaternion (w, x, y, z)")
-        q = (q / norm)[:, [1, 2, 3, 0]].astype(np.float32)
-        om = np.broadcast_to(np.asarray(omega, np.float32), (n, 3))
-        for name, arr in (("pos", pos), ("vel", vel), ("omega", om)):
-            if not np.all(np.isfinite(arr)):
-                raise ValueError(f"{name} must be finite, got {arr[~np.isfinite(arr).all(axis=1)][0]}")
-        u0 = np.broadcast_to(np.asarray(u0, np.float32), (n,))
+        pos, vel, q, om, u0 = initial_conditions(self.num_envs, pos, vel, quat_wxyz, omega, u0)
         state.body_p.assign(pos)
         state.body_v.assign(vel)
         state.body_q.assign(q)

@@ -280,17 +280,17 @@ class PowerPlant:
         )
 
 
-    def pwm_from_sim(self, sim_model, sim_state_in, sim_control, out: wp.array | None = None) -> wp.array:
+    def pwm_from_sim(self, actuation, sim_state_in, sim_control, out: wp.array | None = None) -> wp.array:
         """The PWM duty that drives the plant during ``Simulator.step(sim_state_in, ...)``: the delayed
         target ``u_target[t-d]`` per environment (one kernel launch). Typical use::
 
-            pwm = plant.pwm_from_sim(sim.model, s0, control, pwm)
+            pwm = plant.pwm_from_sim(sim.actuation, s0, control, pwm)
             sim.step(s0, s1, control); plant.step(p0, p1, pwm, sim.dt)
         """
         if out is None:
             out = wp.zeros(self.num_envs, dtype=wp.vec4, device=self.device)
         wp.launch(delayed_command, dim=self.num_envs,
-                  inputs=[sim_state_in.motor_hist, sim_model.motor_delay, sim_control.u_target], outputs=[out],
+                  inputs=[sim_state_in.motor_hist, actuation.motor_delay, sim_control.u_target], outputs=[out],
                   device=self.device)
         return out
 
