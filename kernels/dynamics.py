@@ -110,6 +110,15 @@ def thrust_map(P: HopperParams, u: wp.vec4):
 
 
 @wp.func
+def delayed_target(delay: int, u_target: wp.vec4, hist: wp.array2d(dtype=wp.vec4), i: int):
+    """u_target,t-d of env i: this step's target when d = 0, else history column d - 1."""
+    u = u_target
+    if delay > 0:
+        u = hist[i, delay - 1]
+    return u
+
+
+@wp.func
 def motor_chain(
     dt: float,
     tau_m: float,
@@ -126,9 +135,7 @@ def motor_chain(
     Column j of the history holds u_target of step t-1-j.
     """
     H = hist.shape[1]
-    u_del = u_target
-    if delay > 0:
-        u_del = hist[i, delay - 1]
+    u_del = delayed_target(delay, u_target, hist, i)
     for j in range(H - 1):
         out_hist[i, H - 1 - j] = hist[i, H - 2 - j]
     out_hist[i, 0] = u_target

@@ -35,6 +35,8 @@ import functools
 
 import warp as wp
 
+from warphop.kernels.dynamics import delayed_target
+
 
 @wp.struct
 class PlantParams:
@@ -137,6 +139,20 @@ def nonneg4(W: wp.vec4):
     return wp.vec4(wp.max(W[0], 0.0), wp.max(W[1], 0.0), wp.max(W[2], 0.0), wp.max(W[3], 0.0))
 
 
+@wp.func
+def plant_substep(P: PlantParams, ocv_table: wp.array(dtype=float), D: wp.vec4, W: wp.vec4, soc: float, h: float):
+    """One explicit-Euler substep of rotor speeds W [rad/s] and state of charge at duty D."""
+    ocv = ocv_lookup(soc, ocv_table)
+    V, I, i = electrical(P, D, W, ocv)
+    return nonneg4(W + h * rotor_rate(P, W, i)), wp.max(soc - h * ocv * I / P.e_cap, 0.0)
+
+
+@wp.func
+def plant_readout(P: PlantParams, ocv_table: wp.array(dtype=float), D: wp.vec4, W: wp.vec4, soc: float):
+    """Terminal voltage [V], battery current [A] and motor currents [A] at the current state."""
+    return electrical(P, D, W, ocv_lookup(soc, ocv_table))
+
+
 @functools.lru_cache(maxsize=None)
 def make_plant_step_kernel(substeps: int):
     """Kernel advancing the plant of every environment by one step ``dt`` with the duty held.
@@ -168,12 +184,8 @@ def make_plant_step_kernel(substeps: int):
         soc = soc_in[n]
         h = dt / float(S)
         for _s in range(wp.static(S)):
-            ocv = ocv_lookup(soc, ocv_table)
-            V, I, i = electrical(P, D, W, ocv)
-            W = nonneg4(W + h * rotor_rate(P, W, i))
-            soc = wp.max(soc - h * ocv * I / P.e_cap, 0.0)
-        ocv = ocv_lookup(soc, ocv_table)
-        V, I, i = electrical(P, D, W, ocv)
+            W, soc = plant_substep(P, ocv_table, D, W, soc, h)
+        V, I, i = plant_readout(P, ocv_table, D, W, soc)
         w_out[n] = W
         soc_out[n] = soc
         v_out[n] = V
@@ -214,12 +226,8 @@ def make_plant_series_kernel(substeps: int):
         for t in range(T):
             D = clip_duty(u_series[n, t])
             for _s in range(wp.static(S)):
-                ocv = ocv_lookup(soc, ocv_table)
-                V, I, i = electrical(P, D, W, ocv)
-                W = nonneg4(W + h * rotor_rate(P, W, i))
-                soc = wp.max(soc - h * ocv * I / P.e_cap, 0.0)
-            ocv = ocv_lookup(soc, ocv_table)
-            V, I, i = electrical(P, D, W, ocv)
+                W, soc = plant_substep(P, ocv_table, D, W, soc, h)
+            V, I, i = plant_readout(P, ocv_table, D, W, soc)
             w_out[n, t] = W
             soc_out[n, t] = soc
             v_out[n, t] = V
@@ -241,8 +249,4 @@ def delayed_command(
     """PWM at the motor driver during the next simulator step: u_target[t - d] (the simulator's
     history column d - 1 before the step; this step's target when d = 0)."""
     i = wp.tid()
-    d = motor_delay[i]
-    if d > 0:
-        out[i] = motor_hist[i, d - 1]
-    else:
-        out[i] = u_target[i]
+    out[i] = delayed_target(motor_delay[i], u_target[i], motor_hist, i)
