@@ -1,11 +1,9 @@
 """The USD asset carries every number of the paper's Table I, and bad assets fail loudly."""
 
-import os
-import re
 
 import numpy as np
 import pytest
-from pxr import Sdf, Usd, UsdPhysics
+from pxr import Usd, UsdPhysics
 
 import warphop
 from warphop import AssetError, load_asset

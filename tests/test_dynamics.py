@@ -1,13 +1,11 @@
 """Analytic checks of the hybrid dynamics (SPEC section 3) and the motor chain (section 4)."""
 
-import json
 import os
 import subprocess
 import sys
 
 import numpy as np
 import pytest
-import warp as wp
 
 from conftest import ROOT, make_sim, rollout
 from warphop import metrics

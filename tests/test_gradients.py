@@ -9,7 +9,6 @@ segments make the O(eps^2) truncation error negligible.
 """
 
 import numpy as np
-import pytest
 import warp as wp
 
 from conftest import make_sim

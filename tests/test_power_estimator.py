@@ -10,7 +10,7 @@ import torch
 
 from warphop.power.baselines import beta_oracle, fit_static, metrics
 from warphop.power.estimator import (BatchedPowerEstimator, EstimatorFileError, PowerMLP, TrainConfig,
-                                     default_estimator_path, load_estimator, predict, save_estimator,
+                                     load_estimator, predict, save_estimator,
                                      temporal_split, train_estimator)
 from warphop.power.features import NUM_FEATURES, features
 

@@ -1,8 +1,5 @@
 """Electrical plant: calibration targets of SPEC section 5, loader errors, kernel consistency, gradients."""
 
-import dataclasses
-import os
-import shutil
 
 import numpy as np
 import pytest

@@ -6,7 +6,6 @@ import sys
 
 import numpy as np
 import pytest
-import warp as wp
 
 from conftest import ROOT, make_sim
 

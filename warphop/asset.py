@@ -20,7 +20,7 @@ import math
 import os
 from importlib import resources
 
-__all__ = ["AssetError", "HopperAsset", "RotorSpec", "default_asset_path", "load_asset"]
+__all__ = ["AssetError", "AttributeReader", "HopperAsset", "RotorSpec", "default_asset_path", "load_asset", "open_stage"]
 
 
 class AssetError(ValueError):
@@ -125,7 +125,9 @@ def default_asset_path() -> str:
 # reading helpers
 
 
-class _Reader:
+class AttributeReader:
+    """Typed, validated reads of authored USD attributes; failures raise AssetError naming the prim."""
+
     def __init__(self, path: str):
         self.path = path
 
@@ -160,6 +162,17 @@ class _Reader:
             self.fail(prim, name, f"must be non-negative, got {v}")
         return v
 
+    def array(self, prim, name):
+        """A variable-length array of finite numbers."""
+        v = self.attr(prim, name)
+        try:
+            vals = tuple(float(c) for c in v)
+        except TypeError:
+            self.fail(prim, name, f"must be an array of numbers, got {v!r}")
+        if not all(math.isfinite(c) for c in vals):
+            self.fail(prim, name, "must be finite")
+        return vals
+
     def vec(self, prim, name, n, *, positive=False, required=True, default=None):
         v = self.attr(prim, name, required=required, default=default)
         if v is None:
@@ -177,19 +190,15 @@ class _Reader:
         return vals
 
 
-def load_asset(path: str | os.PathLike | None = None) -> HopperAsset:
-    """Read and validate a hopper USD stage.
-
-    Args:
-        path: ``.usda``/``.usdc``/``.usd`` file; the shipped asset when ``None``.
+def open_stage(path: str | os.PathLike | None = None):
+    """Open a USD stage (the shipped asset when ``path`` is None). Returns (path, stage).
 
     Raises:
-        AssetError: the file is not USD, or a prim/attribute is missing or invalid.
+        AssetError: the file does not exist or is not USD.
     """
-    from pxr import Sdf, Usd, UsdGeom, UsdPhysics, UsdShade
+    from pxr import Sdf, Usd
 
     path = os.fspath(path) if path is not None else default_asset_path()
-    r = _Reader(path)
     if not os.path.isfile(path):
         raise AssetError(path, None, None, "file not found")
     try:
@@ -199,6 +208,22 @@ def load_asset(path: str | os.PathLike | None = None) -> HopperAsset:
         raise AssetError(path, None, None, f"not a readable USD file ({str(exc).strip().splitlines()[-1]})") from None
     if stage is None:
         raise AssetError(path, None, None, "not a readable USD file")
+    return path, stage
+
+
+def load_asset(path: str | os.PathLike | None = None) -> HopperAsset:
+    """Read and validate a hopper USD stage.
+
+    Args:
+        path: ``.usda``/``.usdc``/``.usd`` file; the shipped asset when ``None``.
+
+    Raises:
+        AssetError: the file is not USD, or a prim/attribute is missing or invalid.
+    """
+    from pxr import Usd, UsdGeom, UsdPhysics, UsdShade
+
+    path, stage = open_stage(path)
+    r = AttributeReader(path)
 
     up = UsdGeom.GetStageUpAxis(stage)
     if up != UsdGeom.Tokens.z:

@@ -11,10 +11,8 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import os
 import sys
 
-import numpy as np
 
 
 def _finite_floats(name):

@@ -10,13 +10,12 @@ rotor; in the plant the rotor's own dynamics produce that lag).
 from __future__ import annotations
 
 import dataclasses
-import math
 import os
 
 import numpy as np
 import warp as wp
 
-from warphop.asset import AssetError, default_asset_path
+from warphop.asset import AssetError, AttributeReader, open_stage
 from warphop.kernels.plant import PlantParams, delayed_command, make_plant_series_kernel, make_plant_step_kernel
 
 __all__ = ["PlantSpec", "PlantState", "PowerPlant", "load_plant_spec", "run_pwm_series", "steady_state",
@@ -86,18 +85,7 @@ def load_plant_spec(path: str | os.PathLike | None = None) -> PlantSpec:
         AssetError: naming file, prim and attribute, for a missing file, prim or attribute or an
             invalid value (non-positive resistance, inertia, capacity; a non-monotone OCV table...).
     """
-    from pxr import Sdf, Usd
-
-    path = os.fspath(path) if path is not None else default_asset_path()
-    if not os.path.isfile(path):
-        raise AssetError(path, None, None, "file not found")
-    try:
-        layer = Sdf.Layer.FindOrOpen(path)
-        stage = Usd.Stage.Open(layer) if layer else None
-    except Exception as exc:  # pxr raises Tf errors of its own type
-        raise AssetError(path, None, None, f"not a readable USD file ({str(exc).strip().splitlines()[-1]})") from None
-    if stage is None:
-        raise AssetError(path, None, None, "not a readable USD file")
+    path, stage = open_stage(path)
     root = stage.GetDefaultPrim() or stage.GetPrimAtPath("/Hopper")
     if not root or not root.IsValid():
         raise AssetError(path, "/Hopper", None, "no default prim (the hopper's articulation root)")
@@ -106,38 +94,16 @@ def load_plant_spec(path: str | os.PathLike | None = None) -> PlantSpec:
     if not prim or not prim.IsValid():
         raise AssetError(path, prim_path, None, "missing: the electrical plant's parameters live on this Scope")
 
-    def fail(attr, problem):
-        raise AssetError(path, prim_path, attr, problem)
+    r = AttributeReader(path)
 
-    def get(name):
-        a = prim.GetAttribute(name)
-        if not a or not a.HasAuthoredValue() or a.Get() is None:
-            fail(name, "missing (must be authored)")
-        return a.Get()
+    def fail(attr, problem):
+        r.fail(prim, attr, problem)
 
     def num(name, positive=True, nonnegative=False):
-        v = get(name)
-        try:
-            v = float(v)
-        except (TypeError, ValueError):
-            fail(name, f"must be a number, got {v!r}")
-        if not math.isfinite(v):
-            fail(name, f"must be finite, got {v}")
-        if positive and v <= 0:
-            fail(name, f"must be positive, got {v}")
-        if nonnegative and v < 0:
-            fail(name, f"must be non-negative, got {v}")
-        return v
+        return r.num(prim, name, positive=positive, nonnegative=nonnegative)
 
     def arr(name):
-        v = get(name)
-        try:
-            vals = tuple(float(c) for c in v)
-        except TypeError:
-            fail(name, f"must be an array of numbers, got {v!r}")
-        if not all(math.isfinite(c) for c in vals):
-            fail(name, "must be finite")
-        return vals
+        return r.array(prim, name)
 
     coeffs = arr("warphop:thrustSpeedCoeffs")
     if len(coeffs) != 3:
