@@ -15,7 +15,8 @@ import sys
 
 
 
-def _finite_floats(name):
+def _finite_floats(name, positive: bool = False):
+    """argparse type: a finite float (``positive``: > 0); the error names the flag."""
     def conv(s):
         try:
             x = float(s)
@@ -23,11 +24,14 @@ def _finite_floats(name):
             raise argparse.ArgumentTypeError(f"{name}: {s!r} is not a number") from None
         if not math.isfinite(x):
             raise argparse.ArgumentTypeError(f"{name}: {s!r} must be finite")
+        if positive and x <= 0:
+            raise argparse.ArgumentTypeError(f"{name}: must be > 0, got {x}")
         return x
     return conv
 
 
 def _positive_int(name):
+    """argparse type: an integer >= 1; the error names the flag."""
     def conv(s):
         try:
             x = int(s)
@@ -185,11 +189,14 @@ def main(argv=None) -> int:
     from warphop.controllers import ControllerSpecError
     from warphop.trajectory import TrajectoryError
 
+    argv = list(sys.argv[1:] if argv is None else argv)
     args = build_parser().parse_args(argv)
+    args.argv = argv  # the command line as given (run records write it down)
     try:
         return args.func(args)
     except (AssetError, ControllerSpecError, TrajectoryError, ValueError) as exc:
-        print(f"warphop {args.command}: error: {exc}", file=sys.stderr)
+        sub = getattr(args, "power_command", None) if args.command == "power" else None
+        print(f"warphop {args.command}{' ' + sub if sub else ''}: error: {exc}", file=sys.stderr)
         return 2
 
 

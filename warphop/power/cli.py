@@ -59,7 +59,7 @@ def cmd_train(args) -> int:
     model, hist = train_estimator(rec.u, rec.power, cfg, log=log)
     fit = predict(model, rec.u)
     record = {
-        "command": " ".join(["warphop power train"] + list(getattr(args, "argv_tail", sys.argv[3:]))),
+        "command": " ".join(["warphop power train"] + list(args.argv[2:])),
         "data": {"source": "simulated plant bench (warphop power bench)" if generated else os.path.basename(data),
                  "seed": args.seed, "hold_s": args.hold, "samples": len(rec), "duration_s": float(rec.t[-1]),
                  "resample_s": 0.02, "power_w": {"mean": float(rec.power.mean()), "max": float(rec.power.max())}},
@@ -139,6 +139,8 @@ def cmd_calibrate(args) -> int:
 def add_power_subcommands(subparsers) -> argparse.ArgumentParser:
     """Register ``power`` with its ``bench|train|validate|proxy`` subcommands on an argparse
     subparsers object; each leaf sets ``func(args) -> int``."""
+    from warphop.cli import _finite_floats, _positive_int
+
     p = subparsers.add_parser("power", help="electrical plant bench, history-aware power estimator, Fig. 9, Power Proxy",
                               description="Electrical plant bench, history-aware power estimator (paper Sec. II-G), "
                                           "its validation (Fig. 9) and the Power Proxy constant. See docs/power.md.")
@@ -147,7 +149,7 @@ def add_power_subcommands(subparsers) -> argparse.ArgumentParser:
     b = sub.add_parser("bench", help="run the paper's 36-transition bench protocol on the plant, write a CSV log")
     b.add_argument("--out", default="out/power/bench.csv", help="CSV log to write (schema: time,pwm1-4,voltage,current)")
     b.add_argument("--seed", type=int, default=0, help="fixes transition order, perturbations, jitter, noise")
-    b.add_argument("--hold", type=float, default=1.5, help="hold per node [s] (default 1.5)")
+    b.add_argument("--hold", type=_finite_floats("--hold", positive=True), default=1.5, help="hold per node [s] (default 1.5)")
     b.add_argument("--asset", default=None, help="USD file (default: the shipped asset)")
     b.add_argument("--json", action="store_true", help="print a JSON summary")
     b.set_defaults(func=cmd_bench)
@@ -156,11 +158,11 @@ def add_power_subcommands(subparsers) -> argparse.ArgumentParser:
     t.add_argument("--data", default=None, help="bench CSV log (simulated or real); default: run the bench with --seed")
     t.add_argument("--out", default=DEFAULT_PT, help=f"checkpoint to write (default {DEFAULT_PT}; record beside it as .json)")
     t.add_argument("--seed", type=int, default=0, help="bench and training seed")
-    t.add_argument("--hold", type=float, default=1.5, help="bench hold [s] when generating data")
-    t.add_argument("--epochs", type=int, default=150)
-    t.add_argument("--batch-size", type=int, default=512)
-    t.add_argument("--lr", type=float, default=1e-3)
-    t.add_argument("--threads", type=int, default=2, help="torch CPU threads (default 2)")
+    t.add_argument("--hold", type=_finite_floats("--hold", positive=True), default=1.5, help="bench hold [s] when generating data")
+    t.add_argument("--epochs", type=_positive_int("--epochs"), default=150)
+    t.add_argument("--batch-size", type=_positive_int("--batch-size"), default=512)
+    t.add_argument("--lr", type=_finite_floats("--lr", positive=True), default=1e-3)
+    t.add_argument("--threads", type=_positive_int("--threads"), default=2, help="torch CPU threads (default 2)")
     t.add_argument("--work-dir", default="out/power", help="where a generated bench log goes")
     t.add_argument("--asset", default=None)
     t.add_argument("--no-proxy", dest="proxy", action="store_false", help="do not add the Power Proxy k to the record")
@@ -186,8 +188,8 @@ def add_power_subcommands(subparsers) -> argparse.ArgumentParser:
 
     x = sub.add_parser("proxy", help="the Power Proxy constant k for an estimator (ratio of means, seed 20260718)")
     x.add_argument("--estimator", default=None)
-    x.add_argument("--n", type=int, default=4096)
-    x.add_argument("--steps", type=int, default=250)
+    x.add_argument("--n", type=_positive_int("--n"), default=4096)
+    x.add_argument("--steps", type=_positive_int("--steps"), default=250)
     x.add_argument("--seed", type=int, default=20260718)
     x.add_argument("--json", action="store_true")
     x.set_defaults(func=cmd_proxy)
@@ -195,23 +197,11 @@ def add_power_subcommands(subparsers) -> argparse.ArgumentParser:
 
 
 def main(argv=None) -> int:
-    import warphop  # noqa: F401  (Warp cache configuration)
-    from warphop.asset import AssetError
-    from warphop.power.bench import BenchLogError
-    from warphop.power.estimator import EstimatorFileError
+    """``python -m warphop.power.cli ...`` is ``warphop power ...``."""
+    from warphop.cli import main as warphop_main
 
     argv = list(sys.argv[1:] if argv is None else argv)
-    if argv[:1] != ["power"]:
-        argv = ["power"] + argv
-    ap = argparse.ArgumentParser(prog="warphop")
-    add_power_subcommands(ap.add_subparsers(dest="command", required=True))
-    args = ap.parse_args(argv)
-    args.argv_tail = argv[2:]
-    try:
-        return args.func(args)
-    except (AssetError, BenchLogError, EstimatorFileError, ValueError) as exc:
-        print(f"warphop power {args.power_command}: error: {exc}", file=sys.stderr)
-        return 2
+    return warphop_main(argv if argv[:1] == ["power"] else ["power"] + argv)
 
 
 if __name__ == "__main__":
