@@ -50,6 +50,7 @@ def test_simulate_constant_per_motor(tmp_path):
     (["--controller", "constant:1.5"], "outside [0, 1]"),
     (["--controller", "constant:0.1,0.2"], "1 or 4"),
     (["--controller", "warp-drive"], "unknown controller"),
+    (["--controller", "scripted:9"], "outside (0.3, 3.0)"),
     (["--duration", "nan"], "--duration"),
     (["--num-envs", "0"], "--num-envs"),
     (["--init-pos", "0", "0"], "--init-pos"),
@@ -83,3 +84,15 @@ def test_rollouts_record_plant_and_estimated_power(tmp_path):
     assert a["power_plant"][-1, 0] == pytest.approx(50, rel=0.1)
     assert a["power_est"][-1, 0] == pytest.approx(a["power_plant"][-1, 0], rel=0.05)
     assert np.all(np.diff(a["soc"][:, 0]) <= 0) and a["soc"][-1, 0] < 1.0
+
+
+def test_scripted_hopper_keeps_hopping_near_its_apex():
+    """``scripted:1.3`` hops repeatedly; every apex after the first lies within 0.25 m of 1.3 m."""
+    r = _run("simulate", "--controller", "scripted:1.3", "--duration", "10", "--num-envs", "2", "--json",
+             "--no-progress")
+    assert r.returncode == 0, r.stderr
+    envs = json.loads(r.stdout)["envs"]
+    ap = envs[0]["apex_heights"]
+    assert len(ap) >= 6
+    assert all(abs(h - 1.3) < 0.25 for h in ap[1:]), ap
+    assert envs[1]["apex_heights"] == ap  # vectorised: identical starts give identical hops

@@ -6,6 +6,10 @@ control step. ``parse_controller`` turns the command line's ``--controller`` spe
 * ``off``: rotors switched off entirely (no thrust-map offset; the passive analytic checks)
 * ``zero``: rotors on at u = 0 (the thrust map's 0.0113 N offset per motor remains)
 * ``constant:U`` or ``constant:U1,U2,U3,U4``: fixed commands
+* ``scripted`` or ``scripted:APEX``: a phase-scripted hopper (collective pulse after maximum
+  compression, its length adapted hop to hop toward the commanded apex; default 1.3 m). A
+  reference open-loop-ish baseline and the source of the estimator's hopping record, not the
+  paper's PID (issue 5)
 
 PID, PPO and ONNX controllers register here as they arrive (issues 4 and 5).
 """
@@ -14,9 +18,10 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 import warp as wp
 
-__all__ = ["Controller", "ConstantController", "parse_controller", "ControllerSpecError"]
+__all__ = ["Controller", "ConstantController", "ScriptedHopController", "parse_controller", "ControllerSpecError"]
 
 
 class ControllerSpecError(ValueError):
@@ -52,6 +57,59 @@ class ConstantController(Controller):
         pass  # the command is already on the device
 
 
+class ScriptedHopController(Controller):
+    """Phase-scripted hopping, vectorised over environments with numpy.
+
+    Per environment: in flight track the apex; at contact adapt the pulse length by
+    ``gain * (target_apex - apex)`` (clipped to ``pulse_lim`` [s]); in stance wait for upward
+    velocity, then fire ``u_pulse`` on all motors for the pulse length, then ``u_air`` in flight
+    (0 until the first apex or 0.05 s). Reads the state once per step on the host: a scripted
+    baseline, not a hot path.
+    """
+
+    AIR, STANCE, PULSE = 0, 1, 2
+
+    def __init__(self, target_apex=1.3, u_pulse=0.9, pulse_s=0.17, u_air=0.15, gain=0.15, pulse_lim=(0.03, 0.5)):
+        self.target, self.u_pulse, self.pulse0, self.u_air = float(target_apex), u_pulse, pulse_s, u_air
+        self.gain, self.lim = gain, pulse_lim
+        self.name = f"scripted:{self.target:g}"
+
+    def reset(self, sim, state, control) -> None:
+        super().reset(sim, state, control)
+        n = sim.num_envs
+        self.phase = np.full(n, self.AIR)
+        self.t_fire = np.zeros(n)
+        self.apex = np.zeros(n)
+        self.pulse_s = np.full(n, float(self.pulse0))
+        self.apexes: list[list[tuple[float, float]]] = [[] for _ in range(n)]
+        control.u_target.zero_()
+
+    def command(self, t: float, z: np.ndarray, vz: np.ndarray, contact: np.ndarray) -> np.ndarray:
+        """Collective command per environment for time ``t`` [s] and the state before the step."""
+        air = self.phase == self.AIR
+        self.apex = np.where(air, np.maximum(self.apex, z), self.apex)
+        land = air & contact
+        for i in np.nonzero(land & (self.apex > 0))[0]:
+            self.apexes[i].append((t, float(self.apex[i])))
+            self.pulse_s[i] = float(np.clip(self.pulse_s[i] + self.gain * (self.target - self.apex[i]), *self.lim))
+        self.phase = np.where(land, self.STANCE, self.phase)
+        self.apex = np.where(land, 0.0, self.apex)
+        fire = (self.phase == self.STANCE) & (vz > 0)
+        self.phase = np.where(fire, self.PULSE, self.phase)
+        self.t_fire = np.where(fire, t, self.t_fire)
+        pulsing = (self.phase == self.PULSE) & (t - self.t_fire < self.pulse_s)
+        self.phase = np.where((self.phase == self.PULSE) & ~pulsing, self.AIR, self.phase)
+        started = np.array([len(a) > 0 for a in self.apexes]) | (t > 0.05)
+        u = np.where(pulsing, self.u_pulse, 0.0)
+        return np.where(self.phase == self.AIR, np.where(started, self.u_air, 0.0), u)
+
+    def compute(self, sim, state, t, control) -> None:
+        z = state.body_p.numpy()[:, 2].astype(np.float64)
+        vz = state.body_v.numpy()[:, 2].astype(np.float64)
+        u = self.command(t * sim.dt, z, vz, state.contact.numpy() > 0.5)
+        control.u_target.assign(np.repeat(u[:, None], 4, axis=1).astype(np.float32))
+
+
 def parse_controller(spec: str) -> Controller:
     """Build a controller from a ``--controller`` string (see module docstring)."""
     s = spec.strip()
@@ -73,5 +131,15 @@ def parse_controller(spec: str) -> Controller:
         if len(vals) == 1:
             vals = vals * 4
         return ConstantController(vals)
+    if s == "scripted" or s.startswith("scripted:"):
+        apex = s.partition(":")[2] or "1.3"
+        try:
+            z = float(apex)
+        except ValueError:
+            raise ControllerSpecError(f"--controller {spec!r}: the apex must be a number of metres") from None
+        if not math.isfinite(z) or not 0.3 < z < 3.0:
+            raise ControllerSpecError(f"--controller {spec!r}: apex {z} m outside (0.3, 3.0)")
+        return ScriptedHopController(z)
     raise ControllerSpecError(
-        f"--controller {spec!r}: unknown controller; expected off, zero, constant:U or constant:U1,U2,U3,U4")
+        f"--controller {spec!r}: unknown controller; expected off, zero, constant:U, constant:U1,U2,U3,U4 "
+        "or scripted[:APEX]")

@@ -17,70 +17,28 @@ Every record starts from a fully charged battery (soc = 1, consistent with s_0 =
 from __future__ import annotations
 
 import numpy as np
-import warp as wp
 
 from warphop.power.bench import PLANT_DT, RESAMPLE_DT, Record, load_record, simulate_log, write_log
 
-__all__ = ["ScriptedHopper", "hopping_pwm", "hopping_record", "heldout_pwm", "heldout_record"]
-
-
-class ScriptedHopper:
-    """One-environment scripted hopper (host logic: a record generator, not a hot path)."""
-
-    def __init__(self, target_apex=1.3, u_pulse=0.9, pulse_s=0.17, u_air=0.15, gain=0.15, pulse_lim=(0.03, 0.5)):
-        self.target, self.u_pulse, self.pulse_s, self.u_air = target_apex, u_pulse, pulse_s, u_air
-        self.gain, self.lim = gain, pulse_lim
-        self.phase, self.t_fire, self.apex, self.apexes = "air", 0.0, 0.0, []
-
-    def __call__(self, t, z, vz, contact):
-        if self.phase == "air":
-            self.apex = max(self.apex, z)
-            if contact:
-                if self.apex > 0:
-                    self.apexes.append((t, self.apex))
-                    err = self.target - self.apex
-                    self.pulse_s = float(np.clip(self.pulse_s + self.gain * err, *self.lim))
-                self.phase = "stance"
-                self.apex = 0.0
-        if self.phase == "stance":
-            if vz > 0:
-                self.phase, self.t_fire = "pulse", t
-        if self.phase == "pulse":
-            if t - self.t_fire < self.pulse_s:
-                return self.u_pulse
-            self.phase = "air"
-        if self.phase == "air":
-            return self.u_air if self.apexes or t > 0.05 else 0.0
-        return 0.0
+__all__ = ["hopping_pwm", "hopping_record", "heldout_pwm", "heldout_record"]
 
 
 def hopping_pwm(duration: float = 35.1, target_apex: float = 1.3, init_z: float = 1.0, asset=None):
     """Simulate scripted hopping; returns (PWM counts at the motors (T, 4) at 100 Hz, sim arrays)."""
     import warphop
+    from warphop.controllers import ScriptedHopController
+    from warphop.rollout import run_rollout
 
     sim = warphop.Simulator(num_envs=1, asset=asset)
-    ctrl = ScriptedHopper(target_apex)
-    s0, s1 = sim.state(), sim.state()
-    sim.reset(s0, pos=(0.0, 0.0, init_z))
-    c = sim.control()
-    steps = int(round(duration / sim.dt))
+    ctrl = ScriptedHopController(target_apex)
+    a = run_rollout(sim, ctrl, duration, init_pos=(0.0, 0.0, init_z), plant=False)
+    steps = len(a["t"]) - 1
+    ut = a["u_target"][1:, 0, 0].astype(np.float64)  # sample k + 1 holds the command of step k
     d = int(sim.asset.motor_delay_steps)
-    ut, z_log, c_log = [], [], []
-    for k in range(steps):
-        st = s0.numpy()
-        z, vz = float(st["body_p"][0, 2]), float(st["body_v"][0, 2])
-        u = ctrl(k * sim.dt, z, vz, st["contact"][0] > 0.5)
-        c.u_target.fill_(wp.vec4(u, u, u, u))
-        ut.append(u)
-        z_log.append(z)
-        c_log.append(float(st["contact"][0]))
-        sim.step(s0, s1, c)
-        s0, s1 = s1, s0
-    ut = np.asarray(ut)
     pwm_motor = np.concatenate([np.zeros(d), ut[:len(ut) - d]])  # u_target[t - d] reaches the driver
     pwm = np.repeat(np.round(1000 * pwm_motor)[:, None], 4, axis=1)
-    return pwm, {"t": np.arange(steps) * sim.dt, "z": np.asarray(z_log), "contact": np.asarray(c_log),
-                 "apexes": ctrl.apexes, "u_target": ut}
+    return pwm, {"t": np.arange(steps) * sim.dt, "z": a["p"][:-1, 0, 2].astype(np.float64),
+                 "contact": a["contact"][:-1, 0].astype(np.float64), "apexes": ctrl.apexes[0], "u_target": ut}
 
 
 def _log_and_load(pwm_100hz, seed, path, comment, asset=None, plant_dt=PLANT_DT, src_dt=0.01):
