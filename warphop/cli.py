@@ -56,7 +56,7 @@ def _progress_printer(enabled: bool, label: str):
     return cb
 
 
-def summarize(arrays: dict, dt: float, g: float) -> dict:
+def summarize(arrays: dict, g: float) -> dict:
     """Per-environment event summary of a trajectory (first environment and means)."""
     from warphop import metrics
 
@@ -106,7 +106,7 @@ def cmd_simulate(args) -> int:
             "init_pos": list(args.init_pos), "target": list(args.target)}
     if args.out:
         save_trajectory(args.out, arrays, meta)
-    summary = summarize(arrays, sim.dt, asset.g)
+    summary = summarize(arrays, asset.g)
     summary["meta"] = meta
     if args.out:
         summary["out"] = args.out

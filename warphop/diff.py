@@ -20,7 +20,7 @@ import time
 import numpy as np
 import warp as wp
 
-from warphop.sim import Simulator
+from warphop.sim import Control, Simulator
 
 __all__ = ["DiffRollout", "loss_height", "loss_position"]
 
@@ -40,12 +40,6 @@ def loss_position(body_p: wp.array(dtype=wp.vec3), leg_q: wp.array(dtype=float),
     wp.atomic_add(loss, 0, wp.dot(c, body_p[i]) + c_leg * leg_q[i])
 
 
-class _StepControl:
-    def __init__(self, u_target, rotors_on=True):
-        self.u_target = u_target
-        self.rotors_on = rotors_on
-
-
 class DiffRollout:
     """K taped control steps of a :class:`Simulator` built with ``SimConfig(requires_grad=True)``."""
 
@@ -57,7 +51,9 @@ class DiffRollout:
         n = sim.num_envs
         self.states = [sim.state(requires_grad=True) for _ in range(self.steps + 1)]
         self.u_seq = wp.zeros((self.steps, n), dtype=wp.vec4, device=sim.device, requires_grad=True)
-        self.controls = [_StepControl(self.u_seq[t], rotors_on) for t in range(self.steps)]
+        self.controls = [Control(sim.model, u_target=self.u_seq[t]) for t in range(self.steps)]
+        for c in self.controls:
+            c.rotors_on = rotors_on
         self.loss = wp.zeros(1, dtype=float, device=sim.device, requires_grad=True)
         self.tape: wp.Tape | None = None
 

@@ -29,12 +29,13 @@ def touchdown_speeds(v_z: np.ndarray, foot_z: np.ndarray, accel: float | np.ndar
                      tol: float = 1e-4) -> np.ndarray:
     """Vertical speed at each touchdown [m/s] (positive numbers).
 
+    ``accel``: the vertical acceleration in flight [m/s^2], a scalar or one value per sample.
     The last airborne sample (foot height h, vertical speed v) is extrapolated to the ground at
     constant acceleration ``accel`` (gravity for a passive drop): |v_td| = sqrt(v^2 - 2 a h).
     Without this the 100 Hz sampling would under-read a 4 m/s touchdown by up to 0.1 m/s.
     """
     k = touchdowns(foot_z, tol) - 1
-    a = np.broadcast_to(np.asarray(accel, np.float64), np.shape(v_z))[k] if np.ndim(accel) else accel
+    a = np.broadcast_to(np.asarray(accel, np.float64), np.shape(v_z))[k]
     v = np.asarray(v_z, np.float64)[k]
     h = np.maximum(np.asarray(foot_z, np.float64)[k], 0.0)
     return np.sqrt(np.maximum(v * v - 2.0 * a * h, 0.0))

@@ -97,9 +97,9 @@ import warp as wp
 
 from warphop.asset import HopperAsset, load_asset
 from warphop.kernels.dynamics import HopperParams, motor_chain, rotor_wrench
-from warphop.sim import Actuation, SimConfig, initial_conditions, make_params
+from warphop.sim import Actuation, Control, SimConfig, initial_conditions, make_params
 
-__all__ = ["NewtonConfig", "NewtonSimulator", "NewtonState", "NewtonControl", "bench_newton"]
+__all__ = ["NewtonConfig", "NewtonSimulator", "NewtonState", "bench_newton"]
 
 _SOLVERS = ("featherstone", "semi_implicit")
 
@@ -314,14 +314,6 @@ class NewtonState:
         return out
 
 
-class NewtonControl:
-    """Motor command, as :class:`warphop.sim.Control`: ``u_target`` (vec4 per env) and ``rotors_on``."""
-
-    def __init__(self, sim: "NewtonSimulator"):
-        self.u_target = wp.zeros(sim.num_envs, dtype=wp.vec4, device=sim.device)
-        self.rotors_on = True
-
-
 class NewtonSimulator:
     """N hoppers loaded from the USD through Newton and stepped by a Newton solver.
 
@@ -488,8 +480,9 @@ class NewtonSimulator:
     def state(self) -> NewtonState:
         return NewtonState(self)
 
-    def control(self) -> NewtonControl:
-        return NewtonControl(self)
+    def control(self) -> Control:
+        """The fused simulator's :class:`warphop.sim.Control` (same fields, same meaning)."""
+        return Control(self.actuation)
 
     # -- initial conditions -----------------------------------------------------------------
     def reset(
@@ -536,7 +529,7 @@ class NewtonSimulator:
             device=self.device,
         )
 
-    def step(self, state_in: NewtonState, state_out: NewtonState, control: NewtonControl,
+    def step(self, state_in: NewtonState, state_out: NewtonState, control: Control,
              dt: float | None = None) -> None:
         """Advance one control step (``asset.control_dt``) with ``substeps`` Newton steps."""
         if dt is not None and not math.isclose(dt, self.dt, rel_tol=1e-9):

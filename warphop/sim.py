@@ -213,10 +213,14 @@ class Control:
     * ``u_target`` normalized target commands in [0, 1] (PWM / 1000), shape (num_envs,) of vec4
     * ``rotors_on``: False switches the rotors off entirely (no thrust-map offset), for the
       passive analytic checks; the ``off`` controller of ``warphop simulate``.
+
+    ``u_target`` may be an existing array (e.g. one row of a differentiable command sequence).
     """
 
-    def __init__(self, model: Model, requires_grad: bool = False):
-        self.u_target = wp.zeros(model.num_envs, dtype=wp.vec4, device=model.device, requires_grad=requires_grad)
+    def __init__(self, model: Actuation, requires_grad: bool = False, u_target: wp.array | None = None):
+        if u_target is None:
+            u_target = wp.zeros(model.num_envs, dtype=wp.vec4, device=model.device, requires_grad=requires_grad)
+        self.u_target = u_target
         self.rotors_on = True
 
 

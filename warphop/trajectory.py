@@ -62,7 +62,6 @@ class Recorder:
         self.device = wp.get_device(device)
         self.buffers = {k: wp.zeros((self.T, num_envs), dtype=d, device=self.device) for k, d in self._KEYS}
         self.count = 0
-        self.extra: dict[str, np.ndarray] = {}
 
     def record(self, t: int, state, u_target: wp.array, target: wp.array) -> None:
         if not 0 <= t < self.T:
@@ -80,7 +79,6 @@ class Recorder:
     def arrays(self) -> dict[str, np.ndarray]:
         out = {k: self.buffers[k].numpy()[: self.count] for k, _ in self._KEYS}
         out["t"] = np.arange(self.count, dtype=np.float64) * self.dt
-        out.update({k: v[: self.count] for k, v in self.extra.items()})
         return out
 
 
