@@ -255,7 +255,7 @@ def make_step_kernel(substeps: int, pgs_iterations: int):
     S = int(substeps)
     K = int(pgs_iterations)
 
-    # -O3 (Warp's CPU default is -O2): ~10 % faster airborne substeps, measured by `warphop bench`
+    # -O3 (Warp's CPU default is -O2): faster airborne substeps in a one-off -O2/-O3 comparison
     @wp.kernel(module="unique", module_options={"optimization_level": 3})
     def step_kernel(
         P: HopperParams,

@@ -69,3 +69,4 @@ def test_bench_json_has_the_issue_keys():
     assert set(res["fused_steps_per_s"]) == {"8", "16"}
     assert all(v > 0 for v in res["fused_steps_per_s"].values())
     assert res["backward_over_forward"] > 0
+    assert set(res["fused_ns_per_substep"]) == {"airborne", "contact"}

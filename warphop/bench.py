@@ -20,7 +20,7 @@ import warp as wp
 from warphop.kernels.record import pulse_command
 from warphop.sim import SimConfig, Simulator
 
-__all__ = ["bench_fused", "bench_backward", "run_bench", "FLOPS_PER_SUBSTEP"]
+__all__ = ["bench_fused", "bench_phases", "bench_backward", "run_bench", "FLOPS_PER_SUBSTEP"]
 
 # Floating-point operations of one substep of kernels/dynamics.py, counted by hand from the kernel
 # source (docs/benchmarks.md lists the count term by term). Airborne substeps skip the contact PGS.
@@ -67,6 +67,38 @@ def bench_fused(num_envs: int, steps: int = 200, substeps: int = 8, device: str 
     if not np.all(np.isfinite(z)):
         raise RuntimeError("benchmark state became non-finite")
     return {"steps_per_s": num_envs * steps / wall, "load_s": load_s, "wall_s": wall}
+
+
+def bench_phases(num_envs: int = 4096, steps: int = 50, substeps: int = 8, device: str = "cpu") -> dict:
+    """Nanoseconds per substep with every hopper airborne (z = 100 m) or resting on its foot.
+
+    Separates the two code paths of the kernel (airborne substeps skip the contact solve), for the
+    flop-count comparison in docs/benchmarks.md. Best of three timed runs.
+    """
+    out = {}
+    for label, z, u in (("airborne", 100.0, 0.5), ("contact", 0.3, 0.3)):
+        sim = Simulator(num_envs=num_envs, config=SimConfig(substeps=substeps), device=device)
+        s0, s1 = sim.state(), sim.state()
+        sim.reset(s0, pos=(0.0, 0.0, z))
+        control = sim.control()
+        control.u_target.fill_(wp.vec4(u, u, u, u))
+        for _ in range(30):  # settle onto the foot; warm the kernel
+            sim.step(s0, s1, control)
+            s0, s1 = s1, s0
+        best = float("inf")
+        for _ in range(3):
+            wp.synchronize_device(sim.device)
+            t0 = time.perf_counter()
+            for _ in range(steps):
+                sim.step(s0, s1, control)
+                s0, s1 = s1, s0
+            wp.synchronize_device(sim.device)
+            best = min(best, time.perf_counter() - t0)
+        ground = float(s0.ground.numpy().mean())
+        if (label == "contact") != (ground == 1.0):
+            raise RuntimeError(f"phase benchmark '{label}': ground contact fraction {ground}")
+        out[label] = best / (steps * num_envs * substeps) * 1e9
+    return out
 
 
 def bench_backward(num_envs: int = 1024, steps: int = 100, substeps: int = 8, device: str = "cpu") -> dict:
@@ -121,6 +153,9 @@ def run_bench(sizes=(1024, 4096), steps: int = 200, substeps: int = 8, newton: b
                     out.setdefault(key.replace("steps_per_s", "finite"), {})[str(n)] = bool(r.get("finite", True))
             out["fused_over_featherstone"] = {
                 str(n): out["fused_steps_per_s"][str(n)] / out["newton_steps_per_s"][str(n)] for n in sizes}
+    ph = bench_phases(num_envs=max(sizes), substeps=substeps, device=device)
+    out["fused_ns_per_substep"] = ph
+    out["fused_gflops"] = {k: FLOPS_PER_SUBSTEP[k] / v for k, v in ph.items()}
     bb = bench_backward(num_envs=min(sizes), steps=100, substeps=substeps, device=device)
     out["backward_over_forward"] = bb["backward_over_forward"]
     out["backward"] = bb
@@ -138,6 +173,9 @@ def format_bench(res: dict) -> str:
         lines.append(line)
     if "newton_error" in res:
         lines.append(res["newton_error"])
+    ph = res["fused_ns_per_substep"]
+    lines.append(f"ns per substep: airborne {ph['airborne']:.1f} ({res['fused_gflops']['airborne']:.2f} GFLOP/s), "
+                 f"contact {ph['contact']:.1f} ({res['fused_gflops']['contact']:.2f} GFLOP/s)")
     lines.append(f"backward / forward (taped rollout, N={res['backward']['num_envs']}, "
                  f"{res['backward']['steps']} steps): {res['backward_over_forward']:.2f}")
     return "\n".join(lines)
