@@ -302,10 +302,6 @@ class NewtonState:
         self.contact = wp.zeros(n, dtype=float, device=d)
         self.ground = wp.zeros(n, dtype=float, device=d)
 
-    def assign(self, other: "NewtonState") -> None:
-        self.sim_state.assign(other.sim_state)
-        for f in self.FIELDS:
-            getattr(self, f).assign(getattr(other, f))
 
     def numpy(self) -> dict[str, np.ndarray]:
         """Host copies of every field; quaternions converted to (w, x, y, z)."""

@@ -191,10 +191,6 @@ class State:
         self.ground = wp.zeros(n, dtype=float, device=d, requires_grad=rg)
         self.model = model
 
-    def assign(self, other: "State") -> None:
-        """Copy every array of ``other`` into this state (same shapes)."""
-        for f in self.FIELDS:
-            getattr(self, f).assign(getattr(other, f))
 
     def numpy(self) -> dict[str, np.ndarray]:
         """Host copies of every array; quaternions converted to (w, x, y, z)."""

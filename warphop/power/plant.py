@@ -171,9 +171,6 @@ class PlantState:
     def numpy(self) -> dict[str, np.ndarray]:
         return {f: getattr(self, f).numpy().copy() for f in self.FIELDS}
 
-    def assign(self, other: "PlantState") -> None:
-        for f in self.FIELDS:
-            getattr(self, f).assign(getattr(other, f))
 
 
 class PowerPlant:
