@@ -302,7 +302,6 @@ class NewtonState:
         self.contact = wp.zeros(n, dtype=float, device=d)
         self.ground = wp.zeros(n, dtype=float, device=d)
 
-
     def numpy(self) -> dict[str, np.ndarray]:
         """Host copies of every field; quaternions converted to (w, x, y, z)."""
         out = {f: getattr(self, f).numpy().copy() for f in self.FIELDS}

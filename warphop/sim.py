@@ -191,7 +191,6 @@ class State:
         self.ground = wp.zeros(n, dtype=float, device=d, requires_grad=rg)
         self.model = model
 
-
     def numpy(self) -> dict[str, np.ndarray]:
         """Host copies of every array; quaternions converted to (w, x, y, z)."""
         out = {f: getattr(self, f).numpy().copy() for f in self.FIELDS}

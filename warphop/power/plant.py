@@ -242,7 +242,6 @@ class PowerPlant:
             device=self.device,
         )
 
-
     def pwm_from_sim(self, actuation, sim_state_in, sim_control, out: wp.array | None = None) -> wp.array:
         """The PWM duty that drives the plant during ``Simulator.step(sim_state_in, ...)``: the delayed
         target ``u_target[t-d]`` per environment (one kernel launch). Typical use::
