@@ -139,6 +139,12 @@ def cmd_demo(args) -> int:
     return 0
 
 
+SUBCOMMAND_MODULES: list[str] = [
+    # each module defines add_subcommands(subparsers); keep imports inside the handlers so
+    # `warphop --help` stays fast
+]
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="warphop", description=__doc__.splitlines()[0])
     sub = p.add_subparsers(dest="command", required=True)
@@ -177,6 +183,10 @@ def build_parser() -> argparse.ArgumentParser:
     from warphop.power.cli import add_power_subcommands
 
     add_power_subcommands(sub)
+    import importlib
+
+    for module in SUBCOMMAND_MODULES:  # each defines add_subcommands(subparsers)
+        importlib.import_module(module).add_subcommands(sub)
 
     d = sub.add_parser("demo", help="what `make demo` runs")
     d.add_argument("--out-dir", default="out/demo")

@@ -11,7 +11,12 @@ control step. ``parse_controller`` turns the command line's ``--controller`` spe
   reference open-loop-ish baseline and the source of the estimator's hopping record, not the
   paper's PID (issue 5)
 
-PID, PPO and ONNX controllers register here as they arrive (issues 4 and 5).
+* ``pid`` / ``pid:GAINS.json``, ``ppo:CHECKPOINT.pt``, ``onnx:POLICY.onnx``: registered in
+  ``CONTROLLER_FACTORIES`` below as lazily imported ``module:function`` factories, each taking the
+  text after the colon (``""`` when absent) and returning a :class:`Controller`.
+
+Controllers that need the commanded target (PPO, PID) read ``self.target`` (N, 3) [m], which
+rollouts set through :meth:`Controller.set_target` before ``reset``.
 """
 
 from __future__ import annotations
@@ -33,6 +38,15 @@ class Controller:
 
     name = "controller"
     rotors_on = True
+
+    target = None
+    """Commanded (x*, y*, z*) per environment, shape (N, 3) [m]; set by :meth:`set_target`."""
+
+    control_dt: float | None = None
+    """Control period [s] the controller is designed for; None means the asset's (0.01 s)."""
+
+    def set_target(self, target) -> None:
+        self.target = np.asarray(target, dtype=np.float32)
 
     def reset(self, sim, state, control) -> None:
         control.rotors_on = self.rotors_on
@@ -70,9 +84,9 @@ class ScriptedHopController(Controller):
     AIR, STANCE, PULSE = 0, 1, 2
 
     def __init__(self, target_apex=1.3, u_pulse=0.9, pulse_s=0.17, u_air=0.15, gain=0.15, pulse_lim=(0.03, 0.5)):
-        self.target, self.u_pulse, self.pulse0, self.u_air = float(target_apex), u_pulse, pulse_s, u_air
+        self.target_apex, self.u_pulse, self.pulse0, self.u_air = float(target_apex), u_pulse, pulse_s, u_air
         self.gain, self.lim = gain, pulse_lim
-        self.name = f"scripted:{self.target:g}"
+        self.name = f"scripted:{self.target_apex:g}"
 
     def reset(self, sim, state, control) -> None:
         super().reset(sim, state, control)
@@ -91,7 +105,7 @@ class ScriptedHopController(Controller):
         land = air & contact
         for i in np.nonzero(land & (self.apex > 0))[0]:
             self.apexes[i].append((t, float(self.apex[i])))
-            self.pulse_s[i] = float(np.clip(self.pulse_s[i] + self.gain * (self.target - self.apex[i]), *self.lim))
+            self.pulse_s[i] = float(np.clip(self.pulse_s[i] + self.gain * (self.target_apex - self.apex[i]), *self.lim))
         self.phase = np.where(land, self.STANCE, self.phase)
         self.apex = np.where(land, 0.0, self.apex)
         fire = (self.phase == self.STANCE) & (vz > 0)
@@ -110,9 +124,23 @@ class ScriptedHopController(Controller):
         control.u_target.assign(np.repeat(u[:, None], 4, axis=1).astype(np.float32))
 
 
+CONTROLLER_FACTORIES: dict[str, str] = {
+    "pid": "warphop.pid.controller:controller_from_spec",
+    "ppo": "warphop.rl.policy:ppo_controller_from_spec",
+    "onnx": "warphop.rl.policy:onnx_controller_from_spec",
+}
+"""``--controller`` prefix -> ``module:function`` building that controller from the text after the colon."""
+
+
 def parse_controller(spec: str) -> Controller:
     """Build a controller from a ``--controller`` string (see module docstring)."""
     s = spec.strip()
+    prefix, _, rest = s.partition(":")
+    if prefix in CONTROLLER_FACTORIES:
+        import importlib
+
+        module, _, func = CONTROLLER_FACTORIES[prefix].partition(":")
+        return getattr(importlib.import_module(module), func)(rest)
     if s == "off":
         return ConstantController(rotors_on=False, name="off")
     if s == "zero":
@@ -142,4 +170,4 @@ def parse_controller(spec: str) -> Controller:
         return ScriptedHopController(z)
     raise ControllerSpecError(
         f"--controller {spec!r}: unknown controller; expected off, zero, constant:U, constant:U1,U2,U3,U4 "
-        "or scripted[:APEX]")
+        "scripted[:APEX], pid[:GAINS], ppo:PATH or onnx:PATH")

@@ -27,6 +27,7 @@ def run_rollout(sim, controller, duration: float, init_pos=(0.0, 0.0, 1.0), targ
     s0, s1 = sim.state(), sim.state()
     sim.reset(s0, pos=init_pos, vel=init_vel, quat_wxyz=init_quat_wxyz, u0=u0)
     control = sim.control()
+    controller.set_target(np.broadcast_to(np.asarray(target, np.float32), (sim.num_envs, 3)).copy())
     controller.reset(sim, s0, control)
     tgt = wp.array(np.broadcast_to(np.asarray(target, np.float32), (sim.num_envs, 3)).copy(), dtype=wp.vec3,
                    device=sim.device)
