@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import threading
 
 import numpy as np
 import warp as wp
@@ -54,7 +53,7 @@ class Randomisation:
     """One draw of the actuation parameters, the same for every hopper of a reset."""
 
     motor_delay: int
-    """d [control steps of 10 ms]."""
+    """d [asset control steps of 10 ms]."""
     motor_tau: float
     """tau_m [s]."""
     eff_force: float
@@ -102,14 +101,14 @@ def make_simulator(controller, asset: HopperAsset, device=None, num_envs: int = 
 class CycleTracker:
     """Streaming hop cycles of SPEC section 8: between successive lowest-height points.
 
-    A lowest point is a local minimum of z with the leg in contact (the stance's bottom); the
-    contact condition and ``min_period`` keep sub-millimetre wobbles of a hopper at rest from
-    counting as cycles. Per cycle it reports the duration and the time averages of plant power
-    and F_z/(m g).
+    The lowest point of a cycle is the sample of least z in a complete stance phase (contact
+    c_t = 1 from touchdown to lift-off), the same rule as :func:`warphop.metrics.cycle_boundaries`
+    uses on whole records; it is known at lift-off. A cycle runs from one lowest point up to the
+    next, and reports its duration and the sample means of plant power and F_z/(m g) over
+    [b_k, b_k+1). Apexes are the maxima of z over flight phases that began at a lift-off.
     """
 
-    def __init__(self, min_period: float = 0.1, keep: int = 20):
-        self.min_period = float(min_period)
+    def __init__(self, keep: int = 20):
         self.keep = int(keep)
         self.reset()
 
@@ -117,43 +116,39 @@ class CycleTracker:
         self.cycles: list[dict] = []
         """Completed cycles, oldest first (at most ``keep``): t_start, duration [s], power [W], fz_mg."""
         self.apexes: list[tuple[float, float]] = []
-        """(time [s], height [m]) of each apex: the maximum of z over a flight phase."""
-        self._z = []  # last three samples (t, z, contact)
-        self._t_min = None
-        self._acc = np.zeros(3)  # integral of (1, P, F_z/mg) dt since the last lowest point
-        self._acc_prev = np.zeros(3)
-        self._flight_max = None
+        """(time [s], height [m]) of each apex."""
+        self._buf: list[tuple[float, float, float]] = []  # (t, power, fz_mg) from the last lowest point on
+        self._have_bottom = False
+        self._stance_min: tuple[int, float] | None = None  # (index into _buf, z) of the running stance
+        self._flight_max: tuple[float, float] | None = None
         self._prev_contact = False  # a flight counts only once it started from a contact
 
-    def update(self, t: float, dt: float, z: float, contact: bool, power: float, fz_mg: float) -> None:
-        """Add the sample at time ``t`` [s] covering the last ``dt`` seconds."""
-        self._acc_prev = self._acc.copy()
-        self._acc += dt * np.array([1.0, power, fz_mg])
-        self._z.append((t, z, contact))
-        if len(self._z) > 3:
-            self._z.pop(0)
-        if len(self._z) == 3:
-            (_, z0, _), (t1, z1, c1), (_, z2, _) = self._z
-            if c1 and z1 < z0 and z1 <= z2:  # the middle sample is a lowest point
-                if self._t_min is None:
-                    self._t_min, self._acc = t1, self._acc - self._acc_prev
-                elif t1 - self._t_min >= self.min_period:
-                    span, e, f = self._acc_prev
-                    self.cycles.append({"t_start": self._t_min, "duration": span, "power": e / span,
-                                        "fz_mg": f / span})
+    def update(self, t: float, z: float, contact: bool, power: float, fz_mg: float) -> None:
+        """Add the sample at time ``t`` [s]."""
+        self._buf.append((t, power, fz_mg))
+        if contact:
+            if self._stance_min is None or z < self._stance_min[1]:
+                self._stance_min = (len(self._buf) - 1, z)
+            if not self._prev_contact and self._flight_max is not None:
+                self.apexes.append(self._flight_max)
+                del self.apexes[:-self.keep]
+            self._flight_max = None
+        else:
+            if self._prev_contact:  # lift-off: the stance that just ended gives a lowest point
+                k = self._stance_min[0]
+                if self._have_bottom and k > 0:
+                    c = np.asarray(self._buf[:k])
+                    self.cycles.append({"t_start": float(c[0, 0]), "duration": float(self._buf[k][0] - c[0, 0]),
+                                        "power": float(c[:, 1].mean()), "fz_mg": float(c[:, 2].mean())})
                     del self.cycles[:-self.keep]
-                    self._t_min, self._acc = t1, self._acc - self._acc_prev
-        # apexes: maximum of z between two contacts
-        if not contact:
-            if self._prev_contact:
+                self._buf = self._buf[k:]
+                self._have_bottom = True
+                self._stance_min = None
                 self._flight_max = (t, z)
             elif self._flight_max is not None and z > self._flight_max[1]:
                 self._flight_max = (t, z)
-            # a fall that never started from a contact (the initial drop) has no apex
-        elif not self._prev_contact and self._flight_max is not None:
-            self.apexes.append(self._flight_max)
-            del self.apexes[:-self.keep]
-            self._flight_max = None
+            if not self._have_bottom and len(self._buf) > 1:
+                self._buf = self._buf[-1:]  # before the first lowest point nothing is kept
         self._prev_contact = contact
 
     def summary(self, last: int = 3) -> dict:
@@ -254,7 +249,9 @@ class LiveHopper:
         """Initial state, actuation draw and spring overrides of ``settings``; clears the signals."""
         m = self.sim.model
         a = self.sim.actuation
-        a.set_motor_delay(draw.motor_delay)
+        # the draw is in the paper's 10 ms steps; a simulator at another control rate converts it
+        to_steps = getattr(a, "delay_steps", None)
+        a.set_motor_delay(to_steps(draw.motor_delay) if to_steps else draw.motor_delay)
         a.motor_tau.fill_(draw.motor_tau)
         a.eff_force.fill_(draw.eff_force)
         a.eff_torque.fill_(wp.vec3(*draw.eff_torque))
@@ -308,7 +305,7 @@ class LiveHopper:
         self.signals_ring.push([self.time, p[2], power, fz_mg, qs, p[0], p[1], contact])
         self.trail_ring.push(p)
         if self.step_count > 0:
-            self.cycles.update(self.time, self.frame_dt, p[2], contact > 0.5, power, fz_mg)
+            self.cycles.update(self.time, p[2], contact > 0.5, power, fz_mg)
         self._snap = {"p": p, "q": q, "qs": qs, "contact": contact > 0.5,
                       "foot": s.foot_p.numpy()[0].astype(np.float64), "power": power, "fz_mg": fz_mg}
 

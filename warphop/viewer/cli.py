@@ -1,0 +1,52 @@
+"""``warphop view``: the interactive browser viewer (registered in warphop.cli.SUBCOMMAND_MODULES)."""
+
+from __future__ import annotations
+
+import sys
+
+
+def add_subcommands(subparsers) -> None:
+    from warphop.cli import _finite_floats, _positive_int
+
+    v = subparsers.add_parser(
+        "view", help="interactive browser viewer: live hoppers side by side, plots, trajectory playback",
+        description="Start a viser server showing PPO, PID and tuned-PID hoppers simulated live side by side "
+                    "(or any --controllers), with GUI controls, live plots and playback of saved trajectories. "
+                    "Open the printed URL in a browser; Ctrl-C stops it.")
+    v.add_argument("--host", default="127.0.0.1",
+                   help="interface to bind (default 127.0.0.1: this machine only; 0.0.0.0 exposes the viewer, "
+                        "including its file-loading controls, to the network)")
+    v.add_argument("--port", type=_positive_int("--port"), default=8080, help="TCP port (default 8080)")
+    v.add_argument("--controllers", nargs="+", default=None, metavar="SPEC",
+                   help="one --controller spec per hopper (default: the shipped PPO policy, pid, "
+                        "pid:assets/pid_tuned.json, where present)")
+    v.add_argument("--asset", default=None, help="USD file of the robot (default: the shipped asset)")
+    v.add_argument("--init-pos", nargs=3, type=_finite_floats("--init-pos"), default=[0.0, 0.0, 1.0],
+                   metavar=("X", "Y", "Z"), help="initial body COM position in each lane [m] (default 0 0 1)")
+    v.add_argument("--target", nargs=3, type=_finite_floats("--target"), default=[0.0, 0.0, 1.3],
+                   metavar=("X", "Y", "Z"), help="initial commanded (x*, y*, apex z*) [m] (default 0 0 1.3)")
+    v.add_argument("--trajectory", default=None, metavar="FILE.npz", help="open this trajectory in playback")
+    v.add_argument("--speed", type=_finite_floats("--speed", positive=True), default=1.0,
+                   help="simulated / wall-clock time (default 1)")
+    v.add_argument("--paused", action="store_true", help="start paused")
+    v.add_argument("--seed", type=int, default=0, help="seed of the domain-randomisation draws")
+    v.add_argument("--device", default="cpu", help="Warp device (default cpu)")
+    v.add_argument("--verbose", action="store_true", help="viser's own log")
+    v.set_defaults(func=cmd_view)
+
+
+def cmd_view(args) -> int:
+    try:
+        from warphop.viewer.app import Viewer, ViewerConfig
+    except ImportError as exc:  # viser is the optional `view` extra
+        raise SystemExit(f"warphop view: needs viser (pip install 'warphop[view]'): {exc}") from None
+    viewer = Viewer(ViewerConfig(host=args.host, port=args.port, controllers=args.controllers, asset=args.asset,
+                                 init_pos=tuple(args.init_pos), target=tuple(args.target),
+                                 trajectory=args.trajectory, speed=args.speed, start_paused=args.paused,
+                                 seed=args.seed, device=args.device, verbose=args.verbose))
+    print(f"warphop view: {viewer.url}  ({', '.join(h.name for h in viewer.hoppers)}); Ctrl-C stops",
+          file=sys.stderr, flush=True)
+    for note in viewer.notices:
+        print(f"  note: {note}", file=sys.stderr)
+    viewer.serve_forever()
+    return 0
