@@ -7,7 +7,7 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 export WARPHOP_KERNEL_CACHE := $(CURDIR)/.cache/warp
 
-.PHONY: demo test bench install clean
+.PHONY: demo test bench install clean chromium
 
 $(STAMP): pyproject.toml
 	$(PY) -m venv $(VENV)
@@ -22,7 +22,15 @@ install: $(STAMP)
 demo: $(STAMP)
 	$(BIN)/warphop demo --out-dir out/demo
 
-test: $(STAMP)
+# headless Chromium for the viewer's browser test (Debian's package; Playwright never downloads one).
+# Best effort: without apt or root the browser test skips and says why.
+chromium:
+	@command -v chromium >/dev/null 2>&1 || command -v chromium-browser >/dev/null 2>&1 || \
+	  (command -v apt-get >/dev/null 2>&1 && (apt-get update -qq && DEBIAN_FRONTEND=noninteractive \
+	    apt-get install -y -qq chromium) >/dev/null 2>&1) || \
+	  echo "note: chromium not installed; the viewer's browser test will be skipped"
+
+test: $(STAMP) chromium
 	$(BIN)/python -m pytest -q tests
 
 bench: $(STAMP)
