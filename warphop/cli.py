@@ -142,6 +142,7 @@ def cmd_demo(args) -> int:
 SUBCOMMAND_MODULES: list[str] = [
     # each module defines add_subcommands(subparsers); keep imports inside the handlers so
     # `warphop --help` stays fast
+    "warphop.rl.cli",
     "warphop.viewer.cli",
 ]
 

@@ -7,10 +7,14 @@ metrics are not quantised to the control step.
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 
 __all__ = [
-    "ground_contacts", "touchdowns", "touchdown_speeds", "stance_intervals", "apexes",
+    "ground_contacts", "touchdowns", "touchdown_speeds", "stance_intervals", "apexes", "fell",
+    "cycle_boundaries", "cycle_means", "thrust_ratio", "landing_errors", "steady_excursion",
+    "SustainedCriterion", "sustained_hopping", "hop_summary", "summarize_batch",
 ]
 
 
@@ -106,3 +110,156 @@ def apexes(t: np.ndarray, z: np.ndarray, contact: np.ndarray) -> list[tuple[floa
                     out.append((float(t[m]), float(z[m])))
         k = j + 1
     return out
+
+
+def fell(z: np.ndarray, quat_wxyz: np.ndarray, z_min: float = 0.05, tilt_max: float = 0.5) -> int | None:
+    """First sample index where the env's termination rule fires (z < 0.05 m or q_x^2 + q_y^2 > 0.5,
+    paper Table III), or None."""
+    q = np.asarray(quat_wxyz)
+    bad = (np.asarray(z) < z_min) | (q[:, 1] ** 2 + q[:, 2] ** 2 > tilt_max)
+    k = np.nonzero(bad)[0]
+    return int(k[0]) if len(k) else None
+
+
+def cycle_boundaries(z: np.ndarray, contact: np.ndarray) -> np.ndarray:
+    """Sample index of the lowest height in each complete stance phase (SPEC §8: a cycle runs
+    between successive lowest points). Stance phases cut by either end of the record are dropped."""
+    c = np.asarray(contact) > 0.5
+    z = np.asarray(z)
+    edges = np.diff(c.astype(np.int8))
+    starts = np.nonzero(edges == 1)[0] + 1
+    ends = np.nonzero(edges == -1)[0] + 1
+    out = []
+    for s in starts:
+        later = ends[ends > s]
+        if len(later):
+            out.append(s + int(np.argmin(z[s:later[0]])))
+    return np.asarray(out, dtype=np.int64)
+
+
+def cycle_means(x: np.ndarray, boundaries: np.ndarray) -> np.ndarray:
+    """Mean of ``x`` [T] over each cycle [b_k, b_{k+1}); shape (len(boundaries) - 1,)."""
+    x = np.asarray(x, np.float64)
+    return np.asarray([x[a:b].mean() for a, b in zip(boundaries[:-1], boundaries[1:])])
+
+
+def thrust_ratio(thrust: np.ndarray, mass: float, g: float) -> np.ndarray:
+    """F_z / (m g) from per-motor thrusts [..., 4] [N] (paper §III-B, through the thrust map)."""
+    return np.asarray(thrust, np.float64).sum(-1) / (mass * g)
+
+
+def landing_errors(p: np.ndarray, contact: np.ndarray, target_xy) -> np.ndarray:
+    """Radial distance [m] of the COM from the xy target at each touchdown that follows a lift-off
+    (SPEC §8: the next post-liftoff contact). The first contact of a drop is not a landing."""
+    c = np.asarray(contact) > 0.5
+    k = np.nonzero(~c[:-1] & c[1:])[0] + 1
+    first_lift = np.nonzero(c[:-1] & ~c[1:])[0]
+    if len(first_lift) == 0:
+        return np.zeros(0)
+    k = k[k > first_lift[0]]
+    d = np.asarray(p)[k, :2] - np.asarray(target_xy, np.float64)[:2]
+    return np.linalg.norm(d, axis=1)
+
+
+def steady_excursion(t: np.ndarray, z: np.ndarray, t0: float = 2.0, t1: float = 15.0) -> float:
+    """Delta z_steady = P95 - P5 of z over t0 <= t <= t1 [m] (the ablation's Fig. 8 metric)."""
+    t = np.asarray(t)
+    m = (t >= t0) & (t <= t1 + 1e-9)
+    if not m.any():
+        return float("nan")
+    zz = np.asarray(z)[m]
+    return float(np.percentile(zz, 95) - np.percentile(zz, 5))
+
+
+@dataclasses.dataclass
+class SustainedCriterion:
+    """Thresholds of the sustained-target-hopping classification (choice: the paper's criterion is
+    behavioural, §II-L; SPEC §8 fixes these)."""
+
+    t_start: float = 2.0
+    """Ignore apexes before this time [s] (the drop and the first bounces)."""
+    max_gap: float = 1.5
+    """At least one apex per this many seconds after ``t_start`` [s]."""
+    apex_tol: float = 0.25
+    """Every counted apex within this distance of the commanded height [m]."""
+
+
+def sustained_hopping(t, z, contact, quat_wxyz, target_z: float,
+                      crit: SustainedCriterion | None = None) -> tuple[bool, str]:
+    """(passed, reason): the whole record without a fall, with repeated apexes (no gap longer than
+    ``max_gap`` from ``t_start`` to the end) each within ``apex_tol`` of ``target_z``."""
+    crit = crit or SustainedCriterion()
+    t = np.asarray(t)
+    k = fell(z, quat_wxyz)
+    if k is not None:
+        return False, f"fell at t = {t[k]:.2f} s"
+    ap = [(ta, za) for ta, za in apexes(t, z, contact) if ta >= crit.t_start]
+    if not ap:
+        return False, "no apex after t_start"
+    times = np.asarray([crit.t_start] + [a[0] for a in ap] + [float(t[-1])])
+    gap = float(np.max(np.diff(times)))
+    if gap > crit.max_gap:
+        return False, f"no apex for {gap:.2f} s"
+    err = max(abs(za - target_z) for _, za in ap)
+    if err > crit.apex_tol:
+        return False, f"apex {err:.3f} m from the command"
+    return True, "sustained"
+
+
+def hop_summary(arrays: dict, env: int, mass: float, g: float, crit: SustainedCriterion | None = None) -> dict:
+    """Every SPEC §8 metric of environment ``env`` of a trajectory (the arrays of
+    :mod:`warphop.trajectory`): sustained classification, apex statistics and error, Delta z_steady,
+    cycle-averaged plant power and F_z/(m g), landing errors, touchdown speeds."""
+    crit = crit or SustainedCriterion()
+    t = arrays["t"]
+    p, c, q = arrays["p"][:, env], arrays["contact"][:, env], arrays["q"][:, env]
+    z = p[:, 2]
+    tgt = arrays["target"][0, env]
+    ok, why = sustained_hopping(t, z, c, q, float(tgt[2]), crit)
+    ap = np.asarray([za for ta, za in apexes(t, z, c) if ta >= crit.t_start])
+    b = cycle_boundaries(z, c)
+    b = b[t[b] >= crit.t_start] if len(b) else b
+    out = {
+        "sustained": ok, "reason": why, "target_z": float(tgt[2]),
+        "apex_count": int(len(ap)),
+        "apex_mean": float(ap.mean()) if len(ap) else float("nan"),
+        "apex_std": float(ap.std()) if len(ap) else float("nan"),
+        "apex_error_mean": float(np.abs(ap - tgt[2]).mean()) if len(ap) else float("nan"),
+        "apex_bias": float((ap - tgt[2]).mean()) if len(ap) else float("nan"),
+        "dz_steady": steady_excursion(t, z, crit.t_start, float(t[-1])),
+        "cycles": int(max(len(b) - 1, 0)),
+        "thrust_ratio_mean": float(thrust_ratio(arrays["thrust"][:, env], mass, g)[t >= crit.t_start].mean()),
+    }
+    if "power_plant" in arrays:
+        P = arrays["power_plant"][:, env]
+        cyc = cycle_means(P, b) if len(b) > 1 else np.zeros(0)
+        out["cycle_power_mean"] = float(cyc.mean()) if len(cyc) else float(P[t >= crit.t_start].mean())
+        out["power_mean"] = float(P[t >= crit.t_start].mean())
+    if len(b) > 1:
+        out["cycle_thrust_ratio_mean"] = float(cycle_means(thrust_ratio(arrays["thrust"][:, env], mass, g), b).mean())
+    le = landing_errors(p, c, tgt)
+    out["landing_error_mean"] = float(le.mean()) if len(le) else float("nan")
+    out["landings"] = int(len(le))
+    td = touchdown_speeds(arrays["v"][:, env, 2], arrays["foot"][:, env, 2])
+    out["touchdown_speed_mean"] = float(td[1:].mean()) if len(td) > 1 else float("nan")
+    return out
+
+
+def summarize_batch(arrays: dict, mass: float, g: float, crit: SustainedCriterion | None = None) -> dict:
+    """:func:`hop_summary` of every environment plus aggregates (sustained fraction, means over the
+    sustained environments, and per commanded height)."""
+    n = arrays["p"].shape[1]
+    per = [hop_summary(arrays, i, mass, g, crit) for i in range(n)]
+    keys = [k for k, v in per[0].items() if isinstance(v, float)]
+    agg = {"num_envs": n, "sustained_fraction": float(np.mean([r["sustained"] for r in per]))}
+    for k in keys:
+        vals = np.asarray([r[k] for r in per], np.float64)
+        agg[k] = float(np.nanmean(vals)) if np.isfinite(vals).any() else float("nan")
+    by_h: dict = {}
+    for r in per:
+        by_h.setdefault(f"{r['target_z']:.2f}", []).append(r)
+    agg["per_target"] = {h: {"n": len(rs), "sustained_fraction": float(np.mean([r["sustained"] for r in rs])),
+                             "apex_mean": float(np.nanmean([r["apex_mean"] for r in rs])),
+                             "apex_error_mean": float(np.nanmean([r["apex_error_mean"] for r in rs]))}
+                         for h, rs in sorted(by_h.items())}
+    return {"summary": agg, "envs": per}

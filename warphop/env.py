@@ -1,0 +1,453 @@
+"""Vectorised hopping environment for PPO (paper §II-D to §II-J, §II-M), an rsl-rl-lib ``VecEnv``.
+
+Per control step (10 ms), with everything on the simulator's device:
+
+1. reject non-finite actions (naming the environments), clip a_t to [-1, 1] and map it to
+   u_target = 0.5 a_t + 0.5 (eq. 5);
+2. the delayed command u_target[t-d] (the PWM the ESCs see) feeds the frozen history-aware power
+   estimator (or, for the Power Proxy ablation, P = k sum u_i^2 of the realized commands);
+3. one fused physics launch (``Simulator.step``);
+4. one reward launch (``kernels/env.py``): every term of eq. 17-18, terminations;
+5. resets of terminated / timed-out environments (curriculum and domain randomisation of §II-M);
+6. one observation launch (``kernels/observation.py``): the 37-d o_t with N(0, 0.01^2) noise.
+
+Observations come back as a ``TensorDict`` with one group, ``"policy"`` (actor and critic read the
+same o_t, as in the paper). ``extras["time_outs"]`` flags 15 s time-outs (so PPO bootstraps them),
+``extras["log"]`` carries ``Episode_Reward/<term>`` (mean per-second return of each term over the
+episodes that ended this step, Isaac Lab's convention), ``Episode_Termination/*`` and
+``Curriculum/difficulty``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import Literal
+
+import numpy as np
+import torch
+import warp as wp
+from tensordict import TensorDict
+
+from warphop.asset import HopperAsset, load_asset
+from warphop.kernels.env import NUM_TERMS, TERM_NAMES, RewardParams, hop_reward, horizontal_distance
+from warphop.kernels.plant import delayed_command
+from warphop.observation import HISTORY, OBS_DIM, observe
+from warphop.sim import SimConfig, Simulator
+
+__all__ = ["EnvConfig", "HopperEnv", "VARIANTS", "make_reward_params", "curriculum_difficulty"]
+
+VARIANTS = ("full", "no_energy", "no_efficiency", "power_proxy")
+"""The paper's ablations (§II-L): Full, No Energy (w_E = w_A = 0), No Efficiency
+(lambda_P = lambda_air = lambda_hov = 0), Power Proxy (P_hat = k sum u_i^2)."""
+
+
+@dataclasses.dataclass
+class EnvConfig:
+    """Every number of the env; defaults are the paper's (Table II, Table III, §II-F to §II-M)."""
+
+    num_envs: int = 4096
+    """Parallel environments (Table II: 4096)."""
+    episode_s: float = 15.0
+    """Episode length [s] (15 s, §II-B); reaching it is a time-out, not a termination."""
+    obs_noise_std: float = 0.01
+    """Std of the zero-mean Gaussian noise added to every observation entry (§II-D)."""
+    variant: Literal["full", "no_energy", "no_efficiency", "power_proxy"] = "full"
+    """Reward ablation (§II-L)."""
+    seed: int = 0
+    """Seeds resets, randomisation and observation noise (actions are seeded by the trainer)."""
+    device: str = "cpu"
+    """Warp / torch device."""
+    asset: str | None = None
+    """USD asset path (default: the shipped assets/usd/hopper.usda)."""
+    estimator: str | None = None
+    """Power estimator checkpoint (default: the shipped assets/power_estimator.pt)."""
+    proxy_k: float = 22.6689
+    """Power Proxy gain k [W] (`warphop power proxy` on the shipped estimator; paper 24.7608 W)."""
+    substeps: int = 8
+    """Physics substeps per control step."""
+
+    # --- reset distribution and curriculum (§II-M, Table II) ---
+    target_z_range: tuple[float, float] = (1.0, 1.5)
+    """Commanded apex height z* [m], uniform."""
+    init_z_range: tuple[float, float] = (0.8, 1.5)
+    """Initial drop height of the COM [m], uniform."""
+    reset_xy_radius: float = 5.0
+    """Largest horizontal start offset from the target at full difficulty [m] (area-uniform disk)."""
+    reset_tilt: float = 0.25
+    """Largest initial roll/pitch at full difficulty [rad] (uniform in +-)."""
+    reset_yaw: float = math.pi
+    """Largest initial yaw at full difficulty [rad] (uniform in +-)."""
+    curriculum_start: float = 0.4
+    """Fraction of training at which the difficulty starts to rise from 0."""
+    curriculum_end: float = 0.8
+    """Fraction of training at which the difficulty reaches 1 (then stays)."""
+    curriculum_steps: int = 0
+    """Env steps that make up 100% of training (the trainer sets it); 0 = full difficulty now."""
+
+    # --- domain randomisation (§II-C, Table II) ---
+    randomize: bool = True
+    """Sample delay, tau_m and effectiveness per episode; False = the play protocol's nominal values."""
+    delay_range: tuple[int, int] = (2, 4)
+    """Motor command delay d [control steps], uniform integers inclusive (test: 3)."""
+    motor_tau_range: tuple[float, float] = (0.10, 0.14)
+    """Motor time constant tau_m [s], uniform (test: 0.125)."""
+    eff_force_range: tuple[float, float] = (0.95, 1.05)
+    """Thrust effectiveness eta_F (F_z / eta_F applied)."""
+    eff_torque_range: tuple[float, float] = (0.9, 1.1)
+    """Torque effectiveness eta_tau,x/y/z, each independent."""
+    nominal_delay: int = 3
+    """Delay [steps] when not randomising (play protocol)."""
+    nominal_motor_tau: float = 0.125
+    """tau_m [s] when not randomising (play protocol)."""
+
+    # --- Energy-Manifold Shaping (§II-F) ---
+    w_E: float = 12.0
+    """Energy-reward weight."""
+    sigma_E: float = 2.0
+    """Energy-reward scale [m^2/s^2]."""
+    w_A: float = 8.0
+    """Apex-anchor weight."""
+    sigma_z: float = 0.18
+    """Apex-anchor height scale [m]."""
+    sigma_v: float = 0.35
+    """Apex-anchor vertical-speed scale [m/s]."""
+
+    # --- Efficiency Shaping (§II-H) ---
+    lambda_P: float = 0.08
+    """Weight of the estimated electrical power [1/W]."""
+    lambda_air: float = 0.6
+    """Extra weight of airborne estimated power [1/W]."""
+    lambda_hov: float = 12.0
+    """Penalty of airborne near-stationarity."""
+    z_hov: float = 0.55
+    """Height above which near-stationarity counts as hovering [m]."""
+    v_hov: float = 0.25
+    """Vertical speed below which the hopper counts as stationary [m/s]."""
+
+    # --- baseline terms, eq. 17-18 (weights as they enter the sum) ---
+    w_surv: float = 5.0
+    """Survival."""
+    w_dxy: float = 15.0
+    """exp(-d_xy / 0.5)."""
+    w_dz: float = 2.0
+    """exp(-|z* - z| / 0.4)."""
+    w_yaw: float = -7.0
+    """Squared wrapped yaw error."""
+    w_att: float = -20.0
+    """Near-ground attitude term r_att (eq. 16)."""
+    w_omega: float = -0.5
+    """Squared body rate."""
+    w_lazy: float = -10.0
+    """1[z < 0.30 m]."""
+    w_xy_err: float = -1.5
+    """min(d_xy, 1)."""
+    w_goal: float = 8.0
+    """1[d_xy < 0.35 m]."""
+    w_lat: float = -10.0
+    """Squared horizontal speed."""
+    w_rate: float = -0.5
+    """Squared action increment."""
+    w_progress: float = 20.0
+    """clip(d_xy,t-1 - d_xy,t, -1, 1), outside the dt bracket."""
+    w_term: float = -10.0
+    """Termination, outside the dt bracket."""
+    term_z: float = 0.05
+    """Terminate below this COM height [m]."""
+    term_tilt: float = 0.5
+    """Terminate above this q_x^2 + q_y^2."""
+
+    def validate(self) -> None:
+        """Raise ValueError naming the first bad field."""
+        if self.num_envs < 1:
+            raise ValueError(f"num_envs must be >= 1, got {self.num_envs}")
+        if self.variant not in VARIANTS:
+            raise ValueError(f"variant must be one of {VARIANTS}, got {self.variant!r}")
+        for f in dataclasses.fields(self):
+            v = getattr(self, f.name)
+            vals = v if isinstance(v, tuple) else (v,)
+            if any(isinstance(x, float) and not math.isfinite(x) for x in vals):
+                raise ValueError(f"EnvConfig.{f.name} must be finite, got {v}")
+        for name in ("target_z_range", "init_z_range", "delay_range", "motor_tau_range", "eff_force_range",
+                     "eff_torque_range"):
+            lo, hi = getattr(self, name)
+            if lo > hi:
+                raise ValueError(f"EnvConfig.{name} must be (low, high) with low <= high, got {(lo, hi)}")
+        if not 0.0 <= self.curriculum_start <= self.curriculum_end <= 1.0:
+            raise ValueError("EnvConfig needs 0 <= curriculum_start <= curriculum_end <= 1, got "
+                             f"{self.curriculum_start}, {self.curriculum_end}")
+        if self.episode_s <= 0 or self.obs_noise_std < 0:
+            raise ValueError(f"EnvConfig.episode_s must be > 0 and obs_noise_std >= 0, got {self.episode_s}, "
+                             f"{self.obs_noise_std}")
+
+
+def make_reward_params(cfg: EnvConfig, dt: float, g: float) -> RewardParams:
+    """The reward kernel's parameter struct; the ablation variant zeroes its module's weights."""
+    P = RewardParams()
+    P.dt, P.g = float(dt), float(g)
+    for name in ("w_surv", "w_dxy", "w_dz", "w_yaw", "w_att", "w_omega", "w_lazy", "w_xy_err", "w_goal", "w_lat",
+                 "w_rate", "w_progress", "w_term", "term_z", "term_tilt", "w_E", "sigma_E", "w_A", "sigma_z",
+                 "sigma_v", "lambda_P", "lambda_air", "lambda_hov", "z_hov", "v_hov"):
+        setattr(P, name, float(getattr(cfg, name)))
+    P.dxy_scale, P.dz_scale, P.lazy_z, P.goal_radius, P.xy_err_cap = 0.5, 0.4, 0.30, 0.35, 1.0  # Table III
+    if cfg.variant == "no_energy":
+        P.w_E = P.w_A = 0.0
+    elif cfg.variant == "no_efficiency":
+        P.lambda_P = P.lambda_air = P.lambda_hov = 0.0
+    return P
+
+
+def curriculum_difficulty(step: int, total_steps: int, start: float = 0.4, end: float = 0.8) -> float:
+    """Difficulty in [0, 1]: 0 through ``start`` of training, linear to 1 at ``end``, then 1 (§II-M).
+
+    ``total_steps`` <= 0 means no schedule (difficulty 1).
+    """
+    if total_steps <= 0:
+        return 1.0
+    frac = step / total_steps
+    if end <= start:
+        return float(frac >= start)
+    return float(min(max((frac - start) / (end - start), 0.0), 1.0))
+
+
+class HopperEnv:
+    """N hoppers, each commanded to hop at its apex target; implements rsl-rl-lib's ``VecEnv``.
+
+    Attributes used by rsl-rl: ``num_envs``, ``num_actions`` (4), ``max_episode_length`` (1500
+    steps), ``episode_length_buf`` (N,) int64, ``device``, ``cfg``.
+    Useful to researchers: ``sim`` (the :class:`Simulator`), ``state`` (the current
+    :class:`State`), ``target`` (N, 3) [m] torch view, ``power_hat`` (N,) [W] of the last step,
+    ``terms`` (N, 18) last step's reward contributions (columns ``TERM_NAMES``).
+    """
+
+    num_actions = 4
+    term_names = TERM_NAMES
+
+    def __init__(self, cfg: EnvConfig | None = None, asset: HopperAsset | None = None):
+        cfg = cfg or EnvConfig()
+        cfg.validate()
+        self.cfg = cfg
+        self.asset = asset or load_asset(cfg.asset)
+        self.sim = Simulator(cfg.num_envs, self.asset, SimConfig(substeps=cfg.substeps), device=cfg.device)
+        self.num_envs = n = cfg.num_envs
+        self.dt = self.sim.dt
+        self.device = wp.device_to_torch(self.sim.device)
+        dev = self.device
+        lo, hi = cfg.delay_range
+        if lo < 0 or hi > self.sim.actuation.max_delay:
+            raise ValueError(f"EnvConfig.delay_range {cfg.delay_range} outside the asset's warphop:motorDelayRange "
+                             f"[0, {self.sim.actuation.max_delay}]")
+        self.max_episode_length = int(round(cfg.episode_s / self.dt))
+        self.episode_length_buf = torch.zeros(n, dtype=torch.long, device=dev)
+        self.common_step_counter = 0
+        self.gen = torch.Generator(device=dev)
+        self.gen.manual_seed(int(cfg.seed))
+        self._noise_seed = int(cfg.seed) * 1_000_003
+
+        # simulator state (double buffered) and control; torch views are zero-copy
+        self._states = [self.sim.state(), self.sim.state()]
+        self._views = [s.torch() for s in self._states]
+        self._cur = 0
+        self.control = self.sim.control()
+        self._u_target = wp.to_torch(self.control.u_target)  # (N, 4)
+        act = self.sim.actuation
+        self._act = {"tau": wp.to_torch(act.motor_tau), "delay": wp.to_torch(act.motor_delay),
+                     "eta_f": wp.to_torch(act.eff_force), "eta_t": wp.to_torch(act.eff_torque)}
+
+        # env buffers (torch, shared with Warp without copies)
+        self.target = torch.zeros(n, 3, device=dev)
+        self.action_hist = torch.zeros(n, 4 * HISTORY, device=dev)  # a_{t-5..t-1}, oldest first
+        self.action = torch.zeros(n, 4, device=dev)
+        self.power_hat = torch.zeros(n, device=dev)
+        self.d_xy_prev = torch.zeros(n, device=dev)
+        self.terms = torch.zeros(n, NUM_TERMS, device=dev)
+        self.reward = torch.zeros(n, device=dev)
+        self.terminated = torch.zeros(n, dtype=torch.bool, device=dev)
+        self.obs = torch.zeros(n, OBS_DIM, device=dev)
+        self.episode_sums = torch.zeros(n, NUM_TERMS, device=dev)
+        self._pwm = wp.zeros(n, dtype=wp.vec4, device=self.sim.device)
+        self._wp = {k: wp.from_torch(getattr(self, k), dtype=dt) for k, dt in (
+            ("target", wp.vec3), ("action_hist", wp.float32), ("action", wp.float32), ("power_hat", wp.float32),
+            ("d_xy_prev", wp.float32), ("terms", wp.float32), ("reward", wp.float32), ("terminated", wp.bool),
+            ("obs", wp.float32))}
+        self._params = make_reward_params(cfg, self.dt, self.asset.g)
+
+        if cfg.variant == "power_proxy":
+            self.estimator = None
+        else:
+            from warphop.power.estimator import BatchedPowerEstimator
+
+            self.estimator = BatchedPowerEstimator(cfg.estimator, n, dt=self.dt, device=str(dev))
+
+        self.reset()
+
+    # -- VecEnv API -------------------------------------------------------------------------------
+    @property
+    def state(self):
+        return self._states[self._cur]
+
+    @property
+    def difficulty(self) -> float:
+        c = self.cfg
+        return curriculum_difficulty(self.common_step_counter, c.curriculum_steps, c.curriculum_start,
+                                     c.curriculum_end)
+
+    def get_observations(self) -> TensorDict:
+        return TensorDict({"policy": self.obs}, batch_size=[self.num_envs])
+
+    def reset(self) -> TensorDict:
+        """Reset every environment (new targets, starts and randomisation); returns o_0."""
+        self._reset_envs(torch.arange(self.num_envs, device=self.device))
+        self._observe()
+        return self.get_observations()
+
+    def step(self, actions: torch.Tensor) -> tuple[TensorDict, torch.Tensor, torch.Tensor, dict]:
+        """Apply a_t (num_envs, 4); return (o_{t+1}, R_t, done, extras). See the module docstring."""
+        a = self._check_actions(actions)
+        self.action.copy_(a.clamp(-1.0, 1.0))
+        self._u_target.copy_(0.5 * self.action + 0.5)
+        s_in, s_out = self._states[self._cur], self._states[1 - self._cur]
+        dev = self.sim.device
+
+        # power seen by the reward: estimator on the ESC command u_target[t-d], or the proxy
+        if self.estimator is not None:
+            wp.launch(delayed_command, dim=self.num_envs, inputs=[s_in.motor_hist, self.sim.actuation.motor_delay,
+                                                                  self.control.u_target], outputs=[self._pwm],
+                      device=dev)
+            self.power_hat.copy_(self.estimator.update(wp.to_torch(self._pwm)))
+
+        self.sim.step(s_in, s_out, self.control)
+        self._cur = 1 - self._cur
+        if self.estimator is None:
+            u = self._views[self._cur]["motor_u"]
+            self.power_hat.copy_(self.cfg.proxy_k * (u * u).sum(1))
+
+        w = self._wp
+        wp.launch(hop_reward, dim=self.num_envs,
+                  inputs=[self._params, s_out.body_p, s_out.body_v, s_out.body_q, s_out.body_w, s_out.contact,
+                          w["target"], w["action"], w["action_hist"], w["power_hat"], w["d_xy_prev"]],
+                  outputs=[w["terms"], w["reward"], w["terminated"]], device=dev)
+        self.action_hist[:, :-4] = self.action_hist[:, 4:].clone()
+        self.action_hist[:, -4:] = self.action
+
+        self.episode_length_buf += 1
+        self.common_step_counter += 1
+        self.episode_sums += self.terms
+        time_outs = self.episode_length_buf >= self.max_episode_length
+        dones = self.terminated | time_outs
+        extras: dict = {"time_outs": time_outs.clone(), "log": {}}
+        rewards = self.reward.clone()
+        if not torch.isfinite(rewards).all():
+            bad = torch.nonzero(~torch.isfinite(rewards)).flatten()[:8].tolist()
+            raise FloatingPointError(f"non-finite reward in environments {bad} (state diverged); "
+                                     f"terms {self.terms[bad[0]].tolist()}")
+        ids = torch.nonzero(dones).flatten()
+        if ids.numel() > 0:
+            self._log_episodes(ids, extras["log"], time_outs)
+            self._reset_envs(ids)
+        extras["log"]["Curriculum/difficulty"] = self.difficulty
+        self._observe()
+        return self.get_observations(), rewards, dones.long(), extras
+
+    # -- internals --------------------------------------------------------------------------------
+    def _check_actions(self, actions: torch.Tensor) -> torch.Tensor:
+        if actions.shape != (self.num_envs, 4):
+            raise ValueError(f"actions must have shape ({self.num_envs}, 4), got {tuple(actions.shape)}")
+        a = actions.to(self.device, torch.float32)
+        ok = torch.isfinite(a).all(1)
+        if not bool(ok.all()):
+            bad = torch.nonzero(~ok).flatten()
+            raise ValueError(f"non-finite actions (NaN or inf) in {bad.numel()} environment(s): "
+                             f"{bad[:10].tolist()}{' ...' if bad.numel() > 10 else ''}; first: {a[bad[0]].tolist()}")
+        return a
+
+    def _observe(self) -> None:
+        s = self.state
+        self._noise_seed += 1
+        observe(s.body_p, s.body_v, s.body_q, s.body_w, s.leg_q, s.leg_qd, s.contact, self._wp["target"],
+                self._wp["action_hist"], self._wp["obs"], self.cfg.obs_noise_std, self._noise_seed & 0x7FFFFFFF)
+        if not torch.isfinite(self.obs).all():
+            bad = torch.nonzero(~torch.isfinite(self.obs).all(1)).flatten()[:8].tolist()
+            raise FloatingPointError(f"non-finite observation in environments {bad}")
+
+    def _log_episodes(self, ids: torch.Tensor, log: dict, time_outs: torch.Tensor) -> None:
+        sums = self.episode_sums[ids].mean(0) / self.cfg.episode_s
+        for k, name in enumerate(TERM_NAMES):
+            log[f"Episode_Reward/{name}"] = sums[k]
+        log["Episode_Termination/fall"] = self.terminated[ids].float().sum()
+        log["Episode_Termination/time_out"] = time_outs[ids].float().sum()
+        log["Episode/length_s"] = self.episode_length_buf[ids].float().mean() * self.dt
+
+    def _uniform(self, k: int, lo: float, hi: float, shape=()) -> torch.Tensor:
+        return lo + (hi - lo) * torch.rand((k, *shape), generator=self.gen, device=self.device)
+
+    def _reset_envs(self, ids: torch.Tensor) -> None:
+        """New episode for ``ids``: target, start, attitude, randomisation, buffers (§II-M)."""
+        c, k, dev = self.cfg, ids.numel(), self.device
+        diff = self.difficulty
+        z_t = self._uniform(k, *c.target_z_range)
+        z0 = self._uniform(k, *c.init_z_range)
+        r = c.reset_xy_radius * diff * torch.sqrt(self._uniform(k, 0.0, 1.0))  # area-uniform disk
+        th = self._uniform(k, -math.pi, math.pi)
+        roll = self._uniform(k, -1.0, 1.0) * c.reset_tilt * diff
+        pitch = self._uniform(k, -1.0, 1.0) * c.reset_tilt * diff
+        yaw = self._uniform(k, -1.0, 1.0) * c.reset_yaw * diff
+        # the target sits at the env origin; the start is offset from it
+        self.target[ids] = torch.stack([torch.zeros_like(z_t), torch.zeros_like(z_t), z_t], 1)
+        pos = torch.stack([r * torch.cos(th), r * torch.sin(th), z0], 1)
+        quat = _quat_from_euler_xyzw(roll, pitch, yaw)
+        if c.randomize:
+            delay = torch.randint(c.delay_range[0], c.delay_range[1] + 1, (k,), generator=self.gen, device=dev)
+            tau = self._uniform(k, *c.motor_tau_range)
+            eta_f = self._uniform(k, *c.eff_force_range)
+            eta_t = self._uniform(k, *c.eff_torque_range, shape=(3,))
+        else:
+            delay = torch.full((k,), c.nominal_delay, device=dev)
+            tau = torch.full((k,), c.nominal_motor_tau, device=dev)
+            eta_f = torch.ones(k, device=dev)
+            eta_t = torch.ones(k, 3, device=dev)
+        self._act["delay"][ids] = delay.to(torch.int32)
+        self._act["tau"][ids] = tau
+        self._act["eta_f"][ids] = eta_f
+        self._act["eta_t"][ids] = eta_t
+        self.set_state(ids, pos, quat)
+
+    def set_state(self, ids: torch.Tensor, pos: torch.Tensor, quat_xyzw: torch.Tensor, vel=None, omega=None) -> None:
+        """Place environments ``ids`` at rest-leg states (pos (k, 3) [m], quat (k, 4) x,y,z,w), motors off,
+        and clear their episode buffers. Used by resets, play and the tests."""
+        v = self._views[self._cur]
+        k = ids.numel()
+        z3 = torch.zeros(k, 3, device=self.device)
+        v["body_p"][ids] = pos
+        v["body_v"][ids] = z3 if vel is None else vel
+        v["body_q"][ids] = quat_xyzw
+        v["body_w"][ids] = z3 if omega is None else omega
+        for f in ("leg_q", "leg_qd", "contact", "ground"):
+            v[f][ids] = 0.0
+        for f in ("motor_u", "motor_hist", "rotor_thrust"):
+            v[f][ids] = 0.0
+        foot = pos.clone()
+        foot[:, 2] -= self.asset.foot_offset
+        v["foot_p"][ids] = foot
+        self.action_hist[ids] = 0.0
+        self.episode_length_buf[ids] = 0
+        self.episode_sums[ids] = 0.0
+        if self.estimator is not None:
+            self.estimator.reset(ids, 0.0)
+        wp.launch(horizontal_distance, dim=self.num_envs, inputs=[self.state.body_p, self._wp["target"]],
+                  outputs=[self._wp["d_xy_prev"]], device=self.sim.device)
+
+    def set_targets(self, target) -> None:
+        """Overwrite every environment's target (N, 3) or (3,) [m] (play, evaluation)."""
+        self.target[:] = torch.as_tensor(target, dtype=torch.float32, device=self.device)
+        wp.launch(horizontal_distance, dim=self.num_envs, inputs=[self.state.body_p, self._wp["target"]],
+                  outputs=[self._wp["d_xy_prev"]], device=self.sim.device)
+
+
+def _quat_from_euler_xyzw(roll: torch.Tensor, pitch: torch.Tensor, yaw: torch.Tensor) -> torch.Tensor:
+    """Quaternion (x, y, z, w) of R = Rz(yaw) Ry(pitch) Rx(roll)."""
+    cr, sr = torch.cos(roll / 2), torch.sin(roll / 2)
+    cp, sp = torch.cos(pitch / 2), torch.sin(pitch / 2)
+    cy, sy = torch.cos(yaw / 2), torch.sin(yaw / 2)
+    return torch.stack([sr * cp * cy - cr * sp * sy, cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy,
+                        cr * cp * cy + sr * sp * sy], 1)

@@ -1,0 +1,1 @@
+"""PPO on the hopping env with rsl-rl-lib: presets, training, checkpoints, evaluation, ONNX export."""

@@ -1,0 +1,144 @@
+"""Subcommands ``train``, ``play``, ``evaluate`` and ``export-onnx`` (registered in warphop.cli)."""
+
+from __future__ import annotations
+
+import json
+import pathlib
+import sys
+import time
+
+from warphop.cli import _finite_floats, _positive_int, _progress_printer
+
+__all__ = ["add_subcommands"]
+
+
+def cmd_train(args) -> int:
+    from warphop.rl.config import preset
+    from warphop.rl.runner import train
+
+    overrides = {k: v for k, v in {"seed": args.seed, "max_iterations": args.iterations, "num_envs": args.num_envs,
+                                   "num_steps_per_env": args.steps, "variant": args.variant, "device": args.device,
+                                   "torch_threads": args.threads}.items() if v is not None}
+    cfg = preset(args.preset, **overrides)
+    run_dir = pathlib.Path(args.run_dir or f"runs/{cfg.preset}_{cfg.variant}_seed{cfg.seed}_{time.strftime('%Y%m%d-%H%M%S')}")
+    record = train(cfg, run_dir, resume=args.resume, quiet=args.quiet)
+    record["run_dir"] = str(run_dir)
+    if args.evaluate:
+        from warphop.rl.evaluate import play
+
+        _, metrics = play(f"ppo:{run_dir / 'policy.pt'}", seed=cfg.seed)
+        record["play"] = metrics["envs"][0]
+        (run_dir / "training_record.json").write_text(json.dumps(record, indent=2))
+    print(json.dumps(record, indent=2) if args.json else f"trained {record['iterations']} iterations in "
+          f"{record['wall_time_s']:.0f} s -> {run_dir / 'policy.pt'}")
+    return 0
+
+
+def _write_outputs(args, arrays, metrics, label):
+    if args.out:
+        from warphop.trajectory import save_trajectory
+
+        meta = arrays.pop("meta", {})
+        save_trajectory(args.out, arrays, meta)
+    if getattr(args, "plot", None):
+        from warphop.rl.plots import plot_heights
+
+        plot_heights(arrays, args.plot, title=label)
+    if args.json:
+        print(json.dumps(metrics, indent=2, default=float))
+    else:
+        s = metrics["summary"]
+        print(f"{label}: sustained {s['sustained_fraction']:.0%} of {s['num_envs']}, apex {s['apex_mean']:.3f} m, "
+              f"apex error {s['apex_error_mean']:.3f} m, cycle power {s.get('cycle_power_mean', float('nan')):.2f} W, "
+              f"F_z/mg {s['thrust_ratio_mean']:.3f}")
+
+
+def cmd_play(args) -> int:
+    from warphop.rl.evaluate import play
+
+    prog = _progress_printer(args.progress and not args.json, "play")
+    arrays, metrics = play(args.controller, seed=args.seed, duration=args.duration, target=args.target,
+                           init_pos=args.init_pos, progress=prog)
+    _write_outputs(args, arrays, metrics, f"play {args.controller}")
+    return 0
+
+
+def cmd_evaluate(args) -> int:
+    from warphop.rl.evaluate import evaluate
+
+    prog = _progress_printer(args.progress and not args.json, "evaluate")
+    arrays, metrics = evaluate(args.controller, heights=args.heights, per_height=args.per_height, seed=args.seed,
+                               duration=args.duration, randomize=args.randomize, progress=prog)
+    _write_outputs(args, arrays, metrics, f"evaluate {args.controller}")
+    return 0
+
+
+def cmd_export(args) -> int:
+    from warphop.rl.export import export_onnx
+
+    out = export_onnx(args.checkpoint, args.out)
+    print(f"wrote {out} and {out.with_suffix('.json')}")
+    return 0
+
+
+def add_subcommands(sub) -> None:
+    t = sub.add_parser("train", help="train the PPO hopping policy with rsl-rl-lib (presets: paper, cpu)")
+    t.add_argument("--preset", default="cpu", choices=["paper", "cpu"],
+                   help="paper: Table II exactly (4096 envs x 256 steps x 250 it); cpu: sized for two cores (default)")
+    t.add_argument("--seed", type=int, default=None, help="seed (default 42)")
+    t.add_argument("--iterations", type=_positive_int("--iterations"), default=None, help="override max iterations")
+    t.add_argument("--num-envs", type=_positive_int("--num-envs"), default=None, help="override environments")
+    t.add_argument("--steps", type=_positive_int("--steps"), default=None, help="override rollout steps per env")
+    t.add_argument("--variant", choices=["full", "no_energy", "no_efficiency", "power_proxy"], default=None,
+                   help="reward ablation (default full)")
+    t.add_argument("--device", default=None, help="cpu (default) or cuda")
+    t.add_argument("--threads", type=_positive_int("--threads"), default=None, help="torch threads")
+    t.add_argument("--run-dir", default=None, help="run folder (default runs/<preset>_<variant>_seed<seed>_<time>)")
+    t.add_argument("--resume", default=None, help="checkpoint to resume (optimizer, iteration, normaliser, RNG)")
+    t.add_argument("--evaluate", action="store_true", help="run the play protocol on the result and record it")
+    t.add_argument("--quiet", action="store_true", help="one progress line instead of rsl-rl's iteration blocks")
+    t.add_argument("--json", action="store_true", help="print the run record as JSON")
+    t.set_defaults(func=cmd_train)
+
+    def common(p, default_duration):
+        p.add_argument("--controller", default="ppo",
+                       help="ppo[:PATH] (default: the shipped policy), onnx[:PATH], pid[:GAINS], scripted[:APEX], ...")
+        p.add_argument("--seed", type=int, default=0, help="seed of noise and starts")
+        p.add_argument("--duration", type=_finite_floats("--duration", positive=True), default=default_duration,
+                       help=f"simulated seconds (default {default_duration:g})")
+        p.add_argument("--out", default=None, help="write the trajectory .npz here")
+        p.add_argument("--plot", default=None, help="write a height plot (PNG) here")
+        p.add_argument("--json", action="store_true", help="print the metrics as JSON")
+        p.add_argument("--no-progress", dest="progress", action="store_false")
+
+    p = sub.add_parser("play", help="the paper's play protocol: target (0,0,1.3), start (0,0,1.0), delay 3, tau 0.125")
+    common(p, 15.0)
+    p.add_argument("--target", nargs=3, type=_finite_floats("--target"), default=[0.0, 0.0, 1.3], metavar=("X", "Y", "Z"))
+    p.add_argument("--init-pos", nargs=3, type=_finite_floats("--init-pos"), default=[0.0, 0.0, 1.0],
+                   metavar=("X", "Y", "Z"))
+    p.set_defaults(func=cmd_play)
+
+    e = sub.add_parser("evaluate", help="sustained hopping, apex error per height, power, landing (SPEC §8)")
+    common(e, 15.0)
+    e.add_argument("--heights", nargs="+", type=_finite_floats("--heights", positive=True),
+                   default=[1.0, 1.1, 1.2, 1.3, 1.4, 1.5], help="commanded apex heights [m]")
+    e.add_argument("--per-height", type=_positive_int("--per-height"), default=4, help="seeded starts per height")
+    e.add_argument("--randomize", action="store_true", help="training's delay / tau / effectiveness randomisation")
+    e.set_defaults(func=cmd_evaluate)
+
+    x = sub.add_parser("export-onnx", help="write the actor as ONNX plus a JSON sidecar")
+    x.add_argument("checkpoint", nargs="?", default=None, help="checkpoint (default: the shipped policy)")
+    x.add_argument("--out", default=None, help="ONNX path (default: next to the checkpoint, .onnx)")
+    x.set_defaults(func=_export_defaults)
+
+
+def _export_defaults(args) -> int:
+    from warphop.rl.policy import default_policy_path
+
+    args.checkpoint = args.checkpoint or str(default_policy_path())
+    args.out = args.out or str(pathlib.Path(args.checkpoint).with_suffix(".onnx"))
+    return cmd_export(args)
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(0)

@@ -1,0 +1,142 @@
+"""Training configuration: one flat dataclass, two presets (``paper`` = Table II, ``cpu``).
+
+``TrainConfig.to_rsl_rl()`` builds the dict that rsl-rl-lib 5.5's ``OnPolicyRunner`` expects
+(its schema changes between releases; pyproject pins 5.5.1).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import Literal
+
+__all__ = ["TrainConfig", "PRESETS", "preset"]
+
+
+@dataclasses.dataclass
+class TrainConfig:
+    """PPO and run settings. Defaults are the paper's Table II; see ``PRESETS``."""
+
+    preset: str = "paper"
+    """Name of the preset these values came from (written into the run record)."""
+    num_envs: int = 4096
+    """Parallel environments."""
+    num_steps_per_env: int = 256
+    """Rollout length per iteration [control steps]."""
+    max_iterations: int = 250
+    """PPO iterations."""
+    actor_hidden: tuple[int, ...] = (256, 128)
+    """Actor MLP hidden layers (ELU)."""
+    critic_hidden: tuple[int, ...] = (256, 256)
+    """Critic MLP hidden layers (ELU)."""
+    init_noise_std: float = 0.4
+    """Initial action-noise standard deviation."""
+    learning_rate: float = 3.0e-4
+    """Adam learning rate (initial value of the adaptive schedule)."""
+    schedule: Literal["adaptive", "fixed"] = "adaptive"
+    """Learning-rate schedule (adaptive: KL-targeted)."""
+    desired_kl: float = 0.01
+    """KL target of the adaptive schedule (rsl-rl default; the paper does not give it)."""
+    num_learning_epochs: int = 5
+    """PPO epochs per iteration."""
+    num_mini_batches: int = 8
+    """Mini-batches per epoch."""
+    gamma: float = 0.99
+    """Discount."""
+    lam: float = 0.95
+    """GAE lambda."""
+    clip_param: float = 0.2
+    """PPO clip range."""
+    entropy_coef: float = 0.01
+    """Entropy bonus."""
+    value_loss_coef: float = 1.0
+    """Value-loss weight (rsl-rl default)."""
+    max_grad_norm: float = 1.0
+    """Gradient-norm clip (rsl-rl default)."""
+    obs_normalization: bool = True
+    """Empirical observation normalisation inside actor and critic (exported with the actor)."""
+    variant: Literal["full", "no_energy", "no_efficiency", "power_proxy"] = "full"
+    """Reward ablation of the env."""
+    seed: int = 42
+    """Seeds torch (actions, initialisation) and the env (resets, noise)."""
+    device: str = "cpu"
+    """Device for the env (Warp) and the networks (torch)."""
+    save_interval: int = 50
+    """Write a checkpoint every this many iterations (and at the end)."""
+    torch_threads: int = 0
+    """torch intra-op threads (0 = torch's default, all cores)."""
+
+    def validate(self) -> None:
+        for f in dataclasses.fields(self):
+            v = getattr(self, f.name)
+            if isinstance(v, float) and not math.isfinite(v):
+                raise ValueError(f"TrainConfig.{f.name} must be finite, got {v}")
+        for name in ("num_envs", "num_steps_per_env", "max_iterations", "num_learning_epochs", "num_mini_batches",
+                     "save_interval"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"TrainConfig.{name} must be >= 1, got {getattr(self, name)}")
+        if self.num_envs * self.num_steps_per_env < self.num_mini_batches:
+            raise ValueError("TrainConfig: num_envs * num_steps_per_env must be >= num_mini_batches")
+        if self.init_noise_std <= 0 or self.learning_rate <= 0:
+            raise ValueError(f"TrainConfig.init_noise_std and learning_rate must be > 0, got {self.init_noise_std}, "
+                             f"{self.learning_rate}")
+
+    def to_rsl_rl(self) -> dict:
+        """The ``train_cfg`` dict of rsl-rl-lib 5.5's OnPolicyRunner."""
+        return {
+            "num_steps_per_env": self.num_steps_per_env,
+            "save_interval": self.save_interval,
+            "obs_groups": {"actor": ["policy"], "critic": ["policy"]},
+            "logger": "tensorboard",
+            "check_for_nan": True,
+            "algorithm": {
+                "class_name": "PPO",
+                "num_learning_epochs": self.num_learning_epochs,
+                "num_mini_batches": self.num_mini_batches,
+                "clip_param": self.clip_param,
+                "gamma": self.gamma,
+                "lam": self.lam,
+                "value_loss_coef": self.value_loss_coef,
+                "entropy_coef": self.entropy_coef,
+                "learning_rate": self.learning_rate,
+                "max_grad_norm": self.max_grad_norm,
+                "schedule": self.schedule,
+                "desired_kl": self.desired_kl,
+                "use_clipped_value_loss": True,
+            },
+            "actor": {
+                "class_name": "MLPModel",
+                "hidden_dims": list(self.actor_hidden),
+                "activation": "elu",
+                "obs_normalization": self.obs_normalization,
+                "distribution_cfg": {"class_name": "GaussianDistribution", "init_std": self.init_noise_std,
+                                     "std_type": "scalar"},
+            },
+            "critic": {
+                "class_name": "MLPModel",
+                "hidden_dims": list(self.critic_hidden),
+                "activation": "elu",
+                "obs_normalization": self.obs_normalization,
+            },
+        }
+
+
+PRESETS: dict[str, dict] = {
+    # Table II exactly: 4096 x 256 x 250 = 262,144,000 transitions
+    "paper": {},
+    # two CPU cores: fewer environments and shorter rollouts, same networks and PPO constants
+    "cpu": {"num_envs": 512, "num_steps_per_env": 48, "max_iterations": 300},
+}
+
+
+def preset(name: str, **overrides) -> TrainConfig:
+    """A :class:`TrainConfig` from a preset name plus field overrides."""
+    if name not in PRESETS:
+        raise ValueError(f"unknown preset {name!r}; choose one of {sorted(PRESETS)}")
+    cfg = TrainConfig(preset=name, **PRESETS[name])
+    for k, v in overrides.items():
+        if not hasattr(cfg, k):
+            raise ValueError(f"TrainConfig has no field {k!r}")
+        setattr(cfg, k, v)
+    cfg.validate()
+    return cfg

@@ -1,0 +1,94 @@
+"""Play protocol and evaluation (SPEC §6, §8): any controller, the shared metrics of warphop.metrics.
+
+``play``: the paper's play protocol (target (0, 0, 1.3), start (0, 0, 1.0), delay 3,
+tau_m 0.125 s, unit effectiveness, 15 s). ``evaluate``: several commanded heights with seeded
+random drop heights, optionally with the training randomisation; every rollout runs the electrical
+plant, so cycle power is the plant's.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from warphop.asset import load_asset
+from warphop.controllers import parse_controller
+from warphop.metrics import SustainedCriterion, summarize_batch
+from warphop.rollout import run_rollout
+from warphop.sim import SimConfig, Simulator
+
+__all__ = ["PLAY_PROTOCOL", "make_controller", "play", "evaluate"]
+
+PLAY_PROTOCOL = {"target": (0.0, 0.0, 1.3), "init_pos": (0.0, 0.0, 1.0), "delay": 3, "motor_tau": 0.125,
+                 "duration": 15.0}
+"""Paper §II-M: the default play protocol."""
+
+
+def make_controller(spec: str, seed: int = 0, obs_noise_std: float | None = None):
+    """``parse_controller`` plus the evaluation seed (and noise) for controllers that observe."""
+    c = parse_controller(spec)
+    if hasattr(c, "seed"):
+        c.seed = int(seed)
+    if obs_noise_std is not None and hasattr(c, "obs_noise_std"):
+        c.obs_noise_std = float(obs_noise_std)
+    return c
+
+
+def _sim_for(controller, num_envs: int, asset=None, device="cpu") -> Simulator:
+    cdt = getattr(controller, "control_dt", None)
+    cfg = SimConfig()
+    if cdt is not None and hasattr(cfg, "control_dt"):
+        cfg.control_dt = cdt
+    return Simulator(num_envs, asset, cfg, device=device)
+
+
+def play(spec: str = "ppo", seed: int = 0, duration: float = PLAY_PROTOCOL["duration"], num_envs: int = 1,
+         target=PLAY_PROTOCOL["target"], init_pos=PLAY_PROTOCOL["init_pos"], asset=None, progress=None,
+         device="cpu") -> tuple[dict, dict]:
+    """(trajectory arrays, metrics) of the play protocol."""
+    ctrl = make_controller(spec, seed)
+    asset = load_asset(asset) if not hasattr(asset, "body_mass") else asset
+    sim = _sim_for(ctrl, num_envs, asset, device)
+    sim.actuation.set_motor_delay(_delay_steps(PLAY_PROTOCOL["delay"], sim))
+    sim.actuation.motor_tau.fill_(PLAY_PROTOCOL["motor_tau"])
+    arrays = run_rollout(sim, ctrl, duration, init_pos=init_pos, target=target, progress=progress)
+    arrays["meta"] = {"controller": spec, "seed": seed, "protocol": "play"}
+    return arrays, summarize_batch(arrays, asset.body_mass + asset.leg_mass, asset.g)
+
+
+def _delay_steps(delay_100hz: int, sim) -> int:
+    """The delay of d 10 ms steps in the simulator's own control steps."""
+    return int(round(delay_100hz * 0.01 / sim.dt))
+
+
+def evaluate(spec: str = "ppo", heights=(1.0, 1.1, 1.2, 1.3, 1.4, 1.5), per_height: int = 4, seed: int = 0,
+             duration: float = 15.0, init_z_range=(0.8, 1.5), randomize: bool = False, asset=None,
+             crit: SustainedCriterion | None = None, progress=None, device="cpu") -> tuple[dict, dict]:
+    """(trajectory arrays, metrics) over ``per_height`` seeded starts at each commanded height.
+
+    Starts: COM at (0, 0, z0), z0 uniform in ``init_z_range`` (seeded), level and at rest.
+    ``randomize``: sample delay, tau_m and effectiveness as in training; otherwise the play
+    protocol's nominal actuation.
+    """
+    rng = np.random.default_rng(seed)
+    heights = np.asarray(heights, np.float64)
+    if heights.ndim != 1 or len(heights) == 0 or not np.all(np.isfinite(heights)) or np.any(heights <= 0.3):
+        raise ValueError(f"heights must be finite commanded apex heights > 0.3 m, got {heights.tolist()}")
+    n = len(heights) * int(per_height)
+    tz = np.repeat(heights, per_height)
+    target = np.stack([np.zeros(n), np.zeros(n), tz], 1).astype(np.float32)
+    init = np.stack([np.zeros(n), np.zeros(n), rng.uniform(*init_z_range, n)], 1).astype(np.float32)
+    ctrl = make_controller(spec, seed)
+    asset = load_asset(asset) if not hasattr(asset, "body_mass") else asset
+    sim = _sim_for(ctrl, n, asset, device)
+    act = sim.actuation
+    if randomize:
+        act.set_motor_delay(_delay_steps(1, sim) * rng.integers(2, 5, n))
+        act.motor_tau.assign(rng.uniform(0.10, 0.14, n).astype(np.float32))
+        act.eff_force.assign(rng.uniform(0.95, 1.05, n).astype(np.float32))
+        act.eff_torque.assign(rng.uniform(0.9, 1.1, (n, 3)).astype(np.float32))
+    else:
+        act.set_motor_delay(_delay_steps(PLAY_PROTOCOL["delay"], sim))
+        act.motor_tau.fill_(PLAY_PROTOCOL["motor_tau"])
+    arrays = run_rollout(sim, ctrl, duration, init_pos=init, target=target, progress=progress)
+    arrays["meta"] = {"controller": spec, "seed": seed, "protocol": "evaluate", "randomize": randomize}
+    return arrays, summarize_batch(arrays, asset.body_mass + asset.leg_mass, asset.g, crit)
