@@ -322,11 +322,7 @@ class HopperEnv:
             u = self._views[self._cur]["motor_u"]
             self.power_hat.copy_(self.cfg.proxy_k * (u * u).sum(1))
 
-        w = self._wp
-        wp.launch(hop_reward, dim=self.num_envs,
-                  inputs=[self._params, s_out.body_p, s_out.body_v, s_out.body_q, s_out.body_w, s_out.contact,
-                          w["target"], w["action"], w["action_hist"], w["power_hat"], w["d_xy_prev"]],
-                  outputs=[w["terms"], w["reward"], w["terminated"]], device=dev)
+        self.compute_reward(s_out)
         self.action_hist[:, :-4] = self.action_hist[:, 4:].clone()
         self.action_hist[:, -4:] = self.action
 
@@ -350,6 +346,16 @@ class HopperEnv:
         return self.get_observations(), rewards, dones.long(), extras
 
     # -- internals --------------------------------------------------------------------------------
+    def compute_reward(self, state) -> None:
+        """Reward terms, R_t and terminations for the transition into ``state`` (one launch), from
+        ``self.action`` (a_t), ``self.action_hist`` (a_{t-5..t-1}), ``self.power_hat`` and
+        ``self.d_xy_prev`` (updated in place)."""
+        w = self._wp
+        wp.launch(hop_reward, dim=self.num_envs,
+                  inputs=[self._params, state.body_p, state.body_v, state.body_q, state.body_w, state.contact,
+                          w["target"], w["action"], w["action_hist"], w["power_hat"], w["d_xy_prev"]],
+                  outputs=[w["terms"], w["reward"], w["terminated"]], device=self.sim.device)
+
     def _check_actions(self, actions: torch.Tensor) -> torch.Tensor:
         if actions.shape != (self.num_envs, 4):
             raise ValueError(f"actions must have shape ({self.num_envs}, 4), got {tuple(actions.shape)}")
