@@ -187,6 +187,9 @@ class PidEstimatorConfig:
     """Motion-capture position noise assumed by the filters [m] (choice)."""
     angle_time_constant_s: float = 0.05
     """Complementary-filter crossover: gyro above 1 / (2 pi tau), motion capture below [s] (choice)."""
+    compensate_latency: bool = True
+    """Compare a capture with the state predicted back to its stamp, p - v age + a age^2 / 2, instead
+    of the current state (choice: without it a 10 ms latency at 4 m/s is a 4 cm bias)."""
 
     def validate(self) -> None:
         _positive(self, "lowpass_hz", "accel_noise_std", "pos_meas_std", "angle_time_constant_s")

@@ -17,8 +17,12 @@ use it like any controller. The inner controller is driven through one of these 
 * ``compute_from_estimate(est) -> u_target``: the PID stack. ``est`` is the dict of
   :meth:`EstimationStack.estimate` (from the PID estimator by default), it returns u_target
   (N, 4) in [0, 1].
-* :class:`~warphop.controllers.ScriptedHopController` is adapted to the estimate protocol here;
-  constant/off/zero controllers are open loop and run as they are.
+* ``state_inputs``: a controller that reads only estimable fields of the ``State`` it is handed
+  (``body_p body_v body_q body_w leg_q leg_qd contact foot_p``) declares them in a ``state_inputs``
+  tuple (or is listed in :data:`STATE_INPUTS`: the scripted hopper and the PID controller); it
+  then runs unchanged on a *shadow* State filled from the estimate (motor fields copied from the
+  simulator: the vehicle knows the commands it sent).
+* constant/off/zero controllers are open loop and run as they are.
 
 Anything else raises :class:`~warphop.controllers.ControllerSpecError` naming the controller.
 """
@@ -30,17 +34,30 @@ import math
 import numpy as np
 import warp as wp
 
-from warphop.controllers import ConstantController, Controller, ControllerSpecError, ScriptedHopController
+from warphop.controllers import ConstantController, Controller, ControllerSpecError
 from warphop.estimation.config import (EskfConfig, FaultConfig, ImuConfig, MocapConfig, PidEstimatorConfig,
                                        SafetyConfig, SpringConfig)
 from warphop.estimation.eskf import ErrorStateKF
 from warphop.estimation.pid_estimator import PidEstimator
 from warphop.estimation.safety import SafetySupervisor, sample_health
 from warphop.estimation.sensors import Imu, MotionCapture, calibrate_biases, interpolate_truth
-from warphop.estimation.so3 import euler_from_quat, quat_angle, quat_exp, quat_mul, wxyz_to_xyzw, xyzw_to_wxyz
+from warphop.estimation.so3 import (euler_from_quat, quat_angle, quat_exp, quat_mul, quat_to_rot, wxyz_to_xyzw,
+                                   xyzw_to_wxyz)
 from warphop.estimation.spring import SpringEstimator
 
-__all__ = ["EstimationStack", "EstimatedController", "read_truth", "estimation_errors", "ESTIMATE_KEYS"]
+__all__ = ["EstimationStack", "EstimatedController", "read_truth", "estimation_errors", "ESTIMATE_KEYS",
+           "STATE_INPUTS", "ESTIMABLE_FIELDS"]
+
+ESTIMABLE_FIELDS = ("body_p", "body_v", "body_q", "body_w", "leg_q", "leg_qd", "contact", "foot_p")
+"""State fields the shadow State fills from the estimate."""
+
+STATE_INPUTS: dict[str, tuple[tuple[str, ...], str]] = {
+    "warphop.controllers.ScriptedHopController": (("body_p", "body_v", "contact"), "eskf"),
+    "warphop.pid.controller.PIDController": (("body_p", "body_v", "body_q", "body_w"), "pid"),
+}
+"""Controllers known to read only estimable State fields: qualified class name -> (fields, the
+estimator ``auto`` picks: the PID stack uses its own, §III-A). A controller's own ``state_inputs``
+attribute takes precedence."""
 
 ESTIMATE_KEYS = {
     "t": "time [s] (scalar)",
@@ -159,7 +176,7 @@ class EstimationStack:
             for smp in arrived:
                 self.mocap_p = np.where(smp.mask[:, None], smp.p, self.mocap_p)
             _, rejected, _ = self.eskf.fuse(arrived)
-            self.pid.step(gyro, accel, valid, arrived)
+            self.pid.step(gyro, accel, valid, arrived, k)
             self.tick = k
             e = self.eskf
             mocap_age = (k - e.newest_stamp) * h
@@ -195,23 +212,12 @@ class EstimationStack:
                 "mocap_p": self.mocap_p.copy(), "source": source}
 
 
-class _ScriptedOnEstimate:
-    """The estimate protocol for :class:`ScriptedHopController` (it reads z, v_z and contact)."""
-
-    def __init__(self, inner: ScriptedHopController):
-        self.inner = inner
-
-    def compute_from_estimate(self, est: dict) -> np.ndarray:
-        u = self.inner.command(est["t"], est["z"], est["vz"], est["contact"] > 0.5)
-        return np.repeat(u[:, None], 4, axis=1)
-
-
 class EstimatedController(Controller):
     """Run ``inner`` (a Controller or a ``--controller`` spec) on estimated state.
 
     Keyword arguments: the configs of :class:`EstimationStack`; ``seed`` for all noise;
-    ``estimator`` ``"auto"`` (ESKF for observation consumers, the PID estimator for estimate
-    consumers), ``"eskf"`` or ``"pid"``; ``policy_dt`` [s] the command period (default: the inner
+    ``estimator`` ``"auto"`` (the PID stack's own estimator for ``compute_from_estimate`` consumers
+    and the PID controller, the ESKF otherwise), ``"eskf"`` or ``"pid"``; ``policy_dt`` [s] the command period (default: the inner
     controller's ``control_dt``, else 0.01 s for observation consumers (ONNX at 100 Hz) and the
     simulator step otherwise); ``mode`` ``"estimated"`` (default) or ``"monitor"`` (the inner
     controller runs on truth, the stack runs alongside and is only logged: estimator evaluation on
@@ -232,22 +238,32 @@ class EstimatedController(Controller):
         if estimator not in ("auto", "eskf", "pid"):
             raise ValueError(f"EstimatedController: estimator must be 'auto', 'eskf' or 'pid', got {estimator!r}")
         self.inner, self.mode = inner, mode
+        qual = f"{type(inner).__module__}.{type(inner).__qualname__}"
+        fields = getattr(inner, "state_inputs", None)
+        auto = "eskf"
+        if fields is None and qual in STATE_INPUTS:
+            fields, auto = STATE_INPUTS[qual]
         if hasattr(inner, "compute_from_obs"):
-            self.protocol, self.consumer = "obs", inner
+            self.protocol = "obs"
         elif hasattr(inner, "compute_from_estimate"):
-            self.protocol, self.consumer = "estimate", inner
-        elif isinstance(inner, ScriptedHopController):
-            self.protocol, self.consumer = "estimate", _ScriptedOnEstimate(inner)
+            self.protocol, auto = "estimate", "pid"
+        elif fields is not None:
+            bad = [f for f in fields if f not in ESTIMABLE_FIELDS]
+            if bad:
+                raise ControllerSpecError(f"controller {inner.name!r} reads State fields {bad} that the deployment "
+                                          f"stack does not estimate (estimable: {', '.join(ESTIMABLE_FIELDS)})")
+            self.protocol = "state"
         elif isinstance(inner, ConstantController):
-            self.protocol, self.consumer = "open_loop", None
+            self.protocol = "open_loop"
         elif mode == "monitor":
-            self.protocol, self.consumer = "truth", None
+            self.protocol = "truth"
         else:
             raise ControllerSpecError(
                 f"controller {getattr(inner, 'name', type(inner).__name__)!r} cannot run on estimated state: it has "
-                "neither compute_from_obs(obs) nor compute_from_estimate(est) (see docs/deployment.md)")
+                "neither compute_from_obs(obs) nor compute_from_estimate(est) nor state_inputs "
+                "(see docs/deployment.md, 'Controller protocol')")
         if estimator == "auto":
-            estimator = "pid" if self.protocol == "estimate" and self.consumer is inner else "eskf"
+            estimator = auto
         self.source = estimator
         self.policy_dt = policy_dt
         self.configs = dict(mocap=mocap, imu=imu, eskf=eskf, spring=spring, pid_estimator=pid_estimator,
@@ -262,15 +278,21 @@ class EstimatedController(Controller):
         self.inner.set_target(target)
 
     def reset(self, sim, state, control) -> None:
-        self.inner.reset(sim, state, control)
-        self.rotors_on = self.inner.rotors_on
-        control.rotors_on = self.rotors_on
         n = sim.num_envs
         if self.target is None:
             self.set_target(np.tile(np.array([0.0, 0.0, 1.3], np.float32), (n, 1)))
         self.stack = EstimationStack(n, sim.dt, sim.asset, seed=self.seed, log_ticks=self.log_ticks, **self.configs)
         self.prev = read_truth(state)
         self.stack.reset(self.prev)
+        self.shadow = None
+        if self.protocol == "state" and self.mode == "estimated":
+            self.shadow = sim.state()
+            self._fill_shadow(self.stack.estimate(self.source), state)
+            self.inner.reset(sim, self.shadow, control)
+        else:
+            self.inner.reset(sim, state, control)
+        self.rotors_on = self.inner.rotors_on
+        control.rotors_on = self.rotors_on
         pdt = self.policy_dt if self.policy_dt is not None else self.control_dt
         if pdt is None:
             pdt = 0.01 if self.protocol == "obs" else sim.dt
@@ -323,8 +345,30 @@ class EstimatedController(Controller):
             return np.clip(0.5 * act + 0.5, 0.0, 1.0)
         if self.protocol == "estimate":
             e = dict(est, dt=self.period * self.sim_dt, target=np.asarray(self.target, np.float64))
-            return np.asarray(self.consumer.compute_from_estimate(e), np.float64).reshape(self.stack.n, 4)
+            return np.asarray(self.inner.compute_from_estimate(e), np.float64).reshape(self.stack.n, 4)
+        if self.protocol == "state":
+            self._fill_shadow(est, state)
+            self.inner.compute(sim, self.shadow, t, control)
+            return control.u_target.numpy().astype(np.float64)
         return self.u_open
+
+    def _fill_shadow(self, est: dict, truth_state) -> None:
+        """Write the estimate into the shadow State (the foot point from geometry); the motor
+        command history is the vehicle's own, so it is copied from the simulator."""
+        sh = self.shadow
+        q = est["q_wxyz"]
+        sh.body_p.assign(est["p"].astype(np.float32))
+        sh.body_v.assign(est["v"].astype(np.float32))
+        sh.body_q.assign(wxyz_to_xyzw(q).astype(np.float32))
+        sh.body_w.assign(est["omega_b"].astype(np.float32))
+        sh.leg_q.assign(est["q_s"].astype(np.float32))
+        sh.leg_qd.assign(est["qd_s"].astype(np.float32))
+        sh.contact.assign(est["contact"].astype(np.float32))
+        axis = quat_to_rot(q)[:, :, 2]  # body +Z in world
+        foot = est["p"] + axis * (est["q_s"] - self.stack.foot_offset)[:, None]
+        sh.foot_p.assign(foot.astype(np.float32))
+        for f in ("motor_u", "motor_hist", "rotor_thrust", "ground"):
+            wp.copy(getattr(sh, f), getattr(truth_state, f))
 
     def compute(self, sim, state, t, control) -> None:
         cur = read_truth(state)

@@ -12,7 +12,8 @@ and three Vicon-gyroscope angle filters":
 
 * one Kalman filter per world axis on [position, velocity]: predicted with the low-passed
   accelerometer rotated to world minus gravity, corrected by the motion-capture position when a
-  capture arrives (no latency compensation: the PID stack fuses poses on arrival);
+  capture arrives, compared with the state predicted back to the capture's stamp
+  (``p - v age + a age^2 / 2``; no replay buffer: that is the ESKF's);
 * one complementary filter per ZYX Euler angle (roll, pitch, yaw): integrate the gyro through the
   Euler-rate kinematics, then pull toward the motion-capture angle with crossover time constant
   tau: angle += (1 - exp(-h / tau)) * wrap(angle_mocap - angle) on each capture.
@@ -95,7 +96,9 @@ class PidEstimator:
         self.omega = np.zeros((n, 3))
         self.mocap_p = np.array(p, np.float64).reshape(n, 3)
 
-    def step(self, gyro, accel, valid, samples) -> None:
+    def step(self, gyro, accel, valid, samples, tick: int | None = None) -> None:
+        """One IMU tick: ``gyro``, ``accel`` (N, 3), ``valid`` (N,) bool or None, the captures that
+        arrived (``samples``) and the current ``tick`` (for their age; None: age 0)."""
         w = self.lp_gyro(np.asarray(gyro) - self.gyro_bias)
         f = self.lp_accel(np.asarray(accel) - self.accel_bias)
         if valid is not None and not np.all(valid):  # stalled IMU: hold the last rate
@@ -121,7 +124,11 @@ class PidEstimator:
             self.euler = np.where(m[:, None], _wrap(self.euler + self.blend * _wrap(e - self.euler)), self.euler)
             S = self.P[:, :, 0, 0] + self.r  # (N, 3)
             K = self.P[:, :, :, 0] / S[:, :, None]  # (N, 3, 2)
-            y = smp.p - self.x[:, :, 0]
+            pred = self.x[:, :, 0]
+            if self.cfg.compensate_latency and tick is not None:
+                age = (tick - smp.stamp) * self.h
+                pred = pred - self.x[:, :, 1] * age + 0.5 * a * age * age
+            y = smp.p - pred
             xn = self.x + K * y[:, :, None]
             Pn = self.P - K[:, :, :, None] * self.P[:, :, 0, None, :]
             self.x = np.where(m[:, None, None], xn, self.x)
