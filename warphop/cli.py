@@ -96,18 +96,24 @@ def cmd_simulate(args) -> int:
         kw = {"substeps": args.substeps} if args.substeps else {}
         sim = NewtonSimulator(num_envs=args.num_envs, asset=asset, device=args.device, **kw)
         substeps = sim.substeps
-    if args.estimated:
-        raise SystemExit("warphop simulate: --estimated needs the deployment stack (issue 8), not built yet")
+    if args.estimated:  # sensors -> ESKF / PID estimator -> controller -> safety (docs/deployment.md)
+        from warphop.estimation import EstimatedController
+
+        controller = EstimatedController(controller, seed=args.seed)
     arrays = run_rollout(sim, controller, args.duration, init_pos=args.init_pos, target=args.target,
                          progress=_progress_printer(not args.json and args.progress, "simulate"))
+    if args.estimated:
+        arrays.update(controller.history(len(arrays["t"])))  # est_* beside truth (last sample NaN)
     meta = {"asset": args.asset or "assets/usd/hopper.usda",
             "dt": sim.dt, "substeps": substeps, "seed": args.seed, "controller": controller.name,
             "backend": args.backend, "num_envs": args.num_envs, "device": args.device,
-            "init_pos": list(args.init_pos), "target": list(args.target)}
+            "init_pos": list(args.init_pos), "target": list(args.target), "estimated": bool(args.estimated)}
     if args.out:
         save_trajectory(args.out, arrays, meta)
     summary = summarize(arrays, asset.g)
     summary["meta"] = meta
+    if args.estimated:
+        summary["estimation"] = controller.summary(arrays)
     if args.out:
         summary["out"] = args.out
     if args.json:
@@ -118,6 +124,12 @@ def cmd_simulate(args) -> int:
         ap = ", ".join(f"{x:.3f}" for x in e["apex_heights"][:4]) or "none"
         print(f"{controller.name} [{args.backend}], {args.duration:g} s, {args.num_envs} env(s)")
         print(f"  env 0: touchdown speeds [m/s] {td}; apexes [m] {ap}; final z {e['final_z']:.3f} m")
+        if args.estimated:
+            es = summary["estimation"]
+            trips = ", ".join(f"env {x['env']} {x['reason']} at {x['trip_time']:.3f} s" for x in es["safety"]
+                              if x["tripped"]) or "none"
+            print(f"  {es['estimator']} estimate: position {1e3 * es['pos_rms_m']:.2f} mm RMS, attitude "
+                  f"{es['att_rms_deg']:.3f} deg RMS; safety trips: {trips}")
         if args.out:
             print(f"  wrote {args.out}")
     return 0
@@ -164,7 +176,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--backend", choices=["fused", "newton"], default="fused", help="fused Warp kernels or Newton")
     s.add_argument("--substeps", type=_positive_int("--substeps"), default=None,
                    help="physics substeps per control step (default: 8 fused, the Newton backend's own default)")
-    s.add_argument("--estimated", action="store_true", help="run the controller on estimated state (issue 8)")
+    s.add_argument("--estimated", action="store_true",
+                   help="run the controller on estimated state: motion capture + IMU models, ESKF (PID: its own "
+                        "estimator), safety supervisor (docs/deployment.md)")
     s.add_argument("--seed", type=int, default=0, help="random seed (noise, randomisation)")
     s.add_argument("--device", default="cpu", help="Warp device: cpu (default) or cuda")
     s.add_argument("--out", default=None, help="write the trajectory .npz here")

@@ -145,6 +145,10 @@ class EstimationStack:
         self.eskf.newest_stamp[:] = 0  # the initial pose counts as fused at tick 0
         self.pid = PidEstimator(self.pid_cfg, n, self.h, self.g, self.cal_gyro_bias, self.cal_accel_bias)
         self.pid.reset(p0, euler_from_quat(q0))
+        # the IMU runs before the first step: a tick-0 gyro reading gives the first body-rate estimate
+        gyro0, _ = self.imu._read(truth0["w"], np.zeros((n, 3)))
+        self.eskf.last_gyro = gyro0
+        self.pid.omega = gyro0 - self.cal_gyro_bias
         self.spring = {s: SpringEstimator(n, self.foot_offset, self.q_max, self.contact_height,
                                           self.spring_cfg.rate_filter_hz) for s in ("eskf", "pid")}
         self.safety = SafetySupervisor(self.safety_cfg, n)
@@ -398,17 +402,22 @@ class EstimatedController(Controller):
         self._log(est, cur, out)
 
     def _log(self, est, truth, u) -> None:
-        s = self.stack.safety
+        st = self.stack
+        s = st.safety
         self.log.append({"p": est["p"], "v": est["v"], "q": est["q_wxyz"], "w": est["omega_b"], "qs": est["q_s"],
                          "qsd": est["qd_s"], "contact": est["contact"], "tripped": s.tripped.copy(),
                          "reason": s.reason.copy(), "u_cmd": np.asarray(u, np.float64).copy(),
-                         "health": self.stack.last_health.copy()})
+                         "health": st.last_health.copy(),
+                         "eskf_p": st.eskf.p.copy(), "eskf_v": st.eskf.v.copy(), "eskf_q": st.eskf.q.copy(),
+                         "pid_p": st.pid.p.copy(), "pid_v": st.pid.v.copy(), "pid_q": st.pid.q})
 
     # ------------------------------------------------------------------------------------
     def history(self, length: int | None = None) -> dict[str, np.ndarray]:
         """The logged estimates as arrays (T, N, ...) named ``est_p est_v est_q est_w est_qs est_qsd
-        est_contact safety_tripped safety_reason est_u_cmd est_health``; sample k is the estimate the
-        controller used at step k. ``length`` pads with NaN (0 for integer/bool keys) to match a
+        est_contact`` (from the estimator the controller used), ``eskf_p eskf_v eskf_q`` and ``pid_p
+        pid_v pid_q`` (both estimators, for comparisons), ``safety_tripped safety_reason est_u_cmd``
+        (the command after the supervisor) and ``est_health`` (sample_health bits of the last
+        tick); sample k is what the controller used at step k. ``length`` pads with NaN (0 for integer/bool keys) to match a
         trajectory (which has one more sample: the final state no controller saw)."""
         out = {}
         for k in self.log[0]:
@@ -419,7 +428,7 @@ class EstimatedController(Controller):
                     pad[:] = np.nan
                 a = np.concatenate([a, pad])
             name = {"tripped": "safety_tripped", "reason": "safety_reason", "u_cmd": "est_u_cmd",
-                    "health": "est_health"}.get(k, "est_" + k)
+                    "health": "est_health"}.get(k, k if k.startswith(("eskf_", "pid_")) else "est_" + k)
             out[name] = a
         return out
 
