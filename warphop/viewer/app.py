@@ -86,6 +86,8 @@ class ViewerConfig:
     """Seed of the domain randomisation draws."""
     verbose: bool = False
     """Let viser print its banner and connection log."""
+    shadows: bool = True
+    """Let the default lights cast shadows (off: cheaper for software-rendered browsers)."""
 
 
 # --------------------------------------------------------------------------------------------
@@ -209,11 +211,13 @@ class _HopperNodes:
         self.label = scene.add_label(f"{prefix}/label", label, position=(0.0, -0.35, 0.02), anchor="top-center")
         self._label_text = label
         self._target = None
+        self._key = None
 
     def update(self, snap: dict) -> None:
         """Move the nodes to a snapshot (p, q (w, x, y, z), qs, contact, foot, target, trail)."""
-        if "p" not in snap:
-            return
+        if "p" not in snap or (snap.get("key") is not None and snap["key"] == self._key):
+            return  # unchanged (paused): send nothing, so idle browsers stop redrawing
+        self._key = snap.get("key")
         p, q = snap["p"], snap["q"]
         self.body.position = p
         self.body.wxyz = q
@@ -228,7 +232,9 @@ class _HopperNodes:
             self.pole.points = np.array([[[tgt[0], tgt[1], 0.0], tgt]], np.float32)
         tr = np.asarray(snap.get("trail", ()))
         if len(tr) >= 2:
-            tr = tr[::2] if len(tr) > 100 else tr  # every other 10 ms sample: smooth enough, half the bytes
+            # every third 10 ms sample: smooth enough at hopping speeds, and a third of the bytes and
+            # of the browser's geometry rebuild (the trail is the costliest node to update)
+            tr = tr[(len(tr) - 1) % 3::3] if len(tr) > 60 else tr  # keeps the newest sample
             self.trail.points = np.stack([tr[:-1], tr[1:]], axis=1).astype(np.float32)
             self.trail.visible = True
         else:
@@ -545,6 +551,7 @@ class Viewer:
     # -- scene ---------------------------------------------------------------------------------
     def _build_scene(self) -> None:
         sc = self.server.scene
+        sc.configure_default_lights(True, cast_shadow=self.config.shadows)
         lx, ly = self.visuals.ground_size
         lx, ly = min(lx, 40.0), min(ly, 40.0)  # the plane is a collision proxy; keep the drawn one finite
         v = np.array([[-lx / 2, -ly / 2, 0], [lx / 2, -ly / 2, 0], [lx / 2, ly / 2, 0], [-lx / 2, ly / 2, 0]],
@@ -795,6 +802,7 @@ class Viewer:
         last = time.perf_counter()
         next_render = next_plot = next_status = 0.0
         sim_acc, wall_acc = 0.0, 0.0
+        last_plot_key = None
         while not self._stop.is_set():
             tick = time.perf_counter()
             wall = min(tick - last, 0.25)  # a stall (debugger, laptop sleep) is not time owed
@@ -819,6 +827,9 @@ class Viewer:
                             if h.error and h.error not in self.errors:
                                 self._error(h.error)
                         snaps = [h.snapshot() for h in self.hoppers]
+                        for h, sn in zip(self.hoppers, snaps):
+                            sn["key"] = (self.reset_count, h.step_count, tuple(sn["target"]))
+                        plot_key = (self.mode, self.reset_count, tuple(h.step_count for h in self.hoppers))
                     else:
                         if self._pb_playing:
                             self._pb_time += wall * self._pb_speed
@@ -826,14 +837,18 @@ class Viewer:
                                 self._pb_time = float(self.playback.t[0])  # loop
                         k = self.playback.index_at(self._pb_time)
                         snaps = self.playback.frame(k)
+                        for sn in snaps:
+                            sn["key"] = (id(self.playback), k)
+                        plot_key = (self.mode, id(self.playback), k)
                     sim_acc += frames * 0.01
                     wall_acc += wall
                     now = time.perf_counter()
                     if now >= next_render:
                         next_render = now + 1.0 / self.config.render_hz
                         self._render(snaps)
-                    if now >= next_plot:
+                    if now >= next_plot and (plot_key != last_plot_key or self._plots_dirty):
                         next_plot = now + 1.0 / self.config.plot_hz
+                        last_plot_key = plot_key
                         if self._plots_dirty:
                             labels = ([h.name for h in self.hoppers] if self.mode == "live"
                                       else [self.playback.label(i) for i in range(self.playback.num_envs)])

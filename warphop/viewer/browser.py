@@ -12,7 +12,8 @@ import os
 import shutil
 import time
 
-__all__ = ["CHROMIUM_ARGS", "find_chromium", "open_page", "wait_for_viewer", "dismiss_notifications", "screenshot"]
+__all__ = ["CHROMIUM_ARGS", "find_chromium", "open_page", "wait_for_viewer", "dismiss_notifications", "scene_box",
+           "screenshot"]
 
 CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
                  "--disable-background-networking", "--disable-component-update", "--disable-sync"]
@@ -59,11 +60,24 @@ def wait_for_viewer(page, timeout_s: float = 60.0) -> None:
     page.get_by_text("t =").first.wait_for(timeout=timeout_s * 1000)
 
 
-def dismiss_notifications(page) -> None:
-    """Close client-side notices (e.g. viser's 'software WebGL' warning) that cover the scene."""
-    for btn in page.locator(".mantine-Notification-closeButton").all():
+def dismiss_notifications(page, wait_s: float = 3.0) -> None:
+    """Close client-side notices (e.g. viser's 'software WebGL' warning) that cover the scene.
+
+    The warning appears once the client has probed WebGL, so wait up to ``wait_s`` for one.
+    """
+    buttons = page.locator(".mantine-Notification-closeButton")
+    with contextlib.suppress(Exception):
+        buttons.first.wait_for(timeout=wait_s * 1000)
+    for btn in buttons.all():
         with contextlib.suppress(Exception):
             btn.click(timeout=2000)
+
+
+def scene_box(page) -> dict:
+    """Bounding box (x, y, width, height in CSS pixels) of the 3D canvas: the largest canvas on
+    the page (the plots are canvases too, and docked panels shrink the 3D one)."""
+    boxes = [b for b in (c.bounding_box() for c in page.locator("canvas").all()) if b]
+    return max(boxes, key=lambda b: b["width"] * b["height"])
 
 
 def screenshot(url: str, out: str, warmup_s: float = 5.0, size: tuple[int, int] = (1400, 850)) -> str:

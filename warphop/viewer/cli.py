@@ -32,6 +32,11 @@ def add_subcommands(subparsers) -> None:
     v.add_argument("--seed", type=int, default=0, help="seed of the domain-randomisation draws")
     v.add_argument("--device", default="cpu", help="Warp device (default cpu)")
     v.add_argument("--verbose", action="store_true", help="viser's own log")
+    v.add_argument("--screenshot", default=None, metavar="FILE.png",
+                   help="instead of serving: open the viewer in headless Chromium, wait --warmup seconds, "
+                        "save a screenshot and exit (how docs/figures/viewer.png is made)")
+    v.add_argument("--warmup", type=_finite_floats("--warmup"), default=6.0,
+                   help="seconds of simulation before --screenshot (default 6)")
     v.set_defaults(func=cmd_view)
 
 
@@ -48,5 +53,15 @@ def cmd_view(args) -> int:
           file=sys.stderr, flush=True)
     for note in viewer.notices:
         print(f"  note: {note}", file=sys.stderr)
+    if args.screenshot:
+        from warphop.viewer.browser import screenshot
+
+        viewer.start()
+        try:
+            screenshot(viewer.url, args.screenshot, warmup_s=args.warmup)
+        finally:
+            viewer.stop()
+        print(f"warphop view: wrote {args.screenshot}", file=sys.stderr)
+        return 0
     viewer.serve_forever()
     return 0

@@ -226,7 +226,7 @@ class LiveHopper:
         self.pwm = wp.zeros(1, dtype=wp.vec4, device=self.sim.device)
         self.weight = asset.total_mass * asset.g  # m g [N] of body and leg
         self.signals_ring = _Ring(max(2, int(round(history_s / self.frame_dt))), len(SIGNALS))
-        self.trail_ring = _Ring(max(2, int(round(3.0 / self.frame_dt))), 3)
+        self.trail_ring = _Ring(max(2, int(round(2.0 / self.frame_dt))), 3)  # the last 2 s of the COM path
         self.cycles = CycleTracker()
         self.error: str | None = None
         """Set when the controller raised or the state went non-finite; the hopper then stops."""
