@@ -245,8 +245,9 @@ def test_spring_geometry_matches_the_simulator(hopping):
     # the rate is a backward difference over the control period: lag of half a step in a 54 ms stance
     assert e["qsd_rms_mps"] < 0.5, e
     tilted = quat_from_euler(np.array([[0.3, 0.0, 0.0]]))
-    z = np.array([0.2])
-    assert compression_from_pose(z, tilted, f, qmax)[0] == pytest.approx(f - 0.2 / np.cos(0.3))
+    assert compression_from_pose(np.array([0.22]), tilted, f, qmax)[0] == pytest.approx(f - 0.22 / np.cos(0.3))
+    assert compression_from_pose(np.array([0.1]), tilted, f, qmax)[0] == pytest.approx(qmax)  # joint stop
+    assert compression_from_pose(np.array([0.29]), tilted, f, qmax)[0] == 0.0  # tilted: foot off the ground
 
 
 # ---------------------------------------------------------------------------- PID estimator
@@ -312,7 +313,7 @@ def test_observation_protocol_builds_o_t_from_estimates():
                                    atol=1e-5)
         past = [inner.actions[j] if j >= 0 else np.zeros((2, 4)) for j in range(k - 5, k)]
         np.testing.assert_allclose(o[:, 17:37], np.concatenate(past, axis=1), atol=1e-7)
-        np.testing.assert_allclose(arrays["u_target"][k], np.clip(0.5 * inner.actions[k] + 0.5, 0, 1), atol=1e-6)
+        np.testing.assert_allclose(arrays["u_target"][k + 1], np.clip(0.5 * inner.actions[k] + 0.5, 0, 1), atol=1e-6)
     assert np.abs(hist["est_p"][-1] - arrays["p"][11]).max() < 0.005  # estimates, not truth copies
     assert np.abs(hist["est_p"][-1] - arrays["p"][11]).max() > 0
 
