@@ -58,6 +58,7 @@ def run(controllers, estimators, duration: float, num_envs: int, seed: int, out_
         if probe is None:
             skipped[spec] = why
             continue
+        done = set()
         for est in ["truth"] + list(estimators):
             ctrl, _ = _available(spec)
             if hasattr(ctrl, "seed"):
@@ -65,6 +66,9 @@ def run(controllers, estimators, duration: float, num_envs: int, seed: int, out_
             sim = _sim(ctrl, num_envs)
             if est != "truth":
                 ctrl = EstimatedController(ctrl, seed=seed, estimator=est)
+                if ctrl.source in done:  # "auto" resolved to an estimator already run
+                    continue
+                done.add(ctrl.source)
             t0 = time.perf_counter()
             arrays = run_rollout(sim, ctrl, duration, init_pos=(0.0, 0.0, 1.0), target=(0.0, 0.0, 1.3))
             wall = time.perf_counter() - t0

@@ -225,14 +225,18 @@ class EstimatedController(Controller):
     controller's ``control_dt``, else 0.01 s for observation consumers (ONNX at 100 Hz) and the
     simulator step otherwise); ``mode`` ``"estimated"`` (default) or ``"monitor"`` (the inner
     controller runs on truth, the stack runs alongside and is only logged: estimator evaluation on
-    the truth-run trajectory; safety never acts).
+    the truth-run trajectory; safety never acts). In estimated mode an inner controller's
+    ``obs_noise_std`` (the synthetic observation noise of training and truth runs) is set to 0
+    unless ``keep_obs_noise``: the modelled sensors are the noise. ``log_ticks`` keeps a per-tick
+    record (``stack.tick_log``: health bits, IMU / capture / radio ages, trip state).
     """
 
     def __init__(self, inner, *, mocap: MocapConfig | None = None, imu: ImuConfig | None = None,
                  eskf: EskfConfig | None = None, spring: SpringConfig | None = None,
                  pid_estimator: PidEstimatorConfig | None = None, safety: SafetyConfig | None = None,
                  faults: FaultConfig | None = None, seed: int = 0, estimator: str = "auto",
-                 policy_dt: float | None = None, mode: str = "estimated", log_ticks: bool = False):
+                 policy_dt: float | None = None, mode: str = "estimated", log_ticks: bool = False,
+                 keep_obs_noise: bool = False):
         if isinstance(inner, str):
             from warphop.controllers import parse_controller
 
@@ -242,6 +246,9 @@ class EstimatedController(Controller):
         if estimator not in ("auto", "eskf", "pid"):
             raise ValueError(f"EstimatedController: estimator must be 'auto', 'eskf' or 'pid', got {estimator!r}")
         self.inner, self.mode = inner, mode
+        if mode == "estimated" and not keep_obs_noise and getattr(inner, "obs_noise_std", 0.0):
+            # synthetic observation noise stands in for sensors; here the sensors are modelled
+            inner.obs_noise_std = 0.0
         qual = f"{type(inner).__module__}.{type(inner).__qualname__}"
         fields = getattr(inner, "state_inputs", None)
         auto = "eskf"
