@@ -222,6 +222,11 @@ class HopperEnv:
 
     num_actions = 4
     term_names = TERM_NAMES
+    auto_reset = True
+    """Reset terminated and timed-out environments inside ``step`` (rsl-rl's contract); teacher
+    data collection turns it off and masks finished environments itself."""
+    difficulty_override: float | None = None
+    """Fix the curriculum difficulty (evaluation, teacher data); None follows the schedule."""
 
     def __init__(self, cfg: EnvConfig | None = None, asset: HopperAsset | None = None):
         cfg = cfg or EnvConfig()
@@ -288,6 +293,8 @@ class HopperEnv:
 
     @property
     def difficulty(self) -> float:
+        if self.difficulty_override is not None:
+            return float(self.difficulty_override)
         c = self.cfg
         return curriculum_difficulty(self.common_step_counter, c.curriculum_steps, c.curriculum_start,
                                      c.curriculum_end)
@@ -338,7 +345,7 @@ class HopperEnv:
             raise FloatingPointError(f"non-finite reward in environments {bad} (state diverged); "
                                      f"terms {self.terms[bad[0]].tolist()}")
         ids = torch.nonzero(dones).flatten()
-        if ids.numel() > 0:
+        if ids.numel() > 0 and self.auto_reset:
             self._log_episodes(ids, extras["log"], time_outs)
             self._reset_envs(ids)
         extras["log"]["Curriculum/difficulty"] = self.difficulty

@@ -65,6 +65,17 @@ class TrainConfig:
     """Write a checkpoint every this many iterations (and at the end)."""
     torch_threads: int = 0
     """torch intra-op threads (0 = torch's default, all cores)."""
+    bc_teacher: str = ""
+    """Behaviour-cloning warm start from this controller (e.g. ``pid``) before PPO; "" = none
+    (the paper). See warphop/rl/bc.py."""
+    bc_episodes: int = 4
+    """Teacher data blocks (each num_envs x bc_episode_s)."""
+    bc_episode_s: float = 5.0
+    """Length of a teacher data block [s]."""
+    bc_epochs: int = 20
+    """Behaviour-cloning epochs."""
+    critic_warmup_iterations: int = 0
+    """First PPO iterations that train only the critic (the warm-started actor stays frozen)."""
 
     def validate(self) -> None:
         for f in dataclasses.fields(self):
@@ -125,7 +136,8 @@ PRESETS: dict[str, dict] = {
     # Table II exactly: 4096 x 256 x 250 = 262,144,000 transitions
     "paper": {},
     # two CPU cores: fewer environments and shorter rollouts, same networks and PPO constants
-    "cpu": {"num_envs": 512, "num_steps_per_env": 48, "max_iterations": 300},
+    "cpu": {"num_envs": 512, "num_steps_per_env": 48, "max_iterations": 300, "bc_teacher": "pid",
+            "critic_warmup_iterations": 10},
 }
 
 

@@ -88,8 +88,13 @@ def train(cfg: TrainConfig, run_dir, resume: str | None = None, env_overrides: d
     runner = HopperRunner(env, cfg, str(run_dir))
     if quiet:
         runner.logger.log = _quiet_log(runner.logger.log)
+    bc_stats = None
     if resume:
         runner.load(resume)
+    elif cfg.bc_teacher:
+        bc_stats = warm_start(runner, cfg, env_cfg, quiet)
+    if cfg.critic_warmup_iterations > 0:
+        _freeze_actor_for(runner, cfg.critic_warmup_iterations)
     start = runner.current_learning_iteration
     remaining = cfg.max_iterations - start
     t0 = time.perf_counter()
@@ -101,9 +106,51 @@ def train(cfg: TrainConfig, run_dir, resume: str | None = None, env_overrides: d
     record = {"preset": cfg.preset, "seed": cfg.seed, "variant": cfg.variant, "iterations": cfg.max_iterations,
               "resumed_from": str(resume) if resume else None, "wall_time_s": wall,
               "transitions": remaining * cfg.num_envs * cfg.num_steps_per_env, "checkpoint": final.name,
-              "torch_threads": torch.get_num_threads()}
+              "torch_threads": torch.get_num_threads(), "behaviour_cloning": bc_stats}
     (run_dir / "training_record.json").write_text(json.dumps(record, indent=2))
     return record
+
+
+def warm_start(runner: HopperRunner, cfg: TrainConfig, env_cfg: EnvConfig, quiet: bool = False) -> dict:
+    """Behaviour-clone ``cfg.bc_teacher`` into the runner's actor (warphop/rl/bc.py)."""
+    from warphop.rl.bc import BCConfig, collect_teacher_data, fit_actor
+
+    bc = BCConfig(teacher=cfg.bc_teacher, num_envs=min(cfg.num_envs, 512), episodes=cfg.bc_episodes,
+                  episode_s=cfg.bc_episode_s, epochs=cfg.bc_epochs)
+    t0 = time.perf_counter()
+    obs, act, stats = collect_teacher_data(env_cfg, bc, seed=cfg.seed)
+    t1 = time.perf_counter()
+
+    def prog(k, n, loss):
+        if not quiet or k == n:
+            print(f"behaviour cloning {cfg.bc_teacher}: epoch {k}/{n}, loss {loss:.4f}", flush=True)
+    losses = fit_actor(runner.alg.get_policy(), obs, act, bc, seed=cfg.seed, progress=prog)
+    stats.update({"collect_s": t1 - t0, "fit_s": time.perf_counter() - t1, "loss_first": losses[0],
+                  "loss_last": losses[-1], "epochs": bc.epochs})
+    return stats
+
+
+def _freeze_actor_for(runner: HopperRunner, iterations: int) -> None:
+    """Train only the critic for the first ``iterations`` PPO updates (the actor and its std frozen),
+    so a warm-started actor is not pushed around by a value function that knows nothing yet."""
+    alg = runner.alg
+    update = alg.update
+    count = {"n": 0}
+
+    def wrapped(*a, **kw):
+        frozen = count["n"] < iterations
+        params = list(alg.get_policy().parameters())
+        if frozen:
+            for p in params:
+                p.requires_grad_(False)
+        try:
+            return update(*a, **kw)
+        finally:
+            count["n"] += 1
+            if frozen:
+                for p in params:
+                    p.requires_grad_(True)
+    alg.update = wrapped
 
 
 def _quiet_log(log):

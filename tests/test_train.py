@@ -1,0 +1,158 @@
+"""Training with rsl-rl-lib: seeded reproducibility, checkpoints (atomic, weights_only, clear errors),
+resume, a tiny run whose reward rises, and the ONNX export's parity with torch."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from warphop.rl.checkpoint import CheckpointError, load_checkpoint
+from warphop.rl.config import preset
+from warphop.rl.runner import train
+
+TINY = dict(num_envs=32, num_steps_per_env=8, max_iterations=2, save_interval=1)
+
+
+@pytest.fixture(scope="module")
+def tiny_run(tmp_path_factory):
+    d = tmp_path_factory.mktemp("run")
+    rec = train(preset("cpu", seed=3, **TINY), d, quiet=True)
+    return d, rec
+
+
+def params(path):
+    return load_checkpoint(path)["actor_state_dict"]
+
+
+def test_same_seed_gives_identical_parameters(tiny_run, tmp_path):
+    d, _ = tiny_run
+    train(preset("cpu", seed=3, **TINY), tmp_path / "b", quiet=True)
+    train(preset("cpu", seed=4, **TINY), tmp_path / "c", quiet=True)
+    a, b, c = params(d / "policy.pt"), params(tmp_path / "b" / "policy.pt"), params(tmp_path / "c" / "policy.pt")
+    assert a.keys() == b.keys()
+    assert all(torch.equal(a[k], b[k]) for k in a)
+    assert any(not torch.equal(a[k], c[k]) for k in a)
+
+
+def test_run_folder_has_config_record_and_checkpoints(tiny_run):
+    d, rec = tiny_run
+    cfg = json.loads((d / "config.json").read_text())
+    assert cfg["train"]["seed"] == 3 and cfg["env"]["num_envs"] == 32
+    assert cfg["env"]["curriculum_steps"] == 2 * 8  # the curriculum spans the run
+    assert rec["preset"] == "cpu" and rec["wall_time_s"] > 0 and rec["transitions"] == 2 * 32 * 8
+    assert (d / "model_0.pt").is_file() and (d / "policy.pt").is_file()
+    assert not list(d.glob("*.tmp"))  # atomic writes leave no temporary files
+    assert list(d.glob("events.out.tfevents.*"))  # tensorboard
+
+
+def test_resume_restores_optimizer_iteration_normaliser_and_rng(tiny_run, tmp_path):
+    from warphop.env import HopperEnv
+    from warphop.rl.runner import HopperRunner, make_env_config
+
+    d, _ = tiny_run
+    ck = load_checkpoint(d / "policy.pt")
+    cfg = preset("cpu", seed=3, **TINY)
+    env = HopperEnv(make_env_config(cfg))
+    runner = HopperRunner(env, cfg, None)
+    torch.manual_seed(123)
+    runner.load(str(d / "policy.pt"))
+    assert runner.current_learning_iteration == ck["warphop"]["next_iteration"] == 2
+    assert torch.equal(torch.get_rng_state(), ck["warphop"]["torch_rng"])
+    assert torch.equal(env.gen.get_state(), ck["warphop"]["env_rng"])
+    assert env.common_step_counter == ck["warphop"]["env_step_counter"]
+    sd = runner.alg.get_policy().state_dict()
+    norm = [k for k in sd if "normalizer" in k]
+    assert norm and all(torch.equal(sd[k], ck["actor_state_dict"][k]) for k in norm)
+    opt = runner.alg.optimizer.state_dict()
+    saved = ck["optimizer_state_dict"]
+    assert opt["param_groups"][0]["lr"] == saved["param_groups"][0]["lr"]
+    s0 = next(iter(opt["state"].values()))
+    assert torch.equal(s0["exp_avg"], next(iter(saved["state"].values()))["exp_avg"])
+    # training on from the checkpoint runs the remaining iterations only
+    cfg4 = preset("cpu", seed=3, **{**TINY, "max_iterations": 3})
+    rec = train(cfg4, tmp_path / "resumed", resume=str(d / "policy.pt"), quiet=True)
+    assert rec["transitions"] == 1 * 32 * 8
+    assert load_checkpoint(tmp_path / "resumed" / "policy.pt")["warphop"]["next_iteration"] == 3
+
+
+def test_corrupt_or_foreign_checkpoints_fail_clearly(tmp_path):
+    bad = tmp_path / "corrupt.pt"
+    bad.write_bytes(b"\x00not a torch file")
+    with pytest.raises(CheckpointError, match="corrupt.pt: not a loadable torch checkpoint"):
+        load_checkpoint(bad)
+    foreign = tmp_path / "foreign.pt"
+    torch.save({"model": torch.zeros(2)}, foreign)
+    with pytest.raises(CheckpointError, match="no 'actor_state_dict'"):
+        load_checkpoint(foreign)
+
+    from fractions import Fraction
+
+    pickled = tmp_path / "pickled.pt"
+    torch.save({"actor_state_dict": Fraction(1, 3)}, pickled)  # needs full unpickling: weights_only refuses it
+    with pytest.raises(CheckpointError, match="pickled.pt"):
+        load_checkpoint(pickled)
+    with pytest.raises(CheckpointError, match="no such checkpoint"):
+        load_checkpoint(tmp_path / "missing.pt")
+
+
+def test_cli_reports_a_bad_checkpoint_with_exit_code_2(tmp_path, capsys):
+    from warphop.cli import main
+
+    bad = tmp_path / "x.pt"
+    bad.write_text("garbage")
+    assert main(["play", "--controller", f"ppo:{bad}", "--duration", "0.1", "--no-progress"]) == 2
+    assert "x.pt" in capsys.readouterr().err
+
+
+def test_a_tiny_training_run_raises_the_reward():
+    """PPO from scratch on 64 envs: the mean per-step reward of the last iterations beats the first.
+
+    (Per step, not per episode: early policies die young, so episode returns mix reward and
+    survival time.)"""
+    from warphop.env import HopperEnv
+    from warphop.rl.runner import HopperRunner, make_env_config
+
+    cfg = preset("cpu", seed=1, num_envs=64, num_steps_per_env=24, max_iterations=16, bc_teacher="",
+                 critic_warmup_iterations=0)
+    torch.manual_seed(cfg.seed)
+    env = HopperEnv(make_env_config(cfg))
+    rewards = []
+    step = env.step
+
+    def recording_step(a):
+        out = step(a)
+        rewards.append(out[1].mean().item())
+        return out
+    env.step = recording_step
+    runner = HopperRunner(env, cfg, None)
+    runner.learn(cfg.max_iterations)
+    per_it = np.asarray(rewards).reshape(cfg.max_iterations, cfg.num_steps_per_env).mean(1)
+    first, last = per_it[:3].mean(), per_it[-3:].mean()
+    assert last > first + 0.05, per_it.round(3)
+
+
+def test_onnx_export_matches_torch_and_drives_the_same_rollout(tiny_run, tmp_path):
+    import onnxruntime as ort
+
+    from warphop.rl.export import export_onnx
+    from warphop.rl.policy import load_actor
+    from warphop.rl.evaluate import play
+
+    d, _ = tiny_run
+    out = export_onnx(d / "policy.pt", tmp_path / "p.onnx")
+    side = json.loads(out.with_suffix(".json").read_text())
+    assert side["observation"]["dim"] == 37 and side["observation"]["quaternion_order"].startswith("wxyz")
+    assert side["timing"]["assumed_delay_steps"] == 3 and "0.5 * a + 0.5" in side["action"]["scaling"]
+    actor, _ = load_actor(d / "policy.pt")
+    sess = ort.InferenceSession(str(out), providers=["CPUExecutionProvider"])
+    x = torch.randn(256, 37, generator=torch.Generator().manual_seed(0)) * 2
+    ref = actor(x).detach().numpy()
+    got = sess.run(None, {"obs": x.numpy()})[0]
+    assert np.abs(got - ref).max() < 1e-5
+    a_t, _ = play(f"ppo:{d / 'policy.pt'}", seed=2, duration=1.0)
+    a_o, _ = play(f"onnx:{out}", seed=2, duration=1.0)
+    np.testing.assert_allclose(a_o["p"], a_t["p"], atol=1e-4)
+    np.testing.assert_allclose(a_o["u_target"], a_t["u_target"], atol=1e-4)
