@@ -564,8 +564,8 @@ class Viewer:
         n = len(self.hoppers)
         span = max(1.0, (n - 1) * self.config.lane_spacing)
         # a three-quarter view from the front, close enough that a 0.3 m robot fills its lane
-        self.server.initial_camera.position = (0.0, -1.5 - 0.9 * span, 1.75)
-        self.server.initial_camera.look_at = (0.0, 0.0, 0.75)
+        self.server.initial_camera.position = (0.0, -1.1 - 0.8 * span, 1.35)
+        self.server.initial_camera.look_at = (0.0, 0.0, 0.65)
 
     def _make_live_nodes(self) -> None:
         for nodes in self.live_nodes:
@@ -605,6 +605,12 @@ class Viewer:
             self._build_live_gui(gui)
         with tabs.add_tab("Playback"):
             self._build_playback_gui(gui)
+        # dock the controls on the right so the 3D canvas shrinks to the space between the two
+        # panels and the hoppers are centred in what is visible (a floating panel covers them)
+        try:
+            gui.main_panel.dock_right()
+        except Exception:  # placement is cosmetic
+            pass
         add_panel = getattr(gui, "add_panel", None)
         if add_panel is not None:  # a separate, movable window keeps the plots visible beside the controls
             panel = add_panel()
@@ -782,7 +788,8 @@ class Viewer:
         for i, h in enumerate(self.hoppers):
             c = h.cycles.summary()
             f = lambda v, d=2: "–" if not np.isfinite(v) else f"{v:.{d}f}"  # noqa: E731
-            rows.append(f"| {i + 1} {h.name[:18]} | {f(c['power_last'])} | {f(c['power_mean'])} | "
+            mark = "" if h.fell_at is None else f" (fell {h.fell_at:.1f} s)"
+            rows.append(f"| {i + 1} {h.name[:18]}{mark} | {f(c['power_last'])} | {f(c['power_mean'])} | "
                         f"{f(c['fz_mg_mean'])} | {f(c['period'])} | {f(c['apex_last'])} |")
         self._cycle_md.content = ("**Cycle averages** (between successive lowest points, SPEC section 8)\n\n"
                                   + "\n".join(rows))
@@ -814,12 +821,14 @@ class Viewer:
                     if self.mode == "live":
                         if not self.paused:
                             self._debt += wall * self.speed
+                        cap = self.config.max_frames_per_tick
+                        stepped = min(self._step_requests, cap)  # Step requests beyond the cap wait
+                        self._step_requests -= stepped
                         frames = int(self._debt / 0.01 + 1e-9)
                         self._debt -= frames * 0.01
-                        frames += self._step_requests
-                        self._step_requests = 0
-                        if frames > self.config.max_frames_per_tick:
-                            frames, self._debt = self.config.max_frames_per_tick, 0.0
+                        if frames + stepped > cap:  # behind the clock: drop the debt, do not spiral
+                            frames, self._debt = cap - stepped, 0.0
+                        frames += stepped
                         for _ in range(frames):
                             for h in self.hoppers:
                                 h.advance_frame()
@@ -827,8 +836,9 @@ class Viewer:
                             if h.error and h.error not in self.errors:
                                 self._error(h.error)
                         snaps = [h.snapshot() for h in self.hoppers]
-                        for h, sn in zip(self.hoppers, snaps):
+                        for h, sn, nodes in zip(self.hoppers, snaps, self.live_nodes):
                             sn["key"] = (self.reset_count, h.step_count, tuple(sn["target"]))
+                            nodes.set_label(self._hopper_label(h))
                         plot_key = (self.mode, self.reset_count, tuple(h.step_count for h in self.hoppers))
                     else:
                         if self._pb_playing:
@@ -915,6 +925,12 @@ class Viewer:
         with self.server.atomic():
             for n, s in zip(nodes, snaps):
                 n.update(s)
+
+    @staticmethod
+    def _hopper_label(h: LiveHopper) -> str:
+        if h.error:
+            return f"{h.name} (stopped: error)"
+        return h.name if h.fell_at is None else f"{h.name} (fell at {h.fell_at:.1f} s)"
 
     def _update_status(self) -> None:
         if self.mode == "live":

@@ -68,9 +68,8 @@ def dismiss_notifications(page, wait_s: float = 3.0) -> None:
     buttons = page.locator(".mantine-Notification-closeButton")
     with contextlib.suppress(Exception):
         buttons.first.wait_for(timeout=wait_s * 1000)
-    for btn in buttons.all():
-        with contextlib.suppress(Exception):
-            btn.click(timeout=2000)
+    # hiding them by style also catches one that the slow software-rendered page shows later
+    page.add_style_tag(content=".mantine-Notifications-root { display: none !important; }")
 
 
 def scene_box(page) -> dict:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import sys
+import time
 
 
 def add_subcommands(subparsers) -> None:
@@ -35,8 +36,9 @@ def add_subcommands(subparsers) -> None:
     v.add_argument("--screenshot", default=None, metavar="FILE.png",
                    help="instead of serving: open the viewer in headless Chromium, wait --warmup seconds, "
                         "save a screenshot and exit (how docs/figures/viewer.png is made)")
-    v.add_argument("--warmup", type=_finite_floats("--warmup"), default=6.0,
-                   help="seconds of simulation before --screenshot (default 6)")
+    v.add_argument("--warmup", type=_finite_floats("--warmup", positive=True), default=6.0,
+                   help="simulated seconds before --screenshot, then paused, so the picture is reproducible "
+                        "(default 6)")
     v.set_defaults(func=cmd_view)
 
 
@@ -47,7 +49,8 @@ def cmd_view(args) -> int:
         raise SystemExit(f"warphop view: needs viser (pip install 'warphop[view]'): {exc}") from None
     viewer = Viewer(ViewerConfig(host=args.host, port=args.port, controllers=args.controllers, asset=args.asset,
                                  init_pos=tuple(args.init_pos), target=tuple(args.target),
-                                 trajectory=args.trajectory, speed=args.speed, start_paused=args.paused,
+                                 trajectory=args.trajectory, speed=args.speed,
+                                 start_paused=args.paused or bool(args.screenshot),
                                  seed=args.seed, device=args.device, verbose=args.verbose))
     print(f"warphop view: {viewer.url}  ({', '.join(h.name for h in viewer.hoppers)}); Ctrl-C stops",
           file=sys.stderr, flush=True)
@@ -58,7 +61,11 @@ def cmd_view(args) -> int:
 
         viewer.start()
         try:
-            screenshot(viewer.url, args.screenshot, warmup_s=args.warmup)
+            viewer.step(int(round(args.warmup / 0.01)))  # simulated time, whatever the machine's speed
+            deadline = time.time() + 120.0
+            while viewer.state_summary()["hoppers"][0]["time"] < args.warmup - 1e-6 and time.time() < deadline:
+                time.sleep(0.05)
+            screenshot(viewer.url, args.screenshot, warmup_s=1.0)
         finally:
             viewer.stop()
         print(f"warphop view: wrote {args.screenshot}", file=sys.stderr)

@@ -230,6 +230,9 @@ class LiveHopper:
         self.cycles = CycleTracker()
         self.error: str | None = None
         """Set when the controller raised or the state went non-finite; the hopper then stops."""
+        self.fell_at: float | None = None
+        """Time [s] the env's termination rule first fired (z < 0.05 m or q_x^2 + q_y^2 > 0.5,
+        SPEC section 6); the viewer keeps simulating and marks the hopper."""
         self.time = 0.0
         self.step_count = 0
         self.target = np.zeros(3, np.float32)
@@ -262,7 +265,7 @@ class LiveHopper:
         self.plant.reset(self.p0, soc=1.0)
         self.set_target(settings.target)
         self.controller.reset(self.sim, self.s0, self.control)
-        self.time, self.step_count, self.error = 0.0, 0, None
+        self.time, self.step_count, self.error, self.fell_at = 0.0, 0, None, None
         self.signals_ring.clear()
         self.trail_ring.clear()
         self.cycles.reset()
@@ -302,6 +305,8 @@ class LiveHopper:
         if not (np.all(np.isfinite(p)) and np.all(np.isfinite(q)) and math.isfinite(qs)):
             self.error = f"{self.name}: the state became non-finite at t = {self.time:.2f} s"
             return
+        if self.fell_at is None and (p[2] < 0.05 or q[1] ** 2 + q[2] ** 2 > 0.5):
+            self.fell_at = self.time
         self.signals_ring.push([self.time, p[2], power, fz_mg, qs, p[0], p[1], contact])
         self.trail_ring.push(p)
         if self.step_count > 0:
@@ -313,7 +318,7 @@ class LiveHopper:
     def snapshot(self) -> dict:
         """Pose and signals of the latest sample (host numpy, safe to hand to another thread)."""
         snap = dict(self._snap or {})
-        snap.update(time=self.time, name=self.name, spec=self.spec, error=self.error,
+        snap.update(time=self.time, name=self.name, spec=self.spec, error=self.error, fell_at=self.fell_at,
                     trail=self.trail_ring.view(), target=self.target.copy())
         return snap
 
