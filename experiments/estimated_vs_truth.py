@@ -8,7 +8,9 @@ For each controller (``--controller``, comma-separated ``--controller`` specs; d
 pid, onnx, those that exist) one rollout runs on truth and one per estimator on the deployment
 loop of warphop.estimation (motion capture 200 Hz with latency, noise and dropouts; IMU with noise,
 bias, drift and 16 g saturation; ESKF with delayed-update replay or the PID stack's own estimator;
-spring state from geometry; safety supervisor). Play protocol: start (0, 0, 1.0) m at rest, target
+spring state from geometry; safety supervisor). Truth runs see the exact state: a controller's
+synthetic observation noise (obs_noise_std) is off in both runs, so the difference is the
+deployment loop's. Play protocol: start (0, 0, 1.0) m at rest, target
 (0, 0, 1.3) m, delay 3, tau_m 0.125 s. Metrics (warphop.metrics.summarize_batch, SPEC §8):
 sustained-hopping fraction, mean apex and apex error after 2 s, plant power; for estimated runs the
 estimator's RMS errors against truth and the safety trips.
@@ -33,7 +35,8 @@ def _available(spec: str):
     try:
         return parse_controller(spec), None
     except Exception as exc:  # a controller another issue has not shipped yet
-        return None, f"{type(exc).__name__}: {exc}"
+        root = os.path.dirname(os.path.dirname(os.path.abspath(__file__))) + os.sep
+        return None, f"{type(exc).__name__}: {exc}".replace(root, "")  # no machine paths in the table
 
 
 def _sim(controller, num_envs: int):
@@ -63,6 +66,8 @@ def run(controllers, estimators, duration: float, num_envs: int, seed: int, out_
             ctrl, _ = _available(spec)
             if hasattr(ctrl, "seed"):
                 ctrl.seed = seed
+            if getattr(ctrl, "obs_noise_std", 0.0):  # truth means exact state: no synthetic noise either
+                ctrl.obs_noise_std = 0.0
             sim = _sim(ctrl, num_envs)
             if est != "truth":
                 ctrl = EstimatedController(ctrl, seed=seed, estimator=est)

@@ -387,3 +387,49 @@ def test_shipped_onnx_policy_hops_on_estimated_state():
     ap = [(t, h) for t, h in metrics.apexes(a["t"], a["p"][:, 0, 2], a["contact"][:, 0]) if t > 2.0]
     assert len(ap) >= 2 and all(abs(h - 1.3) < 0.25 for _, h in ap), ap
     assert a["p"][:, 0, 2].min() > 0.05
+
+
+def test_policy_controller_runs_on_estimates_through_compute_from_obs():
+    """The lead's PolicyController (warphop.rl.policy) plugs into the observation protocol: a tiny
+    deterministic actor sees the estimated o_t (torch) at 100 Hz, and its clipped action is the PWM."""
+    torch = pytest.importorskip("torch")
+    pytest.importorskip("tensordict")
+    from warphop.rl.policy import PolicyController
+
+    seen = []
+
+    def actor(o):
+        o = torch.as_tensor(o)
+        seen.append(o.clone())
+        return torch.tanh(o[:, 13:14] - 1.0).repeat(1, 4)  # a function of the estimated height
+
+    sim = warphop.Simulator(num_envs=2)
+    ctrl = EstimatedController(PolicyController(actor, "tiny"), seed=0)
+    arrays = run_rollout(sim, ctrl, 0.2, init_pos=(0.0, 0.0, 1.0), plant=False)
+    hist = ctrl.history()
+    assert ctrl.protocol == "obs" and ctrl.period == 1 and len(seen) == 20
+    assert seen[0].shape == (2, 37) and seen[0].dtype == torch.float32
+    np.testing.assert_allclose(seen[5][:, 13].numpy(), hist["est_p"][5][:, 2], atol=1e-6)
+    u = np.clip(0.5 * np.tanh(hist["est_p"][5][:, 2] - 1.0) + 0.5, 0, 1)
+    np.testing.assert_allclose(arrays["u_target"][6, :, 0], u, atol=1e-5)
+    np.testing.assert_allclose(seen[6][:, 33:37].numpy(), np.tanh(seen[5][:, 13:14].numpy() - 1.0).repeat(4, 1),
+                               atol=1e-6)  # a_{t-1} in the history
+
+
+def test_experiment_smoke(tmp_path):
+    """experiments/estimated_vs_truth.py --test writes its table and figure; the scripted hopper
+    sustains hopping on both truth and estimates."""
+    import importlib.util
+
+    path = pathlib.Path(__file__).resolve().parents[1] / "experiments" / "estimated_vs_truth.py"
+    spec = importlib.util.spec_from_file_location("estimated_vs_truth", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    assert mod.main(["--test", "--out-dir", str(tmp_path)]) == 0
+    res = json.loads((tmp_path / "estimated_vs_truth.json").read_text())
+    assert (tmp_path / "estimated_vs_truth.png").stat().st_size > 10_000
+    rows = {r["state"]: r for r in res["rows"]}
+    assert set(rows) == {"truth", "estimated"}
+    assert rows["truth"]["sustained_fraction"] == 1.0 and rows["estimated"]["sustained_fraction"] == 1.0
+    assert rows["estimated"]["pos_rms_m"] < 0.005 and rows["estimated"]["safety_trips"] == 0
+    assert abs(rows["estimated"]["power_mean_W"] - rows["truth"]["power_mean_W"]) < 0.2 * rows["truth"]["power_mean_W"]
