@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import math
 import os
-import socket
 import time
 
 import numpy as np
@@ -123,14 +122,22 @@ def test_default_lineup_names_what_is_missing():
     assert presets[: len(specs)] == specs and "off" in presets
 
 
+def test_view_command_line_rejects_bad_controllers():
+    import subprocess
+    import sys
+
+    from conftest import ROOT
+
+    r = subprocess.run([sys.executable, "-m", "warphop.cli", "view", "--controllers", "scripted:1.3", "warp-drive"],
+                       capture_output=True, text=True, cwd=ROOT, timeout=120)
+    assert r.returncode == 2 and "unknown controller" in r.stderr
+    r = subprocess.run([sys.executable, "-m", "warphop.cli", "view", "--help"], capture_output=True, text=True,
+                       cwd=ROOT, timeout=120)
+    assert r.returncode == 0 and "--host" in r.stdout and "127.0.0.1" in r.stdout
+
+
 # --------------------------------------------------------------------------------------------
 # the page in a browser
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def _wait(pred, timeout=15.0, what="condition"):
@@ -181,7 +188,7 @@ def test_viewer_in_headless_chromium(chromium, tmp_path):
     from warphop.viewer.browser import dismiss_notifications, open_page, scene_box, wait_for_viewer
 
     # no shadows and fewer updates: a software-rendered browser on a shared 2-core machine
-    viewer = Viewer(ViewerConfig(port=_free_port(), controllers=["scripted:1.3", "off"], shadows=False,
+    viewer = Viewer(ViewerConfig(port=0, controllers=["scripted:1.3", "off"], shadows=False,
                                  render_hz=15.0, plot_hz=2.0)).start()
     try:
         W, H = 1024, 640
@@ -292,7 +299,7 @@ def test_playback_in_the_viewer(tmp_path, asset):
     sim = warphop.Simulator(num_envs=3, asset=asset)
     save_trajectory(tmp_path / "r.npz", run_rollout(sim, parse_controller("scripted:1.3"), 1.0),
                     {"controller": "scripted:1.3"})
-    viewer = Viewer(ViewerConfig(port=_free_port(), controllers=["off"])).start()
+    viewer = Viewer(ViewerConfig(port=0, controllers=["off"])).start()
     try:
         viewer.load_trajectory(str(tmp_path / "r.npz"))
         _wait(lambda: viewer.state_summary()["mode"] == "playback", what="playback")

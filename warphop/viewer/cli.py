@@ -47,11 +47,11 @@ def cmd_view(args) -> int:
         from warphop.viewer.app import Viewer, ViewerConfig
     except ImportError as exc:  # viser is the optional `view` extra
         raise SystemExit(f"warphop view: needs viser (pip install 'warphop[view]'): {exc}") from None
-    viewer = Viewer(ViewerConfig(host=args.host, port=args.port, controllers=args.controllers, asset=args.asset,
-                                 init_pos=tuple(args.init_pos), target=tuple(args.target),
-                                 trajectory=args.trajectory, speed=args.speed,
-                                 start_paused=args.paused or bool(args.screenshot),
-                                 seed=args.seed, device=args.device, verbose=args.verbose))
+    try:
+        viewer = _make_viewer(Viewer, ViewerConfig, args)
+    except (OSError, ImportError, RuntimeError) as exc:  # a policy file that is missing, a loader not installed
+        print(f"warphop view: error: {exc}", file=sys.stderr)
+        return 2
     print(f"warphop view: {viewer.url}  ({', '.join(h.name for h in viewer.hoppers)}); Ctrl-C stops",
           file=sys.stderr, flush=True)
     for note in viewer.notices:
@@ -66,9 +66,21 @@ def cmd_view(args) -> int:
             while viewer.state_summary()["hoppers"][0]["time"] < args.warmup - 1e-6 and time.time() < deadline:
                 time.sleep(0.05)
             screenshot(viewer.url, args.screenshot, warmup_s=1.0)
+        except RuntimeError as exc:  # no Chromium
+            print(f"warphop view: error: {exc}", file=sys.stderr)
+            return 2
         finally:
             viewer.stop()
         print(f"warphop view: wrote {args.screenshot}", file=sys.stderr)
         return 0
     viewer.serve_forever()
     return 0
+
+
+def _make_viewer(Viewer, ViewerConfig, args):
+    # --screenshot starts paused and steps a fixed simulated warm-up, so the picture is reproducible
+    return Viewer(ViewerConfig(host=args.host, port=args.port, controllers=args.controllers, asset=args.asset,
+                               init_pos=tuple(args.init_pos), target=tuple(args.target),
+                               trajectory=args.trajectory, speed=args.speed,
+                               start_paused=args.paused or bool(args.screenshot),
+                               seed=args.seed, device=args.device, verbose=args.verbose))
