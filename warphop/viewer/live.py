@@ -264,6 +264,8 @@ class LiveHopper:
         self.sim.reset(self.s0, pos=settings.init_pos)
         self.plant.reset(self.p0, soc=1.0)
         self.set_target(settings.target)
+        if hasattr(self.controller, "seed"):  # controllers that observe with noise take the run's seed
+            self.controller.seed = settings.seed
         self.controller.reset(self.sim, self.s0, self.control)
         self.time, self.step_count, self.error, self.fell_at = 0.0, 0, None, None
         self.signals_ring.clear()
