@@ -202,7 +202,7 @@ def test_viewer_in_headless_chromium(chromium, tmp_path):
             page.get_by_role("button", name="Pause").click(timeout=60000)
             _wait(lambda: viewer.state_summary()["paused"], what="pause")
             t_paused = viewer.state_summary()["hoppers"][0]["time"]
-            page.get_by_role("button", name="Resume").wait_for(timeout=10000)
+            page.get_by_role("button", name="Resume").wait_for(timeout=30000)
             time.sleep(0.6)
             assert viewer.state_summary()["hoppers"][0]["time"] == t_paused  # nothing advances while paused
 
@@ -267,11 +267,11 @@ def test_viewer_in_headless_chromium(chromium, tmp_path):
             page.get_by_role("tab", name="Playback").click()
             _input(page, "Trajectory file").fill(str(tmp_path / "missing.npz"))
             page.get_by_role("button", name="Load").click()
-            page.get_by_text("file not found").first.wait_for(timeout=10000)
+            page.get_by_text("file not found").first.wait_for(timeout=30000)
             page.get_by_role("tab", name="Live").click()
             _input(page, "Hopper 2").fill("warp-drive")
             page.get_by_role("button", name="Apply 2").click()
-            page.get_by_text("unknown controller").first.wait_for(timeout=10000)
+            page.get_by_text("unknown controller").first.wait_for(timeout=30000)
             assert viewer.hoppers[1].spec == "off"
             page.get_by_role("button", name="Resume").click()
             _wait(lambda: viewer.state_summary()["hoppers"][0]["time"] > 0.3, what="running after bad input")

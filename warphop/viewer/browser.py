@@ -48,6 +48,8 @@ def open_page(url: str, size: tuple[int, int] = (1400, 850), executable: str | N
         browser = pw.chromium.launch(executable_path=exe, args=CHROMIUM_ARGS)
         try:
             page = browser.new_page(viewport={"width": size[0], "height": size[1]})
+            # software WebGL on a busy shared machine can take seconds per frame: be patient
+            page.set_default_timeout(60000)
             page.goto(url)
             yield page
         finally:
