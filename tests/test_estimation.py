@@ -250,6 +250,30 @@ def test_spring_geometry_matches_the_simulator(hopping):
     assert compression_from_pose(np.array([0.29]), tilted, f, qmax)[0] == 0.0  # tilted: foot off the ground
 
 
+@pytest.mark.parametrize("tilt", [0.0, 0.2])
+def test_spring_rate_difference_and_velocity(tilt):
+    """A stance q_s(t) = A sin(w t): the backward difference lags by half a period; the geometric
+    derivative from v_z and the body rate is exact."""
+    from warphop.estimation import SpringEstimator
+
+    f, A, w, dt = 0.295, 0.05, 59.0, 0.01
+    q = quat_from_euler(np.array([[tilt, 0.0, 0.0]]))
+    rzz = np.cos(tilt)
+    est = {s: SpringEstimator(1, f, 0.08, f, rate_source=s) for s in ("difference", "velocity")}
+    errs = {s: [] for s in est}
+    for k in range(1, 6):
+        t = k * dt
+        qs, qd = A * np.sin(w * t), A * w * np.cos(w * t)
+        z, vz = np.array([(f - qs) * rzz]), np.array([-qd * rzz])
+        for s, e in est.items():
+            q_s, qd_s, c = e.update(z, q, dt, vz, np.zeros((1, 3)))
+            assert q_s[0] == pytest.approx(qs, abs=1e-12) and c[0] == 1.0
+            if k > 1:
+                errs[s].append(abs(qd_s[0] - qd))
+    assert max(errs["velocity"]) < 1e-9
+    assert max(errs["difference"]) > 0.3  # A w^2 dt / 2 ~ 0.9 m/s near the turning point
+
+
 # ---------------------------------------------------------------------------- PID estimator
 @pytest.mark.parametrize("freq, lo, hi", [(5.0, 0.98, 1.0), (40.0, 0.70, 0.715), (90.0, 0.0, 0.35)])
 def test_pid_lowpass_gain(freq, lo, hi):

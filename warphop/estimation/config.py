@@ -162,13 +162,17 @@ class SpringConfig:
     contact_height: float | None = None
     """Contact if the estimated COM height is below this [m]; None: the asset's foot offset
     (0.295 m, the paper's touchdown height)."""
+    rate_source: str = "difference"
+    """How qd_s is obtained: ``"difference"`` backward difference of q_s over the control period
+    (paper), or ``"velocity"`` the time derivative of the geometry, -(v_z R_zz - z dR_zz/dt) / R_zz^2,
+    from the estimated velocity and body rate (no half-period lag)."""
     rate_filter_hz: float = 0.0
-    """Optional first-order low-pass on the differenced compression rate [Hz]; 0 = plain
-    difference (choice: the paper differences)."""
+    """Optional first-order low-pass on the compression rate [Hz]; 0 = none (choice)."""
 
     def validate(self) -> None:
         if self.contact_height is not None:
             _positive(self, "contact_height")
+        _check(self, "rate_source", self.rate_source in ("difference", "velocity"), "must be 'difference' or 'velocity'")
         _nonneg(self, "rate_filter_hz")
 
 

@@ -150,7 +150,8 @@ class EstimationStack:
         self.eskf.last_gyro = gyro0
         self.pid.omega = gyro0 - self.cal_gyro_bias
         self.spring = {s: SpringEstimator(n, self.foot_offset, self.q_max, self.contact_height,
-                                          self.spring_cfg.rate_filter_hz) for s in ("eskf", "pid")}
+                                          self.spring_cfg.rate_filter_hz, self.spring_cfg.rate_source)
+                       for s in ("eskf", "pid")}
         self.safety = SafetySupervisor(self.safety_cfg, n)
         self.mocap_p = p0.copy()
         self.tick = 0
@@ -159,7 +160,8 @@ class EstimationStack:
         self.last_health = np.zeros(n, np.int64)
         self.tick_log: list[dict] = []
         self.mocap.capture(0, 0.0, truth0["p"], truth0["q"])
-        self._spring_out = {s: self.spring[s].update(p0[:, 2], q0, self.sim_dt) for s in self.spring}
+        self._spring_out = {s: self.spring[s].update(p0[:, 2], q0, self.sim_dt, np.zeros(n), gyro0 - self.cal_gyro_bias)
+                            for s in self.spring}
 
     @property
     def time(self) -> float:
@@ -193,8 +195,9 @@ class EstimationStack:
                 self.tick_log.append({"t": t, "health": health.copy(), "imu_age": imu_age.copy(),
                                       "mocap_age": mocap_age.copy(), "radio_age": radio_age.copy(),
                                       "tripped": self.safety.tripped.copy(), "reason": self.safety.reason.copy()})
-        self._spring_out = {"eskf": self.spring["eskf"].update(self.eskf.p[:, 2], self.eskf.q, self.sim_dt),
-                            "pid": self.spring["pid"].update(self.pid.p[:, 2], self.pid.q, self.sim_dt)}
+        e, pe = self.eskf, self.pid
+        self._spring_out = {"eskf": self.spring["eskf"].update(e.p[:, 2], e.q, self.sim_dt, e.v[:, 2], e.body_rate()),
+                            "pid": self.spring["pid"].update(pe.p[:, 2], pe.q, self.sim_dt, pe.v[:, 2], pe.omega)}
 
     def radio_receive(self, t: float, received) -> None:
         """Record that a command packet reached the environments in ``received`` (N,) at ``t`` [s]."""
