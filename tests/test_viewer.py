@@ -90,6 +90,21 @@ def test_live_hopper_reset_applies_randomisation_and_spring(asset):
     assert h.sim.actuation.motor_delay.numpy()[0] == asset.motor_delay_steps
 
 
+def test_policy_controllers_run_in_a_live_hopper(asset):
+    """A PPO/ONNX policy controller (here a constant policy) drives a viewer hopper."""
+    torch = pytest.importorskip("torch")
+    pytest.importorskip("rsl_rl")
+    from warphop.rl.policy import PolicyController
+
+    c = PolicyController(lambda o: torch.full((len(o), 4), 0.2), "const-policy")
+    h = LiveHopper("ppo:const-policy", asset, controller=c)
+    h.reset(RunSettings(), draw_randomisation(RunSettings(), asset, np.random.default_rng(0)))
+    for _ in range(20):
+        h.advance_frame()
+    assert h.error is None and h.name == "const-policy"
+    np.testing.assert_allclose(h.control.u_target.numpy()[0], 0.6)  # u = 0.5 a + 0.5
+
+
 def test_playback_reads_the_trajectory_format(tmp_path, asset):
     from warphop.controllers import parse_controller
     from warphop.rollout import run_rollout
