@@ -85,13 +85,22 @@ def cmd_simulate(args) -> int:
     from warphop.trajectory import save_trajectory
 
     controller = parse_controller(args.controller)
+    if hasattr(controller, "seed"):  # controllers that observe with noise (PID) take the run's seed
+        controller.seed = args.seed
     asset = warphop.load_asset(args.asset)
     if args.backend == "fused":
+        # a controller may declare its own rate (the PID runs at 200 Hz); the substep length stays
         sim = warphop.Simulator(num_envs=args.num_envs, asset=asset,
-                                config=warphop.SimConfig(substeps=args.substeps or 8), device=args.device)
-        substeps = sim.config.substeps
+                                config=warphop.SimConfig(substeps=args.substeps or 8,
+                                                         control_dt=getattr(controller, "control_dt", None)),
+                                device=args.device)
+        substeps = sim.substeps
     else:
         from warphop.newton_backend import NewtonSimulator
+
+        if getattr(controller, "control_dt", None) is not None:
+            raise ValueError(f"--backend newton steps at the asset's control rate; controller {controller.name!r} "
+                             f"needs control_dt = {controller.control_dt} s (use --backend fused)")
 
         kw = {"substeps": args.substeps} if args.substeps else {}
         sim = NewtonSimulator(num_envs=args.num_envs, asset=asset, device=args.device, **kw)
@@ -156,6 +165,7 @@ SUBCOMMAND_MODULES: list[str] = [
     # `warphop --help` stays fast
     "warphop.rl.cli",
     "warphop.viewer.cli",
+    "warphop.pid.cli",
 ]
 
 
@@ -165,7 +175,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     s = sub.add_parser("simulate", help="simulate hoppers under a controller and save the trajectory")
     s.add_argument("--controller", default="off",
-                   help="off | zero | constant:U | constant:U1,U2,U3,U4 (u in [0, 1]); default off")
+                   help="off | zero | constant:U | constant:U1,U2,U3,U4 (u in [0, 1]) | scripted[:APEX] | "
+                        "pid | pid:GAINS.json (200 Hz) | ppo:PATH | onnx:PATH; default off")
     s.add_argument("--asset", default=None, help="USD file of the robot (default: the shipped assets/usd/hopper.usda)")
     s.add_argument("--init-pos", nargs=3, type=_finite_floats("--init-pos"), default=[0.0, 0.0, 1.0],
                    metavar=("X", "Y", "Z"), help="initial body COM position [m] (default 0 0 1)")

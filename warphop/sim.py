@@ -4,7 +4,7 @@ Follows Newton's split: a :class:`Model` holds what does not change during a rol
 parameters as a ``HopperParams`` struct plus per-environment arrays that domain randomisation or
 gradient-based tuning may change), a :class:`State` holds what does, a :class:`Control` holds the
 motor command. ``Simulator.step(state_in, state_out, control)`` advances one control step
-(``model.dt`` = 0.01 s) with one kernel launch; double-buffered states keep it differentiable.
+(``model.dt``: the asset's 0.01 s, or ``SimConfig.control_dt``) with one kernel launch; double-buffered states keep it differentiable.
 
 Arrays live on the simulator's device (``cpu`` by default, ``cuda`` unchanged). ``State.torch()``
 gives zero-copy torch views for the env.
@@ -22,7 +22,7 @@ import warp as wp
 from warphop.asset import HopperAsset, load_asset
 from warphop.kernels.dynamics import HopperParams, make_step_kernel
 
-__all__ = ["SimConfig", "Actuation", "Model", "State", "Control", "Simulator", "initial_conditions"]
+__all__ = ["SimConfig", "resolve_control_dt", "Actuation", "Model", "State", "Control", "Simulator", "initial_conditions"]
 
 
 @dataclasses.dataclass
@@ -41,6 +41,31 @@ class SimConfig:
     """Smoothing of the friction cap [N s] so gradients exist through stick/slip."""
     requires_grad: bool = False
     """Allocate gradient buffers for states and the differentiable model arrays."""
+    control_dt: float | None = None
+    """Control step [s]; None (default) = the asset's ``warphop:controlDt`` (0.01 s). Another
+    value (0.005 s for the 200 Hz PID of issue 5) keeps the physics substep: the kernel runs
+    ``substeps * control_dt / asset_dt`` substeps (must be a whole number >= 1), the motor lag uses
+    alpha = control_dt / (tau_m + control_dt), and delays given in asset steps become
+    ``round(d * asset_dt / control_dt)`` simulator steps (:meth:`Actuation.delay_steps`)."""
+
+
+def resolve_control_dt(asset: HopperAsset, config: SimConfig) -> tuple[float, int]:
+    """(control step [s], kernel substeps per control step) for an asset and a config.
+
+    With ``config.control_dt`` None this is (asset dt, ``config.substeps``) unchanged; otherwise the
+    substep count scales so the substep length ``asset_dt / config.substeps`` stays the same.
+    """
+    if config.control_dt is None:
+        return float(asset.control_dt), int(config.substeps)
+    dt = float(config.control_dt)
+    if not math.isfinite(dt) or dt <= 0:
+        raise ValueError(f"SimConfig.control_dt must be a positive number of seconds, got {config.control_dt}")
+    x = config.substeps * dt / asset.control_dt
+    sub = int(round(x))
+    if sub < 1 or abs(x - sub) > 1e-6:
+        raise ValueError(f"SimConfig.control_dt = {dt} s with substeps = {config.substeps} per {asset.control_dt} s "
+                         f"asset step gives {x:g} substeps per control step; it must be a whole number >= 1")
+    return dt, sub
 
 
 def _vec(v) -> wp.vec3:
@@ -48,7 +73,8 @@ def _vec(v) -> wp.vec3:
 
 
 def make_params(asset: HopperAsset, config: SimConfig) -> HopperParams:
-    """Build the kernel parameter struct from an asset (all physics) and a config (numerics)."""
+    """Build the kernel parameter struct from an asset (all physics) and a config (numerics);
+    ``dt`` is the control step (:func:`resolve_control_dt`)."""
     P = HopperParams()
     P.gravity = _vec(asset.gravity)
     P.body_mass = asset.body_mass
@@ -72,7 +98,7 @@ def make_params(asset: HopperAsset, config: SimConfig) -> HopperParams:
     P.thrust_c1 = wp.vec4(*[r.thrust_coeffs[1] for r in R])
     P.thrust_c0 = wp.vec4(*[r.thrust_coeffs[2] for r in R])
     P.yaw_coeff = wp.vec4(*[r.spin * r.yaw_coeff for r in R])
-    P.dt = asset.control_dt
+    P.dt = resolve_control_dt(asset, config)[0]
     P.baumgarte = config.baumgarte
     P.friction_reg = config.friction_reg
     return P
@@ -84,25 +110,40 @@ class Actuation:
     Shared by the fused :class:`Model` and the Newton backend, so domain randomisation and tuning
     address both engines the same way:
 
-    * ``motor_tau`` motor time constant tau_m [s], ``motor_delay`` delay d [control steps]
+    * ``motor_tau`` motor time constant tau_m [s], ``motor_delay`` delay d [simulator control steps]
     * ``eff_force`` thrust effectiveness eta_F, ``eff_torque`` torque effectiveness eta_tau (vec3)
+
+    ``dt`` is the control step [s] (default the asset's). Delays are stored and set in steps of
+    ``dt``; the asset's delay and range (in asset steps) are converted with :meth:`delay_steps`,
+    so at the asset's rate nothing changes.
     """
 
-    def __init__(self, asset: HopperAsset, num_envs: int, device=None, requires_grad: bool = False):
+    def __init__(self, asset: HopperAsset, num_envs: int, device=None, requires_grad: bool = False,
+                 dt: float | None = None):
         if num_envs < 1:
             raise ValueError(f"num_envs must be >= 1, got {num_envs}")
         self.num_envs = int(num_envs)
         self.device = wp.get_device(device)
-        self.max_delay = int(asset.motor_delay_range[1])
+        self.asset_dt = float(asset.control_dt)
+        self.dt = self.asset_dt if dt is None else float(dt)
+        self.max_delay = self.delay_steps(asset.motor_delay_range[1])
         n, d, rg = self.num_envs, self.device, requires_grad
         self.motor_tau = wp.array(np.full(n, asset.motor_time_constant, np.float32), dtype=float, device=d,
                                   requires_grad=rg)
-        self.motor_delay = wp.array(np.full(n, asset.motor_delay_steps, np.int32), dtype=wp.int32, device=d)
+        self.motor_delay = wp.array(np.full(n, self.delay_steps(asset.motor_delay_steps), np.int32),
+                                    dtype=wp.int32, device=d)
         self.eff_force = wp.array(np.ones(n, np.float32), dtype=float, device=d, requires_grad=rg)
         self.eff_torque = wp.array(np.ones((n, 3), np.float32), dtype=wp.vec3, device=d, requires_grad=rg)
 
+    def delay_steps(self, delay_asset_steps):
+        """A delay in asset control steps (the paper's 10 ms steps) as simulator steps:
+        ``round(d * asset_dt / dt)`` (the identity at the asset's rate)."""
+        r = np.rint(np.asarray(delay_asset_steps, np.float64) * (self.asset_dt / self.dt)).astype(np.int64)
+        return r if r.ndim else int(r)
+
     def set_motor_delay(self, delay) -> None:
-        """Set the per-environment delay (int or array of ints in [0, max_delay])."""
+        """Set the per-environment delay in simulator steps (int or array of ints in [0, max_delay]);
+        convert paper delays (10 ms steps) with :meth:`delay_steps` first when ``dt`` differs."""
         arr = np.broadcast_to(np.asarray(delay, dtype=np.int64), (self.num_envs,))
         if arr.min() < 0 or arr.max() > self.max_delay:
             raise ValueError(f"motor delay must lie in [0, {self.max_delay}] steps (asset warphop:motorDelayRange), "
@@ -124,11 +165,11 @@ class Model(Actuation):
     """
 
     def __init__(self, asset: HopperAsset, num_envs: int, config: SimConfig, device: str | None = None):
-        super().__init__(asset, num_envs, device, config.requires_grad)
+        dt, self.substeps = resolve_control_dt(asset, config)
+        super().__init__(asset, num_envs, device, config.requires_grad, dt=dt)
         self.asset = asset
         self.config = config
         self.params = make_params(asset, config)
-        self.dt = asset.control_dt
         n, d, rg = self.num_envs, self.device, config.requires_grad
         self.leg_ke = wp.array(np.full(n, asset.spring_stiffness, np.float32), dtype=float, device=d, requires_grad=rg)
         self.leg_kd = wp.array(np.full(n, asset.spring_damping, np.float32), dtype=float, device=d, requires_grad=rg)
@@ -251,8 +292,9 @@ class Simulator:
         self.device = self.model.device
         self.num_envs = self.model.num_envs
         self.dt = self.model.dt
+        self.substeps = self.model.substeps  # kernel substeps per control step (scaled with control_dt)
         self.actuation: Actuation = self.model  # the per-env actuation arrays (same name on the Newton backend)
-        self._kernel = make_step_kernel(self.config.substeps, self.config.pgs_iterations)
+        self._kernel = make_step_kernel(self.substeps, self.config.pgs_iterations)
 
     # -- allocation ------------------------------------------------------------------------
     def state(self, requires_grad: bool | None = None) -> State:
@@ -298,7 +340,8 @@ class Simulator:
     def step(self, state_in: State, state_out: State, control: Control, dt: float | None = None) -> None:
         """Advance one control step from ``state_in`` into ``state_out`` (distinct objects)."""
         if dt is not None and not math.isclose(dt, self.dt, rel_tol=1e-9):
-            raise ValueError(f"dt is fixed by the asset's warphop:controlDt = {self.dt} s, got {dt}")
+            raise ValueError(f"dt is fixed at construction (SimConfig.control_dt, default the asset's "
+                             f"warphop:controlDt) = {self.dt} s, got {dt}")
         if state_in is state_out:
             raise ValueError("step needs distinct state_in and state_out (double buffering keeps it differentiable)")
         m = self.model

@@ -1,0 +1,328 @@
+"""The paper's PID baseline (issue 5 items 1-2): 200 Hz simulator, phase logic on hand-built
+states, landing-feedback limits, PWM clipping, gains files, sustained hopping, gradients."""
+
+import json
+import math
+
+import numpy as np
+import pytest
+import warp as wp
+
+import warphop
+from warphop.cli import main as cli_main
+from warphop.kernels.pid import PIDDebug, PIDMemory, pid_step
+from warphop.pid.config import GAIN_KEYS, PIDConfig, load_gains, save_gains
+from warphop.pid.controller import PIDController, T_IDLE, gains_array, make_consts, mixer_signs
+from warphop.rollout import run_rollout
+from warphop import metrics
+
+DT = 0.005
+PAPER = PIDConfig()
+
+
+# ------------------------------------------------------------------------------------------------
+# the simulator at 200 Hz
+
+
+def test_control_dt_default_unchanged_and_200hz_scaling(asset):
+    a = warphop.Simulator(1, asset)
+    b = warphop.Simulator(1, asset, warphop.SimConfig(control_dt=None))
+    assert a.dt == b.dt == asset.control_dt and a.substeps == 8
+    assert a.model.motor_delay.numpy()[0] == asset.motor_delay_steps and a.model.history_len == 4
+    f = warphop.Simulator(1, asset, warphop.SimConfig(control_dt=0.005))
+    assert f.dt == 0.005 and f.substeps == 4  # the 1.25 ms substep stays
+    assert f.model.motor_delay.numpy()[0] == 6 and f.model.max_delay == 8 and f.model.history_len == 8
+    assert f.model.delay_steps(3) == 6 and a.model.delay_steps(3) == 3
+    with pytest.raises(ValueError, match="whole number"):
+        warphop.Simulator(1, asset, warphop.SimConfig(control_dt=0.003))
+    with pytest.raises(ValueError, match="positive"):
+        warphop.Simulator(1, asset, warphop.SimConfig(control_dt=-0.01))
+
+
+def test_200hz_simulator_matches_100hz_physics(asset):
+    """Same substep: a passive drop is the same; the motor chain keeps its 30 ms delay and lag."""
+    from warphop.controllers import ConstantController
+
+    out = {}
+    for cdt in (None, 0.005):
+        sim = warphop.Simulator(1, asset, warphop.SimConfig(control_dt=cdt))
+        drop = run_rollout(sim, ConstantController(rotors_on=False), 1.5, init_pos=(0, 0, 1.2), plant=False)
+        ap = metrics.apexes(drop["t"], drop["p"][:, 0, 2], drop["contact"][:, 0])
+        spin = run_rollout(sim, ConstantController((0.6,) * 4), 0.3, init_pos=(0, 0, 5.0), plant=False)
+        k = int(round(0.2 / sim.dt))
+        out[cdt] = (ap[0][1], spin["u"][k, 0, 0], spin["u"][int(round(0.03 / sim.dt)), 0, 0])
+    (a0, u0, d0), (a1, u1, d1) = out[None], out[0.005]
+    assert abs(a1 - a0) < 1e-4 * a0
+    assert abs(u1 - u0) < 0.02 * u0  # same lag tau_m within the discretisation of alpha
+    assert d0 < 0.05 and d1 < 0.05  # nothing before the 30 ms delay (plus one lag step)
+
+
+# ------------------------------------------------------------------------------------------------
+# hand-built states through one launch of the exact controller
+
+
+def _mem(**kw):
+    m = dict(contact=0.0, stance=0.0, t_pulse=T_IDLE, hopped=1.0, pulse_s=PAPER.pulse_s, i_apex=0.0, z_max=1.2,
+             i_term=(0.0, 0.0, 0.0), w_prev=(0.0, 0.0, 0.0))
+    m.update(kw)
+    return m
+
+
+def _step(cases, config=PAPER, asset=None):
+    """Run one exact PID step (noise 0) for each case dict(mem=..., p, v, q (w,x,y,z), w, target)."""
+    n = len(cases)
+    asset = asset or warphop.load_asset()
+    C = make_consts(asset, DT, noise_std=0.0)
+    G = gains_array(config, n, "cpu")
+    mem_in = wp.zeros(n, dtype=PIDMemory)
+    host = mem_in.numpy()
+    for i, c in enumerate(cases):
+        for k, v in c.get("mem", _mem()).items():
+            host[k][i] = v
+    mem_in.assign(host)
+
+    def arr(key, default, dtype, conv=lambda x: x):
+        return wp.array(np.array([conv(c.get(key, default)) for c in cases], np.float32), dtype=dtype)
+
+    q = arr("q", (1, 0, 0, 0), wp.quat, lambda x: [x[1], x[2], x[3], x[0]])
+    mem_out = wp.zeros(n, dtype=PIDMemory)
+    u = wp.zeros(n, dtype=wp.vec4)
+    dbg = wp.zeros(n, dtype=PIDDebug)
+    wp.launch(pid_step, dim=n, inputs=[C, G, mem_in, arr("p", (0, 0, 1.0), wp.vec3), arr("v", (0, 0, 0), wp.vec3), q,
+                                       arr("w", (0, 0, 0), wp.vec3), arr("target", (0, 0, 1.2), wp.vec3), 0],
+              outputs=[mem_out, u, dbg])
+    return mem_out.numpy(), u.numpy(), dbg.numpy()
+
+
+def test_contact_hysteresis_and_stance_arming():
+    m, u, d = _step([
+        dict(p=(0, 0, 0.293), v=(0, 0, -3.0)),                                  # above 0.291: still airborne
+        dict(p=(0, 0, 0.290), v=(0, 0, -3.0)),                                  # below 0.291: touchdown
+        dict(mem=_mem(contact=1.0, stance=1.0), p=(0, 0, 0.293), v=(0, 0, -1.0)),  # in the band: stays in contact
+        dict(mem=_mem(contact=1.0), p=(0, 0, 0.296), v=(0, 0, 2.0)),            # above 0.295: contact ends
+    ])
+    assert m["contact"].tolist() == [0.0, 1.0, 1.0, 0.0]
+    assert m["stance"].tolist() == [0.0, 1.0, 1.0, 0.0]
+    np.testing.assert_allclose(u[0], [PAPER.aerial_u] * 4, rtol=1e-6)  # level, at rest: baseline only
+    np.testing.assert_array_equal(u[1], [0.0] * 4)  # zero stance commands
+    np.testing.assert_array_equal(u[2], [0.0] * 4)
+    assert d["phase"][1].tolist() == [1.0, 0.0, 0.0] and d["phase"][0].tolist() == [0.0, 0.0, 1.0]
+
+
+def test_rebound_pulse_timing_and_aerial_baseline():
+    T = PAPER.pulse_s
+    m, u, d = _step([
+        dict(mem=_mem(contact=1.0, stance=1.0), p=(0, 0, 0.25), v=(0, 0, -0.01)),   # still compressing
+        dict(mem=_mem(contact=1.0, stance=1.0), p=(0, 0, 0.25), v=(0, 0, 0.01)),    # rebound: pulse starts
+        dict(mem=_mem(t_pulse=T - 2 * DT), p=(0, 0, 0.6), v=(0, 0, 2.0)),           # last pulse step
+        dict(mem=_mem(t_pulse=T - DT), p=(0, 0, 0.6), v=(0, 0, 2.0)),               # pulse over: aerial
+        dict(mem=_mem(t_pulse=0.02), p=(0, 0, 0.289), v=(0, 0, 1.0)),               # height noise in the pulse
+    ])
+    np.testing.assert_array_equal(u[0], [0.0] * 4)
+    assert m["stance"][1] == 0.0 and m["t_pulse"][1] == 0.0 and m["hopped"][1] == 1.0
+    np.testing.assert_allclose(u[1], [PAPER.pulse_u] * 4, rtol=1e-6)
+    np.testing.assert_allclose(u[2], [PAPER.pulse_u] * 4, rtol=1e-6)
+    np.testing.assert_allclose(u[3], [PAPER.aerial_u] * 4, rtol=1e-6)
+    assert m["stance"][4] == 0.0  # a touchdown reading during the pulse does not re-arm the stance
+    np.testing.assert_allclose(u[4], [PAPER.pulse_u] * 4, rtol=1e-6)
+    # the pulse lasts exactly pulse_s at 200 Hz: 30 steps of 5 ms
+    assert round(T / DT) == 30
+
+
+def test_pulse_adapts_to_the_last_apex_at_touchdown():
+    cases = [dict(mem=_mem(z_max=z, hopped=h), p=(0, 0, 0.290), v=(0, 0, -3.0), target=(0, 0, 1.2))
+             for z, h in ((1.0, 1.0), (1.3, 1.0), (1.0, 0.0), (3.0, 1.0))]
+    m, _, _ = _step(cases)
+    k, ki = PAPER.apex_kp, PAPER.apex_ki
+    np.testing.assert_allclose(m["pulse_s"][:3], [0.15 + k * 0.2 + ki * 0.2, 0.15 - k * 0.1 - ki * 0.1,
+                                                 0.15 + k * 0.2], rtol=1e-5)
+    np.testing.assert_allclose(m["i_apex"][:3], [ki * 0.2, -ki * 0.1, 0.0], atol=1e-7)
+    assert m["pulse_s"][3] == pytest.approx(PAPER.pulse_min_s)  # clipped
+    np.testing.assert_allclose(m["z_max"], 0.290, rtol=1e-6)  # the apex tracker restarts
+
+
+def _ttc_case(ttc, vz_sign=-1.0, target=(0, 0, 1.2), vxy=(0.0, 0.0)):
+    """Descending at 1 m/s with ballistic time to contact ``ttc`` (ascending at 1 m/s, z = 0.9 m,
+    for vz_sign = +1)."""
+    g = 9.81
+    if vz_sign < 0:
+        vz = -1.0
+        z = 0.295 - vz * ttc + 0.5 * g * ttc * ttc  # z + vz t - g t^2 / 2 = 0.295 at t = ttc
+    else:
+        vz, z = 1.0, 0.9
+    return dict(p=(0, 0, z), v=(vxy[0], vxy[1], vz), target=target)
+
+
+def test_landing_window_and_final_phase():
+    tgt = (0.5, 0.0, 1.2)
+    m, u, d = _step([_ttc_case(0.60, target=tgt), _ttc_case(0.50, target=tgt), _ttc_case(0.10, target=tgt),
+                     _ttc_case(0.05, target=tgt), _ttc_case(0.5, vz_sign=+1, target=tgt)])
+    np.testing.assert_allclose(d["ttc"][:4], [0.60, 0.50, 0.10, 0.05], atol=2e-3)
+    assert d["landing"].tolist() == [0.0, 1.0, 1.0, 0.0, 0.0]
+    assert np.all(d["tilt_cmd"][[0, 3, 4]] == 0.0)
+    # target ahead in +x: pitch forward, no roll
+    assert d["tilt_cmd"][1][1] > 0 and abs(d["tilt_cmd"][1][0]) < 1e-6
+
+
+def test_landing_feedback_limits():
+    L = PAPER
+    cases = [
+        _ttc_case(0.3, target=(5.0, 0.0, 1.2)),                   # far: speed limit
+        _ttc_case(0.3, target=(0.0, 5.0, 1.2), vxy=(0.0, -3.0)),  # far and moving away: tilt limit, roll
+        _ttc_case(0.3, target=(0.04, 0.0, 1.2)),                   # inside the deadband
+        _ttc_case(0.3, target=(0.15, 0.0, 1.2)),                   # deadband shrinks the error
+    ]
+    m, u, d = _step(cases)
+    vc, tc = d["v_cmd"], d["tilt_cmd"]
+    assert np.linalg.norm(vc[0]) == pytest.approx(L.speed_limit, rel=1e-5)
+    assert np.linalg.norm(tc[0]) == pytest.approx(L.tilt_per_speed * L.landing_kv * L.speed_limit, rel=1e-4)
+    assert np.linalg.norm(tc[1]) == pytest.approx(L.tilt_limit_deg, rel=1e-5)
+    assert tc[1][0] < 0 and abs(tc[1][1]) < 1e-4  # +y is reached by rolling negative
+    assert np.all(vc[2] == 0.0) and np.all(tc[2] == 0.0)
+    assert vc[3][0] == pytest.approx(L.landing_kp * (0.15 - L.deadband_m), rel=1e-4)
+
+
+def test_pwm_correction_and_clipping():
+    cases = [
+        dict(mem=_mem(t_pulse=0.0), p=(0, 0, 0.6), v=(0, 0, 2.0), w=(5.0, 0, 0)),   # pulse, large roll rate
+        dict(p=(0, 0, 1.0), v=(0, 0, 0.5), w=(0, -5.0, 0)),                          # aerial, large pitch rate
+        dict(mem=_mem(contact=1.0, stance=1.0), p=(0, 0, 0.25), v=(0, 0, -1), w=(5.0, 5.0, 5.0)),  # stance
+        dict(p=(0, 0, 1.0), v=(0, 0, 0.5), w=(0, 0, 0.01)),                          # small yaw rate
+    ]
+    m, u, d = _step(cases)
+    L = PAPER.corr_limit
+    roll, pitch, yaw = (np.array(s) for s in mixer_signs(warphop.load_asset()))
+    # positive roll rate -> negative roll correction, limited to 200 counts per motor, PWM in [0, 1000]
+    np.testing.assert_allclose(d["corr"][0], -roll * L)
+    np.testing.assert_allclose(u[0], np.clip(PAPER.pulse_u - roll * L / 1000, 0, 1), rtol=1e-6)
+    assert u[0].max() == 1.0 and u[0].min() == pytest.approx(0.7)
+    np.testing.assert_allclose(d["corr"][1], pitch * L)
+    assert u[1].min() == 0.0 and u[1].max() == pytest.approx(0.35)  # 150 - 200 clipped to 0
+    np.testing.assert_array_equal(u[2], 0.0)
+    # a yaw-rate error gives the yaw mixer pattern with the yaw gain (P + D on the first step)
+    c = d["corr"][3]
+    assert np.all(np.sign(c) == -yaw)
+    assert abs(c[0]) == pytest.approx((PAPER.yaw_kp + PAPER.yaw_kd / DT) * math.degrees(0.01) + PAPER.yaw_ki * math.degrees(0.01) * DT, rel=1e-3)
+
+
+def test_mixer_matches_the_asset_wrench(asset):
+    """Raising the motors of a positive roll / pitch / yaw correction gives that torque in the sim."""
+    from warphop.kernels.dynamics import rotor_wrench  # noqa: F401  (the sim's own wrench map)
+
+    roll, pitch, yaw = mixer_signs(asset)
+    x = np.array([r.position[0] for r in asset.rotors])
+    y = np.array([r.position[1] for r in asset.rotors])
+    spin = np.array([r.spin for r in asset.rotors])
+    du = 0.01
+    for k, signs in enumerate((roll, pitch, yaw)):
+        u = 0.5 + du * np.array(signs)
+        F = -0.237 * u ** 2 + 0.813 * u + 0.0113
+        tau = np.array([np.dot(y, F), -np.dot(x, F), -np.sum(spin * asset.rotors[0].yaw_coeff * u ** 2)])
+        assert tau[k] > 0 and np.all(np.abs(np.delete(tau, k)) < 1e-3 * abs(tau[k]))
+
+
+# ------------------------------------------------------------------------------------------------
+# closed loop
+
+
+def _pid_sim(n, asset):
+    return warphop.Simulator(n, asset, warphop.SimConfig(control_dt=PIDController.control_dt))
+
+
+def test_attitude_loop_recovers_from_a_tilt(asset):
+    sim = _pid_sim(1, asset)
+    a = math.radians(10.0) / 2
+    arrays = run_rollout(sim, PIDController(obs_noise_std=0.0), 1.5, init_pos=(0, 0, 30.0), init_vel=(0, 0, 10.0),
+                         init_quat_wxyz=(math.cos(a), math.sin(a), 0, 0), plant=False)
+    q = arrays["q"][:, 0]
+    roll = np.degrees(np.arctan2(2 * (q[:, 0] * q[:, 1] + q[:, 2] * q[:, 3]), 1 - 2 * (q[:, 1] ** 2 + q[:, 2] ** 2)))
+    assert roll[0] == pytest.approx(10.0, rel=1e-3)
+    assert roll[int(0.3 / DT)] < 5.0 and abs(roll[-30:]).max() < 4.0
+
+
+def test_paper_gains_sustain_hopping_at_1p2m(asset):
+    """SPEC section 8: no termination, an apex at least every 1.5 s after 2 s, each within 0.25 m."""
+    n, dur = 2, 10.0
+    sim = _pid_sim(n, asset)
+    ctrl = PIDController()  # the paper's gains, the policy's observation noise (0.01)
+    arrays = run_rollout(sim, ctrl, dur, init_pos=(0, 0, 1.0), target=(0, 0, 1.2), plant=False)
+    assert arrays["t"][1] == pytest.approx(DT)
+    for i in range(n):
+        q = arrays["q"][:, i]
+        assert arrays["p"][:, i, 2].min() > 0.05 and (q[:, 1] ** 2 + q[:, 2] ** 2).max() < 0.5
+        ap = [(t, h) for t, h in metrics.apexes(arrays["t"], arrays["p"][:, i, 2], arrays["contact"][:, i]) if t > 2.0]
+        times = np.array([2.0] + [t for t, _ in ap] + [dur])
+        assert np.diff(times).max() < 1.5
+        h = np.array([h for _, h in ap])
+        assert np.all(np.abs(h - 1.2) < 0.25), h
+        assert abs(h.mean() - 1.2) < 0.08, h
+        land = metrics.touchdowns(arrays["foot"][:, i, 2])
+        assert np.hypot(*arrays["p"][land[-1], i, :2]) < 0.4  # stays near the xy target
+
+
+def test_noise_is_seeded(asset):
+    runs = []
+    for seed in (3, 3, 4):
+        sim = _pid_sim(1, asset)
+        runs.append(run_rollout(sim, PIDController(seed=seed), 0.6, init_pos=(0, 0, 1.0), plant=False)["u_target"])
+    np.testing.assert_array_equal(runs[0], runs[1])
+    assert np.abs(runs[0] - runs[2]).max() > 1e-4
+    sim = _pid_sim(1, asset)
+    clean = run_rollout(sim, PIDController(obs_noise_std=0.0), 0.6, init_pos=(0, 0, 1.0), plant=False)["u_target"]
+    assert np.all(clean[1:80] == np.float32(PAPER.aerial_u))  # truth: level descent at the baseline
+
+
+# ------------------------------------------------------------------------------------------------
+# config, files, command line
+
+
+def test_gain_struct_matches_config():
+    from warphop.kernels.pid import PIDGains
+
+    assert set(GAIN_KEYS) == set(PIDGains.vars.keys())
+    assert (PAPER.contact_on_z, PAPER.contact_off_z, PAPER.pulse_u, PAPER.pulse_s, PAPER.aerial_u) == (
+        0.291, 0.295, 0.90, 0.15, 0.15)
+    assert (PAPER.rate_kp, PAPER.rate_ki, PAPER.rate_kd, PAPER.yaw_kp, PAPER.yaw_ki, PAPER.yaw_kd) == (
+        1.8, 0.5, 0.05, 3.0, 0.5, 0.05)
+    assert (PAPER.landing_kp, PAPER.landing_kv, PAPER.deadband_m, PAPER.speed_limit, PAPER.tilt_per_speed,
+            PAPER.att_gain, PAPER.corr_limit, PAPER.landing_ttc, PAPER.final_ttc, PAPER.tilt_limit_deg) == (
+        1.2, 0.65, 0.05, 0.6, 5.0, 5.0, 200.0, 0.55, 0.06, 7.0)
+
+
+def test_gains_file_round_trip_and_errors(tmp_path):
+    path = tmp_path / "g.json"
+    cfg = PAPER.replace(pulse_u=0.8, rate_kp=2.0)
+    save_gains(path, cfg, meta={"by": "test"})
+    assert load_gains(path) == cfg
+    doc = json.loads(path.read_text())
+    for bad, match in ((dict(doc, gains={**doc["gains"], "bogus": 1.0}), "gains.bogus"),
+                       (dict(doc, gains={**doc["gains"], "pulse_u": float("nan")}), "gains.pulse_u"),
+                       (dict(doc, gains={**doc["gains"], "pulse_u": "high"}), "gains.pulse_u"),
+                       (dict(doc, gains={**doc["gains"], "aerial_u": 1.5}), "aerial_u"),
+                       (dict(doc, gains={**doc["gains"], "contact_on_z": 0.3}), "contact_on_z"),
+                       ({"gains": {}}, "format")):
+        path.write_text(json.dumps(bad))
+        with pytest.raises(ValueError, match=match) as e:
+            load_gains(path)
+        assert str(path) in str(e.value)
+    path.write_text("{not json")
+    with pytest.raises(ValueError, match="JSON"):
+        load_gains(path)
+    with pytest.raises(ValueError, match="no such file"):
+        load_gains(tmp_path / "missing.json")
+
+
+def test_cli_simulate_pid_at_200hz(tmp_path, capsys):
+    gains = tmp_path / "g.json"
+    save_gains(gains, PAPER)
+    out = tmp_path / "t.npz"
+    assert cli_main(["simulate", "--controller", f"pid:{gains}", "--duration", "0.5", "--target", "0", "0", "1.2",
+                     "--out", str(out), "--json", "--seed", "2"]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["meta"]["dt"] == 0.005 and summary["meta"]["substeps"] == 4
+    assert summary["meta"]["controller"] == f"pid:{gains}"
+    arr = np.load(out)
+    assert arr["t"].shape == (101,) and arr["t"][1] == pytest.approx(0.005)
+    assert cli_main(["simulate", "--controller", f"pid:{tmp_path / 'nope.json'}", "--duration", "0.1"]) == 2
+    assert "nope.json" in capsys.readouterr().err
+    assert cli_main(["simulate", "--controller", "pid", "--backend", "newton", "--duration", "0.1"]) == 2
