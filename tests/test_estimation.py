@@ -10,7 +10,7 @@ import warp as wp
 
 import warphop
 from warphop.controllers import ControllerSpecError, ScriptedHopController, Controller
-from warphop.estimation import (EskfConfig, EstimatedController, ErrorStateKF, FaultConfig, Imu, ImuConfig,
+from warphop.estimation import (EskfConfig, EstimatedController, ErrorStateKF, Imu, ImuConfig,
                                 LowPass, MocapConfig, MotionCapture, calibrate_biases, compression_from_pose,
                                 estimation_errors, interpolate_truth)
 from warphop.estimation.so3 import quat_angle, quat_exp, quat_from_euler, quat_mul, quat_to_rot

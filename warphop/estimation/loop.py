@@ -11,7 +11,7 @@ use it like any controller. The inner controller is driven through one of these 
 
 * ``compute_from_obs(obs) -> actions``: the PPO/ONNX policy. ``obs`` is the (N, 37) observation of
   paper §II-D built by :func:`warphop.observation.observe` from the ESKF estimates, as a float32
-  ``torch.Tensor`` (numpy if torch is missing); it returns the actor actions a_t (N, 4) in
+  ``torch.Tensor`` on the CPU (numpy if torch is missing); it returns the actor actions a_t (N, 4) in
   [-1, 1]. The wrapper keeps the five-action history and applies u = clip(0.5 a + 0.5, 0, 1).
   Called every ``policy_dt`` (0.01 s: ONNX at 100 Hz).
 * ``compute_from_estimate(est) -> u_target``: the PID stack. ``est`` is the dict of
@@ -346,7 +346,7 @@ class EstimatedController(Controller):
         a["hist"].assign(self.action_hist)
         observe(a["p"], a["v"], a["q"], a["w"], a["qs"], a["qsd"], a["c"], a["target"], a["hist"], a["obs"])
         try:
-            return wp.to_torch(a["obs"])
+            return wp.to_torch(a["obs"]).cpu()  # on the host, as PolicyController hands its actor
         except Exception:  # torch not installed: numpy
             return a["obs"].numpy()
 
@@ -430,6 +430,8 @@ class EstimatedController(Controller):
         tick); sample k is what the controller used at step k. ``length`` pads with NaN (0 for integer/bool keys) to match a
         trajectory (which has one more sample: the final state no controller saw)."""
         out = {}
+        if not self.log:
+            raise ValueError("EstimatedController.history: nothing logged yet (run a rollout first)")
         for k in self.log[0]:
             a = np.stack([r[k] for r in self.log])
             if length is not None and length > len(a):

@@ -48,7 +48,6 @@ def interpolate_truth(prev: dict, cur: dict, dt: float, m: int, gravity) -> Trut
     quaternions w, x, y, z, float64); ``dt`` the step [s], ``gravity`` (3,) [m/s^2]."""
     p0, v0, q0 = prev["p"], prev["v"], prev["q"]
     p1, v1, q1 = cur["p"], cur["v"], cur["q"]
-    h = dt / m
     phi = quat_log(quat_mul(quat_conj(q0), q1))  # body-frame rotation over the step
     omega = phi / dt
     a_w = (v1 - v0) / dt - np.asarray(gravity, np.float64)
