@@ -457,3 +457,22 @@ def test_experiment_smoke(tmp_path):
     assert rows["truth"]["sustained_fraction"] == 1.0 and rows["estimated"]["sustained_fraction"] == 1.0
     assert rows["estimated"]["pos_rms_m"] < 0.005 and rows["estimated"]["safety_trips"] == 0
     assert abs(rows["estimated"]["power_mean_W"] - rows["truth"]["power_mean_W"]) < 0.2 * rows["truth"]["power_mean_W"]
+
+
+def test_pid_hops_on_its_own_estimator():
+    """The paper's PID (200 Hz) runs unchanged on the shadow State filled by its own estimator
+    (§III-A) and hops like it does on truth; its synthetic observation noise is switched off."""
+    from warphop import metrics
+    from warphop.controllers import parse_controller
+
+    sim = warphop.Simulator(num_envs=2, config=warphop.SimConfig(control_dt=0.005))
+    inner = parse_controller("pid")
+    ctrl = EstimatedController(inner, seed=2)
+    assert ctrl.protocol == "state" and ctrl.source == "pid" and inner.obs_noise_std == 0.0
+    a = run_rollout(sim, ctrl, 5.0, init_pos=(0.0, 0.0, 1.0), target=(0.0, 0.0, 1.3), plant=False)
+    assert ctrl.period == 1 and not ctrl.stack.safety.tripped.any()
+    for i in range(2):
+        ap = [h for t, h in metrics.apexes(a["t"], a["p"][:, i, 2], a["contact"][:, i]) if t > 1.0]
+        assert len(ap) >= 3 and all(abs(h - 1.3) < 0.15 for h in ap), ap
+    e = estimation_errors(a, ctrl.history())
+    assert e["pos_rms_m"] < 0.005 and e["att_rms_deg"] < 1.0, e
