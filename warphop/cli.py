@@ -145,6 +145,18 @@ def cmd_simulate(args) -> int:
 
 
 def cmd_bench(args) -> int:
+    if args.train:
+        from warphop.rl.bench import bench_training
+
+        r = bench_training(args.preset, args.iterations, threads=args.threads or 0)
+        if args.json:
+            print(json.dumps(r, indent=2))
+        else:
+            print(f"training ({r['preset']}, {r['num_envs']} envs x {r['num_steps_per_env']} steps, "
+                  f"{r['torch_threads']} threads): {r['train_samples_per_s']:.0f} samples/s end to end vs "
+                  f"{r['bare_actor_critic_samples_per_s']:.0f} bare actor-critic = {100 * r['ratio']:.1f}%")
+        return 0
+
     from warphop.bench import format_bench, run_bench
 
     res = run_bench(sizes=tuple(args.num_envs), steps=args.steps, substeps=args.substeps,
@@ -204,6 +216,11 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--substeps", type=_positive_int("--substeps"), default=8)
     b.add_argument("--no-newton", action="store_true", help="skip the Newton comparison")
     b.add_argument("--device", default="cpu")
+    b.add_argument("--train", action="store_true",
+                   help="instead: PPO training throughput vs the bare actor-critic cost (same networks, same process)")
+    b.add_argument("--preset", default="cpu", choices=["cpu", "paper"], help="with --train: the training preset")
+    b.add_argument("--iterations", type=_positive_int("--iterations"), default=5, help="with --train: timed iterations")
+    b.add_argument("--threads", type=_positive_int("--threads"), default=None, help="with --train: torch threads")
     b.add_argument("--json", action="store_true")
     b.set_defaults(func=cmd_bench)
 

@@ -81,6 +81,23 @@ def cmd_export(args) -> int:
     return 0
 
 
+def cmd_compare(args) -> int:
+    from warphop.compare import compare
+
+    prog = _progress_printer(args.progress and not args.json, "compare")
+    table = compare(args.controllers, heights=args.heights, per_height=args.per_height, seed=args.seed,
+                    duration=args.duration, randomize=args.randomize, out_dir=args.out_dir, progress=prog)
+    if args.json:
+        print(json.dumps(table, indent=2, default=float))
+    else:
+        for spec, r in table["controllers"].items():
+            print(f"{r['label']:22s} sustained {r['sustained_fraction']:.0%}  cycle power {r['cycle_power_mean']:.2f} W  "
+                  f"F_z/mg {r['cycle_thrust_ratio_mean']:.3f}  apex error {r['apex_error_mean']:.3f} m  "
+                  f"landing {r['landing_error_mean']:.3f} m  touchdown {r['touchdown_speed_mean']:.2f} m/s")
+        print(f"wrote {args.out_dir}/compare.json, compare.csv, compare.png")
+    return 0
+
+
 def add_subcommands(sub) -> None:
     t = sub.add_parser("train", help="train the PPO hopping policy with rsl-rl-lib (presets: paper, cpu)")
     t.add_argument("--preset", default="cpu", choices=["paper", "cpu"],
@@ -125,6 +142,20 @@ def add_subcommands(sub) -> None:
     e.add_argument("--per-height", type=_positive_int("--per-height"), default=4, help="seeded starts per height")
     e.add_argument("--randomize", action="store_true", help="training's delay / tau / effectiveness randomisation")
     e.set_defaults(func=cmd_evaluate)
+
+    c = sub.add_parser("compare", help="PPO vs hand-tuned vs gradient-tuned PID on identical seeded starts")
+    c.add_argument("--controllers", nargs="+", default=None,
+                   help="controller specs (default: ppo, pid, pid:assets/pid_tuned.json where present)")
+    c.add_argument("--heights", nargs="+", type=_finite_floats("--heights", positive=True),
+                   default=[1.0, 1.2, 1.3, 1.4, 1.5])
+    c.add_argument("--per-height", type=_positive_int("--per-height"), default=4)
+    c.add_argument("--seed", type=int, default=0)
+    c.add_argument("--duration", type=_finite_floats("--duration", positive=True), default=15.0)
+    c.add_argument("--randomize", action="store_true", help="training's actuation randomisation (paired draws)")
+    c.add_argument("--out-dir", default="out/compare")
+    c.add_argument("--json", action="store_true")
+    c.add_argument("--no-progress", dest="progress", action="store_false")
+    c.set_defaults(func=cmd_compare)
 
     x = sub.add_parser("export-onnx", help="write the actor as ONNX plus a JSON sidecar")
     x.add_argument("checkpoint", nargs="?", default=None, help="checkpoint (default: the shipped policy)")

@@ -74,8 +74,13 @@ class TrainConfig:
     """Length of a teacher data block [s]."""
     bc_epochs: int = 20
     """Behaviour-cloning epochs."""
+    bc_dagger_rounds: int = 2
+    """DAgger rounds after the first behaviour-cloning fit."""
     critic_warmup_iterations: int = 0
     """First PPO iterations that train only the critic (the warm-started actor stays frozen)."""
+    select_best: bool = False
+    """After training, evaluate every saved checkpoint (``warphop evaluate`` at 1.0 / 1.3 / 1.5 m)
+    and make the best one ``policy.pt`` (the selection is written to ``selection.json``)."""
 
     def validate(self) -> None:
         for f in dataclasses.fields(self):
@@ -136,8 +141,9 @@ PRESETS: dict[str, dict] = {
     # Table II exactly: 4096 x 256 x 250 = 262,144,000 transitions
     "paper": {},
     # two CPU cores: fewer environments and shorter rollouts, same networks and PPO constants
-    "cpu": {"num_envs": 512, "num_steps_per_env": 48, "max_iterations": 300, "bc_teacher": "pid",
-            "critic_warmup_iterations": 10},
+    "cpu": {"num_envs": 512, "num_steps_per_env": 48, "max_iterations": 60, "bc_teacher": "pid",
+            "bc_dagger_rounds": 0, "critic_warmup_iterations": 10, "init_noise_std": 0.1,
+            "learning_rate": 1.0e-4, "save_interval": 5, "select_best": True},
 }
 
 

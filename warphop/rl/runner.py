@@ -103,31 +103,53 @@ def train(cfg: TrainConfig, run_dir, resume: str | None = None, env_overrides: d
     wall = time.perf_counter() - t0
     final = run_dir / "policy.pt"
     runner.save(str(final))
+    selection = select_best(run_dir, seed=cfg.seed) if cfg.select_best else None
     record = {"preset": cfg.preset, "seed": cfg.seed, "variant": cfg.variant, "iterations": cfg.max_iterations,
               "resumed_from": str(resume) if resume else None, "wall_time_s": wall,
               "transitions": remaining * cfg.num_envs * cfg.num_steps_per_env, "checkpoint": final.name,
-              "torch_threads": torch.get_num_threads(), "behaviour_cloning": bc_stats}
+              "torch_threads": torch.get_num_threads(), "behaviour_cloning": bc_stats,
+              "selected": selection["best"] if selection else None}
     (run_dir / "training_record.json").write_text(json.dumps(record, indent=2))
     return record
 
 
+def select_best(run_dir, seed: int = 0, heights=(1.0, 1.3, 1.5), duration: float = 10.0) -> dict:
+    """Evaluate every ``model_*.pt`` and ``policy.pt`` of a run (exact play-protocol actuation, two
+    seeded starts per height) and copy the best to ``policy.pt``. Best: most sustained
+    environments, then the smallest mean apex error. Writes ``selection.json``."""
+    import shutil
+
+    from warphop.rl.evaluate import evaluate
+
+    run_dir = pathlib.Path(run_dir)
+    rows = []
+    for ck in sorted(run_dir.glob("model_*.pt"), key=lambda p: int(p.stem.split("_")[1])) + [run_dir / "policy.pt"]:
+        _, m = evaluate(f"ppo:{ck}", heights=heights, per_height=2, seed=seed + 1000, duration=duration)
+        s = m["summary"]
+        rows.append({"checkpoint": ck.name, "sustained_fraction": s["sustained_fraction"],
+                     "apex_error_mean": s["apex_error_mean"], "cycle_power_mean": s.get("cycle_power_mean")})
+        print(f"selection: {ck.name} sustained {s['sustained_fraction']:.0%}, apex error "
+              f"{s['apex_error_mean']:.3f} m", flush=True)
+
+    def key(r):
+        err = r["apex_error_mean"]
+        return (-r["sustained_fraction"], err if err == err else 1e9)
+    best = min(rows, key=key)
+    if best["checkpoint"] != "policy.pt":
+        shutil.copyfile(run_dir / best["checkpoint"], run_dir / "policy.pt.tmp")
+        (run_dir / "policy.pt.tmp").replace(run_dir / "policy.pt")
+    out = {"best": best, "candidates": rows, "heights": list(heights), "duration_s": duration}
+    (run_dir / "selection.json").write_text(json.dumps(out, indent=2))
+    return out
+
+
 def warm_start(runner: HopperRunner, cfg: TrainConfig, env_cfg: EnvConfig, quiet: bool = False) -> dict:
-    """Behaviour-clone ``cfg.bc_teacher`` into the runner's actor (warphop/rl/bc.py)."""
-    from warphop.rl.bc import BCConfig, collect_teacher_data, fit_actor
+    """Behaviour-clone ``cfg.bc_teacher`` (plus DAgger) into the runner's actor (warphop/rl/bc.py)."""
+    from warphop.rl.bc import BCConfig, behaviour_clone
 
     bc = BCConfig(teacher=cfg.bc_teacher, num_envs=min(cfg.num_envs, 512), episodes=cfg.bc_episodes,
-                  episode_s=cfg.bc_episode_s, epochs=cfg.bc_epochs)
-    t0 = time.perf_counter()
-    obs, act, stats = collect_teacher_data(env_cfg, bc, seed=cfg.seed)
-    t1 = time.perf_counter()
-
-    def prog(k, n, loss):
-        if not quiet or k == n:
-            print(f"behaviour cloning {cfg.bc_teacher}: epoch {k}/{n}, loss {loss:.4f}", flush=True)
-    losses = fit_actor(runner.alg.get_policy(), obs, act, bc, seed=cfg.seed, progress=prog)
-    stats.update({"collect_s": t1 - t0, "fit_s": time.perf_counter() - t1, "loss_first": losses[0],
-                  "loss_last": losses[-1], "epochs": bc.epochs})
-    return stats
+                  episode_s=cfg.bc_episode_s, epochs=cfg.bc_epochs, dagger_rounds=cfg.bc_dagger_rounds)
+    return behaviour_clone(runner.alg.get_policy(), env_cfg, bc, seed=cfg.seed, log=lambda m: print(m, flush=True))
 
 
 def _freeze_actor_for(runner: HopperRunner, iterations: int) -> None:

@@ -1,0 +1,81 @@
+"""Training throughput: end-to-end PPO (env + networks) against the bare actor-critic cost.
+
+Both runs use the same rsl-rl runner, networks, rollout length and PPO update, in one process.
+The bare run replaces the env by a stand-in that returns pre-generated observations and zero
+rewards (no simulation, no reward, no estimator), so the ratio of the two throughputs is the share
+of training time the networks get: the env's overhead is 1 - ratio.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import time
+
+import torch
+from tensordict import TensorDict
+
+from warphop.env import HopperEnv
+from warphop.observation import OBS_DIM
+from warphop.rl.config import preset
+from warphop.rl.runner import HopperRunner, make_env_config
+
+__all__ = ["bench_training"]
+
+
+class _BareEnv:
+    """Observations from a fixed pool, zero rewards, no dones: the networks' cost alone."""
+
+    num_actions = 4
+
+    def __init__(self, num_envs: int, seed: int = 0):
+        g = torch.Generator().manual_seed(seed)
+        self.num_envs = num_envs
+        self.pool = torch.randn(16, num_envs, OBS_DIM, generator=g)
+        self.k = 0
+        self.max_episode_length = 1500
+        self.episode_length_buf = torch.zeros(num_envs, dtype=torch.long)
+        self.device = "cpu"
+        self.cfg = {}
+        self._zeros = torch.zeros(num_envs)
+        self._dones = torch.zeros(num_envs, dtype=torch.long)
+
+    def get_observations(self):
+        return TensorDict({"policy": self.pool[self.k % 16]}, batch_size=[self.num_envs])
+
+    def step(self, actions):
+        self.k += 1
+        return self.get_observations(), self._zeros, self._dones, {"time_outs": self._dones.bool(), "log": {}}
+
+
+def _time_learn(runner, iterations: int) -> float:
+    with contextlib.redirect_stdout(io.StringIO()):
+        runner.learn(1)  # warm-up (allocations, first kernels)
+        t0 = time.perf_counter()
+        runner.learn(iterations)
+    return time.perf_counter() - t0
+
+
+def bench_training(preset_name: str = "cpu", iterations: int = 5, num_envs: int | None = None,
+                   steps: int | None = None, threads: int = 0) -> dict:
+    """Samples/s of training with the env and with the bare stand-in, and their ratio."""
+    over = {k: v for k, v in {"num_envs": num_envs, "num_steps_per_env": steps}.items() if v}
+    cfg = preset(preset_name, max_iterations=iterations + 1, bc_teacher="", critic_warmup_iterations=0, **over)
+    if threads:
+        torch.set_num_threads(threads)
+    torch.manual_seed(0)
+    env = HopperEnv(make_env_config(cfg))
+    samples = iterations * cfg.num_envs * cfg.num_steps_per_env
+    full = _time_learn(HopperRunner(env, cfg, None), iterations)
+    torch.manual_seed(0)
+    bare = _time_learn(HopperRunner(_BareEnv(cfg.num_envs), cfg, None), iterations)
+    # the env alone, for the record: steps of the real env under random actions
+    a = torch.zeros(cfg.num_envs, 4)
+    t0 = time.perf_counter()
+    for _ in range(cfg.num_steps_per_env):
+        env.step(a)
+    env_s = time.perf_counter() - t0
+    return {"preset": cfg.preset, "num_envs": cfg.num_envs, "num_steps_per_env": cfg.num_steps_per_env,
+            "iterations": iterations, "torch_threads": torch.get_num_threads(),
+            "train_samples_per_s": samples / full, "bare_actor_critic_samples_per_s": samples / bare,
+            "ratio": bare / full, "env_steps_per_s": cfg.num_envs * cfg.num_steps_per_env / env_s}
