@@ -35,6 +35,8 @@ import math
 
 import warp as wp
 
+from warphop.kernels.dynamics import delayed_target
+
 RAD2DEG = wp.constant(180.0 / math.pi)
 DEG2RAD = wp.constant(math.pi / 180.0)
 GATE_CLAMP = wp.constant(60.0)  # |x / T| beyond this the logistic is 0 or 1 to float precision
@@ -120,8 +122,6 @@ class PIDConsts:
     """Per-motor sign of a positive yaw torque (minus the rotor's spin)."""
     noise_std: float
     """Std of the Gaussian noise on every estimated quantity (SI units) (0.01, as the policy's)."""
-    seed: int
-    """Noise seed; the stream is counter-based on (step, env), so a seed fixes a rollout."""
     temperature: float
     """0: exact hard switches; > 0: logistic gates of width temperature * scale."""
     scale_z: float
@@ -137,11 +137,15 @@ class PIDMemory:
     """Controller state carried from one control step to the next (per environment)."""
 
     contact: float
-    """Hysteresis contact flag (0/1; in [0, 1] when relaxed)."""
+    """Hysteresis contact flag (0/1; a probability in [0, 1] when relaxed)."""
+    air: float
+    """Mass of the aerial phase (baseline collective, attitude and landing control)."""
     stance: float
-    """Armed stance phase: touched down, rebound not yet triggered."""
+    """Mass of the stance phase: touched down, rebound not yet triggered (zero commands)."""
+    pulse: float
+    """Mass of the rebound-pulse phase."""
     t_pulse: float
-    """Time since the last rebound trigger [s] (large before the first)."""
+    """Time since the rebound trigger of the pulse mass [s] (mass-weighted mean when relaxed)."""
     hopped: float
     """1 once a rebound was triggered (apexes after that are hop apexes, not the initial drop)."""
     pulse_s: float
@@ -176,6 +180,40 @@ class PIDDebug:
     """Collective [u]."""
 
 
+@wp.struct
+class PIDNoise:
+    """Unit normal draws of one step for the estimate (scaled by ``PIDConsts.noise_std``)."""
+
+    vb: wp.vec3
+    """Body-frame velocity."""
+    w: wp.vec3
+    """Body rates."""
+    q: wp.vec4
+    """Quaternion components (x, y, z, w), renormalised after."""
+    dp: wp.vec3
+    """Body-frame target offset."""
+    z: float
+    """Height."""
+
+
+@wp.kernel
+def pid_noise(seed: int, step0: int, noise: wp.array2d(dtype=PIDNoise)):
+    """Draws for steps step0 .. step0 + noise.shape[0] - 1 (rows) of every environment (columns).
+
+    Counter-based: the stream of (step, env) is ``rand_init(seed, step * N + env)``, so a seed
+    fixes a rollout however the draws are batched. Drawn outside the rollout's tape so the
+    adjoint never replays the generator."""
+    k, i = wp.tid()
+    rng = wp.rand_init(seed, (step0 + k) * noise.shape[1] + i)
+    n = PIDNoise()
+    n.vb = wp.vec3(wp.randn(rng), wp.randn(rng), wp.randn(rng))
+    n.w = wp.vec3(wp.randn(rng), wp.randn(rng), wp.randn(rng))
+    n.q = wp.vec4(wp.randn(rng), wp.randn(rng), wp.randn(rng), wp.randn(rng))
+    n.dp = wp.vec3(wp.randn(rng), wp.randn(rng), wp.randn(rng))
+    n.z = wp.randn(rng)
+    noise[k, i] = n
+
+
 @wp.func
 def gate(x: float, scale: float, temperature: float):
     """Step 1[x > 0] when ``temperature == 0``, else the logistic of x / (temperature * scale)."""
@@ -193,21 +231,26 @@ def sat_norm2(v: wp.vec2, limit: float):
 
 
 @wp.func
-def euler_zyx(q: wp.quat):
-    """(roll, pitch, yaw) [rad] of a Warp quaternion (x, y, z, w), ZYX convention."""
+def roll_pitch(q: wp.quat):
+    """(roll, pitch) [rad] of a Warp quaternion (x, y, z, w), ZYX Euler convention."""
     x = q[0]
     y = q[1]
     z = q[2]
     w = q[3]
     roll = wp.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
     pitch = wp.asin(wp.clamp(2.0 * (w * y - z * x), -1.0, 1.0))
-    yaw = wp.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
-    return wp.vec3(roll, pitch, yaw)
+    return wp.vec2(roll, pitch)
 
 
 @wp.func
-def noise3(rng: wp.uint32, std: float):
-    return wp.vec3(wp.randn(rng), wp.randn(rng), wp.randn(rng)) * std
+def heading(q: wp.quat):
+    """(cos, sin) of the ZYX yaw of a Warp quaternion (no trigonometric calls)."""
+    x = q[0]
+    y = q[1]
+    z = q[2]
+    w = q[3]
+    f = wp.vec2(1.0 - 2.0 * (y * y + z * z), 2.0 * (x * y + w * z))  # body x axis, world xy
+    return f / wp.sqrt(wp.dot(f, f) + 1.0e-12)
 
 
 @wp.func
@@ -220,7 +263,7 @@ def pid_update(
     q: wp.quat,
     w: wp.vec3,
     target: wp.vec3,
-    rng: wp.uint32,
+    nz: PIDNoise,
 ):
     """One control step of one environment: returns (u_target vec4, new memory, debug)."""
     T = C.temperature
@@ -233,43 +276,46 @@ def pid_update(
     q_e = q
     w_e = w
     if C.noise_std > 0.0:
-        vb = vb + noise3(rng, C.noise_std)
-        w_e = w_e + noise3(rng, C.noise_std)
-        q_e = wp.normalize(q + wp.quat(wp.randn(rng), wp.randn(rng), wp.randn(rng), wp.randn(rng)) * C.noise_std)
-        dpb = dpb + noise3(rng, C.noise_std)
-        z_e = z_e + C.noise_std * wp.randn(rng)
+        sd = C.noise_std
+        vb = vb + nz.vb * sd
+        w_e = w_e + nz.w * sd
+        q_e = wp.normalize(q + wp.quat(nz.q[0], nz.q[1], nz.q[2], nz.q[3]) * sd)
+        dpb = dpb + nz.dp * sd
+        z_e = z_e + nz.z * sd
     v_e = wp.quat_rotate(q_e, vb)
     p_e = target - wp.quat_rotate(q_e, dpb)
     w_deg = w_e * RAD2DEG
 
-    # ---- 2. contact hysteresis and stance arming
+    # ---- 2.-3. the phase machine AIR -> STANCE -> PULSE -> AIR as masses (exactly one is 1 when
+    # T = 0): each transition moves a conditional fraction of its source phase, so the relaxed
+    # machine is a Markov chain whose masses still sum to one
     c_old = m.contact
     on = gate(G.contact_on_z - z_e, C.scale_z, T)
     stay = gate(G.contact_off_z - z_e, C.scale_z, T)
     c = c_old * stay + (1.0 - c_old) * on
-    # touchdown: this step enters contact from the aerial phase only (a phase machine: contact
-    # flicker from height noise in stance or during the pulse's first centimetres changes nothing)
-    pulsing = gate(m.pulse_s - m.t_pulse - 1.5 * dt, C.scale_t, T)
-    td = (1.0 - c_old) * on * (1.0 - pulsing) * (1.0 - m.stance)
-    st = m.stance + (1.0 - m.stance) * td
+    # touchdown: only the aerial phase enters stance, so contact flicker from height noise during
+    # the stance or the pulse's first centimetres changes nothing
+    f_td = m.air * c
+    st0 = m.stance + f_td
+    f_tr = st0 * gate(v_e[2] - G.rebound_vz, C.scale_v, T)  # rebound: positive vertical velocity
+    tau = m.t_pulse + dt
+    f_end = m.pulse * gate(tau + 0.5 * dt - m.pulse_s, C.scale_t, T)  # the pulse ran its duration
+    w_air = m.air - f_td + f_end
+    w_stance = st0 - f_tr
+    w_pulse = m.pulse - f_end + f_tr
+    # mean time since the trigger of the pulse mass (the new mass starts at 0)
+    t_pulse = (m.pulse - f_end) * tau / (w_pulse + 1.0e-6)
 
-    # ---- 3. rebound trigger, pulse timer, hop-to-hop pulse adaptation
-    trig = st * gate(v_e[2] - G.rebound_vz, C.scale_v, T)
-    st = st - trig
-    t_pulse = (m.t_pulse + dt) * (1.0 - trig)
     # at touchdown the flight's highest point (the start height before the first hop) sets the next
     # pulse: T = pulse_s + k_p e + I, I += k_i e after each hop apex, e = z* - apex
     apex_err = target[2] - m.z_max
     i_span = G.pulse_max_s - G.pulse_min_s
-    i_apex = wp.clamp(m.i_apex + td * m.hopped * G.apex_ki * apex_err, -i_span, i_span)
+    i_apex = wp.clamp(m.i_apex + f_td * m.hopped * G.apex_ki * apex_err, -i_span, i_span)
     pulse_new = wp.clamp(G.pulse_s + G.apex_kp * apex_err + i_apex, G.pulse_min_s, G.pulse_max_s)
-    pulse_s = m.pulse_s + td * (pulse_new - m.pulse_s)
-    hopped = m.hopped + (1.0 - m.hopped) * trig
-    z_max = (1.0 - td) * wp.max(m.z_max, z_e) + td * z_e
+    pulse_s = m.pulse_s + f_td * (pulse_new - m.pulse_s)
+    hopped = m.hopped + (1.0 - m.hopped) * f_tr
+    z_max = (1.0 - f_td) * wp.max(m.z_max, z_e) + f_td * z_e
 
-    w_stance = st
-    w_pulse = (1.0 - st) * gate(pulse_s - t_pulse - 0.5 * dt, C.scale_t, T)
-    w_air = 1.0 - w_stance - w_pulse
     base = w_stance * G.stance_u + w_pulse * G.pulse_u + w_air * G.aerial_u
 
     # ---- 4. ballistic touchdown prediction and landing feedback (descent only)
@@ -282,11 +328,12 @@ def pid_update(
     v_cmd = sat_norm2(e_db * G.landing_kp, G.speed_limit)
     a_cmd = (v_cmd - wp.vec2(v_e[0], v_e[1])) * G.landing_kv
     tilt_w = sat_norm2(a_cmd * G.tilt_per_speed, G.tilt_limit_deg)  # world-frame tilt direction [deg]
-    land = (1.0 - w_stance) * gate(-v_e[2], C.scale_v, T) * gate(G.landing_ttc - ttc, C.scale_t, T) * (
+    land = w_air * gate(-v_e[2], C.scale_v, T) * gate(G.landing_ttc - ttc, C.scale_t, T) * (
         1.0 - gate(G.final_ttc - ttc, C.scale_t, T))
-    ang = euler_zyx(q_e)
-    cy = wp.cos(ang[2])
-    sy = wp.sin(ang[2])
+    ang = roll_pitch(q_e)
+    hd = heading(q_e)
+    cy = hd[0]
+    sy = hd[1]
     # heading frame: accelerate along +x_h by pitching up (+pitch), along +y_h by rolling negative
     tx = cy * tilt_w[0] + sy * tilt_w[1]
     ty = -sy * tilt_w[0] + cy * tilt_w[1]
@@ -315,7 +362,9 @@ def pid_update(
 
     m_out = PIDMemory()
     m_out.contact = c
-    m_out.stance = st
+    m_out.air = w_air
+    m_out.stance = w_stance
+    m_out.pulse = w_pulse
     m_out.t_pulse = t_pulse
     m_out.hopped = hopped
     m_out.pulse_s = pulse_s
@@ -345,18 +394,24 @@ def pid_step(
     body_q: wp.array(dtype=wp.quat),
     body_w: wp.array(dtype=wp.vec3),
     target: wp.array(dtype=wp.vec3),
-    step: int,
+    noise: wp.array(dtype=PIDNoise),
+    motor_hist: wp.array2d(dtype=wp.vec4),
+    motor_delay: wp.array(dtype=wp.int32),
     mem_out: wp.array(dtype=PIDMemory),
     u_target: wp.array(dtype=wp.vec4),
+    pwm: wp.array(dtype=wp.vec4),
     debug: wp.array(dtype=PIDDebug),
 ):
     """One control step for every environment (``mem_in`` and ``mem_out`` distinct: double buffering
-    keeps it differentiable). ``step`` indexes the noise stream."""
+    keeps it differentiable). ``noise`` holds this step's draws (:func:`pid_noise`; ignored when
+    ``C.noise_std == 0``). Also writes ``pwm``, the duty at the motor driver during the coming
+    simulator step (u_target[t - d] from the simulator's history, as ``delayed_command``), for
+    the electrical plant."""
     i = wp.tid()
-    rng = wp.rand_init(C.seed, step * body_p.shape[0] + i)
-    u, m, d = pid_update(gains[i], C, mem_in[i], body_p[i], body_v[i], body_q[i], body_w[i], target[i], rng)
+    u, m, d = pid_update(gains[i], C, mem_in[i], body_p[i], body_v[i], body_q[i], body_w[i], target[i], noise[i])
     mem_out[i] = m
     u_target[i] = u
+    pwm[i] = delayed_target(motor_delay[i], u, motor_hist, i)
     debug[i] = d
 
 
@@ -366,17 +421,18 @@ def pid_reset(
     body_p: wp.array(dtype=wp.vec3),
     body_w: wp.array(dtype=wp.vec3),
     target: wp.array(dtype=wp.vec3),
-    t_idle: float,
     mem: wp.array(dtype=PIDMemory),
 ):
-    """Memory at the start of a rollout: airborne, no pulse for ``t_idle`` seconds; the start height
-    counts as the last apex (a drop from rest is a hop's descent)."""
+    """Memory at the start of a rollout: the aerial phase; the start height counts as the last apex
+    (a drop from rest is a hop's descent)."""
     i = wp.tid()
     G = gains[i]
     m = PIDMemory()
     m.contact = 0.0
+    m.air = 1.0
     m.stance = 0.0
-    m.t_pulse = t_idle
+    m.pulse = 0.0
+    m.t_pulse = 0.0
     m.hopped = 0.0
     m.pulse_s = wp.clamp(G.pulse_s, G.pulse_min_s, G.pulse_max_s)
     m.i_apex = 0.0
@@ -384,3 +440,163 @@ def pid_reset(
     m.i_term = wp.vec3(0.0, 0.0, 0.0)
     m.w_prev = body_w[i] * RAD2DEG
     mem[i] = m
+
+
+# ------------------------------------------------------------------------------------------------
+# the tuning loss (warphop.pid.diff): per-step event tracking on the simulator's truth, then a
+# per-environment loss. Events (touchdown, lift-off) use the simulator's contact indicator c_t
+# (hard, like the metrics); the quantities they pick up (apex height, touchdown position, energy)
+# are differentiable functions of the state.
+
+
+@wp.struct
+class LossMemory:
+    """Per-environment accumulators of one rollout."""
+
+    energy: float
+    """Plant electrical energy so far [J]."""
+    c_prev: float
+    """Contact indicator of the previous step."""
+    hopped: float
+    """1 after the first lift-off (later flights are hops)."""
+    z_max: float
+    """Highest COM height of the current flight [m]."""
+    apex_sq: float
+    """Sum over hop apexes of (apex - z*)^2 [m^2]."""
+    apex_abs: float
+    """Sum over hop apexes of |apex - z*| [m]."""
+    land_sq: float
+    """Sum over post-lift-off touchdowns of the squared xy distance to the target [m^2]."""
+    land_abs: float
+    """Sum of the radial landing errors [m]."""
+    n_hops: float
+    """Counted hops (touchdowns after a lift-off)."""
+    e_first: float
+    """Energy at the first counted touchdown [J]."""
+    e_last: float
+    """Energy at the last counted touchdown [J]."""
+    failed: float
+    """1 once the SPEC section 6 termination holds (z < z_fail or q_x^2 + q_y^2 > tilt_fail)."""
+
+
+@wp.struct
+class LossWeights:
+    """Weights and thresholds of the tuning loss (``warphop.pid.tune.TuneConfig``)."""
+
+    energy: float
+    """Per joule of plant energy per hop."""
+    apex: float
+    """Per m^2 of mean squared apex error."""
+    landing: float
+    """Per m^2 of mean squared landing error."""
+    failure: float
+    """Added when a rollout fails (terminates or completes no hop)."""
+    z_fail: float
+    """Termination height [m] (SPEC section 6: 0.05)."""
+    tilt_fail: float
+    """Termination tilt q_x^2 + q_y^2 (SPEC section 6: 0.5)."""
+    z_touchdown: float
+    """Touchdown height for the target's ballistic hop period [m]."""
+    g: float
+    """Gravity [m/s^2]."""
+    duration: float
+    """Rollout duration [s]."""
+
+
+@wp.kernel
+def loss_reset(body_p: wp.array(dtype=wp.vec3), contact: wp.array(dtype=float), mem: wp.array(dtype=LossMemory)):
+    i = wp.tid()
+    m = LossMemory()
+    m.c_prev = contact[i]
+    m.z_max = body_p[i][2]
+    mem[i] = m
+
+
+@wp.kernel
+def loss_track(
+    dt: float,
+    W: LossWeights,
+    mem_in: wp.array(dtype=LossMemory),
+    body_p: wp.array(dtype=wp.vec3),
+    body_q: wp.array(dtype=wp.quat),
+    contact: wp.array(dtype=float),
+    power: wp.array(dtype=float),
+    target: wp.array(dtype=wp.vec3),
+    mem_out: wp.array(dtype=LossMemory),
+):
+    """Accumulate one step: energy, apexes and landing errors at touchdowns after a lift-off."""
+    i = wp.tid()
+    m = mem_in[i]
+    p = body_p[i]
+    q = body_q[i]
+    c = contact[i]
+    tgt = target[i]
+    energy = m.energy + power[i] * dt
+    air = 1.0 - c
+    lift = m.c_prev * air  # lift-off this step
+    td = (1.0 - m.c_prev) * c  # touchdown this step
+    count = td * m.hopped
+    err = m.z_max - tgt[2]
+    dxy = wp.vec2(p[0] - tgt[0], p[1] - tgt[1])
+    d2 = wp.dot(dxy, dxy)
+    o = LossMemory()
+    o.energy = energy
+    o.apex_sq = m.apex_sq + count * err * err
+    o.apex_abs = m.apex_abs + count * wp.abs(err)
+    o.land_sq = m.land_sq + count * d2
+    o.land_abs = m.land_abs + count * wp.sqrt(d2 + 1.0e-12)
+    o.e_first = wp.where(count > 0.0 and m.n_hops == 0.0, energy, m.e_first)
+    o.e_last = wp.where(count > 0.0, energy, m.e_last)
+    o.n_hops = m.n_hops + count
+    o.hopped = wp.max(m.hopped, lift)
+    # the apex of the current flight: restart at lift-off, then the running maximum
+    o.z_max = wp.where(lift > 0.0, p[2], wp.where(air > 0.0, wp.max(m.z_max, p[2]), m.z_max))
+    tilt = q[0] * q[0] + q[1] * q[1]
+    o.failed = wp.where(p[2] < W.z_fail or tilt > W.tilt_fail, 1.0, m.failed)
+    o.c_prev = c
+    mem_out[i] = o
+
+
+@wp.func
+def hop_period(W: LossWeights, z_target: float):
+    """Ballistic flight time of a hop to ``z_target`` from the touchdown height [s]."""
+    return 2.0 * wp.sqrt(2.0 * wp.max(z_target - W.z_touchdown, 0.01) / W.g)
+
+
+@wp.kernel
+def loss_final(
+    W: LossWeights,
+    mem: wp.array(dtype=LossMemory),
+    target: wp.array(dtype=wp.vec3),
+    loss_env: wp.array(dtype=float),
+    terms: wp.array(dtype=wp.vec4),
+    loss: wp.array(dtype=float),
+):
+    """Per-environment loss and its terms (energy per hop [J], apex MSE [m^2], landing MSE [m^2],
+    failed); ``loss`` gets the batch mean.
+
+    Energy per hop in the loss is the rollout's mean plant power times the target's ballistic hop
+    period (a differentiable stand-in for energy / hops: the hop count is an integer).
+    """
+    i = wp.tid()
+    m = mem[i]
+    n = wp.max(m.n_hops, 1.0)
+    e_hop = m.energy / W.duration * hop_period(W, target[i][2])
+    apex = m.apex_sq / n
+    land = m.land_sq / n
+    fail = wp.where(m.failed > 0.0 or m.n_hops == 0.0, 1.0, 0.0)
+    L = W.energy * e_hop + W.apex * apex + W.landing * land + W.failure * fail
+    loss_env[i] = L
+    terms[i] = wp.vec4(e_hop, apex, land, fail)
+    wp.atomic_add(loss, 0, L / float(mem.shape[0]))
+
+
+@wp.kernel
+def terminal_loss(body_p: wp.array(dtype=wp.vec3), body_v: wp.array(dtype=wp.vec3), c_p: wp.vec3, c_v: wp.vec3,
+                  loss_env: wp.array(dtype=float), loss: wp.array(dtype=float)):
+    """Adds c_p . p + c_v . v of the final state to each environment's loss (and the batch mean):
+    a pose functional for gradient checks over segments without hops."""
+    i = wp.tid()
+    x = wp.dot(c_p, body_p[i]) + wp.dot(c_v, body_v[i])
+    loss_env[i] = loss_env[i] + x
+    wp.atomic_add(loss, 0, x / float(body_p.shape[0]))

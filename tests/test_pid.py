@@ -10,9 +10,9 @@ import warp as wp
 
 import warphop
 from warphop.cli import main as cli_main
-from warphop.kernels.pid import PIDDebug, PIDMemory, pid_step
+from warphop.kernels.pid import PIDDebug, PIDMemory, PIDNoise, pid_step
 from warphop.pid.config import GAIN_KEYS, PIDConfig, load_gains, save_gains
-from warphop.pid.controller import PIDController, T_IDLE, gains_array, make_consts, mixer_signs
+from warphop.pid.controller import PIDController, gains_array, make_consts, mixer_signs
 from warphop.rollout import run_rollout
 from warphop import metrics
 
@@ -61,9 +61,11 @@ def test_200hz_simulator_matches_100hz_physics(asset):
 # hand-built states through one launch of the exact controller
 
 
-def _mem(**kw):
-    m = dict(contact=0.0, stance=0.0, t_pulse=T_IDLE, hopped=1.0, pulse_s=PAPER.pulse_s, i_apex=0.0, z_max=1.2,
-             i_term=(0.0, 0.0, 0.0), w_prev=(0.0, 0.0, 0.0))
+def _mem(phase="air", **kw):
+    """Controller memory in one phase ("air", "stance" or "pulse"), hopping already."""
+    m = dict(contact=0.0, air=0.0, stance=0.0, pulse=0.0, t_pulse=0.0, hopped=1.0, pulse_s=PAPER.pulse_s,
+             i_apex=0.0, z_max=1.2, i_term=(0.0, 0.0, 0.0), w_prev=(0.0, 0.0, 0.0))
+    m[phase] = 1.0
     m.update(kw)
     return m
 
@@ -87,10 +89,15 @@ def _step(cases, config=PAPER, asset=None):
     q = arr("q", (1, 0, 0, 0), wp.quat, lambda x: [x[1], x[2], x[3], x[0]])
     mem_out = wp.zeros(n, dtype=PIDMemory)
     u = wp.zeros(n, dtype=wp.vec4)
+    pwm = wp.zeros(n, dtype=wp.vec4)
     dbg = wp.zeros(n, dtype=PIDDebug)
+    hist = wp.zeros((n, 1), dtype=wp.vec4)
+    delay = wp.zeros(n, dtype=wp.int32)  # d = 0: the driver's PWM is this step's command
     wp.launch(pid_step, dim=n, inputs=[C, G, mem_in, arr("p", (0, 0, 1.0), wp.vec3), arr("v", (0, 0, 0), wp.vec3), q,
-                                       arr("w", (0, 0, 0), wp.vec3), arr("target", (0, 0, 1.2), wp.vec3), 0],
-              outputs=[mem_out, u, dbg])
+                                       arr("w", (0, 0, 0), wp.vec3), arr("target", (0, 0, 1.2), wp.vec3),
+                                       wp.zeros(n, dtype=PIDNoise), hist, delay],
+              outputs=[mem_out, u, pwm, dbg])
+    np.testing.assert_array_equal(pwm.numpy(), u.numpy())
     return mem_out.numpy(), u.numpy(), dbg.numpy()
 
 
@@ -98,7 +105,7 @@ def test_contact_hysteresis_and_stance_arming():
     m, u, d = _step([
         dict(p=(0, 0, 0.293), v=(0, 0, -3.0)),                                  # above 0.291: still airborne
         dict(p=(0, 0, 0.290), v=(0, 0, -3.0)),                                  # below 0.291: touchdown
-        dict(mem=_mem(contact=1.0, stance=1.0), p=(0, 0, 0.293), v=(0, 0, -1.0)),  # in the band: stays in contact
+        dict(mem=_mem("stance", contact=1.0), p=(0, 0, 0.293), v=(0, 0, -1.0)),  # in the band: stays in contact
         dict(mem=_mem(contact=1.0), p=(0, 0, 0.296), v=(0, 0, 2.0)),            # above 0.295: contact ends
     ])
     assert m["contact"].tolist() == [0.0, 1.0, 1.0, 0.0]
@@ -112,11 +119,11 @@ def test_contact_hysteresis_and_stance_arming():
 def test_rebound_pulse_timing_and_aerial_baseline():
     T = PAPER.pulse_s
     m, u, d = _step([
-        dict(mem=_mem(contact=1.0, stance=1.0), p=(0, 0, 0.25), v=(0, 0, -0.01)),   # still compressing
-        dict(mem=_mem(contact=1.0, stance=1.0), p=(0, 0, 0.25), v=(0, 0, 0.01)),    # rebound: pulse starts
-        dict(mem=_mem(t_pulse=T - 2 * DT), p=(0, 0, 0.6), v=(0, 0, 2.0)),           # last pulse step
-        dict(mem=_mem(t_pulse=T - DT), p=(0, 0, 0.6), v=(0, 0, 2.0)),               # pulse over: aerial
-        dict(mem=_mem(t_pulse=0.02), p=(0, 0, 0.289), v=(0, 0, 1.0)),               # height noise in the pulse
+        dict(mem=_mem("stance", contact=1.0), p=(0, 0, 0.25), v=(0, 0, -0.01)),   # still compressing
+        dict(mem=_mem("stance", contact=1.0), p=(0, 0, 0.25), v=(0, 0, 0.01)),    # rebound: pulse starts
+        dict(mem=_mem("pulse", t_pulse=T - 2 * DT), p=(0, 0, 0.6), v=(0, 0, 2.0)),           # last pulse step
+        dict(mem=_mem("pulse", t_pulse=T - DT), p=(0, 0, 0.6), v=(0, 0, 2.0)),               # pulse over: aerial
+        dict(mem=_mem("pulse", t_pulse=0.02), p=(0, 0, 0.289), v=(0, 0, 1.0)),               # height noise in the pulse
     ])
     np.testing.assert_array_equal(u[0], [0.0] * 4)
     assert m["stance"][1] == 0.0 and m["t_pulse"][1] == 0.0 and m["hopped"][1] == 1.0
@@ -184,9 +191,9 @@ def test_landing_feedback_limits():
 
 def test_pwm_correction_and_clipping():
     cases = [
-        dict(mem=_mem(t_pulse=0.0), p=(0, 0, 0.6), v=(0, 0, 2.0), w=(5.0, 0, 0)),   # pulse, large roll rate
+        dict(mem=_mem("pulse", t_pulse=0.0), p=(0, 0, 0.6), v=(0, 0, 2.0), w=(5.0, 0, 0)),   # pulse, large roll rate
         dict(p=(0, 0, 1.0), v=(0, 0, 0.5), w=(0, -5.0, 0)),                          # aerial, large pitch rate
-        dict(mem=_mem(contact=1.0, stance=1.0), p=(0, 0, 0.25), v=(0, 0, -1), w=(5.0, 5.0, 5.0)),  # stance
+        dict(mem=_mem("stance", contact=1.0), p=(0, 0, 0.25), v=(0, 0, -1), w=(5.0, 5.0, 5.0)),  # stance
         dict(p=(0, 0, 1.0), v=(0, 0, 0.5), w=(0, 0, 0.01)),                          # small yaw rate
     ]
     m, u, d = _step(cases)
@@ -326,3 +333,113 @@ def test_cli_simulate_pid_at_200hz(tmp_path, capsys):
     assert cli_main(["simulate", "--controller", f"pid:{tmp_path / 'nope.json'}", "--duration", "0.1"]) == 2
     assert "nope.json" in capsys.readouterr().err
     assert cli_main(["simulate", "--controller", "pid", "--backend", "newton", "--duration", "0.1"]) == 2
+
+
+# ------------------------------------------------------------------------------------------------
+# differentiable rollouts of the relaxed controller (issue 5 item 2)
+
+from warphop.kernels.pid import terminal_loss  # noqa: E402
+from warphop.pid.config import RelaxConfig  # noqa: E402
+from warphop.pid.diff import ClosedLoop, make_pid_simulator  # noqa: E402
+
+# Segments with a fixed contact mode of the simulator (across a touchdown or lift-off the discrete
+# map's gradient omits the event-time sensitivity, docs/dynamics.md), together exercising every
+# part of the phase logic; the relaxed controller at temperature 0.5.
+SEGMENTS = {
+    # descent with a horizontal offset through the 0.55 s landing window: attitude and landing gains
+    "descent": (0.56, dict(init_pos=(0.3, -0.2, 2.0), target=(0.0, 0.0, 1.25), init_quat_wxyz=(0.999, 0.03, -0.02, 0.01),
+                           init_omega=(0.2, -0.1, 0.1)), None, {},
+                ("aerial_u", "landing_ttc", "landing_kp", "att_gain", "rate_kp", "rate_ki", "rate_kd", "yaw_kp")),
+    # touchdown detection, zero stance commands and the rebound trigger, all within one stance
+    # (motor delay 0 so the commands act within the 45 ms)
+    "stance": (0.045, dict(init_pos=(0.02, 0.0, 0.2951), init_vel=(0.2, 0.0, -2.5), target=(0.0, 0.0, 1.2),
+                           init_quat_wxyz=(1, 0.01, -0.01, 0.0), init_memory=dict(z_max=1.17)), 0,
+               dict(pulse_s=0.01),
+               ("contact_on_z", "stance_u", "rebound_vz", "pulse_u", "aerial_u", "rate_kp", "rate_kd")),
+    # the end of a rebound pulse in flight
+    "pulse": (0.2, dict(init_pos=(0.05, 0.0, 0.5), init_vel=(0.1, 0.0, 2.0), target=(0.0, 0.0, 1.2),
+                        init_quat_wxyz=(1, 0.01, -0.01, 0.0), init_omega=(0.1, 0.2, 0.0),
+                        init_memory=dict(air=0.0, pulse=1.0, t_pulse=0.1)), None, {},
+              ("pulse_u", "pulse_s", "aerial_u", "att_gain", "rate_kp")),
+}
+
+
+def _fd_check(name, rel=0.01, tol=0.08):
+    horizon, batch, delay, base_kw, keys = SEGMENTS[name]
+    base = PAPER.replace(**base_kw)
+    cfgs, eps = [base], {}
+    for k in GAIN_KEYS:
+        v = getattr(base, k)
+        eps[k] = rel * max(abs(v), 0.01)
+        cfgs += [base.replace(**{k: v + eps[k]}), base.replace(**{k: v - eps[k]})]
+    n = len(cfgs)
+    sim = make_pid_simulator(n)
+    if delay is not None:
+        sim.model.set_motor_delay(delay)
+    cl = ClosedLoop(sim, int(round(horizon / sim.dt)), relax=RelaxConfig(temperature=0.5), obs_noise_std=0.0,
+                    requires_grad=True)
+    cl.set_batch(**batch)
+
+    def pose(ro, st):  # the tuning loss plus a pose functional (no hop completes in a segment)
+        wp.launch(terminal_loss, dim=ro.n, inputs=[st.body_p, st.body_v, wp.vec3(30.0, -20.0, 5.0),
+                                                  wp.vec3(5.0, -3.0, 1.0)], outputs=[ro.loss_env, ro.loss])
+
+    cl.set_gains(cfgs)
+    cl.forward(tape=False, extra_loss=pose)
+    L = cl.loss_env.numpy().astype(np.float64)
+    cl.set_gains(base)
+    cl.forward(tape=True, extra_loss=pose)
+    cl.backward()
+    g = cl.gains_grad()
+    for k in GAIN_KEYS:
+        assert np.all(np.isfinite(g[k])), k
+        np.testing.assert_allclose(g[k], g[k][0], rtol=1e-4, atol=1e-9)  # identical envs, identical grads
+    for k in keys:
+        j = GAIN_KEYS.index(k)
+        fd = (L[1 + 2 * j] - L[2 + 2 * j]) / (2 * eps[k])
+        an = float(g[k][0]) * n  # d(batch mean)/d(gain of env 0) = dL_0/dg / n
+        assert abs(fd) > 1e-3, (name, k, fd)
+        assert abs(an - fd) < tol * abs(fd), (name, k, an, fd)
+    return cl
+
+
+def test_gradients_match_finite_differences_in_descent():
+    cl = _fd_check("descent")
+    d = cl.debug.numpy()[0]
+    assert d["landing"] > 0.99 and np.linalg.norm(d["tilt_cmd"]) > 0.5  # ends inside the landing window
+
+
+def test_gradients_match_finite_differences_in_stance():
+    cl = _fd_check("stance")
+    foot = np.array([s.foot_p.numpy()[0, 2] for s in cl.states[1:]])
+    assert foot.max() < 1e-5  # the foot stays on the ground: one contact mode
+
+
+def test_gradients_match_finite_differences_at_the_pulse_end():
+    _fd_check("pulse")
+
+
+def test_relaxed_controller_tends_to_the_exact_one():
+    """The relaxed rollout's loss approaches the exact controller's as the temperature falls, and a
+    second backward gives the same gradient (gradients are zeroed, not accumulated)."""
+    n = 4
+    rng = np.random.default_rng(3)
+    sim = make_pid_simulator(n)
+    cl = ClosedLoop(sim, 400, relax=RelaxConfig(), obs_noise_std=0.0, requires_grad=True)
+    cl.set_batch(np.c_[rng.uniform(-0.1, 0.1, (n, 2)), rng.uniform(0.9, 1.3, n)], np.c_[np.zeros((n, 2)),
+                                                                                         rng.uniform(1.1, 1.4, n)])
+    cl.set_temperature(0.0)
+    exact = cl.forward(tape=False)
+    gaps = []
+    for T in (1.0, 0.1, 0.01):
+        cl.set_temperature(T)
+        gaps.append(abs(cl.forward(tape=False) - exact))
+    assert gaps[2] < gaps[0] and gaps[2] < 0.02 * exact
+    cl.set_temperature(0.3)
+    grads = []
+    for _ in range(2):
+        cl.forward(tape=True)
+        cl.backward()
+        grads.append(cl.gains_grad()["pulse_u"].copy())
+    np.testing.assert_array_equal(grads[0], grads[1])
+    assert np.all(grads[0] != 0)

@@ -12,18 +12,15 @@ import numpy as np
 import warp as wp
 
 from warphop.controllers import Controller
-from warphop.kernels.pid import PIDConsts, PIDDebug, PIDGains, PIDMemory, pid_reset, pid_step
+from warphop.kernels.pid import PIDConsts, PIDDebug, PIDGains, PIDMemory, PIDNoise, pid_noise, pid_reset, pid_step
 from warphop.pid.config import GAIN_KEYS, PIDConfig, RelaxConfig, load_gains
 
-__all__ = ["PIDController", "controller_from_spec", "make_consts", "gains_array", "CONTROL_DT", "PWM_MAX",
-           "T_IDLE"]
+__all__ = ["PIDController", "controller_from_spec", "make_consts", "gains_array", "noise_seed", "CONTROL_DT", "PWM_MAX"]
 
 CONTROL_DT = 0.005
 """The paper's PID runs at 200 Hz [s]."""
 PWM_MAX = 1000.0
 """Raw PWM full scale [counts] (paper: u = PWM / 1000, clipped to [0, 1000])."""
-T_IDLE = 1.0e3
-"""Initial 'time since the last rebound' [s]: no pulse is running at the start of a rollout."""
 
 
 def mixer_signs(asset) -> tuple[tuple[float, ...], tuple[float, ...], tuple[float, ...]]:
@@ -38,7 +35,7 @@ def mixer_signs(asset) -> tuple[tuple[float, ...], tuple[float, ...], tuple[floa
     return roll, pitch, yaw
 
 
-def make_consts(asset, dt: float, noise_std: float = 0.01, seed: int = 0, relax: RelaxConfig | None = None,
+def make_consts(asset, dt: float, noise_std: float = 0.01, relax: RelaxConfig | None = None,
                 pwm_max: float = PWM_MAX) -> PIDConsts:
     """The controller's non-tuned constants; ``relax`` None gives the exact controller."""
     if not np.isfinite(noise_std) or noise_std < 0:
@@ -50,11 +47,15 @@ def make_consts(asset, dt: float, noise_std: float = 0.01, seed: int = 0, relax:
     roll, pitch, yaw = mixer_signs(asset)
     C.mix_roll, C.mix_pitch, C.mix_yaw = wp.vec4(*roll), wp.vec4(*pitch), wp.vec4(*yaw)
     C.noise_std = float(noise_std)
-    C.seed = int(seed) & 0x7FFFFFFF
     r = (relax or RelaxConfig(temperature=0.0)).validate()
     C.temperature = float(r.temperature)
     C.scale_z, C.scale_v, C.scale_t = float(r.scale_z), float(r.scale_v), float(r.scale_t)
     return C
+
+
+def noise_seed(seed: int) -> int:
+    """The 31-bit seed of the counter-based noise stream."""
+    return int(seed) & 0x7FFFFFFF
 
 
 def gains_array(configs, num_envs: int, device, requires_grad: bool = False) -> wp.array:
@@ -98,23 +99,28 @@ class PIDController(Controller):
     def reset(self, sim, state, control) -> None:
         super().reset(sim, state, control)
         n, d = sim.num_envs, sim.device
-        self.consts = make_consts(sim.asset, sim.dt, self.obs_noise_std, self.seed)
+        self.consts = make_consts(sim.asset, sim.dt, self.obs_noise_std)
         self.gains = gains_array(self.config, n, d)
         self.mem = [wp.zeros(n, dtype=PIDMemory, device=d), wp.zeros(n, dtype=PIDMemory, device=d)]
         self.debug = wp.zeros(n, dtype=PIDDebug, device=d)
+        self.noise = wp.zeros((1, n), dtype=PIDNoise, device=d)
+        self.pwm = wp.zeros(n, dtype=wp.vec4, device=d)
         tgt = self.target if self.target is not None else np.tile(np.array([0.0, 0.0, 1.2], np.float32), (n, 1))
         tgt = np.broadcast_to(np.asarray(tgt, np.float32), (n, 3))
         self.target_dev = wp.array(np.ascontiguousarray(tgt), dtype=wp.vec3, device=d)
-        wp.launch(pid_reset, dim=n, inputs=[self.gains, state.body_p, state.body_w, self.target_dev, T_IDLE],
+        wp.launch(pid_reset, dim=n, inputs=[self.gains, state.body_p, state.body_w, self.target_dev],
                   outputs=[self.mem[0]], device=d)
         control.u_target.zero_()
 
     def compute(self, sim, state, t, control) -> None:
         m_in, m_out = self.mem
+        if self.obs_noise_std > 0:
+            wp.launch(pid_noise, dim=(1, sim.num_envs), inputs=[noise_seed(self.seed), int(t)], outputs=[self.noise],
+                      device=sim.device)
         wp.launch(pid_step, dim=sim.num_envs,
                   inputs=[self.consts, self.gains, m_in, state.body_p, state.body_v, state.body_q, state.body_w,
-                          self.target_dev, int(t)],
-                  outputs=[m_out, control.u_target, self.debug], device=sim.device)
+                          self.target_dev, self.noise[0], state.motor_hist, sim.actuation.motor_delay],
+                  outputs=[m_out, control.u_target, self.pwm, self.debug], device=sim.device)
         self.mem = [m_out, m_in]
 
     def memory(self) -> np.ndarray:
