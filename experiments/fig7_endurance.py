@@ -1,0 +1,257 @@
+"""Fig. 7 of the paper: endurance from a full battery to physical failure (PPO hopping, PID hopping, PID hovering).
+
+    python experiments/fig7_endurance.py                  # full: from soc 1 (about 15-20 min simulated per condition)
+    python experiments/fig7_endurance.py --test           # from soc 0.01, at most 20 s simulated (seconds)
+    python experiments/fig7_endurance.py --conditions pid-hover --soc0 0.5
+
+Paper (§IV-E, one run per condition): 18.16 min PPO hopping, 11.49 min PID hopping, 3.58 min PID
+hovering, ending at 2.24, 3.34 and 3.45 V (3.00 V: the manufacturer's reference); ratios 1.58 and
+5.07. Failure is loss of stable hopping or hovering followed by a fall.
+
+Here the electrical plant's battery (docs/power.md: 3.1 Wh 1S LiPo, OCV table, internal resistance)
+runs beside the dynamics in simulated time, and it acts back on the vehicle (the simulator's
+thrust map alone knows no battery): thrust and torque effectiveness follow the plant's own
+steady-state thrust ratio d(soc) = T_ss(u, soc) / T_ss(u, soc = 1) at the hover duty (the ratio is
+the same within 1 % for every duty from 0.15 to 1; the thrust map was calibrated at full charge),
+i.e. eta_F = eta_tau = 1 / d(soc), updated every 0.1 s. Controllers see a vehicle that weakens as
+the battery sags and compensate with their own feedback.
+
+Physical failure (choice, documented in docs/experiments.md), the first of:
+  * a fall: the env's termination rule (z < 0.05 m or q_x^2 + q_y^2 > 0.5);
+  * loss of stable hopping: no apex within 0.25 m of the command (the sustained criterion's
+    tolerance, SPEC §8) for 3 s; the failure time is the last good apex;
+  * loss of stable hovering: |z - z*| > 0.25 m for 1 s; the failure time is where it began;
+  * battery exhausted: soc reaches 0, the end of the plant's OCV table (the model would otherwise
+    hold 3.27 V open-circuit and make energy; a real cell's voltage collapses there).
+The end voltage is the terminal voltage averaged over the last second before failure; the time the
+1 s mean terminal voltage first falls below the 3.0 V reference is reported too.
+
+Conditions: PPO hopping and PID hopping at the Fig. 2 protocol (start (0, 0, 1.0) m, command
+1.2 m; play actuation), PID hovering at (0, 0, 1.0) m with the cascaded hover PID of
+experiments/_hover.py (the paper gives no hover gains), starting in hover.
+
+Writes fig7_endurance.png (terminal voltage over minutes: midpoint of the per-second upper and
+lower envelopes with the band, failure markers, 3.0 V line), fig7_endurance.json and
+fig7_voltage.csv (per-second envelopes).
+"""
+
+from __future__ import annotations
+
+import sys
+
+import _common as C
+
+NAME = "fig7_endurance"
+PAPER = {"ppo-hop": {"min": 18.16, "end_v": 2.24}, "pid-hop": {"min": 11.49, "end_v": 3.34},
+         "pid-hover": {"min": 3.58, "end_v": 3.45}, "ratio_ppo_pid": 1.58, "ratio_pidhop_hover": 5.07}
+CONDITIONS = ("ppo-hop", "pid-hop", "pid-hover")
+HOP_HEIGHT = 1.2
+HOVER_HEIGHT = 1.0
+APEX_TOL = 0.25
+HOP_GAP_S = 3.0
+HOVER_BAND_S = 1.0
+DERATE_EVERY_S = 0.1
+
+
+def derating_table(spec, u_ref: float = 0.669, n: int = 201):
+    """(soc grid, d(soc)): the plant's steady-state thrust at ``u_ref`` relative to full charge."""
+    import numpy as np
+
+    from warphop.power.plant import steady_state
+
+    soc = np.linspace(0.0, 1.0, n)
+    full = steady_state(spec, np.array([u_ref]), soc=1.0)["thrust"][0]
+    d = np.asarray([steady_state(spec, np.array([u_ref]), soc=s)["thrust"][0] / full for s in soc])
+    return soc, d
+
+
+def endurance(condition: str, spec: str | None, soc0: float, max_s: float, seed: int, show: bool) -> dict:
+    """Simulate one condition from ``soc0`` until physical failure or ``max_s`` simulated seconds."""
+    import numpy as np
+    import warp as wp
+
+    from warphop.power import PowerPlant
+    from warphop.power.plant import steady_state
+    from warphop.rl.evaluate import PLAY_PROTOCOL, _delay_steps, _sim_for, make_controller
+
+    hover = condition == "pid-hover"
+    if hover:
+        from _hover import HoverPID
+
+        ctrl, z_cmd, init, u0 = HoverPID(), HOVER_HEIGHT, (0.0, 0.0, HOVER_HEIGHT), 0.669
+    else:
+        ctrl, z_cmd, init, u0 = make_controller(C.spec_at(spec, HOP_HEIGHT), seed), HOP_HEIGHT, (0.0, 0.0, 1.0), 0.0
+    sim = _sim_for(ctrl, 1)
+    sim.actuation.set_motor_delay(_delay_steps(PLAY_PROTOCOL["delay"], sim))
+    sim.actuation.motor_tau.fill_(PLAY_PROTOCOL["motor_tau"])
+    dt = sim.dt
+    s0, s1 = sim.state(), sim.state()
+    sim.reset(s0, pos=init, u0=u0)
+    control = sim.control()
+    ctrl.set_target(np.array([[0.0, 0.0, z_cmd]], np.float32))
+    ctrl.reset(sim, s0, control)
+    plant = PowerPlant(sim.asset.path, 1, sim.device)
+    p0, p1 = plant.state(), plant.state()
+    w0 = steady_state(plant.spec, np.array([u0]))["rotor_speed"][0] if u0 > 0 else 0.0
+    plant.reset(p0, soc=soc0, rotor_speed=w0)
+    pwm = wp.zeros(1, dtype=wp.vec4, device=sim.device)
+    soc_grid, d_grid = derating_table(plant.spec)
+    steps = int(round(max_s / dt))
+    every = max(int(round(DERATE_EVERY_S / dt)), 1)
+    log = {k: np.zeros(steps, np.float32) for k in ("z", "v", "soc", "p", "d")}
+    cb = C.progress(show, f"{condition} (simulated {max_s / 60:.1f} min at most)")
+    # online apex detection (as warphop.metrics.apexes: the maximum of z over a flight phase that
+    # starts after a contact), so the run stops at failure instead of simulating to max_s
+    seen_contact, in_flight, zmax, tmax = False, False, -1.0, 0.0
+    last_good, out_since = 0.0, None
+    reason, k_fail, t_fail = "no failure within the simulated time", None, None
+    thr = sim.asset.contact_threshold
+    for k in range(steps):
+        if k % every == 0:
+            d = float(np.interp(float(p0.soc.numpy()[0]), soc_grid, d_grid))
+            sim.actuation.eff_force.fill_(1.0 / d)
+            sim.actuation.eff_torque.fill_(wp.vec3(1.0 / d, 1.0 / d, 1.0 / d))
+        ctrl.compute(sim, s0, k, control)
+        plant.pwm_from_sim(sim.actuation, s0, control, pwm)
+        sim.step(s0, s1, control)
+        s0, s1 = s1, s0
+        plant.step(p0, p1, pwm, dt)
+        p0, p1 = p1, p0
+        t = (k + 1) * dt
+        pos = s0.body_p.numpy()[0]
+        q = s0.body_q.numpy()[0]  # x, y, z, w
+        z = float(pos[2])
+        soc = float(p0.soc.numpy()[0])
+        log["z"][k], log["v"][k], log["soc"][k] = z, float(p0.voltage.numpy()[0]), soc
+        log["p"][k], log["d"][k] = float(p0.power.numpy()[0]), d
+        if cb and k % 1000 == 0:
+            cb(k, steps)
+        if z < 0.05 or q[0] ** 2 + q[1] ** 2 > 0.5:
+            reason, t_fail = "fall (termination rule)", t
+        elif soc <= 0.0:
+            reason, t_fail = "battery exhausted (soc 0)", t
+        elif hover:
+            if abs(z - z_cmd) > APEX_TOL:
+                out_since = t if out_since is None else out_since
+                if t - out_since >= HOVER_BAND_S:
+                    reason, t_fail = f"loss of stable hovering (|z - z*| > {APEX_TOL} m for {HOVER_BAND_S} s)", out_since
+            else:
+                out_since = None
+        else:
+            contact = float(s0.leg_q.numpy()[0]) > thr
+            if contact:
+                if in_flight and seen_contact and abs(zmax - z_cmd) <= APEX_TOL:
+                    last_good = tmax
+                seen_contact, in_flight, zmax = True, False, -1.0
+            else:
+                in_flight = True
+                if z > zmax:
+                    zmax, tmax = z, t
+            if t - max(last_good, 2.0) > HOP_GAP_S:
+                reason = f"loss of stable hopping (no apex within {APEX_TOL} m of the command for {HOP_GAP_S} s)"
+                t_fail = last_good if last_good > 0 else t
+        if t_fail is not None:
+            k_fail = k
+            break
+    n = (k_fail + 1) if k_fail is not None else steps
+    log = {key: v[:n] for key, v in log.items()}
+    if cb:
+        cb(steps, steps)
+    sec = max(int(round(1.0 / dt)), 1)
+    m = n // sec
+    V = log["v"][: m * sec].reshape(m, sec) if m else np.zeros((0, sec))
+    env = {"t_min": ((np.arange(m) + 1) / 60.0).tolist(), "v_upper": V.max(1).tolist() if m else [],
+           "v_lower": V.min(1).tolist() if m else [], "v_mean": V.mean(1).tolist() if m else []}
+    env["v_mid"] = [(a + b) / 2 for a, b in zip(env["v_upper"], env["v_lower"])]
+    cut = [i for i, v in enumerate(env["v_mean"]) if v < plant.spec.cutoff_voltage]
+    t_end = t_fail if t_fail is not None else n * dt
+    k_end = int(round(t_end / dt))
+    last = log["v"][max(k_end - sec, 0): max(k_end, 1)]
+    return {"condition": condition, "controller": "pid-hover (experiments/_hover.py)" if hover else C.spec_label(
+        C.spec_at(spec, HOP_HEIGHT)), "command_z_m": z_cmd, "soc0": soc0, "failed": t_fail is not None,
+        "reason": reason, "endurance_min": t_end / 60.0, "end_voltage_v": float(last.mean()) if len(last) else None,
+        "cutoff_3v_min": env["t_min"][cut[0]] if cut else None, "final_soc": float(log["soc"][-1]) if n else soc0,
+        "mean_power_w": float(log["p"].mean()) if n else None,
+        "energy_wh": float(log["p"].sum() * dt / 3600.0), "thrust_derating_final": float(log["d"][-1]) if n else 1.0,
+        "simulated_s": n * dt, "envelope": env}
+
+
+def figure(rows: dict, cutoff: float, path) -> None:
+    plt = C.pyplot()
+    fig, ax = plt.subplots(figsize=(8.0, 4.4))
+    cols = {"ppo-hop": "C0", "pid-hop": "C1", "pid-hover": "C2"}
+    for c, r in rows.items():
+        e = r["envelope"]
+        if not e["t_min"]:
+            continue
+        ax.fill_between(e["t_min"], e["v_lower"], e["v_upper"], color=cols.get(c, "C3"), alpha=0.2, lw=0)
+        ax.plot(e["t_min"], e["v_mid"], color=cols.get(c, "C3"), lw=1.2,
+                label=f"{c}: {r['endurance_min']:.2f} min, end {r['end_voltage_v']:.2f} V ({r['reason'].split(' (')[0]})")
+        ax.plot([r["endurance_min"]], [r["end_voltage_v"]], "x", color=cols.get(c, "C3"), ms=9, mew=2)
+    ax.axhline(cutoff, color="k", ls="--", lw=0.8, label=f"{cutoff:.2f} V reference")
+    ax.set_xlabel("time [min] (simulated)")
+    ax.set_ylabel("battery terminal voltage [V]")
+    ax.set_title("Endurance from full charge to physical failure (band: per-second envelope; line: midpoint)",
+                 fontsize=9)
+    ax.legend(fontsize=7, loc="lower left")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def main(argv=None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    ap = C.parser(NAME, __doc__)
+    ap.add_argument("--conditions", default=",".join(CONDITIONS), help="comma-separated subset of %(default)s")
+    ap.add_argument("--soc0", type=float, default=None, help="initial state of charge (default 1, --test 0.01)")
+    ap.add_argument("--max-min", type=float, default=None,
+                    help="simulated minutes at most per condition (default 40, --test 0.33)")
+    args = ap.parse_args(argv)
+    out = C.setup(args)
+    from warphop.power.plant import load_plant_spec
+
+    soc0 = args.soc0 if args.soc0 is not None else (0.01 if args.test else 1.0)
+    max_s = 60.0 * (args.max_min if args.max_min is not None else (20.0 / 60.0 if args.test else 40.0))
+    ppo, ppo_label, note = C.resolve_ppo(args)
+    rows = {}
+    for c in [c.strip() for c in args.conditions.split(",") if c.strip()]:
+        if c not in CONDITIONS:
+            raise SystemExit(f"unknown condition {c!r}; choose from {CONDITIONS}")
+        spec = {"ppo-hop": ppo, "pid-hop": "pid", "pid-hover": None}[c]
+        if c == "ppo-hop" and spec is None:
+            continue
+        r = endurance(c, spec, soc0, max_s, args.seed, args.progress)
+        rows[c] = r
+        C.log(f"{c:9s} {r['endurance_min']:.2f} min ({r['reason']}), end {r['end_voltage_v']:.2f} V, "
+              f"mean {r['mean_power_w']:.1f} W, {r['energy_wh']:.2f} Wh, thrust derating {r['thrust_derating_final']:.3f}")
+    cutoff = load_plant_spec().cutoff_voltage
+    figure(rows, cutoff, out / f"{NAME}.png")
+    csv_rows = []
+    for c, r in rows.items():
+        e = r["envelope"]
+        csv_rows += [[c, tm, lo, hi, mid] for tm, lo, hi, mid in zip(e["t_min"], e["v_lower"], e["v_upper"], e["v_mid"])]
+    C.write_csv(out / "fig7_voltage.csv", ["condition", "t_min", "v_lower", "v_upper", "v_mid"], csv_rows)
+    comps = []
+    for c, r in rows.items():
+        comps.append(C.comparison(f"{c} endurance", PAPER[c]["min"], r["endurance_min"], "min", r["reason"]))
+        comps.append(C.comparison(f"{c} end voltage", PAPER[c]["end_v"], r["end_voltage_v"], "V",
+                                  f"mean {r['mean_power_w']:.1f} W"))
+    if "ppo-hop" in rows and "pid-hop" in rows:
+        comps.append(C.comparison("endurance ratio PPO hop / PID hop", PAPER["ratio_ppo_pid"],
+                                  rows["ppo-hop"]["endurance_min"] / rows["pid-hop"]["endurance_min"], ""))
+    if "pid-hop" in rows and "pid-hover" in rows:
+        comps.append(C.comparison("endurance ratio PID hop / PID hover", PAPER["ratio_pidhop_hover"],
+                                  rows["pid-hop"]["endurance_min"] / rows["pid-hover"]["endurance_min"], ""))
+    C.write_result(out, NAME, NAME, argv, args, comps, {"conditions": rows},
+                   {"soc0": soc0, "max_simulated_s": max_s, "seed": args.seed, "hop_command_m": HOP_HEIGHT,
+                    "hover_command_m": HOVER_HEIGHT, "apex_tol_m": APEX_TOL, "hop_gap_s": HOP_GAP_S,
+                    "hover_band_s": HOVER_BAND_S, "derating": "eta_F = eta_tau = T_ss(0.669, 1) / T_ss(0.669, soc), "
+                                                              f"every {DERATE_EVERY_S} s",
+                    "battery_wh": load_plant_spec().battery_capacity_wh,
+                    "actuation": "play: delay 3, tau_m 0.125 s"},
+                   notes=[note], figures=[f"{NAME}.png"], tables=[f"{NAME}.json", "fig7_voltage.csv"])
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
