@@ -66,9 +66,20 @@ def setup(args) -> pathlib.Path:
         torch.set_num_threads(int(args.threads))
     import warphop  # noqa: F401  (kernel cache inside the checkout)
 
+    quiet_metrics()
+
     out = pathlib.Path(args.out_dir)
     out.mkdir(parents=True, exist_ok=True)
     return out
+
+
+def quiet_metrics() -> None:
+    """Silence numpy's 'Mean of empty slice' from metric aggregates of records without apexes
+    (a NaN in the table says the same thing)."""
+    import warnings
+
+    warnings.filterwarnings("ignore", message="Mean of empty slice", category=RuntimeWarning)
+    warnings.filterwarnings("ignore", message="invalid value encountered", category=RuntimeWarning)
 
 
 def rel(path) -> str:

@@ -1,0 +1,119 @@
+"""Fig. 8 of the paper: reward-module ablation (Full, No Energy, No Efficiency) over training seeds 42-46.
+
+    python experiments/fig8_reward_ablation.py                    # full: 3 variants x 5 seeds, cpu preset (hours on 2 cores)
+    python experiments/fig8_reward_ablation.py --test             # 1 PPO iteration on 8 envs, seeds 42, 43 (seconds)
+    python experiments/fig8_reward_ablation.py --address auto     # the same sweep on a Ray cluster
+    python experiments/fig8_reward_ablation.py --iterations 20    # a cheaper sweep (say so when you report it)
+
+Paper (§IV-F): height trajectories of the preselected seed 42 for every variant (start level and
+motionless at (0, 0, 1) m, target (0, 0, 1) m), and the steady vertical excursion
+Delta z_steady = P95 - P5 of z over 2 <= t <= 15 s per seed; medians approximately 0.781 m (Full),
+0.122 m (No Energy) and 0.00356 m (No Efficiency): removing Energy-Manifold Shaping kills the
+hopping, removing Efficiency Shaping gives an almost stationary rotor-supported hover.
+
+Here: every (variant, seed) is trained with warphop.rl.runner.train (``--preset cpu``: behaviour
+cloning of the PID, then PPO fine-tuning on the variant's reward; ``--preset paper``: Table II,
+sized for a GPU) and its final checkpoint is evaluated under that protocol (_ablation.py). The
+sweep runs through Ray when it is installed (locally, or on a cluster with ``--address``) and
+sequentially otherwise (_sweep.py). Finished runs in ``--runs-dir`` are reused (Table IV shares the
+Full runs).
+
+Writes fig8_reward_ablation.png (top: z(t) of seed 42 per variant; bottom: Delta z_steady per seed,
+median bars), fig8_reward_ablation.json and fig8_seeds.csv.
+"""
+
+from __future__ import annotations
+
+import sys
+
+import _ablation as A
+import _common as C
+from _sweep import run_jobs
+
+NAME = "fig8_reward_ablation"
+VARIANTS = ("full", "no_energy", "no_efficiency")
+LABELS = {"full": "Full", "no_energy": "No Energy", "no_efficiency": "No Efficiency", "power_proxy": "Power Proxy"}
+PAPER_MEDIAN = {"full": 0.781, "no_energy": 0.122, "no_efficiency": 0.00356}
+
+
+def figure(results: list[dict], seeds, path, show_seed: int) -> None:
+    import numpy as np
+
+    plt = C.pyplot()
+    variants = list(dict.fromkeys(r["variant"] for r in results))
+    fig, (ax, bx) = plt.subplots(2, 1, figsize=(8.0, 6.4), gridspec_kw={"height_ratios": [1.3, 1]})
+    for i, v in enumerate(variants):
+        r = next((r for r in results if r["variant"] == v and r["seed"] == show_seed), None)
+        if r is None:
+            continue
+        ax.plot(r["eval"]["t"], r["eval"]["z"], lw=0.9, color=f"C{i}", label=f"{LABELS.get(v, v)} (seed {show_seed})")
+    ax.axhline(1.0, color="k", ls=":", lw=0.8)
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("z [m]")
+    ax.legend(fontsize=8, loc="upper right")
+    ax.set_title("Body height, unsmoothed; start and target (0, 0, 1) m", fontsize=9)
+    for i, v in enumerate(variants):
+        vals = [(r["seed"], r["eval"]["dz_steady_m"]) for r in results if r["variant"] == v]
+        y = np.asarray([d for _, d in vals], np.float64)
+        x = i + np.linspace(-0.18, 0.18, max(len(vals), 1))[: len(vals)]
+        for (s, d), xx in zip(vals, x):
+            bx.plot(xx, d, "o", color=f"C{i}", ms=5)
+            bx.annotate(str(s), (xx, d), fontsize=6, xytext=(3, 2), textcoords="offset points")
+        if len(y):
+            med = float(np.nanmedian(y))
+            bx.hlines(med, i - 0.3, i + 0.3, color="k", lw=1.8)
+        if v in PAPER_MEDIAN:
+            bx.hlines(PAPER_MEDIAN[v], i - 0.3, i + 0.3, color="r", lw=1.0, ls="--")
+    bx.set_xticks(range(len(variants)))
+    bx.set_xticklabels([LABELS.get(v, v) for v in variants])
+    bx.set_ylabel("Delta z_steady = P95 - P5 [m]")
+    bx.set_yscale("symlog", linthresh=0.01)
+    bx.set_title("Per seed (markers, labelled); black: median; red dashed: paper median", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def main(argv=None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    ap = C.parser(NAME, __doc__)
+    A.add_sweep_options(ap, "out/experiments/ablation_runs")
+    ap.add_argument("--variants", default=",".join(VARIANTS), help="comma-separated (default %(default)s)")
+    args = ap.parse_args(argv)
+    out = C.setup(args)
+    import numpy as np
+
+    seeds, overrides = A.sweep_settings(args)
+    variants = [v.strip() for v in args.variants.split(",") if v.strip()]
+    duration = 3.0 if args.test else A.ABLATION_PROTOCOL["duration"]
+    jobs = A.make_jobs(variants, seeds, args.runs_dir, args.preset, overrides, args.seed, duration, args.threads,
+                       args.retrain)
+    C.log(f"{len(jobs)} training jobs ({args.preset} preset{', test overrides' if args.test else ''}) -> {args.runs_dir}")
+    results, backend = run_jobs(A.train_and_evaluate, jobs, args.backend, args.address, args.cpus_per_job,
+                                C.progress(args.progress, "ablation jobs"))
+    for r in results:
+        e = r["eval"]
+        how = "reused" if r["reused"] else f"trained {r['train_wall_s']:.0f} s"
+        C.log(f"{LABELS.get(r['variant'], r['variant']):14s} seed {r['seed']}: dz_steady {e['dz_steady_m']:.4f} m, "
+              f"{'sustained' if e['sustained'] else e['reason']}, apex median {e['apex_median_m']:.3f} m ({how})")
+    figure(results, seeds, out / f"{NAME}.png", seeds[0])
+    C.write_csv(out / "fig8_seeds.csv", ["variant", "seed", "dz_steady_m", "sustained", "apex_median_m",
+                                         "power_plant_mean_w", "reason"],
+                [[r["variant"], r["seed"], r["eval"]["dz_steady_m"], r["eval"]["sustained"], r["eval"]["apex_median_m"],
+                  r["eval"]["power_plant_mean_w"], r["eval"]["reason"]] for r in results])
+    medians = {v: float(np.nanmedian([r["eval"]["dz_steady_m"] for r in results if r["variant"] == v]))
+               for v in variants}
+    comps = [C.comparison(f"{LABELS.get(v, v)} median Delta z_steady", PAPER_MEDIAN.get(v), medians[v], "m",
+                          f"{sum(r['variant'] == v for r in results)} seeds") for v in variants]
+    C.write_result(out, NAME, NAME, argv, args, comps,
+                   {"medians_m": medians, "runs": [{k: v for k, v in r.items() if k != "run_dir"} for r in results]},
+                   {"variants": variants, "seeds": seeds, "preset": args.preset, "overrides": overrides,
+                    "backend": backend, "eval_seed": args.seed, "eval_duration_s": duration,
+                    "protocol": "start (0, 0, 1.0) m at rest, level; target (0, 0, 1.0) m; play actuation",
+                    "runs_dir": C.rel(args.runs_dir)},
+                   figures=[f"{NAME}.png"], tables=[f"{NAME}.json", "fig8_seeds.csv"])
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
