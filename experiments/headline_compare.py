@@ -1,0 +1,80 @@
+"""The library's headline result: PPO vs hand-tuned PID vs gradient-tuned PID on identical seeded starts.
+
+    python experiments/headline_compare.py               # full: 1.0-1.5 m, 4 starts per height, 15 s
+    python experiments/headline_compare.py --test        # one height, one start, 3 s (seconds)
+    python experiments/headline_compare.py --randomize   # with the training's actuation randomisation
+
+Not a figure of the paper: the paper compares PPO with its hand-tuned PID (30.7 % less cycle power,
+49.8 % less F_z/(m g) in Fig. 2's runs); warphop adds the PID whose gains were tuned by gradients
+through the differentiable simulator (``warphop pid-tune``, shipped as assets/pid_tuned.json).
+Runs warphop.compare.compare (``warphop compare``): every controller on the same seeded starts
+(rest at (0, 0, z0), z0 ~ U[0.8, 1.5] m) at each commanded height, metrics of warphop.metrics
+(sustained hopping, cycle-averaged plant power and F_z/(m g), apex error, landing error, touchdown
+speed, Delta z_steady).
+
+Writes compare.json, compare.csv, compare.png (warphop.compare) and headline_compare.json (the
+comparisons with the paper's PPO-vs-PID reductions).
+"""
+
+from __future__ import annotations
+
+import sys
+
+import _common as C
+
+NAME = "headline_compare"
+PAPER = {"power_reduction_pct": 30.7, "thrust_reduction_pct": 49.8}
+
+
+def main(argv=None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    ap = C.parser(NAME, __doc__)
+    ap.add_argument("--heights", default=None, help="comma-separated commanded heights [m] (default 1.0,1.2,1.3,1.4,1.5)")
+    ap.add_argument("--per-height", type=int, default=None, help="seeded starts per height (default 4, --test 1)")
+    ap.add_argument("--duration", type=float, default=None, help="seconds per rollout (default 15, --test 3)")
+    ap.add_argument("--randomize", action="store_true", help="training actuation randomisation (paired draws)")
+    args = ap.parse_args(argv)
+    out = C.setup(args)
+    from warphop.compare import compare
+
+    heights = tuple(float(h) for h in (args.heights or ("1.2" if args.test else "1.0,1.2,1.3,1.4,1.5")).split(","))
+    per_height = args.per_height or (1 if args.test else 4)
+    duration = args.duration or (3.0 if args.test else 15.0)
+    ppo, ppo_label, note = C.resolve_ppo(args)
+    tuned = C.resolve_pid_tuned(args)
+    specs = ([ppo] if ppo else []) + ["pid"] + ([tuned] if tuned else [])
+    notes = [note, None if tuned else f"no gradient-tuned gains at {C.rel(args.pid_tuned)}: that row is missing"]
+    table = compare(specs=specs, heights=heights, per_height=per_height, seed=args.seed, duration=duration,
+                    randomize=args.randomize, out_dir=out, progress=C.progress(args.progress, "controllers"))
+    rows = table["controllers"]
+    for spec, r in rows.items():
+        C.log(f"{C.spec_label(spec):28s} sustained {r['sustained_fraction']:.2f}, cycle power {r['cycle_power_mean']:.2f} W, "
+              f"F_z/(m g) {r['cycle_thrust_ratio_mean']:.3f}, apex error {r['apex_error_mean']:.3f} m, landing "
+              f"{r['landing_error_mean']:.3f} m")
+    comps = []
+    if ppo and ppo in rows:
+        pp, pd_ = rows[ppo], rows["pid"]
+        comps.append(C.comparison("PPO cycle-power reduction vs hand-tuned PID", PAPER["power_reduction_pct"],
+                                  100 * (1 - pp["cycle_power_mean"] / pd_["cycle_power_mean"]), "%",
+                                  f"{len(heights)} heights x {per_height} starts"))
+        comps.append(C.comparison("PPO F_z/(m g) reduction vs hand-tuned PID", PAPER["thrust_reduction_pct"],
+                                  100 * (1 - pp["cycle_thrust_ratio_mean"] / pd_["cycle_thrust_ratio_mean"]), "%"))
+    if tuned and tuned in rows:
+        tr, pd_ = rows[tuned], rows["pid"]
+        comps.append(C.comparison("gradient-tuned PID cycle-power reduction vs hand-tuned (warphop, no paper number)",
+                                  None, 100 * (1 - tr["cycle_power_mean"] / pd_["cycle_power_mean"]), "%"))
+        comps.append(C.comparison("gradient-tuned PID apex error vs hand-tuned (warphop)", None,
+                                  [tr["apex_error_mean"], pd_["apex_error_mean"]], "m", "tuned, hand-tuned"))
+    for spec, r in rows.items():
+        comps.append(C.comparison(f"{r['label']}: sustained fraction / cycle power / apex error", None,
+                                  [r["sustained_fraction"], r["cycle_power_mean"], r["apex_error_mean"]], "- / W / m"))
+    C.write_result(out, NAME, NAME, argv, args, comps,
+                   {"controllers": {C.spec_label(k): v for k, v in rows.items()}},
+                   {"heights_m": list(heights), "per_height": per_height, "duration_s": duration, "seed": args.seed,
+                    "randomize": args.randomize, "controllers": [C.spec_label(s) for s in specs]},
+                   notes=notes, figures=["compare.png"], tables=[f"{NAME}.json", "compare.json", "compare.csv"])
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
