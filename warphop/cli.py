@@ -178,6 +178,7 @@ SUBCOMMAND_MODULES: list[str] = [
     "warphop.rl.cli",
     "warphop.viewer.cli",
     "warphop.pid.cli",
+    "warphop.tuning.cli",
 ]
 
 

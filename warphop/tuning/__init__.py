@@ -1,0 +1,2 @@
+"""Gradient-based tuning through differentiable rollouts: the reward weights (``warphop reward-tune``,
+docs/reward_tuning.md)."""

@@ -1,0 +1,817 @@
+"""``warphop reward-tune``: meta-gradient tuning of the Energy-Manifold and Efficiency-Shaping weights
+through differentiable closed-loop rollouts (docs/reward_tuning.md).
+
+One iteration, with policy parameters theta (the deterministic actor of a PPO checkpoint) and
+reward parameters phi (w_E, w_A, lambda_P, lambda_air, lambda_hov and optionally the sigmas),
+tuned in log space:
+
+1. starts: N hoppers with random targets and drop heights (and the training's actuation
+   randomisation) run the current policy for ``burn_in_s`` without a graph; the window starts
+   wherever each hop cycle happens to be;
+2. inner rollout over ``horizon_s`` from those starts, on torch's graph through the simulator
+   (``warphop.tuning.differentiable``): the return J(theta, phi) = mean_i sum_t R_t of the env's
+   reward, with the tuned parameters as functions of log phi;
+3. Psi_j = dJ/dlog phi_j with the states held (a torch-only derivative: phi does not enter the
+   dynamics), then d = grad_theta J and g_j = grad_theta Psi_j (one backward pass through the
+   rollout each; the reward is linear in the weights, so g_k of a weight is the gradient of that
+   term's own return times the weight);
+4. look-ahead step theta' = theta + s d / |d| (a fixed-length analytic-policy-gradient ascent step);
+5. outer rollout from the same starts with the same noise at theta': the true objective
+   O = w_energy E_hop + w_apex MSE_apex + w_fail P_fail (plant electrical energy per hop, squared
+   apex-height errors, soft failure probability), and v = grad_theta' O;
+6. meta-gradient dO/dlog phi_j = (s / |d|) (v - (v.d^) d^) . g_j (the derivative of the
+   normalised step, exact for one step), an Adam step on log phi, clamped to a box of
+   ``max_ratio`` around the paper's values;
+7. optionally theta <- theta' (the policy keeps learning under the current weights).
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import json
+import math
+import pathlib
+import sys
+import time
+
+import numpy as np
+import torch
+
+from warphop.tuning.differentiable import (SIM_FIELDS, PowerFeatures, Smoothing, observation, plant_step,
+                                           reward_terms, sim_step)
+
+__all__ = ["RewardTuneConfig", "TUNABLE", "PAPER_WEIGHTS", "WEIGHTS_FORMAT", "RewardWeightsError",
+           "load_reward_weights", "save_reward_weights", "ClosedLoop", "Carry", "RewardTuner", "tune",
+           "compare_ppo", "plot_history"]
+
+TUNABLE = ("w_E", "w_A", "lambda_P", "lambda_air", "lambda_hov", "sigma_E", "sigma_z", "sigma_v")
+"""Reward parameters the tuner may move (``EnvConfig`` field names; all positive)."""
+PAPER_WEIGHTS = {"w_E": 12.0, "w_A": 8.0, "lambda_P": 0.08, "lambda_air": 0.6, "lambda_hov": 12.0,
+                 "sigma_E": 2.0, "sigma_z": 0.18, "sigma_v": 0.35}
+"""The paper's values (§II-F, §II-H; ``EnvConfig`` defaults)."""
+WEIGHTS_FORMAT = "warphop.reward_weights/1"
+
+
+@dataclasses.dataclass
+class RewardTuneConfig:
+    """Settings of ``warphop reward-tune``. Defaults fit two CPU cores (a few minutes)."""
+
+    policy: str = ""
+    """Warm-start PPO checkpoint (``""``: the shipped assets/policy/ppo_hopper.pt)."""
+    params: tuple[str, ...] = ("w_E", "w_A", "lambda_P", "lambda_air", "lambda_hov")
+    """Reward parameters to tune (subset of ``TUNABLE``); the others keep their initial values."""
+    init: dict | None = None
+    """Initial values of reward parameters (default: the paper's); keys from ``TUNABLE``."""
+    iterations: int = 30
+    """Meta-gradient iterations."""
+    num_envs: int = 128
+    """Hoppers per rollout (one batch for the inner and the outer rollout)."""
+    burn_in_s: float = 1.0
+    """Graph-free lead-in under the current policy before each window [s]: the window starts from
+    hopping states, not from the drop."""
+    burn_in_spread_s: float = 1.0
+    """Each start is held at rest for a further uniform [0, spread] s before it drops, so the
+    windows cover every phase of the hop cycle (without it the batch stays nearly in phase)."""
+    horizon_s: float = 0.5
+    """Window of the differentiable inner and outer rollouts [s]. Through contact the gradient
+    grows with the window (|grad J| ~40 at 0.5 s, ~1000 at 1 s for the BC warm start) and its
+    first-order validity shrinks; 0.5 s spans half a hop cycle at 1.3 m."""
+    inner_step: float = 0.01
+    """Size of the look-ahead ascent step as the RMS change of the actor's mean action over the
+    inner window's own observations (action units, [-1, 1] scale). For a Gaussian policy of
+    std sigma this is a KL trust region: KL = 4 inner_step^2 / (2 sigma^2) per state (0.02 at
+    sigma = 0.1). Parameter-space step lengths are meaningless here: the gradient concentrates in
+    the output layer, where 0.05 in L2 already moves the actions by ~0.3."""
+    carry_policy: bool = True
+    """Keep the look-ahead policy as the next iteration's policy (online meta-gradients); False
+    re-evaluates every iteration at the warm start."""
+    meta_lr: float = 0.05
+    """Adam step on log phi per iteration (0.05 = ~5 % per step)."""
+    max_ratio: float = 4.0
+    """Each tuned value stays within [initial / max_ratio, initial * max_ratio] (trust region)."""
+    w_energy: float = 1.0
+    """Outer objective weight per joule of plant electrical energy per hop (mean power times the
+    target's ballistic hop period), as ``warphop pid-tune``."""
+    w_apex: float = 300.0
+    """Outer objective weight per m^2 of mean squared apex-height error (10 cm -> 3)."""
+    w_fail: float = 20.0
+    """Outer objective weight of the soft failure probability (terminations of SPEC §6)."""
+    fail_scale_z: float = 0.02
+    """Softness of the z < 0.05 m termination in the failure probability [m]."""
+    fail_scale_tilt: float = 0.05
+    """Softness of the q_x^2 + q_y^2 > 0.5 termination in the failure probability."""
+    hover_z: float = 0.05
+    """Smooth surrogate temperature of 1[z > z_hov] in the hover term [m] (0 = hard, no gradient)."""
+    hover_v: float = 0.05
+    """Smooth surrogate temperature of 1[|v_z| < v_hov] [m/s] (0 = hard, no gradient)."""
+    contact_smooth: float = 0.0
+    """Smooth surrogate of c_t = 1[q_s > 2 mm] in the airborne terms [m] (0 = the simulator's flag)."""
+    target_z_range: tuple[float, float] = (1.0, 1.5)
+    """Commanded apex heights [m] (training range, §II-M)."""
+    init_z_range: tuple[float, float] = (0.8, 1.5)
+    """Drop heights of the starts [m]."""
+    randomize: bool = True
+    """Sample delay 2-4 steps, tau_m 0.10-0.14 s and effectiveness per start as in training."""
+    obs_noise_std: float = 0.01
+    """Observation noise (§II-D); the inner and outer rollouts of an iteration share the draw."""
+    seed: int = 0
+    """Seeds starts, randomisation and noise (iteration k uses seed * 1000 + k)."""
+    device: str = "cpu"
+    """Warp / torch device."""
+    torch_threads: int = 0
+    """torch intra-op threads (0 = torch's default)."""
+    validation: bool = True
+    """After each iteration, evaluate O of the (carried) policy on one fixed batch of starts (one
+    graph-free rollout): the comparable objective curve of the plot."""
+
+    def validate(self) -> "RewardTuneConfig":
+        for f in dataclasses.fields(self):
+            v = getattr(self, f.name)
+            if isinstance(v, float) and not math.isfinite(v):
+                raise ValueError(f"RewardTuneConfig.{f.name} must be finite, got {v}")
+        bad = [p for p in self.params if p not in TUNABLE]
+        if bad or not self.params or len(set(self.params)) != len(self.params):
+            raise ValueError(f"RewardTuneConfig.params must be distinct names from {TUNABLE}, got {self.params}")
+        for name in ("iterations", "num_envs"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"RewardTuneConfig.{name} must be >= 1, got {getattr(self, name)}")
+        for name in ("horizon_s", "inner_step", "meta_lr"):
+            if getattr(self, name) <= 0:
+                raise ValueError(f"RewardTuneConfig.{name} must be > 0, got {getattr(self, name)}")
+        if self.max_ratio < 1:
+            raise ValueError(f"RewardTuneConfig.max_ratio must be >= 1, got {self.max_ratio}")
+        for name in ("burn_in_s", "burn_in_spread_s", "w_energy", "w_apex", "w_fail", "hover_z", "hover_v", "contact_smooth",
+                     "obs_noise_std"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"RewardTuneConfig.{name} must be >= 0, got {getattr(self, name)}")
+        for name in ("fail_scale_z", "fail_scale_tilt"):
+            if getattr(self, name) <= 0:
+                raise ValueError(f"RewardTuneConfig.{name} must be > 0, got {getattr(self, name)}")
+        for name in ("target_z_range", "init_z_range"):
+            lo, hi = getattr(self, name)
+            if not 0.3 < lo <= hi:
+                raise ValueError(f"RewardTuneConfig.{name} must be (low, high) with 0.3 < low <= high, got {(lo, hi)}")
+        if self.init is not None:
+            _check_weights(self.init, "RewardTuneConfig.init")
+        return self
+
+    def initial_values(self) -> dict[str, float]:
+        vals = dict(PAPER_WEIGHTS)
+        vals.update({k: float(v) for k, v in (self.init or {}).items()})
+        return vals
+
+
+# -- weights files ----------------------------------------------------------------------------
+
+class RewardWeightsError(ValueError):
+    """A reward-weights file that is missing, malformed or names unknown parameters."""
+
+
+def _check_weights(d, where: str) -> dict[str, float]:
+    if not isinstance(d, dict):
+        raise RewardWeightsError(f"{where}: expected an object of reward parameters, got {type(d).__name__}")
+    out = {}
+    for k, v in d.items():
+        if k not in TUNABLE:
+            raise RewardWeightsError(f"{where}: unknown reward parameter {k!r}; allowed: {', '.join(TUNABLE)}")
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
+            raise RewardWeightsError(f"{where}: {k} must be a finite number > 0, got {v!r}")
+        out[k] = float(v)
+    return out
+
+
+def load_reward_weights(path) -> dict[str, float]:
+    """Reward parameters from a weights file, as ``EnvConfig`` overrides (``{"w_E": 14.2, ...}``).
+
+    Accepts the tuner's file (``{"format": "warphop.reward_weights/1", "weights": {...}, ...}``) or a
+    flat JSON object of parameters. Keys must be from :data:`TUNABLE`, values finite and > 0.
+
+    Raises:
+        RewardWeightsError: naming the file and the problem (missing file, not JSON, wrong format,
+            unknown key, bad value).
+    """
+    p = pathlib.Path(path)
+    if not p.is_file():
+        raise RewardWeightsError(f"{p}: no such reward-weights file")
+    try:
+        d = json.loads(p.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise RewardWeightsError(f"{p}: not valid JSON ({exc})") from None
+    if isinstance(d, dict) and ("format" in d or "weights" in d):
+        if d.get("format") != WEIGHTS_FORMAT:
+            raise RewardWeightsError(f"{p}: format must be {WEIGHTS_FORMAT!r}, got {d.get('format')!r}")
+        d = d.get("weights")
+    w = _check_weights(d, str(p))
+    if not w:
+        raise RewardWeightsError(f"{p}: no reward parameters in the file")
+    return w
+
+
+def save_reward_weights(path, weights: dict, **info) -> pathlib.Path:
+    """Write ``weights`` (checked) with provenance ``info`` (command, source, ...) as JSON."""
+    p = pathlib.Path(path)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    doc = {"format": WEIGHTS_FORMAT, "weights": _check_weights(dict(weights), str(p)), **info}
+    p.write_text(json.dumps(doc, indent=2) + "\n")
+    return p
+
+
+# -- the differentiable closed loop -------------------------------------------------------------
+
+@dataclasses.dataclass
+class Carry:
+    """Everything a rollout continues from (all tensors (N, ...), torch)."""
+
+    state: dict
+    """Simulator state (``SIM_FIELDS``)."""
+    contact: torch.Tensor
+    """c_t of the last step (N,) (what the policy observes)."""
+    rotor_speed: torch.Tensor
+    """Plant rotor speeds (N, 4) [rad/s]."""
+    soc: torch.Tensor
+    """Battery state of charge (N,)."""
+    power: PowerFeatures
+    """History-aware estimator input history."""
+    action_hist: torch.Tensor
+    """a_{t-5..t-1} (N, 20), oldest first."""
+    d_xy: torch.Tensor
+    """Horizontal target distance after the last step (N,) [m]."""
+    alive: torch.Tensor
+    """Not terminated so far (N,) bool."""
+
+    def detached(self) -> "Carry":
+        return Carry({k: v.detach() for k, v in self.state.items()}, self.contact.detach(), self.rotor_speed.detach(),
+                     self.soc.detach(), PowerFeatures(self.power.hist.detach(), self.power.s.detach(),
+                                                      self.power.stride),
+                     self.action_hist.detach(), self.d_xy.detach(), self.alive.clone())
+
+
+@dataclasses.dataclass
+class WindowStats:
+    """What one rollout window returns."""
+
+    J: torch.Tensor
+    """Inner return: mean over environments of the summed reward (scalar, on the graph)."""
+    O: torch.Tensor | None
+    """Outer objective (scalar, on the graph) when the plant ran."""
+    parts: dict
+    """Floats: energy per hop [J], apex RMSE [m], apex count, soft and hard failure fractions,
+    mean plant power [W], per-term returns."""
+
+
+class ClosedLoop:
+    """N hoppers under a torch actor, with the env's reward, the estimator and the plant, differentiable.
+
+    ``actor``: a module mapping (B, 37) -> (B, 4) (``warphop.rl.policy.load_actor``). The
+    policy is evaluated with ``torch.func.functional_call`` on a parameter dict, so the same module
+    serves theta and theta'.
+    """
+
+    def __init__(self, cfg: RewardTuneConfig, actor: torch.nn.Module, asset=None):
+        from warphop.asset import load_asset
+        from warphop.env import EnvConfig
+        from warphop.power.estimator import TIME_BASE, load_estimator
+        from warphop.power.plant import PowerPlant
+        from warphop.sim import SimConfig, Simulator
+
+        self.cfg = cfg
+        self.actor = actor
+        self.asset = asset if hasattr(asset, "body_mass") else load_asset(asset)
+        n = cfg.num_envs
+        self.sim = Simulator(n, self.asset, SimConfig(), device=cfg.device)
+        self.dev = torch.device("cpu") if str(self.sim.device) == "cpu" else torch.device("cuda")
+        self.dt = float(self.sim.dt)
+        self.plant = PowerPlant(None, n, self.sim.device)
+        self.estimator = load_estimator(None).to(self.dev)
+        self.stride = int(round(TIME_BASE / self.dt))
+        env = EnvConfig()
+        names = ("w_surv", "w_dxy", "w_dz", "w_yaw", "w_att", "w_omega", "w_lazy", "w_xy_err", "w_goal", "w_lat",
+                 "w_rate", "w_progress", "w_term", "term_z", "term_tilt", "z_hov", "v_hov") + TUNABLE
+        self.base = {k: float(getattr(env, k)) for k in names}
+        self.base.update(dt=self.dt, g=float(self.asset.g))
+        self.smooth = Smoothing(cfg.hover_z, cfg.hover_v, cfg.contact_smooth)
+        self.smooth.validate()
+        self.target = torch.zeros(n, 3, device=self.dev)
+        self.delay = torch.zeros(n, dtype=torch.long, device=self.dev)
+        self.contact_threshold = float(self.asset.contact_threshold)
+
+    # -- starts -----------------------------------------------------------------------------
+    def reset(self, seed: int) -> Carry:
+        """New targets, drop heights and actuation (seeded); hoppers level and at rest."""
+        c, n = self.cfg, self.cfg.num_envs
+        rng = np.random.default_rng(seed)
+        tz = rng.uniform(*c.target_z_range, n)
+        z0 = rng.uniform(*c.init_z_range, n)
+        self.target = torch.as_tensor(np.stack([np.zeros(n), np.zeros(n), tz], 1), dtype=torch.float32,
+                                      device=self.dev)
+        act = self.sim.actuation
+        if c.randomize:
+            d = rng.integers(2, 5, n)
+            act.motor_tau.assign(rng.uniform(0.10, 0.14, n).astype(np.float32))
+            act.eff_force.assign(rng.uniform(0.95, 1.05, n).astype(np.float32))
+            act.eff_torque.assign(rng.uniform(0.9, 1.1, (n, 3)).astype(np.float32))
+        else:
+            d = np.full(n, 3)
+            act.motor_tau.fill_(0.125)
+            act.eff_force.fill_(1.0)
+            act.eff_torque.assign(np.ones((n, 3), np.float32))
+        act.set_motor_delay(d)
+        self.delay = torch.as_tensor(d, dtype=torch.long, device=self.dev)
+        s = self.sim.state()
+        self.sim.reset(s, pos=np.stack([np.zeros(n), np.zeros(n), z0], 1))
+        state = {f: _torch(getattr(s, f)).clone() for f in SIM_FIELDS}
+        L = PowerFeatures.length(self.stride)
+        z = lambda *shape: torch.zeros(*shape, device=self.dev)  # noqa: E731
+        return Carry(state, z(n), z(n, 4), torch.ones(n, device=self.dev), PowerFeatures(z(n, L, 4), z(n), self.stride),
+                     z(n, 20), torch.sqrt((self.target[:, :2] ** 2).sum(1)), torch.ones(n, dtype=torch.bool,
+                                                                                      device=self.dev))
+
+    def noise(self, seed: int, steps: int) -> torch.Tensor:
+        """Observation noise (steps, N, 37), seeded."""
+        g = torch.Generator(device="cpu").manual_seed(int(seed))
+        return (self.cfg.obs_noise_std * torch.randn(steps, self.cfg.num_envs, 37, generator=g)).to(self.dev)
+
+    def params(self, logphi: torch.Tensor | None, names) -> dict:
+        """Reward parameters: the fixed ones and exp(log phi) for ``names``."""
+        P = dict(self.base)
+        if logphi is not None:
+            for j, k in enumerate(names):
+                P[k] = torch.exp(logphi[j])
+        return P
+
+    def set_values(self, values: dict) -> None:
+        for k, v in values.items():
+            self.base[k] = float(v)
+
+    # -- rollout ----------------------------------------------------------------------------
+    def rollout(self, theta: dict, carry: Carry, steps: int, noise: torch.Tensor, logphi=None, names=(),
+                plant: bool = True, smooth: bool = True, record: list | None = None,
+                hold: torch.Tensor | None = None) -> tuple[Carry, WindowStats]:
+        """``steps`` closed-loop control steps from ``carry``; on torch's graph unless called
+        under ``torch.no_grad()``. Environments that terminate stop contributing (their later
+        steps are masked; the terminating step still earns its reward, as in the env).
+        ``record``: a list that receives the observations of alive environments, detached.
+        ``hold`` (N,) int: environment i stays at ``carry`` for its first hold[i] steps (staggered
+        drops of the burn-in; graph-free use only)."""
+        P = self.params(logphi, names)
+        n = self.cfg.num_envs
+        ar = torch.arange(n, device=self.dev)
+        st, c, w_r, soc, pf = carry.state, carry.contact, carry.rotor_speed, carry.soc, carry.power
+        hist, dxy, alive = carry.action_hist, carry.d_xy, carry.alive.clone()
+        J = torch.zeros((), device=self.dev)
+        terms_sum = torch.zeros(n, 18, device=self.dev)
+        energy = torch.zeros(n, device=self.dev)
+        apex_sq = torch.zeros(n, device=self.dev)
+        apex_n = torch.zeros(n, device=self.dev)
+        log_survive = torch.zeros(n, device=self.dev)
+        alive_steps = torch.zeros(n, device=self.dev)
+        tz = self.target[:, 2]
+        for t in range(steps):
+            obs = observation(st, c, self.target, hist, noise[t])
+            if record is not None:
+                record.append(obs.detach()[alive])
+            a = torch.func.functional_call(self.actor, theta, (obs,)).clamp(-1.0, 1.0)
+            u = 0.5 * a + 0.5
+            mh = st["motor_hist"]
+            pwm = torch.where((self.delay > 0)[:, None], mh[ar, (self.delay - 1).clamp(min=0)], u)  # u_target[t-d]
+            pf = pf.push(pwm)
+            p_hat = self.estimator(pf.features())
+            vz_prev = st["body_v"][:, 2]
+            out = sim_step(self.sim, st, u)
+            st = {f: out[f] for f in SIM_FIELDS}
+            c = out["contact"]
+            terms, term, dxy = reward_terms(P, st, c, self.target, a, hist[:, -4:], p_hat, dxy,
+                                            self.smooth if smooth else None, self.contact_threshold)
+            m = alive.to(terms.dtype)
+            R = terms.sum(1) * m
+            J = J + R.sum() / n
+            terms_sum = terms_sum + terms.detach() * m[:, None]
+            alive_steps = alive_steps + m
+            if plant:
+                w_r, soc, p_el = plant_step(self.plant, w_r, soc, pwm, self.dt)
+                energy = energy + p_el * self.dt * m
+                z, vz = st["body_p"][:, 2], st["body_v"][:, 2]
+                apex = ((vz_prev > 0) & (vz <= 0) & (c < 0.5)).to(z.dtype) * m
+                apex_sq = apex_sq + apex * (z - tz) ** 2
+                apex_n = apex_n + apex
+                q = st["body_q"]
+                p_z = torch.sigmoid((self.base["term_z"] - z) / self.cfg.fail_scale_z)
+                p_t = torch.sigmoid((q[:, 0] ** 2 + q[:, 1] ** 2 - self.base["term_tilt"]) / self.cfg.fail_scale_tilt)
+                log_survive = log_survive + (torch.log1p(-p_z.clamp(max=1 - 1e-6)) +
+                                             torch.log1p(-p_t.clamp(max=1 - 1e-6))) * m
+            hist = torch.cat([hist[:, 4:], a], 1)
+            alive = alive & ~term
+            if hold is not None:
+                keep = t < hold
+                k1 = keep[:, None]
+                st = {f: torch.where(keep.view(-1, *([1] * (v.dim() - 1))), carry.state[f], v) for f, v in st.items()}
+                c, soc = torch.where(keep, carry.contact, c), torch.where(keep, carry.soc, soc)
+                w_r, hist = torch.where(k1, carry.rotor_speed, w_r), torch.where(k1, carry.action_hist, hist)
+                dxy, alive = torch.where(keep, carry.d_xy, dxy), torch.where(keep, carry.alive, alive)
+                pf = PowerFeatures(torch.where(keep[:, None, None], carry.power.hist, pf.hist),
+                                   torch.where(keep, carry.power.s, pf.s), pf.stride)
+        new = Carry(st, c, w_r, soc, pf, hist, dxy, alive)
+        parts = {"returns": (terms_sum.sum(0) / n).tolist(), "failed": float((~alive).float().mean())}
+        O = None
+        if plant:
+            cfg = self.cfg
+            t_hop = 2.0 * torch.sqrt(2.0 * torch.clamp(tz - self.asset.foot_offset, min=0.01) / self.base["g"])
+            p_mean = energy / (alive_steps.clamp(min=1.0) * self.dt)
+            e_hop = (p_mean * t_hop).mean()
+            apex_mse = apex_sq.sum() / apex_n.sum().clamp(min=1.0)
+            fail = (1.0 - torch.exp(log_survive)).mean()
+            O = cfg.w_energy * e_hop + cfg.w_apex * apex_mse + cfg.w_fail * fail
+            parts.update(energy_per_hop=float(e_hop.detach()), apex_rmse=float(torch.sqrt(apex_mse.detach())),
+                         apexes=float(apex_n.sum()), fail_soft=float(fail.detach()),
+                         power_mean=float(p_mean.detach().mean()), objective=float(O.detach()))
+        return new, WindowStats(J, O, parts)
+
+
+def _torch(a):
+    import warp as wp
+
+    return wp.to_torch(a)
+
+
+# -- the tuner ----------------------------------------------------------------------------------
+
+class _Adam:
+    """Adam on a numpy vector (the handful of log weights)."""
+
+    def __init__(self, n: int, lr: float, b1: float = 0.9, b2: float = 0.999, eps: float = 1e-8):
+        self.lr, self.b1, self.b2, self.eps = lr, b1, b2, eps
+        self.m, self.v, self.k = np.zeros(n), np.zeros(n), 0
+
+    def step(self, x: np.ndarray, g: np.ndarray) -> np.ndarray:
+        self.k += 1
+        self.m = self.b1 * self.m + (1 - self.b1) * g
+        self.v = self.b2 * self.v + (1 - self.b2) * g * g
+        mh, vh = self.m / (1 - self.b1 ** self.k), self.v / (1 - self.b2 ** self.k)
+        return x - self.lr * mh / (np.sqrt(vh) + self.eps)
+
+
+def _flat(gs) -> torch.Tensor:
+    return torch.cat([g.reshape(-1) for g in gs])
+
+
+class RewardTuner:
+    """The meta-gradient loop of the module docstring, one :meth:`iteration` at a time.
+
+    The pieces are public for tests and experiments: :meth:`start` (window starts),
+    :meth:`inner` (J, Psi, d, G), :meth:`lookahead` (theta'), :meth:`outer` (O, v) and
+    :meth:`meta_gradient` (all of it), :meth:`lookahead_objective` (O(theta'(log phi)) alone, for
+    finite differences).
+    """
+
+    def __init__(self, cfg: RewardTuneConfig, actor: torch.nn.Module, asset=None):
+        self.cfg = cfg.validate()
+        self.loop = ClosedLoop(cfg, actor, asset)
+        self.names = tuple(cfg.params)
+        init = cfg.initial_values()
+        self.loop.set_values(init)
+        self.log0 = np.log([init[k] for k in self.names])
+        self.logphi = self.log0.copy()
+        self.adam = _Adam(len(self.names), cfg.meta_lr)
+        self.theta = {k: p.detach().clone() for k, p in actor.named_parameters()}
+        self.keys = list(self.theta)
+        self.k = 0
+        self.burn = int(round(cfg.burn_in_s / self.loop.dt))
+        self.steps = max(1, int(round(cfg.horizon_s / self.loop.dt)))
+
+    def values(self) -> dict[str, float]:
+        """Current reward parameters (all of ``TUNABLE``)."""
+        v = {k: self.loop.base[k] for k in TUNABLE}
+        v.update({k: float(math.exp(x)) for k, x in zip(self.names, self.logphi)})
+        return v
+
+    def start(self, seed: int, theta: dict | None = None) -> Carry:
+        """The window's start: reset plus the graph-free, staggered burn-in under ``theta``
+        (default: the current policy)."""
+        carry = self.loop.reset(seed)
+        spread = int(round(self.cfg.burn_in_spread_s / self.loop.dt))
+        steps = self.burn + spread
+        if steps > 0:
+            g = torch.Generator(device="cpu").manual_seed(int(seed) + 13)
+            hold = torch.randint(0, spread + 1, (self.cfg.num_envs,), generator=g).to(self.loop.dev)
+            with torch.no_grad():
+                carry, _ = self.loop.rollout(self.theta if theta is None else theta, carry, steps,
+                                             self.loop.noise(seed + 7, steps), plant=True, hold=hold)
+        return carry.detached()
+
+    def _unflat(self, vec: torch.Tensor) -> dict:
+        out, off = {}, 0
+        for k in self.keys:
+            nk = self.theta[k].numel()
+            out[k] = vec[off:off + nk].reshape(self.theta[k].shape)
+            off += nk
+        return out
+
+    def _action_jvp(self, obs: torch.Tensor, vec: torch.Tensor, theta: dict) -> torch.Tensor:
+        """J_a vec: the change of the actor's mean actions (pre-clamp) on ``obs`` (B, 37) per unit
+        step along the flat parameter vector ``vec``, at parameters ``theta``."""
+        primal = {k: theta[k].detach() for k in self.keys}
+        tangent = {k: v.detach() for k, v in self._unflat(vec).items()}
+        _, out = torch.func.jvp(lambda p: torch.func.functional_call(self.loop.actor, p, (obs,)), (primal,), (tangent,))
+        return out
+
+    def _logphi(self, logphi=None, grad: bool = True) -> torch.Tensor:
+        x = self.logphi if logphi is None else logphi
+        return torch.tensor(np.asarray(x, np.float64), dtype=torch.float32, device=self.loop.dev, requires_grad=grad)
+
+    def inner(self, theta: dict, carry: Carry, noise: torch.Tensor, logphi: torch.Tensor, per_param: bool = True):
+        """Inner rollout at ``theta`` (leaf tensors with requires_grad) and its gradients.
+
+        Returns a dict: ``J`` (float), ``stats`` (:class:`WindowStats`), ``psi`` (P,) dJ/dlog phi,
+        ``d`` flat grad_theta J, ``G`` (P, n_theta) rows g_j = grad_theta Psi_j (when
+        ``per_param``), ``obs`` (B, 37) the window's observations of alive environments.
+        """
+        obs_rec: list = []
+        _, st = self.loop.rollout(theta, carry, self.steps, noise, logphi, self.names, plant=True, record=obs_rec)
+        params = [theta[k] for k in self.keys]
+        psi = torch.autograd.grad(st.J, logphi, create_graph=per_param, retain_graph=True)[0]
+        d = _flat(torch.autograd.grad(st.J, params, retain_graph=per_param))
+        G = None
+        if per_param:
+            rows = []
+            for j in range(len(self.names)):
+                gj = torch.autograd.grad(psi[j], params, retain_graph=j + 1 < len(self.names), allow_unused=True)
+                rows.append(_flat([torch.zeros_like(q) if g is None else g for g, q in zip(gj, params)]))
+            G = torch.stack(rows)
+        return {"J": float(st.J.detach()), "stats": st, "psi": psi.detach(), "d": d, "G": G,
+                "obs": torch.cat(obs_rec)}
+
+    def lookahead(self, theta: dict, d: torch.Tensor, obs: torch.Tensor):
+        """theta' = theta + delta d / r, r = RMS of J_a d over ``obs`` (the action-space step).
+        Returns (theta' as leaf tensors with requires_grad, r, J_a d)."""
+        Jd = self._action_jvp(obs, d, theta)
+        r = float(Jd.pow(2).mean().sqrt())
+        if not math.isfinite(r) or r == 0.0:
+            raise FloatingPointError(f"the inner gradient does not move the actions (r = {r})")
+        step = self._unflat(d * (self.cfg.inner_step / r))
+        return {k: (theta[k].detach() + step[k]).requires_grad_(True) for k in self.keys}, r, Jd
+
+    def outer(self, theta2: dict, carry: Carry, noise: torch.Tensor, logphi: torch.Tensor, grad: bool = True):
+        """Outer rollout at theta' from the same starts and noise: (O float, v flat grad or None, stats)."""
+        _, st = self.loop.rollout(theta2, carry, self.steps, noise, logphi.detach(), self.names, plant=True)
+        v = _flat(torch.autograd.grad(st.O, [theta2[k] for k in self.keys])) if grad else None
+        return float(st.O.detach()), v, st
+
+    def lookahead_objective(self, carry: Carry, noise: torch.Tensor, logphi) -> float:
+        """O(theta'(log phi)) at the current policy (no meta-gradient): for finite-difference checks."""
+        theta = {k: v.detach().clone().requires_grad_(True) for k, v in self.theta.items()}
+        lp = self._logphi(logphi)
+        res = self.inner(theta, carry, noise, lp, per_param=False)
+        theta2, _, _ = self.lookahead(theta, res["d"], res["obs"])
+        with torch.no_grad():
+            _, st = self.loop.rollout(theta2, carry, self.steps, noise, lp.detach(), self.names, plant=True)
+        return float(st.O)
+
+    def meta_gradient(self, carry: Carry, noise: torch.Tensor) -> dict:
+        """One look-ahead: inner rollout and gradients, step, outer rollout and gradient, meta-gradient.
+
+        Returns a dict with ``ok``, ``meta_grad`` (dO/dlog phi, numpy), the look-ahead parameters
+        ``theta_next``, the inner and outer window stats and diagnostics.
+        """
+        cfg = self.cfg
+        theta = {k: v.detach().clone().requires_grad_(True) for k, v in self.theta.items()}
+        logphi = self._logphi()
+        t0 = time.perf_counter()
+        res = self.inner(theta, carry, noise, logphi)
+        d, G, inner = res["d"], res["G"], res["stats"]
+        t1 = time.perf_counter()
+        if not torch.isfinite(d).all() or not torch.isfinite(G).all() or float(d.norm()) == 0.0:
+            return {"ok": False, "reason": f"non-finite or zero inner gradient (|d| = {float(d.norm())})",
+                    "inner": inner.parts}
+        try:
+            theta2, r, Jd = self.lookahead(theta, d, res["obs"])
+        except FloatingPointError as exc:
+            return {"ok": False, "reason": str(exc), "inner": inner.parts}
+        O2, v, outer = self.outer(theta2, carry, noise, logphi)
+        t2 = time.perf_counter()
+        if not torch.isfinite(v).all():
+            return {"ok": False, "reason": "non-finite outer gradient", "inner": inner.parts, "outer": outer.parts}
+        # theta' = theta + delta d / r(d), r^2 = <d, d> in the action metric <x, y> = mean (J_a x).(J_a y):
+        # dtheta'/dlog phi_j = (delta / r) (g_j - d <d, g_j> / r^2); the observations depend on theta only
+        dMg = torch.stack([(Jd * self._action_jvp(res["obs"], G[j], theta)).mean() for j in range(len(self.names))])
+        scale = cfg.inner_step / r
+        meta = scale * (G @ v - (v @ d) * dMg / (r * r))
+        return {"ok": True, "meta_grad": meta.detach().cpu().double().numpy(), "theta_next": theta2,
+                "inner": inner.parts, "outer": outer.parts, "J_inner": res["J"], "J_outer": float(outer.J.detach()),
+                "O_inner": float(inner.O.detach()), "O_outer": O2, "grad_norm": float(d.norm()),
+                "action_rate": r, "param_step": scale * float(d.norm()), "outer_grad_norm": float(v.norm()),
+                "psi": res["psi"].cpu().double().numpy().tolist(), "time_inner_s": t1 - t0,
+                "time_outer_s": t2 - t1}
+
+    def validate_policy(self) -> dict:
+        """O of the current policy on a fixed batch (seed ``seed * 1000 + 999``, no graph): the
+        learner's progress under the co-adapted weights, comparable across iterations."""
+        seed = self.cfg.seed * 1000 + 999
+        carry = self.start(seed)
+        with torch.no_grad():
+            _, st = self.loop.rollout(self.theta, carry, self.steps, self.loop.noise(seed, self.steps),
+                                      torch.tensor(self.logphi, dtype=torch.float32), self.names, plant=True)
+        return st.parts
+
+    def iteration(self) -> dict:
+        """One meta-gradient iteration; returns its record (values before the update, objective, ...)."""
+        cfg = self.cfg
+        seed = cfg.seed * 1000 + self.k
+        t0 = time.perf_counter()
+        carry = self.start(seed)
+        res = self.meta_gradient(carry, self.loop.noise(seed, self.steps))
+        rec = {"iteration": self.k, "seed": seed, "values": self.values(), "ok": res["ok"]}
+        if res["ok"]:
+            g = res["meta_grad"]
+            x = self.adam.step(self.logphi, g)
+            lim = math.log(cfg.max_ratio)
+            self.logphi = np.clip(x, self.log0 - lim, self.log0 + lim)
+            if cfg.carry_policy:
+                self.theta = {k: v.detach().clone() for k, v in res["theta_next"].items()}
+            rec.update({k: res[k] for k in ("O_inner", "O_outer", "J_inner", "J_outer", "grad_norm", "action_rate",
+                                            "param_step", "outer_grad_norm", "inner", "outer", "time_inner_s",
+                                            "time_outer_s")})
+            rec["meta_grad"] = dict(zip(self.names, g.tolist()))
+        else:
+            rec["reason"] = res["reason"]
+        rec["values_next"] = self.values()
+        if cfg.validation:
+            rec["validation"] = self.validate_policy()
+        rec["wall_s"] = time.perf_counter() - t0
+        self.k += 1
+        return rec
+
+
+def _load_policy(path: str):
+    from warphop.rl.policy import default_policy_path, load_actor
+
+    p = pathlib.Path(path) if path else default_policy_path()
+    actor, meta = load_actor(p)
+    for q in actor.parameters():
+        q.requires_grad_(False)
+    return actor, p
+
+
+def tune(cfg: RewardTuneConfig, out_dir, progress=True, command: str | None = None) -> dict:
+    """Run the tuner; write ``history.json``, ``history.csv``, ``reward_tune.png`` and
+    ``reward_weights_tuned.json`` into ``out_dir``. Returns the summary (also in history.json)."""
+    cfg.validate()
+    if cfg.torch_threads > 0:
+        torch.set_num_threads(cfg.torch_threads)
+    out = pathlib.Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    actor, policy_path = _load_policy(cfg.policy)
+    tuner = RewardTuner(cfg, actor)
+    rows = []
+    t0 = time.perf_counter()
+    for k in range(cfg.iterations):
+        rec = tuner.iteration()
+        rows.append(rec)
+        if progress:
+            _print_progress(rec, k, cfg.iterations, tuner.names, time.perf_counter() - t0)
+    final = tuner.values()
+    summary = {"config": _jsonable(dataclasses.asdict(cfg)), "policy": str(policy_path), "initial":
+               cfg.initial_values(), "tuned": final, "iterations": rows, "wall_s": time.perf_counter() - t0,
+               "command": command}
+    (out / "history.json").write_text(json.dumps(summary, indent=2, default=float) + "\n")
+    _write_csv(out / "history.csv", rows, tuner.names)
+    plot_history(rows, tuner.names, cfg.initial_values(), out / "reward_tune.png")
+    save_reward_weights(out / "reward_weights_tuned.json", {k: final[k] for k in tuner.names},
+                        command=command, policy=str(policy_path), iterations=cfg.iterations,
+                        objective_first=_first(rows, "O_outer"), objective_last=_last(rows, "O_outer"),
+                        paper={k: PAPER_WEIGHTS[k] for k in tuner.names})
+    return summary
+
+
+def _first(rows, key):
+    vals = [r[key] for r in rows if r.get("ok")]
+    return vals[0] if vals else None
+
+
+def _last(rows, key):
+    vals = [r[key] for r in rows if r.get("ok")]
+    return vals[-1] if vals else None
+
+
+def _jsonable(d):
+    return json.loads(json.dumps(d, default=lambda x: list(x) if isinstance(x, tuple) else str(x)))
+
+
+def _print_progress(rec, k, n, names, elapsed):
+    if rec["ok"]:
+        o = rec["outer"]
+        msg = (f"iter {k + 1}/{n}  O {rec['O_inner']:.3f} -> {rec['O_outer']:.3f}  (E_hop {o['energy_per_hop']:.2f} J, "
+               f"apex {o['apex_rmse']:.3f} m, fail {o['failed']:.0%})  ")
+    else:
+        msg = f"iter {k + 1}/{n}  skipped: {rec['reason']}  "
+    if "validation" in rec:
+        msg += f"val O {rec['validation']['objective']:.3f}  "
+    msg += " ".join(f"{nm} {rec['values_next'][nm]:.4g}" for nm in names)
+    eta = elapsed / (k + 1) * (n - k - 1)
+    print(msg + f"  [{rec['wall_s']:.1f} s/it, eta {eta:.0f} s]", file=sys.stderr, flush=True)
+
+
+def _write_csv(path, rows, names):
+    cols = ["iteration", "ok", "O_inner", "O_outer", "J_inner", "J_outer", "energy_per_hop", "apex_rmse", "apexes",
+            "failed", "power_mean", "grad_norm", "O_validation"] + list(names) + [f"dO_dlog_{k}" for k in names] + \
+        ["wall_s"]
+    with open(path, "w", newline="") as fh:
+        wr = csv.writer(fh)
+        wr.writerow(cols)
+        for r in rows:
+            o = r.get("outer", {})
+            wr.writerow([r["iteration"], int(r["ok"]), r.get("O_inner"), r.get("O_outer"), r.get("J_inner"),
+                         r.get("J_outer"), o.get("energy_per_hop"), o.get("apex_rmse"), o.get("apexes"),
+                         o.get("failed"), o.get("power_mean"), r.get("grad_norm"),
+                         r.get("validation", {}).get("objective")]
+                        + [r["values"][k] for k in names] + [r.get("meta_grad", {}).get(k) for k in names]
+                        + [r["wall_s"]])
+
+
+def plot_history(rows, names, init: dict, path) -> pathlib.Path:
+    """Two panels: each tuned value over its initial value (log scale), and the outer objective
+    O(theta') per iteration with its moving average."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    it = [r["iteration"] for r in rows] + [rows[-1]["iteration"] + 1]
+    fig, (a1, a2) = plt.subplots(2, 1, figsize=(7.5, 6.5), sharex=True)
+    for k in names:
+        vals = [r["values"][k] for r in rows] + [rows[-1]["values_next"][k]]
+        a1.plot(it, np.asarray(vals) / init[k], label=f"{k} ({init[k]:g} -> {vals[-1]:.3g})")
+    a1.set_yscale("log")
+    a1.axhline(1.0, color="k", lw=0.6)
+    a1.set_ylabel("value / paper value")
+    a1.legend(fontsize=8, ncol=2)
+    a1.set_title("reward-weight trajectory (meta-gradient, Adam in log space)")
+    ok = [r for r in rows if r.get("ok")]
+    if ok:
+        x = [r["iteration"] for r in ok]
+        y = np.asarray([r["O_outer"] for r in ok])
+        a2.plot(x, y, ".", color="C0", alpha=0.5, label="O(theta') on the iteration's own starts")
+        if len(y) >= 3:
+            w = min(5, len(y))
+            ma = np.convolve(y, np.ones(w) / w, mode="valid")
+            a2.plot(x[w - 1:], ma, color="C0", label=f"moving average ({w})")
+    val = [r for r in rows if "validation" in r]
+    if val:
+        a2.plot([r["iteration"] + 1 for r in val], [r["validation"]["objective"] for r in val], "-", color="C3",
+                label="O of the carried policy, fixed validation starts")
+    a2.set_xlabel("iteration")
+    a2.set_ylabel("outer objective O")
+    a2.legend(fontsize=8)
+    fig.tight_layout()
+    path = pathlib.Path(path)
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
+# -- evaluation: PPO with tuned vs paper weights ---------------------------------------------
+
+def compare_ppo(weights: dict, out_dir, seeds=(42,), iterations: int = 30, eval_per_height: int = 2,
+                eval_duration: float = 15.0, heights=(1.0, 1.1, 1.2, 1.3, 1.4, 1.5), eval_seed: int = 2026,
+                train_overrides: dict | None = None, progress=True) -> dict:
+    """Train PPO (``cpu`` preset, ``iterations`` iterations, same seeds) with the paper's reward
+    weights and with ``weights``; evaluate both with ``warphop.rl.evaluate.evaluate`` on the same
+    held-out starts. Writes ``comparison.json`` into ``out_dir`` and returns it."""
+    from warphop.rl.config import preset
+    from warphop.rl.evaluate import evaluate
+    from warphop.rl.runner import train
+
+    out = pathlib.Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    arms = {"paper": {}, "tuned": dict(weights)}
+    rows = []
+    for seed in seeds:
+        for arm, over in arms.items():
+            run = out / f"ppo_{arm}_seed{seed}"
+            if progress:
+                print(f"compare: training {arm} weights, seed {seed} -> {run}", file=sys.stderr, flush=True)
+            cfg = preset("cpu", seed=int(seed), max_iterations=int(iterations), **(train_overrides or {}))
+            t0 = time.perf_counter()
+            rec = train(cfg, run, env_overrides=over, quiet=True)
+            wall = time.perf_counter() - t0
+            _, m = evaluate(f"ppo:{run / 'policy.pt'}", heights=heights, per_height=eval_per_height, seed=eval_seed,
+                            duration=eval_duration)
+            s = m["summary"]
+            row = {"arm": arm, "seed": int(seed), "weights": over or {k: PAPER_WEIGHTS[k] for k in weights},
+                   "sustained_fraction": s["sustained_fraction"], "apex_error_mean": s["apex_error_mean"],
+                   "cycle_power_mean": s.get("cycle_power_mean"), "thrust_ratio_mean": s.get("thrust_ratio_mean"),
+                   "train_wall_s": wall, "selected": rec.get("selected")}
+            rows.append(row)
+            if progress:
+                print(f"compare: {arm} seed {seed}: sustained {row['sustained_fraction']:.0%}, apex error "
+                      f"{row['apex_error_mean']:.3f} m, cycle power {row['cycle_power_mean']:.2f} W",
+                      file=sys.stderr, flush=True)
+    agg = {}
+    for arm in arms:
+        rs = [r for r in rows if r["arm"] == arm]
+        agg[arm] = {k: float(np.nanmean([r[k] for r in rs])) for k in ("sustained_fraction", "apex_error_mean",
+                                                                      "cycle_power_mean", "thrust_ratio_mean")}
+    res = {"seeds": list(seeds), "iterations": iterations, "heights": list(heights), "per_height": eval_per_height,
+           "eval_seed": eval_seed, "eval_duration_s": eval_duration, "runs": rows, "mean": agg}
+    (out / "comparison.json").write_text(json.dumps(res, indent=2, default=float) + "\n")
+    return res
