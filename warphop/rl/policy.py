@@ -25,7 +25,9 @@ __all__ = ["load_actor", "PolicyController", "ppo_controller_from_spec", "onnx_c
 
 def default_policy_path() -> pathlib.Path:
     """The shipped policy (assets/policy/ppo_hopper.pt)."""
-    return pathlib.Path(__file__).resolve().parents[1].parent / "assets" / "policy" / "ppo_hopper.pt"
+    from importlib import resources
+
+    return pathlib.Path(str(resources.files("warphop.assets") / "policy" / "ppo_hopper.pt"))
 
 
 def load_actor(path, device="cpu") -> tuple[torch.nn.Module, dict]:

@@ -91,6 +91,8 @@ def train(cfg: TrainConfig, run_dir, resume: str | None = None, env_overrides: d
     bc_stats = None
     if resume:
         runner.load(resume)
+        if cfg.bc_teacher:
+            freeze_normaliser(runner.alg.get_policy())
     elif cfg.bc_teacher:
         bc_stats = warm_start(runner, cfg, env_cfg, quiet)
     if cfg.critic_warmup_iterations > 0:
@@ -149,7 +151,23 @@ def warm_start(runner: HopperRunner, cfg: TrainConfig, env_cfg: EnvConfig, quiet
 
     bc = BCConfig(teacher=cfg.bc_teacher, num_envs=min(cfg.num_envs, 512), episodes=cfg.bc_episodes,
                   episode_s=cfg.bc_episode_s, epochs=cfg.bc_epochs, dagger_rounds=cfg.bc_dagger_rounds)
-    return behaviour_clone(runner.alg.get_policy(), env_cfg, bc, seed=cfg.seed, log=lambda m: print(m, flush=True))
+    actor = runner.alg.get_policy()
+    stats = behaviour_clone(actor, env_cfg, bc, seed=cfg.seed, log=lambda m: print(m, flush=True))
+    freeze_normaliser(actor)
+    return stats
+
+
+def freeze_normaliser(actor) -> None:
+    """Stop the actor's observation normaliser from learning further.
+
+    rsl-rl updates it from every rollout; after a warm start its statistics come from the teacher's
+    data, and letting the fine-tuning rollouts (more falls, more tilt) shift them changes the
+    cloned controller's effective gains even with frozen weights: that alone collapsed the warm
+    start within a few iterations. The critic's normaliser keeps learning.
+    """
+    norm = getattr(actor, "obs_normalizer", None)
+    if norm is not None and hasattr(norm, "count"):
+        norm.until = int(norm.count)
 
 
 def _freeze_actor_for(runner: HopperRunner, iterations: int) -> None:
