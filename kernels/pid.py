@@ -39,6 +39,7 @@ from warphop.kernels.dynamics import delayed_target
 
 RAD2DEG = wp.constant(180.0 / math.pi)
 DEG2RAD = wp.constant(math.pi / 180.0)
+PULSE_MASS_EPS = wp.constant(0.01)  # relaxed pulse-timer regulariser per unit temperature
 GATE_CLAMP = wp.constant(60.0)  # |x / T| beyond this the logistic is 0 or 1 to float precision
 
 
@@ -125,11 +126,11 @@ class PIDConsts:
     temperature: float
     """0: exact hard switches; > 0: logistic gates of width temperature * scale."""
     scale_z: float
-    """Height scale of the relaxed height gates [m]."""
+    """Width of the relaxed height gates at temperature 1 [m]."""
     scale_v: float
-    """Velocity scale of the relaxed velocity gates [m/s]."""
+    """Width of the relaxed velocity gates at temperature 1 [m/s]."""
     scale_t: float
-    """Time scale of the relaxed timer gates [s]."""
+    """Width of the relaxed time gates at temperature 1 [s]."""
 
 
 @wp.struct
@@ -216,7 +217,7 @@ def pid_noise(seed: int, step0: int, noise: wp.array2d(dtype=PIDNoise)):
 
 @wp.func
 def gate(x: float, scale: float, temperature: float):
-    """Step 1[x > 0] when ``temperature == 0``, else the logistic of x / (temperature * scale)."""
+    """Step 1[x > 0] when ``temperature == 0``, else the logistic sigmoid(x / (temperature scale))."""
     if temperature > 0.0:
         a = wp.clamp(x / (temperature * scale), -GATE_CLAMP, GATE_CLAMP)
         return 1.0 / (1.0 + wp.exp(-a))
@@ -303,8 +304,9 @@ def pid_update(
     w_air = m.air - f_td + f_end
     w_stance = st0 - f_tr
     w_pulse = m.pulse - f_end + f_tr
-    # mean time since the trigger of the pulse mass (the new mass starts at 0)
-    t_pulse = (m.pulse - f_end) * tau / (w_pulse + 1.0e-6)
+    # mean time since the trigger of the pulse mass (the new mass starts at 0); the regulariser
+    # (zero for the exact controller) keeps the mean smooth where the relaxed pulse mass is tiny
+    t_pulse = (m.pulse - f_end) * tau / (w_pulse + PULSE_MASS_EPS * T + 1.0e-9)
 
     # at touchdown the flight's highest point (the start height before the first hop) sets the next
     # pulse: T = pulse_s + k_p e + I, I += k_i e after each hop apex, e = z* - apex
@@ -419,6 +421,7 @@ def pid_step(
 def pid_reset(
     gains: wp.array(dtype=PIDGains),
     body_p: wp.array(dtype=wp.vec3),
+    body_v: wp.array(dtype=wp.vec3),
     body_w: wp.array(dtype=wp.vec3),
     target: wp.array(dtype=wp.vec3),
     mem: wp.array(dtype=PIDMemory),
@@ -471,10 +474,12 @@ class LossMemory:
     """Sum of the radial landing errors [m]."""
     n_hops: float
     """Counted hops (touchdowns after a lift-off)."""
+    n_td: float
+    """Touchdowns, the first landing of the start included."""
     e_first: float
-    """Energy at the first counted touchdown [J]."""
+    """Energy at the first touchdown [J]."""
     e_last: float
-    """Energy at the last counted touchdown [J]."""
+    """Energy at the last touchdown [J]."""
     failed: float
     """1 once the SPEC section 6 termination holds (z < z_fail or q_x^2 + q_y^2 > tilt_fail)."""
 
@@ -495,12 +500,6 @@ class LossWeights:
     """Termination height [m] (SPEC section 6: 0.05)."""
     tilt_fail: float
     """Termination tilt q_x^2 + q_y^2 (SPEC section 6: 0.5)."""
-    z_touchdown: float
-    """Touchdown height for the target's ballistic hop period [m]."""
-    g: float
-    """Gravity [m/s^2]."""
-    duration: float
-    """Rollout duration [s]."""
 
 
 @wp.kernel
@@ -545,8 +544,9 @@ def loss_track(
     o.apex_abs = m.apex_abs + count * wp.abs(err)
     o.land_sq = m.land_sq + count * d2
     o.land_abs = m.land_abs + count * wp.sqrt(d2 + 1.0e-12)
-    o.e_first = wp.where(count > 0.0 and m.n_hops == 0.0, energy, m.e_first)
-    o.e_last = wp.where(count > 0.0, energy, m.e_last)
+    o.e_first = wp.where(td > 0.0 and m.n_td == 0.0, energy, m.e_first)
+    o.e_last = wp.where(td > 0.0, energy, m.e_last)
+    o.n_td = m.n_td + td
     o.n_hops = m.n_hops + count
     o.hopped = wp.max(m.hopped, lift)
     # the apex of the current flight: restart at lift-off, then the running maximum
@@ -555,12 +555,6 @@ def loss_track(
     o.failed = wp.where(p[2] < W.z_fail or tilt > W.tilt_fail, 1.0, m.failed)
     o.c_prev = c
     mem_out[i] = o
-
-
-@wp.func
-def hop_period(W: LossWeights, z_target: float):
-    """Ballistic flight time of a hop to ``z_target`` from the touchdown height [s]."""
-    return 2.0 * wp.sqrt(2.0 * wp.max(z_target - W.z_touchdown, 0.01) / W.g)
 
 
 @wp.kernel
@@ -575,16 +569,19 @@ def loss_final(
     """Per-environment loss and its terms (energy per hop [J], apex MSE [m^2], landing MSE [m^2],
     failed); ``loss`` gets the batch mean.
 
-    Energy per hop in the loss is the rollout's mean plant power times the target's ballistic hop
-    period (a differentiable stand-in for energy / hops: the hop count is an integer).
+    Energy per hop: the plant energy between the first and the last touchdown over the cycles
+    between them (whole hop cycles only: energy spent after the last touchdown, whose share of a
+    cycle depends on where the rollout happens to end, is not counted). A rollout with fewer than
+    two touchdowns or no hop apex fails.
     """
     i = wp.tid()
     m = mem[i]
     n = wp.max(m.n_hops, 1.0)
-    e_hop = m.energy / W.duration * hop_period(W, target[i][2])
+    cycles = m.n_td - 1.0
+    e_hop = wp.where(cycles > 0.0, (m.e_last - m.e_first) / wp.max(cycles, 1.0), 0.0)
     apex = m.apex_sq / n
     land = m.land_sq / n
-    fail = wp.where(m.failed > 0.0 or m.n_hops == 0.0, 1.0, 0.0)
+    fail = wp.where(m.failed > 0.0 or m.n_hops == 0.0 or cycles <= 0.0, 1.0, 0.0)
     L = W.energy * e_hop + W.apex * apex + W.landing * land + W.failure * fail
     loss_env[i] = L
     terms[i] = wp.vec4(e_hop, apex, land, fail)

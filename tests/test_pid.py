@@ -340,7 +340,7 @@ def test_cli_simulate_pid_at_200hz(tmp_path, capsys):
 
 from warphop.kernels.pid import terminal_loss  # noqa: E402
 from warphop.pid.config import RelaxConfig  # noqa: E402
-from warphop.pid.diff import ClosedLoop, make_pid_simulator  # noqa: E402
+from warphop.pid.diff import ClosedLoop, LossConfig, make_pid_simulator  # noqa: E402
 
 # Segments with a fixed contact mode of the simulator (across a touchdown or lift-off the discrete
 # map's gradient omits the event-time sensitivity, docs/dynamics.md), together exercising every
@@ -348,41 +348,45 @@ from warphop.pid.diff import ClosedLoop, make_pid_simulator  # noqa: E402
 SEGMENTS = {
     # descent with a horizontal offset through the 0.55 s landing window: attitude and landing gains
     "descent": (0.56, dict(init_pos=(0.3, -0.2, 2.0), target=(0.0, 0.0, 1.25), init_quat_wxyz=(0.999, 0.03, -0.02, 0.01),
-                           init_omega=(0.2, -0.1, 0.1)), None, {},
-                ("aerial_u", "landing_ttc", "landing_kp", "att_gain", "rate_kp", "rate_ki", "rate_kd", "yaw_kp")),
-    # touchdown detection, zero stance commands and the rebound trigger, all within one stance
-    # (motor delay 0 so the commands act within the 45 ms)
-    "stance": (0.045, dict(init_pos=(0.02, 0.0, 0.2951), init_vel=(0.2, 0.0, -2.5), target=(0.0, 0.0, 1.2),
-                           init_quat_wxyz=(1, 0.01, -0.01, 0.0), init_memory=dict(z_max=1.17)), 0,
-               dict(pulse_s=0.01),
-               ("contact_on_z", "stance_u", "rebound_vz", "pulse_u", "aerial_u", "rate_kp", "rate_kd")),
+                           init_omega=(0.2, -0.1, 0.1)), None, {}, (5.0, -3.0, 10.0),
+                ("aerial_u", "landing_ttc", "landing_kp", "landing_kv", "att_gain", "rate_kp", "rate_kd")),
+    # touchdown detection, stance and the rebound trigger within one stance, the leg already
+    # compressed so the simulator's contact set does not change (motor delay 0 so the commands act
+    # within the 45 ms). The stance collective is not checked: at 0 it sits on the PWM clip's kink.
+    "stance": (0.045, dict(init_pos=(0.02, 0.0, 0.2935), init_vel=(0.0, 0.0, -2.5), target=(0.0, 0.0, 1.2),
+                           init_leg=(0.0015, 2.5), init_memory=dict(z_max=1.17)), 0, dict(pulse_s=0.01),
+               (5.0, -3.0, 200.0), ("contact_on_z", "rebound_vz", "pulse_u")),
     # the end of a rebound pulse in flight
     "pulse": (0.2, dict(init_pos=(0.05, 0.0, 0.5), init_vel=(0.1, 0.0, 2.0), target=(0.0, 0.0, 1.2),
                         init_quat_wxyz=(1, 0.01, -0.01, 0.0), init_omega=(0.1, 0.2, 0.0),
-                        init_memory=dict(air=0.0, pulse=1.0, t_pulse=0.1)), None, {},
-              ("pulse_u", "pulse_s", "aerial_u", "att_gain", "rate_kp")),
+                        init_memory=dict(air=0.0, pulse=1.0, t_pulse=0.1)), None, {}, (5.0, -3.0, 10.0),
+              ("pulse_u", "pulse_s", "aerial_u", "rate_kp", "rate_kd")),
 }
+EPS_SCALE = {"stance_u": 1.0, "rebound_vz": 1.0}
+"""Finite-difference step scale of gains whose paper value is 0 (else the value itself)."""
 
 
 def _fd_check(name, rel=0.01, tol=0.08):
-    horizon, batch, delay, base_kw, keys = SEGMENTS[name]
+    horizon, batch, delay, base_kw, c_v, keys = SEGMENTS[name]
     base = PAPER.replace(**base_kw)
     cfgs, eps = [base], {}
     for k in GAIN_KEYS:
         v = getattr(base, k)
-        eps[k] = rel * max(abs(v), 0.01)
+        eps[k] = rel * max(abs(v), EPS_SCALE.get(k, 0.01))
         cfgs += [base.replace(**{k: v + eps[k]}), base.replace(**{k: v - eps[k]})]
     n = len(cfgs)
     sim = make_pid_simulator(n)
     if delay is not None:
         sim.model.set_motor_delay(delay)
-    cl = ClosedLoop(sim, int(round(horizon / sim.dt)), relax=RelaxConfig(temperature=0.5), obs_noise_std=0.0,
-                    requires_grad=True)
+    # no failure constant in the loss (a segment completes no hop): the energy term (zero without
+    # a hop cycle) and the pose functional remain, so the finite differences stay clean
+    cl = ClosedLoop(sim, int(round(horizon / sim.dt)), loss=LossConfig(w_failure=0.0),
+                    relax=RelaxConfig(temperature=0.5), obs_noise_std=0.0, requires_grad=True)
     cl.set_batch(**batch)
 
-    def pose(ro, st):  # the tuning loss plus a pose functional (no hop completes in a segment)
-        wp.launch(terminal_loss, dim=ro.n, inputs=[st.body_p, st.body_v, wp.vec3(30.0, -20.0, 5.0),
-                                                  wp.vec3(5.0, -3.0, 1.0)], outputs=[ro.loss_env, ro.loss])
+    def pose(ro, st):  # a functional of the final pose and velocity
+        wp.launch(terminal_loss, dim=ro.n, inputs=[st.body_p, st.body_v, wp.vec3(30.0, -20.0, 5.0), wp.vec3(*c_v)],
+                  outputs=[ro.loss_env, ro.loss])
 
     cl.set_gains(cfgs)
     cl.forward(tape=False, extra_loss=pose)

@@ -132,11 +132,11 @@ _SIGNED = {"rebound_vz"}
 
 @dataclasses.dataclass
 class RelaxConfig:
-    """Smooth relaxation of the phase logic (docs/pid.md): each switch 1[x > 0] becomes
-    sigmoid(x / (temperature * scale)); temperature 0 is the exact controller."""
+    """Smooth relaxation of the phase logic (docs/pid.md): each switch 1[x > 0] becomes the
+    logistic sigmoid(x / (temperature scale)); temperature 0 is the exact controller."""
 
     temperature: float = 1.0
-    """Gate width relative to the scales below; annealed toward 0 during tuning."""
+    """Gate width relative to the scales below; annealed during tuning."""
     scale_z: float = 0.01
     """Height scale of the contact gates [m]."""
     scale_v: float = 0.1

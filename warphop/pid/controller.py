@@ -108,7 +108,7 @@ class PIDController(Controller):
         tgt = self.target if self.target is not None else np.tile(np.array([0.0, 0.0, 1.2], np.float32), (n, 1))
         tgt = np.broadcast_to(np.asarray(tgt, np.float32), (n, 3))
         self.target_dev = wp.array(np.ascontiguousarray(tgt), dtype=wp.vec3, device=d)
-        wp.launch(pid_reset, dim=n, inputs=[self.gains, state.body_p, state.body_w, self.target_dev],
+        wp.launch(pid_reset, dim=n, inputs=[self.gains, state.body_p, state.body_v, state.body_w, self.target_dev],
                   outputs=[self.mem[0]], device=d)
         control.u_target.zero_()
 

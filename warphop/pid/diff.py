@@ -38,15 +38,16 @@ class LossConfig:
     """Weights of the tuning loss L = w_E E_hop + w_apex MSE_apex + w_land MSE_land + w_fail fail."""
 
     w_energy: float = 1.0
-    """Per joule of plant electrical energy per hop (mean power x the target's ballistic hop period)."""
-    w_apex: float = 300.0
-    """Per m^2 of mean squared apex-height error over the rollout's hops (10 cm -> 3)."""
+    """Per joule of plant electrical energy per hop (energy between the first and the last
+    touchdown over the cycles between them)."""
+    w_apex: float = 1000.0
+    """Per m^2 of mean squared apex-height error over the rollout's hops (3 cm RMSE -> 0.9)."""
     w_landing: float = 20.0
     """Per m^2 of mean squared landing error (radial distance of each post-lift-off touchdown
     from the xy target; 10 cm -> 0.2)."""
     w_failure: float = 20.0
     """Added per rollout that terminates (z < 0.05 m or q_x^2 + q_y^2 > 0.5, SPEC section 6) or
-    completes no hop; carries no gradient (the tuner drops such rollouts' gradients)."""
+    completes no hop cycle; carries no gradient (the tuner drops such rollouts' gradients)."""
 
     def validate(self) -> "LossConfig":
         for f in dataclasses.fields(self):
@@ -119,6 +120,7 @@ class ClosedLoop:
         self.controls = [Control(sim.model, u_target=self.u_rows[k]) for k in range(U)]
         self.tape: wp.Tape | None = None
         self._init = None
+        self._init_leg = None
         self.set_gains(PIDConfig())
         self.set_temperature(0.0 if relax is None else relax.temperature)
         self._weights()
@@ -129,9 +131,6 @@ class ClosedLoop:
         W = LossWeights()
         W.energy, W.apex, W.landing, W.failure = L.w_energy, L.w_apex, L.w_landing, L.w_failure
         W.z_fail, W.tilt_fail = 0.05, 0.5  # SPEC section 6 termination
-        W.z_touchdown = a.foot_offset
-        W.g = a.g
-        W.duration = self.steps * self.sim.dt
         self.W = W
 
     def set_temperature(self, temperature: float) -> None:
@@ -148,13 +147,16 @@ class ClosedLoop:
         self.gains = gains_array(configs, self.n, self.device, requires_grad=self.requires_grad)
 
     def set_batch(self, init_pos, target, init_vel=(0.0, 0.0, 0.0), init_quat_wxyz=(1.0, 0.0, 0.0, 0.0),
-                  init_omega=(0.0, 0.0, 0.0), init_memory: dict | None = None) -> None:
+                  init_omega=(0.0, 0.0, 0.0), init_memory: dict | None = None, init_leg=None) -> None:
         """Initial conditions and commanded targets (broadcast over environments).
 
         ``init_memory`` overrides fields of the controller's initial memory (``PIDMemory`` field ->
         value, broadcast), e.g. to start a segment in the pulse phase; default: the aerial phase.
+        Overridden fields carry no gradient to the gains that would have set them.
+        ``init_leg`` = (q_s, qd_s) starts the leg compressed (default uncompressed, at rest).
         """
         self._init = dict(pos=init_pos, vel=init_vel, quat_wxyz=init_quat_wxyz, omega=init_omega)
+        self._init_leg = init_leg
         self._init_memory = dict(init_memory or {})
         self.target.assign(np.ascontiguousarray(np.broadcast_to(np.asarray(target, np.float32), (self.n, 3))))
 
@@ -164,6 +166,9 @@ class ClosedLoop:
         if self._init is None:
             raise RuntimeError("call set_batch() before forward()")
         self.sim.reset(self.states[0], u0=0.0, **self._init)
+        if self._init_leg is not None:
+            for arr, x in zip((self.states[0].leg_q, self.states[0].leg_qd), self._init_leg):
+                arr.assign(np.ascontiguousarray(np.broadcast_to(np.asarray(x, np.float32), (self.n,))))
         self.plant.reset(self.pstates[0], soc=1.0)
         if self.obs_noise_std > 0:
             wp.launch(pid_noise, dim=(self.steps, self.n), inputs=[noise_seed(self.seed), 0], outputs=[self.noise],
@@ -173,7 +178,7 @@ class ClosedLoop:
         """Initial controller and loss memory (launches: on the tape, so gains that set the initial
         memory get their gradient)."""
         s0, d, n = self.states[0], self.device, self.n
-        wp.launch(pid_reset, dim=n, inputs=[self.gains, s0.body_p, s0.body_w, self.target],
+        wp.launch(pid_reset, dim=n, inputs=[self.gains, s0.body_p, s0.body_v, s0.body_w, self.target],
                   outputs=[self.mem[0]], device=d)
         if self._init_memory:
             host = self.mem[0].numpy()
@@ -262,28 +267,26 @@ class ClosedLoop:
     def results(self) -> dict[str, np.ndarray]:
         """Per-environment results of the last rollout (host arrays, shape (N,)).
 
-        ``loss``; the loss terms ``energy_per_hop_proxy`` [J], ``apex_mse`` [m^2], ``landing_mse``
-        [m^2], ``failed``; and the exact metrics ``energy_per_hop`` [J] (plant energy between the
-        first and last counted touchdown over the hops between them; nan with fewer than two),
-        ``apex_mae`` [m], ``landing_mean`` [m] (mean radial error), ``hops``, ``energy`` [J],
-        ``mean_power`` [W].
+        ``loss`` and its terms ``energy_per_hop`` [J] (plant energy between the first and last
+        touchdown over the cycles between them; 0 with fewer than two touchdowns), ``apex_mse``
+        [m^2], ``landing_mse`` [m^2], ``failed``; ``apex_mae`` [m], ``landing_mean`` [m] (mean
+        radial error over the hops), ``hops``, ``touchdowns``, ``energy`` [J] and ``mean_power`` [W]
+        over the whole rollout.
         """
         m = self.lmem[self._last].numpy()
         terms = self.terms.numpy()
         n = np.maximum(m["n_hops"], 1.0)
-        with np.errstate(invalid="ignore", divide="ignore"):
-            e_hop = np.where(m["n_hops"] >= 2, (m["e_last"] - m["e_first"]) / np.maximum(m["n_hops"] - 1, 1), np.nan)
         dur = self.steps * self.sim.dt
         return {
             "loss": self.loss_env.numpy().astype(np.float64),
-            "energy_per_hop_proxy": terms[:, 0].astype(np.float64),
+            "energy_per_hop": terms[:, 0].astype(np.float64),
             "apex_mse": terms[:, 1].astype(np.float64),
             "landing_mse": terms[:, 2].astype(np.float64),
             "failed": terms[:, 3] > 0.5,
-            "energy_per_hop": e_hop.astype(np.float64),
             "apex_mae": np.where(m["n_hops"] > 0, m["apex_abs"] / n, np.nan).astype(np.float64),
             "landing_mean": np.where(m["n_hops"] > 0, m["land_abs"] / n, np.nan).astype(np.float64),
             "hops": m["n_hops"].astype(np.int64),
+            "touchdowns": m["n_td"].astype(np.int64),
             "energy": m["energy"].astype(np.float64),
             "mean_power": (m["energy"] / dur).astype(np.float64),
         }

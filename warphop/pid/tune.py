@@ -1,0 +1,507 @@
+"""``warphop pid-tune``: Adam on the PID gains through differentiable closed-loop rollouts.
+
+Each iteration draws a batch of randomised starts and targets (:class:`TuneConfig`), runs the
+relaxed controller on ``wp.Tape`` (:class:`warphop.pid.diff.ClosedLoop`) for ``horizon`` seconds
+with the electrical plant, and takes one Adam step on the tuned gains in log coordinates
+(``g = g0 exp(theta)``: steps are relative, gains keep their sign), clipped to per-gain bounds.
+The temperature of the relaxation anneals geometrically toward the exact controller. Rollouts that
+fail (terminate or complete no hop) add the failure penalty to the loss and contribute no
+gradient. Each iteration also evaluates the exact controller on the same batch (the curve's
+``loss_exact``).
+
+After training, hand-tuned (the paper's) and gradient-tuned gains are evaluated with the exact
+controller on seeds the training never drew. docs/pid.md has the method and the results.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import os
+import platform
+import sys
+import time
+
+import numpy as np
+
+from warphop.pid.config import GAIN_KEYS, PIDConfig, RelaxConfig, load_gains, save_gains
+from warphop.pid.diff import ClosedLoop, LossConfig, make_pid_simulator
+
+__all__ = ["TuneConfig", "TUNED_KEYS", "sample_batch", "tune", "evaluate", "bench", "run_cli"]
+
+TUNED_KEYS: tuple[str, ...] = (
+    "pulse_u", "pulse_s", "aerial_u", "rebound_vz", "apex_kp", "apex_ki",
+    "landing_kp", "landing_kv", "tilt_per_speed", "landing_ttc", "deadband_m", "speed_limit", "tilt_limit_deg",
+    "att_gain", "rate_kp", "rate_ki", "rate_kd", "yaw_kp", "yaw_ki", "yaw_kd",
+)
+"""Gains Adam moves by default: collective, pulse timing and height law, landing feedback, attitude
+loops. Fixed: the contact thresholds and touchdown height (geometry), the final-phase time, the
+correction and PWM limits (hardware), the pulse-duration clamps, and the stance collective (thrust
+while the spring compresses only costs energy)."""
+
+BOUNDS: dict[str, tuple[float, float]] = {"pulse_u": (0.3, 1.0), "aerial_u": (0.0, 0.6), "pulse_s": (0.03, 0.4),
+                                          "rebound_vz": (-0.5, 1.5)}
+"""Absolute bounds of gains with a physical range; every other tuned gain stays in [g0 / 8, 8 g0]."""
+
+LINEAR: dict[str, float] = {"rebound_vz": 0.5}
+"""Gains tuned additively, g = g0 + scale theta (their paper value is 0): key -> scale."""
+
+
+@dataclasses.dataclass
+class TuneConfig:
+    """Settings of ``warphop pid-tune`` (flat; every field has a command-line flag or a default)."""
+
+    iters: int = 60
+    """Adam iterations (one gradient each)."""
+    num_envs: int = 256
+    """Rollouts per gradient."""
+    horizon: float = 3.0
+    """Seconds per training rollout."""
+    lr: float = 0.03
+    """Adam step size on log-gains (0.03: about 3 % per step at most)."""
+    beta1: float = 0.9
+    """Adam first-moment decay."""
+    beta2: float = 0.999
+    """Adam second-moment decay."""
+    temperature_start: float = 0.3
+    """Relaxation temperature of the first iteration."""
+    temperature_end: float = 0.1
+    """Temperature of the last iteration (geometric schedule in between)."""
+    seed: int = 0
+    """Training seed: batch k is drawn from seed and k (starts, targets, noise)."""
+    resample: bool = True
+    """Draw a new batch every iteration (False: one fixed batch, for tests)."""
+    obs_noise_std: float = 0.01
+    """The controller's observation noise in training and evaluation (the policy's)."""
+    init_z: tuple[float, float] = (0.8, 1.5)
+    """Start heights, uniform [m] (the paper's 0.8-1.5 m initial drops)."""
+    target_z: tuple[float, float] = (1.0, 1.5)
+    """Commanded apex heights, uniform [m] (the paper's 1.0-1.5 m training targets)."""
+    init_xy_radius: float = 0.3
+    """Start offsets from the xy target, area-uniform within this radius [m]."""
+    init_tilt: float = 0.05
+    """Start roll and pitch, uniform in +- this [rad]; yaw uniform in +-pi."""
+    w_energy: float = 1.0
+    """Loss weight per joule of plant energy per hop (LossConfig.w_energy)."""
+    w_apex: float = 1000.0
+    """Loss weight per m^2 of mean squared apex error (LossConfig.w_apex; 3 cm RMSE -> 0.9)."""
+    w_landing: float = 20.0
+    """Loss weight per m^2 of mean squared landing error (LossConfig.w_landing)."""
+    w_failure: float = 20.0
+    """Loss added per failed rollout (LossConfig.w_failure)."""
+    tuned_keys: tuple[str, ...] = TUNED_KEYS
+    """Gains Adam moves."""
+    clip_factor: float = 3.0
+    """Each rollout's gradient is clipped to this many times the batch's median gradient norm."""
+    eval_envs: int = 128
+    """Held-out rollouts per controller in the evaluation."""
+    eval_duration: float = 10.0
+    """Seconds per evaluation rollout."""
+    eval_seed: int = 10_000
+    """Evaluation seed (disjoint from the training draws, which use seed * 100_003 + k)."""
+
+    def loss_config(self) -> LossConfig:
+        return LossConfig(w_energy=self.w_energy, w_apex=self.w_apex, w_landing=self.w_landing,
+                          w_failure=self.w_failure)
+
+    def validate(self) -> "TuneConfig":
+        for k in ("iters", "num_envs", "eval_envs"):
+            if int(getattr(self, k)) < 1:
+                raise ValueError(f"TuneConfig.{k} must be >= 1, got {getattr(self, k)}")
+        for k in ("horizon", "lr", "temperature_start", "temperature_end", "eval_duration"):
+            x = getattr(self, k)
+            if not math.isfinite(x) or x <= 0:
+                raise ValueError(f"TuneConfig.{k} must be > 0, got {x}")
+        for k in ("init_z", "target_z"):
+            lo, hi = getattr(self, k)
+            if not (0.3 < lo <= hi < 5.0):
+                raise ValueError(f"TuneConfig.{k} must be a range within (0.3, 5) m, got {(lo, hi)}")
+        unknown = [k for k in self.tuned_keys if k not in GAIN_KEYS]
+        if unknown:
+            raise ValueError(f"TuneConfig.tuned_keys: unknown gains {unknown}")
+        self.loss_config().validate()
+        return self
+
+
+# ------------------------------------------------------------------------------------------------
+# batches
+
+
+def sample_batch(n: int, cfg: TuneConfig, rng: np.random.Generator) -> dict:
+    """Randomised starts and targets: ``set_batch`` keyword arguments (arrays over n rollouts)."""
+    r = cfg.init_xy_radius * np.sqrt(rng.uniform(0, 1, n))
+    a = rng.uniform(-np.pi, np.pi, n)
+    tz = rng.uniform(*cfg.target_z, n)
+    pos = np.stack([r * np.cos(a), r * np.sin(a), rng.uniform(*cfg.init_z, n)], 1)
+    roll, pitch = rng.uniform(-cfg.init_tilt, cfg.init_tilt, (2, n))
+    yaw = rng.uniform(-np.pi, np.pi, n)
+    cr, sr, cp, sp, cy, sy = (np.cos(roll / 2), np.sin(roll / 2), np.cos(pitch / 2), np.sin(pitch / 2),
+                              np.cos(yaw / 2), np.sin(yaw / 2))
+    quat = np.stack([cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy, cr * sp * cy + sr * cp * sy,
+                     cr * cp * sy - sr * sp * cy], 1)  # ZYX (w, x, y, z)
+    return dict(init_pos=pos, target=np.stack([np.zeros(n), np.zeros(n), tz], 1), init_quat_wxyz=quat)
+
+
+def _train_rng(cfg: TuneConfig, k: int) -> np.random.Generator:
+    return np.random.default_rng([int(cfg.seed) * 100_003 + (k if cfg.resample else 0), 7])
+
+
+# ------------------------------------------------------------------------------------------------
+# parametrisation
+
+
+class LogGains:
+    """g = g0 exp(theta) for the tuned keys (g0 + scale theta for :data:`LINEAR` keys), clipped to
+    :data:`BOUNDS` or [g0 / 8, 8 g0]. theta is the optimised vector: a step of 0.01 is about 1 %."""
+
+    def __init__(self, base: PIDConfig, keys):
+        self.base = base
+        self.keys = tuple(keys)
+        self.lin = np.array([k in LINEAR for k in self.keys])
+        self.scale = np.array([LINEAR.get(k, 1.0) for k in self.keys])
+        for k, lin in zip(self.keys, self.lin):
+            if not lin and getattr(base, k) <= 0:
+                raise ValueError(f"cannot tune gain {k!r} in log coordinates from {getattr(base, k)} (must be > 0)")
+        self.g0 = np.array([getattr(base, k) for k in self.keys], np.float64)
+        lo = np.array([BOUNDS.get(k, (g / 8, 8 * g))[0] for k, g in zip(self.keys, self.g0)])
+        hi = np.array([BOUNDS.get(k, (g / 8, 8 * g))[1] for k, g in zip(self.keys, self.g0)])
+        with np.errstate(divide="ignore", invalid="ignore"):
+            self.lo_t = np.where(self.lin, (lo - self.g0) / self.scale, np.log(np.maximum(lo, 1e-12) / self.g0))
+            self.hi_t = np.where(self.lin, (hi - self.g0) / self.scale, np.log(hi / np.where(self.lin, 1.0, self.g0)))
+        self.theta = np.zeros(len(self.keys))
+
+    def values(self) -> np.ndarray:
+        t = np.clip(self.theta, self.lo_t, self.hi_t)
+        return np.where(self.lin, self.g0 + self.scale * t, self.g0 * np.exp(t))
+
+    def jacobian(self) -> np.ndarray:
+        """dg/dtheta (diagonal)."""
+        return np.where(self.lin, self.scale, self.values())
+
+    def config(self) -> PIDConfig:
+        cfg = self.base.replace(**{k: float(v) for k, v in zip(self.keys, self.values())})
+        # keep the config valid (e.g. the final phase must stay inside the landing window)
+        if cfg.landing_ttc <= cfg.final_ttc:
+            cfg = cfg.replace(landing_ttc=cfg.final_ttc * 1.5)
+        return cfg.validate()
+
+    def grad_theta_log(self, g: np.ndarray) -> np.ndarray:
+        """A gradient already in theta coordinates (dL/dg dg/dtheta), zeroed where a bound is
+        active and the step would push outward."""
+        t = self.theta
+        g = np.where((t <= self.lo_t) & (g > 0), 0.0, g)
+        g = np.where((t >= self.hi_t) & (g < 0), 0.0, g)
+        return g
+
+
+class Adam:
+    def __init__(self, n: int, lr: float, b1: float, b2: float, eps: float = 1e-8):
+        self.m, self.v, self.k = np.zeros(n), np.zeros(n), 0
+        self.lr, self.b1, self.b2, self.eps = lr, b1, b2, eps
+
+    def step(self, grad: np.ndarray) -> np.ndarray:
+        self.k += 1
+        self.m = self.b1 * self.m + (1 - self.b1) * grad
+        self.v = self.b2 * self.v + (1 - self.b2) * grad * grad
+        mh = self.m / (1 - self.b1 ** self.k)
+        vh = self.v / (1 - self.b2 ** self.k)
+        return -self.lr * mh / (np.sqrt(vh) + self.eps)
+
+
+# ------------------------------------------------------------------------------------------------
+# training
+
+
+def _summary(res: dict) -> dict:
+    ok = ~res["failed"]
+    return {
+        "loss": float(np.mean(res["loss"])),
+        "energy_per_hop_J": float(np.mean(res["energy_per_hop"][ok])) if ok.any() else float("nan"),
+        "apex_rmse_m": float(np.sqrt(np.mean(res["apex_mse"][ok]))) if ok.any() else float("nan"),
+        "landing_rmse_m": float(np.sqrt(np.mean(res["landing_mse"][ok]))) if ok.any() else float("nan"),
+        "fail_rate": float(np.mean(res["failed"])),
+    }
+
+
+def tune(cfg: TuneConfig, init: PIDConfig | None = None, device="cpu", progress=None) -> dict:
+    """Run the optimisation; returns the tuned config, the per-iteration history and timings."""
+    cfg.validate()
+    base = (init or PIDConfig()).validate()
+    sim = make_pid_simulator(cfg.num_envs, device=device)
+    steps = int(round(cfg.horizon / sim.dt))
+    t_build = time.perf_counter()
+    cl = ClosedLoop(sim, steps, loss=cfg.loss_config(), relax=RelaxConfig(temperature=cfg.temperature_start),
+                    obs_noise_std=cfg.obs_noise_std, requires_grad=True)
+    build_s = time.perf_counter() - t_build
+    params = LogGains(base, cfg.tuned_keys)
+    opt = Adam(len(params.keys), cfg.lr, cfg.beta1, cfg.beta2)
+    history = []
+    t0 = time.perf_counter()
+    best = (math.inf, params.config(), -1)
+    for k in range(cfg.iters):
+        frac = k / max(cfg.iters - 1, 1)
+        temp = cfg.temperature_start * (cfg.temperature_end / cfg.temperature_start) ** frac
+        rng = _train_rng(cfg, k)
+        cl.set_batch(**sample_batch(cfg.num_envs, cfg, rng))
+        cl.set_seed(int(rng.integers(0, 2 ** 31 - 1)))
+        gcfg = params.config()
+        cl.set_gains(gcfg)
+        # exact controller on this batch: what the tuning is for (and the curve's honest loss)
+        cl.set_temperature(0.0)
+        cl.forward(tape=False)
+        exact = _summary(cl.results())
+        if exact["loss"] < best[0]:
+            best = (exact["loss"], gcfg, k)
+        cl.set_temperature(temp)
+        ti = time.perf_counter()
+        cl.forward(tape=True)
+        cl.backward()
+        res = cl.results()
+        grad = cl.gains_grad()
+        ok = ~res["failed"]
+        # per-rollout gradients in log coordinates; failures carry no usable gradient, and a
+        # rollout's gradient is clipped to clip_factor x the batch median norm (gradients through
+        # several hops have rare huge outliers, docs/pid.md)
+        G = np.stack([grad[key].astype(np.float64) for key in params.keys], 1) * params.jacobian()
+        G = np.where(np.isfinite(G), G, 0.0)[ok]
+        if len(G):
+            norms = np.linalg.norm(G, axis=1)
+            cap = cfg.clip_factor * np.median(norms)
+            G = G * np.minimum(1.0, cap / np.maximum(norms, 1e-30))[:, None]
+        gt = params.grad_theta_log(G.sum(0) * (len(ok) / max(len(G), 1)) if len(G) else np.zeros(len(params.keys)))
+        params.theta = np.clip(params.theta + opt.step(gt), params.lo_t, params.hi_t)
+        relaxed = _summary(res)
+        row = {"iter": k, "temperature": temp, "loss_relaxed": relaxed["loss"], "loss_exact": exact["loss"],
+               **{f"exact_{a}": b for a, b in exact.items() if a != "loss"},
+               "grad_norm": float(np.linalg.norm(gt)), "grad_s": time.perf_counter() - ti,
+               "wall_s": time.perf_counter() - t0}
+        history.append(row)
+        if progress is not None:
+            progress(k + 1, cfg.iters, row)
+    final = params.config()
+    return {"config": final, "best_exact": {"iter": best[2], "loss": best[0]}, "history": history,
+            "wall_s": time.perf_counter() - t0, "build_s": build_s, "steps": steps, "dt": sim.dt,
+            "theta": dict(zip(params.keys, params.theta.tolist()))}
+
+
+# ------------------------------------------------------------------------------------------------
+# evaluation on the exact controller
+
+
+def evaluate(configs: dict[str, PIDConfig], cfg: TuneConfig, device="cpu", progress=None) -> dict:
+    """Exact-controller metrics of each named config over the same held-out starts, targets and
+    noise (seed ``cfg.eval_seed``): per-rollout arrays and summaries."""
+    n = cfg.eval_envs
+    rng = np.random.default_rng([int(cfg.eval_seed), 11])
+    batch = sample_batch(n, cfg, rng)
+    noise_seed = int(rng.integers(0, 2 ** 31 - 1))
+    sim = make_pid_simulator(n, device=device)
+    cl = ClosedLoop(sim, int(round(cfg.eval_duration / sim.dt)), loss=cfg.loss_config(), relax=None,
+                    obs_noise_std=cfg.obs_noise_std, seed=noise_seed, requires_grad=False)
+    cl.set_batch(**batch)
+    out = {"eval_seed": cfg.eval_seed, "num_envs": n, "duration_s": cfg.eval_duration,
+           "target_z": cfg.target_z, "init_z": cfg.init_z, "controllers": {}}
+    for j, (name, c) in enumerate(configs.items()):
+        cl.set_gains(c)
+        cl.forward(tape=False)
+        r = cl.results()
+        ok = ~r["failed"]
+        e = r["energy_per_hop"][ok]
+        out["controllers"][name] = {
+            "energy_per_hop_J": float(np.mean(e)) if len(e) else float("nan"),
+            "energy_per_hop_J_median": float(np.median(e)) if len(e) else float("nan"),
+            "mean_power_W": float(np.mean(r["mean_power"][ok])) if ok.any() else float("nan"),
+            "apex_mae_m": float(np.nanmean(r["apex_mae"][ok])) if ok.any() else float("nan"),
+            "apex_rmse_m": float(np.sqrt(np.mean(r["apex_mse"][ok]))) if ok.any() else float("nan"),
+            "landing_mean_m": float(np.nanmean(r["landing_mean"][ok])) if ok.any() else float("nan"),
+            "landing_rmse_m": float(np.sqrt(np.mean(r["landing_mse"][ok]))) if ok.any() else float("nan"),
+            "fail_rate": float(np.mean(r["failed"])),
+            "hops_per_rollout": float(np.mean(r["hops"])),
+            "loss": float(np.mean(r["loss"])),
+        }
+        if progress is not None:
+            progress(j + 1, len(configs), name)
+    c = out["controllers"]
+    if "hand" in c and "tuned" in c:
+        h, t = c["hand"], c["tuned"]
+        out["energy_per_hop_change"] = t["energy_per_hop_J"] / h["energy_per_hop_J"] - 1.0
+        out["apex_mae_change_m"] = t["apex_mae_m"] - h["apex_mae_m"]
+        out["landing_mean_change_m"] = t["landing_mean_m"] - h["landing_mean_m"]
+    return out
+
+
+# ------------------------------------------------------------------------------------------------
+# benchmark: one gradient vs one forward rollout
+
+
+def bench(num_envs: int = 256, horizon: float = 3.0, repeats: int = 3, device="cpu", seed: int = 0) -> dict:
+    """Wall time of the forward rollout (exact and relaxed controller, no tape) and of one gradient
+    (taped relaxed forward + backward) of the tuning loss, same batch, same process."""
+    import warp as wp
+
+    cfg = TuneConfig(num_envs=num_envs, horizon=horizon, seed=seed)
+    sim = make_pid_simulator(num_envs, device=device)
+    steps = int(round(horizon / sim.dt))
+    t0 = time.perf_counter()
+    cl = ClosedLoop(sim, steps, loss=cfg.loss_config(), relax=RelaxConfig(temperature=0.5),
+                    obs_noise_std=cfg.obs_noise_std, requires_grad=True)
+    alloc_s = time.perf_counter() - t0
+    cl.set_batch(**sample_batch(num_envs, cfg, np.random.default_rng(seed)))
+    fwd_exact, fwd_relaxed, grad, bwd = [], [], [], []
+    # warm-up: loads (or compiles) every kernel
+    cl.set_temperature(0.0)
+    cl.forward(tape=False)
+    cl.set_temperature(0.5)
+    cl.forward(tape=True)
+    cl.backward()
+    for _ in range(repeats):
+        for temp, acc in ((0.0, fwd_exact), (0.5, fwd_relaxed)):
+            cl.set_temperature(temp)
+            wp.synchronize_device(cl.device)
+            t = time.perf_counter()
+            cl.forward(tape=False)
+            wp.synchronize_device(cl.device)
+            acc.append(time.perf_counter() - t)
+        r = cl.forward_backward()
+        grad.append(r["forward_s"] + r["backward_s"])
+        bwd.append(r["backward_s"])
+    med = lambda x: float(np.median(x))  # noqa: E731
+    return {
+        "num_envs": num_envs, "horizon_s": horizon, "control_steps": steps, "repeats": repeats,
+        "device": str(cl.device), "machine": f"{platform.machine()} {platform.processor() or platform.platform()}",
+        "cpu_count": os.cpu_count(), "warp": wp.__version__,
+        "alloc_s": alloc_s,
+        "forward_exact_s": med(fwd_exact), "forward_relaxed_s": med(fwd_relaxed),
+        "gradient_s": med(grad), "backward_s": med(bwd),
+        "gradient_over_forward_exact": med(grad) / med(fwd_exact),
+        "gradient_over_forward_relaxed": med(grad) / med(fwd_relaxed),
+        "runs": {"forward_exact_s": fwd_exact, "forward_relaxed_s": fwd_relaxed, "gradient_s": grad},
+    }
+
+
+# ------------------------------------------------------------------------------------------------
+# command line
+
+
+def _plot(history: list[dict], path: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    it = [h["iter"] for h in history]
+    fig, ax = plt.subplots(1, 2, figsize=(10, 3.6))
+    ax[0].plot(it, [h["loss_relaxed"] for h in history], label="relaxed (optimised, on the tape)")
+    ax[0].plot(it, [h["loss_exact"] for h in history], label="exact controller, same batch")
+    ax[0].set_xlabel("Adam iteration")
+    ax[0].set_ylabel("loss (batch mean)")
+    ax[0].legend()
+    ax[0].grid(alpha=0.3)
+    ax[1].plot(it, [h["exact_energy_per_hop_J"] for h in history], label="energy per hop [J]")
+    ax2 = ax[1].twinx()
+    ax2.plot(it, [100 * h["exact_apex_rmse_m"] for h in history], color="C1", label="apex RMSE [cm]")
+    ax2.plot(it, [100 * h["exact_landing_rmse_m"] for h in history], color="C2", label="landing RMSE [cm]")
+    ax[1].set_xlabel("Adam iteration")
+    ax[1].set_ylabel("energy per hop [J]")
+    ax2.set_ylabel("[cm]")
+    lines = ax[1].get_lines() + ax2.get_lines()
+    ax[1].legend(lines, [ln.get_label() for ln in lines], fontsize=8)
+    ax[1].grid(alpha=0.3)
+    fig.suptitle("warphop pid-tune: exact-controller terms on each training batch")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def _write_history(history: list[dict], out_dir: str) -> tuple[str, str]:
+    csv_path = os.path.join(out_dir, "loss_curve.csv")
+    keys = list(history[0].keys()) if history else []
+    with open(csv_path, "w") as f:
+        f.write(",".join(keys) + "\n")
+        for h in history:
+            f.write(",".join(f"{h[k]:.6g}" for k in keys) + "\n")
+    json_path = os.path.join(out_dir, "loss_curve.json")
+    with open(json_path, "w") as f:
+        json.dump(history, f, indent=1)
+    return csv_path, json_path
+
+
+def run_cli(args) -> int:
+    import warp as wp
+
+    if args.bench:
+        r = bench(num_envs=args.num_envs or 256, horizon=args.horizon or 3.0, repeats=args.bench_repeats,
+                  device=args.device, seed=args.seed or 0)
+        if args.json:
+            print(json.dumps(r, indent=2))
+        else:
+            print(f"pid-tune bench, {r['num_envs']} rollouts x {r['horizon_s']:g} s ({r['control_steps']} steps) "
+                  f"on {r['device']} ({r['machine']}):")
+            print(f"  forward, exact controller   {r['forward_exact_s']:.3f} s")
+            print(f"  forward, relaxed controller {r['forward_relaxed_s']:.3f} s")
+            print(f"  one gradient (taped forward + backward) {r['gradient_s']:.3f} s = "
+                  f"{r['gradient_over_forward_exact']:.2f}x the exact forward, "
+                  f"{r['gradient_over_forward_relaxed']:.2f}x the relaxed forward")
+        return 0
+    cfg = TuneConfig()
+    for name, attr in (("iters", "iters"), ("num_envs", "num_envs"), ("horizon", "horizon"), ("lr", "lr"),
+                       ("seed", "seed"), ("eval_envs", "eval_envs"), ("eval_duration", "eval_duration")):
+        v = getattr(args, name)
+        if v is not None:
+            setattr(cfg, attr, type(getattr(cfg, attr))(v))
+    cfg.validate()
+    init = load_gains(args.init) if args.init else PIDConfig()
+    os.makedirs(args.out_dir, exist_ok=True)
+    gains_out = args.gains_out or os.path.join(args.out_dir, "pid_tuned.json")
+    show = args.progress and not args.json
+
+    def prog(k, n, row):
+        if show:
+            print(f"\rpid-tune {k}/{n}  T={row['temperature']:.3f}  loss relaxed {row['loss_relaxed']:.3f} "
+                  f"exact {row['loss_exact']:.3f}  (E/hop {row['exact_energy_per_hop_J']:.2f} J, apex "
+                  f"{100 * row['exact_apex_rmse_m']:.1f} cm, landing {100 * row['exact_landing_rmse_m']:.1f} cm, "
+                  f"fail {100 * row['exact_fail_rate']:.0f}%)  {row['grad_s']:.1f} s/grad",
+                  end="\n" if k == n else "", file=sys.stderr, flush=True)
+
+    wp.init()
+    res = tune(cfg, init, device=args.device, progress=prog)
+    tuned = res["config"]
+    csv_path, json_path = _write_history(res["history"], args.out_dir)
+    png = os.path.join(args.out_dir, "loss_curve.png")
+    _plot(res["history"], png)
+    command = "warphop " + " ".join(getattr(args, "argv", []) or ["pid-tune"])
+    meta = {"made_by": command, "iterations": cfg.iters, "num_envs": cfg.num_envs, "horizon_s": cfg.horizon,
+            "seed": cfg.seed, "wall_s": round(res["wall_s"], 1), "tuned_keys": list(cfg.tuned_keys),
+            "loss_weights": dataclasses.asdict(cfg.loss_config()), "init": args.init or "paper gains"}
+    summary = {"gains_file": gains_out, "loss_curve": {"png": png, "csv": csv_path, "json": json_path},
+               "wall_s": res["wall_s"], "iterations": cfg.iters, "num_envs": cfg.num_envs, "horizon_s": cfg.horizon,
+               "first": res["history"][0], "last": res["history"][-1],
+               "gains": {k: getattr(tuned, k) for k in cfg.tuned_keys},
+               "gains_initial": {k: getattr(init, k) for k in cfg.tuned_keys}}
+    if not args.no_eval:
+        if show:
+            print(f"evaluating hand-tuned vs gradient-tuned on {cfg.eval_envs} held-out rollouts x "
+                  f"{cfg.eval_duration:g} s (exact controller)...", file=sys.stderr, flush=True)
+        ev = evaluate({"hand": init, "tuned": tuned}, cfg, device=args.device)
+        summary["evaluation"] = ev
+        meta["evaluation"] = {k: ev[k] for k in ("eval_seed", "num_envs", "duration_s")} | {
+            "energy_per_hop_change": ev.get("energy_per_hop_change"), "apex_mae_change_m": ev.get("apex_mae_change_m"),
+            "controllers": ev["controllers"]}
+        with open(os.path.join(args.out_dir, "evaluation.json"), "w") as f:
+            json.dump(ev, f, indent=2)
+    save_gains(gains_out, tuned, meta=meta)
+    if args.json:
+        print(json.dumps(summary, indent=2, default=float))
+    else:
+        print(f"tuned gains -> {gains_out} (load with --controller pid:{gains_out})")
+        print(f"loss curve -> {png}, {csv_path}")
+        if "evaluation" in summary:
+            ev = summary["evaluation"]
+            for name, c in ev["controllers"].items():
+                print(f"  {name:5s}: energy/hop {c['energy_per_hop_J']:.2f} J, apex MAE {100 * c['apex_mae_m']:.1f} cm, "
+                      f"landing {100 * c['landing_mean_m']:.1f} cm, fail {100 * c['fail_rate']:.0f}%, "
+                      f"mean power {c['mean_power_W']:.2f} W")
+            print(f"  energy per hop {100 * ev['energy_per_hop_change']:+.1f}%, apex MAE "
+                  f"{100 * ev['apex_mae_change_m']:+.1f} cm (tuned vs hand)")
+    return 0
