@@ -1,0 +1,323 @@
+"""experiments/: every paper-result script's --test mode (structure and sanity of its figure and table),
+the sweep runner's Ray and sequential paths, and `warphop report` on those outputs.
+
+The scripts run in this process (their main(argv)), so Warp and torch load once. Without a shipped
+policy the PPO slot is the scripted hopper (--test only), so nothing here needs files outside the repo;
+with assets/policy/ppo_hopper.pt present the scripts use it.
+"""
+
+from __future__ import annotations
+
+import importlib
+import json
+import math
+import pathlib
+import sys
+import types
+
+import pytest
+
+from conftest import ROOT
+
+EXP = pathlib.Path(ROOT) / "experiments"
+
+
+@pytest.fixture(scope="module")
+def runner(tmp_path_factory):
+    """run(name, *extra) -> result dict of experiments/<name>.py --test (memoised per name)."""
+    import torch
+
+    threads = torch.get_num_threads()  # the scripts set 1 thread; give later tests theirs back
+    sys.path.insert(0, str(EXP))
+    base = tmp_path_factory.mktemp("experiments")
+    done = {}
+
+    def run(name, *extra):
+        if name not in done:
+            mod = importlib.import_module(name)
+            argv = ["--test", "--out-dir", str(base / name), "--no-progress", *extra]
+            if name in ("fig8_reward_ablation", "table4_power_proxy"):
+                argv += ["--runs-dir", str(base / "ablation_runs"), "--backend", "sequential"]
+            assert mod.main(argv) == 0
+            res = json.loads((base / name / f"{name}.json").read_text())
+            done[name] = (res, base / name)
+        return done[name]
+
+    run.base = base
+    yield run
+    sys.path.remove(str(EXP))
+    torch.set_num_threads(threads)
+
+
+def _finite(x) -> bool:
+    return isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
+
+
+def _check_common(res, out, name):
+    assert res["experiment"] == name and res["mode"] == "test"
+    assert res["command"].startswith(f"python experiments/{name}.py") and "--test" in res["command"]
+    assert res["comparisons"], "every experiment compares with the paper"
+    for c in res["comparisons"]:
+        assert set(c) >= {"quantity", "paper", "ours", "unit"}
+    for f in res["figures"]:
+        p = out / f
+        assert p.is_file() and p.stat().st_size > 5000, f"{f} not written"
+        assert p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    for f in res["tables"]:
+        assert (out / f).is_file() and (out / f).stat().st_size > 0
+    assert str(ROOT) not in res["command"], "no machine paths in the recorded command"
+
+
+def test_fig2_power_cycles(runner):
+    res, out = runner("fig2_power_cycles")
+    _check_common(res, out, "fig2_power_cycles")
+    stacks = res["data"]["stacks"]
+    assert len(stacks) == 2 and "PID" in stacks
+    for lab, tab in stacks.items():
+        assert tab["cycles"] == 2 and len(tab["boundaries_s"]) == 3
+        assert all(_finite(p) and 1.0 < p < 60.0 for p in tab["cycle_power_w"])  # watts: between idle and hover
+        assert all(_finite(f) and 0.1 < f < 1.5 for f in tab["cycle_thrust_ratio"])
+        assert tab["boundaries_s"] == sorted(tab["boundaries_s"]) and tab["boundaries_s"][0] >= 1.0
+    assert len(res["comparisons"]) == 6  # power and thrust per stack, two reductions
+    assert (out / "fig2_ppo.npz").is_file() and (out / "fig2_pid.npz").is_file()
+
+
+def test_fig3_descent_velocity(runner):
+    res, out = runner("fig3_descent_velocity")
+    _check_common(res, out, "fig3_descent_velocity")
+    for lab, tab in res["data"]["stacks"].items():
+        assert tab["n"] == 2 and len(tab["v_mean"]) == len(tab["phase"]) == 101
+        assert tab["phase"][0] == 0.0 and tab["phase"][-1] == 1.0
+        v_td, _ = tab["v_touchdown_mps"]
+        assert -6.0 < v_td < -1.0  # descending at touchdown
+        assert tab["ballistic_v_mps"][0] <= v_td + 0.05  # free fall is at least as fast as any braked descent
+        assert abs(tab["v_mean"][0]) < 0.3  # the phase axis starts at the apex
+        assert 0.5 < tab["touchdown_phase"][0] < 1.0
+
+
+def test_fig4_apex_tracking(runner):
+    res, out = runner("fig4_apex_tracking")
+    _check_common(res, out, "fig4_apex_tracking")
+    for lab, rows in res["data"]["stacks"].items():
+        assert [r["height_m"] for r in rows] == [0.8, 1.0, 1.2, 1.4]
+        for r in rows:
+            assert 1 <= r["n"] <= 2 and len(r["apexes_m"]) == r["n"]
+            assert all(0.3 < z < 2.5 for z in r["apexes_m"])
+    assert sum(c["quantity"].startswith("PPO apex at") for c in res["comparisons"]) == 4
+
+
+def test_fig5_landing(runner):
+    res, out = runner("fig5_landing")
+    _check_common(res, out, "fig5_landing")
+    trials = res["data"]["trials"]
+    assert len(trials) == 2
+    for lab, per_h in trials.items():
+        assert list(per_h) == ["0.8", "1.0", "1.2", "1.4"]
+        for h, tr in per_h.items():
+            assert len(tr) == 3
+            for t in tr:
+                if t["error_m"] is not None:
+                    assert 0.0 <= t["error_m"] < 2.0
+                    assert abs(math.hypot(t["dx_m"], t["dy_m"]) - t["error_m"]) < 1e-9
+    assert res["config"]["randomize_actuation"] is True
+    assert (out / "fig6_landing_error.png").is_file()
+
+
+def test_fig7_endurance(runner):
+    res, out = runner("fig7_endurance")
+    _check_common(res, out, "fig7_endurance")
+    cond = res["data"]["conditions"]
+    assert list(cond) == ["ppo-hop", "pid-hop", "pid-hover"]
+    for c, r in cond.items():
+        assert r["soc0"] == 0.01 and 0 < r["simulated_s"] <= 20.0 + 1e-6
+        assert _finite(r["endurance_min"]) and r["endurance_min"] > 0
+        assert _finite(r["end_voltage_v"]) and 2.0 < r["end_voltage_v"] < 4.3
+        assert _finite(r["energy_wh"]) and 0 < r["energy_wh"] < 0.05  # at most the 1 % of 3.1 Wh it started with (+ losses)
+        assert r["final_soc"] <= r["soc0"]
+        assert 0.7 < r["thrust_derating_final"] <= 1.0
+        assert len(r["envelope"]["v_mid"]) == len(r["envelope"]["t_min"])
+    # an almost empty battery: hover (about 50 W) fails first, and within seconds
+    assert cond["pid-hover"]["failed"] and cond["pid-hover"]["mean_power_w"] > 30
+
+
+def test_fig7_derating_matches_the_plant():
+    """The derating table is the plant's steady-state thrust ratio: 1 at full charge, falling with soc."""
+    sys.path.insert(0, str(EXP))
+    try:
+        fig7 = importlib.import_module("fig7_endurance")
+        from warphop.power.plant import load_plant_spec
+
+        soc, d = fig7.derating_table(load_plant_spec(), n=11)
+    finally:
+        sys.path.remove(str(EXP))
+    assert abs(d[-1] - 1.0) < 1e-9 and all(b >= a for a, b in zip(d, d[1:]))
+    assert 0.7 < d[0] < 0.9
+
+
+def test_fig8_reward_ablation(runner):
+    res, out = runner("fig8_reward_ablation")
+    _check_common(res, out, "fig8_reward_ablation")
+    runs = res["data"]["runs"]
+    assert sorted((r["variant"], r["seed"]) for r in runs) == sorted(
+        (v, s) for v in ("full", "no_energy", "no_efficiency") for s in (42, 43))
+    for r in runs:
+        assert _finite(r["eval"]["dz_steady_m"]) and r["eval"]["dz_steady_m"] >= 0
+        assert r["overrides"]["max_iterations"] == 1 and r["overrides"]["num_envs"] == 8
+        assert len(r["eval"]["t"]) == len(r["eval"]["z"])
+    assert set(res["data"]["medians_m"]) == {"full", "no_energy", "no_efficiency"}
+    assert res["config"]["backend"] == "sequential"
+    assert (runner.base / "ablation_runs" / "full_s42" / "policy.pt").is_file()
+
+
+def test_table4_power_proxy_reuses_the_full_runs(runner):
+    runner("fig8_reward_ablation")
+    res, out = runner("table4_power_proxy")
+    _check_common(res, out, "table4_power_proxy")
+    runs = res["data"]["runs"]
+    assert len(runs) == 4
+    assert all(r["reused"] for r in runs if r["variant"] == "full")  # trained once, by fig8
+    assert not any(r["reused"] for r in runs if r["variant"] == "power_proxy")
+    tab = res["data"]["table"]
+    for v in ("full", "power_proxy"):
+        assert tab[v]["n"] == 2 and 0 <= tab[v]["sustained"] <= 2
+        assert _finite(tab[v]["energy_est_j"]) and tab[v]["energy_est_j"] > 0
+    assert len(res["comparisons"]) == 8
+
+
+def test_fig9_estimator(runner):
+    res, out = runner("fig9_estimator")
+    _check_common(res, out, "fig9_estimator")
+    h = res["data"]["heldout"]
+    assert h["history_aware"]["n"] == 200
+    for k in ("history_aware", "static_d1", "static_d4"):
+        assert _finite(h[k]["mae"]) and 0 < h[k]["mae"] < h[k]["rmse"] + 1e-9
+    assert (out / "fig9.json").is_file()
+
+
+def test_headline_compare(runner):
+    res, out = runner("headline_compare")
+    _check_common(res, out, "headline_compare")
+    rows = res["data"]["controllers"]
+    assert "pid" in rows and len(rows) >= 2
+    for r in rows.values():
+        assert _finite(r["cycle_power_mean"]) and r["cycle_power_mean"] > 0
+    assert (out / "compare.json").is_file() and (out / "compare.csv").is_file()
+
+
+def test_report_from_existing(runner, tmp_path):
+    from warphop import report
+    from warphop.cli import main
+
+    for name in report.NAMES:
+        runner(name)
+    out = tmp_path / "REPORT.md"
+    assert main(["report", "--from-existing", "--results-dir", str(runner.base), "--out", str(out)]) == 0
+    text = out.read_text()
+    for _, ref, title, _, _ in report.EXPERIMENTS:
+        assert f"## {ref}: {title}" in text
+    for paper_number in ("11.27", "16.26", "0.781", "18.16", "24.78", "1.61"):
+        assert paper_number in text
+    assert "python experiments/fig2_power_cycles.py" in text
+    assert "Not available" not in text
+    assert "![fig2_power_cycles.png](" in text
+    # every table row has the same number of cells as its header (no stray | from the text)
+    for block in text.split("\n\n"):
+        rows = [ln for ln in block.splitlines() if ln.startswith("|")]
+        if rows:
+            n = rows[0].replace("\\|", "").count("|")
+            assert all(r.replace("\\|", "").count("|") == n for r in rows), block[:200]
+
+
+def test_report_marks_missing_results(tmp_path):
+    from warphop.report import write_report
+
+    loaded = write_report(tmp_path / "none", tmp_path / "R.md", pathlib.Path(ROOT))
+    assert all(v is None for v in loaded.values())
+    assert "Not available" in (tmp_path / "R.md").read_text()
+
+
+def test_verdict():
+    from warphop.report import verdict
+
+    assert verdict(11.27, 11.5) == "agrees"
+    assert verdict(11.27, 14.0) == "close"
+    assert verdict(0.287, 0.44) == "differs"
+    assert verdict([0.852, 0.021], [0.86, 0.02]) == "agrees"
+    assert verdict("5/5", "5/5") == "agrees" and verdict("0/5", "2/5") == "differs"
+    assert verdict(None, 1.0) == "(no paper number)" and verdict(1.0, None) == "missing"
+
+
+# ---- the sweep runner ---------------------------------------------------------------------------
+
+def _square(x, y=1):
+    return x * x + y
+
+
+@pytest.fixture()
+def sweep():
+    sys.path.insert(0, str(EXP))
+    try:
+        yield importlib.import_module("_sweep")
+    finally:
+        sys.path.remove(str(EXP))
+
+
+def test_sweep_sequential_without_ray(sweep, monkeypatch):
+    monkeypatch.setitem(sys.modules, "ray", None)  # import ray -> ImportError
+    seen = []
+    res, backend = sweep.run_jobs(_square, [{"x": 2}, {"x": 3, "y": 0}], progress=lambda k, n: seen.append((k, n)))
+    assert res == [5, 9] and backend == "sequential" and seen == [(1, 2), (2, 2)]
+    with pytest.raises(RuntimeError, match="pip install -e .\\[sweep\\]"):
+        sweep.run_jobs(_square, [{"x": 1}], backend="ray")
+    with pytest.raises(RuntimeError, match="Ray is not installed"):
+        sweep.run_jobs(_square, [{"x": 1}], address="ray://head:10001")
+
+
+def _fake_ray(calls):
+    """Just enough of Ray's API (init / remote / wait / get / shutdown), finishing jobs in reverse order."""
+    ray = types.ModuleType("ray")
+    state = {"up": False}
+
+    class Ref:
+        def __init__(self, value):
+            self.value = value
+
+    def init(address=None, runtime_env=None, **kw):
+        calls.append(("init", address, runtime_env))
+        state["up"] = True
+
+    def remote(num_cpus=1):
+        calls.append(("remote", num_cpus))
+
+        def wrap(fn):
+            return types.SimpleNamespace(remote=lambda **kw: Ref(fn(**kw)))
+        return wrap
+
+    def wait(refs, num_returns=1):
+        return refs[-num_returns:], refs[:-num_returns]
+
+    ray.init = init
+    ray.is_initialized = lambda: state["up"]
+    ray.remote = remote
+    ray.wait = wait
+    ray.get = lambda ref: ref.value
+    ray.shutdown = lambda: (calls.append(("shutdown",)), state.update(up=False))
+    return ray
+
+
+def test_sweep_ray_local_and_cluster(sweep, monkeypatch):
+    calls = []
+    monkeypatch.setitem(sys.modules, "ray", _fake_ray(calls))
+    jobs = [{"x": i} for i in range(4)]
+    res, backend = sweep.run_jobs(_square, jobs, cpus_per_job=2)
+    assert res == [1, 2, 5, 10]  # job order, although they finished in reverse
+    assert backend == "ray (local)"
+    init = next(c for c in calls if c[0] == "init")
+    assert init[1] is None and pathlib.Path(init[2]["working_dir"]) == EXP
+    assert ("remote", 2) in calls and calls[-1] == ("shutdown",)
+    calls.clear()
+    res, backend = sweep.run_jobs(_square, jobs[:2], address="ray://head:10001")
+    assert res == [1, 2] and backend == "ray (ray://head:10001)"
+    assert next(c for c in calls if c[0] == "init")[1] == "ray://head:10001"
+    res, backend = sweep.run_jobs(_square, jobs[:1], backend="sequential")
+    assert backend == "sequential"
