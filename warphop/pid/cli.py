@@ -33,6 +33,8 @@ def add_subcommands(sub) -> None:
                    help="Adam step on the normalised gains (default 0.03)")
     p.add_argument("--seed", type=int, default=None, help="training seed (evaluation seeds differ)")
     p.add_argument("--init", default=None, help="start from this gains file (default: the paper's gains)")
+    p.add_argument("--fixed-batch", action="store_true",
+                   help="one fixed batch of starts and targets for every iteration (default: a new batch each)")
     p.add_argument("--out-dir", default="out/pid_tune", help="where the loss curve, gains and report go")
     p.add_argument("--gains-out", default=None, help="tuned gains file (default OUT_DIR/pid_tuned.json)")
     p.add_argument("--eval-envs", type=_positive_int("--eval-envs"), default=None,

@@ -450,6 +450,8 @@ def run_cli(args) -> int:
         v = getattr(args, name)
         if v is not None:
             setattr(cfg, attr, type(getattr(cfg, attr))(v))
+    if args.fixed_batch:
+        cfg.resample = False
     cfg.validate()
     init = load_gains(args.init) if args.init else PIDConfig()
     os.makedirs(args.out_dir, exist_ok=True)

@@ -1,0 +1,89 @@
+"""``warphop pid-tune`` (issue 5 item 3): a tiny run lowers the loss and writes a gains file that
+``--controller pid:FILE`` loads; bad input fails with exit code 2; the shipped tuned gains load."""
+
+import json
+import os
+
+import numpy as np
+import pytest
+
+from conftest import ROOT
+from warphop.cli import main as cli_main
+from warphop.pid.config import GAIN_KEYS, PIDConfig, load_gains
+from warphop.pid.controller import controller_from_spec
+from warphop.pid.tune import TUNED_KEYS, LogGains, TuneConfig, bench, sample_batch, tune
+
+SHIPPED = os.path.join(ROOT, "assets", "pid_tuned.json")
+
+
+def test_a_tiny_tuning_run_lowers_the_loss():
+    """One fixed batch, so the iterations are comparable: the optimised (relaxed) loss falls."""
+    res = tune(TuneConfig(iters=6, num_envs=16, horizon=2.0, resample=False, lr=0.05))
+    loss = [h["loss_relaxed"] for h in res["history"]]
+    assert loss[-1] < loss[0] and min(loss[1:]) < 0.9 * loss[0], loss
+    tuned = res["config"]
+    assert any(getattr(tuned, k) != getattr(PIDConfig(), k) for k in TUNED_KEYS)
+    for k in set(GAIN_KEYS) - set(TUNED_KEYS):  # untuned gains stay the paper's
+        assert getattr(tuned, k) == getattr(PIDConfig(), k), k
+
+
+def test_cli_writes_curve_and_gains_that_load(tmp_path, capsys):
+    out = tmp_path / "run"
+    gains = tmp_path / "g.json"
+    assert cli_main(["pid-tune", "--iters", "2", "--num-envs", "8", "--horizon", "1.5", "--eval-envs", "4",
+                     "--eval-duration", "2", "--out-dir", str(out), "--gains-out", str(gains), "--json"]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    for f in ("loss_curve.png", "loss_curve.csv", "loss_curve.json", "evaluation.json"):
+        assert (out / f).stat().st_size > 0, f
+    rows = (out / "loss_curve.csv").read_text().splitlines()
+    assert rows[0].startswith("iter,temperature,loss_relaxed,loss_exact") and len(rows) == 3
+    cfg = load_gains(gains)
+    assert cfg == controller_from_spec(str(gains)).config
+    assert set(summary["evaluation"]["controllers"]) == {"hand", "tuned"}
+    meta = json.loads(gains.read_text())["meta"]
+    assert meta["made_by"].startswith("warphop pid-tune --iters 2") and meta["iterations"] == 2
+    assert cli_main(["simulate", "--controller", f"pid:{gains}", "--duration", "0.2", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["meta"]["dt"] == 0.005
+
+
+def test_bad_input_is_a_clear_error(tmp_path, capsys):
+    assert cli_main(["pid-tune", "--init", str(tmp_path / "nope.json"), "--iters", "1", "--no-eval",
+                     "--out-dir", str(tmp_path)]) == 2
+    assert "nope.json" in capsys.readouterr().err
+    with pytest.raises(ValueError, match="tuned_keys"):
+        TuneConfig(tuned_keys=("pulse_u", "warp_drive")).validate()
+    with pytest.raises(ValueError, match="target_z"):
+        TuneConfig(target_z=(1.5, 1.0)).validate()
+    with pytest.raises(ValueError, match="log coordinates"):
+        LogGains(PIDConfig(), ("stance_u",))
+
+
+def test_parametrisation_respects_bounds_and_batches_are_seeded():
+    p = LogGains(PIDConfig(), TUNED_KEYS)
+    p.theta[:] = 50.0
+    cfg = p.config()
+    assert cfg.pulse_u == 1.0 and cfg.aerial_u == 0.6 and cfg.rate_kp == pytest.approx(8 * 1.8)
+    p.theta[:] = -50.0
+    cfg = p.config()
+    assert cfg.pulse_u == pytest.approx(0.3) and cfg.rebound_vz == pytest.approx(-0.5)
+    a = sample_batch(32, TuneConfig(), np.random.default_rng(1))
+    b = sample_batch(32, TuneConfig(), np.random.default_rng(1))
+    np.testing.assert_array_equal(a["init_pos"], b["init_pos"])
+    assert np.all(np.hypot(a["init_pos"][:, 0], a["init_pos"][:, 1]) <= 0.3)
+    assert np.all((a["target"][:, 2] >= 1.0) & (a["target"][:, 2] <= 1.5))
+    np.testing.assert_allclose(np.linalg.norm(a["init_quat_wxyz"], axis=1), 1.0, rtol=1e-6)
+
+
+def test_bench_reports_gradient_over_forward():
+    r = bench(num_envs=4, horizon=0.2, repeats=1)
+    assert r["control_steps"] == 40 and r["gradient_s"] > r["forward_relaxed_s"] > 0
+    assert r["gradient_over_forward_exact"] == pytest.approx(r["gradient_s"] / r["forward_exact_s"])
+
+
+@pytest.mark.skipif(not os.path.exists(SHIPPED), reason="assets/pid_tuned.json not shipped yet")
+def test_shipped_tuned_gains_load_and_differ_from_the_paper():
+    cfg = load_gains(SHIPPED)
+    assert cfg != PIDConfig()
+    meta = json.loads(open(SHIPPED).read())["meta"]
+    assert meta["made_by"].startswith("warphop pid-tune") and meta["evaluation"]["controllers"]["tuned"]
+    assert controller_from_spec(SHIPPED).config == cfg
