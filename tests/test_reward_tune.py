@@ -16,7 +16,7 @@ import warp as wp
 import warphop
 from warphop.tuning import differentiable as D
 from warphop.tuning.reward import (PAPER_WEIGHTS, RewardTuneConfig, RewardTuner, RewardWeightsError,
-                                   load_reward_weights, save_reward_weights)
+                                   load_reward_weights, save_reward_weights, select_best)
 
 
 def _tiny_checkpoint(path, hidden=(8,), seed=0, scale=0.3):
@@ -221,12 +221,23 @@ def test_weights_file_round_trip_and_clear_errors(tmp_path):
         assert name in str(ei.value)
 
 
+def test_select_best_takes_the_smoothed_validation_minimum():
+    objs = [5.0, 4.0, 1.0, 5.0, 5.0, 2.9, 2.8, 2.9, 5.0]  # a lone dip at 2 vs a sustained low at 5-7
+    rows = [{"iteration": i, "ok": True, "values": {"w_E": float(i)}, "validation": {"objective": o}}
+            for i, o in enumerate(objs)]
+    best = select_best(rows)
+    assert best["iteration"] == 6 and best["values"] == {"w_E": 6.0}
+    assert best["objective"] == pytest.approx((2.9 + 2.8 + 2.9) / 3) and best["objective_raw"] == 2.8
+    assert select_best([{"iteration": 0, "ok": True, "values": {}}]) is None
+
+
 def test_cli_tiny_run_writes_history_plot_and_loadable_weights(tiny_policy, tmp_path, capsys):
     from warphop.cli import main
 
     out = tmp_path / "rt"
     rc = main(["reward-tune", "--policy", str(tiny_policy), "--iters", "2", "--num-envs", "4", "--horizon", "0.05",
-               "--burn-in", "0.05", "--spread", "0.05", "--out-dir", str(out), "--json", "--threads", "1"])
+               "--burn-in", "0.05", "--spread", "0.05", "--out-dir", str(out), "--json", "--threads", "1",
+               "--select", "last"])
     assert rc == 0
     summary = json.loads(capsys.readouterr().out)
     for f in ("history.json", "history.csv", "reward_tune.png", "reward_weights_tuned.json"):

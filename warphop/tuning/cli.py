@@ -30,7 +30,7 @@ def cmd_reward_tune(args) -> int:
         "policy": args.policy, "params": params, "init": init, "iterations": args.iters, "num_envs": args.num_envs,
         "burn_in_s": args.burn_in, "burn_in_spread_s": args.spread, "horizon_s": args.horizon,
         "inner_step": args.inner_step, "meta_lr": args.meta_lr, "max_ratio": args.max_ratio, "seed": args.seed,
-        "device": args.device, "torch_threads": args.threads}.items() if v is not None}
+        "device": args.device, "torch_threads": args.threads, "select": args.select}.items() if v is not None}
     if args.no_carry:
         over["carry_policy"] = False
     if args.no_validation:
@@ -116,6 +116,8 @@ def add_subcommands(sub) -> None:
     p.add_argument("--no-carry", action="store_true",
                    help="re-evaluate every iteration at the warm start instead of keeping the look-ahead policy")
     p.add_argument("--no-validation", action="store_true", help="skip the fixed-batch objective per iteration")
+    p.add_argument("--select", choices=("best", "last"), default=None,
+                   help="weights to keep: best validation objective (default) or the last iterate")
     p.add_argument("--seed", type=int, default=None, help="seed of starts, randomisation and noise")
     p.add_argument("--out-dir", default="out/reward_tune", help="where the history, plot and weights go")
     p.add_argument("--weights-out", default=None, help="also write the tuned weights here (e.g. assets/...)")

@@ -124,6 +124,10 @@ class RewardTuneConfig:
     validation: bool = True
     """After each iteration, evaluate O of the (carried) policy on one fixed batch of starts (one
     graph-free rollout): the comparable objective curve of the plot."""
+    select: str = "best"
+    """Which weights the tuned file gets: ``best`` = those of the iteration whose look-ahead policy
+    has the lowest validation objective (3-iteration moving average; early stopping against the
+    short-horizon bias, docs/reward_tuning.md), ``last`` = the final values."""
 
     def validate(self) -> "RewardTuneConfig":
         for f in dataclasses.fields(self):
@@ -154,6 +158,8 @@ class RewardTuneConfig:
                 raise ValueError(f"RewardTuneConfig.{name} must be (low, high) with 0.3 < low <= high, got {(lo, hi)}")
         if self.init is not None:
             _check_weights(self.init, "RewardTuneConfig.init")
+        if self.select not in ("best", "last"):
+            raise ValueError(f"RewardTuneConfig.select must be 'best' or 'last', got {self.select!r}")
         return self
 
     def initial_values(self) -> dict[str, float]:
@@ -669,28 +675,40 @@ def tune(cfg: RewardTuneConfig, out_dir, progress=True, command: str | None = No
         rows.append(rec)
         if progress:
             _print_progress(rec, k, cfg.iterations, tuner.names, time.perf_counter() - t0)
-    final = tuner.values()
+    best = select_best(rows)
+    final = best["values"] if cfg.select == "best" and best else tuner.values()
     summary = {"config": _jsonable(dataclasses.asdict(cfg)), "policy": str(policy_path), "initial":
-               cfg.initial_values(), "tuned": final, "iterations": rows, "wall_s": time.perf_counter() - t0,
-               "command": command}
+               cfg.initial_values(), "tuned": final, "last": tuner.values(), "best": best, "iterations": rows,
+               "wall_s": time.perf_counter() - t0, "command": command}
     (out / "history.json").write_text(json.dumps(summary, indent=2, default=float) + "\n")
     _write_csv(out / "history.csv", rows, tuner.names)
-    plot_history(rows, tuner.names, cfg.initial_values(), out / "reward_tune.png")
+    plot_history(rows, tuner.names, cfg.initial_values(), out / "reward_tune.png",
+                 best["iteration"] if best and cfg.select == "best" else None)
     save_reward_weights(out / "reward_weights_tuned.json", {k: final[k] for k in tuner.names},
-                        command=command, policy=str(policy_path), iterations=cfg.iterations,
-                        objective_first=_first(rows, "O_outer"), objective_last=_last(rows, "O_outer"),
+                        command=command, policy=str(policy_path), iterations=cfg.iterations, select=cfg.select,
+                        selected_iteration=best["iteration"] if best and cfg.select == "best" else cfg.iterations,
+                        validation_first=_val0(rows), validation_selected=best["objective"] if best else None,
                         paper={k: PAPER_WEIGHTS[k] for k in tuner.names})
     return summary
 
 
-def _first(rows, key):
-    vals = [r[key] for r in rows if r.get("ok")]
-    return vals[0] if vals else None
+def select_best(rows: list) -> dict | None:
+    """The iteration whose validation objective (after its look-ahead step; 3-point centred moving
+    average) is lowest: {iteration, values (the weights of that step), objective, objective_raw}.
+    None without validation records."""
+    idx = [i for i, r in enumerate(rows) if "validation" in r and r.get("ok")]
+    if not idx:
+        return None
+    y = np.asarray([rows[i]["validation"]["objective"] for i in idx], np.float64)
+    sm = np.array([y[max(0, j - 1):j + 2].mean() for j in range(len(y))])
+    j = int(np.argmin(sm))
+    r = rows[idx[j]]
+    return {"iteration": r["iteration"], "values": r["values"], "objective": float(sm[j]), "objective_raw": float(y[j])}
 
 
-def _last(rows, key):
-    vals = [r[key] for r in rows if r.get("ok")]
-    return vals[-1] if vals else None
+def _val0(rows):
+    v = [r["validation"]["objective"] for r in rows if "validation" in r]
+    return v[0] if v else None
 
 
 def _jsonable(d):
@@ -728,9 +746,10 @@ def _write_csv(path, rows, names):
                         + [r["wall_s"]])
 
 
-def plot_history(rows, names, init: dict, path) -> pathlib.Path:
+def plot_history(rows, names, init: dict, path, selected: int | None = None) -> pathlib.Path:
     """Two panels: each tuned value over its initial value (log scale), and the outer objective
-    O(theta') per iteration with its moving average."""
+    O(theta') per iteration with its moving average and the fixed-batch validation objective;
+    ``selected`` marks the iteration whose weights were kept."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -759,6 +778,10 @@ def plot_history(rows, names, init: dict, path) -> pathlib.Path:
     if val:
         a2.plot([r["iteration"] + 1 for r in val], [r["validation"]["objective"] for r in val], "-", color="C3",
                 label="O of the carried policy, fixed validation starts")
+    if selected is not None:
+        for ax in (a1, a2):
+            ax.axvline(selected, color="k", ls=":", lw=1)
+        a2.text(selected, a2.get_ylim()[1], " selected", va="top", fontsize=8)
     a2.set_xlabel("iteration")
     a2.set_ylabel("outer objective O")
     a2.legend(fontsize=8)
