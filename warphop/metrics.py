@@ -235,8 +235,8 @@ def hop_summary(arrays: dict, env: int, mass: float, g: float, crit: SustainedCr
         cyc = cycle_means(P, b) if len(b) > 1 else np.zeros(0)
         out["cycle_power_mean"] = float(cyc.mean()) if len(cyc) else float(P[t >= crit.t_start].mean())
         out["power_mean"] = float(P[t >= crit.t_start].mean())
-    if len(b) > 1:
-        out["cycle_thrust_ratio_mean"] = float(cycle_means(thrust_ratio(arrays["thrust"][:, env], mass, g), b).mean())
+    out["cycle_thrust_ratio_mean"] = (float(cycle_means(thrust_ratio(arrays["thrust"][:, env], mass, g), b).mean())
+                                      if len(b) > 1 else float("nan"))
     le = landing_errors(p, c, tgt)
     out["landing_error_mean"] = float(le.mean()) if len(le) else float("nan")
     out["landings"] = int(len(le))
@@ -250,10 +250,10 @@ def summarize_batch(arrays: dict, mass: float, g: float, crit: SustainedCriterio
     sustained environments, and per commanded height)."""
     n = arrays["p"].shape[1]
     per = [hop_summary(arrays, i, mass, g, crit) for i in range(n)]
-    keys = [k for k, v in per[0].items() if isinstance(v, float)]
+    keys = list(dict.fromkeys(k for r in per for k, v in r.items() if isinstance(v, float)))
     agg = {"num_envs": n, "sustained_fraction": float(np.mean([r["sustained"] for r in per]))}
     for k in keys:
-        vals = np.asarray([r[k] for r in per], np.float64)
+        vals = np.asarray([r.get(k, float("nan")) for r in per], np.float64)
         agg[k] = float(np.nanmean(vals)) if np.isfinite(vals).any() else float("nan")
     by_h: dict = {}
     for r in per:
