@@ -32,6 +32,11 @@ def add_subcommands(sub) -> None:
     p.add_argument("--lr", type=_finite_floats("--lr", positive=True), default=None,
                    help="Adam step on the normalised gains (default 0.03)")
     p.add_argument("--seed", type=int, default=None, help="training seed (evaluation seeds differ)")
+    for flag, what in (("--w-energy", "per joule of plant energy per hop (default 1)"),
+                       ("--w-apex", "per m^2 of mean squared apex error (default 1000)"),
+                       ("--w-landing", "per m^2 of mean squared landing error (default 20)"),
+                       ("--w-failure", "per failed rollout (default 20)")):
+        p.add_argument(flag, type=_finite_floats(flag), default=None, help="loss weight " + what)
     p.add_argument("--init", default=None, help="start from this gains file (default: the paper's gains)")
     p.add_argument("--fixed-batch", action="store_true",
                    help="one fixed batch of starts and targets for every iteration (default: a new batch each)")

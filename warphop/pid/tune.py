@@ -446,7 +446,9 @@ def run_cli(args) -> int:
         return 0
     cfg = TuneConfig()
     for name, attr in (("iters", "iters"), ("num_envs", "num_envs"), ("horizon", "horizon"), ("lr", "lr"),
-                       ("seed", "seed"), ("eval_envs", "eval_envs"), ("eval_duration", "eval_duration")):
+                       ("seed", "seed"), ("eval_envs", "eval_envs"), ("eval_duration", "eval_duration"),
+                       ("w_energy", "w_energy"), ("w_apex", "w_apex"), ("w_landing", "w_landing"),
+                       ("w_failure", "w_failure")):
         v = getattr(args, name)
         if v is not None:
             setattr(cfg, attr, type(getattr(cfg, attr))(v))
