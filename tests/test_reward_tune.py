@@ -264,3 +264,22 @@ def test_cli_rejects_a_bad_weights_file_with_exit_2(tmp_path, capsys):
     assert "unknown reward parameter 'weights_E'" in err and "bad.json" in err
     assert main(["reward-tune", "--init", str(tmp_path / "nope.json")]) == 2
     assert "no such reward-weights file" in capsys.readouterr().err
+
+
+def test_compare_ppo_trains_both_arms_from_one_warm_start_with_the_given_weights(tmp_path):
+    from warphop.tuning.reward import compare_ppo
+
+    # the first update trains only the critic (as the cpu preset does): model_0 is the shared warm start
+    tiny = dict(num_envs=16, num_steps_per_env=8, save_interval=1, bc_teacher="", critic_warmup_iterations=1,
+                num_learning_epochs=1, num_mini_batches=1, torch_threads=1)
+    res = compare_ppo({"w_E": 9.0, "lambda_P": 0.2}, tmp_path, seeds=(3,), iterations=2, eval_per_height=1,
+                      eval_duration=0.5, heights=(1.3,), train_overrides=tiny, progress=False)
+    arms = {r["arm"]: r for r in res["runs"]}
+    assert set(arms) == {"paper", "tuned", "warm_start"} and arms["warm_start"]["same_for_both_arms"]
+    assert arms["tuned"]["weights"] == {"w_E": 9.0, "lambda_P": 0.2}
+    assert arms["paper"]["weights"] == {"w_E": 12.0, "lambda_P": 0.08}
+    env_t = json.loads((tmp_path / "ppo_tuned_seed3" / "config.json").read_text())["env"]
+    env_p = json.loads((tmp_path / "ppo_paper_seed3" / "config.json").read_text())["env"]
+    assert (env_t["w_E"], env_t["lambda_P"], env_t["w_A"]) == (9.0, 0.2, 8.0)
+    assert (env_p["w_E"], env_p["lambda_P"]) == (12.0, 0.08)
+    assert json.loads((tmp_path / "comparison.json").read_text())["mean"].keys() == {"warm_start", "paper", "tuned"}

@@ -61,6 +61,7 @@ def cmd_reward_tune(args) -> int:
     if eval_weights is not None:
         cmp = compare_ppo(eval_weights, args.out_dir, seeds=args.eval_seeds, iterations=args.eval_iterations,
                           eval_per_height=args.eval_per_height, eval_duration=args.eval_duration,
+                          train_overrides={"torch_threads": args.threads} if args.threads else None,
                           progress=args.progress and not args.json)
         summary["comparison"] = cmp["mean"]
         summary["comparison_runs"] = [{k: r[k] for k in ("arm", "seed", "sustained_fraction", "apex_error_mean",
@@ -126,7 +127,7 @@ def add_subcommands(sub) -> None:
     p.add_argument("--eval-weights", default=None, metavar="FILE",
                    help="skip tuning: compare PPO with the weights of FILE against the paper's")
     p.add_argument("--eval-seeds", type=int, nargs="+", default=[42], help="training seeds of the comparison")
-    p.add_argument("--eval-iterations", type=_positive_int("--eval-iterations"), default=30,
+    p.add_argument("--eval-iterations", type=_positive_int("--eval-iterations"), default=20,
                    help="PPO iterations per comparison run (cpu preset: BC warm start from the PID first)")
     p.add_argument("--eval-per-height", type=_positive_int("--eval-per-height"), default=2,
                    help="evaluation starts per commanded height (1.0..1.5 m)")

@@ -15,14 +15,18 @@ tuned in log space:
    dynamics), then d = grad_theta J and g_j = grad_theta Psi_j (one backward pass through the
    rollout each; the reward is linear in the weights, so g_k of a weight is the gradient of that
    term's own return times the weight);
-4. look-ahead step theta' = theta + s d / |d| (a fixed-length analytic-policy-gradient ascent step);
+4. look-ahead step theta' = theta + delta d / r, r = RMS over the window's observations of J_a d
+   (J_a the actor's Jacobian): an ascent step that changes the mean actions by an RMS of delta
+   (a KL trust region for a Gaussian policy);
 5. outer rollout from the same starts with the same noise at theta': the true objective
    O = w_energy E_hop + w_apex MSE_apex + w_fail P_fail (plant electrical energy per hop, squared
    apex-height errors, soft failure probability), and v = grad_theta' O;
-6. meta-gradient dO/dlog phi_j = (s / |d|) (v - (v.d^) d^) . g_j (the derivative of the
-   normalised step, exact for one step), an Adam step on log phi, clamped to a box of
-   ``max_ratio`` around the paper's values;
-7. optionally theta <- theta' (the policy keeps learning under the current weights).
+6. meta-gradient dO/dlog phi_j = (delta / r) (v.g_j - (v.d) <d, g_j> / r^2), <x, y> the action
+   metric (the exact derivative of the normalised step; the observations depend on theta only),
+   an Adam step on log phi, clamped to a box of ``max_ratio`` around the initial values;
+7. optionally theta <- theta' (the policy keeps learning under the current weights), and the
+   objective of the new policy on a fixed validation batch; the kept weights are those of the
+   best validation iterate.
 """
 
 from __future__ import annotations
@@ -794,12 +798,16 @@ def plot_history(rows, names, init: dict, path, selected: int | None = None) -> 
 
 # -- evaluation: PPO with tuned vs paper weights ---------------------------------------------
 
-def compare_ppo(weights: dict, out_dir, seeds=(42,), iterations: int = 30, eval_per_height: int = 2,
+def compare_ppo(weights: dict, out_dir, seeds=(42,), iterations: int = 20, eval_per_height: int = 2,
                 eval_duration: float = 15.0, heights=(1.0, 1.1, 1.2, 1.3, 1.4, 1.5), eval_seed: int = 2026,
                 train_overrides: dict | None = None, progress=True) -> dict:
     """Train PPO (``cpu`` preset, ``iterations`` iterations, same seeds) with the paper's reward
-    weights and with ``weights``; evaluate both with ``warphop.rl.evaluate.evaluate`` on the same
-    held-out starts. Writes ``comparison.json`` into ``out_dir`` and returns it."""
+    weights and with ``weights``; evaluate both final policies and their common warm start
+    (``model_0.pt``, the behaviour-cloned PID: reward weights do not enter it) with
+    ``warphop.rl.evaluate.evaluate`` on the same held-out starts. ``select_best`` is off by
+    default: picking the best checkpoint would hide what the weights do to training. Writes
+    ``comparison.json`` into ``out_dir`` and returns it."""
+    from warphop.rl.checkpoint import load_checkpoint
     from warphop.rl.config import preset
     from warphop.rl.evaluate import evaluate
     from warphop.rl.runner import train
@@ -807,34 +815,69 @@ def compare_ppo(weights: dict, out_dir, seeds=(42,), iterations: int = 30, eval_
     out = pathlib.Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     arms = {"paper": {}, "tuned": dict(weights)}
+    over_train = {"select_best": False, **(train_overrides or {})}
     rows = []
+
+    def metrics(ck):
+        _, m = evaluate(f"ppo:{ck}", heights=heights, per_height=eval_per_height, seed=eval_seed,
+                        duration=eval_duration)
+        s = m["summary"]
+        return {"sustained_fraction": s["sustained_fraction"], "apex_error_mean": s["apex_error_mean"],
+                "cycle_power_mean": s.get("cycle_power_mean"), "thrust_ratio_mean": s.get("thrust_ratio_mean")}
+
     for seed in seeds:
         for arm, over in arms.items():
             run = out / f"ppo_{arm}_seed{seed}"
             if progress:
                 print(f"compare: training {arm} weights, seed {seed} -> {run}", file=sys.stderr, flush=True)
-            cfg = preset("cpu", seed=int(seed), max_iterations=int(iterations), **(train_overrides or {}))
+            cfg = preset("cpu", seed=int(seed), max_iterations=int(iterations), **over_train)
             t0 = time.perf_counter()
-            rec = train(cfg, run, env_overrides=over, quiet=True)
-            wall = time.perf_counter() - t0
-            _, m = evaluate(f"ppo:{run / 'policy.pt'}", heights=heights, per_height=eval_per_height, seed=eval_seed,
-                            duration=eval_duration)
-            s = m["summary"]
-            row = {"arm": arm, "seed": int(seed), "weights": over or {k: PAPER_WEIGHTS[k] for k in weights},
-                   "sustained_fraction": s["sustained_fraction"], "apex_error_mean": s["apex_error_mean"],
-                   "cycle_power_mean": s.get("cycle_power_mean"), "thrust_ratio_mean": s.get("thrust_ratio_mean"),
-                   "train_wall_s": wall, "selected": rec.get("selected")}
+            train(cfg, run, env_overrides=over, quiet=True)
+            row = {"arm": arm, "seed": int(seed), "weights": {k: over.get(k, PAPER_WEIGHTS[k]) for k in weights},
+                   **metrics(run / "policy.pt"), "train_wall_s": time.perf_counter() - t0}
             rows.append(row)
             if progress:
                 print(f"compare: {arm} seed {seed}: sustained {row['sustained_fraction']:.0%}, apex error "
                       f"{row['apex_error_mean']:.3f} m, cycle power {row['cycle_power_mean']:.2f} W",
                       file=sys.stderr, flush=True)
+        init = {arm: load_checkpoint(out / f"ppo_{arm}_seed{seed}" / "model_0.pt")["actor_state_dict"] for arm in arms}
+        same = all(torch.equal(init["paper"][k], init["tuned"][k]) for k in init["paper"])
+        rows.append({"arm": "warm_start", "seed": int(seed), "same_for_both_arms": same,
+                     **metrics(out / f"ppo_paper_seed{seed}" / "model_0.pt")})
     agg = {}
-    for arm in arms:
+    for arm in ("warm_start", *arms):
         rs = [r for r in rows if r["arm"] == arm]
-        agg[arm] = {k: float(np.nanmean([r[k] for r in rs])) for k in ("sustained_fraction", "apex_error_mean",
-                                                                      "cycle_power_mean", "thrust_ratio_mean")}
+        agg[arm] = {k: float(np.nanmean([np.nan if r[k] is None else r[k] for r in rs]))
+                    for k in ("sustained_fraction", "apex_error_mean", "cycle_power_mean", "thrust_ratio_mean")}
     res = {"seeds": list(seeds), "iterations": iterations, "heights": list(heights), "per_height": eval_per_height,
-           "eval_seed": eval_seed, "eval_duration_s": eval_duration, "runs": rows, "mean": agg}
+           "eval_seed": eval_seed, "eval_duration_s": eval_duration, "train_overrides": over_train, "weights": weights,
+           "runs": rows, "mean": agg}
     (out / "comparison.json").write_text(json.dumps(res, indent=2, default=float) + "\n")
     return res
+
+
+def plot_validation_curves(histories: dict, path) -> pathlib.Path:
+    """Validation objective and its parts (energy per hop, apex RMSE) per iteration for several
+    ``history.json`` files (``{label: path}``), e.g. tuned weights vs the paper's weights held fixed."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 3, figsize=(12, 3.6))
+    for label, hp in histories.items():
+        rows = [r for r in json.loads(pathlib.Path(hp).read_text())["iterations"] if "validation" in r]
+        x = [r["iteration"] + 1 for r in rows]
+        for ax, key in zip(axes, ("objective", "energy_per_hop", "apex_rmse")):
+            ax.plot(x, [r["validation"][key] for r in rows], label=label)
+    for ax, title in zip(axes, ("outer objective O", "plant energy per hop [J]", "apex RMSE [m]")):
+        ax.set_title(title, fontsize=10)
+        ax.set_xlabel("iteration (policy after the step)")
+    axes[0].legend(fontsize=8)
+    fig.suptitle("analytic-policy-gradient learner on fixed validation starts", fontsize=10)
+    fig.tight_layout()
+    path = pathlib.Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
