@@ -24,7 +24,7 @@ def add_subcommands(sub) -> None:
                     "computed on relaxed (smooth) rollouts on wp.Tape. Writes the tuned gains "
                     "(--controller pid:FILE loads them), the loss curve (PNG, CSV, JSON) and an evaluation "
                     "of hand-tuned vs tuned gains on the exact controller over held-out seeds.")
-    p.add_argument("--iters", type=_positive_int("--iters"), default=None, help="Adam iterations (default 60)")
+    p.add_argument("--iters", type=_positive_int("--iters"), default=None, help="Adam iterations (default 100)")
     p.add_argument("--num-envs", type=_positive_int("--num-envs"), default=None,
                    help="rollouts per gradient (default 256)")
     p.add_argument("--horizon", type=_finite_floats("--horizon", positive=True), default=None,
@@ -33,7 +33,7 @@ def add_subcommands(sub) -> None:
                    help="Adam step on the normalised gains (default 0.03)")
     p.add_argument("--seed", type=int, default=None, help="training seed (evaluation seeds differ)")
     for flag, what in (("--w-energy", "per joule of plant energy per hop (default 1)"),
-                       ("--w-apex", "per m^2 of mean squared apex error (default 1000)"),
+                       ("--w-apex", "per m^2 of mean squared apex error (default 400)"),
                        ("--w-landing", "per m^2 of mean squared landing error (default 20)"),
                        ("--w-failure", "per failed rollout (default 20)")):
         p.add_argument(flag, type=_finite_floats(flag), default=None, help="loss weight " + what)

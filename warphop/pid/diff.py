@@ -40,8 +40,8 @@ class LossConfig:
     w_energy: float = 1.0
     """Per joule of plant electrical energy per hop (energy between the first and the last
     touchdown over the cycles between them)."""
-    w_apex: float = 1000.0
-    """Per m^2 of mean squared apex-height error over the rollout's hops (3 cm RMSE -> 0.9)."""
+    w_apex: float = 400.0
+    """Per m^2 of mean squared apex-height error over the rollout's hops (5 cm RMSE -> 1, a joule's worth)."""
     w_landing: float = 20.0
     """Per m^2 of mean squared landing error (radial distance of each post-lift-off touchdown
     from the xy target; 10 cm -> 0.2)."""

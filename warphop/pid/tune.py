@@ -52,7 +52,7 @@ LINEAR: dict[str, float] = {"rebound_vz": 0.5}
 class TuneConfig:
     """Settings of ``warphop pid-tune`` (flat; every field has a command-line flag or a default)."""
 
-    iters: int = 60
+    iters: int = 100
     """Adam iterations (one gradient each)."""
     num_envs: int = 256
     """Rollouts per gradient."""
@@ -84,8 +84,8 @@ class TuneConfig:
     """Start roll and pitch, uniform in +- this [rad]; yaw uniform in +-pi."""
     w_energy: float = 1.0
     """Loss weight per joule of plant energy per hop (LossConfig.w_energy)."""
-    w_apex: float = 1000.0
-    """Loss weight per m^2 of mean squared apex error (LossConfig.w_apex; 3 cm RMSE -> 0.9)."""
+    w_apex: float = 400.0
+    """Loss weight per m^2 of mean squared apex error (LossConfig.w_apex; 5 cm RMSE -> 1 J)."""
     w_landing: float = 20.0
     """Loss weight per m^2 of mean squared landing error (LossConfig.w_landing)."""
     w_failure: float = 20.0
