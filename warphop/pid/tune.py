@@ -335,6 +335,17 @@ def evaluate(configs: dict[str, PIDConfig], cfg: TuneConfig, device="cpu", progr
 # benchmark: one gradient vs one forward rollout
 
 
+def _machine() -> str:
+    """CPU model and architecture (for benchmark records)."""
+    model = platform.processor()
+    try:
+        with open("/proc/cpuinfo") as f:
+            model = next((ln.split(":", 1)[1].strip() for ln in f if ln.startswith("model name")), model)
+    except OSError:
+        pass
+    return f"{platform.machine()} {model or platform.platform()}"
+
+
 def bench(num_envs: int = 256, horizon: float = 3.0, repeats: int = 3, device="cpu", seed: int = 0) -> dict:
     """Wall time of the forward rollout (exact and relaxed controller, no tape) and of one gradient
     (taped relaxed forward + backward) of the tuning loss, same batch, same process."""
@@ -349,6 +360,7 @@ def bench(num_envs: int = 256, horizon: float = 3.0, repeats: int = 3, device="c
     alloc_s = time.perf_counter() - t0
     cl.set_batch(**sample_batch(num_envs, cfg, np.random.default_rng(seed)))
     fwd_exact, fwd_relaxed, grad, bwd = [], [], [], []
+    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
     # warm-up: loads (or compiles) every kernel
     cl.set_temperature(0.0)
     cl.forward(tape=False)
@@ -369,8 +381,8 @@ def bench(num_envs: int = 256, horizon: float = 3.0, repeats: int = 3, device="c
     med = lambda x: float(np.median(x))  # noqa: E731
     return {
         "num_envs": num_envs, "horizon_s": horizon, "control_steps": steps, "repeats": repeats,
-        "device": str(cl.device), "machine": f"{platform.machine()} {platform.processor() or platform.platform()}",
-        "cpu_count": os.cpu_count(), "warp": wp.__version__,
+        "device": str(cl.device), "machine": _machine(),
+        "cpu_count": os.cpu_count(), "load_average_1min": load, "warp": wp.__version__,
         "alloc_s": alloc_s,
         "forward_exact_s": med(fwd_exact), "forward_relaxed_s": med(fwd_relaxed),
         "gradient_s": med(grad), "backward_s": med(bwd),
