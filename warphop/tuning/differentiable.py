@@ -269,7 +269,6 @@ def reward_terms(P: dict, state: dict, contact: torch.Tensor, target: torch.Tens
         P["w_progress"] * progress,
         P["w_term"] * termf,
     ]
-    cols = [c if torch.is_tensor(c) and c.shape == z.shape else torch.as_tensor(c).expand_as(z) for c in cols]
     return torch.stack(cols, 1), term, d_xy
 
 

@@ -620,7 +620,7 @@ class RewardTuner:
         carry = self.start(seed)
         with torch.no_grad():
             _, st = self.loop.rollout(self.theta, carry, self.steps, self.loop.noise(seed, self.steps),
-                                      torch.tensor(self.logphi, dtype=torch.float32), self.names, plant=True)
+                                      self._logphi(grad=False), self.names, plant=True)
         return st.parts
 
     def iteration(self) -> dict:
