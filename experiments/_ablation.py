@@ -59,8 +59,11 @@ def evaluate_policy(policy: str, seed: int, duration: float = 15.0, t0: float = 
 
 
 def train_and_evaluate(variant: str, seed: int, run_dir: str, preset_name: str = "cpu", overrides: dict | None = None,
-                       eval_seed: int = 0, eval_duration: float = 15.0, threads: int = 1, retrain: bool = False) -> dict:
-    """Train (or reuse) one ablation run and evaluate its final policy; returns a JSON-able dict."""
+                       eval_seed: int = 0, eval_duration: float = 15.0, threads: int = 1, retrain: bool = False,
+                       checkpoints=()) -> dict:
+    """Train (or reuse) one ablation run and evaluate its final policy (and the intermediate
+    checkpoints ``model_<it>.pt`` of the iterations in ``checkpoints``, where saved: how the
+    variant's reward moves the policy during training); returns a JSON-able dict."""
     import time
 
     import torch
@@ -92,17 +95,24 @@ def train_and_evaluate(variant: str, seed: int, run_dir: str, preset_name: str =
         record = json.loads(marker.read_text())["record"]
     train_s = time.perf_counter() - t0
     ev = evaluate_policy(str(policy), eval_seed, eval_duration)
+    drift = []
+    for it in checkpoints or ():
+        ck = run / f"model_{int(it)}.pt"
+        if ck.is_file():
+            e = evaluate_policy(str(ck), eval_seed, eval_duration)
+            drift.append({"iteration": int(it), **{k: e[k] for k in ("dz_steady_m", "sustained", "fell_at_s",
+                                                                     "apex_median_m", "power_plant_mean_w")}})
     return {**job, "run_dir": str(run), "reused": bool(reused), "train_wall_s": train_s,
             "training_record": {k: record.get(k) for k in ("iterations", "transitions", "wall_time_s", "selected")},
-            "eval": ev}
+            "eval": ev, "checkpoints": drift}
 
 
 def make_jobs(variants, seeds, runs_dir, preset_name: str, overrides: dict, eval_seed: int, eval_duration: float,
-              threads: int, retrain: bool) -> list[dict]:
+              threads: int, retrain: bool, checkpoints=()) -> list[dict]:
     runs = pathlib.Path(runs_dir).resolve()
     return [{"variant": v, "seed": int(s), "run_dir": str(runs / f"{v}_s{s}"), "preset_name": preset_name,
              "overrides": overrides, "eval_seed": eval_seed, "eval_duration": eval_duration, "threads": threads,
-             "retrain": retrain} for v in variants for s in seeds]
+             "retrain": retrain, "checkpoints": list(checkpoints)} for v in variants for s in seeds]
 
 
 def add_sweep_options(ap, default_runs: str) -> None:

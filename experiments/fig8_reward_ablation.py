@@ -41,7 +41,10 @@ def figure(results: list[dict], seeds, path, show_seed: int) -> None:
 
     plt = C.pyplot()
     variants = list(dict.fromkeys(r["variant"] for r in results))
-    fig, (ax, bx) = plt.subplots(2, 1, figsize=(8.0, 6.4), gridspec_kw={"height_ratios": [1.3, 1]})
+    drift = any(r.get("checkpoints") for r in results)
+    fig, axs = plt.subplots(3 if drift else 2, 1, figsize=(8.0, 9.2 if drift else 6.4),
+                            gridspec_kw={"height_ratios": [1.3, 1, 1] if drift else [1.3, 1]})
+    ax, bx = axs[0], axs[1]
     for i, v in enumerate(variants):
         r = next((r for r in results if r["variant"] == v and r["seed"] == show_seed), None)
         if r is None:
@@ -68,7 +71,23 @@ def figure(results: list[dict], seeds, path, show_seed: int) -> None:
     bx.set_xticklabels([LABELS.get(v, v) for v in variants])
     bx.set_ylabel("Delta z_steady = P95 - P5 [m]")
     bx.set_yscale("symlog", linthresh=0.01)
-    bx.set_title("Per seed (markers, labelled); black: median; red dashed: paper median", fontsize=9)
+    bx.set_title("Final policies per seed (markers, labelled); black: median; red dashed: paper median", fontsize=9)
+    if drift:
+        cx = axs[2]
+        for i, v in enumerate(variants):
+            its = sorted({c["iteration"] for r in results if r["variant"] == v for c in r.get("checkpoints", [])})
+            med = [float(np.nanmedian([c["dz_steady_m"] for r in results if r["variant"] == v
+                                       for c in r.get("checkpoints", []) if c["iteration"] == it])) for it in its]
+            fin = [r for r in results if r["variant"] == v]
+            if fin:
+                its = its + [fin[0]["training_record"]["iterations"]]
+                med = med + [float(np.nanmedian([r["eval"]["dz_steady_m"] for r in fin]))]
+            cx.plot(its, med, "o-", color=f"C{i}", label=LABELS.get(v, v))
+        cx.set_xlabel("PPO iteration (0: behaviour-cloned start; last: final policy)")
+        cx.set_ylabel("median Delta z_steady [m]")
+        cx.set_yscale("symlog", linthresh=0.01)
+        cx.legend(fontsize=8)
+        cx.set_title("How each reward moves the policy during training (median over seeds)", fontsize=9)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
@@ -79,6 +98,9 @@ def main(argv=None) -> int:
     ap = C.parser(NAME, __doc__)
     A.add_sweep_options(ap, "out/experiments/ablation_runs")
     ap.add_argument("--variants", default=",".join(VARIANTS), help="comma-separated (default %(default)s)")
+    ap.add_argument("--checkpoints", default=None,
+                    help="also evaluate these saved iterations (model_<it>.pt) to show how each reward moves the policy "
+                         "during training (default 0,10,20,30,40,50; --test 0; 'none' for the final policy only)")
     args = ap.parse_args(argv)
     out = C.setup(args)
     import numpy as np
@@ -86,8 +108,10 @@ def main(argv=None) -> int:
     seeds, overrides = A.sweep_settings(args)
     variants = [v.strip() for v in args.variants.split(",") if v.strip()]
     duration = 3.0 if args.test else A.ABLATION_PROTOCOL["duration"]
+    ck = args.checkpoints or ("0" if args.test else "0,10,20,30,40,50")
+    checkpoints = [] if ck == "none" else [int(x) for x in ck.split(",") if x.strip()]
     jobs = A.make_jobs(variants, seeds, args.runs_dir, args.preset, overrides, args.seed, duration, args.threads,
-                       args.retrain)
+                       args.retrain, checkpoints)
     C.log(f"{len(jobs)} training jobs ({args.preset} preset{', test overrides' if args.test else ''}) -> {args.runs_dir}")
     results, backend = run_jobs(A.train_and_evaluate, jobs, args.backend, args.address, args.cpus_per_job,
                                 C.progress(args.progress, "ablation jobs"))
@@ -103,12 +127,19 @@ def main(argv=None) -> int:
                   r["eval"]["power_plant_mean_w"], r["eval"]["reason"]] for r in results])
     medians = {v: float(np.nanmedian([r["eval"]["dz_steady_m"] for r in results if r["variant"] == v]))
                for v in variants}
+    by_it = {}
+    for v in variants:
+        its = sorted({c["iteration"] for r in results if r["variant"] == v for c in r.get("checkpoints", [])})
+        by_it[v] = {str(it): float(np.nanmedian([c["dz_steady_m"] for r in results if r["variant"] == v
+                                                for c in r.get("checkpoints", []) if c["iteration"] == it]))
+                    for it in its}
     comps = [C.comparison(f"{LABELS.get(v, v)} median Delta z_steady", PAPER_MEDIAN.get(v), medians[v], "m",
                           f"{sum(r['variant'] == v for r in results)} seeds") for v in variants]
     C.write_result(out, NAME, NAME, argv, args, comps,
-                   {"medians_m": medians, "runs": [{k: v for k, v in r.items() if k != "run_dir"} for r in results]},
+                   {"medians_m": medians, "medians_by_iteration_m": by_it, "runs": [{k: v for k, v in r.items() if k != "run_dir"} for r in results]},
                    {"variants": variants, "seeds": seeds, "preset": args.preset, "overrides": overrides,
                     "backend": backend, "eval_seed": args.seed, "eval_duration_s": duration,
+                    "checkpoints": checkpoints,
                     "protocol": "start (0, 0, 1.0) m at rest, level; target (0, 0, 1.0) m; play actuation",
                     "runs_dir": C.rel(args.runs_dir)},
                    figures=[f"{NAME}.png"], tables=[f"{NAME}.json", "fig8_seeds.csv"])

@@ -165,6 +165,9 @@ def test_fig8_reward_ablation(runner):
         assert r["overrides"]["max_iterations"] == 1 and r["overrides"]["num_envs"] == 8
         assert len(r["eval"]["t"]) == len(r["eval"]["z"])
     assert set(res["data"]["medians_m"]) == {"full", "no_energy", "no_efficiency"}
+    # the intermediate checkpoint (iteration 0: the behaviour-cloned start) is evaluated too
+    assert all([c["iteration"] for c in r["checkpoints"]] == [0] for r in runs)
+    assert set(res["data"]["medians_by_iteration_m"]["full"]) == {"0"}
     assert res["config"]["backend"] == "sequential"
     assert (runner.base / "ablation_runs" / "full_s42" / "policy.pt").is_file()
 
