@@ -71,6 +71,7 @@ def figure(results: list[dict], seeds, path, show_seed: int) -> None:
     bx.set_xticklabels([LABELS.get(v, v) for v in variants])
     bx.set_ylabel("Delta z_steady = P95 - P5 [m]")
     bx.set_yscale("symlog", linthresh=0.01)
+    bx.set_ylim(bottom=0)
     bx.set_title("Final policies per seed (markers, labelled); black: median; red dashed: paper median", fontsize=9)
     if drift:
         cx = axs[2]
@@ -86,6 +87,7 @@ def figure(results: list[dict], seeds, path, show_seed: int) -> None:
         cx.set_xlabel("PPO iteration (0: behaviour-cloned start; last: final policy)")
         cx.set_ylabel("median Delta z_steady [m]")
         cx.set_yscale("symlog", linthresh=0.01)
+        cx.set_ylim(bottom=0)
         cx.legend(fontsize=8)
         cx.set_title("How each reward moves the policy during training (median over seeds)", fontsize=9)
     fig.tight_layout()
