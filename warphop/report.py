@@ -483,7 +483,9 @@ def cmd_report(args) -> int:
 
 def add_subcommands(sub) -> None:
     p = sub.add_parser("report", help="run the paper-result experiments (or read their outputs) and write REPORT.md",
-                       description=__doc__.splitlines()[0])
+                       description="Run every paper-result script in experiments/ (or read their outputs) and "
+                                   "write REPORT.md: every paper number beside ours, with the command that produced it "
+                                   "(docs/experiments.md).")
     p.add_argument("--from-existing", action="store_true", help="do not run anything; read the results in --results-dir")
     p.add_argument("--test", action="store_true", help="run every experiment in its tiny --test mode")
     p.add_argument("--results-dir", default=None, help="experiment outputs (default docs/figures/experiments)")
