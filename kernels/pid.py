@@ -10,7 +10,7 @@ have gradients almost everywhere.
 Per environment and control step (200 Hz):
 
 1. estimate: the quantities the PPO policy observes (body-frame velocity, body rates, quaternion,
-   body-frame target offset, height) plus N(0, noise_std^2) noise from a counter-based generator,
+   body-frame target offset, height) plus N(0, noise_std^2) noise (``pid_noise``, counter-based),
    mapped back to world position and velocity;
 2. contact hysteresis on the estimated height (in below ``contact_on_z``, out above
    ``contact_off_z``); a touchdown arms the stance phase (zero commands);
@@ -38,7 +38,6 @@ import warp as wp
 from warphop.kernels.dynamics import delayed_target
 
 RAD2DEG = wp.constant(180.0 / math.pi)
-DEG2RAD = wp.constant(math.pi / 180.0)
 PULSE_MASS_EPS = wp.constant(0.01)  # relaxed pulse-timer regulariser per unit temperature
 GATE_CLAMP = wp.constant(60.0)  # |x / T| beyond this the logistic is 0 or 1 to float precision
 
