@@ -62,7 +62,7 @@ def cmd_reward_tune(args) -> int:
         cmp = compare_ppo(eval_weights, args.out_dir, seeds=args.eval_seeds, iterations=args.eval_iterations,
                           eval_per_height=args.eval_per_height, eval_duration=args.eval_duration,
                           train_overrides={"torch_threads": args.threads} if args.threads else None,
-                          progress=args.progress and not args.json)
+                          progress=args.progress and not args.json, eval_checkpoints=args.eval_checkpoints)
         summary["comparison"] = cmp["mean"]
         summary["comparison_runs"] = [{k: r[k] for k in ("arm", "seed", "sustained_fraction", "apex_error_mean",
                                                          "cycle_power_mean")} for r in cmp["runs"]]
@@ -133,6 +133,8 @@ def add_subcommands(sub) -> None:
                    help="evaluation starts per commanded height (1.0..1.5 m)")
     p.add_argument("--eval-duration", type=_finite_floats("--eval-duration", positive=True), default=15.0,
                    help="seconds per evaluation rollout")
+    p.add_argument("--eval-checkpoints", action="store_true",
+                   help="also evaluate every saved checkpoint of the comparison runs (training curves)")
     p.add_argument("--threads", type=_positive_int("--threads"), default=None, help="torch threads")
     p.add_argument("--device", default=None, help="Warp / torch device (default cpu)")
     p.add_argument("--json", action="store_true", help="print a JSON summary on stdout")

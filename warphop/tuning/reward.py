@@ -800,13 +800,14 @@ def plot_history(rows, names, init: dict, path, selected: int | None = None) -> 
 
 def compare_ppo(weights: dict, out_dir, seeds=(42,), iterations: int = 20, eval_per_height: int = 2,
                 eval_duration: float = 15.0, heights=(1.0, 1.1, 1.2, 1.3, 1.4, 1.5), eval_seed: int = 2026,
-                train_overrides: dict | None = None, progress=True) -> dict:
+                train_overrides: dict | None = None, progress=True, eval_checkpoints: bool = False) -> dict:
     """Train PPO (``cpu`` preset, ``iterations`` iterations, same seeds) with the paper's reward
     weights and with ``weights``; evaluate both final policies and their common warm start
     (``model_0.pt``, the behaviour-cloned PID: reward weights do not enter it) with
     ``warphop.rl.evaluate.evaluate`` on the same held-out starts. ``select_best`` is off by
-    default: picking the best checkpoint would hide what the weights do to training. Writes
-    ``comparison.json`` into ``out_dir`` and returns it."""
+    default: picking the best checkpoint would hide what the weights do to training.
+    ``eval_checkpoints`` also evaluates every saved ``model_<it>.pt`` of both arms (the training
+    curve, key ``curves``). Writes ``comparison.json`` into ``out_dir`` and returns it."""
     from warphop.rl.checkpoint import load_checkpoint
     from warphop.rl.config import preset
     from warphop.rl.evaluate import evaluate
@@ -819,11 +820,9 @@ def compare_ppo(weights: dict, out_dir, seeds=(42,), iterations: int = 20, eval_
     rows = []
 
     def metrics(ck):
-        _, m = evaluate(f"ppo:{ck}", heights=heights, per_height=eval_per_height, seed=eval_seed,
-                        duration=eval_duration)
-        s = m["summary"]
-        return {"sustained_fraction": s["sustained_fraction"], "apex_error_mean": s["apex_error_mean"],
-                "cycle_power_mean": s.get("cycle_power_mean"), "thrust_ratio_mean": s.get("thrust_ratio_mean")}
+        return _eval_metrics(ck, heights, eval_per_height, eval_seed, eval_duration)
+
+    curves = {}
 
     for seed in seeds:
         for arm, over in arms.items():
@@ -836,6 +835,9 @@ def compare_ppo(weights: dict, out_dir, seeds=(42,), iterations: int = 20, eval_
             row = {"arm": arm, "seed": int(seed), "weights": {k: over.get(k, PAPER_WEIGHTS[k]) for k in weights},
                    **metrics(run / "policy.pt"), "train_wall_s": time.perf_counter() - t0}
             rows.append(row)
+            if eval_checkpoints:
+                curves[f"{arm}_seed{seed}"] = evaluate_run_checkpoints(run, heights, eval_per_height, eval_seed,
+                                                                       eval_duration)
             if progress:
                 print(f"compare: {arm} seed {seed}: sustained {row['sustained_fraction']:.0%}, apex error "
                       f"{row['apex_error_mean']:.3f} m, cycle power {row['cycle_power_mean']:.2f} W",
@@ -851,7 +853,7 @@ def compare_ppo(weights: dict, out_dir, seeds=(42,), iterations: int = 20, eval_
                     for k in ("sustained_fraction", "apex_error_mean", "cycle_power_mean", "thrust_ratio_mean")}
     res = {"seeds": list(seeds), "iterations": iterations, "heights": list(heights), "per_height": eval_per_height,
            "eval_seed": eval_seed, "eval_duration_s": eval_duration, "train_overrides": over_train, "weights": weights,
-           "runs": rows, "mean": agg}
+           "runs": rows, "mean": agg, "curves": curves}
     (out / "comparison.json").write_text(json.dumps(res, indent=2, default=float) + "\n")
     return res
 
@@ -881,3 +883,21 @@ def plot_validation_curves(histories: dict, path) -> pathlib.Path:
     fig.savefig(path, dpi=120)
     plt.close(fig)
     return path
+
+
+def _eval_metrics(ck, heights, per_height, seed, duration) -> dict:
+    from warphop.rl.evaluate import evaluate
+
+    _, m = evaluate(f"ppo:{ck}", heights=heights, per_height=per_height, seed=seed, duration=duration)
+    s = m["summary"]
+    return {"sustained_fraction": s["sustained_fraction"], "apex_error_mean": s["apex_error_mean"],
+            "cycle_power_mean": s.get("cycle_power_mean"), "thrust_ratio_mean": s.get("thrust_ratio_mean")}
+
+
+def evaluate_run_checkpoints(run_dir, heights=(1.0, 1.1, 1.2, 1.3, 1.4, 1.5), per_height: int = 2,
+                             seed: int = 2026, duration: float = 15.0) -> list[dict]:
+    """``warphop evaluate`` metrics of every ``model_<it>.pt`` of a training run, by iteration."""
+    run_dir = pathlib.Path(run_dir)
+    cks = sorted(run_dir.glob("model_*.pt"), key=lambda p: int(p.stem.split("_")[1]))
+    return [{"iteration": int(ck.stem.split("_")[1]), **_eval_metrics(ck, heights, per_height, seed, duration)}
+            for ck in cks]
