@@ -7,7 +7,9 @@ imported inside the handler so ``warphop --help`` stays fast.
 from __future__ import annotations
 
 import json
+import pathlib
 import shlex
+import shutil
 import sys
 
 __all__ = ["add_subcommands", "cmd_reward_tune"]
@@ -15,7 +17,7 @@ __all__ = ["add_subcommands", "cmd_reward_tune"]
 
 def cmd_reward_tune(args) -> int:
     from warphop.tuning.reward import (TUNABLE, RewardTuneConfig, RewardWeightsError, compare_ppo,
-                                       load_reward_weights, save_reward_weights, tune)
+                                       load_reward_weights, tune)
 
     # the command line that made the outputs, recorded in them (None when called in-process, e.g. tests)
     command = "warphop " + " ".join(shlex.quote(a) for a in sys.argv[1:]) if "reward-tune" in sys.argv else None
@@ -51,9 +53,9 @@ def cmd_reward_tune(args) -> int:
             print(f"warphop reward-tune: --policy: {exc}", file=sys.stderr)
             return 2
         tuned = {k: res["tuned"][k] for k in cfg.params}
-        if args.weights_out:
-            save_reward_weights(args.weights_out, tuned, command=command, policy=res["policy"],
-                                iterations=cfg.iterations)
+        if args.weights_out:  # the same file, provenance included
+            pathlib.Path(args.weights_out).parent.mkdir(parents=True, exist_ok=True)
+            shutil.copyfile(pathlib.Path(args.out_dir) / "reward_weights_tuned.json", args.weights_out)
         summary = {"out_dir": args.out_dir, "tuned": tuned, "initial": {k: res["initial"][k] for k in cfg.params},
                    "wall_s": res["wall_s"], "iterations": len(res["iterations"]),
                    "objective_first": _val(res["iterations"][0]), "objective_last": _val(res["iterations"][-1])}

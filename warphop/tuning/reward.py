@@ -689,11 +689,18 @@ def tune(cfg: RewardTuneConfig, out_dir, progress=True, command: str | None = No
     plot_history(rows, tuner.names, cfg.initial_values(), out / "reward_tune.png",
                  best["iteration"] if best and cfg.select == "best" else None)
     save_reward_weights(out / "reward_weights_tuned.json", {k: final[k] for k in tuner.names},
-                        command=command, policy=str(policy_path), iterations=cfg.iterations, select=cfg.select,
+                        command=command, policy=str(policy_path), policy_sha256=_sha256(policy_path),
+                        iterations=cfg.iterations, select=cfg.select,
                         selected_iteration=best["iteration"] if best and cfg.select == "best" else cfg.iterations,
                         validation_first=_val0(rows), validation_selected=best["objective"] if best else None,
                         paper={k: PAPER_WEIGHTS[k] for k in tuner.names})
     return summary
+
+
+def _sha256(path) -> str:
+    import hashlib
+
+    return hashlib.sha256(pathlib.Path(path).read_bytes()).hexdigest()
 
 
 def select_best(rows: list) -> dict | None:
@@ -761,9 +768,13 @@ def plot_history(rows, names, init: dict, path, selected: int | None = None) -> 
 
     it = [r["iteration"] for r in rows] + [rows[-1]["iteration"] + 1]
     fig, (a1, a2) = plt.subplots(2, 1, figsize=(7.5, 6.5), sharex=True)
-    for k in names:
+    for j, k in enumerate(names):
         vals = [r["values"][k] for r in rows] + [rows[-1]["values_next"][k]]
-        a1.plot(it, np.asarray(vals) / init[k], label=f"{k} ({init[k]:g} -> {vals[-1]:.3g})")
+        kept = f"; kept {rows[selected]['values'][k]:.3g}" if selected is not None else ""
+        # dashes keep coinciding trajectories visible (weights whose meta-gradients share a sign
+        # move at the same Adam rate)
+        a1.plot(it, np.asarray(vals) / init[k], ls=("-", "--", "-.", ":")[j % 4], lw=1.6,
+                label=f"{k} ({init[k]:g} -> {vals[-1]:.3g}{kept})")
     a1.set_yscale("log")
     a1.axhline(1.0, color="k", lw=0.6)
     a1.set_ylabel("value / paper value")
