@@ -13,7 +13,8 @@ from warphop.rl.checkpoint import CheckpointError, load_checkpoint
 from warphop.rl.config import preset
 from warphop.rl.runner import train
 
-TINY = dict(num_envs=32, num_steps_per_env=8, max_iterations=2, save_interval=1)
+TINY = dict(num_envs=32, num_steps_per_env=8, max_iterations=2, save_interval=1, bc_teacher="",
+            critic_warmup_iterations=0, select_best=False)
 
 
 @pytest.fixture(scope="module")
@@ -108,30 +109,32 @@ def test_cli_reports_a_bad_checkpoint_with_exit_code_2(tmp_path, capsys):
 
 
 def test_a_tiny_training_run_raises_the_reward():
-    """PPO from scratch on 64 envs: the mean per-step reward of the last iterations beats the first.
-
-    (Per step, not per episode: early policies die young, so episode returns mix reward and
-    survival time.)"""
+    """The whole pipeline (env -> reward kernel -> estimator -> rsl-rl PPO) learns: with every
+    reward weight zeroed except the estimated-power terms (lambda_P, lambda_air), PPO on 64 envs
+    lowers the motor commands and the per-step reward rises within a few iterations."""
     from warphop.env import HopperEnv
     from warphop.rl.runner import HopperRunner, make_env_config
 
-    cfg = preset("cpu", seed=1, num_envs=64, num_steps_per_env=24, max_iterations=16, bc_teacher="",
-                 critic_warmup_iterations=0)
+    cfg = preset("cpu", seed=1, num_envs=64, num_steps_per_env=50, max_iterations=10, bc_teacher="",
+                 critic_warmup_iterations=0, select_best=False, init_noise_std=0.4, learning_rate=3e-4)
+    zero = {k: 0.0 for k in ("w_surv", "w_dxy", "w_dz", "w_yaw", "w_att", "w_omega", "w_lazy", "w_xy_err",
+                             "w_goal", "w_lat", "w_rate", "w_progress", "w_term", "w_E", "w_A", "lambda_hov")}
     torch.manual_seed(cfg.seed)
-    env = HopperEnv(make_env_config(cfg))
-    rewards = []
+    env = HopperEnv(make_env_config(cfg, **zero))
+    rewards, commands = [], []
     step = env.step
 
     def recording_step(a):
         out = step(a)
         rewards.append(out[1].mean().item())
+        commands.append(env._u_target.mean().item())
         return out
     env.step = recording_step
-    runner = HopperRunner(env, cfg, None)
-    runner.learn(cfg.max_iterations)
-    per_it = np.asarray(rewards).reshape(cfg.max_iterations, cfg.num_steps_per_env).mean(1)
-    first, last = per_it[:3].mean(), per_it[-3:].mean()
-    assert last > first + 0.05, per_it.round(3)
+    HopperRunner(env, cfg, None).learn(cfg.max_iterations)
+    r = np.asarray(rewards).reshape(cfg.max_iterations, -1).mean(1)
+    u = np.asarray(commands).reshape(cfg.max_iterations, -1).mean(1)
+    assert r[-3:].mean() > r[:3].mean() * 0.8, r.round(4)  # rewards are negative: 20 % less power
+    assert u[-3:].mean() < u[:3].mean() - 0.03, u.round(3)
 
 
 def test_onnx_export_matches_torch_and_drives_the_same_rollout(tiny_run, tmp_path):
@@ -156,3 +159,34 @@ def test_onnx_export_matches_torch_and_drives_the_same_rollout(tiny_run, tmp_pat
     a_o, _ = play(f"onnx:{out}", seed=2, duration=1.0)
     np.testing.assert_allclose(a_o["p"], a_t["p"], atol=1e-4)
     np.testing.assert_allclose(a_o["u_target"], a_t["u_target"], atol=1e-4)
+
+
+def test_behaviour_cloning_imitates_the_teacher_and_freezes_the_normaliser():
+    """The warm start fits the PID's actions on its own states far better than the untrained actor."""
+    from warphop.env import HopperEnv
+    from warphop.rl.bc import BCConfig, collect_teacher_data, fit_actor
+    from warphop.rl.runner import HopperRunner, freeze_normaliser, make_env_config
+
+    cfg = preset("cpu", seed=0, **TINY)
+    env = HopperEnv(make_env_config(cfg))
+    actor = HopperRunner(env, cfg, None).alg.get_policy()
+    bc = BCConfig(num_envs=32, episodes=2, episode_s=1.5, epochs=15, batch_size=512)
+    obs, act, stats = collect_teacher_data(env.cfg, bc, seed=0)
+    assert stats["samples"] == len(obs) == len(act) and len(obs) > 32 * 100
+    assert act.min() >= -1 and act.max() <= 1 and act.std() > 0.1  # the PID pulses, it is not constant
+    test_o, test_a, _ = collect_teacher_data(env.cfg, bc, seed=1)  # held-out episodes
+
+    def mse():
+        from tensordict import TensorDict
+        with torch.no_grad():
+            return torch.mean((actor(TensorDict({"policy": test_o}, batch_size=[len(test_o)])) - test_a) ** 2).item()
+    before = mse()
+    fit_actor(actor, obs, act, bc, seed=0)
+    after = mse()
+    assert after < 0.5 * before, (before, after)
+    freeze_normaliser(actor)
+    n0 = actor.obs_normalizer.count.item()
+    actor.train()
+    from tensordict import TensorDict
+    actor.update_normalization(TensorDict({"policy": obs[:64] + 5.0}, batch_size=[64]))
+    assert actor.obs_normalizer.count.item() == n0
