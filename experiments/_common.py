@@ -180,9 +180,21 @@ def _clean(x):
     return x
 
 
-def comparison(quantity: str, paper, ours, unit: str = "", note: str = "") -> dict:
-    """One row of a result's ``comparisons``: a paper number beside ours."""
-    return {"quantity": quantity, "paper": paper, "ours": ours, "unit": unit, "note": note}
+def comparison(quantity: str, paper, ours, unit: str = "", note: str = "", tol: float | None = None,
+               bound: str | None = None) -> dict:
+    """One row of a result's ``comparisons``: a paper number beside ours.
+
+    How ``warphop report`` judges it: by default the relative difference of the (first) values;
+    ``tol`` an absolute tolerance in ``unit`` instead (agrees within tol, close within 3 tol), for
+    quantities whose relative difference means little (an apex height, a landing error);
+    ``bound="upper"`` for a paper number that is a bound ("within 0.055 m": agrees at or below it).
+    """
+    row = {"quantity": quantity, "paper": paper, "ours": ours, "unit": unit, "note": note}
+    if tol is not None:
+        row["tol"] = float(tol)
+    if bound is not None:
+        row["bound"] = bound
+    return row
 
 
 def write_result(out: pathlib.Path, name: str, script: str, argv, args, comparisons: list[dict], data: dict,

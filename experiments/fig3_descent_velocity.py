@@ -147,10 +147,11 @@ def main(argv=None) -> int:
         if lab in tables:
             tab = tables[lab]
             comps.append(C.comparison(f"{key} touchdown v_z", PAPER[key], list(tab["v_touchdown_mps"]), "m/s",
-                                      f"mean (SD), {tab['n']} cycles"))
+                                      f"mean (SD), {tab['n']} cycles", tol=0.3))
             comps.append(C.comparison(f"{key} ballistic prediction sqrt(2 g dh)", PAPER["ballistic"],
                                       tab["ballistic_v_mps"][0], "m/s",
-                                      f"dh = {tab['z_apex_m'][0] - tab['z_touchdown_m'][0]:.3f} m (paper 0.90 m)"))
+                                      f"dh = {tab['z_apex_m'][0] - tab['z_touchdown_m'][0]:.3f} m (paper 0.90 m)",
+                                      tol=0.2))
     if ppo_label in tables and "PID" in tables:
         r = (tables[ppo_label]["v_touchdown_mps"][0] / tables["PID"]["v_touchdown_mps"][0]) ** 2
         comps.append(C.comparison("touchdown kinetic-energy ratio PPO/PID", PAPER["energy_ratio"], r, ""))

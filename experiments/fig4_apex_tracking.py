@@ -126,9 +126,10 @@ def main(argv=None) -> int:
             pm, ps = PAPER[r["height_m"]]
             comps.append(C.comparison(f"PPO apex at {r['height_m']:.1f} m, mean (SD)", [pm, ps],
                                       [r["mean_m"], r["sd_m"]], "m", f"n = {r['n']}, signed error "
-                                      f"{r['signed_error_m']:+.3f} m (paper {pm - r['height_m']:+.3f})"))
+                                      f"{r['signed_error_m']:+.3f} m (paper {pm - r['height_m']:+.3f})", tol=0.03))
         comps.append(C.comparison("PPO max |mean apex error| over heights", PAPER_MAX_ERR,
-                                  float(np.nanmax([abs(r["signed_error_m"]) for r in rs])), "m"))
+                                  float(np.nanmax([abs(r["signed_error_m"]) for r in rs])), "m",
+                                  "paper: every height within 0.055 m", bound="upper"))
     if "PID" in results:
         comps.append(C.comparison("PID max |mean apex error| over heights (not in the paper)", None,
                                   float(np.nanmax([abs(r["signed_error_m"]) for r in results["PID"]])), "m"))

@@ -175,14 +175,16 @@ def main(argv=None) -> int:
         pid_p, ppo_p = PAPER_MEDIANS[h]
         if "PID" in summ:
             comps.append(C.comparison(f"PID median landing error at {key} m", pid_p, summ["PID"][key]["median_m"], "m",
-                                      f"n = {summ['PID'][key]['n']}, max {summ['PID'][key]['max_m']:.3f} m"))
+                                      f"n = {summ['PID'][key]['n']}, max {summ['PID'][key]['max_m']:.3f} m",
+                                      tol=0.03))
         if ppo_label in summ:
             comps.append(C.comparison(f"PPO median landing error at {key} m", ppo_p, summ[ppo_label][key]["median_m"],
-                                      "m", f"n = {summ[ppo_label][key]['n']}, max {summ[ppo_label][key]['max_m']:.3f} m"))
+                                      "m", f"n = {summ[ppo_label][key]['n']}, max {summ[ppo_label][key]['max_m']:.3f} m",
+                                      tol=0.03))
     if "PID" in summ:
         comps.append(C.comparison("PID largest landing error", 0.40,
                                   max((v["max_m"] for v in summ["PID"].values()), default=float("nan")), "m",
-                                  "paper: 'errors up to 0.40 m'"))
+                                  "paper: 'errors up to 0.40 m'", tol=0.1))
     C.write_result(out, NAME, NAME, argv, args, comps, {"summary": summ, "trials": res},
                    {"heights_m": list(HEIGHTS), "trials_per_height": n, "duration_s": duration,
                     "t_start_s": t_start, "seed": args.seed, "randomize_actuation": not args.nominal,

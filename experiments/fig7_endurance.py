@@ -235,7 +235,7 @@ def main(argv=None) -> int:
     for c, r in rows.items():
         comps.append(C.comparison(f"{c} endurance", PAPER[c]["min"], r["endurance_min"], "min", r["reason"]))
         comps.append(C.comparison(f"{c} end voltage", PAPER[c]["end_v"], r["end_voltage_v"], "V",
-                                  f"mean {r['mean_power_w']:.1f} W"))
+                                  f"mean {r['mean_power_w']:.1f} W, final soc {r['final_soc']:.3f}", tol=0.15))
     if "ppo-hop" in rows and "pid-hop" in rows:
         comps.append(C.comparison("endurance ratio PPO hop / PID hop", PAPER["ratio_ppo_pid"],
                                   rows["ppo-hop"]["endurance_min"] / rows["pid-hop"]["endurance_min"], ""))

@@ -135,8 +135,10 @@ def main(argv=None) -> int:
         by_it[v] = {str(it): float(np.nanmedian([c["dz_steady_m"] for r in results if r["variant"] == v
                                                 for c in r.get("checkpoints", []) if c["iteration"] == it]))
                     for it in its}
+    # No Efficiency's 3.6 mm means "almost stationary": judge it within 1 cm, the others relatively
     comps = [C.comparison(f"{LABELS.get(v, v)} median Delta z_steady", PAPER_MEDIAN.get(v), medians[v], "m",
-                          f"{sum(r['variant'] == v for r in results)} seeds") for v in variants]
+                          f"{sum(r['variant'] == v for r in results)} seeds", tol=0.01 if v == "no_efficiency" else None)
+             for v in variants]
     C.write_result(out, NAME, NAME, argv, args, comps,
                    {"medians_m": medians, "medians_by_iteration_m": by_it, "runs": [{k: v for k, v in r.items() if k != "run_dir"} for r in results]},
                    {"variants": variants, "seeds": seeds, "preset": args.preset, "overrides": overrides,

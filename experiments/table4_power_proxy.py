@@ -107,9 +107,9 @@ def main(argv=None) -> int:
         comps += [C.comparison(f"{LABELS[v]}: sustained target hopping", p["sustained"], f"{r['sustained']}/{r['n']}"),
                   C.comparison(f"{LABELS[v]}: mean seed-level median apex error", p["apex_error"], r["apex_error_m"], "m",
                                f"{r['seeds_without_apex']} seed(s) without an apex after 2 s" if r["seeds_without_apex"]
-                               else ""),
+                               else "", tol=0.05),
                   C.comparison(f"{LABELS[v]}: mean seed-level median apex height", p["apex_height"], r["apex_height_m"],
-                               "m"),
+                               "m", tol=0.05),
                   C.comparison(f"{LABELS[v]}: estimated energy 0 < t <= 2.5 s", p["energy"], r["energy_est_j"], "J")]
     C.write_result(out, NAME, NAME, argv, args, comps,
                    {"table": tab, "runs": [{k: v for k, v in r.items() if k != "run_dir"} for r in results]},

@@ -248,6 +248,9 @@ def test_verdict():
     assert verdict([0.852, 0.021], [0.86, 0.02]) == "agrees"
     assert verdict("5/5", "5/5") == "agrees" and verdict("0/5", "2/5") == "differs"
     assert verdict(None, 1.0) == "(no paper number)" and verdict(1.0, None) == "missing"
+    assert verdict(0.852, 0.90, tol=0.03) == "close" and verdict(0.852, 0.87, tol=0.03) == "agrees"
+    assert verdict(0.852, 1.0, tol=0.03) == "differs"
+    assert verdict(0.055, 0.04, bound="upper") == "agrees" and verdict(0.055, 0.09, bound="upper") == "differs"
 
 
 # ---- the sweep runner ---------------------------------------------------------------------------

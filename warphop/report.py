@@ -64,8 +64,10 @@ def _first(x):
     return x
 
 
-def verdict(paper, ours) -> str:
-    """Automatic verdict of one comparison row from the relative difference of the (first) values."""
+def verdict(paper, ours, tol: float | None = None, bound: str | None = None) -> str:
+    """Automatic verdict of one comparison row: the relative difference of the (first) values
+    (<= 10 %: agrees, <= 30 %: close), or with ``tol`` the absolute difference (<= tol, <= 3 tol),
+    or with ``bound="upper"`` ours against the paper's bound (<= bound, <= 1.3 bound)."""
     p, o = _first(paper), _first(ours)
     if p is None:
         return "(no paper number)"
@@ -79,6 +81,11 @@ def verdict(paper, ours) -> str:
         return "?"
     if not math.isfinite(o):
         return "missing"
+    if bound == "upper":
+        return "agrees" if o <= p else "close" if o <= 1.3 * p else "differs"
+    if tol is not None:
+        d = abs(o - p)
+        return "agrees" if d <= tol else "close" if d <= 3 * tol else "differs"
     rel = abs(o - p) / max(abs(p), 1e-9)
     return "agrees" if rel <= 0.10 else "close" if rel <= 0.30 else "differs"
 
@@ -86,6 +93,10 @@ def verdict(paper, ours) -> str:
 def _cell(s) -> str:
     """Table-cell text: a literal | would end the cell."""
     return str(s).replace("|", "\\|")
+
+
+def _verdict(c: dict) -> str:
+    return verdict(c["paper"], c["ours"], c.get("tol"), c.get("bound"))
 
 
 def _fmt(x, unit: str = "") -> str:
@@ -197,9 +208,10 @@ def _why_fig2(r):
         else:
             out.append(f"PPO and PID differ by only {dp:+.1f} % in power and {df:+.1f} % in thrust (paper: PPO 30.7 % and "
                        "49.8 % lower). This disagrees with the paper, and the reason is known: the CPU-trained policy "
-                       f"({_policy_of(r)}) is warm-started by behaviour cloning of this PID and fine-tuned for a few "
-                       "minutes on two cores, so it still flies the PID's pulse pattern; the paper's policy is trained "
-                       "from scratch for 262 M transitions on 4096 environments and finds a lower-thrust gait.")
+                       f"({_policy_of(r)}) starts as a behaviour clone of this PID (the cpu preset) and at most a few "
+                       "minutes of PPO on two cores follow, so it still flies the PID's pulse pattern; the paper's "
+                       "policy is trained from scratch for 262 M transitions on 4096 environments and finds a "
+                       "lower-thrust gait.")
     return out
 
 
@@ -211,10 +223,15 @@ def _why_fig3(r):
         out.append(f"PID touches down at {vd:.2f} m/s against a ballistic {bd:.2f} m/s from its own apex (paper "
                    "-3.0 vs -4.2 m/s): in both, the PID's aerial thrust brakes the fall.")
     if _ok(vp, bp):
-        out.append(f"PPO touches down at {vp:.2f} m/s against a ballistic {bp:.2f} m/s (paper -4.0 vs -4.2). "
-                   + ("Like the paper's policy it falls faster than the PID." if _ok(vd) and vp < vd - 0.1 else
-                      "It does not descend more ballistically than the PID, because the CPU-trained policy keeps the "
-                      "PID's aerial collective (see Fig. 2)."))
+        line = f"PPO touches down at {vp:.2f} m/s against a ballistic {bp:.2f} m/s (paper -4.0 vs -4.2)."
+        if _ok(vd):
+            dv = vd - vp
+            line += (f" It reaches the ground {dv:.2f} m/s faster than the PID (paper: 1.0 m/s faster, a 1.78 "
+                     "kinetic-energy ratio). " + ("The direction agrees, the size does not: " if dv > 0.05 else
+                                                   "That disagrees: ")
+                     + "the CPU-trained policy keeps most of its PID teacher's aerial collective (Fig. 2), so it brakes "
+                       "the fall nearly as much.")
+        out.append(line)
     out.append("Touchdown velocities are read where the foot reaches the ground (extrapolated from the last airborne "
                "sample); the paper reads them from Vicon-differentiated velocity near contact.")
     return out
@@ -231,8 +248,13 @@ def _why_fig4(r):
                       "carries over."))
     pe = _v(r, "PID max |mean apex error|")
     if _ok(pe):
-        out.append(f"For reference, the simulated PID's largest mean apex error is {pe:.3f} m; a PID that falls at some "
-                   "heights shows fewer than 20 apexes there (counts in the table).")
+        fell = [f"{x['height_m']:.1f} m" for x in (r.get("data") or {}).get("stacks", {}).get("PID", []) if x.get("fell")]
+        out.append(f"For reference, the simulated PID's largest mean apex error is {pe:.3f} m"
+                   + (f"; it falls at {', '.join(fell)} (fewer than 20 apexes there)." if fell else "."))
+    ppo_fell = [f"{x['height_m']:.1f} m" for lab, rows in (r.get("data") or {}).get("stacks", {}).items()
+                if lab != "PID" for x in rows if x.get("fell")]
+    if ppo_fell:
+        out.append(f"PPO falls during the 30 s record at {', '.join(ppo_fell)}: fewer than 20 apexes there.")
     return out
 
 
@@ -247,9 +269,10 @@ def _why_fig5(r):
                    "PPO 0.05-0.10 m, PID 0.11-0.25 m). "
                    + ("The direction agrees." if better >= 3 else
                       "This disagrees: the simulated PID lands tightly because its landing feedback sees exact state "
-                      "with small noise and no wind, ground effect or frame flex, while the CPU-trained policy drifts "
-                      "horizontally over its few minutes of fine-tuning; the paper's hardware PID suffered from "
-                      "estimation and actuation errors the simulation does not have."))
+                      "with small noise and no wind, ground effect or frame flex (the paper's hardware PID suffered "
+                      "from estimation and actuation errors the simulation does not have), while the CPU-trained "
+                      "policy, cloned from that PID and briefly fine-tuned, reproduces its teacher's horizontal "
+                      "feedback only approximately and lands wider than it."))
     out.append("Trial-to-trial spread comes from the training's actuation randomisation and observation noise, a "
                "stand-in for the hardware's; both stacks see identical draws (paired boxes).")
     return out
@@ -262,7 +285,7 @@ def _why_fig7(r):
         if c in d:
             x = d[c]
             out.append(f"{lab}: {x['endurance_min']:.2f} min, {x['reason']}, {x['mean_power_w']:.1f} W mean, "
-                       f"{x['energy_wh']:.2f} Wh delivered.")
+                       f"{x['energy_wh']:.2f} Wh delivered, final soc {x['final_soc']:.3f}.")
     out.append("Simulated endurance is the battery model's energy divided by the plant's power (3.1 Wh, SPEC §5 choice; "
                "the paper does not give the capacity), with the sag fed back as thrust derating. Hover lasting a few "
                "minutes was a calibration target of the plant (docs/power.md), so the hover row agrees by "
@@ -324,11 +347,13 @@ def _why_headline(r):
     out = []
     p = _v(r, "PPO cycle-power reduction")
     if _ok(p):
-        out.append(f"Over 1.0-1.5 m, PPO's cycle power is {p:+.1f} % below the hand-tuned PID's (paper, 1.2 m: 30.7 %).")
+        out.append(f"Over 1.0-1.5 m, PPO's cycle power is {abs(p):.1f} % {'below' if p >= 0 else 'above'} the "
+                   "hand-tuned PID's (paper, 1.2 m: 30.7 % below).")
     t = _v(r, "gradient-tuned PID cycle-power reduction")
     if _ok(t):
-        out.append(f"The gradient-tuned PID (gains tuned through the differentiable simulator) draws {t:+.1f} % less cycle "
-                   "power than the hand-tuned one; see its apex-error row for what the tuning traded.")
+        out.append(f"The gradient-tuned PID (gains tuned through the differentiable simulator) draws {abs(t):.1f} % "
+                   f"{'less' if t >= 0 else 'more'} cycle power than the hand-tuned one; its apex-error and "
+                   "sustained rows show what the tuning traded.")
     elif _row(r, "gradient-tuned") is None:
         out.append("No gradient-tuned gains were present (assets/pid_tuned.json), so that row is missing.")
     return out
@@ -402,7 +427,8 @@ def write_report(results_dir: pathlib.Path, out_path: pathlib.Path, root: pathli
          "Everything here is simulation: the paper's hardware (INA260, Vicon, the real battery) is replaced by the "
          "simulator, the electrical plant model (docs/power.md) and the deployment models (docs/deployment.md). "
          "Each section gives the paper's number, ours, the command that produced ours, an automatic verdict "
-         "(relative difference <= 10 %: agrees, <= 30 %: close, otherwise differs) and why they agree or not.",
+         "(relative difference <= 10 %: agrees, <= 30 %: close, otherwise differs; rows with an absolute tolerance or a "
+         "bound say so in docs/experiments.md) and why they agree or not.",
          "", "## Summary", "", "| result | quantity | paper | ours | verdict |", "| --- | --- | --- | --- | --- |"]
     meta = {e[0]: e for e in EXPERIMENTS}
     for n in names:
@@ -415,7 +441,7 @@ def write_report(results_dir: pathlib.Path, out_path: pathlib.Path, root: pathli
             if c["paper"] is None:
                 continue
             L.append(f"| {ref} | {_cell(c['quantity'])} | {_fmt(c['paper'], c['unit'])} {c['unit']} | "
-                     f"{_fmt(c['ours'], c['unit'])} {c['unit']} | {verdict(c['paper'], c['ours'])} |")
+                     f"{_fmt(c['ours'], c['unit'])} {c['unit']} | {_verdict(c)} |")
     L.append("")
     for n in names:
         _, ref, title, figs, sweep = meta[n]
@@ -432,7 +458,7 @@ def write_report(results_dir: pathlib.Path, out_path: pathlib.Path, root: pathli
         L += ["| quantity | paper | ours | unit | verdict | note |", "| --- | --- | --- | --- | --- | --- |"]
         for c in r["comparisons"]:
             L.append(f"| {_cell(c['quantity'])} | {_fmt(c['paper'], c['unit'])} | {_fmt(c['ours'], c['unit'])} | "
-                     f"{c['unit']} | {verdict(c['paper'], c['ours'])} | {_cell(c.get('note') or '')} |")
+                     f"{c['unit']} | {_verdict(c)} | {_cell(c.get('note') or '')} |")
         L.append("")
         for line in WHY[n](r):
             L.append(f"* {line}")
