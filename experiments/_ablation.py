@@ -6,8 +6,8 @@ One job = one (variant, seed): train with warphop.rl.runner.train (a preset plus
 paper §II-M: start level and motionless at (0, 0, 1.0) m, command (0, 0, 1.0) m, play actuation
 (delay 3 steps, tau_m 0.125 s, unit effectiveness), 15 s, observation noise 0.01 (seeded).
 
-A finished run is reused when its recorded job (preset, variant, seed, overrides) is the same, so
-Fig. 8 and Table IV share the Full runs and a rerun only trains what is missing (``retrain`` forces it).
+A finished run is reused when its resolved training config (config.json) is the one this job would
+train with, so Fig. 8 and Table IV share the Full runs, a changed preset is retrained and a rerun only trains what is missing (``retrain`` forces it).
 The job returns everything the tables and figures need (by value: it may run on another machine).
 """
 
@@ -79,14 +79,13 @@ def train_and_evaluate(variant: str, seed: int, run_dir: str, preset_name: str =
         torch.set_num_threads(int(threads))
     run = pathlib.Path(run_dir)
     job = {"preset": preset_name, "variant": variant, "seed": int(seed), "overrides": dict(overrides or {})}
+    cfg = preset(preset_name, seed=int(seed), variant=variant, torch_threads=int(threads), **job["overrides"])
     marker = run / "sweep_job.json"
     policy = run / "policy.pt"
-    reused = (not retrain and marker.is_file() and policy.is_file()
-              and json.loads(marker.read_text()).get("job") == job)
+    reused = not retrain and marker.is_file() and policy.is_file() and _same_config(run, cfg)
     t0 = time.perf_counter()
     if not reused:
         run.mkdir(parents=True, exist_ok=True)
-        cfg = preset(preset_name, seed=int(seed), variant=variant, torch_threads=int(threads), **job["overrides"])
         # rsl-rl prints the networks and per-iteration blocks: keep them in the run folder
         with open(run / "train.log", "w") as f, contextlib.redirect_stdout(f):
             record = train(cfg, run, quiet=True)
@@ -105,6 +104,21 @@ def train_and_evaluate(variant: str, seed: int, run_dir: str, preset_name: str =
     return {**job, "run_dir": str(run), "reused": bool(reused), "train_wall_s": train_s,
             "training_record": {k: record.get(k) for k in ("iterations", "transitions", "wall_time_s", "selected")},
             "eval": ev, "checkpoints": drift}
+
+
+def _same_config(run: pathlib.Path, cfg) -> bool:
+    """Whether the finished run in ``run`` was trained with ``cfg`` (the resolved training config in
+    its config.json, threads aside), so that a preset changed since is retrained, not reused."""
+    import dataclasses
+
+    try:
+        done = json.loads((run / "config.json").read_text())["train"]
+    except (OSError, KeyError, json.JSONDecodeError):
+        return False
+    want = json.loads(json.dumps(dataclasses.asdict(cfg)))
+    for d in (done, want):
+        d.pop("torch_threads", None)
+    return done == want
 
 
 def make_jobs(variants, seeds, runs_dir, preset_name: str, overrides: dict, eval_seed: int, eval_duration: float,
