@@ -297,6 +297,17 @@ def _why_fig7(r):
     return out
 
 
+def _iterations(r) -> str:
+    """What the runs actually trained: PPO iterations and transitions from their training records."""
+    runs = (r.get("data") or {}).get("runs", [])
+    its = sorted({x["training_record"].get("iterations") for x in runs if x.get("training_record")} - {None})
+    tr = sorted({x["training_record"].get("transitions") for x in runs if x.get("training_record")} - {None})
+    if not its:
+        return "iterations unknown"
+    return (f"{'/'.join(str(i) for i in its)} PPO iterations per run ({'/'.join(f'{t:,}' for t in tr)} "
+            "transitions after the behaviour-cloning warm start)")
+
+
 def _why_fig8(r):
     out = []
     m = (r.get("data") or {}).get("medians_m", {})
@@ -305,8 +316,8 @@ def _why_fig8(r):
         out.append(f"Median Delta z_steady: {s} (paper: full 0.781, no_energy 0.122, no_efficiency 0.00356 m).")
     cfg = r.get("config", {})
     ov = cfg.get("overrides", {})
-    out.append(f"Scale: preset `{cfg.get('preset')}` with overrides {json.dumps(ov)}, seeds {cfg.get('seeds')}, "
-               f"backend {cfg.get('backend')}. The cpu preset starts every variant from the same behaviour-cloned PID "
+    out.append(f"Scale: preset `{cfg.get('preset')}` with overrides {json.dumps(ov)}, {_iterations(r)}, seeds "
+               f"{cfg.get('seeds')}, backend {cfg.get('backend')}. The cpu preset starts every variant from the same behaviour-cloned PID "
                "hopper and fine-tunes it briefly, so what the ablation measures here is how far a few minutes of PPO "
                "on each reward move that hopper; the paper trains each variant from scratch at 262 M transitions, "
                "where the No Efficiency policy settles into a rotor-supported hover and the No Energy policy never "
@@ -323,6 +334,9 @@ def _why_table4(r):
         out.append(f"Full sustains target hopping in {f['sustained']}/{f['n']} seeds, Power Proxy in "
                    f"{p['sustained']}/{p['n']} (paper 5/5 vs 0/5); estimated energy over 0-2.5 s "
                    f"{f['energy_est_j']:.2f} vs {p['energy_est_j']:.2f} J (paper 24.78 vs 19.37 J).")
+    cfg = r.get("config", {})
+    out.append(f"Scale: preset `{cfg.get('preset')}` with overrides {json.dumps(cfg.get('overrides', {}))}, "
+               f"{_iterations(r)}, seeds {cfg.get('seeds')}.")
     out.append("The Power Proxy's k = 22.67 W comes from the shipped estimator by the paper's recipe (paper 24.76 W). "
                "The same caveat as Fig. 8 applies: the cpu preset's BC warm start gives both variants a hopping "
                "start, so a proxy that fails from scratch in the paper may still hop here after a short fine-tune; "
