@@ -72,8 +72,8 @@ def cmd_reward_tune(args) -> int:
         print(json.dumps(summary, indent=2, default=float))
     else:
         if "tuned" in summary:
-            print("tuned: " + ", ".join(f"{k} {summary['initial'][k]:g} -> {v:.4g}" for k, v in summary["tuned"].items())
-                  + f"  ({args.out_dir}/reward_weights_tuned.json)")
+            pairs = ", ".join(f"{k} {summary['initial'][k]:g} -> {v:.4g}" for k, v in summary["tuned"].items())
+            print(f"tuned: {pairs}  ({args.out_dir}/reward_weights_tuned.json)")
         for arm, m in summary.get("comparison", {}).items():
             print(f"PPO {arm}: sustained {m['sustained_fraction']:.0%}, apex error {m['apex_error_mean']:.3f} m, "
                   f"cycle power {m['cycle_power_mean']:.2f} W")
@@ -99,7 +99,8 @@ def add_subcommands(sub) -> None:
                     "--compare then trains PPO with paper and tuned weights on the same seeds and evaluates both.")
     p.add_argument("--policy", default=None, help="warm-start PPO checkpoint (default assets/policy/ppo_hopper.pt)")
     p.add_argument("--iters", type=_positive_int("--iters"), default=None, help="meta iterations (default 30)")
-    p.add_argument("--num-envs", type=_positive_int("--num-envs"), default=None, help="hoppers per rollout (default 128)")
+    p.add_argument("--num-envs", type=_positive_int("--num-envs"), default=None,
+                   help="hoppers per rollout (default 128)")
     p.add_argument("--horizon", type=_finite_floats("--horizon", positive=True), default=None,
                    help="differentiable window [s] (default 0.5)")
     p.add_argument("--burn-in", type=_finite_floats("--burn-in"), default=None,

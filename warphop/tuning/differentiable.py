@@ -141,8 +141,8 @@ class _PlantLaunch:
     def __init__(self, plant, n: int, dt: float):
         self.plant, self.dt = plant, float(dt)
         self.in_dtypes = [wp.vec4, wp.vec4, wp.float32]  # duty, rotor speed, soc
-        self.out_specs = [((n, 4), wp.vec4, True), ((n,), wp.float32, True), ((n,), wp.float32, True), ((n,), wp.float32, True),
-                          ((n,), wp.float32, True), ((n, 4), wp.vec4, True), ((n, 4), wp.vec4, True)]
+        # rotor speed, soc, voltage, current, power, thrust, motor currents
+        self.out_specs = [((n, 4), wp.vec4, True)] + [((n,), wp.float32, True)] * 4 + [((n, 4), wp.vec4, True)] * 2
 
     def run(self, ins, outs):
         u, w, soc = ins

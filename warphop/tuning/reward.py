@@ -149,8 +149,8 @@ class RewardTuneConfig:
                 raise ValueError(f"RewardTuneConfig.{name} must be > 0, got {getattr(self, name)}")
         if self.max_ratio < 1:
             raise ValueError(f"RewardTuneConfig.max_ratio must be >= 1, got {self.max_ratio}")
-        for name in ("burn_in_s", "burn_in_spread_s", "w_energy", "w_apex", "w_fail", "hover_z", "hover_v", "contact_smooth",
-                     "obs_noise_std"):
+        for name in ("burn_in_s", "burn_in_spread_s", "w_energy", "w_apex", "w_fail", "hover_z", "hover_v",
+                     "contact_smooth", "obs_noise_std"):
             if getattr(self, name) < 0:
                 raise ValueError(f"RewardTuneConfig.{name} must be >= 0, got {getattr(self, name)}")
         for name in ("fail_scale_z", "fail_scale_tilt"):
@@ -821,7 +821,6 @@ def compare_ppo(weights: dict, out_dir, seeds=(42,), iterations: int = 20, eval_
     curve, key ``curves``). Writes ``comparison.json`` into ``out_dir`` and returns it."""
     from warphop.rl.checkpoint import load_checkpoint
     from warphop.rl.config import preset
-    from warphop.rl.evaluate import evaluate
     from warphop.rl.runner import train
 
     out = pathlib.Path(out_dir)
