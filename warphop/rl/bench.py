@@ -57,18 +57,24 @@ def _time_learn(runner, iterations: int) -> float:
 
 
 def bench_training(preset_name: str = "cpu", iterations: int = 5, num_envs: int | None = None,
-                   steps: int | None = None, threads: int = 0) -> dict:
+                   steps: int | None = None, threads: int = 0, repeats: int = 2) -> dict:
     """Samples/s of training with the env and with the bare stand-in, and their ratio."""
     over = {k: v for k, v in {"num_envs": num_envs, "num_steps_per_env": steps}.items() if v}
-    cfg = preset(preset_name, max_iterations=iterations + 1, bc_teacher="", critic_warmup_iterations=0, **over)
+    cfg = preset(preset_name, max_iterations=iterations + 1, bc_teacher="", critic_warmup_iterations=0,
+                 select_best=False, **over)
     if threads:
         torch.set_num_threads(threads)
     torch.manual_seed(0)
     env = HopperEnv(make_env_config(cfg))
     samples = iterations * cfg.num_envs * cfg.num_steps_per_env
-    full = _time_learn(HopperRunner(env, cfg, None), iterations)
+    full_runner = HopperRunner(env, cfg, None)
     torch.manual_seed(0)
-    bare = _time_learn(HopperRunner(_BareEnv(cfg.num_envs), cfg, None), iterations)
+    bare_runner = HopperRunner(_BareEnv(cfg.num_envs), cfg, None)
+    # alternate the two, best of `repeats` each: on a shared machine the load changes minute to minute
+    full, bare = float("inf"), float("inf")
+    for _ in range(repeats):
+        full = min(full, _time_learn(full_runner, iterations))
+        bare = min(bare, _time_learn(bare_runner, iterations))
     # the env alone, for the record: steps of the real env under random actions
     a = torch.zeros(cfg.num_envs, 4)
     t0 = time.perf_counter()
@@ -76,6 +82,6 @@ def bench_training(preset_name: str = "cpu", iterations: int = 5, num_envs: int 
         env.step(a)
     env_s = time.perf_counter() - t0
     return {"preset": cfg.preset, "num_envs": cfg.num_envs, "num_steps_per_env": cfg.num_steps_per_env,
-            "iterations": iterations, "torch_threads": torch.get_num_threads(),
+            "iterations": iterations, "repeats": repeats, "torch_threads": torch.get_num_threads(),
             "train_samples_per_s": samples / full, "bare_actor_critic_samples_per_s": samples / bare,
             "ratio": bare / full, "env_steps_per_s": cfg.num_envs * cfg.num_steps_per_env / env_s}
