@@ -23,16 +23,17 @@ Physical failure (choice, documented in docs/experiments.md), the first of:
   * loss of stable hovering: |z - z*| > 0.25 m for 1 s; the failure time is where it began;
   * battery exhausted: soc reaches 0, the end of the plant's OCV table (the model would otherwise
     hold 3.27 V open-circuit and make energy; a real cell's voltage collapses there).
-The end voltage is the terminal voltage averaged over the last second before failure; the time the
-1 s mean terminal voltage first falls below the 3.0 V reference is reported too.
+The voltage curve is the midpoint of the upper and lower terminal-voltage envelopes over 5 s windows
+(several hop cycles); the end voltage is that midpoint over the last 5 s before failure. The time
+the 1 s mean terminal voltage first falls below the 3.0 V reference is reported too.
 
 Conditions: PPO hopping and PID hopping at the Fig. 2 protocol (start (0, 0, 1.0) m, command
 1.2 m; play actuation), PID hovering at (0, 0, 1.0) m with the cascaded hover PID of
 experiments/_hover.py (the paper gives no hover gains), starting in hover.
 
-Writes fig7_endurance.png (terminal voltage over minutes: midpoint of the per-second upper and
-lower envelopes with the band, failure markers, 3.0 V line), fig7_endurance.json and
-fig7_voltage.csv (per-second envelopes).
+Writes fig7_endurance.png (terminal voltage over minutes: midpoint of the 5 s upper and lower
+envelopes with the band, failure markers, 3.0 V line), fig7_endurance.json and
+fig7_voltage.csv (the envelopes).
 """
 
 from __future__ import annotations
@@ -51,6 +52,7 @@ APEX_TOL = 0.25
 HOP_GAP_S = 3.0
 HOVER_BAND_S = 1.0
 DERATE_EVERY_S = 0.1
+ENVELOPE_S = 5.0
 
 
 def derating_table(spec, u_ref: float = 0.669, n: int = 201):
@@ -157,20 +159,25 @@ def endurance(condition: str, spec: str | None, soc0: float, max_s: float, seed:
     log = {key: v[:n] for key, v in log.items()}
     if cb:
         cb(steps, steps)
-    sec = max(int(round(1.0 / dt)), 1)
-    m = n // sec
-    V = log["v"][: m * sec].reshape(m, sec) if m else np.zeros((0, sec))
-    env = {"t_min": ((np.arange(m) + 1) / 60.0).tolist(), "v_upper": V.max(1).tolist() if m else [],
-           "v_lower": V.min(1).tolist() if m else [], "v_mean": V.mean(1).tolist() if m else []}
+    # voltage envelopes over windows of several hop cycles (a 1.2 s cycle swings the terminal voltage
+    # between its no-load and pulse values; the paper plots the midpoint of the upper and lower envelopes)
+    win = max(int(round(ENVELOPE_S / dt)), 1)
+    m = n // win
+    V = log["v"][: m * win].reshape(m, win)
+    env = {"window_s": ENVELOPE_S, "t_min": ((np.arange(m) + 1) * win * dt / 60.0).tolist(),
+           "v_upper": V.max(1).tolist(), "v_lower": V.min(1).tolist(), "v_mean": V.mean(1).tolist()}
     env["v_mid"] = [(a + b) / 2 for a, b in zip(env["v_upper"], env["v_lower"])]
-    cut = [i for i, v in enumerate(env["v_mean"]) if v < plant.spec.cutoff_voltage]
+    sec = max(int(round(1.0 / dt)), 1)
+    k1 = n // sec
+    v1 = log["v"][: k1 * sec].reshape(k1, sec).mean(1)  # 1 s means for the 3.0 V reference crossing
+    cut = np.nonzero(v1 < plant.spec.cutoff_voltage)[0]
     t_end = t_fail if t_fail is not None else n * dt
-    k_end = int(round(t_end / dt))
-    last = log["v"][max(k_end - sec, 0): max(k_end, 1)]
+    k_end = max(int(round(t_end / dt)), 1)
+    last = log["v"][max(k_end - win, 0): k_end]  # the last envelope window before failure
     return {"condition": condition, "controller": "pid-hover (experiments/_hover.py)" if hover else C.spec_label(
         C.spec_at(spec, HOP_HEIGHT)), "command_z_m": z_cmd, "soc0": soc0, "failed": t_fail is not None,
-        "reason": reason, "endurance_min": t_end / 60.0, "end_voltage_v": float(last.mean()) if len(last) else None,
-        "cutoff_3v_min": env["t_min"][cut[0]] if cut else None, "final_soc": float(log["soc"][-1]) if n else soc0,
+        "reason": reason, "endurance_min": t_end / 60.0, "end_voltage_v": float(0.5 * (last.max() + last.min())) if len(last) else None,
+        "cutoff_3v_min": float((cut[0] + 1) / 60.0) if len(cut) else None, "final_soc": float(log["soc"][-1]) if n else soc0,
         "mean_power_w": float(log["p"].mean()) if n else None,
         "energy_wh": float(log["p"].sum() * dt / 3600.0), "thrust_derating_final": float(log["d"][-1]) if n else 1.0,
         "simulated_s": n * dt, "envelope": env}
@@ -191,7 +198,7 @@ def figure(rows: dict, cutoff: float, path) -> None:
     ax.axhline(cutoff, color="k", ls="--", lw=0.8, label=f"{cutoff:.2f} V reference")
     ax.set_xlabel("time [min] (simulated)")
     ax.set_ylabel("battery terminal voltage [V]")
-    ax.set_title("Endurance from full charge to physical failure (band: per-second envelope; line: midpoint)",
+    ax.set_title("Endurance from full charge to physical failure (band: 5 s voltage envelope; line: its midpoint)",
                  fontsize=9)
     ax.legend(fontsize=7, loc="lower left")
     fig.tight_layout()

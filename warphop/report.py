@@ -286,6 +286,12 @@ def _why_fig7(r):
             x = d[c]
             out.append(f"{lab}: {x['endurance_min']:.2f} min, {x['reason']}, {x['mean_power_w']:.1f} W mean, "
                        f"{x['energy_wh']:.2f} Wh delivered, final soc {x['final_soc']:.3f}.")
+    if "ppo-hop" in d and "pid-hop" in d and d["ppo-hop"]["reason"].startswith(("loss", "fall")):
+        e, pw = d["pid-hop"]["energy_wh"], d["ppo-hop"]["mean_power_w"]
+        if _ok(e, pw) and pw > 0:
+            out.append(f"Energy alone would carry PPO for about {60 * e / pw:.1f} min: the {e:.2f} Wh the PID-hop run drew "
+                       f"before failing, at PPO's {pw:.1f} W. PPO stopped earlier by losing its gait, a robustness limit "
+                       "of the policy (trained on 15 s episodes), not an energy one.")
     out.append("Simulated endurance is the battery model's energy divided by the plant's power (3.1 Wh, SPEC §5 choice; "
                "the paper does not give the capacity), with the sag fed back as thrust derating. Hover lasting a few "
                "minutes was a calibration target of the plant (docs/power.md), so the hover row agrees by "
