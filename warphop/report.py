@@ -189,6 +189,22 @@ def _policy_of(res) -> str:
 
 # ---- per-result discussion: what agrees, what does not, and why (from the numbers) --------------
 
+def _shipped_note(r) -> str:
+    """What the shipped policy is, from its training record, when the result used it."""
+    if "assets/policy/ppo_hopper.pt" not in _policy_of(r):
+        return ""
+    p = find_root() / "assets" / "policy" / "ppo_hopper.training.json"
+    try:
+        rec = json.loads(p.read_text())
+    except (OSError, json.JSONDecodeError):
+        return ""
+    sel = (rec.get("selected") or {}).get("checkpoint")
+    if sel == "model_0.pt":
+        return (" The shipped checkpoint is in fact the behaviour-cloned warm start itself (its training record "
+                "selected model_0 over the fine-tuned checkpoints), so it is the PID's gait learned by imitation.")
+    return f" The shipped checkpoint is {sel} of a {rec.get('iterations')}-iteration {rec.get('preset')} run."
+
+
 def _why_fig2(r):
     pp, pd_ = _v(r, "PPO cycle power"), _v(r, "PID cycle power")
     fp, fd = _v(r, "PPO F_z"), _v(r, "PID F_z")
@@ -197,9 +213,10 @@ def _why_fig2(r):
         out.append(f"The simulated PID draws {pd_:.2f} W at F_z/(m g) = {fd:.3f} against the paper's 16.26 W at 0.572. "
                    "Its aerial baseline is the paper's normalised collective 0.15, which through the thrust map is "
                    "4 F(0.15) / (m g) = 0.29 for most of each cycle, and its 0.15 s rebound pulse at 0.90 adds the "
-                   "rest; the hardware PID's larger mean thrust comes from its attitude and landing corrections on a "
-                   "real, noisy vehicle and from motor behaviour the thrust map and the plant do not contain, so the "
-                   "simulated PID is cheaper than the real one.")
+                   "rest. The hardware PID's larger mean thrust most likely comes from what the simulation leaves out "
+                   "(attitude and landing corrections against real disturbances and estimation noise, motor and "
+                   "propeller behaviour beyond the thrust map and the plant), so the simulated PID is cheaper than "
+                   "the real one.")
     if _ok(pp, pd_, fp, fd):
         dp, df = 100 * (1 - pp / pd_), 100 * (1 - fp / fd)
         if dp > 5 and df > 5:
@@ -211,7 +228,7 @@ def _why_fig2(r):
                        f"({_policy_of(r)}) starts as a behaviour clone of this PID (the cpu preset) and at most a few "
                        "minutes of PPO on two cores follow, so it still flies the PID's pulse pattern; the paper's "
                        "policy is trained from scratch for 262 M transitions on 4096 environments and finds a "
-                       "lower-thrust gait.")
+                       "lower-thrust gait." + _shipped_note(r))
     return out
 
 
