@@ -21,7 +21,12 @@ def cmd_train(args) -> int:
                                    "torch_threads": args.threads}.items() if v is not None}
     cfg = preset(args.preset, **overrides)
     run_dir = pathlib.Path(args.run_dir or f"runs/{cfg.preset}_{cfg.variant}_seed{cfg.seed}_{time.strftime('%Y%m%d-%H%M%S')}")
-    record = train(cfg, run_dir, resume=args.resume, quiet=args.quiet)
+    env_overrides = None
+    if args.reward_weights:
+        from warphop.tuning.reward import load_reward_weights
+
+        env_overrides = load_reward_weights(args.reward_weights)
+    record = train(cfg, run_dir, resume=args.resume, quiet=args.quiet, env_overrides=env_overrides)
     record["run_dir"] = str(run_dir)
     if args.evaluate:
         from warphop.rl.evaluate import play
@@ -112,6 +117,8 @@ def add_subcommands(sub) -> None:
     t.add_argument("--threads", type=_positive_int("--threads"), default=None, help="torch threads")
     t.add_argument("--run-dir", default=None, help="run folder (default runs/<preset>_<variant>_seed<seed>_<time>)")
     t.add_argument("--resume", default=None, help="checkpoint to resume (optimizer, iteration, normaliser, RNG)")
+    t.add_argument("--reward-weights", default=None,
+                   help="JSON of reward weights (e.g. assets/reward_weights_tuned.json from warphop reward-tune)")
     t.add_argument("--evaluate", action="store_true", help="run the play protocol on the result and record it")
     t.add_argument("--quiet", action="store_true", help="one progress line instead of rsl-rl's iteration blocks")
     t.add_argument("--json", action="store_true", help="print the run record as JSON")
