@@ -24,7 +24,6 @@ import dataclasses
 import math
 from typing import Literal
 
-import numpy as np
 import torch
 import warp as wp
 from tensordict import TensorDict
