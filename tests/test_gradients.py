@@ -142,3 +142,19 @@ def test_apex_gradient_wrt_pulse_matches_fd():
         vals.append(ro.trajectory("body_p")[:, 0, 2].max())
     fd = (vals[0] - vals[1]) / (2 * 5e-3)
     assert g > 0 and _rel_err(g, fd) < 2e-2, (g, fd)
+
+
+def test_repeated_backward_gives_the_same_gradient():
+    """backward() twice on one forward pass must not accumulate (the per-step State gradients are
+    cleared, not only the tape's)."""
+    K = 20
+    u = np.full((K, 1, 4), 0.6, np.float32)
+    sim, ro = _rollout(1, K, dict(pos=(0, 0, 0.8), vel=(0, 0, 0.5), u0=0.6), u)
+    fn = _loss_fn()
+    ro.forward(fn)
+    ro.backward()
+    g1 = ro.u_seq.grad.numpy().copy()
+    ro.backward()
+    g2 = ro.u_seq.grad.numpy()
+    assert np.abs(g1).max() > 1e-4
+    np.testing.assert_allclose(g2, g1, rtol=1e-6, atol=1e-9)

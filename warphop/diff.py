@@ -89,7 +89,12 @@ class DiffRollout:
         if self.tape is not None:
             self.tape.zero()
         m = self.sim.model
-        for a in (m.leg_ke, m.leg_kd, m.motor_tau, m.eff_force, m.eff_torque, self.u_seq):
+        # wp.Tape.zero() clears the gradients of arrays the tape recorded as kernel inputs, not of
+        # every per-step State array, so a second backward() would add onto the first without this
+        arrays = [m.leg_ke, m.leg_kd, m.motor_tau, m.eff_force, m.eff_torque, self.u_seq]
+        arrays += [getattr(s, f) for s in self.states for f in s.FIELDS]
+        arrays += [c.u_target for c in self.controls]
+        for a in arrays:
             if a.grad is not None:
                 a.grad.zero_()
 
