@@ -245,6 +245,13 @@ def hop_summary(arrays: dict, env: int, mass: float, g: float, crit: SustainedCr
     return out
 
 
+def _nanmean(vals) -> float:
+    """Mean over the finite values; NaN (without a warning) when there are none."""
+    v = np.asarray(vals, np.float64)
+    v = v[np.isfinite(v)]
+    return float(v.mean()) if len(v) else float("nan")
+
+
 def summarize_batch(arrays: dict, mass: float, g: float, crit: SustainedCriterion | None = None) -> dict:
     """:func:`hop_summary` of every environment plus aggregates (sustained fraction, means over the
     sustained environments, and per commanded height)."""
@@ -259,7 +266,7 @@ def summarize_batch(arrays: dict, mass: float, g: float, crit: SustainedCriterio
     for r in per:
         by_h.setdefault(f"{r['target_z']:.2f}", []).append(r)
     agg["per_target"] = {h: {"n": len(rs), "sustained_fraction": float(np.mean([r["sustained"] for r in rs])),
-                             "apex_mean": float(np.nanmean([r["apex_mean"] for r in rs])),
-                             "apex_error_mean": float(np.nanmean([r["apex_error_mean"] for r in rs]))}
+                             "apex_mean": _nanmean([r["apex_mean"] for r in rs]),
+                             "apex_error_mean": _nanmean([r["apex_error_mean"] for r in rs])}
                          for h, rs in sorted(by_h.items())}
     return {"summary": agg, "envs": per}
