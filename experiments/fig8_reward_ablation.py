@@ -59,8 +59,9 @@ def figure(results: list[dict], seeds, path, show_seed: int) -> None:
         vals = [(r["seed"], r["eval"]["dz_steady_m"]) for r in results if r["variant"] == v]
         y = np.asarray([d for _, d in vals], np.float64)
         x = i + np.linspace(-0.18, 0.18, max(len(vals), 1))[: len(vals)]
+        fell = {r["seed"] for r in results if r["variant"] == v and r["eval"]["fell_at_s"] is not None}
         for (s, d), xx in zip(vals, x):
-            bx.plot(xx, d, "o", color=f"C{i}", ms=5)
+            bx.plot(xx, d, "x" if s in fell else "o", color=f"C{i}", ms=6 if s in fell else 5)
             bx.annotate(str(s), (xx, d), fontsize=6, xytext=(3, 2), textcoords="offset points")
         if len(y):
             med = float(np.nanmedian(y))
@@ -72,7 +73,8 @@ def figure(results: list[dict], seeds, path, show_seed: int) -> None:
     bx.set_ylabel("Delta z_steady = P95 - P5 [m]")
     bx.set_yscale("symlog", linthresh=0.01)
     bx.set_ylim(bottom=0)
-    bx.set_title("Final policies per seed (markers, labelled); black: median; red dashed: paper median", fontsize=9)
+    bx.set_title("Final policies per seed (labelled; x: fell during the 15 s); black: median; red dashed: paper median",
+                 fontsize=9)
     if drift:
         cx = axs[2]
         for i, v in enumerate(variants):
@@ -129,18 +131,25 @@ def main(argv=None) -> int:
                   r["eval"]["power_plant_mean_w"], r["eval"]["reason"]] for r in results])
     medians = {v: float(np.nanmedian([r["eval"]["dz_steady_m"] for r in results if r["variant"] == v]))
                for v in variants}
-    by_it = {}
+    by_it, falls_it = {}, {}
     for v in variants:
+        falls_it[v] = {}
+        for r in results:
+            for c in r.get("checkpoints", []) if r["variant"] == v else []:
+                falls_it[v][str(c["iteration"])] = falls_it[v].get(str(c["iteration"]), 0) + (c["fell_at_s"] is not None)
         its = sorted({c["iteration"] for r in results if r["variant"] == v for c in r.get("checkpoints", [])})
         by_it[v] = {str(it): float(np.nanmedian([c["dz_steady_m"] for r in results if r["variant"] == v
                                                 for c in r.get("checkpoints", []) if c["iteration"] == it]))
                     for it in its}
     # No Efficiency's 3.6 mm means "almost stationary": judge it within 1 cm, the others relatively
+    falls = {v: sum(r["variant"] == v and r["eval"]["fell_at_s"] is not None for r in results) for v in variants}
     comps = [C.comparison(f"{LABELS.get(v, v)} median Delta z_steady", PAPER_MEDIAN.get(v), medians[v], "m",
-                          f"{sum(r['variant'] == v for r in results)} seeds", tol=0.01 if v == "no_efficiency" else None)
+                          f"{sum(r['variant'] == v for r in results)} seeds, {falls[v]} fell (their z after the fall "
+                          "enters the excursion)", tol=0.01 if v == "no_efficiency" else None)
              for v in variants]
     C.write_result(out, NAME, NAME, argv, args, comps,
-                   {"medians_m": medians, "medians_by_iteration_m": by_it, "runs": [{k: v for k, v in r.items() if k != "run_dir"} for r in results]},
+                   {"medians_m": medians, "falls": falls, "medians_by_iteration_m": by_it,
+                    "falls_by_iteration": falls_it, "runs": [{k: v for k, v in r.items() if k != "run_dir"} for r in results]},
                    {"variants": variants, "seeds": seeds, "preset": args.preset, "overrides": overrides,
                     "backend": backend, "eval_seed": args.seed, "eval_duration_s": duration,
                     "checkpoints": checkpoints,

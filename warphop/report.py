@@ -333,10 +333,30 @@ def _iterations(r) -> str:
 
 def _why_fig8(r):
     out = []
-    m = (r.get("data") or {}).get("medians_m", {})
+    data = r.get("data") or {}
+    m = data.get("medians_m", {})
     if m:
         s = ", ".join(f"{k} {v:.3g} m" for k, v in m.items())
         out.append(f"Median Delta z_steady: {s} (paper: full 0.781, no_energy 0.122, no_efficiency 0.00356 m).")
+    falls, runs = data.get("falls", {}), data.get("runs", [])
+    if falls and runs:
+        n = {v: sum(x["variant"] == v for x in runs) for v in falls}
+        out.append("Final policies that fall within the 15 s evaluation: "
+                   + ", ".join(f"{v} {k}/{n[v]}" for v, k in falls.items()) + "."
+                   + (" Every final policy falls, so these excursions measure crashes, not gaits: at this scale the "
+                      "PPO fine-tune destroys the behaviour-cloned hopper under every reward variant, and the "
+                      "ablation cannot confirm or refute the paper's claim." if all(falls[v] == n[v] for v in falls)
+                      else ""))
+    by_it = data.get("medians_by_iteration_m", {})
+    if any(by_it.values()):
+        parts = []
+        for v, d in by_it.items():
+            if d:
+                fi = data.get("falls_by_iteration", {}).get(v, {})
+                parts.append(f"{v}: " + ", ".join(f"it {k}: {x:.3g} m" + (f" ({fi[k]} fell)" if k in fi else "")
+                                                  for k, x in d.items()))
+        out.append("Median Delta z_steady of the intermediate checkpoints (iteration 0 is the behaviour-cloned start, "
+                   "the actor is frozen for the first 10 critic warm-up iterations): " + "; ".join(parts) + ".")
     cfg = r.get("config", {})
     ov = cfg.get("overrides", {})
     out.append(f"Scale: preset `{cfg.get('preset')}` with overrides {json.dumps(ov)}, {_iterations(r)}, seeds "
