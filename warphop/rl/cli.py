@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import json
 import pathlib
-import sys
 import time
 
 from warphop.cli import _finite_floats, _positive_int, _progress_printer
@@ -177,6 +176,3 @@ def _export_defaults(args) -> int:
     args.out = args.out or str(pathlib.Path(args.checkpoint).with_suffix(".onnx"))
     return cmd_export(args)
 
-
-if __name__ == "__main__":  # pragma: no cover
-    sys.exit(0)
