@@ -331,6 +331,11 @@ def _iterations(r) -> str:
             "transitions after the behaviour-cloning warm start)")
 
 
+def _all_fell(data: dict) -> bool:
+    falls, runs = data.get("falls", {}), data.get("runs", [])
+    return bool(falls) and all(falls[v] == sum(x["variant"] == v for x in runs) for v in falls)
+
+
 def _why_fig8(r):
     out = []
     data = r.get("data") or {}
@@ -357,6 +362,19 @@ def _why_fig8(r):
                                                   for k, x in d.items()))
         out.append("Median Delta z_steady of the intermediate checkpoints (iteration 0 is the behaviour-cloned start, "
                    "the actor is frozen for the first 10 critic warm-up iterations): " + "; ".join(parts) + ".")
+        fi_all = data.get("falls_by_iteration", {})
+        first = {}
+        for v, fi in fi_all.items():
+            bad = [int(k) for k, c in fi.items() if c > n.get(v, 1) / 2] if falls and runs else []
+            first[v] = min(bad) if bad else None
+        if first and len(set(first.values())) == 1 and None not in first.values():
+            it0 = next(iter(first.values()))
+            start = {v: d.get("0") for v, d in by_it.items()}
+            out.append(f"Every variant starts from the same hopper (Delta z_steady {_fmt(next(iter(start.values())))} m at "
+                       f"iteration 0, close to the paper's Full 0.781 m) and most seeds of every variant crash from "
+                       f"iteration {it0} on: the collapse is the short CPU fine-tune's instability, identical under "
+                       "all three rewards, not an effect of the reward modules. The paper's contrast (hopping vs "
+                       "no hop vs hover) needs policies trained to convergence.")
     cfg = r.get("config", {})
     ov = cfg.get("overrides", {})
     out.append(f"Scale: preset `{cfg.get('preset')}` with overrides {json.dumps(ov)}, {_iterations(r)}, seeds "
@@ -364,8 +382,11 @@ def _why_fig8(r):
                "hopper and fine-tunes it briefly, so what the ablation measures here is how far a few minutes of PPO "
                "on each reward move that hopper; the paper trains each variant from scratch at 262 M transitions, "
                "where the No Efficiency policy settles into a rotor-supported hover and the No Energy policy never "
-               "learns the hop. Orderings that match the paper say the reward terms push in the paper's direction; "
-               "magnitudes need the paper-scale training (--preset paper on a GPU).")
+               "learns the hop. "
+               + ("Orderings that match the paper say the reward terms push in the paper's direction; magnitudes need "
+                  "the paper-scale training (--preset paper on a GPU)." if not _all_fell(data) else
+                  "Testing the claim needs training that converges without crashing: the paper preset on a GPU "
+                  "(--preset paper), or a CPU fine-tune that keeps the warm start stable."))
     return out
 
 
@@ -380,10 +401,16 @@ def _why_table4(r):
     cfg = r.get("config", {})
     out.append(f"Scale: preset `{cfg.get('preset')}` with overrides {json.dumps(cfg.get('overrides', {}))}, "
                f"{_iterations(r)}, seeds {cfg.get('seeds')}.")
+    if "full" in t and "power_proxy" in t and t["full"]["sustained"] == 0:
+        out.append("Full fails as well (its final policies crash like Fig. 8's), so the Power Proxy's failure here is "
+                   "no evidence for or against the history-aware estimator; the energy gap reflects how the crashes "
+                   "differ, not economy.")
+    crashed = "full" in t and t["full"]["sustained"] == 0
     out.append("The Power Proxy's k = 22.67 W comes from the shipped estimator by the paper's recipe (paper 24.76 W). "
-               "The same caveat as Fig. 8 applies: the cpu preset's BC warm start gives both variants a hopping "
-               "start, so a proxy that fails from scratch in the paper may still hop here after a short fine-tune; "
-               "the paper-scale run is the test of the claim.")
+               + ("The paper-scale run is the test of the claim." if crashed else
+                  "The same caveat as Fig. 8 applies: the cpu preset's BC warm start gives both variants a hopping "
+                  "start, so a proxy that fails from scratch in the paper may still hop here after a short fine-tune; "
+                  "the paper-scale run is the test of the claim."))
     return out
 
 
