@@ -257,12 +257,17 @@ def _why_fig3(r):
 def _why_fig4(r):
     out = []
     e = _v(r, "PPO max |mean apex error|")
-    if _ok(e):
-        out.append(f"The largest mean apex error of PPO over 0.8-1.4 m is {e:.3f} m (paper: within 0.055 m). "
-                   + ("That agrees." if e <= 0.06 else
-                      "The CPU policy's apex follows the command but with a bias larger than the paper's; 0.8 m lies "
-                      "below its 1.0-1.5 m training range (also the paper's) and the BC teacher's own height error "
-                      "carries over."))
+    rows = next((rows for lab, rows in (r.get("data") or {}).get("stacks", {}).items() if lab != "PID"), [])
+    if _ok(e) and rows:
+        errs = ", ".join(f"{x['signed_error_m']:+.3f} m at {x['height_m']:.1f} m" for x in rows)
+        within = [x for x in rows if _ok(x["signed_error_m"]) and abs(x["signed_error_m"]) <= 0.055]
+        worst = max(rows, key=lambda x: abs(x["signed_error_m"]) if _ok(x["signed_error_m"]) else -1)
+        out.append(f"PPO's mean apex errors are {errs} (paper: +0.052, -0.002, -0.036, -0.055 m, all within 0.055 m); "
+                   f"{len(within)} of {len(rows)} heights are within 0.055 m here"
+                   + ("." if len(within) == len(rows) else
+                      f", the worst at {worst['height_m']:.1f} m"
+                      + (", below the policy's 1.0-1.5 m training range (also the paper's)"
+                         if worst["height_m"] < 1.0 else "") + "."))
     pe = _v(r, "PID max |mean apex error|")
     if _ok(pe):
         fell = [f"{x['height_m']:.1f} m" for x in (r.get("data") or {}).get("stacks", {}).get("PID", []) if x.get("fell")]
@@ -288,7 +293,7 @@ def _why_fig5(r):
                       "This disagrees: the simulated PID lands tightly because its landing feedback sees exact state "
                       "with small noise and no wind, ground effect or frame flex (the paper's hardware PID suffered "
                       "from estimation and actuation errors the simulation does not have), while the CPU-trained "
-                      "policy, cloned from that PID and briefly fine-tuned, reproduces its teacher's horizontal "
+                      "policy, cloned from that PID (and at most briefly fine-tuned), reproduces its teacher's horizontal "
                       "feedback only approximately and lands wider than it."))
     out.append("Trial-to-trial spread comes from the training's actuation randomisation and observation noise, a "
                "stand-in for the hardware's; both stacks see identical draws (paired boxes).")
