@@ -8,6 +8,7 @@ import json
 import numpy as np
 import pytest
 import torch
+from tensordict import TensorDict
 
 from warphop.rl.checkpoint import CheckpointError, load_checkpoint
 from warphop.rl.config import preset
@@ -106,6 +107,35 @@ def test_cli_reports_a_bad_checkpoint_with_exit_code_2(tmp_path, capsys):
     bad.write_text("garbage")
     assert main(["play", "--controller", f"ppo:{bad}", "--duration", "0.1", "--no-progress"]) == 2
     assert "x.pt" in capsys.readouterr().err
+
+
+def test_ppo_storage_holds_the_observation_each_action_was_sampled_from():
+    """rsl-rl's ``PPO.act`` keeps a reference to the observations and stores them after
+    ``env.step``; the env must hand out fresh tensors or storage would hold o_{t+1} beside a_t
+    (the bug that made every fine-tuning run collapse). The stored observations of a short
+    rollout are the ones the actor saw, step by step, and the actions are reproduced from them."""
+    from warphop.env import HopperEnv
+    from warphop.rl.runner import HopperRunner, make_env_config
+
+    cfg = preset("cpu", seed=5, num_envs=8, num_steps_per_env=6, max_iterations=1, bc_teacher="",
+                 critic_warmup_iterations=0, select_best=False)
+    env = HopperEnv(make_env_config(cfg))
+    runner = HopperRunner(env, cfg, None)
+    alg = runner.alg
+    seen = []
+    obs = env.get_observations()
+    with torch.inference_mode():
+        for _ in range(cfg.num_steps_per_env):
+            seen.append(obs["policy"].clone())
+            actions = alg.act(obs)
+            obs, rewards, dones, extras = env.step(actions)
+            alg.process_env_step(obs, rewards, dones, extras)
+    stored = alg.storage.observations["policy"]
+    for t, o in enumerate(seen):
+        assert torch.equal(stored[t], o), f"step {t}: storage holds a different observation"
+    assert not torch.equal(stored[1], stored[0])  # the test would not notice a frozen buffer otherwise
+    mean = alg.actor(TensorDict({"policy": stored[2]}, batch_size=[8]))
+    assert torch.allclose(mean, alg.storage.distribution_params[0][2], atol=1e-6)
 
 
 def test_a_tiny_training_run_raises_the_reward():

@@ -83,6 +83,9 @@ class EnvConfig:
     """Fraction of training at which the difficulty reaches 1 (then stays)."""
     curriculum_steps: int = 0
     """Env steps that make up 100% of training (the trainer sets it); 0 = full difficulty now."""
+    curriculum_max: float = 1.0
+    """Cap on the difficulty d in [0, 1] (1 = the paper's full reset distribution). The ``cpu``
+    training preset sets 0: see docs/ppo.md, "Why the cpu preset trains at difficulty 0"."""
 
     # --- domain randomisation (§II-C, Table II) ---
     randomize: bool = True
@@ -175,6 +178,8 @@ class EnvConfig:
         if not 0.0 <= self.curriculum_start <= self.curriculum_end <= 1.0:
             raise ValueError("EnvConfig needs 0 <= curriculum_start <= curriculum_end <= 1, got "
                              f"{self.curriculum_start}, {self.curriculum_end}")
+        if not 0.0 <= self.curriculum_max <= 1.0:
+            raise ValueError(f"EnvConfig.curriculum_max must be in [0, 1], got {self.curriculum_max}")
         if self.episode_s <= 0 or self.obs_noise_std < 0:
             raise ValueError(f"EnvConfig.episode_s must be > 0 and obs_noise_std >= 0, got {self.episode_s}, "
                              f"{self.obs_noise_std}")
@@ -295,11 +300,15 @@ class HopperEnv:
         if self.difficulty_override is not None:
             return float(self.difficulty_override)
         c = self.cfg
-        return curriculum_difficulty(self.common_step_counter, c.curriculum_steps, c.curriculum_start,
-                                     c.curriculum_end)
+        return c.curriculum_max * curriculum_difficulty(self.common_step_counter, c.curriculum_steps,
+                                                        c.curriculum_start, c.curriculum_end)
 
     def get_observations(self) -> TensorDict:
-        return TensorDict({"policy": self.obs}, batch_size=[self.num_envs])
+        """o_t as a fresh tensor. A copy, not a view of the env's buffer: rsl-rl's ``PPO.act``
+        keeps a reference to the observations it acted on and stores them only after
+        ``step`` returns, so a view would be overwritten with o_{t+1} by then and PPO would fit
+        a_t to the wrong observation (this silently wrecked every fine-tuning run before)."""
+        return TensorDict({"policy": self.obs.clone()}, batch_size=[self.num_envs])
 
     def reset(self) -> TensorDict:
         """Reset every environment (new targets, starts and randomisation); returns o_0."""

@@ -57,6 +57,8 @@ class TrainConfig:
     """Empirical observation normalisation inside actor and critic (exported with the actor)."""
     variant: Literal["full", "no_energy", "no_efficiency", "power_proxy"] = "full"
     """Reward ablation of the env."""
+    curriculum_max: float = 1.0
+    """Cap on the env's curriculum difficulty (``EnvConfig.curriculum_max``; 1 = the paper's §II-M)."""
     seed: int = 42
     """Seeds torch (actions, initialisation) and the env (resets, noise)."""
     device: str = "cpu"

@@ -23,7 +23,7 @@ def make_env_config(cfg: TrainConfig, **overrides) -> EnvConfig:
     """The env config of a training run: the paper's env, sized and seeded by ``cfg``, with the
     curriculum spanning the run's env steps."""
     env = EnvConfig(num_envs=cfg.num_envs, variant=cfg.variant, seed=cfg.seed, device=cfg.device,
-                    curriculum_steps=cfg.max_iterations * cfg.num_steps_per_env)
+                    curriculum_steps=cfg.max_iterations * cfg.num_steps_per_env, curriculum_max=cfg.curriculum_max)
     for k, v in overrides.items():
         setattr(env, k, v)
     return env
