@@ -80,6 +80,24 @@ def test_resume_restores_optimizer_iteration_normaliser_and_rng(tiny_run, tmp_pa
     assert load_checkpoint(tmp_path / "resumed" / "policy.pt")["warphop"]["next_iteration"] == 3
 
 
+def test_critic_warm_up_freezes_the_actor_and_a_resume_does_not_repeat_it(tmp_path):
+    """critic_warmup_iterations = 2: the actor (MLP and std) is unchanged by updates 0 and 1 while
+    the critic learns; update 2 moves it. Resumed from iteration 1's checkpoint, the run's next
+    update is again the first unfrozen one (the warm-up is counted across the resume)."""
+    cfg = preset("cpu", seed=6, **{**TINY, "max_iterations": 3, "critic_warmup_iterations": 2})
+    train(cfg, tmp_path / "a", quiet=True)
+    ck = {i: load_checkpoint(tmp_path / "a" / f"model_{i}.pt") for i in (0, 1, 2)}
+    a = {i: c["actor_state_dict"] for i, c in ck.items()}
+    c = {i: ck[i]["critic_state_dict"] for i in ck}
+    weights = [k for k in a[0] if "normalizer" not in k]
+    assert all(torch.equal(a[0][k], a[1][k]) for k in weights)  # frozen through the warm-up
+    assert any(not torch.equal(c[0][k], c[1][k]) for k in c[0] if "normalizer" not in k)  # the critic learns
+    assert any(not torch.equal(a[1][k], a[2][k]) for k in weights)  # the first PPO update moves it
+    train(cfg, tmp_path / "b", resume=str(tmp_path / "a" / "model_1.pt"), quiet=True)
+    b = load_checkpoint(tmp_path / "b" / "policy.pt")["actor_state_dict"]
+    assert any(not torch.equal(a[1][k], b[k]) for k in weights)
+
+
 def test_corrupt_or_foreign_checkpoints_fail_clearly(tmp_path):
     bad = tmp_path / "corrupt.pt"
     bad.write_bytes(b"\x00not a torch file")

@@ -108,7 +108,8 @@ class TrainConfig:
             "logger": "tensorboard",
             "check_for_nan": True,
             "algorithm": {
-                "class_name": "PPO",
+                "class_name": "warphop.rl.algorithm:WarmStartPPO",
+                "frozen_actor_updates": self.critic_warmup_iterations,
                 "num_learning_epochs": self.num_learning_epochs,
                 "num_mini_batches": self.num_mini_batches,
                 "clip_param": self.clip_param,

@@ -60,6 +60,8 @@ class HopperRunner(OnPolicyRunner):
         self.alg.load(d, load_cfg, strict)
         meta = d["warphop"]
         self.current_learning_iteration = int(meta["next_iteration"])
+        if hasattr(self.alg, "updates_done"):  # WarmStartPPO: the critic warm-up is not repeated
+            self.alg.updates_done = self.current_learning_iteration
         torch.set_rng_state(meta["torch_rng"].cpu())
         env: HopperEnv = self.env
         env.gen.set_state(meta["env_rng"])
@@ -95,8 +97,6 @@ def train(cfg: TrainConfig, run_dir, resume: str | None = None, env_overrides: d
             freeze_normaliser(runner.alg.get_policy())
     elif cfg.bc_teacher:
         bc_stats = warm_start(runner, cfg, env_cfg, quiet)
-    if cfg.critic_warmup_iterations > 0:
-        _freeze_actor_for(runner, cfg.critic_warmup_iterations)
     start = runner.current_learning_iteration
     remaining = cfg.max_iterations - start
     t0 = time.perf_counter()
@@ -168,29 +168,6 @@ def freeze_normaliser(actor) -> None:
     norm = getattr(actor, "obs_normalizer", None)
     if norm is not None and hasattr(norm, "count"):
         norm.until = int(norm.count)
-
-
-def _freeze_actor_for(runner: HopperRunner, iterations: int) -> None:
-    """Train only the critic for the first ``iterations`` PPO updates (the actor and its std frozen),
-    so a warm-started actor is not pushed around by a value function that knows nothing yet."""
-    alg = runner.alg
-    update = alg.update
-    count = {"n": 0}
-
-    def wrapped(*a, **kw):
-        frozen = count["n"] < iterations
-        params = list(alg.get_policy().parameters())
-        if frozen:
-            for p in params:
-                p.requires_grad_(False)
-        try:
-            return update(*a, **kw)
-        finally:
-            count["n"] += 1
-            if frozen:
-                for p in params:
-                    p.requires_grad_(True)
-    alg.update = wrapped
 
 
 def _quiet_log(log):
