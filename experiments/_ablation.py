@@ -17,7 +17,7 @@ import contextlib
 import json
 import pathlib
 
-__all__ = ["TEST_OVERRIDES", "ABLATION_PROTOCOL", "train_and_evaluate", "evaluate_policy", "make_jobs"]
+__all__ = ["TEST_OVERRIDES", "ABLATION_PROTOCOL", "train_and_evaluate", "evaluate_policy", "make_jobs", "clear_run"]
 
 ABLATION_PROTOCOL = {"init_pos": (0.0, 0.0, 1.0), "target": (0.0, 0.0, 1.0), "duration": 15.0}
 
@@ -85,7 +85,7 @@ def train_and_evaluate(variant: str, seed: int, run_dir: str, preset_name: str =
     reused = not retrain and marker.is_file() and policy.is_file() and _same_config(run, cfg)
     t0 = time.perf_counter()
     if not reused:
-        run.mkdir(parents=True, exist_ok=True)
+        clear_run(run)
         # rsl-rl prints the networks and per-iteration blocks: keep them in the run folder
         with open(run / "train.log", "w") as f, contextlib.redirect_stdout(f):
             record = train(cfg, run, quiet=True)
@@ -104,6 +104,21 @@ def train_and_evaluate(variant: str, seed: int, run_dir: str, preset_name: str =
     return {**job, "run_dir": str(run), "reused": bool(reused), "train_wall_s": train_s,
             "training_record": {k: record.get(k) for k in ("iterations", "transitions", "wall_time_s", "selected")},
             "eval": ev, "checkpoints": drift}
+
+
+RUN_OUTPUTS = ("model_*.pt", "policy.pt", "selection.json", "training_record.json", "sweep_job.json",
+               "config.json", "train.log", "events.out.tfevents.*")
+"""What a training run writes into its folder (removed before a run is retrained)."""
+
+
+def clear_run(run: pathlib.Path) -> None:
+    """Create ``run`` or empty it of a previous training's outputs, so that a retrained run (a
+    changed preset, ``--retrain``) keeps no checkpoint of the old one: the checkpoint evaluation
+    would otherwise pick up, say, ``model_50.pt`` of a longer earlier run."""
+    run.mkdir(parents=True, exist_ok=True)
+    for pattern in RUN_OUTPUTS:
+        for f in run.glob(pattern):
+            f.unlink()
 
 
 def _same_config(run: pathlib.Path, cfg) -> bool:

@@ -104,7 +104,8 @@ def main(argv=None) -> int:
     ap.add_argument("--variants", default=",".join(VARIANTS), help="comma-separated (default %(default)s)")
     ap.add_argument("--checkpoints", default=None,
                     help="also evaluate these saved iterations (model_<it>.pt) to show how each reward moves the policy "
-                         "during training (default 0,10,20,30,40,50; --test 0; 'none' for the final policy only)")
+                         "during training (default 0,10,20: the cpu preset saves every 5th of its 30; --test 0; 'none' for the final "
+                         "policy only)")
     args = ap.parse_args(argv)
     out = C.setup(args)
     import numpy as np
@@ -112,7 +113,7 @@ def main(argv=None) -> int:
     seeds, overrides = A.sweep_settings(args)
     variants = [v.strip() for v in args.variants.split(",") if v.strip()]
     duration = 3.0 if args.test else A.ABLATION_PROTOCOL["duration"]
-    ck = args.checkpoints or ("0" if args.test else "0,10,20,30,40,50")
+    ck = args.checkpoints or ("0" if args.test else "0,10,20")
     checkpoints = [] if ck == "none" else [int(x) for x in ck.split(",") if x.strip()]
     jobs = A.make_jobs(variants, seeds, args.runs_dir, args.preset, overrides, args.seed, duration, args.threads,
                        args.retrain, checkpoints)

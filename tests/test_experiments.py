@@ -172,6 +172,26 @@ def test_fig8_reward_ablation(runner):
     assert (runner.base / "ablation_runs" / "full_s42" / "policy.pt").is_file()
 
 
+def test_a_retrained_ablation_run_keeps_no_checkpoint_of_the_old_run(tmp_path):
+    """A run folder left by a longer, older training (model_50.pt) is emptied of training outputs
+    before the run is retrained, so the checkpoint evaluation cannot pick up a stale file; files
+    that are not training outputs stay."""
+    sys.path.insert(0, str(EXP))
+    try:
+        ablation = importlib.import_module("_ablation")
+    finally:
+        sys.path.remove(str(EXP))
+    run = tmp_path / "full_s42"
+    run.mkdir()
+    for name in ("model_0.pt", "model_50.pt", "policy.pt", "config.json", "sweep_job.json",
+                 "events.out.tfevents.1.vm.2.0", "notes.txt"):
+        (run / name).write_text("old")
+    ablation.clear_run(run)
+    assert sorted(f.name for f in run.iterdir()) == ["notes.txt"]
+    ablation.clear_run(tmp_path / "new_s1")
+    assert (tmp_path / "new_s1").is_dir()
+
+
 def test_table4_power_proxy_reuses_the_full_runs(runner):
     runner("fig8_reward_ablation")
     res, out = runner("table4_power_proxy")
