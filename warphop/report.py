@@ -388,8 +388,10 @@ def _why_fig8(r):
                "on each reward move that hopper; the paper trains each variant from scratch at 262 M transitions, "
                "where the No Efficiency policy settles into a rotor-supported hover and the No Energy policy never "
                "learns the hop. "
-               + ("Orderings that match the paper say the reward terms push in the paper's direction; magnitudes need "
-                  "the paper-scale training (--preset paper on a GPU)." if not _all_fell(data) else
+               + ("At this budget the fine-tune moves the warm start about as a random walk does (docs/ppo.md, "
+                  "\"What the fine-tuning does at this budget\"), so differences between the variants that are not "
+                  "larger than the spread over seeds say nothing about the reward modules; the test of the paper's "
+                  "claim is the paper preset on a GPU (--preset paper)." if not _all_fell(data) else
                   "Testing the claim needs training that converges without crashing: the paper preset on a GPU "
                   "(--preset paper), or a CPU fine-tune that keeps the warm start stable."))
     return out
