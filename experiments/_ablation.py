@@ -89,7 +89,10 @@ def train_and_evaluate(variant: str, seed: int, run_dir: str, preset_name: str =
         # rsl-rl prints the networks and per-iteration blocks: keep them in the run folder
         with open(run / "train.log", "w") as f, contextlib.redirect_stdout(f):
             record = train(cfg, run, quiet=True)
-        marker.write_text(json.dumps({"job": job, "record": record}, indent=2, default=str))
+        import dataclasses
+
+        marker.write_text(json.dumps({"job": job, "record": record, "train": dataclasses.asdict(cfg)}, indent=2,
+                                     default=str))
     else:
         record = json.loads(marker.read_text())["record"]
     train_s = time.perf_counter() - t0
@@ -122,15 +125,25 @@ def clear_run(run: pathlib.Path) -> None:
 
 
 def _same_config(run: pathlib.Path, cfg) -> bool:
-    """Whether the finished run in ``run`` was trained with ``cfg`` (the resolved training config in
-    its config.json, threads aside), so that a preset changed since is retrained, not reused."""
+    """Whether the finished run in ``run`` was trained with ``cfg`` (threads aside), so that a preset
+    changed since is retrained, not reused. The finished run's config is the one its completion
+    marker (sweep_job.json, written after training) recorded; markers of older versions carry none,
+    and then config.json counts only if it is not newer than the marker (a retrain that was
+    interrupted writes a new config.json beside the old run's marker and policy)."""
     import dataclasses
 
+    marker = run / "sweep_job.json"
     try:
-        done = json.loads((run / "config.json").read_text())["train"]
+        done = json.loads(marker.read_text()).get("train")
+        if done is None:
+            cj = run / "config.json"
+            if cj.stat().st_mtime > marker.stat().st_mtime:
+                return False
+            done = json.loads(cj.read_text())["train"]
     except (OSError, KeyError, json.JSONDecodeError):
         return False
     want = json.loads(json.dumps(dataclasses.asdict(cfg)))
+    done = dict(done)
     for d in (done, want):
         d.pop("torch_threads", None)
     return done == want

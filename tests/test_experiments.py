@@ -192,6 +192,37 @@ def test_a_retrained_ablation_run_keeps_no_checkpoint_of_the_old_run(tmp_path):
     assert (tmp_path / "new_s1").is_dir()
 
 
+def test_an_interrupted_retrain_is_not_taken_for_a_finished_run(tmp_path):
+    """The finished run's config is the one its completion marker recorded; an old marker without
+    one counts only if config.json is not newer (an interrupted retrain writes config.json first)."""
+    import dataclasses
+    import os
+
+    from warphop.rl.config import preset
+
+    sys.path.insert(0, str(EXP))
+    try:
+        ablation = importlib.import_module("_ablation")
+    finally:
+        sys.path.remove(str(EXP))
+    cfg = preset("cpu", seed=42)
+    other = preset("cpu", seed=42, max_iterations=60)
+    run = tmp_path / "full_s42"
+    run.mkdir()
+    marker, cj = run / "sweep_job.json", run / "config.json"
+    marker.write_text(json.dumps({"job": {}, "record": {}, "train": dataclasses.asdict(cfg)}))
+    assert ablation._same_config(run, cfg) and not ablation._same_config(run, other)
+    # an old-format marker (no config) with an older run's config.json: reused only when it matches
+    marker.write_text(json.dumps({"job": {}, "record": {}}))
+    cj.write_text(json.dumps({"train": dataclasses.asdict(other)}))
+    os.utime(cj, (1_000_000, 1_000_000))
+    assert ablation._same_config(run, other)
+    # ... and a retrain of the new config that was killed after writing config.json is not finished
+    cj.write_text(json.dumps({"train": dataclasses.asdict(cfg)}))
+    os.utime(marker, (1_000_000, 1_000_000))
+    assert not ablation._same_config(run, cfg)
+
+
 def test_table4_power_proxy_reuses_the_full_runs(runner):
     runner("fig8_reward_ablation")
     res, out = runner("table4_power_proxy")
