@@ -348,6 +348,14 @@ def _why_fig8(r):
     if m:
         s = ", ".join(f"{k} {v:.3g} m" for k, v in m.items())
         out.append(f"Median Delta z_steady: {s} (paper: full 0.781, no_energy 0.122, no_efficiency 0.00356 m).")
+    vals = [v for v in m.values() if _ok(v)]
+    start = (data.get("medians_by_iteration_m", {}).get("full") or {}).get("0")
+    if len(vals) == len(m) >= 2 and max(vals) <= 1.1 * min(vals):
+        out.append("All variants stay within 10 % of one another"
+                   + (f" and of the behaviour-cloned start ({start:.3g} m at iteration 0)"
+                      if _ok(start) and max(vals + [start]) <= 1.1 * min(vals + [start]) else "")
+                   + ": a Full row that agrees with the paper is the cloned PID's hop, not an effect of the Full "
+                   "reward, and the paper's contrast (No Energy 0.122 m, No Efficiency 0.00356 m) is not reproduced.")
     falls, runs = data.get("falls", {}), data.get("runs", [])
     if falls and runs:
         n = {v: sum(x["variant"] == v for x in runs) for v in falls}
