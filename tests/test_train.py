@@ -156,6 +156,16 @@ def test_ppo_storage_holds_the_observation_each_action_was_sampled_from():
     assert torch.allclose(mean, alg.storage.distribution_params[0][2], atol=1e-6)
 
 
+def test_train_rejects_an_out_of_range_curriculum_cap_naming_the_flag(tmp_path, capsys):
+    from warphop.cli import main
+
+    assert main(["train", "--curriculum-max", "1.5", "--run-dir", str(tmp_path / "r"), "--quiet"]) == 2
+    assert "curriculum_max" in capsys.readouterr().err
+    assert not (tmp_path / "r").exists()  # nothing was started
+    with pytest.raises(ValueError, match="curriculum_max"):
+        preset("cpu", curriculum_max=-0.1)
+
+
 def test_a_tiny_training_run_raises_the_reward():
     """The whole pipeline (env -> reward kernel -> estimator -> rsl-rl PPO) learns: with every
     reward weight zeroed except the estimated-power terms (lambda_P, lambda_air), PPO on 64 envs

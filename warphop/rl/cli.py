@@ -17,7 +17,8 @@ def cmd_train(args) -> int:
 
     overrides = {k: v for k, v in {"seed": args.seed, "max_iterations": args.iterations, "num_envs": args.num_envs,
                                    "num_steps_per_env": args.steps, "variant": args.variant, "device": args.device,
-                                   "torch_threads": args.threads}.items() if v is not None}
+                                   "torch_threads": args.threads, "curriculum_max": args.curriculum_max}.items()
+                 if v is not None}
     cfg = preset(args.preset, **overrides)
     run_dir = pathlib.Path(args.run_dir or f"runs/{cfg.preset}_{cfg.variant}_seed{cfg.seed}_{time.strftime('%Y%m%d-%H%M%S')}")
     env_overrides = None
@@ -112,6 +113,8 @@ def add_subcommands(sub) -> None:
     t.add_argument("--steps", type=_positive_int("--steps"), default=None, help="override rollout steps per env")
     t.add_argument("--variant", choices=["full", "no_energy", "no_efficiency", "power_proxy"], default=None,
                    help="reward ablation (default full)")
+    t.add_argument("--curriculum-max", type=_finite_floats("--curriculum-max"), default=None,
+                   help="cap on the curriculum difficulty in [0, 1] (paper 1; the cpu preset 0)")
     t.add_argument("--device", default=None, help="cpu (default) or cuda")
     t.add_argument("--threads", type=_positive_int("--threads"), default=None, help="torch threads")
     t.add_argument("--run-dir", default=None, help="run folder (default runs/<preset>_<variant>_seed<seed>_<time>)")

@@ -93,6 +93,10 @@ class TrainConfig:
                      "save_interval"):
             if getattr(self, name) < 1:
                 raise ValueError(f"TrainConfig.{name} must be >= 1, got {getattr(self, name)}")
+        if not 0.0 <= self.curriculum_max <= 1.0:
+            raise ValueError(f"TrainConfig.curriculum_max must be in [0, 1], got {self.curriculum_max}")
+        if self.critic_warmup_iterations < 0:
+            raise ValueError(f"TrainConfig.critic_warmup_iterations must be >= 0, got {self.critic_warmup_iterations}")
         if self.num_envs * self.num_steps_per_env < self.num_mini_batches:
             raise ValueError("TrainConfig: num_envs * num_steps_per_env must be >= num_mini_batches")
         if self.init_noise_std <= 0 or self.learning_rate <= 0:
