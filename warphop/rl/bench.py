@@ -57,7 +57,7 @@ def _time_learn(runner, iterations: int) -> float:
 
 
 def bench_training(preset_name: str = "cpu", iterations: int = 5, num_envs: int | None = None,
-                   steps: int | None = None, threads: int = 0, repeats: int = 2) -> dict:
+                   steps: int | None = None, threads: int = 0, repeats: int = 4) -> dict:
     """Samples/s of training with the env and with the bare stand-in, and their ratio."""
     over = {k: v for k, v in {"num_envs": num_envs, "num_steps_per_env": steps}.items() if v}
     cfg = preset(preset_name, max_iterations=iterations + 1, bc_teacher="", critic_warmup_iterations=0,
@@ -67,9 +67,10 @@ def bench_training(preset_name: str = "cpu", iterations: int = 5, num_envs: int 
     torch.manual_seed(0)
     env = HopperEnv(make_env_config(cfg))
     samples = iterations * cfg.num_envs * cfg.num_steps_per_env
-    full_runner = HopperRunner(env, cfg, None)
-    torch.manual_seed(0)
-    bare_runner = HopperRunner(_BareEnv(cfg.num_envs), cfg, None)
+    with contextlib.redirect_stdout(io.StringIO()):  # rsl-rl prints the networks: keep --json clean
+        full_runner = HopperRunner(env, cfg, None)
+        torch.manual_seed(0)
+        bare_runner = HopperRunner(_BareEnv(cfg.num_envs), cfg, None)
     # alternate the two, best of `repeats` each: on a shared machine the load changes minute to minute
     full, bare = float("inf"), float("inf")
     for _ in range(repeats):
