@@ -85,7 +85,7 @@ class EnvConfig:
     """Env steps that make up 100% of training (the trainer sets it); 0 = full difficulty now."""
     curriculum_max: float = 1.0
     """Cap on the difficulty d in [0, 1] (1 = the paper's full reset distribution). The ``cpu``
-    training preset sets 0: see docs/ppo.md, "Why the cpu preset trains at difficulty 0"."""
+    training preset sets 0: see docs/ppo.md, "Why the `cpu` preset warm-starts" (curriculum capped at 0)."""
 
     # --- domain randomisation (§II-C, Table II) ---
     randomize: bool = True
