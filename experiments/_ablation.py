@@ -14,6 +14,7 @@ The job returns everything the tables and figures need (by value: it may run on 
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import json
 import pathlib
 
@@ -89,8 +90,6 @@ def train_and_evaluate(variant: str, seed: int, run_dir: str, preset_name: str =
         # rsl-rl prints the networks and per-iteration blocks: keep them in the run folder
         with open(run / "train.log", "w") as f, contextlib.redirect_stdout(f):
             record = train(cfg, run, quiet=True)
-        import dataclasses
-
         marker.write_text(json.dumps({"job": job, "record": record, "train": dataclasses.asdict(cfg)}, indent=2,
                                      default=str))
     else:
@@ -130,8 +129,6 @@ def _same_config(run: pathlib.Path, cfg) -> bool:
     marker (sweep_job.json, written after training) recorded; markers of older versions carry none,
     and then config.json counts only if it is not newer than the marker (a retrain that was
     interrupted writes a new config.json beside the old run's marker and policy)."""
-    import dataclasses
-
     marker = run / "sweep_job.json"
     try:
         done = json.loads(marker.read_text()).get("train")
