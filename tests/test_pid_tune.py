@@ -78,6 +78,10 @@ def test_bench_reports_gradient_over_forward():
     r = bench(num_envs=4, horizon=0.2, repeats=1)
     assert r["control_steps"] == 40 and r["gradient_s"] > r["forward_relaxed_s"] > 0
     assert r["gradient_over_forward_exact"] == pytest.approx(r["gradient_s"] / r["forward_exact_s"])
+    k = r["kernel_only"]  # packed launches replayed: the same gradient as the tape, kernel time alone
+    assert k["gradient_matches_tape"]
+    assert {"pid_step", "loss_track"} <= set(k["per_kernel"]) and k["adjoint_s"] > 0 < k["forward_s"]
+    assert k["forward_s"] == pytest.approx(sum(v["forward_s"] for v in k["per_kernel"].values()), rel=0.5)
 
 
 @pytest.mark.skipif(not os.path.exists(SHIPPED), reason="assets/pid_tuned.json not shipped yet")

@@ -379,6 +379,7 @@ def bench(num_envs: int = 256, horizon: float = 3.0, repeats: int = 3, device="c
         grad.append(r["forward_s"] + r["backward_s"])
         bwd.append(r["backward_s"])
     med = lambda x: float(np.median(x))  # noqa: E731
+    packed = _packed_kernel_times(cl, repeats)
     return {
         "num_envs": num_envs, "horizon_s": horizon, "control_steps": steps, "repeats": repeats,
         "device": str(cl.device), "machine": _machine(),
@@ -389,7 +390,53 @@ def bench(num_envs: int = 256, horizon: float = 3.0, repeats: int = 3, device="c
         "gradient_over_forward_exact": med(grad) / med(fwd_exact),
         "gradient_over_forward_relaxed": med(grad) / med(fwd_relaxed),
         "runs": {"forward_exact_s": fwd_exact, "forward_relaxed_s": fwd_relaxed, "gradient_s": grad},
+        "kernel_only": packed,
     }
+
+
+def _packed_kernel_times(cl, repeats: int) -> dict:
+    """Kernel time alone: every launch of the last taped rollout packed once
+    (``wp.launch(..., record_cmd=True)``, forward and adjoint) and replayed, so Python's per-launch
+    cost drops out; per kernel and summed (median over ``repeats``). The replayed adjoint gives the
+    same gains gradient as ``wp.Tape.backward`` (checked in ``gradient_matches_tape``)."""
+    import warp as wp
+
+    cl.forward(tape=True)
+    cl.backward()
+    ref = cl.gains_grad().copy()
+    tape = cl.tape
+    fwd, adj = [], []
+    for k, dim, _mb, ins, outs, dev, *_ in tape.launches:
+        fwd.append(wp.launch(k, dim, inputs=ins, outputs=outs, device=dev, record_cmd=True))
+        adj.append(wp.launch(k, dim, inputs=ins, outputs=outs, adj_inputs=[tape.get_adjoint(a) for a in ins],
+                             adj_outputs=[tape.get_adjoint(a) for a in outs], adjoint=True, device=dev,
+                             record_cmd=True))
+    runs = []
+    for _ in range(repeats):
+        per_f, per_a = {}, {}
+        cl._reset()
+        cl.loss.zero_()
+        for c in fwd:
+            t = time.perf_counter()
+            c.launch()
+            per_f[c.kernel.key] = per_f.get(c.kernel.key, 0.0) + time.perf_counter() - t
+        cl.arena.zero()
+        cl.gains.grad.zero_()
+        cl.loss.grad.fill_(1.0)
+        for c in reversed(adj):
+            t = time.perf_counter()
+            c.launch()
+            per_a[c.kernel.key] = per_a.get(c.kernel.key, 0.0) + time.perf_counter() - t
+        runs.append((per_f, per_a))
+    got = cl.gains_grad()
+    same = all(np.array_equal(got[k], ref[k]) for k in got.dtype.names)
+    keys = list(runs[0][0])
+    per = {k: {"forward_s": float(np.median([r[0][k] for r in runs])),
+               "adjoint_s": float(np.median([r[1][k] for r in runs]))} for k in keys}
+    f = float(np.median([sum(r[0].values()) for r in runs]))
+    a = float(np.median([sum(r[1].values()) for r in runs]))
+    return {"forward_s": f, "adjoint_s": a, "adjoint_over_forward": a / f, "gradient_over_forward": (f + a) / f,
+            "per_kernel": per, "gradient_matches_tape": bool(same)}
 
 
 # ------------------------------------------------------------------------------------------------
