@@ -242,6 +242,276 @@ def saturate2(p: wp.vec2, limit: float, reg: float):
 
 
 # ------------------------------------------------------------------------------------------------
+# one substep in three pieces: the smooth prediction and the position update carry hand-written
+# adjoints (``wp.func_grad``); the constraint solve between them is differentiated by Warp. Warp's
+# generated adjoint of the fused step cost 5.3x its forward; these adjoints replay each piece's
+# forward once and apply its transposed Jacobian directly (docs/dynamics.md, "Adjoints").
+
+
+@wp.func
+def substep_predict(
+    P: HopperParams, ke: float, kd: float, Fz: float, tau_rotor: wp.vec3, h: float,
+    q: wp.quat, w: wp.vec3, v: wp.vec3, qs: float, qsd: float,
+):
+    """Integrator steps 1-3 of the module docstring: smooth accelerations and effective velocities.
+
+    Returns (R, Ac_w, alc, qddc, v_e, w_e, qsd_e): the body rotation, the smooth body COM
+    acceleration in world [m/s^2], angular acceleration in body [rad/s^2] and leg acceleration
+    [m/s^2], and the effective velocities (world, body, joint) before the constraints.
+    """
+    ml = P.leg_mass
+    inv_mb = P.inv_body_mass
+    w_stop = (P.body_mass + ml) * inv_mb * P.inv_leg_mass  # inverse mass of the joint coordinate
+    R = wp.quat_to_matrix(q)
+    s = P.leg_com_z + qs
+    mls = ml * s
+    # mass-matrix blocks at this compression
+    mb_blk = mass_blocks(P, s)
+    M = mb_blk.M
+    # smooth generalized forces (body frame). Gravity is world -Z: g_B = g_z * (row 3 of R).
+    gB = wp.vec3(R[2, 0], R[2, 1], R[2, 2]) * P.gravity[2]
+    # leg COM velocity-product acceleration: w x (w x r) + 2 qd_s (w x e3), r = s e3
+    kin = wp.vec3(
+        s * w[0] * w[2] + 2.0 * qsd * w[1],
+        s * w[1] * w[2] - 2.0 * qsd * w[0],
+        -s * (w[0] * w[0] + w[1] * w[1]),
+    )
+    Jw = wp.cw_mul(P.inertia, w)
+    Fc = gB * M - kin * ml + wp.vec3(0.0, 0.0, Fz)
+    Fc_leg = ml * (gB[2] - kin[2])
+    gk = gB - kin
+    Tc = tau_rotor - wp.cross(w, Jw) + wp.vec3(-mls * gk[1], mls * gk[0], 0.0)
+    Ac, alc, qddc = solve_accel(P, mb_blk, Fc, Fc_leg, Tc)
+    Fs = wp.clamp(-ke * qs - kd * qsd, -P.joint_max_force, P.joint_max_force)
+    # effective velocities for the position update (spring: symplectic Euler)
+    Ac_w = R * Ac
+    bz = wp.vec3(R[0, 2], R[1, 2], R[2, 2])  # body Z axis in world
+    v_e = v + Ac_w * (0.5 * h) - bz * (Fs * inv_mb * h)
+    w_e = w + alc * (0.5 * h)
+    qsd_e = qsd + (0.5 * qddc + Fs * w_stop) * h
+    return R, Ac_w, alc, qddc, v_e, w_e, qsd_e
+
+
+@wp.func
+def quat_to_matrix_vjp(q: wp.quat, G: wp.mat33):
+    """d/dq of sum(G * R(q)) for Warp's R(q) = (2 w^2 - 1) I + 2 v v^T + 2 w [v]x (any |q|)."""
+    v = wp.vec3(q[0], q[1], q[2])
+    qw = q[3]
+    g_skew = wp.vec3(G[2, 1] - G[1, 2], G[0, 2] - G[2, 0], G[1, 0] - G[0, 1])
+    gv = 2.0 * ((G + wp.transpose(G)) * v) + 2.0 * qw * g_skew
+    gw = 4.0 * qw * (G[0, 0] + G[1, 1] + G[2, 2]) + 2.0 * wp.dot(v, g_skew)
+    return wp.quat(gv[0], gv[1], gv[2], gw)
+
+
+@wp.func_grad(substep_predict)
+def adj_substep_predict(
+    P: HopperParams, ke: float, kd: float, Fz: float, tau_rotor: wp.vec3, h: float,
+    q: wp.quat, w: wp.vec3, v: wp.vec3, qs: float, qsd: float,
+    adj_R: wp.mat33, adj_Ac_w: wp.vec3, adj_alc: wp.vec3, adj_qddc: float, adj_v_e: wp.vec3, adj_w_e: wp.vec3,
+    adj_qsd_e: float,
+):
+    # replay the forward, keeping what the reverse needs
+    ml = P.leg_mass
+    inv_mb = P.inv_body_mass
+    inv_ml = P.inv_leg_mass
+    w_stop = (P.body_mass + ml) * inv_mb * inv_ml
+    R = wp.quat_to_matrix(q)
+    s = P.leg_com_z + qs
+    mls = ml * s
+    b = mass_blocks(P, s)
+    M = b.M
+    g_mag = P.gravity[2]
+    gB = wp.vec3(R[2, 0], R[2, 1], R[2, 2]) * g_mag
+    kin = wp.vec3(
+        s * w[0] * w[2] + 2.0 * qsd * w[1],
+        s * w[1] * w[2] - 2.0 * qsd * w[0],
+        -s * (w[0] * w[0] + w[1] * w[1]),
+    )
+    Jw = wp.cw_mul(P.inertia, w)
+    F = gB * M - kin * ml + wp.vec3(0.0, 0.0, Fz)
+    F_leg = ml * (gB[2] - kin[2])
+    gk = gB - kin
+    T = tau_rotor - wp.cross(w, Jw) + wp.vec3(-mls * gk[1], mls * gk[0], 0.0)
+    Ac, alc, qddc = solve_accel(P, b, F, F_leg, T)
+    x_s = -ke * qs - kd * qsd
+    Fs = wp.clamp(x_s, -P.joint_max_force, P.joint_max_force)
+    bz = wp.vec3(R[0, 2], R[1, 2], R[2, 2])
+
+    # effective velocities
+    a_qddc = adj_qddc + adj_qsd_e * 0.5 * h
+    a_Fs = adj_qsd_e * w_stop * h - wp.dot(adj_v_e, bz) * (inv_mb * h)
+    a_alc = adj_alc + adj_w_e * (0.5 * h)
+    a_Acw = adj_Ac_w + adj_v_e * (0.5 * h)
+    a_bz = adj_v_e * (-Fs * inv_mb * h)
+    # Ac_w = R Ac and bz = column 3 of R
+    G = adj_R + wp.outer(a_Acw, Ac)
+    G[0, 2] = G[0, 2] + a_bz[0]
+    G[1, 2] = G[1, 2] + a_bz[1]
+    G[2, 2] = G[2, 2] + a_bz[2]
+    a_Ac = wp.transpose(R) * a_Acw
+    # spring-damper force (clamped to the drive limit: Warp's clamp passes the gradient on [lo, hi))
+    a_x = float(0.0)
+    if x_s >= -P.joint_max_force and x_s < P.joint_max_force:
+        a_x = a_Fs
+    a_qs = -a_x * ke
+    a_qsd = adj_qsd_e - a_x * kd
+    # solve_accel (see its formulas)
+    n0 = b.a22 * F[0] - b.mls * T[1]
+    n1 = b.b22 * F[1] + b.mls * T[0]
+    n2 = M * T[0] + b.mls * F[1]
+    n3 = M * T[1] - b.mls * F[0]
+    ql = P.inv_body_mass * P.inv_leg_mass
+    a_F = wp.vec3(
+        a_Ac[0] * b.a22 * b.inv1 - a_alc[1] * b.mls * b.inv1,
+        a_Ac[1] * b.b22 * b.inv2 + a_alc[0] * b.mls * b.inv2,
+        a_Ac[2] * P.inv_body_mass - a_qddc * ml * ql,
+    )
+    a_Fleg = -a_Ac[2] * P.inv_body_mass + a_qddc * M * ql
+    a_T = wp.vec3(
+        a_Ac[1] * b.mls * b.inv2 + a_alc[0] * M * b.inv2,
+        -a_Ac[0] * b.mls * b.inv1 + a_alc[1] * M * b.inv1,
+        a_alc[2] * P.inv_inertia_z,
+    )
+    a_a22 = a_Ac[0] * F[0] * b.inv1
+    a_b22 = a_Ac[1] * F[1] * b.inv2
+    a_mls = (-a_Ac[0] * T[1] - a_alc[1] * F[0]) * b.inv1 + (a_Ac[1] * T[0] + a_alc[0] * F[1]) * b.inv2
+    a_inv1 = a_Ac[0] * n0 + a_alc[1] * n3
+    a_inv2 = a_Ac[1] * n1 + a_alc[0] * n2
+    # mass blocks: inv = 1 / (M a - mls^2), a22 = J_yy + mls s, b22 = J_xx + mls s, mls = m_l s
+    a_d1 = -a_inv1 * b.inv1 * b.inv1
+    a_d2 = -a_inv2 * b.inv2 * b.inv2
+    a_a22 = a_a22 + a_d1 * M
+    a_b22 = a_b22 + a_d2 * M
+    a_mls = a_mls - 2.0 * b.mls * (a_d1 + a_d2)
+    a_mls = a_mls + (a_a22 + a_b22) * s
+    a_s = (a_a22 + a_b22) * b.mls
+    # torque: tau - w x (J w) + (-mls gk_y, mls gk_x, 0)
+    a_tau = a_T
+    a_c = -a_T
+    a_w = wp.cross(Jw, a_c) + wp.cw_mul(P.inertia, wp.cross(a_c, w))
+    a_mls2 = -a_T[0] * gk[1] + a_T[1] * gk[0]  # the kernel's own m_l s (same value as the block's)
+    a_gk = wp.vec3(a_T[1] * mls, -a_T[0] * mls, 0.0)
+    # forces: F = gB M - kin m_l + Fz e3, F_leg = m_l (gB_z - kin_z), gk = gB - kin
+    a_gB = a_F * M + a_gk
+    a_gB = wp.vec3(a_gB[0], a_gB[1], a_gB[2] + a_Fleg * ml)
+    a_kin = -a_F * ml - a_gk
+    a_kin = wp.vec3(a_kin[0], a_kin[1], a_kin[2] - a_Fleg * ml)
+    a_Fz = a_F[2]
+    # leg COM velocity-product terms
+    a_s = a_s + a_kin[0] * w[0] * w[2] + a_kin[1] * w[1] * w[2] - a_kin[2] * (w[0] * w[0] + w[1] * w[1])
+    a_qsd = a_qsd + 2.0 * (a_kin[0] * w[1] - a_kin[1] * w[0])
+    a_w = a_w + wp.vec3(
+        a_kin[0] * s * w[2] - 2.0 * qsd * a_kin[1] - 2.0 * s * w[0] * a_kin[2],
+        2.0 * qsd * a_kin[0] + a_kin[1] * s * w[2] - 2.0 * s * w[1] * a_kin[2],
+        a_kin[0] * s * w[0] + a_kin[1] * s * w[1],
+    )
+    # gravity: row 3 of R
+    G[2, 0] = G[2, 0] + a_gB[0] * g_mag
+    G[2, 1] = G[2, 1] + a_gB[1] * g_mag
+    G[2, 2] = G[2, 2] + a_gB[2] * g_mag
+    a_s = a_s + (a_mls + a_mls2) * ml
+    a_qs = a_qs + a_s
+
+    wp.adjoint[ke] += -a_x * qs
+    wp.adjoint[kd] += -a_x * qsd
+    wp.adjoint[Fz] += a_Fz
+    wp.adjoint[tau_rotor] += a_tau
+    wp.adjoint[q] += quat_to_matrix_vjp(q, G)
+    wp.adjoint[w] += adj_w_e + a_w
+    wp.adjoint[v] += adj_v_e
+    wp.adjoint[qs] += a_qs
+    wp.adjoint[qsd] += a_qsd
+
+
+@wp.func
+def substep_advance(
+    P: HopperParams, h: float, p: wp.vec3, q: wp.quat, qs: float, R: wp.mat33,
+    Ac_w: wp.vec3, alc: wp.vec3, qddc: float, v_e: wp.vec3, w_e: wp.vec3, qsd_e: float, Ls: float,
+):
+    """Integrator step 5: new velocities, joint speed limit, positions. ``Ls`` is the stop impulse
+    of this substep (> 0 lower, < 0 upper stop). Returns (p, v, q, w, q_s, qd_s)."""
+    bz = wp.vec3(R[0, 2], R[1, 2], R[2, 2])
+    v = v_e + Ac_w * (0.5 * h)
+    w = w_e + alc * (0.5 * h)
+    kick = 0.5 * qddc * h
+    # A stop that acted this substep also holds the half kick, so the stored joint rate
+    # stays consistent with it (else a leg resting on its stop under thrust would report
+    # qd_s = -h F_z / (2 m_b)): cancel the kick with a stop impulse and its body reaction.
+    if (Ls > 0.0 and kick < 0.0) or (Ls < 0.0 and kick > 0.0):
+        m_stop = 1.0 / ((P.body_mass + P.leg_mass) * P.inv_body_mass * P.inv_leg_mass)
+        v = v + bz * (kick * m_stop * P.inv_body_mass)
+        kick = 0.0
+    qsd = wp.clamp(qsd_e + kick, -P.joint_max_vel, P.joint_max_vel)
+    p_new = p + v_e * h
+    dq4 = q * wp.quat(w_e[0], w_e[1], w_e[2], 0.0)
+    q_new = wp.normalize(q + dq4 * (0.5 * h))
+    # the stops are hard: remove the float rounding of q_s + h (q_stop - q_s) / h
+    qs_new = wp.clamp(qs + qsd_e * h, P.q_lower, P.q_upper)
+    return p_new, v, q_new, w, qs_new, qsd
+
+
+@wp.func_grad(substep_advance)
+def adj_substep_advance(
+    P: HopperParams, h: float, p: wp.vec3, q: wp.quat, qs: float, R: wp.mat33,
+    Ac_w: wp.vec3, alc: wp.vec3, qddc: float, v_e: wp.vec3, w_e: wp.vec3, qsd_e: float, Ls: float,
+    adj_p_new: wp.vec3, adj_v: wp.vec3, adj_q_new: wp.quat, adj_w: wp.vec3, adj_qs_new: float, adj_qsd: float,
+):
+    bz = wp.vec3(R[0, 2], R[1, 2], R[2, 2])
+    kick = 0.5 * qddc * h
+    a_kick = float(0.0)
+    a_R = wp.mat33(0.0)
+    stopped = (Ls > 0.0 and kick < 0.0) or (Ls < 0.0 and kick > 0.0)
+    k_cancel = float(0.0)
+    if stopped:
+        m_stop = 1.0 / ((P.body_mass + P.leg_mass) * P.inv_body_mass * P.inv_leg_mass)
+        k_cancel = m_stop * P.inv_body_mass
+        a_bz = adj_v * (kick * k_cancel)
+        a_R[0, 2] = a_bz[0]
+        a_R[1, 2] = a_bz[1]
+        a_R[2, 2] = a_bz[2]
+        a_kick = wp.dot(adj_v, bz) * k_cancel
+        kick = 0.0
+    # joint speed clamp (Warp's clamp passes the gradient on [lo, hi))
+    x = qsd_e + kick
+    a_x = float(0.0)
+    if x >= -P.joint_max_vel and x < P.joint_max_vel:
+        a_x = adj_qsd
+    if not stopped:
+        a_kick = a_x
+    # leg position clamp
+    y = qs + qsd_e * h
+    a_y = float(0.0)
+    if y >= P.q_lower and y < P.q_upper:
+        a_y = adj_qs_new
+    # q_new = normalize(qn), qn = q + (q * (w_e, 0)) h / 2
+    dq4 = q * wp.quat(w_e[0], w_e[1], w_e[2], 0.0)
+    qn = q + dq4 * (0.5 * h)
+    a_qn = wp.quat(0.0, 0.0, 0.0, 0.0)
+    ln = wp.length(qn)
+    if ln > 0.0:  # Warp's normalize: kEps = 0
+        inv_l = 1.0 / ln
+        a_qn = adj_q_new * inv_l - qn * (inv_l * inv_l * inv_l * wp.dot(qn, adj_q_new))
+    av = wp.vec3(a_qn[0], a_qn[1], a_qn[2])
+    qv = wp.vec3(q[0], q[1], q[2])
+    hh = 0.5 * h
+    # (q * (w, 0)).xyz = q_w w + q_v x w, .w = -q_v . w
+    a_qv = av + (wp.cross(w_e, av) - w_e * a_qn[3]) * hh
+    a_qw = a_qn[3] + wp.dot(w_e, av) * hh
+    a_we = (av * q[3] + wp.cross(av, qv) - qv * a_qn[3]) * hh
+
+    wp.adjoint[p] += adj_p_new
+    wp.adjoint[q] += wp.quat(a_qv[0], a_qv[1], a_qv[2], a_qw)
+    wp.adjoint[qs] += a_y
+    wp.adjoint[R] += a_R
+    wp.adjoint[Ac_w] += adj_v * hh
+    wp.adjoint[alc] += adj_w * hh
+    wp.adjoint[qddc] += a_kick * hh
+    wp.adjoint[v_e] += adj_v + adj_p_new * h
+    wp.adjoint[w_e] += adj_w + a_we
+    wp.adjoint[qsd_e] += a_x + a_y * h
+
+
+# ------------------------------------------------------------------------------------------------
 # the fused control step
 
 
@@ -254,6 +524,75 @@ def make_step_kernel(substeps: int, pgs_iterations: int):
     """
     S = int(substeps)
     K = int(pgs_iterations)
+
+    @wp.func(module="unique")
+    def foot_contact(
+        P: HopperParams,
+        R: wp.mat33,
+        qs: float,
+        h_f: float,
+        target_n: float,
+        inv_h: float,
+        vf_in: wp.vec3,
+        qd_in: float,
+        v_e_in: wp.vec3,
+        w_e_in: wp.vec3,
+    ):
+        """K projected Gauss-Seidel sweeps over the foot contact (normal, regularised Coulomb friction)
+        and the joint's end stops, then one generalized-impulse application. Delassus blocks:
+        foot-foot W = R diag(Wd) R^T, foot-joint bz / m_l, joint-joint w_stop.
+
+        Returns (v_e, w_e, qd_e, lam_n, Ls): effective velocities after the impulses, the normal
+        impulse [N s] and the net stop impulse [N s] (> 0: lower stop)."""
+        inv_ml = P.inv_leg_mass
+        w_stop = (P.body_mass + P.leg_mass) * P.inv_body_mass * inv_ml
+        m_stop = 1.0 / w_stop
+        b = mass_blocks(P, P.leg_com_z + qs)
+        bz = wp.vec3(R[0, 2], R[1, 2], R[2, 2])
+        cf = bz * inv_ml
+        vf = vf_in
+        qd = qd_in
+        Wd = foot_response(b, h_f, inv_ml)
+        RW = wp.matrix_from_cols(
+            wp.vec3(R[0, 0], R[1, 0], R[2, 0]) * Wd[0],
+            wp.vec3(R[0, 1], R[1, 1], R[2, 1]) * Wd[1],
+            bz * Wd[2],
+        )
+        W = RW * wp.transpose(R)
+        inv_detW = -1.0 / (W[0, 0] * W[1, 1] - W[0, 1] * W[0, 1])
+        m_n = 1.0 / W[2, 2]
+        lam_n = float(0.0)
+        lam_t = wp.vec2(0.0, 0.0)
+        lam_lo = float(0.0)
+        lam_hi = float(0.0)
+        for _it in range(wp.static(K)):
+            # foot normal (world +Z): unilateral, speculative
+            dl = wp.max(lam_n + (target_n - vf[2]) * m_n, 0.0) - lam_n
+            lam_n = lam_n + dl
+            vf = vf + wp.vec3(W[0, 2], W[1, 2], W[2, 2]) * dl
+            qd = qd + cf[2] * dl
+            # friction (world X, Y): stick impulse, smoothly capped at mu * lam_n
+            stick = wp.vec2(W[1, 1] * vf[0] - W[0, 1] * vf[1], W[0, 0] * vf[1] - W[0, 1] * vf[0]) * inv_detW
+            lt_new = saturate2(lam_t + stick, P.friction * lam_n, P.friction_reg)
+            dlt = lt_new - lam_t
+            lam_t = lt_new
+            vf = vf + wp.vec3(W[0, 0], W[1, 0], W[2, 0]) * dlt[0] + wp.vec3(W[0, 1], W[1, 1], W[2, 1]) * dlt[1]
+            qd = qd + cf[0] * dlt[0] + cf[1] * dlt[1]
+            # joint end stops, inelastic: q_s + h qd stays in [q_lower, q_upper]
+            dlo = wp.max(lam_lo + ((P.q_lower - qs) * inv_h - qd) * m_stop, 0.0) - lam_lo
+            lam_lo = lam_lo + dlo
+            dhi = wp.max(lam_hi + (qd - (P.q_upper - qs) * inv_h) * m_stop, 0.0) - lam_hi
+            lam_hi = lam_hi + dhi
+            dls = dlo - dhi
+            vf = vf + cf * dls
+            qd = qd + w_stop * dls
+        Ls = lam_lo - lam_hi
+        # apply the accumulated impulses to the generalized velocities (the joint rate
+        # already holds their effect: qd)
+        PB = wp.transpose(R) * wp.vec3(lam_t[0], lam_t[1], lam_n)
+        TB = wp.vec3(-h_f * PB[1], h_f * PB[0], 0.0)
+        dA, dal, _dq = solve_accel(P, b, PB, PB[2] + Ls, TB)
+        return v_e_in + R * dA, w_e_in + dal, qd, lam_n, Ls
 
     # -O3 (Warp's CPU default is -O2): faster airborne substeps in a one-off -O2/-O3 comparison
     @wp.kernel(module="unique", module_options={"optimization_level": 3})
@@ -302,16 +641,11 @@ def make_step_kernel(substeps: int, pgs_iterations: int):
 
         ke = leg_ke[i]
         kd = leg_kd[i]
-        ml = P.leg_mass
-        mb = P.body_mass
-        M = mb + ml
         inv_mb = P.inv_body_mass
-        inv_ml = P.inv_leg_mass
-        w_stop = M * inv_mb * inv_ml  # inverse mass of the joint coordinate
+        w_stop = (P.body_mass + P.leg_mass) * inv_mb * P.inv_leg_mass  # inverse mass of the joint coordinate
         m_stop = 1.0 / w_stop
         h = P.dt / float(S)
         inv_h = 1.0 / h
-        g_mag = P.gravity[2]
 
         p = body_p[i]
         v = body_v[i]
@@ -322,91 +656,23 @@ def make_step_kernel(substeps: int, pgs_iterations: int):
         lam_n = float(0.0)
 
         for _sub in range(wp.static(S)):
-            R = wp.quat_to_matrix(q)
-            s = P.leg_com_z + qs
-            mls = ml * s
-            # mass-matrix blocks at this compression, shared by forces and impulses
-            mb_blk = mass_blocks(P, s)
-
-            # 1. smooth generalized forces (body frame). Gravity is world -Z: g_B = g_z * (row 3 of R).
-            gB = wp.vec3(R[2, 0], R[2, 1], R[2, 2]) * g_mag
-            # leg COM velocity-product acceleration: w x (w x r) + 2 qd_s (w x e3), r = s e3
-            kin = wp.vec3(
-                s * w[0] * w[2] + 2.0 * qsd * w[1],
-                s * w[1] * w[2] - 2.0 * qsd * w[0],
-                -s * (w[0] * w[0] + w[1] * w[1]),
-            )
-            Jw = wp.cw_mul(P.inertia, w)
-            Fc = gB * M - kin * ml + wp.vec3(0.0, 0.0, Fz)
-            Fc_leg = ml * (gB[2] - kin[2])
-            gk = gB - kin
-            Tc = tau_rotor - wp.cross(w, Jw) + wp.vec3(-mls * gk[1], mls * gk[0], 0.0)
-            Ac, alc, qddc = solve_accel(P, mb_blk, Fc, Fc_leg, Tc)
-            Fs = wp.clamp(-ke * qs - kd * qsd, -P.joint_max_force, P.joint_max_force)
-
-            # 2.-3. effective velocities for the position update (spring: symplectic Euler)
-            Ac_w = R * Ac
-            bz = wp.vec3(R[0, 2], R[1, 2], R[2, 2])  # body Z axis in world
-            v_e = v + Ac_w * (0.5 * h) - bz * (Fs * inv_mb * h)
-            w_e = w + alc * (0.5 * h)
-            qsd_e = qsd + (0.5 * qddc + Fs * w_stop) * h
+            # 1.-3. smooth accelerations and effective velocities (hand-written adjoint)
+            R, Ac_w, alc, qddc, v_e, w_e, qd = substep_predict(P, ke, kd, Fz, tau_rotor, h, q, w, v, qs, qsd)
 
             # 4. constraints: PGS in constraint space (foot velocity, world; joint rate), then
-            #    one generalized-impulse application. Delassus blocks:
-            #    foot-foot W = R diag(Wd) R^T, foot-joint bz / m_l, joint-joint w_stop.
+            #    one generalized-impulse application (foot_contact)
+            bz = wp.vec3(R[0, 2], R[1, 2], R[2, 2])  # body Z axis in world
             h_f = P.foot_z + qs
             pf = p + bz * h_f
             gap = pf[2]
             target_n = -wp.max(gap, 0.0) * inv_h - P.baumgarte * wp.min(gap, 0.0) * inv_h
-            cf = bz * inv_ml
-            wxr = wp.vec3(w_e[1] * h_f, -w_e[0] * h_f, qsd_e)  # w_e x (h_f e3) + qd_e e3
+            wxr = wp.vec3(w_e[1] * h_f, -w_e[0] * h_f, qd)  # w_e x (h_f e3) + qd_e e3
             vf = v_e + R * wxr
-            qd = qsd_e
             lam_n = float(0.0)
-            lam_t = wp.vec2(0.0, 0.0)
             Ls = float(0.0)
             if vf[2] < target_n:
                 # the foot reaches the ground within this substep: full PGS over foot and stops
-                Wd = foot_response(mb_blk, h_f, inv_ml)
-                RW = wp.matrix_from_cols(
-                    wp.vec3(R[0, 0], R[1, 0], R[2, 0]) * Wd[0],
-                    wp.vec3(R[0, 1], R[1, 1], R[2, 1]) * Wd[1],
-                    bz * Wd[2],
-                )
-                W = RW * wp.transpose(R)
-                inv_detW = -1.0 / (W[0, 0] * W[1, 1] - W[0, 1] * W[0, 1])
-                m_n = 1.0 / W[2, 2]
-                lam_lo = float(0.0)
-                lam_hi = float(0.0)
-                for _it in range(wp.static(K)):
-                    # foot normal (world +Z): unilateral, speculative
-                    dl = wp.max(lam_n + (target_n - vf[2]) * m_n, 0.0) - lam_n
-                    lam_n = lam_n + dl
-                    vf = vf + wp.vec3(W[0, 2], W[1, 2], W[2, 2]) * dl
-                    qd = qd + cf[2] * dl
-                    # friction (world X, Y): stick impulse, smoothly capped at mu * lam_n
-                    stick = wp.vec2(W[1, 1] * vf[0] - W[0, 1] * vf[1], W[0, 0] * vf[1] - W[0, 1] * vf[0]) * inv_detW
-                    lt_new = saturate2(lam_t + stick, P.friction * lam_n, P.friction_reg)
-                    dlt = lt_new - lam_t
-                    lam_t = lt_new
-                    vf = vf + wp.vec3(W[0, 0], W[1, 0], W[2, 0]) * dlt[0] + wp.vec3(W[0, 1], W[1, 1], W[2, 1]) * dlt[1]
-                    qd = qd + cf[0] * dlt[0] + cf[1] * dlt[1]
-                    # joint end stops, inelastic: q_s + h qd stays in [q_lower, q_upper]
-                    dlo = wp.max(lam_lo + ((P.q_lower - qs) * inv_h - qd) * m_stop, 0.0) - lam_lo
-                    lam_lo = lam_lo + dlo
-                    dhi = wp.max(lam_hi + (qd - (P.q_upper - qs) * inv_h) * m_stop, 0.0) - lam_hi
-                    lam_hi = lam_hi + dhi
-                    dls = dlo - dhi
-                    vf = vf + cf * dls
-                    qd = qd + w_stop * dls
-                Ls = lam_lo - lam_hi
-                # apply the accumulated impulses to the generalized velocities (the joint rate
-                # already holds their effect: qd)
-                PB = wp.transpose(R) * wp.vec3(lam_t[0], lam_t[1], lam_n)
-                TB = wp.vec3(-h_f * PB[1], h_f * PB[0], 0.0)
-                dA, dal, _dq = solve_accel(P, mb_blk, PB, PB[2] + Ls, TB)
-                v_e = v_e + R * dA
-                w_e = w_e + dal
+                v_e, w_e, qd, lam_n, Ls = foot_contact(P, R, qs, h_f, target_n, inv_h, vf, qd, v_e, w_e)
             else:
                 # airborne: only a joint stop can act, and one at a time, so one exact projection
                 Ls = wp.max(((P.q_lower - qs) * inv_h - qd) * m_stop, 0.0) - wp.max(
@@ -414,24 +680,9 @@ def make_step_kernel(substeps: int, pgs_iterations: int):
                 )
                 qd = qd + w_stop * Ls
                 v_e = v_e - bz * (Ls * inv_mb)  # the stop's reaction on the body
-            qsd_e = qd
 
-            # 5. new velocities, joint speed limit, positions
-            v = v_e + Ac_w * (0.5 * h)
-            w = w_e + alc * (0.5 * h)
-            kick = 0.5 * qddc * h
-            # A stop that acted this substep also holds the half kick, so the stored joint rate
-            # stays consistent with it (else a leg resting on its stop under thrust would report
-            # qd_s = -h F_z / (2 m_b)): cancel the kick with a stop impulse and its body reaction.
-            if (Ls > 0.0 and kick < 0.0) or (Ls < 0.0 and kick > 0.0):
-                v = v + bz * (kick * m_stop * inv_mb)
-                kick = 0.0
-            qsd = wp.clamp(qsd_e + kick, -P.joint_max_vel, P.joint_max_vel)
-            p = p + v_e * h
-            dq4 = q * wp.quat(w_e[0], w_e[1], w_e[2], 0.0)
-            q = wp.normalize(q + dq4 * (0.5 * h))
-            # the stops are hard: remove the float rounding of q_s + h (q_stop - q_s) / h
-            qs = wp.clamp(qs + qsd_e * h, P.q_lower, P.q_upper)
+            # 5. new velocities, joint speed limit, positions (hand-written adjoint)
+            p, v, q, w, qs, qsd = substep_advance(P, h, p, q, qs, R, Ac_w, alc, qddc, v_e, w_e, qd, Ls)
 
         out_p[i] = p
         out_v[i] = v

@@ -116,6 +116,52 @@ def electrical(P: PlantParams, D: wp.vec4, W: wp.vec4, ocv: float):
 
 
 @wp.func
+def electrical_vjp(P: PlantParams, D: wp.vec4, W: wp.vec4, ocv: float, adj_V: float, adj_I: float, adj_i: wp.vec4):
+    """EXPERIMENT vjp"""
+    e = P.k_e * W
+    V = ocv
+    V = battery_pass(P, D, e, ocv, V)
+    V = battery_pass(P, D, e, ocv, V)
+    Vg = V
+    g = P.r_int / P.r_total
+    num = ocv - P.r_int * P.i_quiescent
+    den = 1.0
+    a = wp.vec4(_active(D[0], e[0], Vg), _active(D[1], e[1], Vg), _active(D[2], e[2], Vg), _active(D[3], e[3], Vg))
+    for j in range(wp.static(4)):
+        num = num + g * a[j] * D[j] * e[j]
+        den = den + g * a[j] * D[j] * D[j]
+    V3 = num / den
+    adj_It = adj_I - P.r_int * adj_V
+    adj_D = wp.vec4(0.0)
+    adj_e = wp.vec4(0.0)
+    adj_V3 = float(0.0)
+    inv_r = 1.0 / P.r_total
+    for j in range(wp.static(4)):
+        x = (D[j] * V3 - e[j]) * inv_r
+        ij = wp.max(0.0, x)
+        adj_D[j] = ij * adj_It
+        if x >= 0.0:
+            t = (adj_i[j] + D[j] * adj_It) * inv_r
+            adj_D[j] = adj_D[j] + t * V3
+            adj_V3 = adj_V3 + t * D[j]
+            adj_e[j] = -t
+    adj_num = adj_V3 / den
+    adj_den = -adj_num * V3
+    for j in range(wp.static(4)):
+        adj_D[j] = adj_D[j] + g * a[j] * (adj_num * e[j] + 2.0 * adj_den * D[j])
+        adj_e[j] = adj_e[j] + g * a[j] * adj_num * D[j]
+    return adj_D, P.k_e * adj_e, adj_V + adj_num
+
+
+@wp.func_grad(electrical)
+def adj_electrical(P: PlantParams, D: wp.vec4, W: wp.vec4, ocv: float, adj_V: float, adj_I: float, adj_i: wp.vec4):
+    aD, aW, aocv = electrical_vjp(P, D, W, ocv, adj_V, adj_I, adj_i)
+    wp.adjoint[D] += aD
+    wp.adjoint[W] += aW
+    wp.adjoint[ocv] += aocv
+
+
+@wp.func
 def rotor_rate(P: PlantParams, W: wp.vec4, i: wp.vec4):
     """dW/dt [rad/s^2] from motor torque, aerodynamic drag and friction."""
     drag = P.k_drag * wp.cw_mul(W, W) + P.b_visc * W
@@ -145,6 +191,39 @@ def plant_substep(P: PlantParams, ocv_table: wp.array(dtype=float), D: wp.vec4, 
     ocv = ocv_lookup(soc, ocv_table)
     V, I, i = electrical(P, D, W, ocv)
     return nonneg4(W + h * rotor_rate(P, W, i)), wp.max(soc - h * ocv * I / P.e_cap, 0.0)
+
+
+@wp.func_grad(plant_substep)
+def adj_plant_substep(P: PlantParams, ocv_table: wp.array(dtype=float), D: wp.vec4, W: wp.vec4, soc: float, h: float,
+                      adj_W_new: wp.vec4, adj_soc_new: float):
+    n = ocv_table.shape[0]
+    x = wp.clamp(soc, 0.0, 1.0) * float(n - 1)
+    k = wp.min(int(x), n - 2)
+    f = x - float(k)
+    ocv = ocv_table[k] * (1.0 - f) + ocv_table[k + 1] * f
+    V, I, i = electrical(P, D, W, ocv)
+    inv_j = 1.0 / P.j_rotor
+    Wp = W + h * ((P.k_e * i - (P.k_drag * wp.cw_mul(W, W) + P.b_visc * W)) * inv_j)
+    adj_Wp = wp.vec4(0.0)
+    adj_W = wp.vec4(0.0)
+    for j in range(wp.static(4)):
+        if Wp[j] > 0.0:
+            adj_Wp[j] = adj_W_new[j]
+        adj_W[j] = adj_Wp[j] * (1.0 - h * inv_j * (2.0 * P.k_drag * W[j] + P.b_visc))
+    adj_i = adj_Wp * (h * P.k_e * inv_j)
+    soc_pre = soc - h * ocv * I / P.e_cap
+    adj_pre = float(0.0)
+    if soc_pre > 0.0:
+        adj_pre = adj_soc_new
+    adj_I = -adj_pre * h * ocv / P.e_cap
+    aD, aW, aocv = electrical_vjp(P, D, W, ocv, 0.0, adj_I, adj_i)
+    aocv = aocv - adj_pre * h * I / P.e_cap
+    adj_soc = adj_pre
+    if soc >= 0.0 and soc < 1.0:
+        adj_soc = adj_soc + aocv * (ocv_table[k + 1] - ocv_table[k]) * float(n - 1)
+    wp.adjoint[D] += aD
+    wp.adjoint[W] += adj_W + aW
+    wp.adjoint[soc] += adj_soc
 
 
 @wp.func
