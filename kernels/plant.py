@@ -77,6 +77,19 @@ def ocv_lookup(soc: float, table: wp.array(dtype=float)):
 
 
 @wp.func
+def ocv_slope(soc: float, table: wp.array(dtype=float)):
+    """d OCV / d soc of :func:`ocv_lookup` [V], with Warp's clamp rule (zero outside [0, 1), so zero
+    at a full battery)."""
+    n = table.shape[0]
+    x = wp.clamp(soc, 0.0, 1.0) * float(n - 1)
+    k = wp.min(int(x), n - 2)
+    slope = float(0.0)
+    if soc >= 0.0 and soc < 1.0:
+        slope = (table[k + 1] - table[k]) * float(n - 1)
+    return slope
+
+
+@wp.func
 def _active(D: float, e: float, V: float):
     if D * V > e:
         return 1.0
@@ -84,8 +97,9 @@ def _active(D: float, e: float, V: float):
 
 
 @wp.func
-def battery_pass(P: PlantParams, D: wp.vec4, e: wp.vec4, ocv: float, Vg: float):
-    """One active-set pass: the terminal voltage given which motors conduct at voltage ``Vg``."""
+def battery_terms(P: PlantParams, D: wp.vec4, e: wp.vec4, ocv: float, Vg: float):
+    """Which motors conduct at voltage ``Vg`` (a_j in {0, 1}) and the numerator and denominator of
+    the terminal voltage V = num / den that this active set gives."""
     a = wp.vec4(_active(D[0], e[0], Vg), _active(D[1], e[1], Vg), _active(D[2], e[2], Vg), _active(D[3], e[3], Vg))
     g = P.r_int / P.r_total
     num = ocv - P.r_int * P.i_quiescent
@@ -93,6 +107,13 @@ def battery_pass(P: PlantParams, D: wp.vec4, e: wp.vec4, ocv: float, Vg: float):
     for j in range(wp.static(4)):
         num = num + g * a[j] * D[j] * e[j]
         den = den + g * a[j] * D[j] * D[j]
+    return a, num, den
+
+
+@wp.func
+def battery_pass(P: PlantParams, D: wp.vec4, e: wp.vec4, ocv: float, Vg: float):
+    """One active-set pass: the terminal voltage given which motors conduct at voltage ``Vg``."""
+    a, num, den = battery_terms(P, D, e, ocv, Vg)
     return num / den
 
 
@@ -115,32 +136,37 @@ def electrical(P: PlantParams, D: wp.vec4, W: wp.vec4, ocv: float):
     return V, I, i
 
 
+# Hand-written adjoints (``wp.func_grad``). Warp's generated adjoint of the plant step replays each
+# nested function once more per nesting level (the three active-set passes ran five times) and cost
+# 3.7x the forward; these replay the forward once and apply the transposed Jacobian directly
+# (2.1x). tests/test_adjoints.py checks them against Warp's own adjoint of the same code.
+
+
 @wp.func
 def electrical_vjp(P: PlantParams, D: wp.vec4, W: wp.vec4, ocv: float, adj_V: float, adj_I: float, adj_i: wp.vec4):
-    """EXPERIMENT vjp"""
+    """Vector-Jacobian product of :func:`electrical`: (dL/dD, dL/dW, dL/docv) for output adjoints
+    (adj_V, adj_I, adj_i).
+
+    The active set is piecewise constant, so the derivative is that of the last pass at its active
+    set: V = num / den with num = OCV - R_int I_q + g sum a_j D_j e_j, den = 1 + g sum a_j D_j^2,
+    g = R_int / R, then i_j = max(0, (D_j V - e_j) / R), I = I_q + D . i, V_out = OCV - R_int I.
+    """
     e = P.k_e * W
     V = ocv
     V = battery_pass(P, D, e, ocv, V)
     V = battery_pass(P, D, e, ocv, V)
-    Vg = V
-    g = P.r_int / P.r_total
-    num = ocv - P.r_int * P.i_quiescent
-    den = 1.0
-    a = wp.vec4(_active(D[0], e[0], Vg), _active(D[1], e[1], Vg), _active(D[2], e[2], Vg), _active(D[3], e[3], Vg))
-    for j in range(wp.static(4)):
-        num = num + g * a[j] * D[j] * e[j]
-        den = den + g * a[j] * D[j] * D[j]
+    a, num, den = battery_terms(P, D, e, ocv, V)
     V3 = num / den
-    adj_It = adj_I - P.r_int * adj_V
+    g = P.r_int / P.r_total
+    inv_r = 1.0 / P.r_total
+    adj_It = adj_I - P.r_int * adj_V  # battery current, directly and through V_out
     adj_D = wp.vec4(0.0)
     adj_e = wp.vec4(0.0)
     adj_V3 = float(0.0)
-    inv_r = 1.0 / P.r_total
     for j in range(wp.static(4)):
-        x = (D[j] * V3 - e[j]) * inv_r
-        ij = wp.max(0.0, x)
-        adj_D[j] = ij * adj_It
-        if x >= 0.0:
+        x = (D[j] * V3 - e[j]) / P.r_total
+        adj_D[j] = wp.max(0.0, x) * adj_It
+        if x >= 0.0:  # Warp's max(0, x) passes the gradient at x = 0 too
             t = (adj_i[j] + D[j] * adj_It) * inv_r
             adj_D[j] = adj_D[j] + t * V3
             adj_V3 = adj_V3 + t * D[j]
@@ -196,34 +222,26 @@ def plant_substep(P: PlantParams, ocv_table: wp.array(dtype=float), D: wp.vec4, 
 @wp.func_grad(plant_substep)
 def adj_plant_substep(P: PlantParams, ocv_table: wp.array(dtype=float), D: wp.vec4, W: wp.vec4, soc: float, h: float,
                       adj_W_new: wp.vec4, adj_soc_new: float):
-    n = ocv_table.shape[0]
-    x = wp.clamp(soc, 0.0, 1.0) * float(n - 1)
-    k = wp.min(int(x), n - 2)
-    f = x - float(k)
-    ocv = ocv_table[k] * (1.0 - f) + ocv_table[k + 1] * f
+    ocv = ocv_lookup(soc, ocv_table)
     V, I, i = electrical(P, D, W, ocv)
-    inv_j = 1.0 / P.j_rotor
-    Wp = W + h * ((P.k_e * i - (P.k_drag * wp.cw_mul(W, W) + P.b_visc * W)) * inv_j)
-    adj_Wp = wp.vec4(0.0)
-    adj_W = wp.vec4(0.0)
-    for j in range(wp.static(4)):
-        if Wp[j] > 0.0:
-            adj_Wp[j] = adj_W_new[j]
-        adj_W[j] = adj_Wp[j] * (1.0 - h * inv_j * (2.0 * P.k_drag * W[j] + P.b_visc))
-    adj_i = adj_Wp * (h * P.k_e * inv_j)
+    W_pre = W + h * rotor_rate(P, W, i)
     soc_pre = soc - h * ocv * I / P.e_cap
+    # W_new = max(W_pre, 0), soc_new = max(soc_pre, 0): the gradient passes where the argument is > 0
+    inv_j = 1.0 / P.j_rotor
+    adj_W = wp.vec4(0.0)
+    adj_i = wp.vec4(0.0)
+    for j in range(wp.static(4)):
+        if W_pre[j] > 0.0:
+            adj_W[j] = adj_W_new[j] * (1.0 - h * inv_j * (2.0 * P.k_drag * W[j] + P.b_visc))
+            adj_i[j] = adj_W_new[j] * (h * P.k_e * inv_j)
     adj_pre = float(0.0)
     if soc_pre > 0.0:
         adj_pre = adj_soc_new
-    adj_I = -adj_pre * h * ocv / P.e_cap
-    aD, aW, aocv = electrical_vjp(P, D, W, ocv, 0.0, adj_I, adj_i)
+    aD, aW, aocv = electrical_vjp(P, D, W, ocv, 0.0, -adj_pre * h * ocv / P.e_cap, adj_i)
     aocv = aocv - adj_pre * h * I / P.e_cap
-    adj_soc = adj_pre
-    if soc >= 0.0 and soc < 1.0:
-        adj_soc = adj_soc + aocv * (ocv_table[k + 1] - ocv_table[k]) * float(n - 1)
     wp.adjoint[D] += aD
     wp.adjoint[W] += adj_W + aW
-    wp.adjoint[soc] += adj_soc
+    wp.adjoint[soc] += adj_pre + aocv * ocv_slope(soc, ocv_table)
 
 
 @wp.func
