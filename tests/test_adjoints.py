@@ -243,3 +243,88 @@ def test_plant_substep_adjoint_matches_warps_autodiff(plant):
     for a_, b_ in zip(o_hand, o_ref):
         np.testing.assert_array_equal(a_, b_)
     _assert_grads_match(g_hand, g_ref, ["D", "W", "soc"])
+
+
+# ------------------------------------------------------------------------------------------------
+# PID controller
+
+
+def _pid_kernel(fn):
+    from warphop.kernels import pid as kp
+
+    @wp.kernel(module="unique")
+    def k(C: kp.PIDConsts, G: wp.array(dtype=kp.PIDGains), m: wp.array(dtype=kp.PIDMemory),
+          p: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), q: wp.array(dtype=wp.quat),
+          w: wp.array(dtype=wp.vec3), target: wp.array(dtype=wp.vec3), nz: wp.array(dtype=kp.PIDNoise),
+          ou: wp.array(dtype=wp.vec4), om: wp.array(dtype=kp.PIDMemory), od: wp.array(dtype=kp.PIDDebug)):
+        i = wp.tid()
+        u, m2, d = fn(G[i], C, m[i], p[i], v[i], q[i], w[i], target[i], nz[i])
+        ou[i] = u
+        om[i] = m2
+        od[i] = d
+    return k
+
+
+def _struct_array(dtype, fields: dict):
+    arr = wp.zeros(N, dtype=dtype, requires_grad=True)
+    host = arr.numpy()
+    for k, x in fields.items():
+        host[k] = np.asarray(x, np.float32).reshape(host[k].shape)
+    arr.assign(host)
+    return arr
+
+
+@pytest.mark.parametrize("temperature", [0.5, 0.0])
+def test_pid_update_adjoint_matches_warps_autodiff(sim_params, temperature):
+    """Relaxed (gates with gradients) and exact (gates flat, the continuous parts still carry one)."""
+    from warphop.kernels import pid as kp
+    from warphop.pid.config import GAIN_KEYS, PIDConfig, RelaxConfig
+    from warphop.pid.controller import make_consts
+
+    _, sim = sim_params
+    rng = np.random.default_rng(4)
+    C = make_consts(sim.asset, 0.005, noise_std=0.01, relax=RelaxConfig(temperature=temperature))
+    cfg = PIDConfig()
+    gains = {k: getattr(cfg, k) * rng.uniform(0.8, 1.2, N) for k in GAIN_KEYS}
+    masses = rng.dirichlet([1.0, 1.0, 1.0], N)
+    mem = dict(contact=rng.uniform(0, 1, N), air=masses[:, 0], stance=masses[:, 1], pulse=masses[:, 2],
+               t_pulse=rng.uniform(0, 0.2, N), hopped=rng.uniform(0, 1, N), pulse_s=rng.uniform(0.1, 0.2, N),
+               i_apex=rng.uniform(-0.05, 0.05, N), z_max=rng.uniform(0.3, 1.5, N),
+               i_term=rng.normal(0, 150, (N, 3)), w_prev=rng.normal(0, 60, (N, 3)))
+    p = np.c_[rng.normal(0, 0.3, (N, 2)), rng.uniform(0.3, 1.5, N)]
+    p[::3, 2] = rng.uniform(0.27, 0.31, len(p[::3]))  # around the contact thresholds
+    v = np.c_[rng.normal(0, 1.0, (N, 2)), rng.uniform(-4, 4, N)]
+    v[1::3, 2] = rng.normal(0, 0.1, len(v[1::3]))  # around the rebound and descent gates
+    tilt = rng.normal(0, 0.15, (N, 3)) * [1, 1, 0] + [0, 0, 1] * rng.uniform(-np.pi, np.pi, (N, 1))
+    half = np.linalg.norm(tilt, axis=1, keepdims=True) / 2
+    q = np.c_[np.sin(half) * tilt / np.maximum(2 * half, 1e-9), np.cos(half)]
+    w = rng.normal(0, 1.0, (N, 3))
+    target = np.c_[rng.uniform(-0.3, 0.3, (N, 2)), rng.uniform(0.8, 1.5, N)]
+    noise = dict(vb=rng.normal(size=(N, 3)), w=rng.normal(size=(N, 3)), q=rng.normal(size=(N, 4)),
+                 dp=rng.normal(size=(N, 3)), z=rng.normal(size=N))
+    adj_u = rng.normal(size=(N, 4)).astype(np.float32)
+    adj_m = {k: rng.normal(size=np.shape(x)) for k, x in mem.items()}
+    res = []
+    for fn in (kp.pid_update, _twin(kp.pid_update)):
+        G = _struct_array(kp.PIDGains, gains)
+        M = _struct_array(kp.PIDMemory, mem)
+        vecs = [_arr(p, wp.vec3), _arr(v, wp.vec3), _arr(q, wp.quat), _arr(w, wp.vec3)]
+        ins = [G, M, *vecs, wp.array(target, dtype=wp.vec3), _struct_array(kp.PIDNoise, noise)]
+        ou = wp.zeros(N, dtype=wp.vec4, requires_grad=True)
+        om = wp.zeros(N, dtype=kp.PIDMemory, requires_grad=True)
+        od = wp.zeros(N, dtype=kp.PIDDebug)  # the debug output carries no gradient
+        tape = wp.Tape()
+        with tape:
+            wp.launch(_pid_kernel(fn), dim=N, inputs=[C, *ins], outputs=[ou, om, od])
+        tape.backward(grads={ou: wp.array(adj_u, dtype=wp.vec4), om: _struct_array(kp.PIDMemory, adj_m)})
+        res.append((G.grad.numpy(), M.grad.numpy(), [x.grad.numpy() for x in vecs], ou.numpy()))
+    (gG, gM, gv, u_hand), (rG, rM, rv, u_ref) = res
+    np.testing.assert_array_equal(u_hand, u_ref)
+    assert np.any(u_ref == 0.0) and np.any((u_ref > 0.0) & (u_ref < 1.0))  # PWM clipped and not
+    _assert_grads_match([gG[k] for k in GAIN_KEYS], [rG[k] for k in GAIN_KEYS], GAIN_KEYS)
+    _assert_grads_match([gM[k] for k in mem], [rM[k] for k in mem], [f"memory.{k}" for k in mem])
+    _assert_grads_match(gv, rv, ["p", "v", "q", "w"])
+    if temperature > 0:  # the gates pass gradients to their thresholds
+        assert np.any(rG["contact_on_z"] != 0.0) and np.any(rG["rebound_vz"] != 0.0)
+    else:
+        assert np.all(rG["contact_on_z"] == 0.0) and np.all(rG["rebound_vz"] == 0.0)
