@@ -11,14 +11,14 @@ from conftest import ROOT
 from warphop.cli import main as cli_main
 from warphop.pid.config import GAIN_KEYS, PIDConfig, load_gains
 from warphop.pid.controller import controller_from_spec
-from warphop.pid.tune import TUNED_KEYS, LogGains, TuneConfig, bench, sample_batch, tune
+from warphop.pid.tune import TUNED_KEYS, LogGains, TuneConfig, bench, evaluate, sample_batch, select_gains, tune
 
 SHIPPED = os.path.join(ROOT, "assets", "pid_tuned.json")
 
 
 def test_a_tiny_tuning_run_lowers_the_loss():
     """One fixed batch, so the iterations are comparable: the optimised (relaxed) loss falls."""
-    res = tune(TuneConfig(iters=6, num_envs=16, horizon=2.0, resample=False, lr=0.05))
+    res = tune(TuneConfig(iters=6, num_envs=16, horizon=2.0, resample=False, lr=0.05, select_every=0))
     loss = [h["loss_relaxed"] for h in res["history"]]
     assert loss[-1] < loss[0] and min(loss[1:]) < 0.9 * loss[0], loss
     tuned = res["config"]
@@ -27,11 +27,35 @@ def test_a_tiny_tuning_run_lowers_the_loss():
         assert getattr(tuned, k) == getattr(PIDConfig(), k), k
 
 
+def test_selection_keeps_the_least_energy_among_gains_that_track_the_apex_as_well():
+    """The rule of ``TuneConfig.select_every``, checked against an independent evaluation: the
+    chosen candidate tracks the apex and survives no worse than the initial gains, and no such
+    candidate uses less energy per hop; a candidate that saves energy by hopping lower is refused."""
+    init = PIDConfig()
+    cands = [(0, init),
+             (1, PIDConfig(pulse_u=0.75)),   # weaker pulse: less energy, apexes fall short
+             (2, PIDConfig(aerial_u=0.13)),
+             (3, PIDConfig(pulse_u=0.95))]   # stronger pulse: more energy
+    cfg = TuneConfig(val_envs=16, eval_duration=4.0, val_seed=123)
+    chosen, sel = select_gains(cands, init, cfg)
+    ev = evaluate({"init": init} | {f"c{k}": c for k, c in cands},
+                  TuneConfig(eval_envs=16, eval_duration=4.0, eval_seed=123))["controllers"]
+    ref = ev["init"]
+    feasible = [k for k, _ in cands if ev[f"c{k}"]["apex_mae_m"] <= ref["apex_mae_m"]
+                and ev[f"c{k}"]["fail_rate"] <= ref["fail_rate"]]
+    assert 1 not in feasible  # the low pulse is refused, though it is the cheapest
+    assert ev["c1"]["energy_per_hop_J"] < min(ev[f"c{k}"]["energy_per_hop_J"] for k in feasible)
+    best = min(feasible, key=lambda k: ev[f"c{k}"]["energy_per_hop_J"])
+    assert sel["constraint_met"] and sel["chosen_iter"] == best and chosen == dict(cands)[best]
+    assert [r["feasible"] for r in sel["candidates"]] == [k in feasible for k, _ in cands]
+
+
 def test_cli_writes_curve_and_gains_that_load(tmp_path, capsys):
     out = tmp_path / "run"
     gains = tmp_path / "g.json"
     assert cli_main(["pid-tune", "--iters", "2", "--num-envs", "8", "--horizon", "1.5", "--eval-envs", "4",
-                     "--eval-duration", "2", "--out-dir", str(out), "--gains-out", str(gains), "--json"]) == 0
+                     "--eval-duration", "2", "--val-envs", "4", "--out-dir", str(out), "--gains-out", str(gains),
+                     "--json"]) == 0
     summary = json.loads(capsys.readouterr().out)
     for f in ("loss_curve.png", "loss_curve.csv", "loss_curve.json", "evaluation.json"):
         assert (out / f).stat().st_size > 0, f
@@ -42,6 +66,7 @@ def test_cli_writes_curve_and_gains_that_load(tmp_path, capsys):
     assert set(summary["evaluation"]["controllers"]) == {"hand", "tuned"}
     meta = json.loads(gains.read_text())["meta"]
     assert meta["made_by"].startswith("warphop pid-tune --iters 2") and meta["iterations"] == 2
+    assert meta["selection"]["chosen_iter"] in (0, 2) and summary["selection"]["val_envs"] == 4
     assert cli_main(["simulate", "--controller", f"pid:{gains}", "--duration", "0.2", "--json"]) == 0
     assert json.loads(capsys.readouterr().out)["meta"]["dt"] == 0.005
 
@@ -54,6 +79,8 @@ def test_bad_input_is_a_clear_error(tmp_path, capsys):
         TuneConfig(tuned_keys=("pulse_u", "warp_drive")).validate()
     with pytest.raises(ValueError, match="target_z"):
         TuneConfig(target_z=(1.5, 1.0)).validate()
+    with pytest.raises(ValueError, match="select_every"):
+        TuneConfig(select_every=-1).validate()
     with pytest.raises(ValueError, match="log coordinates"):
         LogGains(PIDConfig(), ("stance_u",))
 

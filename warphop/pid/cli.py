@@ -46,6 +46,11 @@ def add_subcommands(sub) -> None:
                    help="held-out rollouts per controller in the evaluation (default 128)")
     p.add_argument("--eval-duration", type=_finite_floats("--eval-duration", positive=True), default=None,
                    help="seconds per evaluation rollout (default 10)")
+    p.add_argument("--select-every", type=int, default=None,
+                   help="candidate gains every N iterations, chosen on a validation batch: least energy per hop "
+                        "at apex error and failure rate no worse than the initial gains (default 5; 0: final gains)")
+    p.add_argument("--val-envs", type=_positive_int("--val-envs"), default=None,
+                   help="validation rollouts for the selection (default 64)")
     p.add_argument("--no-eval", action="store_true", help="skip the hand vs tuned evaluation")
     p.add_argument("--bench", action="store_true",
                    help="only time one forward rollout and one gradient (batch --num-envs, --horizon) and exit")

@@ -100,15 +100,26 @@ class TuneConfig:
     """Seconds per evaluation rollout."""
     eval_seed: int = 10_000
     """Evaluation seed (disjoint from the training draws, which use seed * 100_003 + k)."""
+    select_every: int = 5
+    """Every this many iterations (and after the last) the gains become a candidate; the tuner
+    returns the candidate that uses the least plant energy per hop on a validation batch among
+    those that track the apex at least as well as, and fail no more often than, the initial gains
+    (the issue's goal as a constraint). 0 returns the final gains."""
+    val_envs: int = 64
+    """Validation rollouts of ``eval_duration`` seconds for the selection (exact controller)."""
+    val_seed: int = 20_000
+    """Validation seed, disjoint from the training draws and from ``eval_seed``."""
 
     def loss_config(self) -> LossConfig:
         return LossConfig(w_energy=self.w_energy, w_apex=self.w_apex, w_landing=self.w_landing,
                           w_failure=self.w_failure)
 
     def validate(self) -> "TuneConfig":
-        for k in ("iters", "num_envs", "eval_envs"):
+        for k in ("iters", "num_envs", "eval_envs", "val_envs"):
             if int(getattr(self, k)) < 1:
                 raise ValueError(f"TuneConfig.{k} must be >= 1, got {getattr(self, k)}")
+        if int(self.select_every) < 0:
+            raise ValueError(f"TuneConfig.select_every must be >= 0 (0: keep the final gains), got {self.select_every}")
         for k in ("horizon", "lr", "temperature_start", "temperature_end", "eval_duration"):
             x = getattr(self, k)
             if not math.isfinite(x) or x <= 0:
@@ -239,6 +250,7 @@ def tune(cfg: TuneConfig, init: PIDConfig | None = None, device="cpu", progress=
     history = []
     t0 = time.perf_counter()
     best = (math.inf, params.config(), -1)
+    candidates = []
     for k in range(cfg.iters):
         frac = k / max(cfg.iters - 1, 1)
         temp = cfg.temperature_start * (cfg.temperature_end / cfg.temperature_start) ** frac
@@ -246,6 +258,8 @@ def tune(cfg: TuneConfig, init: PIDConfig | None = None, device="cpu", progress=
         cl.set_batch(**sample_batch(cfg.num_envs, cfg, rng))
         cl.set_seed(int(rng.integers(0, 2 ** 31 - 1)))
         gcfg = params.config()
+        if cfg.select_every and k % cfg.select_every == 0:
+            candidates.append((k, gcfg))
         cl.set_gains(gcfg)
         # exact controller on this batch: what the tuning is for (and the curve's honest loss)
         cl.set_temperature(0.0)
@@ -280,9 +294,40 @@ def tune(cfg: TuneConfig, init: PIDConfig | None = None, device="cpu", progress=
         if progress is not None:
             progress(k + 1, cfg.iters, row)
     final = params.config()
-    return {"config": final, "best_exact": {"iter": best[2], "loss": best[0]}, "history": history,
+    chosen, selection = final, None
+    if cfg.select_every:
+        candidates.append((cfg.iters, final))
+        chosen, selection = select_gains(candidates, base, cfg, device=device)
+    return {"config": chosen, "final_config": final, "selection": selection,
+            "best_exact": {"iter": best[2], "loss": best[0]}, "history": history,
             "wall_s": time.perf_counter() - t0, "build_s": build_s, "steps": steps, "dt": sim.dt,
             "theta": dict(zip(params.keys, params.theta.tolist()))}
+
+
+def select_gains(candidates: list[tuple[int, PIDConfig]], init: PIDConfig, cfg: TuneConfig,
+                 device="cpu") -> tuple[PIDConfig, dict]:
+    """Pick from ``(iteration, gains)`` candidates on a validation batch (seed ``cfg.val_seed``,
+    ``cfg.val_envs`` rollouts of ``cfg.eval_duration`` s, exact controller): the least plant energy
+    per hop among candidates whose apex MAE and failure rate are no worse than ``init``'s; the last
+    candidate when none qualifies. Returns (gains, record of every candidate's metrics)."""
+    vcfg = dataclasses.replace(cfg, eval_seed=cfg.val_seed, eval_envs=cfg.val_envs)
+    names = {"init": init} | {f"iter_{k}": c for k, c in candidates}
+    ev = evaluate(names, vcfg, device=device)["controllers"]
+    ref = ev["init"]
+    rows = []
+    for k, _c in candidates:
+        m = ev[f"iter_{k}"]
+        ok = (m["apex_mae_m"] <= ref["apex_mae_m"] and m["fail_rate"] <= ref["fail_rate"]
+              and math.isfinite(m["energy_per_hop_J"]))
+        rows.append({"iter": k, "feasible": bool(ok), **{a: m[a] for a in
+                     ("energy_per_hop_J", "apex_mae_m", "landing_mean_m", "fail_rate")}})
+    feasible = [r for r in rows if r["feasible"]]
+    pick = min(feasible, key=lambda r: r["energy_per_hop_J"]) if feasible else rows[-1]
+    chosen = dict(candidates)[pick["iter"]]
+    return chosen, {"val_seed": cfg.val_seed, "val_envs": cfg.val_envs, "duration_s": cfg.eval_duration,
+                    "chosen_iter": pick["iter"], "constraint_met": bool(feasible),
+                    "init": {a: ref[a] for a in ("energy_per_hop_J", "apex_mae_m", "landing_mean_m", "fail_rate")},
+                    "candidates": rows}
 
 
 # ------------------------------------------------------------------------------------------------
@@ -507,7 +552,7 @@ def run_cli(args) -> int:
     for name, attr in (("iters", "iters"), ("num_envs", "num_envs"), ("horizon", "horizon"), ("lr", "lr"),
                        ("seed", "seed"), ("eval_envs", "eval_envs"), ("eval_duration", "eval_duration"),
                        ("w_energy", "w_energy"), ("w_apex", "w_apex"), ("w_landing", "w_landing"),
-                       ("w_failure", "w_failure")):
+                       ("w_failure", "w_failure"), ("select_every", "select_every"), ("val_envs", "val_envs")):
         v = getattr(args, name)
         if v is not None:
             setattr(cfg, attr, type(getattr(cfg, attr))(v))
@@ -536,10 +581,13 @@ def run_cli(args) -> int:
     command = "warphop " + " ".join(getattr(args, "argv", []) or ["pid-tune"])
     meta = {"made_by": command, "iterations": cfg.iters, "num_envs": cfg.num_envs, "horizon_s": cfg.horizon,
             "seed": cfg.seed, "wall_s": round(res["wall_s"], 1), "tuned_keys": list(cfg.tuned_keys),
-            "loss_weights": dataclasses.asdict(cfg.loss_config()), "init": args.init or "paper gains"}
+            "loss_weights": dataclasses.asdict(cfg.loss_config()), "init": args.init or "paper gains",
+            "selection": None if res["selection"] is None else
+            {k: v for k, v in res["selection"].items() if k != "candidates"}}
     summary = {"gains_file": gains_out, "loss_curve": {"png": png, "csv": csv_path, "json": json_path},
                "wall_s": res["wall_s"], "iterations": cfg.iters, "num_envs": cfg.num_envs, "horizon_s": cfg.horizon,
                "first": res["history"][0], "last": res["history"][-1],
+               "selection": res["selection"],
                "gains": {k: getattr(tuned, k) for k in cfg.tuned_keys},
                "gains_initial": {k: getattr(init, k) for k in cfg.tuned_keys}}
     if not args.no_eval:
