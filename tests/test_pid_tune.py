@@ -57,7 +57,7 @@ def test_cli_writes_curve_and_gains_that_load(tmp_path, capsys):
                      "--eval-duration", "2", "--val-envs", "4", "--out-dir", str(out), "--gains-out", str(gains),
                      "--json"]) == 0
     summary = json.loads(capsys.readouterr().out)
-    for f in ("loss_curve.png", "loss_curve.csv", "loss_curve.json", "evaluation.json"):
+    for f in ("loss_curve.png", "loss_curve.csv", "loss_curve.json", "evaluation.json", "selection.json"):
         assert (out / f).stat().st_size > 0, f
     rows = (out / "loss_curve.csv").read_text().splitlines()
     assert rows[0].startswith("iter,temperature,loss_relaxed,loss_exact") and len(rows) == 3

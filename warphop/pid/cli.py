@@ -48,7 +48,7 @@ def add_subcommands(sub) -> None:
                    help="seconds per evaluation rollout (default 10)")
     p.add_argument("--select-every", type=int, default=None,
                    help="candidate gains every N iterations, chosen on a validation batch: least energy per hop "
-                        "at apex error and failure rate no worse than the initial gains (default 5; 0: final gains)")
+                        "at apex error and failure rate no worse than the initial gains (default 1; 0: final gains)")
     p.add_argument("--val-envs", type=_positive_int("--val-envs"), default=None,
                    help="validation rollouts for the selection (default 64)")
     p.add_argument("--no-eval", action="store_true", help="skip the hand vs tuned evaluation")

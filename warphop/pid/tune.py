@@ -100,7 +100,7 @@ class TuneConfig:
     """Seconds per evaluation rollout."""
     eval_seed: int = 10_000
     """Evaluation seed (disjoint from the training draws, which use seed * 100_003 + k)."""
-    select_every: int = 5
+    select_every: int = 1
     """Every this many iterations (and after the last) the gains become a candidate; the tuner
     returns the candidate that uses the least plant energy per hop on a validation batch among
     those that track the apex at least as well as, and fail no more often than, the initial gains
@@ -601,6 +601,9 @@ def run_cli(args) -> int:
             "controllers": ev["controllers"]}
         with open(os.path.join(args.out_dir, "evaluation.json"), "w") as f:
             json.dump(ev, f, indent=2)
+    if res["selection"] is not None:
+        with open(os.path.join(args.out_dir, "selection.json"), "w") as f:
+            json.dump(res["selection"], f, indent=1)
     save_gains(gains_out, tuned, meta=meta)
     if args.json:
         print(json.dumps(summary, indent=2, default=float))
