@@ -71,6 +71,24 @@ def test_cli_writes_curve_and_gains_that_load(tmp_path, capsys):
     assert json.loads(capsys.readouterr().out)["meta"]["dt"] == 0.005
 
 
+def test_several_seeds_keep_the_run_with_the_least_validation_energy(tmp_path, capsys):
+    out = tmp_path / "run"
+    assert cli_main(["pid-tune", "--iters", "3", "--num-envs", "8", "--horizon", "2", "--eval-envs", "4",
+                     "--eval-duration", "3", "--val-envs", "8", "--seeds", "0", "1", "--out-dir", str(out),
+                     "--no-eval", "--no-progress", "--json"]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    rows = summary["seeds"]
+    assert [r["seed"] for r in rows] == [0, 1] and sum(r["chosen"] for r in rows) == 1
+    met = [r for r in rows if r["constraint_met"]]
+    assert met  # iteration 0 (the initial gains) always meets the constraint
+    chosen = next(r for r in rows if r["chosen"])
+    assert chosen["val_energy_per_hop_J"] == min(r["val_energy_per_hop_J"] for r in met)
+    meta = json.loads((out / "pid_tuned.json").read_text())["meta"]
+    assert meta["seed"] == chosen["seed"] and meta["selection"]["chosen_iter"] == chosen["chosen_iter"]
+    assert cli_main(["pid-tune", "--seeds", "0", "1", "--select-every", "0", "--out-dir", str(out)]) == 2
+    assert "--seeds needs the validation selection" in capsys.readouterr().err
+
+
 def test_bad_input_is_a_clear_error(tmp_path, capsys):
     assert cli_main(["pid-tune", "--init", str(tmp_path / "nope.json"), "--iters", "1", "--no-eval",
                      "--out-dir", str(tmp_path)]) == 2

@@ -32,6 +32,9 @@ def add_subcommands(sub) -> None:
     p.add_argument("--lr", type=_finite_floats("--lr", positive=True), default=None,
                    help="Adam step on the normalised gains (default 0.03)")
     p.add_argument("--seed", type=int, default=None, help="training seed (evaluation seeds differ)")
+    p.add_argument("--seeds", type=int, nargs="+", default=None,
+                   help="tune once per training seed and keep the run whose selected gains use the least energy "
+                        "per hop on the validation batch (one run's outcome depends on its seed, docs/pid.md)")
     for flag, what in (("--w-energy", "per joule of plant energy per hop (default 1)"),
                        ("--w-apex", "per m^2 of mean squared apex error (default 400)"),
                        ("--w-landing", "per m^2 of mean squared landing error (default 20)"),

@@ -28,7 +28,7 @@ import numpy as np
 from warphop.pid.config import GAIN_KEYS, PIDConfig, RelaxConfig, load_gains, save_gains
 from warphop.pid.diff import ClosedLoop, LossConfig, make_pid_simulator
 
-__all__ = ["TuneConfig", "TUNED_KEYS", "sample_batch", "tune", "evaluate", "bench", "run_cli"]
+__all__ = ["TuneConfig", "TUNED_KEYS", "sample_batch", "tune", "select_gains", "pick_seed", "evaluate", "bench", "run_cli"]
 
 TUNED_KEYS: tuple[str, ...] = (
     "pulse_u", "pulse_s", "aerial_u", "rebound_vz", "apex_kp", "apex_ki",
@@ -304,6 +304,27 @@ def tune(cfg: TuneConfig, init: PIDConfig | None = None, device="cpu", progress=
             "theta": dict(zip(params.keys, params.theta.tolist()))}
 
 
+def pick_seed(runs: list[tuple[int, dict]]) -> tuple[int, dict, list[dict]]:
+    """Of ``(seed, tune() result)`` runs, the one whose selected gains meet the constraint and use
+    the least energy per hop on the (shared) validation batch; the first run when none has a
+    selection. Returns (seed, result, one summary row per seed)."""
+    rows = []
+    for sd, r in runs:
+        sel = r["selection"]
+        if sel is None:
+            rows.append({"seed": sd, "chosen_iter": None, "constraint_met": None, "val_energy_per_hop_J": None,
+                         "val_apex_mae_m": None})
+            continue
+        c = next(c for c in sel["candidates"] if c["iter"] == sel["chosen_iter"])
+        rows.append({"seed": sd, "chosen_iter": sel["chosen_iter"], "constraint_met": sel["constraint_met"],
+                     "val_energy_per_hop_J": c["energy_per_hop_J"], "val_apex_mae_m": c["apex_mae_m"]})
+    ok = [i for i, r in enumerate(rows) if r["constraint_met"]]
+    best = min(ok, key=lambda i: rows[i]["val_energy_per_hop_J"]) if ok else 0
+    for i, r in enumerate(rows):
+        r["chosen"] = i == best
+    return runs[best][0], runs[best][1], rows
+
+
 def select_gains(candidates: list[tuple[int, PIDConfig]], init: PIDConfig, cfg: TuneConfig,
                  device="cpu") -> tuple[PIDConfig, dict]:
     """Pick from ``(iteration, gains)`` candidates on a validation batch (seed ``cfg.val_seed``,
@@ -573,7 +594,18 @@ def run_cli(args) -> int:
                   end="\n" if k == n else "", file=sys.stderr, flush=True)
 
     wp.init()
-    res = tune(cfg, init, device=args.device, progress=prog)
+    seeds = list(args.seeds) if getattr(args, "seeds", None) else [cfg.seed]
+    if len(seeds) > 1 and not cfg.select_every:
+        print("warphop pid-tune: error: --seeds needs the validation selection (--select-every >= 1) to compare "
+              "the runs", file=sys.stderr)
+        return 2
+    runs = []
+    for sd in seeds:
+        if show and len(seeds) > 1:
+            print(f"pid-tune: training seed {sd} ({len(runs) + 1}/{len(seeds)})", file=sys.stderr, flush=True)
+        cfg.seed = int(sd)
+        runs.append((int(sd), tune(cfg, init, device=args.device, progress=prog)))
+    cfg.seed, res, per_seed = pick_seed(runs)
     tuned = res["config"]
     csv_path, json_path = _write_history(res["history"], args.out_dir)
     png = os.path.join(args.out_dir, "loss_curve.png")
@@ -583,11 +615,11 @@ def run_cli(args) -> int:
             "seed": cfg.seed, "wall_s": round(res["wall_s"], 1), "tuned_keys": list(cfg.tuned_keys),
             "loss_weights": dataclasses.asdict(cfg.loss_config()), "init": args.init or "paper gains",
             "selection": None if res["selection"] is None else
-            {k: v for k, v in res["selection"].items() if k != "candidates"}}
+            {k: v for k, v in res["selection"].items() if k != "candidates"}, "seeds": per_seed}
     summary = {"gains_file": gains_out, "loss_curve": {"png": png, "csv": csv_path, "json": json_path},
                "wall_s": res["wall_s"], "iterations": cfg.iters, "num_envs": cfg.num_envs, "horizon_s": cfg.horizon,
                "first": res["history"][0], "last": res["history"][-1],
-               "selection": res["selection"],
+               "selection": res["selection"], "seeds": per_seed,
                "gains": {k: getattr(tuned, k) for k in cfg.tuned_keys},
                "gains_initial": {k: getattr(init, k) for k in cfg.tuned_keys}}
     if not args.no_eval:
@@ -603,7 +635,7 @@ def run_cli(args) -> int:
             json.dump(ev, f, indent=2)
     if res["selection"] is not None:
         with open(os.path.join(args.out_dir, "selection.json"), "w") as f:
-            json.dump(res["selection"], f, indent=1)
+            json.dump(res["selection"] | {"seed": cfg.seed, "seeds": per_seed}, f, indent=1)
     save_gains(gains_out, tuned, meta=meta)
     if args.json:
         print(json.dumps(summary, indent=2, default=float))
