@@ -31,6 +31,10 @@ Integrator per substep (time step h):
      any touchdown speed), regularised Coulomb friction, and the joint's inelastic end stops;
   5. ``nu+ = nu_e + h/2 nudot_c``, joint speed clamp, then ``p += h v_e``, ``q <- q (x) exp(h w_e / 2)``,
      ``q_s += h qd_e``.
+
+Steps 1-3 are :func:`substep_predict` and step 5 :func:`substep_advance`, both with hand-written
+adjoints (``wp.func_grad``); step 4's contact solve is ``foot_contact`` inside
+:func:`make_step_kernel`, differentiated by Warp (docs/dynamics.md, "Adjoints").
 """
 
 from __future__ import annotations
@@ -360,13 +364,13 @@ def adj_substep_predict(
     n1 = b.b22 * F[1] + b.mls * T[0]
     n2 = M * T[0] + b.mls * F[1]
     n3 = M * T[1] - b.mls * F[0]
-    ql = P.inv_body_mass * P.inv_leg_mass
+    inv_mbml = P.inv_body_mass * P.inv_leg_mass
     a_F = wp.vec3(
         a_Ac[0] * b.a22 * b.inv1 - a_alc[1] * b.mls * b.inv1,
         a_Ac[1] * b.b22 * b.inv2 + a_alc[0] * b.mls * b.inv2,
-        a_Ac[2] * P.inv_body_mass - a_qddc * ml * ql,
+        a_Ac[2] * P.inv_body_mass - a_qddc * ml * inv_mbml,
     )
-    a_Fleg = -a_Ac[2] * P.inv_body_mass + a_qddc * M * ql
+    a_Fleg = -a_Ac[2] * P.inv_body_mass + a_qddc * M * inv_mbml
     a_T = wp.vec3(
         a_Ac[1] * b.mls * b.inv2 + a_alc[0] * M * b.inv2,
         -a_Ac[0] * b.mls * b.inv1 + a_alc[1] * M * b.inv1,
