@@ -509,14 +509,16 @@ def _packed_kernel_times(cl, repeats: int) -> dict:
 # command line
 
 
-def _plot(history: list[dict], path: str) -> None:
+def _plot(history: list[dict], path: str, selection: dict | None = None) -> None:
+    """Loss curve and exact-controller terms per training batch; with a selection record, a third
+    panel of every candidate on the validation batch (the constraint and the chosen one marked)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     it = [h["iter"] for h in history]
-    fig, ax = plt.subplots(1, 2, figsize=(10, 3.6))
+    fig, ax = plt.subplots(1, 3 if selection else 2, figsize=(15 if selection else 10, 3.6))
     ax[0].plot(it, [h["loss_relaxed"] for h in history], label="relaxed (optimised, on the tape)")
     ax[0].plot(it, [h["loss_exact"] for h in history], label="exact controller, same batch")
     ax[0].set_xlabel("Adam iteration")
@@ -533,7 +535,28 @@ def _plot(history: list[dict], path: str) -> None:
     lines = ax[1].get_lines() + ax2.get_lines()
     ax[1].legend(lines, [ln.get_label() for ln in lines], fontsize=8)
     ax[1].grid(alpha=0.3)
-    fig.suptitle("warphop pid-tune: exact-controller terms on each training batch")
+    ax[1].set_title("exact controller on each training batch", fontsize=9)
+    if selection:
+        c = selection["candidates"]
+        ref = selection["init"]
+        ok = [r for r in c if r["feasible"]]
+        bad = [r for r in c if not r["feasible"]]
+        a = ax[2]
+        a.scatter([100 * r["apex_mae_m"] for r in bad], [r["energy_per_hop_J"] for r in bad], s=12, color="0.6",
+                  label="candidate, apex or failures worse")
+        a.scatter([100 * r["apex_mae_m"] for r in ok], [r["energy_per_hop_J"] for r in ok], s=12, color="C0",
+                  label="candidate meeting the constraint")
+        pick = next(r for r in c if r["iter"] == selection["chosen_iter"])
+        a.scatter([100 * pick["apex_mae_m"]], [pick["energy_per_hop_J"]], marker="*", s=160, color="C3",
+                  label=f"chosen (iteration {pick['iter']})", zorder=3)
+        a.axvline(100 * ref["apex_mae_m"], color="k", lw=0.8, ls="--", label="initial gains")
+        a.axhline(ref["energy_per_hop_J"], color="k", lw=0.8, ls="--")
+        a.set_xlabel("apex error, mean absolute [cm]")
+        a.set_ylabel("energy per hop [J]")
+        a.set_title(f"validation batch ({selection['val_envs']} rollouts, seed {selection['val_seed']})", fontsize=9)
+        a.legend(fontsize=7)
+        a.grid(alpha=0.3)
+    fig.suptitle("warphop pid-tune")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
@@ -609,7 +632,7 @@ def run_cli(args) -> int:
     tuned = res["config"]
     csv_path, json_path = _write_history(res["history"], args.out_dir)
     png = os.path.join(args.out_dir, "loss_curve.png")
-    _plot(res["history"], png)
+    _plot(res["history"], png, res["selection"])
     command = "warphop " + " ".join(getattr(args, "argv", []) or ["pid-tune"])
     meta = {"made_by": command, "iterations": cfg.iters, "num_envs": cfg.num_envs, "horizon_s": cfg.horizon,
             "seed": cfg.seed, "wall_s": round(res["wall_s"], 1), "tuned_keys": list(cfg.tuned_keys),
