@@ -28,7 +28,8 @@ import numpy as np
 from warphop.pid.config import GAIN_KEYS, PIDConfig, RelaxConfig, load_gains, save_gains
 from warphop.pid.diff import ClosedLoop, LossConfig, make_pid_simulator
 
-__all__ = ["TuneConfig", "TUNED_KEYS", "sample_batch", "tune", "select_gains", "pick_seed", "evaluate", "bench", "run_cli"]
+__all__ = ["TuneConfig", "TUNED_KEYS", "sample_batch", "tune", "select_gains", "pick_seed", "evaluate", "bench",
+           "run_cli"]
 
 TUNED_KEYS: tuple[str, ...] = (
     "pulse_u", "pulse_s", "aerial_u", "rebound_vz", "apex_kp", "apex_ki",
@@ -235,8 +236,12 @@ def _summary(res: dict) -> dict:
     }
 
 
-def tune(cfg: TuneConfig, init: PIDConfig | None = None, device="cpu", progress=None) -> dict:
-    """Run the optimisation; returns the tuned config, the per-iteration history and timings."""
+def tune(cfg: TuneConfig, init: PIDConfig | None = None, device="cpu", progress=None,
+         select_progress=None) -> dict:
+    """Run the optimisation; returns the tuned config, the per-iteration history and timings.
+
+    ``progress(k, n, row)`` after each iteration; ``select_progress(j, n, name)`` after each
+    validation rollout batch of the selection."""
     cfg.validate()
     base = (init or PIDConfig()).validate()
     sim = make_pid_simulator(cfg.num_envs, device=device)
@@ -297,7 +302,7 @@ def tune(cfg: TuneConfig, init: PIDConfig | None = None, device="cpu", progress=
     chosen, selection = final, None
     if cfg.select_every:
         candidates.append((cfg.iters, final))
-        chosen, selection = select_gains(candidates, base, cfg, device=device)
+        chosen, selection = select_gains(candidates, base, cfg, device=device, progress=select_progress)
     return {"config": chosen, "final_config": final, "selection": selection,
             "best_exact": {"iter": best[2], "loss": best[0]}, "history": history,
             "wall_s": time.perf_counter() - t0, "build_s": build_s, "steps": steps, "dt": sim.dt,
@@ -326,14 +331,14 @@ def pick_seed(runs: list[tuple[int, dict]]) -> tuple[int, dict, list[dict]]:
 
 
 def select_gains(candidates: list[tuple[int, PIDConfig]], init: PIDConfig, cfg: TuneConfig,
-                 device="cpu") -> tuple[PIDConfig, dict]:
+                 device="cpu", progress=None) -> tuple[PIDConfig, dict]:
     """Pick from ``(iteration, gains)`` candidates on a validation batch (seed ``cfg.val_seed``,
     ``cfg.val_envs`` rollouts of ``cfg.eval_duration`` s, exact controller): the least plant energy
     per hop among candidates whose apex MAE and failure rate are no worse than ``init``'s; the last
     candidate when none qualifies. Returns (gains, record of every candidate's metrics)."""
     vcfg = dataclasses.replace(cfg, eval_seed=cfg.val_seed, eval_envs=cfg.val_envs)
     names = {"init": init} | {f"iter_{k}": c for k, c in candidates}
-    ev = evaluate(names, vcfg, device=device)["controllers"]
+    ev = evaluate(names, vcfg, device=device, progress=progress)["controllers"]
     ref = ev["init"]
     rows = []
     for k, _c in candidates:
@@ -616,6 +621,11 @@ def run_cli(args) -> int:
                   f"fail {100 * row['exact_fail_rate']:.0f}%)  {row['grad_s']:.1f} s/grad",
                   end="\n" if k == n else "", file=sys.stderr, flush=True)
 
+    def sel_prog(j, n, name):
+        if show:
+            print(f"\rpid-tune selection: validation rollouts of candidate {j}/{n}", end="\n" if j == n else "",
+                  file=sys.stderr, flush=True)
+
     wp.init()
     seeds = list(args.seeds) if getattr(args, "seeds", None) else [cfg.seed]
     if len(seeds) > 1 and not cfg.select_every:
@@ -627,7 +637,7 @@ def run_cli(args) -> int:
         if show and len(seeds) > 1:
             print(f"pid-tune: training seed {sd} ({len(runs) + 1}/{len(seeds)})", file=sys.stderr, flush=True)
         cfg.seed = int(sd)
-        runs.append((int(sd), tune(cfg, init, device=args.device, progress=prog)))
+        runs.append((int(sd), tune(cfg, init, device=args.device, progress=prog, select_progress=sel_prog)))
     cfg.seed, res, per_seed = pick_seed(runs)
     tuned = res["config"]
     csv_path, json_path = _write_history(res["history"], args.out_dir)
@@ -664,6 +674,13 @@ def run_cli(args) -> int:
         print(json.dumps(summary, indent=2, default=float))
     else:
         print(f"tuned gains -> {gains_out} (load with --controller pid:{gains_out})")
+        sel = res["selection"]
+        if sel is not None:
+            what = ("the initial gains (no candidate that tracks the apex as well, at no more failures, uses "
+                    "less energy per hop)"
+                    if sel["chosen_iter"] == 0 else f"iteration {sel['chosen_iter']}")
+            print(f"selection on {sel['val_envs']} validation rollouts (seed {sel['val_seed']}): {what}"
+                  + (f"; training seed {cfg.seed} of {[r['seed'] for r in per_seed]}" if len(per_seed) > 1 else ""))
         print(f"loss curve -> {png}, {csv_path}")
         if "evaluation" in summary:
             ev = summary["evaluation"]
