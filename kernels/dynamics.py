@@ -252,17 +252,36 @@ def saturate2(p: wp.vec2, limit: float, reg: float):
 # forward once and apply its transposed Jacobian directly (docs/dynamics.md, "Adjoints").
 
 
+@wp.struct
+class PredictTrace:
+    """Outputs and intermediates of integrator steps 1-3 (:func:`predict_trace`), so the forward
+    and its hand-written adjoint share one implementation."""
+
+    R: wp.mat33
+    s: float
+    b: MassBlocks
+    Jw: wp.vec3
+    F: wp.vec3
+    T: wp.vec3
+    gk: wp.vec3
+    Ac: wp.vec3
+    alc: wp.vec3
+    qddc: float
+    x_s: float
+    Fs: float
+    Ac_w: wp.vec3
+    v_e: wp.vec3
+    w_e: wp.vec3
+    qsd_e: float
+
+
 @wp.func
-def substep_predict(
+def predict_trace(
     P: HopperParams, ke: float, kd: float, Fz: float, tau_rotor: wp.vec3, h: float,
     q: wp.quat, w: wp.vec3, v: wp.vec3, qs: float, qsd: float,
 ):
-    """Integrator steps 1-3 of the module docstring: smooth accelerations and effective velocities.
-
-    Returns (R, Ac_w, alc, qddc, v_e, w_e, qsd_e): the body rotation, the smooth body COM
-    acceleration in world [m/s^2], angular acceleration in body [rad/s^2] and leg acceleration
-    [m/s^2], and the effective velocities (world, body, joint) before the constraints.
-    """
+    """Integrator steps 1-3 with their intermediates (see :func:`substep_predict`)."""
+    t = PredictTrace()
     ml = P.leg_mass
     inv_mb = P.inv_body_mass
     w_stop = (P.body_mass + ml) * inv_mb * P.inv_leg_mass  # inverse mass of the joint coordinate
@@ -270,8 +289,8 @@ def substep_predict(
     s = P.leg_com_z + qs
     mls = ml * s
     # mass-matrix blocks at this compression
-    mb_blk = mass_blocks(P, s)
-    M = mb_blk.M
+    b = mass_blocks(P, s)
+    M = b.M
     # smooth generalized forces (body frame). Gravity is world -Z: g_B = g_z * (row 3 of R).
     gB = wp.vec3(R[2, 0], R[2, 1], R[2, 2]) * P.gravity[2]
     # leg COM velocity-product acceleration: w x (w x r) + 2 qd_s (w x e3), r = s e3
@@ -285,15 +304,44 @@ def substep_predict(
     Fc_leg = ml * (gB[2] - kin[2])
     gk = gB - kin
     Tc = tau_rotor - wp.cross(w, Jw) + wp.vec3(-mls * gk[1], mls * gk[0], 0.0)
-    Ac, alc, qddc = solve_accel(P, mb_blk, Fc, Fc_leg, Tc)
-    Fs = wp.clamp(-ke * qs - kd * qsd, -P.joint_max_force, P.joint_max_force)
+    Ac, alc, qddc = solve_accel(P, b, Fc, Fc_leg, Tc)
+    x_s = -ke * qs - kd * qsd
+    Fs = wp.clamp(x_s, -P.joint_max_force, P.joint_max_force)
     # effective velocities for the position update (spring: symplectic Euler)
     Ac_w = R * Ac
     bz = wp.vec3(R[0, 2], R[1, 2], R[2, 2])  # body Z axis in world
-    v_e = v + Ac_w * (0.5 * h) - bz * (Fs * inv_mb * h)
-    w_e = w + alc * (0.5 * h)
-    qsd_e = qsd + (0.5 * qddc + Fs * w_stop) * h
-    return R, Ac_w, alc, qddc, v_e, w_e, qsd_e
+    t.R = R
+    t.s = s
+    t.b = b
+    t.Jw = Jw
+    t.F = Fc
+    t.T = Tc
+    t.gk = gk
+    t.Ac = Ac
+    t.alc = alc
+    t.qddc = qddc
+    t.x_s = x_s
+    t.Fs = Fs
+    t.Ac_w = Ac_w
+    t.v_e = v + Ac_w * (0.5 * h) - bz * (Fs * inv_mb * h)
+    t.w_e = w + alc * (0.5 * h)
+    t.qsd_e = qsd + (0.5 * qddc + Fs * w_stop) * h
+    return t
+
+
+@wp.func
+def substep_predict(
+    P: HopperParams, ke: float, kd: float, Fz: float, tau_rotor: wp.vec3, h: float,
+    q: wp.quat, w: wp.vec3, v: wp.vec3, qs: float, qsd: float,
+):
+    """Integrator steps 1-3 of the module docstring: smooth accelerations and effective velocities.
+
+    Returns (R, Ac_w, alc, qddc, v_e, w_e, qsd_e): the body rotation, the smooth body COM
+    acceleration in world [m/s^2], angular acceleration in body [rad/s^2] and leg acceleration
+    [m/s^2], and the effective velocities (world, body, joint) before the constraints.
+    """
+    t = predict_trace(P, ke, kd, Fz, tau_rotor, h, q, w, v, qs, qsd)
+    return t.R, t.Ac_w, t.alc, t.qddc, t.v_e, t.w_e, t.qsd_e
 
 
 @wp.func
@@ -314,31 +362,23 @@ def adj_substep_predict(
     adj_R: wp.mat33, adj_Ac_w: wp.vec3, adj_alc: wp.vec3, adj_qddc: float, adj_v_e: wp.vec3, adj_w_e: wp.vec3,
     adj_qsd_e: float,
 ):
-    # replay the forward, keeping what the reverse needs
+    t = predict_trace(P, ke, kd, Fz, tau_rotor, h, q, w, v, qs, qsd)  # the forward, intermediates kept
     ml = P.leg_mass
     inv_mb = P.inv_body_mass
-    inv_ml = P.inv_leg_mass
-    w_stop = (P.body_mass + ml) * inv_mb * inv_ml
-    R = wp.quat_to_matrix(q)
-    s = P.leg_com_z + qs
+    w_stop = (P.body_mass + ml) * inv_mb * P.inv_leg_mass
+    R = t.R
+    s = t.s
     mls = ml * s
-    b = mass_blocks(P, s)
+    b = t.b
     M = b.M
     g_mag = P.gravity[2]
-    gB = wp.vec3(R[2, 0], R[2, 1], R[2, 2]) * g_mag
-    kin = wp.vec3(
-        s * w[0] * w[2] + 2.0 * qsd * w[1],
-        s * w[1] * w[2] - 2.0 * qsd * w[0],
-        -s * (w[0] * w[0] + w[1] * w[1]),
-    )
-    Jw = wp.cw_mul(P.inertia, w)
-    F = gB * M - kin * ml + wp.vec3(0.0, 0.0, Fz)
-    F_leg = ml * (gB[2] - kin[2])
-    gk = gB - kin
-    T = tau_rotor - wp.cross(w, Jw) + wp.vec3(-mls * gk[1], mls * gk[0], 0.0)
-    Ac, alc, qddc = solve_accel(P, b, F, F_leg, T)
-    x_s = -ke * qs - kd * qsd
-    Fs = wp.clamp(x_s, -P.joint_max_force, P.joint_max_force)
+    Jw = t.Jw
+    F = t.F
+    T = t.T
+    gk = t.gk
+    Ac = t.Ac
+    x_s = t.x_s
+    Fs = t.Fs
     bz = wp.vec3(R[0, 2], R[1, 2], R[2, 2])
 
     # effective velocities

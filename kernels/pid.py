@@ -258,6 +258,220 @@ def heading(q: wp.quat):
     return f / wp.sqrt(wp.dot(f, f) + 1.0e-12)
 
 
+@wp.struct
+class PIDTrace:
+    """Everything one control step computes (:func:`pid_trace`): the outputs and the intermediates
+    that the hand-written adjoint needs, so the forward is written once."""
+
+    vb: wp.vec3
+    dpb: wp.vec3
+    z_e: float
+    qn: wp.quat
+    q_e: wp.quat
+    v_e: wp.vec3
+    p_e: wp.vec3
+    w_deg: wp.vec3
+    x_on: float
+    x_stay: float
+    on: float
+    stay: float
+    c: float
+    f_td: float
+    st0: float
+    x_rb: float
+    g_rb: float
+    f_tr: float
+    tau: float
+    x_end: float
+    g_end: float
+    f_end: float
+    w_air: float
+    w_stance: float
+    w_pulse: float
+    den_p: float
+    t_pulse: float
+    apex_err: float
+    i_span: float
+    i_arg: float
+    i_apex: float
+    pn_arg: float
+    pulse_new: float
+    pulse_s: float
+    hopped: float
+    zmx: float
+    z_max: float
+    base: float
+    x_dz: float
+    r0: float
+    sq: float
+    ttc: float
+    e: wp.vec2
+    en: float
+    x_db: float
+    mx: float
+    e_db: wp.vec2
+    v_arg: wp.vec2
+    v_cmd: wp.vec2
+    a_cmd: wp.vec2
+    t_arg: wp.vec2
+    tilt_w: wp.vec2
+    g1: float
+    g2: float
+    g3: float
+    land: float
+    ang: wp.vec2
+    hd: wp.vec2
+    tx: float
+    ty: float
+    tilt_cmd: wp.vec2
+    err: wp.vec3
+    i_raw: wp.vec3
+    i_cl: wp.vec3
+    i_new: wp.vec3
+    mix: wp.vec4
+    corr_c: wp.vec4
+    corr: wp.vec4
+    bb: float
+    u: wp.vec4
+
+
+@wp.func
+def pid_trace(
+    G: PIDGains,
+    C: PIDConsts,
+    m: PIDMemory,
+    p: wp.vec3,
+    v: wp.vec3,
+    q: wp.quat,
+    w: wp.vec3,
+    target: wp.vec3,
+    nz: PIDNoise,
+):
+    """One control step of one environment, every intermediate kept (see :func:`pid_update`)."""
+    t = PIDTrace()
+    T = C.temperature
+    dt = C.dt
+
+    # ---- 1. estimate: what the policy observes, plus noise, mapped back to world quantities
+    vb = wp.quat_rotate_inv(q, v)
+    dpb = wp.quat_rotate_inv(q, target - p)
+    z_e = p[2]
+    qn = q
+    q_e = q
+    w_e = w
+    if C.noise_std > 0.0:
+        sd = C.noise_std
+        vb = vb + nz.vb * sd
+        w_e = w_e + nz.w * sd
+        qn = q + wp.quat(nz.q[0], nz.q[1], nz.q[2], nz.q[3]) * sd
+        q_e = wp.normalize(qn)
+        dpb = dpb + nz.dp * sd
+        z_e = z_e + nz.z * sd
+    t.vb = vb
+    t.dpb = dpb
+    t.z_e = z_e
+    t.qn = qn
+    t.q_e = q_e
+    t.v_e = wp.quat_rotate(q_e, vb)
+    t.p_e = target - wp.quat_rotate(q_e, dpb)
+    t.w_deg = w_e * RAD2DEG
+    v_e = t.v_e
+
+    # ---- 2.-3. the phase machine AIR -> STANCE -> PULSE -> AIR as masses (exactly one is 1 when
+    # T = 0): each transition moves a conditional fraction of its source phase, so the relaxed
+    # machine is a Markov chain whose masses still sum to one
+    t.x_on = G.contact_on_z - z_e
+    t.x_stay = G.contact_off_z - z_e
+    t.on = gate(t.x_on, C.scale_z, T)
+    t.stay = gate(t.x_stay, C.scale_z, T)
+    t.c = m.contact * t.stay + (1.0 - m.contact) * t.on
+    # touchdown: only the aerial phase enters stance, so contact flicker from height noise during
+    # the stance or the pulse's first centimetres changes nothing
+    t.f_td = m.air * t.c
+    t.st0 = m.stance + t.f_td
+    t.x_rb = v_e[2] - G.rebound_vz  # rebound: positive vertical velocity
+    t.g_rb = gate(t.x_rb, C.scale_v, T)
+    t.f_tr = t.st0 * t.g_rb
+    t.tau = m.t_pulse + dt
+    t.x_end = t.tau + 0.5 * dt - m.pulse_s  # the pulse ran its duration
+    t.g_end = gate(t.x_end, C.scale_t, T)
+    t.f_end = m.pulse * t.g_end
+    t.w_air = m.air - t.f_td + t.f_end
+    t.w_stance = t.st0 - t.f_tr
+    t.w_pulse = m.pulse - t.f_end + t.f_tr
+    # mean time since the trigger of the pulse mass (the new mass starts at 0); the regulariser
+    # (zero for the exact controller) keeps the mean smooth where the relaxed pulse mass is tiny
+    t.den_p = t.w_pulse + PULSE_MASS_EPS * T + 1.0e-9
+    t.t_pulse = (m.pulse - t.f_end) * t.tau / t.den_p
+
+    # at touchdown the flight's highest point (the start height before the first hop) sets the next
+    # pulse: T = pulse_s + k_p e + I, I += k_i e after each hop apex, e = z* - apex
+    t.apex_err = target[2] - m.z_max
+    t.i_span = G.pulse_max_s - G.pulse_min_s
+    t.i_arg = m.i_apex + t.f_td * m.hopped * G.apex_ki * t.apex_err
+    t.i_apex = wp.clamp(t.i_arg, -t.i_span, t.i_span)
+    t.pn_arg = G.pulse_s + G.apex_kp * t.apex_err + t.i_apex
+    t.pulse_new = wp.clamp(t.pn_arg, G.pulse_min_s, G.pulse_max_s)
+    t.pulse_s = m.pulse_s + t.f_td * (t.pulse_new - m.pulse_s)
+    t.hopped = m.hopped + (1.0 - m.hopped) * t.f_tr
+    t.zmx = wp.max(m.z_max, z_e)
+    t.z_max = (1.0 - t.f_td) * t.zmx + t.f_td * z_e
+
+    t.base = t.w_stance * G.stance_u + t.w_pulse * G.pulse_u + t.w_air * G.aerial_u
+
+    # ---- 4. ballistic touchdown prediction and landing feedback (descent only)
+    t.x_dz = z_e - G.touchdown_z
+    dz = wp.max(t.x_dz, 0.0)
+    t.r0 = v_e[2] * v_e[2] + 2.0 * C.g * dz
+    t.sq = wp.sqrt(wp.max(t.r0, 1.0e-8))
+    t.ttc = (v_e[2] + t.sq) / C.g
+    p_td = wp.vec2(t.p_e[0] + v_e[0] * t.ttc, t.p_e[1] + v_e[1] * t.ttc)
+    t.e = wp.vec2(target[0] - p_td[0], target[1] - p_td[1])
+    t.en = wp.sqrt(wp.dot(t.e, t.e) + 1.0e-12)
+    t.x_db = t.en - G.deadband_m
+    t.mx = wp.max(t.x_db, 0.0)
+    t.e_db = t.e * (t.mx / t.en)
+    t.v_arg = t.e_db * G.landing_kp
+    t.v_cmd = sat_norm2(t.v_arg, G.speed_limit)
+    t.a_cmd = (t.v_cmd - wp.vec2(v_e[0], v_e[1])) * G.landing_kv
+    t.t_arg = t.a_cmd * G.tilt_per_speed
+    t.tilt_w = sat_norm2(t.t_arg, G.tilt_limit_deg)  # world-frame tilt direction [deg]
+    t.g1 = gate(-v_e[2], C.scale_v, T)
+    t.g2 = gate(G.landing_ttc - t.ttc, C.scale_t, T)
+    t.g3 = gate(G.final_ttc - t.ttc, C.scale_t, T)
+    t.land = t.w_air * t.g1 * t.g2 * (1.0 - t.g3)
+    t.ang = roll_pitch(q_e)
+    t.hd = heading(q_e)
+    cy = t.hd[0]
+    sy = t.hd[1]
+    # heading frame: accelerate along +x_h by pitching up (+pitch), along +y_h by rolling negative
+    t.tx = cy * t.tilt_w[0] + sy * t.tilt_w[1]
+    t.ty = -sy * t.tilt_w[0] + cy * t.tilt_w[1]
+    t.tilt_cmd = wp.vec2(-t.ty, t.tx) * t.land  # (roll, pitch) [deg]
+
+    # ---- 5. cascaded attitude control: angle -> rate setpoint -> rate PID [counts]
+    sp = wp.vec3(G.att_gain * (t.tilt_cmd[0] - t.ang[0] * RAD2DEG), G.att_gain * (t.tilt_cmd[1] - t.ang[1] * RAD2DEG),
+                 0.0)
+    t.err = sp - t.w_deg
+    kp = wp.vec3(G.rate_kp, G.rate_kp, G.yaw_kp)
+    ki = wp.vec3(G.rate_ki, G.rate_ki, G.yaw_ki)
+    kd = wp.vec3(G.rate_kd, G.rate_kd, G.yaw_kd)
+    cl = G.corr_limit
+    t.i_raw = m.i_term + wp.cw_mul(ki, t.err) * dt
+    t.i_cl = wp.vec3(wp.clamp(t.i_raw[0], -cl, cl), wp.clamp(t.i_raw[1], -cl, cl), wp.clamp(t.i_raw[2], -cl, cl))
+    t.i_new = t.i_cl * (1.0 - t.w_stance)  # the integrators restart every flight
+    out = wp.cw_mul(kp, t.err) + t.i_new - wp.cw_mul(kd, t.w_deg - m.w_prev) / dt
+    t.mix = C.mix_roll * out[0] + C.mix_pitch * out[1] + C.mix_yaw * out[2]
+    t.corr_c = wp.vec4(wp.clamp(t.mix[0], -cl, cl), wp.clamp(t.mix[1], -cl, cl), wp.clamp(t.mix[2], -cl, cl),
+                       wp.clamp(t.mix[3], -cl, cl))
+    t.corr = t.corr_c * (1.0 - t.w_stance)
+    t.bb = t.base * C.pwm_max
+    pwm = wp.vec4(wp.clamp(t.bb + t.corr[0], 0.0, C.pwm_max), wp.clamp(t.bb + t.corr[1], 0.0, C.pwm_max),
+                  wp.clamp(t.bb + t.corr[2], 0.0, C.pwm_max), wp.clamp(t.bb + t.corr[3], 0.0, C.pwm_max))
+    t.u = pwm / C.pwm_max
+    return t
+
+
 @wp.func
 def pid_update(
     G: PIDGains,
@@ -271,123 +485,29 @@ def pid_update(
     nz: PIDNoise,
 ):
     """One control step of one environment: returns (u_target vec4, new memory, debug)."""
-    T = C.temperature
-    dt = C.dt
-
-    # ---- 1. estimate: what the policy observes, plus noise, mapped back to world quantities
-    vb = wp.quat_rotate_inv(q, v)
-    dpb = wp.quat_rotate_inv(q, target - p)
-    z_e = p[2]
-    q_e = q
-    w_e = w
-    if C.noise_std > 0.0:
-        sd = C.noise_std
-        vb = vb + nz.vb * sd
-        w_e = w_e + nz.w * sd
-        q_e = wp.normalize(q + wp.quat(nz.q[0], nz.q[1], nz.q[2], nz.q[3]) * sd)
-        dpb = dpb + nz.dp * sd
-        z_e = z_e + nz.z * sd
-    v_e = wp.quat_rotate(q_e, vb)
-    p_e = target - wp.quat_rotate(q_e, dpb)
-    w_deg = w_e * RAD2DEG
-
-    # ---- 2.-3. the phase machine AIR -> STANCE -> PULSE -> AIR as masses (exactly one is 1 when
-    # T = 0): each transition moves a conditional fraction of its source phase, so the relaxed
-    # machine is a Markov chain whose masses still sum to one
-    c_old = m.contact
-    on = gate(G.contact_on_z - z_e, C.scale_z, T)
-    stay = gate(G.contact_off_z - z_e, C.scale_z, T)
-    c = c_old * stay + (1.0 - c_old) * on
-    # touchdown: only the aerial phase enters stance, so contact flicker from height noise during
-    # the stance or the pulse's first centimetres changes nothing
-    f_td = m.air * c
-    st0 = m.stance + f_td
-    f_tr = st0 * gate(v_e[2] - G.rebound_vz, C.scale_v, T)  # rebound: positive vertical velocity
-    tau = m.t_pulse + dt
-    f_end = m.pulse * gate(tau + 0.5 * dt - m.pulse_s, C.scale_t, T)  # the pulse ran its duration
-    w_air = m.air - f_td + f_end
-    w_stance = st0 - f_tr
-    w_pulse = m.pulse - f_end + f_tr
-    # mean time since the trigger of the pulse mass (the new mass starts at 0); the regulariser
-    # (zero for the exact controller) keeps the mean smooth where the relaxed pulse mass is tiny
-    t_pulse = (m.pulse - f_end) * tau / (w_pulse + PULSE_MASS_EPS * T + 1.0e-9)
-
-    # at touchdown the flight's highest point (the start height before the first hop) sets the next
-    # pulse: T = pulse_s + k_p e + I, I += k_i e after each hop apex, e = z* - apex
-    apex_err = target[2] - m.z_max
-    i_span = G.pulse_max_s - G.pulse_min_s
-    i_apex = wp.clamp(m.i_apex + f_td * m.hopped * G.apex_ki * apex_err, -i_span, i_span)
-    pulse_new = wp.clamp(G.pulse_s + G.apex_kp * apex_err + i_apex, G.pulse_min_s, G.pulse_max_s)
-    pulse_s = m.pulse_s + f_td * (pulse_new - m.pulse_s)
-    hopped = m.hopped + (1.0 - m.hopped) * f_tr
-    z_max = (1.0 - f_td) * wp.max(m.z_max, z_e) + f_td * z_e
-
-    base = w_stance * G.stance_u + w_pulse * G.pulse_u + w_air * G.aerial_u
-
-    # ---- 4. ballistic touchdown prediction and landing feedback (descent only)
-    dz = wp.max(z_e - G.touchdown_z, 0.0)
-    ttc = (v_e[2] + wp.sqrt(wp.max(v_e[2] * v_e[2] + 2.0 * C.g * dz, 1.0e-8))) / C.g
-    p_td = wp.vec2(p_e[0] + v_e[0] * ttc, p_e[1] + v_e[1] * ttc)
-    e = wp.vec2(target[0] - p_td[0], target[1] - p_td[1])
-    en = wp.sqrt(wp.dot(e, e) + 1.0e-12)
-    e_db = e * (wp.max(en - G.deadband_m, 0.0) / en)
-    v_cmd = sat_norm2(e_db * G.landing_kp, G.speed_limit)
-    a_cmd = (v_cmd - wp.vec2(v_e[0], v_e[1])) * G.landing_kv
-    tilt_w = sat_norm2(a_cmd * G.tilt_per_speed, G.tilt_limit_deg)  # world-frame tilt direction [deg]
-    land = w_air * gate(-v_e[2], C.scale_v, T) * gate(G.landing_ttc - ttc, C.scale_t, T) * (
-        1.0 - gate(G.final_ttc - ttc, C.scale_t, T))
-    ang = roll_pitch(q_e)
-    hd = heading(q_e)
-    cy = hd[0]
-    sy = hd[1]
-    # heading frame: accelerate along +x_h by pitching up (+pitch), along +y_h by rolling negative
-    tx = cy * tilt_w[0] + sy * tilt_w[1]
-    ty = -sy * tilt_w[0] + cy * tilt_w[1]
-    tilt_cmd = wp.vec2(-ty, tx) * land  # (roll, pitch) [deg]
-
-    # ---- 5. cascaded attitude control: angle -> rate setpoint -> rate PID [counts]
-    sp = wp.vec3(G.att_gain * (tilt_cmd[0] - ang[0] * RAD2DEG), G.att_gain * (tilt_cmd[1] - ang[1] * RAD2DEG), 0.0)
-    err = sp - w_deg
-    kp = wp.vec3(G.rate_kp, G.rate_kp, G.yaw_kp)
-    ki = wp.vec3(G.rate_ki, G.rate_ki, G.yaw_ki)
-    kd = wp.vec3(G.rate_kd, G.rate_kd, G.yaw_kd)
-    lim = wp.vec3(G.corr_limit, G.corr_limit, G.corr_limit)
-    i_new = m.i_term + wp.cw_mul(ki, err) * dt
-    i_new = wp.vec3(wp.clamp(i_new[0], -lim[0], lim[0]), wp.clamp(i_new[1], -lim[1], lim[1]),
-                    wp.clamp(i_new[2], -lim[2], lim[2]))
-    i_new = i_new * (1.0 - w_stance)  # the integrators restart every flight
-    out = wp.cw_mul(kp, err) + i_new - wp.cw_mul(kd, w_deg - m.w_prev) / dt
-    mix = C.mix_roll * out[0] + C.mix_pitch * out[1] + C.mix_yaw * out[2]
-    corr = wp.vec4(wp.clamp(mix[0], -G.corr_limit, G.corr_limit), wp.clamp(mix[1], -G.corr_limit, G.corr_limit),
-                   wp.clamp(mix[2], -G.corr_limit, G.corr_limit), wp.clamp(mix[3], -G.corr_limit, G.corr_limit))
-    corr = corr * (1.0 - w_stance)
-    b = base * C.pwm_max
-    pwm = wp.vec4(wp.clamp(b + corr[0], 0.0, C.pwm_max), wp.clamp(b + corr[1], 0.0, C.pwm_max),
-                  wp.clamp(b + corr[2], 0.0, C.pwm_max), wp.clamp(b + corr[3], 0.0, C.pwm_max))
-    u = pwm / C.pwm_max
-
+    t = pid_trace(G, C, m, p, v, q, w, target, nz)
     m_out = PIDMemory()
-    m_out.contact = c
-    m_out.air = w_air
-    m_out.stance = w_stance
-    m_out.pulse = w_pulse
-    m_out.t_pulse = t_pulse
-    m_out.hopped = hopped
-    m_out.pulse_s = pulse_s
-    m_out.i_apex = i_apex
-    m_out.z_max = z_max
-    m_out.i_term = i_new
-    m_out.w_prev = w_deg
+    m_out.contact = t.c
+    m_out.air = t.w_air
+    m_out.stance = t.w_stance
+    m_out.pulse = t.w_pulse
+    m_out.t_pulse = t.t_pulse
+    m_out.hopped = t.hopped
+    m_out.pulse_s = t.pulse_s
+    m_out.i_apex = t.i_apex
+    m_out.z_max = t.z_max
+    m_out.i_term = t.i_new
+    m_out.w_prev = t.w_deg
 
     dbg = PIDDebug()
-    dbg.phase = wp.vec3(w_stance, w_pulse, w_air)
-    dbg.ttc = ttc
-    dbg.landing = land
-    dbg.v_cmd = v_cmd
-    dbg.tilt_cmd = tilt_cmd
-    dbg.corr = corr
-    dbg.base = base
-    return u, m_out, dbg
+    dbg.phase = wp.vec3(t.w_stance, t.w_pulse, t.w_air)
+    dbg.ttc = t.ttc
+    dbg.landing = t.land
+    dbg.v_cmd = t.v_cmd
+    dbg.tilt_cmd = t.tilt_cmd
+    dbg.corr = t.corr
+    dbg.base = t.base
+    return t.u, m_out, dbg
 
 
 # ------------------------------------------------------------------------------------------------
@@ -508,98 +628,76 @@ def adj_pid_update(
 ):
     T = C.temperature
     dt = C.dt
-    # ---- forward replay (same operations as pid_update)
-    vb = wp.quat_rotate_inv(q, v)
-    dpb = wp.quat_rotate_inv(q, target - p)
-    z_e = p[2]
-    q_e = q
-    w_e = w
-    qn = q
-    if C.noise_std > 0.0:
-        sd = C.noise_std
-        vb = vb + nz.vb * sd
-        w_e = w_e + nz.w * sd
-        qn = q + wp.quat(nz.q[0], nz.q[1], nz.q[2], nz.q[3]) * sd
-        q_e = wp.normalize(qn)
-        dpb = dpb + nz.dp * sd
-        z_e = z_e + nz.z * sd
-    v_e = wp.quat_rotate(q_e, vb)
-    p_e = target - wp.quat_rotate(q_e, dpb)
-    w_deg = w_e * RAD2DEG
-
+    t = pid_trace(G, C, m, p, v, q, w, target, nz)  # the forward, intermediates kept
+    vb = t.vb
+    dpb = t.dpb
+    z_e = t.z_e
+    qn = t.qn
+    q_e = t.q_e
+    v_e = t.v_e
+    w_deg = t.w_deg
     c_old = m.contact
-    x_on = G.contact_on_z - z_e
-    x_stay = G.contact_off_z - z_e
-    on = gate(x_on, C.scale_z, T)
-    stay = gate(x_stay, C.scale_z, T)
-    c = c_old * stay + (1.0 - c_old) * on
-    f_td = m.air * c
-    st0 = m.stance + f_td
-    x_rb = v_e[2] - G.rebound_vz
-    g_rb = gate(x_rb, C.scale_v, T)
-    f_tr = st0 * g_rb
-    tau = m.t_pulse + dt
-    x_end = tau + 0.5 * dt - m.pulse_s
-    g_end = gate(x_end, C.scale_t, T)
-    f_end = m.pulse * g_end
-    w_air = m.air - f_td + f_end
-    w_stance = st0 - f_tr
-    w_pulse = m.pulse - f_end + f_tr
-    den_p = w_pulse + PULSE_MASS_EPS * T + 1.0e-9
-    t_pulse = (m.pulse - f_end) * tau / den_p
-
-    apex_err = target[2] - m.z_max
-    i_span = G.pulse_max_s - G.pulse_min_s
-    i_arg = m.i_apex + f_td * m.hopped * G.apex_ki * apex_err
-    i_apex = wp.clamp(i_arg, -i_span, i_span)
-    pn_arg = G.pulse_s + G.apex_kp * apex_err + i_apex
-    pulse_new = wp.clamp(pn_arg, G.pulse_min_s, G.pulse_max_s)
-    zmx = wp.max(m.z_max, z_e)
-
-    x_dz = z_e - G.touchdown_z
-    dz = wp.max(x_dz, 0.0)
-    r0 = v_e[2] * v_e[2] + 2.0 * C.g * dz
-    sq = wp.sqrt(wp.max(r0, 1.0e-8))
-    ttc = (v_e[2] + sq) / C.g
-    p_td = wp.vec2(p_e[0] + v_e[0] * ttc, p_e[1] + v_e[1] * ttc)
-    e = wp.vec2(target[0] - p_td[0], target[1] - p_td[1])
-    en = wp.sqrt(wp.dot(e, e) + 1.0e-12)
-    x_db = en - G.deadband_m
-    mx = wp.max(x_db, 0.0)
-    e_db = e * (mx / en)
-    v_arg = e_db * G.landing_kp
-    v_cmd = sat_norm2(v_arg, G.speed_limit)
+    x_on = t.x_on
+    x_stay = t.x_stay
+    on = t.on
+    stay = t.stay
+    c = t.c
+    f_td = t.f_td
+    st0 = t.st0
+    x_rb = t.x_rb
+    g_rb = t.g_rb
+    f_tr = t.f_tr
+    tau = t.tau
+    x_end = t.x_end
+    g_end = t.g_end
+    f_end = t.f_end
+    w_air = t.w_air
+    w_stance = t.w_stance
+    w_pulse = t.w_pulse
+    den_p = t.den_p
+    t_pulse = t.t_pulse
+    apex_err = t.apex_err
+    i_span = t.i_span
+    i_arg = t.i_arg
+    pn_arg = t.pn_arg
+    pulse_new = t.pulse_new
+    zmx = t.zmx
+    x_dz = t.x_dz
+    r0 = t.r0
+    sq = t.sq
+    ttc = t.ttc
+    e = t.e
+    en = t.en
+    x_db = t.x_db
+    mx = t.mx
+    e_db = t.e_db
+    v_arg = t.v_arg
+    v_cmd = t.v_cmd
     v_exy = wp.vec2(v_e[0], v_e[1])
-    a_cmd = (v_cmd - v_exy) * G.landing_kv
-    t_arg = a_cmd * G.tilt_per_speed
-    tilt_w = sat_norm2(t_arg, G.tilt_limit_deg)
-    g1 = gate(-v_e[2], C.scale_v, T)
-    g2 = gate(G.landing_ttc - ttc, C.scale_t, T)
-    g3 = gate(G.final_ttc - ttc, C.scale_t, T)
-    land = w_air * g1 * g2 * (1.0 - g3)
-    ang = roll_pitch(q_e)
-    hd = heading(q_e)
-    cy = hd[0]
-    sy = hd[1]
-    tx = cy * tilt_w[0] + sy * tilt_w[1]
-    ty = -sy * tilt_w[0] + cy * tilt_w[1]
-    tilt_cmd = wp.vec2(-ty, tx) * land
-
-    sp = wp.vec3(G.att_gain * (tilt_cmd[0] - ang[0] * RAD2DEG), G.att_gain * (tilt_cmd[1] - ang[1] * RAD2DEG), 0.0)
-    err = sp - w_deg
+    a_cmd = t.a_cmd
+    t_arg = t.t_arg
+    tilt_w = t.tilt_w
+    g1 = t.g1
+    g2 = t.g2
+    g3 = t.g3
+    land = t.land
+    ang = t.ang
+    cy = t.hd[0]
+    sy = t.hd[1]
+    tx = t.tx
+    ty = t.ty
+    tilt_cmd = t.tilt_cmd
+    err = t.err
     kp = wp.vec3(G.rate_kp, G.rate_kp, G.yaw_kp)
     ki = wp.vec3(G.rate_ki, G.rate_ki, G.yaw_ki)
     kd = wp.vec3(G.rate_kd, G.rate_kd, G.yaw_kd)
     cl = G.corr_limit
-    i_raw = m.i_term + wp.cw_mul(ki, err) * dt
-    i_cl = wp.vec3(wp.clamp(i_raw[0], -cl, cl), wp.clamp(i_raw[1], -cl, cl), wp.clamp(i_raw[2], -cl, cl))
-    i_new = i_cl * (1.0 - w_stance)
-    out = wp.cw_mul(kp, err) + i_new - wp.cw_mul(kd, w_deg - m.w_prev) / dt
-    mix = C.mix_roll * out[0] + C.mix_pitch * out[1] + C.mix_yaw * out[2]
-    corr_c = wp.vec4(wp.clamp(mix[0], -cl, cl), wp.clamp(mix[1], -cl, cl), wp.clamp(mix[2], -cl, cl),
-                     wp.clamp(mix[3], -cl, cl))
-    bb = (w_stance * G.stance_u + w_pulse * G.pulse_u + w_air * G.aerial_u) * C.pwm_max
-    corr = corr_c * (1.0 - w_stance)
+    i_raw = t.i_raw
+    i_cl = t.i_cl
+    mix = t.mix
+    corr_c = t.corr_c
+    bb = t.bb
+    corr = t.corr
 
     # ---- reverse. a_* are adjoints of the forward's intermediates.
     a_pwm = adj_u / C.pwm_max
