@@ -555,6 +555,78 @@ def adj_substep_advance(
     wp.adjoint[qsd_e] += a_x + a_y * h
 
 
+@wp.func
+def foot_target(P: HopperParams, R: wp.mat33, p: wp.vec3, qs: float, v_e: wp.vec3, w_e: wp.vec3, qd: float,
+                inv_h: float):
+    """The foot's world velocity before the constraints and the speculative normal target: the
+    foot reaches the ground within this substep when vf_z < target_n. Returns (vf, target_n)."""
+    bz = wp.vec3(R[0, 2], R[1, 2], R[2, 2])  # body Z axis in world
+    h_f = P.foot_z + qs
+    pf = p + bz * h_f
+    gap = pf[2]
+    target_n = -wp.max(gap, 0.0) * inv_h - P.baumgarte * wp.min(gap, 0.0) * inv_h
+    wxr = wp.vec3(w_e[1] * h_f, -w_e[0] * h_f, qd)  # w_e x (h_f e3) + qd_e e3
+    return v_e + R * wxr, target_n
+
+
+@wp.func
+def foot_reaches_ground(P: HopperParams, R: wp.mat33, p: wp.vec3, qs: float, v_e: wp.vec3, w_e: wp.vec3, qd: float,
+                        inv_h: float):
+    """Whether this substep needs the contact solve (a branch condition: no gradient)."""
+    vf, target_n = foot_target(P, R, p, qs, v_e, w_e, qd, inv_h)
+    return vf[2] < target_n
+
+
+@wp.func_grad(foot_reaches_ground)
+def adj_foot_reaches_ground(P: HopperParams, R: wp.mat33, p: wp.vec3, qs: float, v_e: wp.vec3, w_e: wp.vec3,
+                            qd: float, inv_h: float, adj_ret: bool):
+    # a boolean has no gradient; without this Warp would run the adjoint of the foot velocity in
+    # every substep for nothing
+    pass
+
+
+@wp.func
+def stops_airborne(P: HopperParams, R: wp.mat33, qs: float, qd: float, v_e: wp.vec3, inv_h: float):
+    """Airborne: only a joint stop can act, and one at a time, so one exact projection. Returns
+    (qd_e, v_e, Ls) after the stop impulse Ls [N s] (> 0: lower stop) and its reaction on the body."""
+    inv_mb = P.inv_body_mass
+    w_stop = (P.body_mass + P.leg_mass) * inv_mb * P.inv_leg_mass
+    m_stop = 1.0 / w_stop
+    bz = wp.vec3(R[0, 2], R[1, 2], R[2, 2])
+    Ls = wp.max(((P.q_lower - qs) * inv_h - qd) * m_stop, 0.0) - wp.max((qd - (P.q_upper - qs) * inv_h) * m_stop, 0.0)
+    return qd + w_stop * Ls, v_e - bz * (Ls * inv_mb), Ls
+
+
+@wp.func_grad(stops_airborne)
+def adj_stops_airborne(P: HopperParams, R: wp.mat33, qs: float, qd: float, v_e: wp.vec3, inv_h: float,
+                       adj_qd_new: float, adj_v_e_new: wp.vec3, adj_Ls: float):
+    inv_mb = P.inv_body_mass
+    w_stop = (P.body_mass + P.leg_mass) * inv_mb * P.inv_leg_mass
+    m_stop = 1.0 / w_stop
+    bz = wp.vec3(R[0, 2], R[1, 2], R[2, 2])
+    x_lo = ((P.q_lower - qs) * inv_h - qd) * m_stop
+    x_hi = (qd - (P.q_upper - qs) * inv_h) * m_stop
+    Ls = wp.max(x_lo, 0.0) - wp.max(x_hi, 0.0)
+    a_Ls = adj_Ls + adj_qd_new * w_stop - wp.dot(adj_v_e_new, bz) * inv_mb
+    a_bz = adj_v_e_new * (-Ls * inv_mb)
+    a_qs = float(0.0)
+    a_qd = adj_qd_new
+    if x_lo > 0.0:
+        a_qs = a_qs - a_Ls * m_stop * inv_h
+        a_qd = a_qd - a_Ls * m_stop
+    if x_hi > 0.0:
+        a_qs = a_qs - a_Ls * m_stop * inv_h
+        a_qd = a_qd - a_Ls * m_stop
+    a_R = wp.mat33(0.0)
+    a_R[0, 2] = a_bz[0]
+    a_R[1, 2] = a_bz[1]
+    a_R[2, 2] = a_bz[2]
+    wp.adjoint[R] += a_R
+    wp.adjoint[qs] += a_qs
+    wp.adjoint[qd] += a_qd
+    wp.adjoint[v_e] += adj_v_e_new
+
+
 # ------------------------------------------------------------------------------------------------
 # the fused control step
 
@@ -573,11 +645,9 @@ def make_step_kernel(substeps: int, pgs_iterations: int):
     def foot_contact(
         P: HopperParams,
         R: wp.mat33,
+        p: wp.vec3,
         qs: float,
-        h_f: float,
-        target_n: float,
         inv_h: float,
-        vf_in: wp.vec3,
         qd_in: float,
         v_e_in: wp.vec3,
         w_e_in: wp.vec3,
@@ -594,7 +664,8 @@ def make_step_kernel(substeps: int, pgs_iterations: int):
         b = mass_blocks(P, P.leg_com_z + qs)
         bz = wp.vec3(R[0, 2], R[1, 2], R[2, 2])
         cf = bz * inv_ml
-        vf = vf_in
+        h_f = P.foot_z + qs
+        vf, target_n = foot_target(P, R, p, qs, v_e_in, w_e_in, qd_in, inv_h)
         qd = qd_in
         Wd = foot_response(b, h_f, inv_ml)
         RW = wp.matrix_from_cols(
@@ -704,26 +775,13 @@ def make_step_kernel(substeps: int, pgs_iterations: int):
             R, Ac_w, alc, qddc, v_e, w_e, qd = substep_predict(P, ke, kd, Fz, tau_rotor, h, q, w, v, qs, qsd)
 
             # 4. constraints: PGS in constraint space (foot velocity, world; joint rate), then
-            #    one generalized-impulse application (foot_contact)
-            bz = wp.vec3(R[0, 2], R[1, 2], R[2, 2])  # body Z axis in world
-            h_f = P.foot_z + qs
-            pf = p + bz * h_f
-            gap = pf[2]
-            target_n = -wp.max(gap, 0.0) * inv_h - P.baumgarte * wp.min(gap, 0.0) * inv_h
-            wxr = wp.vec3(w_e[1] * h_f, -w_e[0] * h_f, qd)  # w_e x (h_f e3) + qd_e e3
-            vf = v_e + R * wxr
+            #    one generalized-impulse application (foot_contact); airborne only the stops
             lam_n = float(0.0)
             Ls = float(0.0)
-            if vf[2] < target_n:
-                # the foot reaches the ground within this substep: full PGS over foot and stops
-                v_e, w_e, qd, lam_n, Ls = foot_contact(P, R, qs, h_f, target_n, inv_h, vf, qd, v_e, w_e)
+            if foot_reaches_ground(P, R, p, qs, v_e, w_e, qd, inv_h):
+                v_e, w_e, qd, lam_n, Ls = foot_contact(P, R, p, qs, inv_h, qd, v_e, w_e)
             else:
-                # airborne: only a joint stop can act, and one at a time, so one exact projection
-                Ls = wp.max(((P.q_lower - qs) * inv_h - qd) * m_stop, 0.0) - wp.max(
-                    (qd - (P.q_upper - qs) * inv_h) * m_stop, 0.0
-                )
-                qd = qd + w_stop * Ls
-                v_e = v_e - bz * (Ls * inv_mb)  # the stop's reaction on the body
+                qd, v_e, Ls = stops_airborne(P, R, qs, qd, v_e, inv_h)
 
             # 5. new velocities, joint speed limit, positions (hand-written adjoint)
             p, v, q, w, qs, qsd = substep_advance(P, h, p, q, qs, R, Ac_w, alc, qddc, v_e, w_e, qd, Ls)

@@ -169,6 +169,46 @@ def test_substep_advance_adjoint_matches_warps_autodiff(sim_params):
     _assert_grads_match(g_hand, g_ref, names)
 
 
+def _stops_kernel(fn):
+    @wp.kernel(module="unique")
+    def k(P: dyn.HopperParams, inv_h: float, R: wp.array(dtype=wp.mat33), qs: wp.array(dtype=float),
+          qd: wp.array(dtype=float), ve: wp.array(dtype=wp.vec3),
+          oqd: wp.array(dtype=float), ove: wp.array(dtype=wp.vec3), oLs: wp.array(dtype=float)):
+        i = wp.tid()
+        a, b, c = fn(P, R[i], qs[i], qd[i], ve[i], inv_h)
+        oqd[i] = a
+        ove[i] = b
+        oLs[i] = c
+    return k
+
+
+def test_stops_airborne_adjoint_matches_warps_autodiff(sim_params):
+    P, sim = sim_params
+    rng = np.random.default_rng(5)
+    a = sim.asset
+    h = 0.00125
+    q = _unit_quats(rng, N)
+    R = np.stack([wp.quat_to_matrix(wp.quat(*x)) for x in q]).reshape(N, 3, 3)
+    qs = rng.uniform(a.joint_lower, a.joint_upper, N)
+    # joint rates that would carry the leg past either stop within the substep, and ones that would not
+    qd = rng.normal(0, 2.0, N)
+    qd[::3] = (a.joint_lower - qs[::3]) / h - rng.uniform(0.1, 5.0, len(qd[::3]))
+    qd[1::3] = (a.joint_upper - qs[1::3]) / h + rng.uniform(0.1, 5.0, len(qd[1::3]))
+    inputs = [(R, wp.mat33), (qs, float), (qd, float), (rng.normal(0, 2, (N, 3)), wp.vec3)]
+    adj = [rng.normal(size=(N,)).astype(np.float32), rng.normal(size=(N, 3)).astype(np.float32),
+           rng.normal(size=(N,)).astype(np.float32)]
+    res = []
+    for fn in (dyn.stops_airborne, _twin(dyn.stops_airborne)):
+        arrs = [_arr(x, t) for x, t in inputs]
+        res.append(_run(_stops_kernel(fn), P, arrs, [float, wp.vec3, float], adj, scalars=(1.0 / h,)))
+    (g_hand, o_hand), (g_ref, o_ref) = res
+    for a_, b_ in zip(o_hand, o_ref):
+        np.testing.assert_array_equal(a_, b_)
+    Ls = o_ref[2]
+    assert np.any(Ls > 0) and np.any(Ls < 0) and np.any(Ls == 0)  # lower stop, upper stop, none
+    _assert_grads_match(g_hand, g_ref, ["R", "qs", "qd", "v_e"])
+
+
 # ------------------------------------------------------------------------------------------------
 # electrical plant
 
