@@ -29,7 +29,7 @@ All numbers come in through :class:`PIDGains` (per environment, so finite differ
 per-environment gradients need no extra runs) and :class:`PIDConsts`; none are literals here.
 
 :func:`pid_update` has a hand-written adjoint (:func:`adj_pid_update`, ``wp.func_grad``): it
-replays the forward once and applies the transposed Jacobian term by term, 2.8x the forward where
+replays the forward once and applies the transposed Jacobian term by term, 3.0x the forward where
 Warp's generated adjoint cost 3.7x (docs/pid.md, "Cost of a gradient"); tests/test_adjoints.py
 checks it against Warp's own adjoint of the same code.
 """
