@@ -756,9 +756,6 @@ def make_step_kernel(substeps: int, pgs_iterations: int):
 
         ke = leg_ke[i]
         kd = leg_kd[i]
-        inv_mb = P.inv_body_mass
-        w_stop = (P.body_mass + P.leg_mass) * inv_mb * P.inv_leg_mass  # inverse mass of the joint coordinate
-        m_stop = 1.0 / w_stop
         h = P.dt / float(S)
         inv_h = 1.0 / h
 
