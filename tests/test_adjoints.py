@@ -6,7 +6,7 @@ clamps saturated or not, motors conducting or not) both are run on a tape with t
 output adjoints; every input's gradient must agree to float32 rounding: 1e-4 of the largest
 gradient, because the twin's own adjoint of the OCV table lookup subtracts two products of
 neighbouring table values (~7 bits of cancellation) where the hand-written one takes the table
-difference first. A dropped term or a sign error shows as 5e-4 or more. The plant substep's twin
+difference first. Nine injected errors (dropped terms, flipped signs) showed as 3.7e-4 or more. The plant substep's twin
 calls :func:`electrical` with its hand-written adjoint, which the electrical test checks on its
 own. Finite differences check the differentiated rollouts as a whole (tests/test_gradients.py,
 tests/test_pid_tune.py).
