@@ -11,8 +11,10 @@ Per control step (10 ms), with everything on the simulator's device:
 5. resets of terminated / timed-out environments (curriculum and domain randomisation of §II-M);
 6. one observation launch (``kernels/observation.py``): the 37-d o_t with N(0, 0.01^2) noise.
 
-Observations come back as a ``TensorDict`` with one group, ``"policy"`` (actor and critic read the
-same o_t, as in the paper). ``extras["time_outs"]`` flags 15 s time-outs (so PPO bootstraps them),
+Observations come back as a ``TensorDict`` with two groups: ``"policy"``, the paper's o_t (the
+actor's only input), and ``"privileged"`` (``warphop.observation.privileged_layout``: the noise-free
+state, the realized and pending motor commands, the episode's tau_m, delay and effectiveness, and
+P_hat), which a training preset may add to the critic's input (asymmetric actor-critic). ``extras["time_outs"]`` flags 15 s time-outs (so PPO bootstraps them),
 ``extras["log"]`` carries ``Episode_Reward/<term>`` (mean per-second return of each term over the
 episodes that ended this step, Isaac Lab's convention), ``Episode_Termination/*`` and
 ``Curriculum/difficulty``.
@@ -31,7 +33,7 @@ from tensordict import TensorDict
 from warphop.asset import HopperAsset, load_asset
 from warphop.kernels.env import NUM_TERMS, TERM_NAMES, RewardParams, hop_reward, horizontal_distance
 from warphop.kernels.plant import delayed_command
-from warphop.observation import HISTORY, OBS_DIM, observe
+from warphop.observation import HISTORY, OBS_DIM, observe, privileged_layout
 from warphop.sim import SimConfig, Simulator
 
 __all__ = ["EnvConfig", "HopperEnv", "VARIANTS", "make_reward_params", "curriculum_difficulty"]
@@ -280,6 +282,9 @@ class HopperEnv:
             ("d_xy_prev", wp.float32), ("terms", wp.float32), ("reward", wp.float32), ("terminated", wp.bool),
             ("obs", wp.float32))}
         self._params = make_reward_params(cfg, self.dt, self.asset.g)
+        self.privileged_layout = privileged_layout(self.sim.model.history_len)
+        self.privileged_dim = max(stop for _, stop, _ in self.privileged_layout.values())
+        self.rollout_stats = RolloutStats(n, dev)
 
         if cfg.variant == "power_proxy":
             self.estimator = None
@@ -308,7 +313,18 @@ class HopperEnv:
         keeps a reference to the observations it acted on and stores them only after
         ``step`` returns, so a view would be overwritten with o_{t+1} by then and PPO would fit
         a_t to the wrong observation (this silently wrecked every fine-tuning run before)."""
-        return TensorDict({"policy": self.obs.clone()}, batch_size=[self.num_envs])
+        return TensorDict({"policy": self.obs.clone(), "privileged": self.privileged()}, batch_size=[self.num_envs])
+
+    def privileged(self) -> torch.Tensor:
+        """The critic-only group (num_envs, ``privileged_dim``), laid out as ``privileged_layout``."""
+        v, a, g = self._views[self._cur], self._act, self.asset.g
+        z, vz = v["body_p"][:, 2], v["body_v"][:, 2]
+        eps = g * z.clamp(min=0.0) + 0.5 * vz * vz - g * self.target[:, 2]
+        return torch.cat([v["body_p"] - self.target, v["body_v"], v["body_q"], v["body_w"],
+                          v["leg_q"][:, None], v["leg_qd"][:, None], v["contact"][:, None], eps[:, None],
+                          self.target[:, 2:3], v["motor_u"], v["motor_hist"].reshape(self.num_envs, -1),
+                          v["rotor_thrust"], a["tau"][:, None], a["delay"].float()[:, None], a["eta_f"][:, None],
+                          a["eta_t"], self.power_hat[:, None]], 1)
 
     def reset(self) -> TensorDict:
         """Reset every environment (new targets, starts and randomisation); returns o_0."""
@@ -346,6 +362,8 @@ class HopperEnv:
         self.episode_sums += self.terms
         time_outs = self.episode_length_buf >= self.max_episode_length
         dones = self.terminated | time_outs
+        self.rollout_stats.add(self.terms, self.power_hat, s_out, self.terminated, time_outs & ~self.terminated,
+                               self.asset.total_mass * self.asset.g)
         extras: dict = {"time_outs": time_outs.clone(), "log": {}}
         rewards = self.reward.clone()
         if not torch.isfinite(rewards).all():
@@ -463,6 +481,49 @@ class HopperEnv:
         self.target[:] = torch.as_tensor(target, dtype=torch.float32, device=self.device)
         wp.launch(horizontal_distance, dim=self.num_envs, inputs=[self.state.body_p, self._wp["target"]],
                   outputs=[self._wp["d_xy_prev"]], device=self.sim.device)
+
+
+class RolloutStats:
+    """Running sums over the env steps since the last :meth:`pop` (the trainer pops once per PPO
+    iteration): each reward term's contribution, P_hat, thrust, contact, falls and time-outs."""
+
+    def __init__(self, n: int, device):
+        self.device = device
+        self.clear()
+
+    def clear(self) -> None:
+        d = self.device
+        self.terms = torch.zeros(NUM_TERMS, dtype=torch.float64, device=d)
+        self.steps = 0
+        self.power = torch.zeros((), dtype=torch.float64, device=d)
+        self.thrust = torch.zeros((), dtype=torch.float64, device=d)
+        self.contact = torch.zeros((), dtype=torch.float64, device=d)
+        self.falls = torch.zeros((), dtype=torch.float64, device=d)
+        self.time_outs = torch.zeros((), dtype=torch.float64, device=d)
+
+    def add(self, terms, power_hat, state, terminated, time_outs, weight: float) -> None:
+        self.terms += terms.sum(0).double()
+        self.steps += terms.shape[0]
+        self.power += power_hat.sum().double()
+        self.thrust += (wp.to_torch(state.rotor_thrust).sum() / weight).double()
+        self.contact += wp.to_torch(state.contact).sum().double()
+        self.falls += terminated.sum().double()
+        self.time_outs += time_outs.sum().double()
+
+    def pop(self, dt: float) -> dict[str, float]:
+        """Per-second reward by term (``reward_per_s/<term>``, and their sum ``reward_per_s``), mean
+        P_hat [W], mean F_z/(m g), stance fraction, falls per env-second and the fraction of
+        finished episodes that ran to the time-out; then clear."""
+        n = max(self.steps, 1)
+        rate = (self.terms / (n * dt)).tolist()
+        out = {f"reward_per_s/{k}": r for k, r in zip(TERM_NAMES, rate)}
+        ended = float(self.falls + self.time_outs)
+        out.update({"reward_per_s": float(sum(rate)), "power_hat_W": float(self.power / n),
+                    "thrust_ratio": float(self.thrust / n), "stance_fraction": float(self.contact / n),
+                    "falls_per_s": float(self.falls / (n * dt)),
+                    "time_out_fraction": float(self.time_outs) / ended if ended else float("nan")})
+        self.clear()
+        return out
 
 
 def _quat_from_euler_xyzw(roll: torch.Tensor, pitch: torch.Tensor, yaw: torch.Tensor) -> torch.Tensor:

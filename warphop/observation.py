@@ -11,7 +11,7 @@ import warp as wp
 
 from warphop.kernels.observation import HISTORY, OBS_DIM, compose_observation
 
-__all__ = ["OBS_DIM", "HISTORY", "OBS_LAYOUT", "observe"]
+__all__ = ["OBS_DIM", "HISTORY", "OBS_LAYOUT", "observe", "privileged_layout"]
 
 OBS_LAYOUT: dict[str, tuple[int, int, str]] = {
     "lin_vel_b": (0, 3, "body-frame COM velocity R^T v [m/s]"),
@@ -25,6 +25,36 @@ OBS_LAYOUT: dict[str, tuple[int, int, str]] = {
     "action_hist": (17, 37, "actor actions a_{t-5}, ..., a_{t-1} (4 each, oldest first) in [-1, 1]"),
 }
 """name -> (start, stop, meaning); the slices tile 0..37."""
+
+
+def privileged_layout(history_len: int) -> dict[str, tuple[int, int, str]]:
+    """Layout of the critic-only ``"privileged"`` observation group of :class:`~warphop.env.HopperEnv`:
+    name -> (start, stop, meaning). Noise-free state, actuator state and the episode's randomised
+    actuation; ``history_len`` is the simulator's command-history length (its largest delay).
+    The actor and the exported policies never see it."""
+    parts = [
+        ("target_rel_w", 3, "p - p* in the world frame, noise-free [m]"),
+        ("lin_vel_w", 3, "COM velocity, world frame [m/s]"),
+        ("quat_xyzw", 4, "orientation (x, y, z, w)"),
+        ("ang_vel_b", 3, "body angular velocity [rad/s]"),
+        ("spring", 2, "compression q_s [m] and its rate [m/s]"),
+        ("contact", 1, "c_t = 1[q_s > 0.002 m]"),
+        ("energy_error", 1, "g max(z, 0) + v_z^2 / 2 - g z* [m^2/s^2] (eq. 9)"),
+        ("target_z", 1, "commanded apex z* [m]"),
+        ("motor_u", 4, "realized motor commands u_t in [0, 1]"),
+        ("pending", 4 * history_len, "past targets u_target[t-1-j], j = 0..H-1, not yet or just applied"),
+        ("rotor_thrust", 4, "rotor thrusts of the last step [N]"),
+        ("motor_tau", 1, "motor time constant tau_m of the episode [s]"),
+        ("motor_delay", 1, "command delay d of the episode [control steps]"),
+        ("eta_force", 1, "thrust effectiveness eta_F"),
+        ("eta_torque", 3, "torque effectiveness eta_tau,x/y/z"),
+        ("power_hat", 1, "estimated electrical power P_hat of the last step [W]"),
+    ]
+    out, k = {}, 0
+    for name, n, meaning in parts:
+        out[name] = (k, k + n, meaning)
+        k += n
+    return out
 
 
 def observe(body_p, body_v, body_q, body_w, leg_q, leg_qd, contact, target, action_hist, out,

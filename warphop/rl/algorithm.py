@@ -6,7 +6,10 @@ rsl-rl-lib 5.5 builds its algorithm from ``train_cfg["algorithm"]["class_name"]`
 
 from __future__ import annotations
 
+import torch
 from rsl_rl.algorithms import PPO
+
+from warphop.rl.noise import rollout_sampling
 
 __all__ = ["WarmStartPPO"]
 
@@ -28,6 +31,11 @@ class WarmStartPPO(PPO):
         self.frozen_actor_updates = int(frozen_actor_updates)
         self.updates_done = 0
 
+    def act(self, obs):
+        """PPO's act; a stateful (coloured-noise) action distribution advances its noise here only."""
+        with rollout_sampling(self.actor):
+            return super().act(obs)
+
     @property
     def actor_frozen(self) -> bool:
         """Whether the next update leaves the actor unchanged."""
@@ -38,8 +46,21 @@ class WarmStartPPO(PPO):
         for p in params:
             p.requires_grad_(False)
         try:
-            return super().update()
+            losses = super().update()
+            losses["kl"] = self.rollout_kl()
+            return losses
         finally:
             for p in params:
                 p.requires_grad_(True)
             self.updates_done += 1
+
+    def rollout_kl(self) -> float:
+        """Mean KL(pi_old || pi_new) over the whole rollout just used, after the update (logged as
+        ``Loss/kl``; rsl-rl's adaptive schedule sees only per-mini-batch values)."""
+        st = self.storage
+        with torch.inference_mode():
+            obs = st.observations.flatten(0, 1)
+            self.actor.distribution.update(self.actor.mlp(self.actor.get_latent(obs)))
+            new = tuple(p for p in self.actor.output_distribution_params)
+            old = tuple(p.flatten(0, 1) for p in st.distribution_params)
+            return float(self.actor.get_kl_divergence(old, new).mean())

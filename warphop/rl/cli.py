@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 import json
 import pathlib
 import time
@@ -17,7 +18,10 @@ def cmd_train(args) -> int:
 
     overrides = {k: v for k, v in {"seed": args.seed, "max_iterations": args.iterations, "num_envs": args.num_envs,
                                    "num_steps_per_env": args.steps, "variant": args.variant, "device": args.device,
-                                   "torch_threads": args.threads, "curriculum_max": args.curriculum_max}.items()
+                                   "torch_threads": args.threads, "curriculum_max": args.curriculum_max,
+                                   "action_noise": args.action_noise, "noise_beta": args.noise_beta,
+                                   "init_noise_std": args.noise_std, "privileged_critic": args.privileged_critic,
+                                   "init_actor": args.init_actor}.items()
                  if v is not None}
     cfg = preset(args.preset, **overrides)
     run_dir = pathlib.Path(args.run_dir or f"runs/{cfg.preset}_{cfg.variant}_seed{cfg.seed}_{time.strftime('%Y%m%d-%H%M%S')}")
@@ -115,6 +119,17 @@ def add_subcommands(sub) -> None:
                    help="reward ablation (default full)")
     t.add_argument("--curriculum-max", type=_finite_floats("--curriculum-max"), default=None,
                    help="cap on the curriculum difficulty in [0, 1] (paper 1; the cpu preset 0)")
+    t.add_argument("--action-noise", choices=["white", "colored"], default=None,
+                   help="exploration noise: white (i.i.d., the paper) or colored (1/f^beta in time)")
+    t.add_argument("--noise-beta", type=_finite_floats("--noise-beta"), default=None,
+                   help="spectral exponent of colored noise in [0, 2] (default 1, pink)")
+    t.add_argument("--noise-std", type=_finite_floats("--noise-std", positive=True), default=None,
+                   help="initial action-noise std (the preset's otherwise)")
+    t.add_argument("--privileged-critic", action=argparse.BooleanOptionalAction, default=None,
+                   help="the critic also reads the env's privileged group (the actor never does)")
+    t.add_argument("--init-actor", default=None,
+                   help="start the actor from this checkpoint's actor (e.g. assets/policy/pid_clone.pt); "
+                        "replaces behaviour cloning")
     t.add_argument("--device", default=None, help="cpu (default) or cuda")
     t.add_argument("--threads", type=_positive_int("--threads"), default=None, help="torch threads")
     t.add_argument("--run-dir", default=None, help="run folder (default runs/<preset>_<variant>_seed<seed>_<time>)")

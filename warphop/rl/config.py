@@ -31,6 +31,18 @@ class TrainConfig:
     """Critic MLP hidden layers (ELU)."""
     init_noise_std: float = 0.4
     """Initial action-noise standard deviation."""
+    action_noise: Literal["white", "colored"] = "white"
+    """Exploration noise of the rollouts: ``white`` (i.i.d. Gaussian per step, the paper) or
+    ``colored`` (Gaussian with the same per-step std, correlated in time with spectrum 1 / f^beta;
+    warphop/rl/noise.py). log-probabilities are the Gaussian marginal either way."""
+    noise_beta: float = 1.0
+    """Spectral exponent of ``colored`` noise, in [0, 2] (0 white, 1 pink, 2 red)."""
+    noise_seq_len: int = 1500
+    """Length of each environment's coloured-noise sequence [control steps] (lowest frequency
+    1 / noise_seq_len; 1500 = one 15 s episode)."""
+    privileged_critic: bool = False
+    """The critic also reads the env's ``privileged`` group (noise-free state, realized and pending
+    motor commands, tau_m, delay, effectiveness, P_hat); the actor keeps the paper's 37 inputs."""
     learning_rate: float = 3.0e-4
     """Adam learning rate (initial value of the adaptive schedule)."""
     schedule: Literal["adaptive", "fixed"] = "adaptive"
@@ -70,6 +82,10 @@ class TrainConfig:
     bc_teacher: str = ""
     """Behaviour-cloning warm start from this controller (e.g. ``pid``) before PPO; "" = none
     (the paper). See warphop/rl/bc.py."""
+    init_actor: str = ""
+    """Start the actor from this checkpoint's actor (weights and observation normaliser, e.g.
+    ``assets/policy/pid_clone.pt``, the shipped behaviour clone of the PID) instead of cloning
+    again; its action std is reset to ``init_noise_std``. "" = no (cloning or random init)."""
     bc_episodes: int = 4
     """Teacher data blocks (each num_envs x bc_episode_s)."""
     bc_episode_s: float = 5.0
@@ -95,20 +111,38 @@ class TrainConfig:
                 raise ValueError(f"TrainConfig.{name} must be >= 1, got {getattr(self, name)}")
         if not 0.0 <= self.curriculum_max <= 1.0:
             raise ValueError(f"TrainConfig.curriculum_max must be in [0, 1], got {self.curriculum_max}")
+        if self.init_actor and self.bc_teacher:
+            raise ValueError("TrainConfig.init_actor and bc_teacher are exclusive warm starts; set one of them to ''")
         if self.critic_warmup_iterations < 0:
             raise ValueError(f"TrainConfig.critic_warmup_iterations must be >= 0, got {self.critic_warmup_iterations}")
         if self.num_envs * self.num_steps_per_env < self.num_mini_batches:
             raise ValueError("TrainConfig: num_envs * num_steps_per_env must be >= num_mini_batches")
+        from warphop.rl.noise import BETA_RANGE, DISTRIBUTIONS
+
+        if self.action_noise not in DISTRIBUTIONS:
+            raise ValueError(f"TrainConfig.action_noise must be one of {list(DISTRIBUTIONS)}, got {self.action_noise!r}")
+        if not BETA_RANGE[0] <= self.noise_beta <= BETA_RANGE[1]:
+            raise ValueError(f"TrainConfig.noise_beta must lie in {list(BETA_RANGE)}, got {self.noise_beta}")
+        if self.noise_seq_len < 2:
+            raise ValueError(f"TrainConfig.noise_seq_len must be >= 2, got {self.noise_seq_len}")
         if self.init_noise_std <= 0 or self.learning_rate <= 0:
             raise ValueError(f"TrainConfig.init_noise_std and learning_rate must be > 0, got {self.init_noise_std}, "
                              f"{self.learning_rate}")
+
+    def _distribution_cfg(self) -> dict:
+        base = {"init_std": self.init_noise_std, "std_type": "scalar"}
+        if self.action_noise == "white":
+            return {"class_name": "GaussianDistribution", **base}
+        return {"class_name": "warphop.rl.noise:ColoredGaussianDistribution", **base, "beta": self.noise_beta,
+                "seq_len": self.noise_seq_len}
 
     def to_rsl_rl(self) -> dict:
         """The ``train_cfg`` dict of rsl-rl-lib 5.5's OnPolicyRunner."""
         return {
             "num_steps_per_env": self.num_steps_per_env,
             "save_interval": self.save_interval,
-            "obs_groups": {"actor": ["policy"], "critic": ["policy"]},
+            "obs_groups": {"actor": ["policy"],
+                           "critic": ["policy", "privileged"] if self.privileged_critic else ["policy"]},
             "logger": "tensorboard",
             "check_for_nan": True,
             "algorithm": {
@@ -128,12 +162,11 @@ class TrainConfig:
                 "use_clipped_value_loss": True,
             },
             "actor": {
-                "class_name": "MLPModel",
+                "class_name": "MLPModel" if self.action_noise == "white" else "warphop.rl.noise:NoiseStateMLPModel",
                 "hidden_dims": list(self.actor_hidden),
                 "activation": "elu",
                 "obs_normalization": self.obs_normalization,
-                "distribution_cfg": {"class_name": "GaussianDistribution", "init_std": self.init_noise_std,
-                                     "std_type": "scalar"},
+                "distribution_cfg": self._distribution_cfg(),
             },
             "critic": {
                 "class_name": "MLPModel",

@@ -13,7 +13,7 @@ import torch
 from rsl_rl.runners import OnPolicyRunner
 
 from warphop.env import EnvConfig, HopperEnv
-from warphop.rl.checkpoint import FORMAT, load_checkpoint, save_checkpoint
+from warphop.rl.checkpoint import FORMAT, CheckpointError, load_checkpoint, save_checkpoint
 from warphop.rl.config import TrainConfig
 
 __all__ = ["HopperRunner", "make_env_config", "train"]
@@ -87,16 +87,29 @@ def train(cfg: TrainConfig, run_dir, resume: str | None = None, env_overrides: d
     env = HopperEnv(env_cfg)
     (run_dir / "config.json").write_text(json.dumps({"train": dataclasses.asdict(cfg),
                                                      "env": dataclasses.asdict(env_cfg)}, indent=2))
+    t_start = time.perf_counter()
     runner = HopperRunner(env, cfg, str(run_dir))
+    history: list[dict] = []
+    runner.logger.log = _history_log(runner.logger.log, runner, history)
     if quiet:
         runner.logger.log = _quiet_log(runner.logger.log)
     bc_stats = None
     if resume:
         runner.load(resume)
+        previous = run_dir / "training_record.json"
+        if previous.is_file():  # keep the earlier part of the learning curve
+            try:
+                rows = json.loads(previous.read_text()).get("history") or []
+            except (json.JSONDecodeError, AttributeError):
+                rows = []
+            history.extend(r for r in rows if isinstance(r, dict) and r.get("iteration", 1e9)
+                           < runner.current_learning_iteration)
         if cfg.bc_teacher:
             freeze_normaliser(runner.alg.get_policy())
     elif cfg.bc_teacher:
         bc_stats = warm_start(runner, cfg, env_cfg, quiet)
+    elif cfg.init_actor:
+        init_actor_from(runner.alg.get_policy(), cfg.init_actor, cfg.init_noise_std)
     start = runner.current_learning_iteration
     remaining = cfg.max_iterations - start
     t0 = time.perf_counter()
@@ -108,9 +121,11 @@ def train(cfg: TrainConfig, run_dir, resume: str | None = None, env_overrides: d
     selection = select_best(run_dir, seed=cfg.seed) if cfg.select_best else None
     record = {"preset": cfg.preset, "seed": cfg.seed, "variant": cfg.variant, "iterations": cfg.max_iterations,
               "resumed_from": str(resume) if resume else None, "wall_time_s": wall,
+              "wall_time_total_s": time.perf_counter() - t_start,
               "transitions": remaining * cfg.num_envs * cfg.num_steps_per_env, "checkpoint": final.name,
               "torch_threads": torch.get_num_threads(), "behaviour_cloning": bc_stats,
-              "selected": selection["best"] if selection else None}
+              "selected": selection["best"] if selection else None,
+              "selection": selection["candidates"] if selection else None, "history": history}
     (run_dir / "training_record.json").write_text(json.dumps(record, indent=2))
     return record
 
@@ -157,6 +172,21 @@ def warm_start(runner: HopperRunner, cfg: TrainConfig, env_cfg: EnvConfig, quiet
     return stats
 
 
+def init_actor_from(actor, path, init_std: float) -> None:
+    """Load the actor weights and normaliser of checkpoint ``path`` into ``actor``, set its action
+    std to ``init_std`` and freeze the normaliser (as after behaviour cloning)."""
+    d = load_checkpoint(path)
+    state = dict(d["actor_state_dict"])
+    try:
+        actor.load_state_dict(state)
+    except RuntimeError as exc:
+        raise CheckpointError(f"{path}: its actor does not match this run's actor architecture "
+                              f"({str(exc).splitlines()[0]})") from None
+    with torch.no_grad():
+        actor.distribution.std_param.fill_(float(init_std))
+    freeze_normaliser(actor)
+
+
 def freeze_normaliser(actor) -> None:
     """Stop the actor's observation normaliser from learning further.
 
@@ -168,6 +198,27 @@ def freeze_normaliser(actor) -> None:
     norm = getattr(actor, "obs_normalizer", None)
     if norm is not None and hasattr(norm, "count"):
         norm.until = int(norm.count)
+
+
+def _history_log(log, runner: HopperRunner, history: list):
+    """Wrap rsl-rl's per-iteration log: also pop the env's rollout statistics (reward per second by
+    term, P_hat, thrust, falls; ``RolloutStats.pop``), write them to tensorboard under ``Rollout/``
+    and append one row per iteration (with the losses, KL, learning rate and noise std) to
+    ``history``, which becomes the run record's ``history``."""
+    def wrapper(*args, it, loss_dict=None, learning_rate=None, action_std=None, **kw):
+        log(*args, it=it, loss_dict=loss_dict, learning_rate=learning_rate, action_std=action_std, **kw)
+        env: HopperEnv = runner.env
+        row = {"iteration": it, **env.rollout_stats.pop(env.dt)}
+        row.update({f"loss/{k}": float(v) for k, v in (loss_dict or {}).items()})
+        row["learning_rate"] = float(learning_rate) if learning_rate is not None else None
+        row["noise_std"] = float(action_std.mean()) if action_std is not None else None
+        writer = runner.logger.writer
+        if writer is not None:
+            for k, v in row.items():
+                if k != "iteration" and not k.startswith("loss/") and v is not None and v == v:
+                    writer.add_scalar(f"Rollout/{k}", v, it)
+        history.append(row)
+    return wrapper
 
 
 def _quiet_log(log):

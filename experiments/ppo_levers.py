@@ -1,0 +1,146 @@
+"""PPO levers, one at a time: which change makes PPO improve on the PID clone it starts from.
+
+    python experiments/ppo_levers.py                       # every arm, seed 42 (about 4 min per arm on 2 cores)
+    python experiments/ppo_levers.py --arms white colored  # a subset
+    python experiments/ppo_levers.py --seeds 42 43         # more seeds
+    python experiments/ppo_levers.py --test                # 2 arms, 2 iterations on 16 envs (seconds)
+
+Not a figure of the paper: the measurement behind the training recipe (paper §II-J trains PPO on
+the reward of §II-F to §II-I; Table II's budget needs a GPU). Every arm starts from the same actor,
+``assets/policy/pid_clone.pt`` (the behaviour clone of the hand-tuned PID), trains the critic
+alone for the first iterations, then runs PPO on the paper's reward with one lever changed
+against the ``base`` arm. Per iteration the run record holds the reward per second by term, the
+value loss, KL, noise std, P_hat and F_z/(m g) of the rollouts; every checkpoint is evaluated
+under the play actuation at 1.0 / 1.3 / 1.5 m (sustained fraction, apex error, plant cycle power).
+
+Writes ppo_levers.json (one row per arm and seed: the selected checkpoint and the final one),
+ppo_levers.csv (the per-iteration history of every run) and ppo_levers.png (learning curves).
+"""
+
+from __future__ import annotations
+
+import json
+import pathlib
+import sys
+
+import _common as C
+
+NAME = "ppo_levers"
+
+BASE = {"preset": "cpu", "init_actor": "assets/policy/pid_clone.pt", "bc_teacher": "", "max_iterations": 60,
+        "save_interval": 10, "critic_warmup_iterations": 10}
+"""What every arm shares (TrainConfig fields)."""
+
+ARMS: dict[str, dict] = {
+    "base": {},
+    "privileged": {"privileged_critic": True},
+    "colored": {"action_noise": "colored", "noise_beta": 1.0},
+    "colored_std0.1": {"action_noise": "colored", "noise_beta": 1.0, "init_noise_std": 0.1},
+    "colored_std0.1_priv": {"action_noise": "colored", "noise_beta": 1.0, "init_noise_std": 0.1,
+                            "privileged_critic": True},
+    "white_std0.1": {"init_noise_std": 0.1},
+    "batch4x": {"num_steps_per_env": 192},
+}
+"""Lever -> TrainConfig overrides on top of ``BASE`` (the cpu preset's PPO settings)."""
+
+
+def run_arm(arm: str, seed: int, runs_dir, test: bool) -> dict:
+    from warphop.rl.config import preset
+    from warphop.rl.runner import train
+
+    over = {**BASE, **ARMS[arm], "seed": seed}
+    name = over.pop("preset")
+    if test:
+        over.update(num_envs=16, num_steps_per_env=8, max_iterations=2, save_interval=1, critic_warmup_iterations=1)
+    run_dir = runs_dir / f"{arm}_s{seed}"
+    rec_path = run_dir / "training_record.json"
+    if rec_path.is_file() and not test:
+        rec = json.loads(rec_path.read_text())
+        if rec.get("iterations") == over["max_iterations"] and rec.get("history"):
+            print(f"{arm} seed {seed}: reusing {run_dir}", file=sys.stderr)
+            return rec
+    cfg = preset(name, **over)
+    return train(cfg, run_dir, quiet=True)
+
+
+def summarize(arm: str, seed: int, rec: dict) -> dict:
+    sel = (rec.get("selected") or {})
+    cands = {c["checkpoint"]: c for c in (rec.get("selection") or [])}
+    hist = rec["history"]
+    last = hist[-10:] if len(hist) >= 10 else hist
+    mean = lambda k: sum(r[k] for r in last) / len(last)  # noqa: E731
+    return {"arm": arm, "seed": seed, "selected": sel.get("checkpoint"),
+            "sustained_fraction": sel.get("sustained_fraction"), "apex_error_m": sel.get("apex_error_mean"),
+            "cycle_power_W": sel.get("cycle_power_mean"),
+            "final_sustained_fraction": cands.get("policy.pt", {}).get("sustained_fraction"),
+            "final_cycle_power_W": cands.get("policy.pt", {}).get("cycle_power_mean"),
+            "reward_per_s_first": hist[0]["reward_per_s"], "reward_per_s_last10": mean("reward_per_s"),
+            "power_hat_W_last10": mean("power_hat_W"), "value_loss_last10": mean("loss/value"),
+            "kl_last10": mean("loss/kl"), "noise_std_last": hist[-1]["noise_std"],
+            "wall_time_s": rec.get("wall_time_total_s")}
+
+
+def figure(records: dict, path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    keys = [("reward_per_s", "reward per second"), ("power_hat_W", "P_hat of the rollouts [W]"),
+            ("loss/value", "value loss"), ("loss/kl", "KL after update"), ("time_out_fraction", "episodes to time-out"),
+            ("noise_std", "noise std")]
+    fig, axes = plt.subplots(2, 4, figsize=(17, 7.5))
+    for (key, label), ax in zip(keys, axes.flat):
+        for (arm, seed), rec in records.items():
+            h = rec["history"]
+            ax.plot([r["iteration"] for r in h], [r.get(key) for r in h], label=f"{arm} s{seed}", lw=1)
+        ax.set_title(label, fontsize=9)
+        ax.set_xlabel("iteration")
+    for ax, (key, label) in zip(axes.flat[6:], [("cycle_power_mean", "checkpoint cycle power (plant) [W]"),
+                                                   ("sustained_fraction", "checkpoint sustained fraction")]):
+        for (arm, seed), rec in records.items():
+            cands = [c for c in (rec.get("selection") or []) if c["checkpoint"] != "policy.pt"]
+            its = [int(c["checkpoint"].split("_")[1].split(".")[0]) for c in cands]
+            ax.plot(its, [c.get(key) for c in cands], "o-", label=f"{arm} s{seed}", ms=3, lw=1)
+        ax.set_title(label, fontsize=9)
+        ax.set_xlabel("iteration")
+    axes.flat[0].legend(fontsize=7)
+    fig.suptitle("PPO from the PID clone on the paper's reward: one lever per arm (cpu preset sizes)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def main(argv=None) -> int:
+    ap = C.parser(NAME, __doc__)
+    ap.add_argument("--arms", nargs="+", default=list(ARMS), choices=list(ARMS), help="arms to run (default all)")
+    ap.add_argument("--seeds", nargs="+", type=int, default=[42], help="training seeds (default 42)")
+    args = ap.parse_args(argv)
+    out = pathlib.Path(args.out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    runs_dir = out / "runs"
+    arms = args.arms[:2] if args.test else args.arms
+    records, rows = {}, []
+    for seed in args.seeds[:1] if args.test else args.seeds:
+        for arm in arms:
+            rec = run_arm(arm, seed, runs_dir, args.test)
+            records[(arm, seed)] = rec
+            rows.append(summarize(arm, seed, rec))
+            print(json.dumps(rows[-1]), file=sys.stderr, flush=True)
+    figure(records, out / f"{NAME}.png")
+    with open(out / f"{NAME}.csv", "w") as f:
+        keys = sorted({k for rec in records.values() for r in rec["history"] for k in r})
+        f.write(",".join(["arm", "seed"] + keys) + "\n")
+        for (arm, seed), rec in records.items():
+            for r in rec["history"]:
+                f.write(",".join([arm, str(seed)] + [str(r.get(k, "")) for k in keys]) + "\n")
+    result = {"name": NAME, "base": BASE, "arms": {a: ARMS[a] for a in arms}, "rows": rows, "mode": "test" if args.test else "full",
+              "command": "python experiments/ppo_levers.py " + " ".join(argv if argv is not None else sys.argv[1:])}
+    (out / f"{NAME}.json").write_text(json.dumps(result, indent=2))
+    if args.json:
+        print(json.dumps(result, indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

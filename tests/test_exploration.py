@@ -1,0 +1,171 @@
+"""Coloured-noise exploration and the privileged critic: the noise has the configured spectrum
+and marginal std, its state resets on done and does not advance during PPO updates; the
+privileged group has its declared layout and never reaches the actor or the ONNX file."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+from tensordict import TensorDict
+
+from warphop.rl.config import preset
+from warphop.rl.noise import ColoredGaussianDistribution, colored_noise, rollout_sampling
+
+TINY = dict(num_envs=16, num_steps_per_env=8, max_iterations=2, save_interval=1, bc_teacher="",
+            critic_warmup_iterations=0, select_best=False)
+
+
+def spectrum_slope(x: torch.Tensor) -> float:
+    """Least-squares slope of log power against log frequency (0.005 to 0.2 cycles per step) of
+    sequences x (..., T)."""
+    p = (torch.fft.rfft(x.double()).abs() ** 2).reshape(-1, x.shape[-1] // 2 + 1).mean(0)
+    f = torch.fft.rfftfreq(x.shape[-1]).double()
+    sel = (f > 0.005) & (f < 0.2)
+    return float(np.polyfit(np.log(f[sel].numpy()), np.log(p[sel].numpy()), 1)[0])
+
+
+@pytest.mark.parametrize("beta", [0.0, 0.5, 1.0, 2.0])
+def test_colored_noise_has_the_configured_spectrum_slope_and_unit_variance(beta):
+    torch.manual_seed(0)
+    x = colored_noise((400, 4), beta, 1000)
+    assert abs(spectrum_slope(x) + beta) < 0.08
+    # every time step is N(0, 1) marginally (not only the whole-sequence average)
+    per_step = x.reshape(-1, 1000).std(0)
+    assert abs(float(x.std()) - 1.0) < 0.02
+    assert float(per_step.min()) > 0.85 and float(per_step.max()) < 1.15
+
+
+def test_rollout_samples_have_the_policy_std_and_the_spectrum_of_the_noise():
+    torch.manual_seed(1)
+    d = ColoredGaussianDistribution(4, init_std=0.3, beta=1.0, seq_len=512)
+    mean = torch.full((200, 4), 0.2)
+    samples = []
+    with rollout_sampling(type("M", (), {"distribution": d})()):
+        for _ in range(512):
+            d.update(mean)
+            samples.append(d.sample())
+    x = torch.stack(samples, -1).detach() - 0.2  # (200, 4, 512)
+    assert abs(float(x.std()) - 0.3) < 0.015
+    assert abs(spectrum_slope(x) + 1.0) < 0.1
+    # log_prob is the Gaussian marginal of the policy (what PPO's ratio uses)
+    ref = torch.distributions.Normal(mean, 0.3).log_prob(x[..., 0] + 0.2).sum(-1)
+    assert torch.allclose(d.log_prob(x[..., 0] + 0.2), ref)
+
+
+def test_noise_state_resets_on_done_and_otherwise_continues():
+    torch.manual_seed(2)
+    d = ColoredGaussianDistribution(4, init_std=1.0, beta=1.0, seq_len=64)
+    d.rollout = True
+    d.update(torch.zeros(3, 4))
+    d.sample()
+    buf, idx = (t.clone() for t in d.noise_state())
+    d.reset(torch.tensor([0, 1, 0]))
+    buf2, idx2 = d.noise_state()
+    assert idx.tolist() == [1, 1, 1] and idx2.tolist() == [1, 0, 1]
+    assert torch.equal(buf2[0], buf[0]) and torch.equal(buf2[2], buf[2])
+    assert not torch.equal(buf2[1], buf[1])
+    # the next sample of env 0 continues its sequence: position 1
+    d.update(torch.zeros(3, 4))
+    assert torch.equal(d.sample()[0], buf[0, :, 1])
+
+
+def test_noise_state_advances_in_rollouts_only_not_in_ppo_updates():
+    from warphop.env import HopperEnv
+    from warphop.rl.runner import HopperRunner, make_env_config
+
+    cfg = preset("cpu", seed=5, action_noise="colored", noise_beta=1.0, **TINY)
+    torch.manual_seed(cfg.seed)
+    env = HopperEnv(make_env_config(cfg))
+    runner = HopperRunner(env, cfg, None)
+    alg = runner.alg
+    obs = env.get_observations()
+    with torch.inference_mode():
+        for _ in range(cfg.num_steps_per_env):
+            a = alg.act(obs)
+            obs, r, done, extras = env.step(a)
+            alg.process_env_step(obs, r, done, extras)
+        alg.compute_returns(obs)
+    dist = alg.actor.distribution
+    buf, idx = (t.clone() for t in dist.noise_state())
+    assert int(idx.max()) <= cfg.num_steps_per_env and int(idx.max()) > 0
+    alg.update()
+    buf2, idx2 = dist.noise_state()
+    assert torch.equal(idx, idx2) and torch.equal(buf, buf2)
+    # consecutive rollout actions are correlated (white noise would give ~0)
+    with torch.inference_mode():
+        seq = []
+        for _ in range(40):
+            seq.append(alg.act(obs) - alg.actor(obs))
+            alg.transition.clear()
+    e = torch.stack(seq)  # (T, N, 4)
+    corr = (e[1:] * e[:-1]).mean() / (e * e).mean()
+    assert float(corr) > 0.5
+
+
+def test_privileged_group_has_the_declared_layout():
+    from warphop.env import EnvConfig, HopperEnv
+
+    env = HopperEnv(EnvConfig(num_envs=6, seed=3))
+    for _ in range(30):
+        obs, *_ = env.step(torch.rand(6, 4) * 2 - 1)
+    priv, lay, v = obs["privileged"], env.privileged_layout, env._views[env._cur]
+    assert obs["policy"].shape == (6, 37) and priv.shape == (6, env.privileged_dim)
+    spans = sorted(lay.values())
+    assert spans[0][0] == 0 and all(a[1] == b[0] for a, b in zip(spans, spans[1:]))  # the slices tile the vector
+
+    def part(name):
+        a, b, _ = lay[name]
+        return priv[:, a:b]
+    assert torch.allclose(part("target_rel_w"), v["body_p"] - env.target)
+    assert torch.allclose(part("motor_u"), v["motor_u"])
+    assert torch.allclose(part("pending").reshape(6, -1, 4), v["motor_hist"])
+    assert torch.allclose(part("motor_tau")[:, 0], env._act["tau"])
+    assert torch.equal(part("motor_delay")[:, 0], env._act["delay"].float())
+    assert torch.allclose(part("eta_torque"), env._act["eta_t"])
+    assert torch.allclose(part("power_hat")[:, 0], env.power_hat)
+    assert torch.allclose(part("spring")[:, 0], v["leg_q"])
+    # noise-free: the policy group's height carries N(0, 0.01^2), the privileged state does not
+    z_obs = obs["policy"][:, 13]
+    assert not torch.allclose(z_obs, v["body_p"][:, 2])
+    assert torch.allclose(part("target_rel_w")[:, 2] + env.target[:, 2], v["body_p"][:, 2])
+
+
+def test_privileged_critic_sees_the_group_and_the_actor_and_onnx_do_not(tmp_path):
+    import onnx
+
+    from warphop.rl.export import export_onnx
+    from warphop.rl.runner import train
+
+    run = tmp_path / "r"
+    train(preset("cpu", seed=3, privileged_critic=True, **TINY), run, quiet=True)
+    from warphop.rl.checkpoint import load_checkpoint
+
+    ck = load_checkpoint(run / "policy.pt")
+    actor_in = ck["actor_state_dict"]["mlp.0.weight"].shape[1]
+    critic_in = ck["critic_state_dict"]["mlp.0.weight"].shape[1]
+    from warphop.env import HopperEnv, EnvConfig
+
+    pdim = HopperEnv(EnvConfig(num_envs=1)).privileged_dim
+    assert actor_in == 37 and critic_in == 37 + pdim
+    out = export_onnx(run / "policy.pt", tmp_path / "p.onnx")
+    dims = [d.dim_value for d in onnx.load(str(out)).graph.input[0].type.tensor_type.shape.dim]
+    assert dims[-1] == 37
+
+
+def test_bad_noise_settings_are_refused_naming_the_field(tmp_path, capsys):
+    from warphop.cli import main
+
+    with pytest.raises(ValueError, match="action_noise"):
+        preset("cpu", action_noise="pink")
+    with pytest.raises(ValueError, match="noise_beta"):
+        preset("cpu", action_noise="colored", noise_beta=2.5)
+    with pytest.raises(ValueError, match="beta"):
+        ColoredGaussianDistribution(4, beta=-0.1)
+    assert main(["train", "--action-noise", "colored", "--noise-beta", "3", "--run-dir", str(tmp_path / "r"),
+                 "--quiet"]) == 2
+    assert "noise_beta" in capsys.readouterr().err
+    assert not (tmp_path / "r").exists()
+    with pytest.raises(SystemExit):
+        main(["train", "--action-noise", "brown"])
+    assert "--action-noise" in capsys.readouterr().err

@@ -1,0 +1,167 @@
+"""Temporally correlated exploration: a coloured-noise Gaussian policy distribution for rsl-rl 5.5.
+
+The hopper's actions pass a 2-4 step command delay and a first-order motor lag with
+tau_m = 0.10-0.14 s (paper §II-C) before they become thrust: a corner near 1.1-1.6 Hz, while the
+policy acts at 100 Hz. I.i.d. Gaussian action noise is white, so most of its power lies far above
+that corner and is filtered away before it changes the state. Coloured noise with a power spectrum
+S(f) ~ 1 / f^beta (beta = 1: pink) keeps the same marginal N(0, std^2) per step but puts its power
+at low frequencies, where the actuators pass it (Eberhard et al., "Pink noise is all you need",
+ICLR 2023).
+
+rsl-rl 5.5 builds the actor's output distribution from ``distribution_cfg["class_name"]``; this
+module provides
+
+* :class:`ColoredGaussianDistribution`: rsl-rl's ``GaussianDistribution`` (same parameters, same
+  ``log_prob``, entropy and KL: the Gaussian marginal, so PPO's ratio is unchanged) whose rollout
+  samples are ``mean + std * eps_t`` with eps a per-environment coloured-noise sequence;
+* :class:`NoiseStateMLPModel`: rsl-rl's ``MLPModel`` whose ``reset(dones)`` (called by PPO after
+  every environment step) gives the finished environments fresh noise sequences.
+
+The noise state advances only while :func:`rollout_sampling` is active (``WarmStartPPO.act`` turns
+it on); the samples PPO's update draws while recomputing log-probabilities are plain Gaussian draws
+that leave the state alone. The state is not part of the checkpoint: a resumed run draws new
+sequences from its restored torch RNG.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+
+import torch
+from rsl_rl.models import MLPModel
+from rsl_rl.modules.distribution import GaussianDistribution
+
+__all__ = ["BETA_RANGE", "DISTRIBUTIONS", "colored_noise", "ColoredGaussianDistribution", "NoiseStateMLPModel",
+           "rollout_sampling"]
+
+BETA_RANGE = (0.0, 2.0)
+"""Allowed spectral exponents: 0 is white noise, 1 pink, 2 red (Brownian)."""
+
+DISTRIBUTIONS = ("white", "colored")
+"""Names of ``TrainConfig.action_noise``."""
+
+
+def colored_noise(shape: tuple[int, ...], beta: float, length: int, generator: torch.Generator | None = None,
+                  device=None) -> torch.Tensor:
+    """Unit-variance Gaussian sequences with power spectrum ~ 1 / f^beta, shape (*shape, length).
+
+    Frequency-domain synthesis (Timmer and Koenig 1995): complex Gaussian coefficients scaled by
+    f^(-beta / 2), frequencies below 1 / length clamped to 1 / length, then an inverse real FFT.
+    The result is divided by its exact standard deviation, so every sample is N(0, 1) marginally.
+    """
+    if not BETA_RANGE[0] <= beta <= BETA_RANGE[1]:
+        raise ValueError(f"coloured-noise beta must lie in {list(BETA_RANGE)}, got {beta}")
+    if length < 2:
+        raise ValueError(f"coloured-noise sequence length must be >= 2, got {length}")
+    f = torch.fft.rfftfreq(length, device=device)
+    f = f.clamp(min=1.0 / length)
+    s = f.pow(-beta / 2.0)
+    re = torch.randn((*shape, s.numel()), generator=generator, device=device) * s
+    im = torch.randn((*shape, s.numel()), generator=generator, device=device) * s
+    im[..., 0] = 0.0  # the DC and (for even lengths) the Nyquist coefficient of a real signal are real
+    if length % 2 == 0:
+        im[..., -1] = 0.0
+    x = torch.fft.irfft(torch.complex(re, im), n=length)
+    var = _variance(s, length)
+    return x / math.sqrt(var)
+
+
+def _variance(s: torch.Tensor, length: int) -> float:
+    """Var(x_t) of ``irfft`` of coefficients with Re, Im ~ N(0, s_k^2) (Im = 0 at DC and Nyquist)."""
+    s2 = s * s
+    if length % 2 == 0:
+        inner = s2[1:-1].sum() * 4.0 + s2[0] + s2[-1]
+    else:
+        inner = s2[1:].sum() * 4.0 + s2[0]
+    return float(inner) / (length * length)
+
+
+class ColoredGaussianDistribution(GaussianDistribution):
+    """Gaussian policy distribution with temporally correlated rollout samples.
+
+    Args (as keys of ``distribution_cfg`` besides ``class_name``):
+        init_std, std_range, std_type, learn_std: as rsl-rl's ``GaussianDistribution``.
+        beta: spectral exponent of the noise, in ``BETA_RANGE`` (0 = white, 1 = pink).
+        seq_len: length of each environment's noise sequence [control steps]; its lowest
+            frequency is 1 / seq_len. A sequence that runs out is replaced by a fresh one.
+    """
+
+    def __init__(self, output_dim: int, init_std: float = 1.0, std_range: tuple[float, float] = (1e-6, 1e6),
+                 std_type: str = "scalar", learn_std: bool = True, beta: float = 1.0, seq_len: int = 1500) -> None:
+        super().__init__(output_dim, init_std=init_std, std_range=std_range, std_type=std_type, learn_std=learn_std)
+        if not BETA_RANGE[0] <= float(beta) <= BETA_RANGE[1]:
+            raise ValueError(f"distribution_cfg.beta must lie in {list(BETA_RANGE)}, got {beta}")
+        if int(seq_len) < 2:
+            raise ValueError(f"distribution_cfg.seq_len must be >= 2, got {seq_len}")
+        self.beta = float(beta)
+        self.seq_len = int(seq_len)
+        self.rollout = False
+        """True while rollout samples should use (and advance) the noise state."""
+        self._buf: torch.Tensor | None = None  # (num_envs, output_dim, seq_len), not in the state dict
+        self._idx: torch.Tensor | None = None  # (num_envs,) next position in each sequence
+
+    # -- noise state ------------------------------------------------------------------------------
+    def _fresh(self, k: int, device) -> torch.Tensor:
+        return colored_noise((k, self.output_dim), self.beta, self.seq_len, device=device)
+
+    def _ensure_state(self, n: int, device) -> None:
+        if self._buf is None or self._buf.shape[0] != n or self._buf.device != torch.device(device):
+            self._buf = self._fresh(n, device)
+            self._idx = torch.zeros(n, dtype=torch.long, device=device)
+
+    def reset(self, dones: torch.Tensor | None = None) -> None:
+        """Fresh sequences for the environments flagged in ``dones`` (num_envs,) (all if None)."""
+        if self._buf is None:
+            return
+        if dones is None:
+            ids = torch.arange(self._buf.shape[0], device=self._buf.device)
+        else:
+            ids = torch.nonzero(dones.to(self._buf.device).reshape(-1).bool()).flatten()
+        if ids.numel():
+            self._buf[ids] = self._fresh(ids.numel(), self._buf.device)
+            self._idx[ids] = 0
+
+    def noise_state(self) -> tuple[torch.Tensor, torch.Tensor] | None:
+        """(sequences (N, A, T), positions (N,)) or None before the first rollout sample (tests)."""
+        return None if self._buf is None else (self._buf, self._idx)
+
+    # -- rsl-rl Distribution API ------------------------------------------------------------------
+    def sample(self) -> torch.Tensor:
+        if not self.rollout:
+            return super().sample()
+        mean, std = self.mean, self.std
+        n = mean.shape[0]
+        self._ensure_state(n, mean.device)
+        eps = self._buf[torch.arange(n, device=mean.device), :, self._idx]
+        self._idx += 1
+        spent = self._idx >= self.seq_len
+        if bool(spent.any()):
+            self.reset(spent)
+        return mean + std * eps
+
+
+class NoiseStateMLPModel(MLPModel):
+    """rsl-rl's ``MLPModel`` that forwards ``reset(dones)`` to a stateful output distribution.
+
+    Same parameters and state dict as ``MLPModel``, so its checkpoints load into a plain
+    ``MLPModel`` with a ``GaussianDistribution`` (deterministic inference, ONNX export)."""
+
+    def reset(self, dones: torch.Tensor | None = None, hidden_state=None) -> None:
+        reset = getattr(self.distribution, "reset", None)
+        if reset is not None and hidden_state is None:
+            reset(dones)
+
+
+@contextlib.contextmanager
+def rollout_sampling(model):
+    """Within this block, the model's stochastic outputs are rollout samples (advancing its noise)."""
+    dist = getattr(model, "distribution", None)
+    if not hasattr(dist, "rollout"):
+        yield
+        return
+    dist.rollout = True
+    try:
+        yield
+    finally:
+        dist.rollout = False
