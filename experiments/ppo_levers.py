@@ -39,6 +39,9 @@ ARMS: dict[str, dict] = {
     "colored_std0.1_priv": {"action_noise": "colored", "noise_beta": 1.0, "init_noise_std": 0.1,
                             "privileged_critic": True},
     "white_std0.1": {"init_noise_std": 0.1},
+    "modes": {"action_noise": "modes", "noise_beta": 1.0, "noise_collective_std": 0.1},
+    "modes_priv": {"action_noise": "modes", "noise_beta": 1.0, "noise_collective_std": 0.1, "privileged_critic": True},
+    "modes_white": {"action_noise": "modes", "noise_beta": 0.0, "noise_collective_std": 0.1},
     "batch4x": {"num_steps_per_env": 192},
 }
 """Lever -> TrainConfig overrides on top of ``BASE`` (the cpu preset's PPO settings)."""

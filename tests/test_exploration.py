@@ -169,3 +169,35 @@ def test_bad_noise_settings_are_refused_naming_the_field(tmp_path, capsys):
     with pytest.raises(SystemExit):
         main(["train", "--action-noise", "brown"])
     assert "--action-noise" in capsys.readouterr().err
+
+
+def test_mode_noise_is_colored_on_the_collective_white_on_attitude_with_the_right_log_prob():
+    from warphop.asset import load_asset
+    from warphop.rl.noise import motor_modes
+
+    torch.manual_seed(4)
+    basis = torch.tensor(motor_modes(load_asset()))
+    d = ColoredGaussianDistribution(4, init_std=0.05, beta=1.0, seq_len=256, basis=basis.tolist(),
+                                    mode_betas=[1.0, 0.0, 0.0, 0.0], mode_stds=[0.2, 0.05, 0.05, 0.05])
+    mu = torch.randn(300, 4) * 0.1
+    d.rollout = True
+    seq = []
+    for _ in range(256):
+        d.update(mu)
+        seq.append(d.sample() - mu)
+    e = torch.stack(seq, -1).detach()  # (N, 4 motors, T)
+    z = torch.einsum("mk,nkt->nmt", basis, e)  # mode coordinates
+    assert abs(float(z[:, 0].std()) - 0.2) < 0.01 and abs(float(z[:, 1:].std()) - 0.05) < 0.003
+    assert abs(spectrum_slope(z[:, 0]) + 1.0) < 0.12 and abs(spectrum_slope(z[:, 1:])) < 0.12
+    # log_prob equals the density of N(mu, B^T diag(sigma^2) B) in motor space
+    cov = basis.T @ torch.diag(torch.tensor([0.2, 0.05, 0.05, 0.05]) ** 2) @ basis
+    a = mu + e[..., 0]
+    d.update(mu)
+    ref = torch.distributions.MultivariateNormal(mu, covariance_matrix=cov).log_prob(a)
+    assert torch.allclose(d.log_prob(a), ref, atol=1e-3)
+    # KL of a shifted mean matches the closed form with the full covariance
+    d2 = ColoredGaussianDistribution(4, init_std=0.05, basis=basis.tolist(), mode_stds=[0.2, 0.05, 0.05, 0.05])
+    d2.update(mu + torch.tensor([0.01, 0.0, 0.0, 0.0]))
+    kl = d.kl_divergence(d.params, d2.params)
+    dm = torch.tensor([0.01, 0.0, 0.0, 0.0])
+    assert torch.allclose(kl, 0.5 * dm @ torch.linalg.inv(cov) @ dm * torch.ones_like(kl), rtol=1e-3)

@@ -31,10 +31,14 @@ class TrainConfig:
     """Critic MLP hidden layers (ELU)."""
     init_noise_std: float = 0.4
     """Initial action-noise standard deviation."""
-    action_noise: Literal["white", "colored"] = "white"
-    """Exploration noise of the rollouts: ``white`` (i.i.d. Gaussian per step, the paper) or
-    ``colored`` (Gaussian with the same per-step std, correlated in time with spectrum 1 / f^beta;
-    warphop/rl/noise.py). log-probabilities are the Gaussian marginal either way."""
+    action_noise: Literal["white", "colored", "modes"] = "white"
+    """Exploration noise of the rollouts (warphop/rl/noise.py): ``white`` (i.i.d. Gaussian per motor
+    and step, the paper); ``colored`` (per motor, correlated in time with spectrum 1 / f^beta);
+    ``modes`` (in the motor-mode basis of the asset: coloured noise of std
+    ``noise_collective_std`` on the collective, white noise of std ``init_noise_std`` on roll,
+    pitch and yaw). log-probabilities are the Gaussian marginal in every case."""
+    noise_collective_std: float = 0.1
+    """Initial std of the collective mode with ``action_noise = "modes"``."""
     noise_beta: float = 1.0
     """Spectral exponent of ``colored`` noise, in [0, 2] (0 white, 1 pink, 2 red)."""
     noise_seq_len: int = 1500
@@ -125,19 +129,29 @@ class TrainConfig:
             raise ValueError(f"TrainConfig.noise_beta must lie in {list(BETA_RANGE)}, got {self.noise_beta}")
         if self.noise_seq_len < 2:
             raise ValueError(f"TrainConfig.noise_seq_len must be >= 2, got {self.noise_seq_len}")
+        if self.noise_collective_std <= 0:
+            raise ValueError(f"TrainConfig.noise_collective_std must be > 0, got {self.noise_collective_std}")
         if self.init_noise_std <= 0 or self.learning_rate <= 0:
             raise ValueError(f"TrainConfig.init_noise_std and learning_rate must be > 0, got {self.init_noise_std}, "
                              f"{self.learning_rate}")
 
-    def _distribution_cfg(self) -> dict:
+    def _distribution_cfg(self, modes: list[list[float]] | None) -> dict:
         base = {"init_std": self.init_noise_std, "std_type": "scalar"}
         if self.action_noise == "white":
             return {"class_name": "GaussianDistribution", **base}
-        return {"class_name": "warphop.rl.noise:ColoredGaussianDistribution", **base, "beta": self.noise_beta,
-                "seq_len": self.noise_seq_len}
+        cfg = {"class_name": "warphop.rl.noise:ColoredGaussianDistribution", **base, "beta": self.noise_beta,
+               "seq_len": self.noise_seq_len}
+        if self.action_noise == "modes":
+            if modes is None:
+                raise ValueError("TrainConfig.action_noise = 'modes' needs the asset's motor modes "
+                                 "(to_rsl_rl(modes=warphop.rl.noise.motor_modes(asset)))")
+            cfg.update(basis=modes, mode_betas=[self.noise_beta, 0.0, 0.0, 0.0],
+                       mode_stds=[self.noise_collective_std] + [self.init_noise_std] * 3)
+        return cfg
 
-    def to_rsl_rl(self) -> dict:
-        """The ``train_cfg`` dict of rsl-rl-lib 5.5's OnPolicyRunner."""
+    def to_rsl_rl(self, modes: list[list[float]] | None = None) -> dict:
+        """The ``train_cfg`` dict of rsl-rl-lib 5.5's OnPolicyRunner (``modes``: the motor-mode
+        basis of the asset, needed by ``action_noise = "modes"``)."""
         return {
             "num_steps_per_env": self.num_steps_per_env,
             "save_interval": self.save_interval,
@@ -166,7 +180,7 @@ class TrainConfig:
                 "hidden_dims": list(self.actor_hidden),
                 "activation": "elu",
                 "obs_normalization": self.obs_normalization,
-                "distribution_cfg": self._distribution_cfg(),
+                "distribution_cfg": self._distribution_cfg(modes),
             },
             "critic": {
                 "class_name": "MLPModel",

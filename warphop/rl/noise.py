@@ -32,14 +32,15 @@ import torch
 from rsl_rl.models import MLPModel
 from rsl_rl.modules.distribution import GaussianDistribution
 
-__all__ = ["BETA_RANGE", "DISTRIBUTIONS", "colored_noise", "ColoredGaussianDistribution", "NoiseStateMLPModel",
+__all__ = ["BETA_RANGE", "DISTRIBUTIONS", "colored_noise", "motor_modes", "ColoredGaussianDistribution", "NoiseStateMLPModel",
            "rollout_sampling"]
 
 BETA_RANGE = (0.0, 2.0)
 """Allowed spectral exponents: 0 is white noise, 1 pink, 2 red (Brownian)."""
 
-DISTRIBUTIONS = ("white", "colored")
-"""Names of ``TrainConfig.action_noise``."""
+DISTRIBUTIONS = ("white", "colored", "modes")
+"""Names of ``TrainConfig.action_noise``: i.i.d. Gaussian per motor; coloured noise per motor;
+coloured noise on the collective and white noise on the roll, pitch and yaw modes."""
 
 
 def colored_noise(shape: tuple[int, ...], beta: float, length: int, generator: torch.Generator | None = None,
@@ -77,33 +78,84 @@ def _variance(s: torch.Tensor, length: int) -> float:
     return float(inner) / (length * length)
 
 
+def motor_modes(asset) -> list[list[float]]:
+    """Orthonormal basis of the four motor commands (rows: collective, roll, pitch, yaw), from the
+    asset's rotor layout: all motors together; sign(y_i); sign(x_i); the spin direction (Gram-Schmidt
+    orthonormalised). A command change along one row moves mainly that wrench component."""
+    import numpy as np
+
+    rot = sorted(asset.rotors, key=lambda r: r.index)
+    raw = np.array([[1.0] * len(rot), [np.sign(r.position[1]) for r in rot], [np.sign(r.position[0]) for r in rot],
+                    [float(r.spin) for r in rot]])
+    q, _ = np.linalg.qr(raw.T)
+    basis = q.T * np.sign(np.sum(q.T * raw, axis=1, keepdims=True))  # keep each row's orientation
+    return basis.tolist()
+
+
 class ColoredGaussianDistribution(GaussianDistribution):
     """Gaussian policy distribution with temporally correlated rollout samples.
 
+    The action is a = mu + B^T (sigma * eps): eps has one unit-variance noise sequence per mode
+    (row of the orthonormal basis B; the identity by default, so modes are motors), each with its
+    own spectral exponent; sigma (one learned std per mode) scales it. Marginally a is Gaussian with
+    covariance B^T diag(sigma^2) B, and ``log_prob``, entropy and KL are those of that Gaussian.
+
     Args (as keys of ``distribution_cfg`` besides ``class_name``):
         init_std, std_range, std_type, learn_std: as rsl-rl's ``GaussianDistribution``.
-        beta: spectral exponent of the noise, in ``BETA_RANGE`` (0 = white, 1 = pink).
+        beta: spectral exponent of every mode's noise, in ``BETA_RANGE`` (0 = white, 1 = pink).
         seq_len: length of each environment's noise sequence [control steps]; its lowest
             frequency is 1 / seq_len. A sequence that runs out is replaced by a fresh one.
+        basis: orthonormal (output_dim x output_dim) rows of the noise modes (e.g.
+            :func:`motor_modes`); None = the identity.
+        mode_betas: per-mode exponents (override ``beta``).
+        mode_stds: per-mode initial std (override ``init_std``).
     """
 
     def __init__(self, output_dim: int, init_std: float = 1.0, std_range: tuple[float, float] = (1e-6, 1e6),
-                 std_type: str = "scalar", learn_std: bool = True, beta: float = 1.0, seq_len: int = 1500) -> None:
+                 std_type: str = "scalar", learn_std: bool = True, beta: float = 1.0, seq_len: int = 1500,
+                 basis: list[list[float]] | None = None, mode_betas: list[float] | None = None,
+                 mode_stds: list[float] | None = None) -> None:
         super().__init__(output_dim, init_std=init_std, std_range=std_range, std_type=std_type, learn_std=learn_std)
-        if not BETA_RANGE[0] <= float(beta) <= BETA_RANGE[1]:
-            raise ValueError(f"distribution_cfg.beta must lie in {list(BETA_RANGE)}, got {beta}")
+        betas = [float(beta)] * output_dim if mode_betas is None else [float(b) for b in mode_betas]
+        if len(betas) != output_dim:
+            raise ValueError(f"distribution_cfg.mode_betas needs {output_dim} values, got {len(betas)}")
+        for b in betas:
+            if not BETA_RANGE[0] <= b <= BETA_RANGE[1]:
+                raise ValueError(f"distribution_cfg.beta must lie in {list(BETA_RANGE)}, got {b}")
         if int(seq_len) < 2:
             raise ValueError(f"distribution_cfg.seq_len must be >= 2, got {seq_len}")
-        self.beta = float(beta)
+        if mode_stds is not None:
+            stds = torch.as_tensor(mode_stds, dtype=torch.float32)
+            if stds.shape != (output_dim,) or not bool((stds > 0).all()):
+                raise ValueError(f"distribution_cfg.mode_stds needs {output_dim} positive values, got {mode_stds}")
+            with torch.no_grad():
+                if std_type == "scalar":
+                    self.std_param.copy_(stds)
+                else:
+                    self.log_std_param.copy_(stds.log())
+        if basis is not None:
+            b = torch.as_tensor(basis, dtype=torch.float32)
+            if b.shape != (output_dim, output_dim) or not torch.allclose(b @ b.T, torch.eye(output_dim), atol=1e-5):
+                raise ValueError(f"distribution_cfg.basis must be an orthonormal {output_dim} x {output_dim} matrix")
+            self.register_buffer("basis", b, persistent=False)
+        else:
+            self.basis = None
+        self.betas = betas
+        self.beta = betas[0]
         self.seq_len = int(seq_len)
         self.rollout = False
         """True while rollout samples should use (and advance) the noise state."""
         self._buf: torch.Tensor | None = None  # (num_envs, output_dim, seq_len), not in the state dict
         self._idx: torch.Tensor | None = None  # (num_envs,) next position in each sequence
+        self._mu: torch.Tensor | None = None
 
     # -- noise state ------------------------------------------------------------------------------
     def _fresh(self, k: int, device) -> torch.Tensor:
-        return colored_noise((k, self.output_dim), self.beta, self.seq_len, device=device)
+        out = torch.empty(k, self.output_dim, self.seq_len, device=device)
+        for beta in sorted(set(self.betas)):
+            modes = [m for m, b in enumerate(self.betas) if b == beta]
+            out[:, modes] = colored_noise((k, len(modes)), beta, self.seq_len, device=device)
+        return out
 
     def _ensure_state(self, n: int, device) -> None:
         if self._buf is None or self._buf.shape[0] != n or self._buf.device != torch.device(device):
@@ -127,18 +179,41 @@ class ColoredGaussianDistribution(GaussianDistribution):
         return None if self._buf is None else (self._buf, self._idx)
 
     # -- rsl-rl Distribution API ------------------------------------------------------------------
+    def _to_modes(self, x: torch.Tensor) -> torch.Tensor:
+        return x if self.basis is None else x @ self.basis.T
+
+    def _from_modes(self, z: torch.Tensor) -> torch.Tensor:
+        return z if self.basis is None else z @ self.basis
+
+    def update(self, mlp_output: torch.Tensor) -> None:
+        """The distribution lives in mode coordinates: Normal(B mu, sigma)."""
+        self._mu = mlp_output
+        super().update(self._to_modes(mlp_output))
+
+    @property
+    def mean(self) -> torch.Tensor:
+        return self._mu
+
+    @property
+    def params(self) -> tuple[torch.Tensor, ...]:
+        """(mode-space mean B mu, mode std sigma): what KL(old || new) needs."""
+        return (self._distribution.mean, self._distribution.stddev)
+
+    def log_prob(self, outputs: torch.Tensor) -> torch.Tensor:
+        return super().log_prob(self._to_modes(outputs))
+
     def sample(self) -> torch.Tensor:
+        z_mean, std = self._distribution.mean, self._distribution.stddev
         if not self.rollout:
-            return super().sample()
-        mean, std = self.mean, self.std
-        n = mean.shape[0]
-        self._ensure_state(n, mean.device)
-        eps = self._buf[torch.arange(n, device=mean.device), :, self._idx]
+            return self._from_modes(self._distribution.sample())
+        n = z_mean.shape[0]
+        self._ensure_state(n, z_mean.device)
+        eps = self._buf[torch.arange(n, device=z_mean.device), :, self._idx]
         self._idx += 1
         spent = self._idx >= self.seq_len
         if bool(spent.any()):
             self.reset(spent)
-        return mean + std * eps
+        return self._mu + self._from_modes(std * eps)
 
 
 class NoiseStateMLPModel(MLPModel):

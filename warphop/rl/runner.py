@@ -35,7 +35,10 @@ class HopperRunner(OnPolicyRunner):
 
     def __init__(self, env: HopperEnv, cfg: TrainConfig, log_dir: str | None):
         self.train_config = cfg
-        super().__init__(env, cfg.to_rsl_rl(), log_dir=log_dir, device=cfg.device)
+        from warphop.rl.noise import motor_modes
+
+        modes = motor_modes(env.asset) if cfg.action_noise == "modes" else None
+        super().__init__(env, cfg.to_rsl_rl(modes), log_dir=log_dir, device=cfg.device)
 
     def save(self, path: str, infos: dict | None = None) -> None:
         d = self.alg.save()
@@ -109,7 +112,7 @@ def train(cfg: TrainConfig, run_dir, resume: str | None = None, env_overrides: d
     elif cfg.bc_teacher:
         bc_stats = warm_start(runner, cfg, env_cfg, quiet)
     elif cfg.init_actor:
-        init_actor_from(runner.alg.get_policy(), cfg.init_actor, cfg.init_noise_std)
+        init_actor_from(runner.alg.get_policy(), cfg.init_actor)
     start = runner.current_learning_iteration
     remaining = cfg.max_iterations - start
     t0 = time.perf_counter()
@@ -172,18 +175,18 @@ def warm_start(runner: HopperRunner, cfg: TrainConfig, env_cfg: EnvConfig, quiet
     return stats
 
 
-def init_actor_from(actor, path, init_std: float) -> None:
-    """Load the actor weights and normaliser of checkpoint ``path`` into ``actor``, set its action
-    std to ``init_std`` and freeze the normaliser (as after behaviour cloning)."""
+def init_actor_from(actor, path) -> None:
+    """Load the actor weights and normaliser of checkpoint ``path`` into ``actor``, keep the action
+    std this run's config gave it, and freeze the normaliser (as after behaviour cloning)."""
     d = load_checkpoint(path)
     state = dict(d["actor_state_dict"])
+    fresh = {k: v.clone() for k, v in actor.distribution.state_dict().items()}
+    state.update({f"distribution.{k}": v for k, v in fresh.items()})
     try:
         actor.load_state_dict(state)
     except RuntimeError as exc:
         raise CheckpointError(f"{path}: its actor does not match this run's actor architecture "
                               f"({str(exc).splitlines()[0]})") from None
-    with torch.no_grad():
-        actor.distribution.std_param.fill_(float(init_std))
     freeze_normaliser(actor)
 
 
