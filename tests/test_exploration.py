@@ -201,3 +201,32 @@ def test_mode_noise_is_colored_on_the_collective_white_on_attitude_with_the_righ
     kl = d.kl_divergence(d.params, d2.params)
     dm = torch.tensor([0.01, 0.0, 0.0, 0.0])
     assert torch.allclose(kl, 0.5 * dm @ torch.linalg.inv(cov) @ dm * torch.ones_like(kl), rtol=1e-3)
+
+
+def test_a_mode_noise_run_resumes_and_its_checkpoint_loads_as_a_plain_deterministic_actor(tmp_path):
+    from warphop.rl.policy import load_actor
+    from warphop.rl.runner import train
+
+    cfg = preset("cpu", seed=3, action_noise="modes", noise_collective_std=0.2, privileged_critic=True,
+                 init_actor="assets/policy/pid_clone.pt", **{**TINY, "critic_warmup_iterations": 1})
+    rec = train(cfg, tmp_path / "r", quiet=True)
+    assert [h["iteration"] for h in rec["history"]] == [0, 1]
+    assert {"reward_per_s", "loss/value", "loss/kl", "noise_std", "power_hat_W"} <= set(rec["history"][0])
+    actor, meta = load_actor(tmp_path / "r" / "policy.pt")
+    assert meta["train_cfg"]["action_noise"] == "modes"
+    obs = torch.zeros(3, 37)
+    assert actor(obs).shape == (3, 4)
+    # the clone's weights arrived (the warm start is the clone's mean), the std is this run's
+    clone, _ = load_actor("assets/policy/pid_clone.pt")
+    first, _ = load_actor(tmp_path / "r" / "model_0.pt")
+    assert torch.allclose(first(obs), clone(obs), atol=1e-6)  # model_0: after a critic-only update
+    from warphop.rl.checkpoint import load_checkpoint
+
+    std = load_checkpoint(tmp_path / "r" / "model_0.pt")["actor_state_dict"]["distribution.std_param"]
+    assert torch.allclose(std, torch.tensor([0.2, 0.05, 0.05, 0.05]))
+    # --resume continues the history where it stopped
+    cfg2 = preset("cpu", seed=3, action_noise="modes", noise_collective_std=0.2, privileged_critic=True,
+                  init_actor="assets/policy/pid_clone.pt",
+                  **{**TINY, "critic_warmup_iterations": 1, "max_iterations": 3})
+    rec2 = train(cfg2, tmp_path / "r", resume=str(tmp_path / "r" / "policy.pt"), quiet=True)
+    assert [h["iteration"] for h in rec2["history"]] == [0, 1, 2]
