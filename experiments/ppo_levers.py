@@ -4,6 +4,8 @@
     python experiments/ppo_levers.py --arms white colored  # a subset
     python experiments/ppo_levers.py --seeds 42 43         # more seeds
     python experiments/ppo_levers.py --test                # 2 arms, 2 iterations on 16 envs (seconds)
+    python experiments/ppo_levers.py --threads 2           # torch threads (default 1; 2 only on an idle machine:
+                                                           # two threads on a busy 2-core box run ~10x slower)
 
 Not a figure of the paper: the measurement behind the training recipe (paper §II-J trains PPO on
 the reward of §II-F to §II-I; Table II's budget needs a GPU). Every arm starts from the same actor,
@@ -41,17 +43,24 @@ ARMS: dict[str, dict] = {
     "white_std0.1": {"init_noise_std": 0.1},
     "modes": {"action_noise": "modes", "noise_beta": 1.0, "noise_collective_std": 0.1},
     "modes_priv": {"action_noise": "modes", "noise_beta": 1.0, "noise_collective_std": 0.1, "privileged_critic": True},
+    "modes_priv_fixed_std": {"action_noise": "modes", "noise_beta": 1.0, "noise_collective_std": 0.1,
+                             "privileged_critic": True, "learn_noise_std": False},
+    "priv_kl0.003": {"privileged_critic": True, "desired_kl": 0.003},
+    "priv_kl0.001": {"privileged_critic": True, "desired_kl": 0.001},
+    "priv_batch4x": {"privileged_critic": True, "num_steps_per_env": 192},
+    "priv_kl0.003_e2mb2": {"privileged_critic": True, "desired_kl": 0.003, "num_learning_epochs": 2,
+                           "num_mini_batches": 2},
     "modes_white": {"action_noise": "modes", "noise_beta": 0.0, "noise_collective_std": 0.1},
     "batch4x": {"num_steps_per_env": 192},
 }
 """Lever -> TrainConfig overrides on top of ``BASE`` (the cpu preset's PPO settings)."""
 
 
-def run_arm(arm: str, seed: int, runs_dir, test: bool) -> dict:
+def run_arm(arm: str, seed: int, runs_dir, test: bool, threads: int = 0) -> dict:
     from warphop.rl.config import preset
     from warphop.rl.runner import train
 
-    over = {**BASE, **ARMS[arm], "seed": seed}
+    over = {**BASE, **ARMS[arm], "seed": seed, "torch_threads": threads}
     name = over.pop("preset")
     if test:
         over.update(num_envs=16, num_steps_per_env=8, max_iterations=2, save_interval=1, critic_warmup_iterations=1)
@@ -126,7 +135,7 @@ def main(argv=None) -> int:
     records, rows = {}, []
     for seed in args.seeds[:1] if args.test else args.seeds:
         for arm in arms:
-            rec = run_arm(arm, seed, runs_dir, args.test)
+            rec = run_arm(arm, seed, runs_dir, args.test, args.threads)
             records[(arm, seed)] = rec
             rows.append(summarize(arm, seed, rec))
             print(json.dumps(rows[-1]), file=sys.stderr, flush=True)

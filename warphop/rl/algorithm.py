@@ -42,7 +42,7 @@ class WarmStartPPO(PPO):
         return self.updates_done < self.frozen_actor_updates
 
     def update(self) -> dict[str, float]:
-        params = list(self.actor.parameters()) if self.actor_frozen else []
+        params = [p for p in self.actor.parameters() if p.requires_grad] if self.actor_frozen else []
         for p in params:
             p.requires_grad_(False)
         try:

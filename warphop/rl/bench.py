@@ -28,10 +28,12 @@ class _BareEnv:
 
     num_actions = 4
 
-    def __init__(self, num_envs: int, seed: int = 0):
+    def __init__(self, num_envs: int, seed: int = 0, like: HopperEnv | None = None):
         g = torch.Generator().manual_seed(seed)
         self.num_envs = num_envs
         self.pool = torch.randn(16, num_envs, OBS_DIM, generator=g)
+        self.asset = like.asset if like is not None else None
+        self.priv = torch.randn(16, num_envs, like.privileged_dim if like is not None else 1, generator=g)
         self.k = 0
         self.max_episode_length = 1500
         self.episode_length_buf = torch.zeros(num_envs, dtype=torch.long)
@@ -41,7 +43,8 @@ class _BareEnv:
         self._dones = torch.zeros(num_envs, dtype=torch.long)
 
     def get_observations(self):
-        return TensorDict({"policy": self.pool[self.k % 16]}, batch_size=[self.num_envs])
+        return TensorDict({"policy": self.pool[self.k % 16], "privileged": self.priv[self.k % 16]},
+                          batch_size=[self.num_envs])
 
     def step(self, actions):
         self.k += 1
@@ -70,7 +73,7 @@ def bench_training(preset_name: str = "cpu", iterations: int = 5, num_envs: int 
     with contextlib.redirect_stdout(io.StringIO()):  # rsl-rl prints the networks: keep --json clean
         full_runner = HopperRunner(env, cfg, None)
         torch.manual_seed(0)
-        bare_runner = HopperRunner(_BareEnv(cfg.num_envs), cfg, None)
+        bare_runner = HopperRunner(_BareEnv(cfg.num_envs, like=env), cfg, None)
     # alternate the two, best of `repeats` each: on a shared machine the load changes minute to minute
     full, bare = float("inf"), float("inf")
     for _ in range(repeats):

@@ -37,6 +37,8 @@ class TrainConfig:
     ``modes`` (in the motor-mode basis of the asset: coloured noise of std
     ``noise_collective_std`` on the collective, white noise of std ``init_noise_std`` on roll,
     pitch and yaw). log-probabilities are the Gaussian marginal in every case."""
+    learn_noise_std: bool = True
+    """PPO learns the action std (rsl-rl's default); False keeps the initial std all run."""
     noise_collective_std: float = 0.1
     """Initial std of the collective mode with ``action_noise = "modes"``."""
     noise_beta: float = 1.0
@@ -136,7 +138,7 @@ class TrainConfig:
                              f"{self.learning_rate}")
 
     def _distribution_cfg(self, modes: list[list[float]] | None) -> dict:
-        base = {"init_std": self.init_noise_std, "std_type": "scalar"}
+        base = {"init_std": self.init_noise_std, "std_type": "scalar", "learn_std": self.learn_noise_std}
         if self.action_noise == "white":
             return {"class_name": "GaussianDistribution", **base}
         cfg = {"class_name": "warphop.rl.noise:ColoredGaussianDistribution", **base, "beta": self.noise_beta,

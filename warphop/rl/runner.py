@@ -211,7 +211,8 @@ def _history_log(log, runner: HopperRunner, history: list):
     def wrapper(*args, it, loss_dict=None, learning_rate=None, action_std=None, **kw):
         log(*args, it=it, loss_dict=loss_dict, learning_rate=learning_rate, action_std=action_std, **kw)
         env: HopperEnv = runner.env
-        row = {"iteration": it, **env.rollout_stats.pop(env.dt)}
+        stats = getattr(env, "rollout_stats", None)  # None: a stand-in env (warphop bench --train)
+        row = {"iteration": it, **(stats.pop(env.dt) if stats is not None else {})}
         row.update({f"loss/{k}": float(v) for k, v in (loss_dict or {}).items()})
         row["learning_rate"] = float(learning_rate) if learning_rate is not None else None
         row["noise_std"] = float(action_std.mean()) if action_std is not None else None
