@@ -230,3 +230,19 @@ def test_a_mode_noise_run_resumes_and_its_checkpoint_loads_as_a_plain_determinis
                   **{**TINY, "critic_warmup_iterations": 1, "max_iterations": 3})
     rec2 = train(cfg2, tmp_path / "r", resume=str(tmp_path / "r" / "policy.pt"), quiet=True)
     assert [h["iteration"] for h in rec2["history"]] == [0, 1, 2]
+
+
+def test_checkpoint_selection_by_power_keeps_tracking_and_sustain_first():
+    from warphop.rl.runner import pick_checkpoint
+
+    rows = [{"checkpoint": "a", "sustained_fraction": 1.0, "apex_error_mean": 0.03, "cycle_power_mean": 13.0},
+            {"checkpoint": "b", "sustained_fraction": 1.0, "apex_error_mean": 0.05, "cycle_power_mean": 12.5},
+            {"checkpoint": "c", "sustained_fraction": 1.0, "apex_error_mean": 0.09, "cycle_power_mean": 11.0},
+            {"checkpoint": "d", "sustained_fraction": 0.5, "apex_error_mean": 0.02, "cycle_power_mean": 10.0},
+            {"checkpoint": "e", "sustained_fraction": 1.0, "apex_error_mean": float("nan"), "cycle_power_mean": 9.0}]
+    assert pick_checkpoint(rows, "apex")["checkpoint"] == "a"
+    assert pick_checkpoint(rows, "power", 0.06)["checkpoint"] == "b"  # c tracks too badly, d falls, e is NaN
+    assert pick_checkpoint(rows, "power", 0.1)["checkpoint"] == "c"
+    assert pick_checkpoint(rows, "power", 0.01)["checkpoint"] == "a"  # nothing qualifies: the apex rule
+    with pytest.raises(ValueError, match="select_by"):
+        preset("cpu", select_by="energy")

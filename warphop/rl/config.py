@@ -102,6 +102,12 @@ class TrainConfig:
     """DAgger rounds after the first behaviour-cloning fit."""
     critic_warmup_iterations: int = 0
     """First PPO iterations that train only the critic (the warm-started actor stays frozen)."""
+    select_by: Literal["apex", "power"] = "apex"
+    """How ``select_best`` ranks checkpoints: ``apex`` (most sustained, then the smallest apex
+    error) or ``power`` (most sustained, then the least plant cycle power among those whose apex
+    error is at most ``select_apex_error``)."""
+    select_apex_error: float = 0.06
+    """Apex-error bound [m] of ``select_by = "power"``."""
     select_best: bool = False
     """After training, evaluate every saved checkpoint (``warphop evaluate`` at 1.0 / 1.3 / 1.5 m)
     and make the best one ``policy.pt`` (the selection is written to ``selection.json``)."""
@@ -131,6 +137,8 @@ class TrainConfig:
             raise ValueError(f"TrainConfig.noise_beta must lie in {list(BETA_RANGE)}, got {self.noise_beta}")
         if self.noise_seq_len < 2:
             raise ValueError(f"TrainConfig.noise_seq_len must be >= 2, got {self.noise_seq_len}")
+        if self.select_by not in ("apex", "power"):
+            raise ValueError(f"TrainConfig.select_by must be 'apex' or 'power', got {self.select_by!r}")
         if self.noise_collective_std <= 0:
             raise ValueError(f"TrainConfig.noise_collective_std must be > 0, got {self.noise_collective_std}")
         if self.init_noise_std <= 0 or self.learning_rate <= 0:

@@ -121,7 +121,8 @@ def train(cfg: TrainConfig, run_dir, resume: str | None = None, env_overrides: d
     wall = time.perf_counter() - t0
     final = run_dir / "policy.pt"
     runner.save(str(final))
-    selection = select_best(run_dir, seed=cfg.seed) if cfg.select_best else None
+    selection = (select_best(run_dir, seed=cfg.seed, by=cfg.select_by, apex_error=cfg.select_apex_error)
+                 if cfg.select_best else None)
     record = {"preset": cfg.preset, "seed": cfg.seed, "variant": cfg.variant, "iterations": cfg.max_iterations,
               "resumed_from": str(resume) if resume else None, "wall_time_s": wall,
               "wall_time_total_s": time.perf_counter() - t_start,
@@ -133,10 +134,13 @@ def train(cfg: TrainConfig, run_dir, resume: str | None = None, env_overrides: d
     return record
 
 
-def select_best(run_dir, seed: int = 0, heights=(1.0, 1.3, 1.5), duration: float = 10.0) -> dict:
+def select_best(run_dir, seed: int = 0, heights=(1.0, 1.3, 1.5), duration: float = 10.0, by: str = "apex",
+                apex_error: float = 0.06) -> dict:
     """Evaluate every ``model_*.pt`` and ``policy.pt`` of a run (exact play-protocol actuation, two
-    seeded starts per height) and copy the best to ``policy.pt``. Best: most sustained
-    environments, then the smallest mean apex error. Writes ``selection.json``."""
+    seeded starts per height) and copy the best to ``policy.pt``. Best (``by="apex"``): most
+    sustained environments, then the smallest mean apex error; (``by="power"``): most sustained,
+    then the least cycle power among those with apex error <= ``apex_error`` (the smallest apex
+    error if none qualifies). Writes ``selection.json``."""
     import shutil
 
     from warphop.rl.evaluate import evaluate
@@ -151,16 +155,31 @@ def select_best(run_dir, seed: int = 0, heights=(1.0, 1.3, 1.5), duration: float
         print(f"selection: {ck.name} sustained {s['sustained_fraction']:.0%}, apex error "
               f"{s['apex_error_mean']:.3f} m", flush=True)
 
-    def key(r):
-        err = r["apex_error_mean"]
-        return (-r["sustained_fraction"], err if err == err else 1e9)
-    best = min(rows, key=key)
+    best = pick_checkpoint(rows, by, apex_error)
     if best["checkpoint"] != "policy.pt":
         shutil.copyfile(run_dir / best["checkpoint"], run_dir / "policy.pt.tmp")
         (run_dir / "policy.pt.tmp").replace(run_dir / "policy.pt")
-    out = {"best": best, "candidates": rows, "heights": list(heights), "duration_s": duration}
+    out = {"best": best, "candidates": rows, "heights": list(heights), "duration_s": duration, "by": by,
+           "apex_error_bound": apex_error}
     (run_dir / "selection.json").write_text(json.dumps(out, indent=2))
     return out
+
+
+def pick_checkpoint(rows: list[dict], by: str = "apex", apex_error: float = 0.06) -> dict:
+    """The best of ``rows`` (each with ``sustained_fraction``, ``apex_error_mean``,
+    ``cycle_power_mean``) by the rule of :func:`select_best`; NaN errors or powers rank last."""
+    def err(r):
+        e = r["apex_error_mean"]
+        return e if e == e else 1e9
+
+    def power(r):
+        p = r.get("cycle_power_mean")
+        return p if p is not None and p == p else 1e9
+    if by == "power" and any(err(r) <= apex_error for r in rows):
+        ok = [r for r in rows if err(r) <= apex_error]
+        top = max(r["sustained_fraction"] for r in ok)
+        return min((r for r in ok if r["sustained_fraction"] == top), key=power)
+    return min(rows, key=lambda r: (-r["sustained_fraction"], err(r)))
 
 
 def warm_start(runner: HopperRunner, cfg: TrainConfig, env_cfg: EnvConfig, quiet: bool = False) -> dict:
