@@ -48,7 +48,10 @@ def test_temporal_split_has_no_leakage():
     p = 30 * (u ** 2).sum(1) + rng.normal(0, 0.3, 400)
     p2 = p.copy()
     p2[340:] += 1000.0  # corrupt only the validation labels (last 15% = 60 samples)
-    cfg = TrainConfig(epochs=3, seed=1)
+    # one thread: MKL's multi-threaded sgemm may split its work differently from call to call
+    # (MKL_DYNAMIC follows the machine's load), which changes the last bits of the losses; the
+    # equality below is about what the training sees, not about thread scheduling
+    cfg = TrainConfig(epochs=3, seed=1, threads=1)
     m1, h1 = train_estimator(u, p, cfg)
     m2, h2 = train_estimator(u, p2, cfg)
     # normalisation and the training trajectory see only the training split
@@ -63,7 +66,9 @@ def test_training_picks_lowest_validation_checkpoint_and_is_seeded():
     rng = np.random.default_rng(1)
     u = rng.uniform(0, 0.8, (600, 4))
     p = 30 * (u ** 2).sum(1)
-    m, h = train_estimator(u, p, TrainConfig(epochs=6, seed=3))
+    before = torch.get_num_threads()
+    m, h = train_estimator(u, p, TrainConfig(epochs=6, seed=3, threads=1 if before > 1 else 2))
+    assert torch.get_num_threads() == before  # no global state left behind for the next test
     assert h["best_epoch"] == int(np.argmin(h["val_loss"])) + 1
     m2, h2 = train_estimator(u, p, TrainConfig(epochs=6, seed=3))
     assert h["val_loss"] == h2["val_loss"]

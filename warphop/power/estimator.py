@@ -96,7 +96,15 @@ def train_estimator(u: np.ndarray, power: np.ndarray, config: TrainConfig | None
     Returns (model frozen at the lowest validation loss, history dict).
     """
     cfg = config or TrainConfig()
+    previous_threads = torch.get_num_threads()
     torch.set_num_threads(cfg.threads)
+    try:
+        return _train(u, power, cfg, log)
+    finally:  # leave the caller's thread count as it was
+        torch.set_num_threads(previous_threads)
+
+
+def _train(u, power, cfg: TrainConfig, log):
     torch.manual_seed(cfg.seed)
     x = features(u)
     p = np.asarray(power, np.float64)
