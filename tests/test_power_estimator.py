@@ -67,10 +67,11 @@ def test_training_picks_lowest_validation_checkpoint_and_is_seeded():
     u = rng.uniform(0, 0.8, (600, 4))
     p = 30 * (u ** 2).sum(1)
     before = torch.get_num_threads()
-    m, h = train_estimator(u, p, TrainConfig(epochs=6, seed=3, threads=1 if before > 1 else 2))
+    cfg = TrainConfig(epochs=6, seed=3, threads=1 if before > 1 else 2)
+    m, h = train_estimator(u, p, cfg)
     assert torch.get_num_threads() == before  # no global state left behind for the next test
     assert h["best_epoch"] == int(np.argmin(h["val_loss"])) + 1
-    m2, h2 = train_estimator(u, p, TrainConfig(epochs=6, seed=3))
+    m2, h2 = train_estimator(u, p, cfg)
     assert h["val_loss"] == h2["val_loss"]
     for a, b in zip(m.state_dict().values(), m2.state_dict().values()):
         assert torch.equal(a, b)
