@@ -23,12 +23,15 @@ demo: $(STAMP)
 	$(BIN)/warphop demo --out-dir out/demo
 
 # headless Chromium for the viewer's browser test (Debian's package; Playwright never downloads one).
-# Best effort: without apt or root the browser test skips and says why.
+# A failed install stops `make test`; WARPHOP_NO_BROWSER=1 runs the suite without it (the browser
+# test then skips, and in CI, CI=true, a skip fails the run: tests/conftest.py).
 chromium:
 	@command -v chromium >/dev/null 2>&1 || command -v chromium-browser >/dev/null 2>&1 || \
+	  [ "$$WARPHOP_NO_BROWSER" = "1" ] || \
 	  (command -v apt-get >/dev/null 2>&1 && (apt-get update -qq && DEBIAN_FRONTEND=noninteractive \
 	    apt-get install -y -qq chromium) >/dev/null 2>&1) || \
-	  echo "note: chromium not installed; the viewer's browser test will be skipped"
+	  { echo "error: could not install chromium with apt-get (the viewer's browser test needs it);" \
+	         "install it, or set WARPHOP_CHROMIUM, or run with WARPHOP_NO_BROWSER=1" >&2; exit 1; }
 
 test: $(STAMP) chromium
 	$(BIN)/python -m pytest -q tests

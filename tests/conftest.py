@@ -3,6 +3,8 @@ import os
 import numpy as np
 import pytest
 
+pytest_plugins = ["pytester"]  # tests/test_safety.py runs this conftest's CI rule on a scratch suite
+
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 import warphop  # noqa: E402  (configures Warp's kernel cache inside the checkout)
@@ -34,3 +36,15 @@ def rollout(sim, steps, controller=None, rotors_on=True, u=None, **reset):
         s0, s1 = s1, s0
         frames.append(s0.numpy())
     return {k: np.stack([f[k] for f in frames]) for k in frames[0]}
+
+
+# In CI (CI=true) every dependency the project declares is installed and every shipped file is
+# present, so a skip there hides a missing part: report it as a failure that names the reason.
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_makereport(item, call):
+    outcome = yield
+    report = outcome.get_result()
+    if os.environ.get("CI", "").lower() == "true" and report.skipped and not hasattr(report, "wasxfail"):
+        reason = report.longrepr[2] if isinstance(report.longrepr, tuple) else str(report.longrepr)
+        report.outcome = "failed"
+        report.longrepr = f"skipped in CI (CI=true), where nothing may be missing: {reason}"
