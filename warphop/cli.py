@@ -179,6 +179,7 @@ SUBCOMMAND_MODULES: list[str] = [
     "warphop.viewer.cli",
     "warphop.pid.cli",
     "warphop.tuning.cli",
+    "warphop.tuning.min_energy_cli",
     "warphop.report",
 ]
 
