@@ -36,3 +36,26 @@ def test_default_lineup_names_the_shipped_files():
     lineup = default_lineup()
     assert lineup[0] == "ppo" and "pid" in lineup  # the policy and the paper's PID ship in assets/
     assert any(s.startswith("pid:") and s.endswith("pid_tuned.json") for s in lineup)
+
+
+def test_compare_reports_the_models_limit_from_a_min_energy_result(tmp_path):
+    from warphop.compare import LIMIT_FILE, model_limit
+
+    shipped = model_limit()  # the shipped docs/figures/min_energy result (tests run from the checkout)
+    assert shipped is not None and set(shipped["per_target"]) >= {"1.20"}
+    raw = json.loads(LIMIT_FILE.read_text())
+    r12 = next(r for r in raw["results"] if abs(r["target_m"] - 1.2) < 1e-9)
+    assert shipped["per_target"]["1.20"]["cycle_power_W"] == r12["cycle_power_W"]
+    # every controller in the headline comparison uses more power than the open-loop limit
+    head = json.loads(open("docs/figures/experiments/headline_compare/compare.json").read())
+    assert all(c["cycle_power_mean"] > shipped["cycle_power_mean_W"] for c in head["controllers"].values())
+    # only feasible results count; a malformed file is refused naming it
+    raw["results"][0]["feasible"] = False
+    (tmp_path / "m.json").write_text(json.dumps(raw))
+    assert f"{raw['results'][0]['target_m']:.2f}" not in model_limit(tmp_path / "m.json")["per_target"]
+    (tmp_path / "bad.json").write_text('{"results": [{"target": 1}]}')
+    import pytest
+
+    with pytest.raises(ValueError, match="bad.json"):
+        model_limit(tmp_path / "bad.json")
+    assert model_limit(tmp_path / "absent.json") is None

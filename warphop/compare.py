@@ -12,7 +12,10 @@ import csv
 import json
 import pathlib
 
-__all__ = ["default_lineup", "compare", "plot_compare"]
+__all__ = ["default_lineup", "compare", "plot_compare", "model_limit", "LIMIT_FILE"]
+
+LIMIT_FILE = pathlib.Path("docs/figures/min_energy/min_energy.json")
+"""Where ``warphop min-energy-hop --out-dir docs/figures/min_energy`` writes the model's limit."""
 
 METRICS = ("sustained_fraction", "cycle_power_mean", "cycle_thrust_ratio_mean", "apex_error_mean", "apex_mean",
            "landing_error_mean", "touchdown_speed_mean", "dz_steady")
@@ -30,6 +33,23 @@ def default_lineup() -> list[str]:
     if (root / "pid_tuned.json").is_file():
         out.append(f"pid:{(root / 'pid_tuned.json')}")
     return out
+
+
+def model_limit(path=LIMIT_FILE) -> dict | None:
+    """The least energy per hop and cycle power the model allows, per commanded apex, from a
+    ``warphop min-energy-hop`` result (docs/min_energy.md); None if the file is absent."""
+    p = pathlib.Path(path)
+    if not p.is_file():
+        return None
+    try:
+        d = json.loads(p.read_text())
+        rows = {f"{float(r['target_m']):.2f}": {"energy_per_hop_J": float(r["energy_per_hop_J"]),
+                                               "cycle_power_W": float(r["cycle_power_W"])}
+                for r in d["results"] if r["feasible"]}
+    except (ValueError, KeyError, TypeError) as exc:
+        raise ValueError(f"{p}: not a warphop min-energy-hop result ({type(exc).__name__}: {exc})") from None
+    return {"source": str(p), "per_target": rows,
+            "cycle_power_mean_W": sum(r["cycle_power_W"] for r in rows.values()) / len(rows) if rows else None}
 
 
 def _label(spec: str) -> str:
@@ -60,7 +80,7 @@ def compare(specs=None, heights=(1.0, 1.2, 1.3, 1.4, 1.5), per_height: int = 4, 
         if progress:
             progress(i + 1, len(specs))
     table = {"seed": seed, "heights": list(heights), "per_height": per_height, "duration_s": duration,
-             "randomize": randomize, "controllers": rows}
+             "randomize": randomize, "controllers": rows, "model_limit": model_limit()}
     if out_dir is not None:
         out = pathlib.Path(out_dir)
         out.mkdir(parents=True, exist_ok=True)
@@ -88,6 +108,12 @@ def plot_compare(table: dict, path) -> None:
         a.bar(labels, [r[key] for r in rows.values()], color=["C0", "C1", "C2", "C3"][:len(rows)])
         a.set_title(name)
         a.tick_params(axis="x", rotation=20)
+    limit = table.get("model_limit") or {}
+    if limit.get("cycle_power_mean_W"):
+        hs = "/".join(sorted(limit["per_target"]))
+        ax[0].axhline(limit["cycle_power_mean_W"], color="k", ls="--", lw=1,
+                      label=f"model limit (open loop, {hs} m)")
+        ax[0].legend(fontsize=7, loc="lower right")
     for i, r in enumerate(rows.values()):
         hs = sorted(r["per_target"])
         ax[2].plot([float(h) for h in hs], [r["per_target"][h]["apex_error_mean"] for h in hs], "o-",

@@ -103,14 +103,20 @@ def cmd_compare(args) -> int:
             print(f"{r['label']:22s} sustained {r['sustained_fraction']:.0%}  cycle power {r['cycle_power_mean']:.2f} W  "
                   f"F_z/mg {r['cycle_thrust_ratio_mean']:.3f}  apex error {r['apex_error_mean']:.3f} m  "
                   f"landing {r['landing_error_mean']:.3f} m  touchdown {r['touchdown_speed_mean']:.2f} m/s")
+        limit = table.get("model_limit")
+        if limit:
+            per = ", ".join(f"{v['cycle_power_W']:.2f} W at {h} m" for h, v in sorted(limit["per_target"].items()))
+            print(f"{'model limit':22s} open-loop least-energy hop ({limit['source']}): {per}")
         print(f"wrote {args.out_dir}/compare.json, compare.csv, compare.png")
     return 0
 
 
 def add_subcommands(sub) -> None:
     t = sub.add_parser("train", help="train the PPO hopping policy with rsl-rl-lib (presets: paper, cpu)")
-    t.add_argument("--preset", default="cpu", choices=["paper", "cpu"],
-                   help="paper: Table II exactly (4096 envs x 256 steps x 250 it); cpu: sized for two cores (default)")
+    t.add_argument("--preset", default="cpu", choices=["paper", "cpu", "finetune"],
+                   help="paper: Table II exactly (4096 envs x 256 steps x 250 it); cpu: behaviour cloning of the PID "
+                        "then PPO, sized for two cores (default); finetune: PPO from the shipped PID clone with a "
+                        "privileged critic, KL 0.003, 300 iterations, checkpoint chosen by power (docs/ppo.md)")
     t.add_argument("--seed", type=int, default=None, help="seed (default 42)")
     t.add_argument("--iterations", type=_positive_int("--iterations"), default=None, help="override max iterations")
     t.add_argument("--num-envs", type=_positive_int("--num-envs"), default=None, help="override environments")

@@ -210,6 +210,13 @@ PRESETS: dict[str, dict] = {
             "bc_dagger_rounds": 0, "critic_warmup_iterations": 10, "init_noise_std": 0.05,
             "entropy_coef": 0.0, "learning_rate": 1.0e-4, "curriculum_max": 0.0, "save_interval": 5,
             "select_best": True},
+    # PPO fine-tuning of the shipped PID clone with the levers that measured best one at a time
+    # (docs/ppo.md, "Levers, one at a time"): privileged critic, KL target 0.003, selection by power
+    "finetune": {"num_envs": 1024, "num_steps_per_env": 48, "max_iterations": 300,
+                 "init_actor": "assets/policy/pid_clone.pt", "critic_warmup_iterations": 10,
+                 "init_noise_std": 0.05, "entropy_coef": 0.0, "learning_rate": 1.0e-4, "desired_kl": 0.003,
+                 "privileged_critic": True, "curriculum_max": 0.0, "save_interval": 10, "select_best": True,
+                 "select_by": "power"},
 }
 
 

@@ -197,7 +197,12 @@ def warm_start(runner: HopperRunner, cfg: TrainConfig, env_cfg: EnvConfig, quiet
 def init_actor_from(actor, path) -> None:
     """Load the actor weights and normaliser of checkpoint ``path`` into ``actor``, keep the action
     std this run's config gave it, and freeze the normaliser (as after behaviour cloning)."""
-    d = load_checkpoint(path)
+    p = pathlib.Path(path)
+    if not p.is_file() and p.parts[:1] == ("assets",):  # a shipped file, also when run outside the checkout
+        from importlib import resources
+
+        p = pathlib.Path(str(resources.files("warphop.assets").joinpath(*p.parts[1:])))
+    d = load_checkpoint(p)
     state = dict(d["actor_state_dict"])
     fresh = {k: v.clone() for k, v in actor.distribution.state_dict().items()}
     state.update({f"distribution.{k}": v for k, v in fresh.items()})
