@@ -46,6 +46,10 @@ ARMS: dict[str, dict] = {
     "modes_priv_fixed_std": {"action_noise": "modes", "noise_beta": 1.0, "noise_collective_std": 0.1,
                              "privileged_critic": True, "learn_noise_std": False},
     "priv_kl0.003": {"privileged_critic": True, "desired_kl": 0.003},
+    "priv_kl0.003_g0.995": {"privileged_critic": True, "desired_kl": 0.003, "gamma": 0.995},
+    "priv_kl0.003_fixed_std": {"privileged_critic": True, "desired_kl": 0.003, "learn_noise_std": False},
+    "modes0.05_priv_kl0.003": {"action_noise": "modes", "noise_beta": 1.0, "noise_collective_std": 0.05,
+                               "privileged_critic": True, "desired_kl": 0.003},
     "priv_kl0.001": {"privileged_critic": True, "desired_kl": 0.001},
     "priv_batch4x": {"privileged_critic": True, "num_steps_per_env": 192},
     "priv_kl0.003_e2mb2": {"privileged_critic": True, "desired_kl": 0.003, "num_learning_epochs": 2,
@@ -127,6 +131,8 @@ def main(argv=None) -> int:
     ap = C.parser(NAME, __doc__)
     ap.add_argument("--arms", nargs="+", default=list(ARMS), choices=list(ARMS), help="arms to run (default all)")
     ap.add_argument("--seeds", nargs="+", type=int, default=[42], help="training seeds (default 42)")
+    ap.add_argument("--finished-only", action="store_true",
+                    help="tabulate the finished runs of --arms x --seeds in --out-dir, train nothing")
     args = ap.parse_args(argv)
     out = pathlib.Path(args.out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -135,6 +141,9 @@ def main(argv=None) -> int:
     records, rows = {}, []
     for seed in args.seeds[:1] if args.test else args.seeds:
         for arm in arms:
+            done = runs_dir / f"{arm}_s{seed}" / "training_record.json"
+            if args.finished_only and not done.is_file():
+                continue
             rec = run_arm(arm, seed, runs_dir, args.test, args.threads)
             records[(arm, seed)] = rec
             rows.append(summarize(arm, seed, rec))

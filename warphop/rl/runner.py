@@ -231,7 +231,8 @@ def _history_log(log, runner: HopperRunner, history: list):
     """Wrap rsl-rl's per-iteration log: also pop the env's rollout statistics (reward per second by
     term, P_hat, thrust, falls; ``RolloutStats.pop``), write them to tensorboard under ``Rollout/``
     and append one row per iteration (with the losses, KL, learning rate and noise std) to
-    ``history``, which becomes the run record's ``history``."""
+    ``history``, which becomes the run record's ``history`` (and a line of ``history.jsonl`` in the
+    run folder, written as the run goes)."""
     def wrapper(*args, it, loss_dict=None, learning_rate=None, action_std=None, **kw):
         log(*args, it=it, loss_dict=loss_dict, learning_rate=learning_rate, action_std=action_std, **kw)
         env: HopperEnv = runner.env
@@ -246,6 +247,10 @@ def _history_log(log, runner: HopperRunner, history: list):
                 if k != "iteration" and not k.startswith("loss/") and v is not None and v == v:
                     writer.add_scalar(f"Rollout/{k}", v, it)
         history.append(row)
+        log_dir = runner.logger.log_dir
+        if log_dir is not None:  # one JSON line per iteration, readable while a long run goes on
+            with open(pathlib.Path(log_dir) / "history.jsonl", "a") as f:
+                f.write(json.dumps(row) + "\n")
     return wrapper
 
 
