@@ -378,3 +378,36 @@ def test_sweep_ray_local_and_cluster(sweep, monkeypatch):
     assert next(c for c in calls if c[0] == "init")[1] == "ray://head:10001"
     res, backend = sweep.run_jobs(_square, jobs[:1], backend="sequential")
     assert backend == "sequential"
+
+
+def test_ppo_levers_arms_start_from_one_actor_and_record_every_iteration(runner):
+    import torch
+
+    from warphop.rl.checkpoint import load_checkpoint
+
+    res, out = runner("ppo_levers")
+    arms = [r["arm"] for r in res["rows"]]
+    assert len(arms) == 2
+    first = [load_checkpoint(out / "runs" / f"{a}_s42" / "model_0.pt")["actor_state_dict"] for a in arms]
+    clone = load_checkpoint(ROOT + "/assets/policy/pid_clone.pt")["actor_state_dict"]
+    for sd in first:  # model_0 follows a critic-only update: every arm still holds the clone's actor
+        assert all(torch.equal(sd[k], clone[k]) for k in clone if not k.startswith("distribution"))
+    lines = (out / "ppo_levers.csv").read_text().splitlines()
+    assert len(lines) == 1 + 2 * 2 and "reward_per_s/air_power" in lines[0]  # 2 arms x 2 iterations
+
+
+def test_ppo_update_check_scores_on_common_random_numbers():
+    sys.path.insert(0, str(EXP))
+    try:
+        import ppo_update_check as U
+    finally:
+        sys.path.remove(str(EXP))
+    from warphop.rl.policy import load_actor_model
+
+    actor, _ = load_actor_model(ROOT + "/assets/policy/pid_clone.pt")
+    a = U.score(actor, 0.05, env_seed=7, num_envs=8, steps=40, noise_seed=7)
+    b = U.score(actor, 0.05, env_seed=7, num_envs=8, steps=40, noise_seed=7)
+    c = U.score(actor, 0.05, env_seed=7, num_envs=8, steps=40, noise_seed=8)
+    assert a == b  # the same actor on the same numbers scores the same: differences are the update's
+    assert a["reward_per_s"] != c["reward_per_s"]
+    assert abs(sum(a["terms"].values()) - a["reward_per_s"]) < 1e-9
