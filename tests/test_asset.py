@@ -35,8 +35,10 @@ def test_shipped_asset_has_table_I_values(asset):
         assert r.thrust_coeffs == pytest.approx((-0.237, 0.813, 0.0113))
         assert r.yaw_coeff == pytest.approx(5.4e-2)
     assert [r.spin for r in asset.rotors] == [1, -1, 1, -1]
-    # quadrotor diagonal dimension 0.230 m: hub-to-hub distance across the frame
-    assert 2 * np.hypot(L, L) == pytest.approx(0.230, abs=1e-3)
+    # the paper's quadrotor diagonal, 0.230 m: hub-to-hub distance across the frame, from the asset
+    hubs = np.array([r.position[:2] for r in asset.rotors])
+    assert np.linalg.norm(hubs[0] - hubs[2]) == pytest.approx(0.230, abs=1e-3)
+    assert np.linalg.norm(hubs[1] - hubs[3]) == pytest.approx(0.230, abs=1e-3)
 
 
 def _edited(tmp_path, edit):

@@ -66,13 +66,23 @@ def test_stance_duration(asset):
     assert t1 - t0 == pytest.approx(np.pi / wd, rel=0.10)
 
 
-def test_passive_rebound_band(asset):
-    """The rebound apex above touchdown height is 40-60 % of the drop height."""
+def test_passive_rebound_matches_the_two_mass_impact_model(asset):
+    """Rebound apex above touchdown height over the drop height, against a closed form: at touchdown
+    the leg (mass m_l) stops, the body (m_b) rebounds on the damped spring with the velocity ratio
+    e = exp(-zeta pi / sqrt(1 - zeta^2)) of half a damped period, and at lift-off the joint stop
+    takes the leg along inelastically, so the height ratio is (m_b e / (m_b + m_l))^2 (gravity
+    during the ~50 ms stance neglected). A massless leg would give e^2 (0.54 with the shipped
+    asset), a leg that kept its momentum more."""
     a = rollout(make_sim(), 150, rotors_on=False, pos=(0, 0, 1.2))
     t = np.arange(len(a["leg_q"])) * 0.01
     ap = metrics.apexes(t, a["body_p"][:, 0, 2], a["contact"][:, 0])
     frac = (ap[0][1] - asset.foot_offset) / (1.2 - asset.foot_offset)
-    assert 0.40 <= frac <= 0.60
+    mb, ml, k, d = asset.body_mass, asset.leg_mass, asset.spring_stiffness, asset.spring_damping
+    zeta = d / (2 * np.sqrt(k * mb))
+    e = np.exp(-zeta * np.pi / np.sqrt(1 - zeta ** 2))
+    predicted = (mb * e / (mb + ml)) ** 2
+    assert abs(frac - predicted) < 0.02, (frac, predicted)
+    assert abs(frac - e ** 2) > 0.04  # the leg's mass matters: a massless leg would not pass
 
 
 def _apex_for(substeps):
