@@ -397,7 +397,7 @@ def _why_fig8(r):
                "where the No Efficiency policy settles into a rotor-supported hover and the No Energy policy never "
                "learns the hop. "
                + ("At this budget the fine-tune moves the warm start about as a random walk does (docs/ppo.md, "
-                  "\"What the fine-tuning does at this budget\"), so differences between the variants that are not "
+                  "\"Levers, one at a time\"), so differences between the variants that are not "
                   "larger than the spread over seeds say nothing about the reward modules; the test of the paper's "
                   "claim is the paper preset on a GPU (--preset paper)." if not _all_fell(data) else
                   "Testing the claim needs training that converges without crashing: the paper preset on a GPU "

@@ -205,7 +205,7 @@ PRESETS: dict[str, dict] = {
     # Table II exactly: 4096 x 256 x 250 = 262,144,000 transitions
     "paper": {},
     # two CPU cores: fewer environments and shorter rollouts, same networks and PPO constants
-    # (docs/ppo.md, "Why the `cpu` preset warm-starts" and "What the fine-tuning does at this budget")
+    # (docs/ppo.md, "Why the `cpu` preset warm-starts" and "Levers, one at a time")
     "cpu": {"num_envs": 1024, "num_steps_per_env": 48, "max_iterations": 30, "bc_teacher": "pid",
             "bc_dagger_rounds": 0, "critic_warmup_iterations": 10, "init_noise_std": 0.05,
             "entropy_coef": 0.0, "learning_rate": 1.0e-4, "curriculum_max": 0.0, "save_interval": 5,
