@@ -220,6 +220,17 @@ def write_result(out: pathlib.Path, name: str, script: str, argv, args, comparis
     return res
 
 
+def write_study(out: pathlib.Path, name: str, argv, args, payload: dict) -> dict:
+    """Write ``<out>/<name>.json`` for a study that is not a result of the paper (no comparisons):
+    the payload plus the name, the mode and the command; print it with ``--json``; return it."""
+    res = {"name": name, "mode": "test" if args.test else "full",
+           "command": command_line(name, sys.argv[1:] if argv is None else argv), **payload}
+    (out / f"{name}.json").write_text(json.dumps(res, indent=2))
+    if getattr(args, "json", False):
+        print(json.dumps(res, indent=2))
+    return res
+
+
 def write_csv(path: pathlib.Path, header: list[str], rows: list[list]) -> None:
     with open(path, "w", newline="") as f:
         w = csv.writer(f)

@@ -155,11 +155,7 @@ def main(argv=None) -> int:
         for (arm, seed), rec in records.items():
             for r in rec["history"]:
                 f.write(",".join([arm, str(seed)] + [str(r.get(k, "")) for k in keys]) + "\n")
-    result = {"name": NAME, "base": BASE, "arms": {a: ARMS[a] for a in arms}, "rows": rows, "mode": "test" if args.test else "full",
-              "command": "python experiments/ppo_levers.py " + " ".join(argv if argv is not None else sys.argv[1:])}
-    (out / f"{NAME}.json").write_text(json.dumps(result, indent=2))
-    if args.json:
-        print(json.dumps(result, indent=2))
+    C.write_study(out, NAME, argv, args, {"base": BASE, "arms": {a: ARMS[a] for a in arms}, "rows": rows})
     return 0
 
 

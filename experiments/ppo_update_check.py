@@ -12,15 +12,14 @@ difference of the two scores is the update's effect, not sampling noise. The sco
 reward per second alive over ``--eval-envs`` environments for ``--eval-s`` seconds, summed by term.
 If PPO's update direction were right on average, the mean difference would be positive.
 
-Writes ppo_update_check.json (per update: score before and after, by term, KL, value loss) and
-ppo_update_check.png.
+Writes ppo_update_check.json (per update: the score before and after, by term) and
+ppo_update_check.png. ``--gamma`` and ``--lam`` override the preset's discount and GAE lambda.
 """
 
 from __future__ import annotations
 
 import contextlib
 import io
-import json
 import pathlib
 import sys
 
@@ -62,6 +61,8 @@ def main(argv=None) -> int:
     ap.add_argument("--eval-envs", type=int, default=512, help="evaluation environments (default 512)")
     ap.add_argument("--eval-s", type=float, default=3.0, help="evaluation length [s] (default 3)")
     ap.add_argument("--train-seed", type=int, default=42, help="training seed (default 42)")
+    ap.add_argument("--gamma", type=float, default=None, help="discount (default: the preset's, 0.99)")
+    ap.add_argument("--lam", type=float, default=None, help="GAE lambda (default: the preset's, 0.95)")
     args = ap.parse_args(argv)
     import copy
 
@@ -75,6 +76,7 @@ def main(argv=None) -> int:
     out = pathlib.Path(args.out_dir)
     out.mkdir(parents=True, exist_ok=True)
     over = dict(seed=args.train_seed, select_best=False, critic_warmup_iterations=args.warmup)
+    over.update({k: v for k, v in (("gamma", args.gamma), ("lam", args.lam)) if v is not None})
     if args.test:
         over.update(num_envs=16, num_steps_per_env=8)
         args.updates, args.warmup, args.eval_envs, args.eval_s = 2, 1, 16, 0.3
@@ -130,12 +132,8 @@ def main(argv=None) -> int:
     fig.tight_layout()
     fig.savefig(out / f"{NAME}.png", dpi=110)
     plt.close(fig)
-    result = {"name": NAME, "mode": "test" if args.test else "full", "preset": "finetune", "train_seed": cfg.seed,
-              "eval_envs": args.eval_envs, "eval_s": args.eval_s, "summary": summary, "rows": rows,
-              "command": "python experiments/ppo_update_check.py " + " ".join(argv if argv is not None else sys.argv[1:])}
-    (out / f"{NAME}.json").write_text(json.dumps(result, indent=2))
-    if args.json:
-        print(json.dumps(result, indent=2))
+    C.write_study(out, NAME, argv, args, {"preset": "finetune", "gamma": cfg.gamma, "lam": cfg.lam, "train_seed": cfg.seed, "eval_envs": args.eval_envs,
+                                          "eval_s": args.eval_s, "summary": summary, "rows": rows})
     return 0
 
 

@@ -137,12 +137,7 @@ def main(argv=None) -> int:
             print(f"{label:30s} {r['reward_per_s']:+7.2f}/s  P_hat {r['power_hat_W']:.2f} W  alive "
                   f"{r['alive_fraction']:.0%}", file=sys.stderr, flush=True)
     figure(rows, out / f"{NAME}.png")
-    result = {"name": NAME, "mode": "test" if args.test else "full", "num_envs": num_envs, "duration_s": steps / 100,
-              "seed": seed, "rows": rows,
-              "command": "python experiments/reward_rates.py " + " ".join(argv if argv is not None else sys.argv[1:])}
-    (out / f"{NAME}.json").write_text(json.dumps(result, indent=2))
-    if args.json:
-        print(json.dumps(result, indent=2))
+    C.write_study(out, NAME, argv, args, {"num_envs": num_envs, "duration_s": steps / 100, "seed": seed, "rows": rows})
     return 0
 
 
