@@ -132,8 +132,9 @@ def main(argv=None) -> int:
     fig.tight_layout()
     fig.savefig(out / f"{NAME}.png", dpi=110)
     plt.close(fig)
-    C.write_study(out, NAME, argv, args, {"preset": "finetune", "gamma": cfg.gamma, "lam": cfg.lam, "train_seed": cfg.seed, "eval_envs": args.eval_envs,
-                                          "eval_s": args.eval_s, "summary": summary, "rows": rows})
+    C.write_study(out, NAME, argv, args, {"preset": "finetune", "gamma": cfg.gamma, "lam": cfg.lam,
+                                          "train_seed": cfg.seed, "eval_envs": args.eval_envs, "eval_s": args.eval_s,
+                                          "summary": summary, "rows": rows})
     return 0
 
 
