@@ -134,10 +134,11 @@ def test_passive_drop_matches(asset, fused, newton_sim):
     assert mf["v_td"] == pytest.approx(v_ref, rel=0.005)
     assert mn["v_td"] == pytest.approx(v_ref, rel=0.005)
     _assert_close(mf, mn)
-    # a real hop: stance of tens of ms, rebound 40-60% of the drop height (SPEC section 3)
+    # a real hop: stance of tens of ms; rebound near the two-mass impact model's 0.48 of the drop
+    # height (tests/test_dynamics.py derives it; a massless leg would give 0.54)
     for m in (mf, mn):
         assert 0.04 < m["stance"] < 0.08
-        assert 0.4 < (m["apex"] - asset.foot_offset) / (1.2 - asset.foot_offset) < 0.6
+        assert abs((m["apex"] - asset.foot_offset) / (1.2 - asset.foot_offset) - 0.482) < 0.03
     assert np.all(np.isfinite(Ln["body_p"]))
     assert np.abs(Ln["body_p"][:, :2]).max() < 1e-4  # a vertical drop stays vertical
 
@@ -168,9 +169,23 @@ def test_thrust_pulse_matches(asset, fused, newton_sim):
     _assert_close(mf, mn)
     # the pulse adds energy: the apex is above the drop height
     assert mf["apex"] > 1.2 and mn["apex"] > 1.2
-    # the same motor chain in both engines
-    np.testing.assert_allclose(Ln["motor_u"], Lf["motor_u"], atol=1e-5)
-    np.testing.assert_allclose(Ln["rotor_thrust"], Lf["rotor_thrust"], atol=1e-5)
+    # The motor chain is not cross-checked by the two engines agreeing: the Newton backend calls
+    # the fused kernels' motor_chain and rotor_wrench. Instead each engine's recorded commands and
+    # thrusts are checked against paper eq. 6-7 computed here from the asset: the target delayed
+    # by d steps, then u_t = a u_target,t-d + (1 - a) u_t-1 with a = dt / (tau_m + dt), and
+    # F = c2 u^2 + c1 u + c0.
+    k0 = tf["k"]
+    target = np.array([0.0 if k < k0 else (0.9 if k < k0 + PULSE_STEPS else 0.15) for k in range(115)])
+    d, tau, dt = asset.motor_delay_steps, asset.motor_time_constant, fused.dt
+    a = dt / (tau + dt)
+    u = np.zeros(116)
+    for k in range(115):
+        u[k + 1] = a * (target[k - d] if k >= d else 0.0) + (1 - a) * u[k]
+    c2, c1, c0 = asset.rotors[0].thrust_coeffs
+    for L in (Lf, Ln):
+        np.testing.assert_allclose(L["motor_u"], np.repeat(u[:, None], 4, 1), atol=1e-5)
+        np.testing.assert_allclose(L["rotor_thrust"][1:], np.repeat((c2 * u * u + c1 * u + c0)[1:, None], 4, 1),
+                                   atol=1e-5)
 
 
 def test_rotor_wrench_in_flight_matches(asset, fused, newton_sim):
