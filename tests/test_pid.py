@@ -213,19 +213,24 @@ def test_pwm_correction_and_clipping():
 
 
 def test_mixer_matches_the_asset_wrench(asset):
-    """Raising the motors of a positive roll / pitch / yaw correction gives that torque in the sim."""
-    from warphop.kernels.dynamics import rotor_wrench  # noqa: F401  (the sim's own wrench map)
+    """Raising the motors of a positive roll / pitch / yaw correction spins the simulated body about
+    that axis, positively, and (almost) only about it: the mixer's signs against the simulator's
+    own wrench (paper eq. 8), flown in free flight from hover-level commands."""
+    import warphop
 
     roll, pitch, yaw = mixer_signs(asset)
-    x = np.array([r.position[0] for r in asset.rotors])
-    y = np.array([r.position[1] for r in asset.rotors])
-    spin = np.array([r.spin for r in asset.rotors])
-    du = 0.01
-    for k, signs in enumerate((roll, pitch, yaw)):
-        u = 0.5 + du * np.array(signs)
-        F = -0.237 * u ** 2 + 0.813 * u + 0.0113
-        tau = np.array([np.dot(y, F), -np.dot(x, F), -np.sum(spin * asset.rotors[0].yaw_coeff * u ** 2)])
-        assert tau[k] > 0 and np.all(np.abs(np.delete(tau, k)) < 1e-3 * abs(tau[k]))
+    sim = warphop.Simulator(3, asset=asset)
+    s0, s1 = sim.state(), sim.state()
+    sim.reset(s0, pos=np.tile([0.0, 0.0, 2.0], (3, 1)), u0=0.5)
+    c = sim.control()
+    c.u_target.assign((0.5 + 0.05 * np.array([roll, pitch, yaw], np.float32)).astype(np.float32))
+    for _ in range(8):  # past the 3-step delay, into the lag
+        sim.step(s0, s1, c)
+        s0, s1 = s1, s0
+    w = s0.numpy()["body_w"]  # body-frame rates [rad/s], row k: the correction about axis k
+    for k in range(3):
+        assert w[k, k] > 0, w
+        assert np.all(np.abs(np.delete(w[k], k)) < 0.02 * w[k, k]), w
 
 
 # ------------------------------------------------------------------------------------------------
