@@ -112,7 +112,7 @@ def cmd_compare(args) -> int:
 
 
 def add_subcommands(sub) -> None:
-    t = sub.add_parser("train", help="train the PPO hopping policy with rsl-rl-lib (presets: paper, cpu)")
+    t = sub.add_parser("train", help="train the PPO hopping policy with rsl-rl-lib (presets: paper, cpu, finetune)")
     t.add_argument("--preset", default="cpu", choices=["paper", "cpu", "finetune"],
                    help="paper: Table II exactly (4096 envs x 256 steps x 250 it); cpu: behaviour cloning of the PID "
                         "then PPO, sized for two cores (default); finetune: PPO from the shipped PID clone with a "

@@ -41,12 +41,29 @@ def _sim_for(controller, num_envs: int, asset=None, device="cpu") -> Simulator:
     return Simulator(num_envs, asset, cfg, device=device)
 
 
+MAX_TARGET_Z = 3.0
+"""Highest commanded apex accepted by ``play`` [m] (the asset and the controllers are built for 1-1.5 m)."""
+
+
 def play(spec: str = "ppo", seed: int = 0, duration: float = PLAY_PROTOCOL["duration"], num_envs: int = 1,
          target=PLAY_PROTOCOL["target"], init_pos=PLAY_PROTOCOL["init_pos"], asset=None, progress=None,
          device="cpu") -> tuple[dict, dict]:
-    """(trajectory arrays, metrics) of the play protocol."""
-    ctrl = make_controller(spec, seed)
+    """(trajectory arrays, metrics) of the play protocol.
+
+    Raises ValueError naming ``--target`` / ``--init-pos`` for a commanded apex at or below the
+    touchdown height (the foot's offset below the COM) or above ``MAX_TARGET_Z``, or a start whose
+    foot would be below the ground."""
     asset = load_asset(asset) if not hasattr(asset, "body_mass") else asset
+    tz = np.asarray(target, np.float64).reshape(-1, 3)[:, 2]
+    z0 = float(np.asarray(init_pos, np.float64).reshape(-1, 3)[:, 2].min())
+    bad = tz[(tz <= asset.foot_offset) | (tz > MAX_TARGET_Z)]
+    if bad.size:
+        raise ValueError(f"--target: the commanded apex z must lie in ({asset.foot_offset:.3f}, {MAX_TARGET_Z:g}] m "
+                         f"(above the touchdown height, the foot below the COM), got {float(bad[0])}")
+    if z0 < asset.foot_offset:
+        raise ValueError(f"--init-pos: the start height z must be >= {asset.foot_offset:.3f} m (the foot would start "
+                         f"below the ground), got {z0}")
+    ctrl = make_controller(spec, seed)
     sim = _sim_for(ctrl, num_envs, asset, device)
     sim.actuation.set_motor_delay(_delay_steps(PLAY_PROTOCOL["delay"], sim))
     sim.actuation.motor_tau.fill_(PLAY_PROTOCOL["motor_tau"])

@@ -85,7 +85,19 @@ def train(cfg: TrainConfig, run_dir, resume: str | None = None, env_overrides: d
         torch.set_num_threads(cfg.torch_threads)
     torch.manual_seed(cfg.seed)
     run_dir = pathlib.Path(run_dir)
+    created = not run_dir.exists()
     run_dir.mkdir(parents=True, exist_ok=True)
+    try:
+        return _train(cfg, run_dir, resume, env_overrides, quiet)
+    except BaseException:
+        if created and not any(run_dir.glob("model_*.pt")):  # nothing worth keeping: leave no partial run
+            import shutil
+
+            shutil.rmtree(run_dir, ignore_errors=True)
+        raise
+
+
+def _train(cfg: TrainConfig, run_dir: pathlib.Path, resume, env_overrides, quiet) -> dict:
     env_cfg = make_env_config(cfg, **(env_overrides or {}))
     env = HopperEnv(env_cfg)
     (run_dir / "config.json").write_text(json.dumps({"train": dataclasses.asdict(cfg),
