@@ -3,7 +3,7 @@ import os
 import numpy as np
 import pytest
 
-pytest_plugins = ["pytester"]  # tests/test_safety.py runs this conftest's CI rule on a scratch suite
+pytest_plugins = ["pytester"]  # tests/test_suite_rules.py runs this conftest's CI rule on a scratch suite
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 

@@ -147,16 +147,3 @@ def test_random_packet_loss_trips_exactly_when_a_packet_is_too_old():
             assert len(first_trip) == 0
     assert 0 < s.tripped.sum() < 16  # 0.2^3 per packet: some of 16 environments in 1 s, not all
 
-
-def test_a_skip_fails_in_ci_and_stays_a_skip_elsewhere(pytester, monkeypatch):
-    import pathlib
-
-    pytester.makeconftest(pathlib.Path(__file__).with_name("conftest.py").read_text())
-    pytester.makepyfile("import pytest\n\ndef test_needs_widget():\n    pytest.skip('no widget installed')\n\n"
-                        "@pytest.mark.skipif(True, reason='file not shipped')\ndef test_needs_file():\n    pass\n")
-    monkeypatch.setenv("CI", "true")
-    r = pytester.runpytest_inprocess("-p", "no:cacheprovider")
-    r.assert_outcomes(failed=1, errors=1)  # a skip in setup (skipif) fails as an error
-    assert "no widget installed" in r.stdout.str() and "file not shipped" in r.stdout.str()
-    monkeypatch.setenv("CI", "")
-    pytester.runpytest_inprocess("-p", "no:cacheprovider").assert_outcomes(skipped=2)
