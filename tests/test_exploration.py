@@ -230,6 +230,11 @@ def test_a_mode_noise_run_resumes_and_its_checkpoint_loads_as_a_plain_determinis
                   **{**TINY, "critic_warmup_iterations": 1, "max_iterations": 3})
     rec2 = train(cfg2, tmp_path / "r", resume=str(tmp_path / "r" / "policy.pt"), quiet=True)
     assert [h["iteration"] for h in rec2["history"]] == [0, 1, 2]
+    # the clone's normaliser stays frozen across the resume, as in the run before it
+    before = load_checkpoint(tmp_path / "r" / "model_0.pt")["actor_state_dict"]
+    after = load_checkpoint(tmp_path / "r" / "policy.pt")["actor_state_dict"]
+    for k in ("obs_normalizer._mean", "obs_normalizer._var", "obs_normalizer.count"):
+        assert torch.equal(before[k], after[k]), k
 
 
 def test_checkpoint_selection_by_power_keeps_tracking_and_sustain_first():

@@ -119,7 +119,7 @@ def _train(cfg: TrainConfig, run_dir: pathlib.Path, resume, env_overrides, quiet
                 rows = []
             history.extend(r for r in rows if isinstance(r, dict) and r.get("iteration", 1e9)
                            < runner.current_learning_iteration)
-        if cfg.bc_teacher:
+        if cfg.bc_teacher or cfg.init_actor:  # the warm-started actor's normaliser stays frozen
             freeze_normaliser(runner.alg.get_policy())
     elif cfg.bc_teacher:
         bc_stats = warm_start(runner, cfg, env_cfg, quiet)
