@@ -14,10 +14,10 @@ Per control step (10 ms), with everything on the simulator's device:
 Observations come back as a ``TensorDict`` with two groups: ``"policy"``, the paper's o_t (the
 actor's only input), and ``"privileged"`` (``warphop.observation.privileged_layout``: the noise-free
 state, the realized and pending motor commands, the episode's tau_m, delay and effectiveness, and
-P_hat), which a training preset may add to the critic's input (asymmetric actor-critic). ``extras["time_outs"]`` flags 15 s time-outs (so PPO bootstraps them),
-``extras["log"]`` carries ``Episode_Reward/<term>`` (mean per-second return of each term over the
-episodes that ended this step, Isaac Lab's convention), ``Episode_Termination/*`` and
-``Curriculum/difficulty``.
+P_hat), which a training preset may add to the critic's input (asymmetric actor-critic).
+``extras["time_outs"]`` flags 15 s time-outs (so PPO bootstraps them), ``extras["log"]`` carries
+``Episode_Reward/<term>`` (mean per-second return of each term over the episodes that ended this
+step, Isaac Lab's convention), ``Episode_Termination/*`` and ``Curriculum/difficulty``.
 """
 
 from __future__ import annotations
@@ -284,7 +284,7 @@ class HopperEnv:
         self._params = make_reward_params(cfg, self.dt, self.asset.g)
         self.privileged_layout = privileged_layout(self.sim.model.history_len)
         self.privileged_dim = max(stop for _, stop, _ in self.privileged_layout.values())
-        self.rollout_stats = RolloutStats(n, dev)
+        self.rollout_stats = RolloutStats(dev)
 
         if cfg.variant == "power_proxy":
             self.estimator = None
@@ -487,7 +487,7 @@ class RolloutStats:
     """Running sums over the env steps since the last :meth:`pop` (the trainer pops once per PPO
     iteration): each reward term's contribution, P_hat, thrust, contact, falls and time-outs."""
 
-    def __init__(self, n: int, device):
+    def __init__(self, device):
         self.device = device
         self.clear()
 

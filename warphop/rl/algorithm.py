@@ -61,6 +61,5 @@ class WarmStartPPO(PPO):
         with torch.inference_mode():
             obs = st.observations.flatten(0, 1)
             self.actor.distribution.update(self.actor.mlp(self.actor.get_latent(obs)))
-            new = tuple(p for p in self.actor.output_distribution_params)
             old = tuple(p.flatten(0, 1) for p in st.distribution_params)
-            return float(self.actor.get_kl_divergence(old, new).mean())
+            return float(self.actor.get_kl_divergence(old, self.actor.output_distribution_params).mean())

@@ -141,7 +141,6 @@ class ColoredGaussianDistribution(GaussianDistribution):
         else:
             self.basis = None
         self.betas = betas
-        self.beta = betas[0]
         self.seq_len = int(seq_len)
         self.rollout = False
         """True while rollout samples should use (and advance) the noise state."""
