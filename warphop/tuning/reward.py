@@ -258,6 +258,24 @@ class Carry:
 
 
 @dataclasses.dataclass
+class StepOut:
+    """What one closed-loop control step produced besides the new :class:`Carry` (tensors (N, ...))."""
+
+    obs: torch.Tensor
+    """o_t the actor saw (N, 37), noise included."""
+    action: torch.Tensor
+    """a_t in [-1, 1] (N, 4)."""
+    pwm: torch.Tensor
+    """The ESC command u_target[t-d] (N, 4), what the estimator and the plant read."""
+    terms: torch.Tensor
+    """Every reward term's contribution (N, 18), ``TERM_NAMES`` order."""
+    terminated: torch.Tensor
+    """The env's termination of this transition (N,) bool."""
+    vz_prev: torch.Tensor
+    """Vertical COM speed before the step (N,) [m/s] (apex detection)."""
+
+
+@dataclasses.dataclass
 class WindowStats:
     """What one rollout window returns."""
 
@@ -354,6 +372,31 @@ class ClosedLoop:
         for k, v in values.items():
             self.base[k] = float(v)
 
+    # -- one control step --------------------------------------------------------------------
+    def step(self, theta: dict, carry: Carry, noise_t: torch.Tensor, P: dict, smooth: bool = True,
+             action_noise: torch.Tensor | None = None) -> tuple[Carry, StepOut]:
+        """One closed-loop control step from ``carry`` (on torch's graph unless under ``no_grad``):
+        o_t, a_t = clip(actor(o_t) (+ ``action_noise``), -1, 1), the ESC command u_target[t-d] into
+        the estimator's history, the simulator step and every reward term of the env. The plant and
+        the ``alive`` mask are left to the caller (``alive`` is carried unchanged)."""
+        st, hist = carry.state, carry.action_hist
+        obs = observation(st, carry.contact, self.target, hist, noise_t)
+        mean = torch.func.functional_call(self.actor, theta, (obs,))
+        a = (mean if action_noise is None else mean + action_noise).clamp(-1.0, 1.0)
+        u = 0.5 * a + 0.5
+        mh = st["motor_hist"]
+        ar = torch.arange(u.shape[0], device=self.dev)
+        pwm = torch.where((self.delay > 0)[:, None], mh[ar, (self.delay - 1).clamp(min=0)], u)  # u_target[t-d]
+        pf = carry.power.push(pwm)
+        p_hat = self.estimator(pf.features())
+        out = sim_step(self.sim, st, u)
+        st2 = {f: out[f] for f in SIM_FIELDS}
+        c = out["contact"]
+        terms, term, dxy = reward_terms(P, st2, c, self.target, a, hist[:, -4:], p_hat, carry.d_xy,
+                                        self.smooth if smooth else None, self.contact_threshold)
+        new = Carry(st2, c, carry.rotor_speed, carry.soc, pf, torch.cat([hist[:, 4:], a], 1), dxy, carry.alive)
+        return new, StepOut(obs, a, pwm, terms, term, st["body_v"][:, 2])
+
     # -- rollout ----------------------------------------------------------------------------
     def rollout(self, theta: dict, carry: Carry, steps: int, noise: torch.Tensor, logphi=None, names=(),
                 plant: bool = True, smooth: bool = True, record: list | None = None,
@@ -366,9 +409,8 @@ class ClosedLoop:
         drops of the burn-in; graph-free use only)."""
         P = self.params(logphi, names)
         n = self.cfg.num_envs
-        ar = torch.arange(n, device=self.dev)
-        st, c, w_r, soc, pf = carry.state, carry.contact, carry.rotor_speed, carry.soc, carry.power
-        hist, dxy, alive = carry.action_hist, carry.d_xy, carry.alive.clone()
+        cur = carry
+        w_r, soc, alive = carry.rotor_speed, carry.soc, carry.alive.clone()
         J = torch.zeros((), device=self.dev)
         terms_sum = torch.zeros(n, 18, device=self.dev)
         energy = torch.zeros(n, device=self.dev)
@@ -378,31 +420,20 @@ class ClosedLoop:
         alive_steps = torch.zeros(n, device=self.dev)
         tz = self.target[:, 2]
         for t in range(steps):
-            obs = observation(st, c, self.target, hist, noise[t])
+            cur, o = self.step(theta, cur, noise[t], P, smooth)
             if record is not None:
-                record.append(obs.detach()[alive])
-            a = torch.func.functional_call(self.actor, theta, (obs,)).clamp(-1.0, 1.0)
-            u = 0.5 * a + 0.5
-            mh = st["motor_hist"]
-            pwm = torch.where((self.delay > 0)[:, None], mh[ar, (self.delay - 1).clamp(min=0)], u)  # u_target[t-d]
-            pf = pf.push(pwm)
-            p_hat = self.estimator(pf.features())
-            vz_prev = st["body_v"][:, 2]
-            out = sim_step(self.sim, st, u)
-            st = {f: out[f] for f in SIM_FIELDS}
-            c = out["contact"]
-            terms, term, dxy = reward_terms(P, st, c, self.target, a, hist[:, -4:], p_hat, dxy,
-                                            self.smooth if smooth else None, self.contact_threshold)
+                record.append(o.obs.detach()[alive])
+            st, c, terms, term = cur.state, cur.contact, o.terms, o.terminated
             m = alive.to(terms.dtype)
             R = terms.sum(1) * m
             J = J + R.sum() / n
             terms_sum = terms_sum + terms.detach() * m[:, None]
             alive_steps = alive_steps + m
             if plant:
-                w_r, soc, p_el = plant_step(self.plant, w_r, soc, pwm, self.dt)
+                w_r, soc, p_el = plant_step(self.plant, w_r, soc, o.pwm, self.dt)
                 energy = energy + p_el * self.dt * m
                 z, vz = st["body_p"][:, 2], st["body_v"][:, 2]
-                apex = ((vz_prev > 0) & (vz <= 0) & (c < 0.5)).to(z.dtype) * m
+                apex = ((o.vz_prev > 0) & (vz <= 0) & (c < 0.5)).to(z.dtype) * m
                 apex_sq = apex_sq + apex * (z - tz) ** 2
                 apex_n = apex_n + apex
                 q = st["body_q"]
@@ -410,18 +441,19 @@ class ClosedLoop:
                 p_t = torch.sigmoid((q[:, 0] ** 2 + q[:, 1] ** 2 - self.base["term_tilt"]) / self.cfg.fail_scale_tilt)
                 log_survive = log_survive + (torch.log1p(-p_z.clamp(max=1 - 1e-6)) +
                                              torch.log1p(-p_t.clamp(max=1 - 1e-6))) * m
-            hist = torch.cat([hist[:, 4:], a], 1)
             alive = alive & ~term
             if hold is not None:
                 keep = t < hold
                 k1 = keep[:, None]
                 st = {f: torch.where(keep.view(-1, *([1] * (v.dim() - 1))), carry.state[f], v) for f, v in st.items()}
                 c, soc = torch.where(keep, carry.contact, c), torch.where(keep, carry.soc, soc)
-                w_r, hist = torch.where(k1, carry.rotor_speed, w_r), torch.where(k1, carry.action_hist, hist)
-                dxy, alive = torch.where(keep, carry.d_xy, dxy), torch.where(keep, carry.alive, alive)
-                pf = PowerFeatures(torch.where(keep[:, None, None], carry.power.hist, pf.hist),
-                                   torch.where(keep, carry.power.s, pf.s), pf.stride)
-        new = Carry(st, c, w_r, soc, pf, hist, dxy, alive)
+                w_r = torch.where(k1, carry.rotor_speed, w_r)
+                hist = torch.where(k1, carry.action_hist, cur.action_hist)
+                dxy, alive = torch.where(keep, carry.d_xy, cur.d_xy), torch.where(keep, carry.alive, alive)
+                pf = PowerFeatures(torch.where(keep[:, None, None], carry.power.hist, cur.power.hist),
+                                   torch.where(keep, carry.power.s, cur.power.s), cur.power.stride)
+                cur = Carry(st, c, w_r, soc, pf, hist, dxy, alive)
+        new = Carry(cur.state, cur.contact, w_r, soc, cur.power, cur.action_hist, cur.d_xy, alive)
         parts = {"returns": (terms_sum.sum(0) / n).tolist(), "failed": float((~alive).float().mean())}
         O = None
         if plant:
