@@ -355,6 +355,43 @@ class ClosedLoop:
                      z(n, 20), torch.sqrt((self.target[:, :2] ** 2).sum(1)), torch.ones(n, dtype=torch.bool,
                                                                                       device=self.dev))
 
+    def reset_envs(self, carry: Carry, ids: torch.Tensor, rng: np.random.Generator) -> Carry:
+        """A new episode for environments ``ids`` (1-d long tensor): new target and drop height, new
+        actuation draw (as :meth:`reset`), level and at rest. Returns a new carry (graph-free)."""
+        c, k = self.cfg, int(ids.numel())
+        if k == 0:
+            return carry
+        tz = torch.as_tensor(rng.uniform(*c.target_z_range, k), dtype=torch.float32, device=self.dev)
+        z0 = torch.as_tensor(rng.uniform(*c.init_z_range, k), dtype=torch.float32, device=self.dev)
+        self.target[ids] = torch.stack([torch.zeros_like(tz), torch.zeros_like(tz), tz], 1)
+        act = self.sim.actuation
+        f32 = lambda x: torch.as_tensor(np.asarray(x, np.float32), device=self.dev)  # noqa: E731
+        if c.randomize:
+            d = rng.integers(2, 5, k)
+            _torch(act.motor_tau)[ids] = f32(rng.uniform(0.10, 0.14, k))
+            _torch(act.eff_force)[ids] = f32(rng.uniform(0.95, 1.05, k))
+            _torch(act.eff_torque)[ids] = f32(rng.uniform(0.9, 1.1, (k, 3)))
+        else:
+            d = np.full(k, 3)
+            _torch(act.motor_tau)[ids] = 0.125
+            _torch(act.eff_force)[ids] = 1.0
+            _torch(act.eff_torque)[ids] = 1.0
+        delay = self.delay.clone()
+        delay[ids] = torch.as_tensor(d, dtype=torch.long, device=self.dev)
+        act.set_motor_delay(delay.cpu().numpy())
+        self.delay = delay
+        st = {f: v.detach().clone() for f, v in carry.state.items()}
+        for f in SIM_FIELDS:
+            st[f][ids] = 0.0
+        st["body_p"][ids, 2] = z0
+        st["body_q"][ids, 3] = 1.0
+        rows = lambda t, v=0.0: t.detach().clone().index_fill_(0, ids, v)  # noqa: E731
+        alive = carry.alive.clone()
+        alive[ids] = True
+        return Carry(st, rows(carry.contact), rows(carry.rotor_speed), rows(carry.soc, 1.0),
+                     PowerFeatures(rows(carry.power.hist), rows(carry.power.s), carry.power.stride),
+                     rows(carry.action_hist), rows(carry.d_xy), alive)
+
     def noise(self, seed: int, steps: int) -> torch.Tensor:
         """Observation noise (steps, N, 37), seeded."""
         g = torch.Generator(device="cpu").manual_seed(int(seed))

@@ -1,0 +1,574 @@
+"""``warphop train --algo apg``: short-horizon analytic policy gradients through the simulator (SHAC).
+
+The actor is the PPO actor (37-d o_t, 256-128 ELU, 4 motor commands, rsl-rl's ``MLPModel``); its
+gradient comes from the simulator instead of from sampled returns. One iteration:
+
+1. ``horizon`` control steps of ``num_envs`` hoppers from where the previous window stopped, on
+   torch's graph through the closed loop of ``warphop.tuning.reward.ClosedLoop`` (actor ->
+   u_target -> delay -> estimator P_hat and ``Simulator.step`` through ``wp.Tape`` -> every reward
+   term of eq. 17-18, the env's reward);
+2. actor loss L = -1 / (N H) sum_i [ sum_t gamma^t m_it R_it + gamma^H m_iH V'(s_iH) ], m the
+   alive mask (a terminating step still earns its reward, nothing after it), V' the target
+   critic at the window's end (on the graph: the state's gradient flows through it);
+3. one backward pass, a non-finite gradient stops the run (naming the iteration and the control
+   steps of the window), gradient-norm clipping, one Adam step;
+4. the critic V (noise-free observation plus the realised and pending motor commands) fitted to
+   TD(lambda) targets of the window computed with V', then V' <- alpha V' + (1 - alpha) V;
+5. environments that terminated or ran past ``episode_s`` restart (new target, drop height and
+   actuation draw) before the next window.
+
+Xu et al., "Accelerated Policy Learning with Parallel Differentiable Simulation" (ICLR 2022) is the
+method; the numbers here are this task's (docs/apg.md). Checkpoints have the PPO checkpoint's format
+(``warphop.rl.checkpoint``), so ``play``, ``evaluate``, ``compare``, ``export-onnx`` and the viewer
+take them as ``ppo:PATH``.
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+import json
+import math
+import pathlib
+import time
+
+import numpy as np
+import torch
+from torch import nn
+
+from warphop.rl.checkpoint import FORMAT, CheckpointError, load_checkpoint, save_checkpoint
+
+__all__ = ["APGConfig", "APGTrainer", "APGError", "train_apg"]
+
+
+@dataclasses.dataclass
+class APGConfig:
+    """Settings of ``warphop train --algo apg``. Defaults fit two CPU cores."""
+
+    preset: str = "apg"
+    """Name written into the run record and the checkpoint (``train_cfg.preset``)."""
+    num_envs: int = 256
+    """Hoppers rolled out in parallel."""
+    horizon: int = 32
+    """Control steps per differentiable window (0.32 s at 100 Hz; a hop cycle at 1.2 m is ~0.9 s)."""
+    max_iterations: int = 1500
+    """Windows (actor updates)."""
+    gamma: float = 0.99
+    """Discount per control step."""
+    lam: float = 0.95
+    """TD(lambda) of the critic targets."""
+    actor_lr: float = 1.0e-4
+    """Adam learning rate of the actor."""
+    critic_lr: float = 1.0e-3
+    """Adam learning rate of the critic."""
+    critic_iterations: int = 8
+    """Critic mini-batch steps per window."""
+    critic_mini_batches: int = 4
+    """Mini-batches the window's samples are split into for each critic step."""
+    target_alpha: float = 0.2
+    """Target critic update V' <- alpha V' + (1 - alpha) V after each window."""
+    max_grad_norm: float = 1.0
+    """Clip of the actor's gradient norm."""
+    actor_step: str = "adam"
+    """How the actor moves along its gradient: ``adam`` (Adam with ``actor_lr``, SHAC's choice) or
+    ``trust`` (a step that changes the actor's mean actions on the window's own observations by an
+    RMS of ``action_step``: a KL trust region, as the reward tuner's look-ahead step)."""
+    action_step: float = 0.005
+    """RMS change of the mean action per ``trust`` step (actions in [-1, 1])."""
+    bootstrap: bool = True
+    """Add the target critic's value at the window's end to the actor's objective (SHAC); False =
+    the window's discounted return alone."""
+    critic_warmup_iterations: int = 50
+    """First windows that fit only the critic (the actor stays as it started): the window-end
+    value V' enters the actor's loss with its gradient, and an untrained critic's gradient is noise."""
+    actor_hidden: tuple[int, ...] = (256, 128)
+    """Actor MLP hidden layers (ELU), as PPO's."""
+    critic_hidden: tuple[int, ...] = (256, 128)
+    """Critic MLP hidden layers (ELU)."""
+    init_actor: str = "assets/policy/pid_clone.pt"
+    """Start the actor (weights and frozen observation normaliser) from this checkpoint; "" = a
+    random actor whose normaliser is fitted on its own first rollout."""
+    episode_s: float = 15.0
+    """Episodes restart after this long (checked between windows) [s]."""
+    target_z_range: tuple[float, float] = (1.0, 1.5)
+    """Commanded apex heights [m] (§II-M)."""
+    init_z_range: tuple[float, float] = (0.8, 1.5)
+    """Drop heights [m] (§II-M)."""
+    randomize: bool = True
+    """Delay 2-4 steps, tau_m 0.10-0.14 s and effectiveness drawn per episode, as in training."""
+    obs_noise_std: float = 0.01
+    """Observation noise of the actor's input (§II-D)."""
+    action_noise_std: float = 0.0
+    """Std of Gaussian noise added to the actor's mean action in the rollouts (reparameterised:
+    the gradient passes through it); 0 = deterministic rollouts."""
+    hover_z: float = 0.05
+    """Smooth surrogate temperature of 1[z > z_hov] in the hover penalty [m] (0 = the env's hard
+    indicator)."""
+    hover_v: float = 0.05
+    """Smooth surrogate temperature of 1[|v_z| < v_hov] [m/s]."""
+    eval_interval: int = 25
+    """Evaluate the deterministic actor on a fixed validation batch every this many iterations."""
+    eval_s: float = 8.0
+    """Length of the validation rollout [s] (24 hoppers, 1.0-1.5 m, nominal actuation, plant on)."""
+    save_interval: int = 50
+    """Write ``model_<it>.pt`` every this many iterations (and at the end)."""
+    select_best: bool = True
+    """After training, evaluate the saved checkpoints (``warphop evaluate`` at 1.0 / 1.3 / 1.5 m)
+    and make the best by ``select_by`` ``policy.pt``."""
+    select_by: str = "power"
+    """``apex`` or ``power`` (see ``TrainConfig.select_by``)."""
+    select_apex_error: float = 0.06
+    """Apex-error bound [m] of ``select_by = "power"``."""
+    seed: int = 42
+    """Seeds the actor/critic initialisation, resets, actuation draws and noise."""
+    device: str = "cpu"
+    """Warp / torch device."""
+    torch_threads: int = 0
+    """torch intra-op threads (0 = torch's default)."""
+    # fields the shared checkpoint format reads (``warphop.rl.policy.load_actor_model``, export)
+    obs_normalization: bool = True
+    """The actor normalises its input (always, as PPO's)."""
+    init_noise_std: float = 0.05
+    """Std stored in the checkpoint's Gaussian head (unused by APG, read by PPO fine-tuning)."""
+    variant: str = "full"
+    """Reward variant (APG trains on the full reward)."""
+
+    def validate(self) -> "APGConfig":
+        for f in dataclasses.fields(self):
+            v = getattr(self, f.name)
+            vals = v if isinstance(v, tuple) else (v,)
+            if any(isinstance(x, float) and not math.isfinite(x) for x in vals):
+                raise ValueError(f"APGConfig.{f.name} must be finite, got {v}")
+        if self.critic_warmup_iterations < 0:
+            raise ValueError(f"APGConfig.critic_warmup_iterations must be >= 0, got {self.critic_warmup_iterations}")
+        for name in ("num_envs", "horizon", "max_iterations", "critic_iterations", "critic_mini_batches",
+                     "eval_interval", "save_interval"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"APGConfig.{name} must be >= 1, got {getattr(self, name)}")
+        for name in ("gamma", "lam", "target_alpha"):
+            if not 0.0 <= getattr(self, name) <= 1.0:
+                raise ValueError(f"APGConfig.{name} must lie in [0, 1], got {getattr(self, name)}")
+        for name in ("actor_lr", "critic_lr", "max_grad_norm", "episode_s", "eval_s"):
+            if getattr(self, name) <= 0:
+                raise ValueError(f"APGConfig.{name} must be > 0, got {getattr(self, name)}")
+        if self.action_noise_std < 0 or self.obs_noise_std < 0:
+            raise ValueError("APGConfig.action_noise_std and obs_noise_std must be >= 0")
+        if self.actor_step not in ("adam", "trust"):
+            raise ValueError(f"APGConfig.actor_step must be 'adam' or 'trust', got {self.actor_step!r}")
+        if self.action_step <= 0:
+            raise ValueError(f"APGConfig.action_step must be > 0, got {self.action_step}")
+        if self.select_by not in ("apex", "power"):
+            raise ValueError(f"APGConfig.select_by must be 'apex' or 'power', got {self.select_by!r}")
+        if self.variant != "full":
+            raise ValueError(f"APGConfig.variant: APG trains on the full reward only, got {self.variant!r}")
+        return self
+
+
+class APGError(RuntimeError):
+    """The run cannot go on (e.g. a non-finite gradient); the message names iteration and window."""
+
+
+class _Actor(nn.Module):
+    """The deterministic actor a = mlp(normalise(o)) sharing its modules with an rsl-rl MLPModel."""
+
+    def __init__(self, model):
+        super().__init__()
+        self.obs_normalizer = model.obs_normalizer
+        self.mlp = model.mlp
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        return self.mlp(self.obs_normalizer(obs))
+
+
+def _mlp(n_in: int, hidden, n_out: int) -> nn.Sequential:
+    layers, d = [], n_in
+    for h in hidden:
+        layers += [nn.Linear(d, h), nn.ELU()]
+        d = h
+    layers.append(nn.Linear(d, n_out))
+    return nn.Sequential(*layers)
+
+
+class _Critic(nn.Module):
+    """V(s): an ELU MLP on running-normalised inputs."""
+
+    def __init__(self, n_in: int, hidden):
+        super().__init__()
+        from rsl_rl.modules import EmpiricalNormalization
+
+        self.norm = EmpiricalNormalization(n_in)
+        self.mlp = _mlp(n_in, hidden, 1)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.mlp(self.norm(x)).squeeze(-1)
+
+
+def _resolve_asset_path(path: str) -> pathlib.Path:
+    p = pathlib.Path(path)
+    if not p.is_file() and p.parts[:1] == ("assets",):  # a shipped file, also outside the checkout
+        from importlib import resources
+
+        p = pathlib.Path(str(resources.files("warphop.assets").joinpath(*p.parts[1:])))
+    return p
+
+
+class APGTrainer:
+    """The SHAC-style trainer; :meth:`iteration` runs one window and one update."""
+
+    def __init__(self, cfg: APGConfig):
+        from rsl_rl.models import MLPModel
+        from tensordict import TensorDict
+
+        from warphop.observation import OBS_DIM
+        from warphop.tuning.reward import ClosedLoop, RewardTuneConfig
+
+        self.cfg = cfg.validate()
+        torch.manual_seed(cfg.seed)
+        obs = TensorDict({"policy": torch.zeros(1, OBS_DIM)}, batch_size=[1])
+        self.model = MLPModel(obs, {"actor": ["policy"]}, "actor", 4, hidden_dims=list(cfg.actor_hidden),
+                              activation="elu", obs_normalization=True,
+                              distribution_cfg={"class_name": "GaussianDistribution", "init_std": cfg.init_noise_std})
+        self.fit_normaliser = not cfg.init_actor
+        if cfg.init_actor:
+            d = load_checkpoint(_resolve_asset_path(cfg.init_actor))
+            state = dict(d["actor_state_dict"])
+            state.update({f"distribution.{k}": v.clone() for k, v in self.model.distribution.state_dict().items()})
+            try:
+                self.model.load_state_dict(state)
+            except RuntimeError as exc:
+                raise CheckpointError(f"{cfg.init_actor}: its actor does not match actor_hidden "
+                                      f"{cfg.actor_hidden} ({str(exc).splitlines()[0]})") from None
+        self.model.eval()  # the normaliser learns only in the from-scratch fit below
+        self.actor = _Actor(self.model)
+        tune_cfg = lambda n, rand: RewardTuneConfig(  # noqa: E731
+            num_envs=n, target_z_range=cfg.target_z_range, init_z_range=cfg.init_z_range, randomize=rand,
+            obs_noise_std=cfg.obs_noise_std, device=cfg.device, hover_z=cfg.hover_z, hover_v=cfg.hover_v)
+        self.loop = ClosedLoop(tune_cfg(cfg.num_envs, cfg.randomize), self.actor)
+        self.dev = self.loop.dev
+        self.dt = self.loop.dt
+        self.P = self.loop.params(None, ())
+        self.rng = np.random.default_rng(cfg.seed)
+        self.gen = torch.Generator(device="cpu").manual_seed(cfg.seed)
+        self.carry = self.loop.reset(int(self.rng.integers(2**31)))
+        self.episode_steps = int(round(cfg.episode_s / self.dt))
+        # staggered episode clocks, so the restarts spread over time
+        self.ep_len = torch.as_tensor(self.rng.integers(0, self.episode_steps, cfg.num_envs), device=self.dev)
+        n_in = self._critic_input(self.carry).shape[1]
+        self.critic = _Critic(n_in, cfg.critic_hidden).to(self.dev)
+        self.target_critic = copy.deepcopy(self.critic)
+        for q in self.target_critic.parameters():
+            q.requires_grad_(False)
+        self.actor_opt = torch.optim.Adam(self.actor.mlp.parameters(), lr=cfg.actor_lr)
+        self.critic_opt = torch.optim.Adam(self.critic.mlp.parameters(), lr=cfg.critic_lr)
+        self.iteration_k = 0
+        self.env_steps = 0
+        self._val = None
+        if self.fit_normaliser:
+            self._fit_actor_normaliser()
+
+    # -- pieces ---------------------------------------------------------------------------------
+    def _critic_input(self, carry) -> torch.Tensor:
+        """Noise-free o_t, the realised commands u and the pending ESC commands (N, 37 + 4 + 4 H)."""
+        from warphop.tuning.differentiable import observation
+
+        st = carry.state
+        o = observation(st, carry.contact, self.loop.target, carry.action_hist)
+        return torch.cat([o, st["motor_u"], st["motor_hist"].reshape(o.shape[0], -1)], 1)
+
+    def _noise(self, shape, std: float) -> torch.Tensor | None:
+        if std <= 0:
+            return None
+        return (std * torch.randn(*shape, generator=self.gen)).to(self.dev)
+
+    def _theta(self) -> dict:
+        return {**dict(self.actor.named_parameters()), **dict(self.actor.named_buffers())}
+
+    def _fit_actor_normaliser(self, steps: int = 100) -> None:
+        """From scratch: the actor's normaliser learns the statistics of its own first rollout."""
+        norm = self.model.obs_normalizer
+        carry = self.carry
+        with torch.no_grad():
+            for t in range(steps):
+                carry, o = self.loop.step(self._theta(), carry, self._noise((self.cfg.num_envs, 37), self.cfg.obs_noise_std),
+                                          self.P)
+                norm.train()
+                norm.update(o.obs)
+                norm.eval()
+
+    def _trust_step(self, obs: torch.Tensor, max_obs: int = 4096) -> float:
+        """theta += delta d / r with d the ascent direction (-grad of the loss) and r the RMS of the
+        mean-action change J_a d over (up to ``max_obs`` of) the window's observations."""
+        names = [k for k, q in self.actor.named_parameters()]
+        params = dict(self.actor.named_parameters())
+        d = {k: -params[k].grad for k in names}
+        if obs.shape[0] > max_obs:
+            obs = obs[torch.randperm(obs.shape[0], generator=self.gen)[:max_obs].to(obs.device)]
+        buffers = dict(self.actor.named_buffers())
+
+        def f(p):
+            return torch.func.functional_call(self.actor, {**p, **buffers}, (obs,))
+        _, jd = torch.func.jvp(f, ({k: params[k].detach() for k in names},), (d,))
+        r = float(torch.sqrt((jd ** 2).mean()))
+        if r > 0:
+            with torch.no_grad():
+                for k in names:
+                    params[k].add_(d[k], alpha=self.cfg.action_step / r)
+        return r
+
+    def _restart(self) -> int:
+        """Restart terminated and timed-out environments; returns how many."""
+        ids = torch.nonzero(~self.carry.alive | (self.ep_len >= self.episode_steps)).flatten()
+        if ids.numel():
+            self.carry = self.loop.reset_envs(self.carry, ids, self.rng)
+            self.ep_len[ids] = 0
+        return int(ids.numel())
+
+    # -- one iteration ----------------------------------------------------------------------------
+    def iteration(self) -> dict:
+        cfg, n, H = self.cfg, self.cfg.num_envs, self.cfg.horizon
+        restarts = self._restart()
+        t0 = time.perf_counter()
+        theta = self._theta()
+        carry = self.carry.detached()
+        obs_noise = self._noise((H + 1, n, 37), cfg.obs_noise_std)
+        act_noise = self._noise((H, n, 4), cfg.action_noise_std)
+        ret = torch.zeros(n, device=self.dev)
+        rewards, masks, terms_done, feats, seen = [], [], [], [], []
+        term_sum = torch.zeros(18, dtype=torch.float64, device=self.dev)
+        alive = carry.alive.clone()
+        disc = 1.0
+        for t in range(H):
+            feats.append(self._critic_input(carry).detach())
+            carry, o = self.loop.step(theta, carry, None if obs_noise is None else obs_noise[t], self.P,
+                                      action_noise=None if act_noise is None else act_noise[t])
+            m = alive.to(o.terms.dtype)
+            r = o.terms.sum(1)
+            ret = ret + disc * m * r
+            disc *= cfg.gamma
+            rewards.append(r.detach())
+            seen.append(o.obs.detach())
+            masks.append(m)
+            terms_done.append(o.terminated & alive)
+            term_sum += (o.terms.detach() * m[:, None]).sum(0).double()
+            alive = alive & ~o.terminated
+            carry.alive = alive
+        f_end = self._critic_input(carry)
+        v_end = self.target_critic(f_end)
+        m_end = alive.to(v_end.dtype)
+        boot = disc * m_end * v_end if cfg.bootstrap else 0.0 * v_end
+        loss = -(ret + boot).sum() / (n * H)
+        t1 = time.perf_counter()
+        self.actor_opt.zero_grad(set_to_none=True)
+        loss.backward()
+        t2 = time.perf_counter()
+        grads = [q.grad for q in self.actor.mlp.parameters() if q.grad is not None]
+        gnorm = float(torch.sqrt(sum((g.double() ** 2).sum() for g in grads)))
+        if not math.isfinite(gnorm):
+            raise APGError(f"non-finite actor gradient at iteration {self.iteration_k} (window of control steps "
+                           f"{self.env_steps}..{self.env_steps + H - 1} per environment); the last checkpoint is "
+                           "kept, resume from it with a smaller actor_lr or horizon")
+        step_rms = 0.0
+        if self.iteration_k >= cfg.critic_warmup_iterations:
+            if cfg.actor_step == "trust":
+                step_rms = self._trust_step(torch.cat(seen))
+            else:
+                nn.utils.clip_grad_norm_(self.actor.mlp.parameters(), cfg.max_grad_norm)
+                self.actor_opt.step()
+        self.carry = carry.detached()
+        self.ep_len += H
+        self.env_steps += H
+        # critic: TD(lambda) targets from the target critic
+        with torch.no_grad():
+            f_all = torch.stack(feats + [f_end.detach()])  # (H + 1, n, d)
+            v_next = self.target_critic(f_all[1:].reshape(-1, f_all.shape[-1])).reshape(H, n)
+            target = torch.zeros(H, n, device=self.dev)
+            g_next = v_next[-1]
+            for t in reversed(range(H)):
+                cont = (~terms_done[t]).to(v_next.dtype)
+                boot = v_next[t] if t == H - 1 else (1 - cfg.lam) * v_next[t] + cfg.lam * g_next
+                g_next = rewards[t] + cfg.gamma * cont * boot
+                target[t] = g_next
+            mask = torch.stack(masks) > 0.5
+            x, y = f_all[:-1][mask], target[mask]
+        self.critic.norm.train()
+        self.critic.norm.update(x)
+        self.critic.norm.eval()
+        self.target_critic.norm.load_state_dict(self.critic.norm.state_dict())
+        vloss = 0.0
+        for _ in range(cfg.critic_iterations):
+            perm = torch.randperm(x.shape[0], generator=self.gen).to(self.dev)
+            for idx in perm.chunk(cfg.critic_mini_batches):
+                l_v = ((self.critic(x[idx]) - y[idx]) ** 2).mean()
+                self.critic_opt.zero_grad(set_to_none=True)
+                l_v.backward()
+                nn.utils.clip_grad_norm_(self.critic.mlp.parameters(), cfg.max_grad_norm)
+                self.critic_opt.step()
+                vloss = float(l_v.detach())
+        with torch.no_grad():
+            for p_t, p in zip(self.target_critic.mlp.parameters(), self.critic.mlp.parameters()):
+                p_t.mul_(cfg.target_alpha).add_((1.0 - cfg.target_alpha) * p)
+        t3 = time.perf_counter()
+        steps = float(torch.stack(masks).sum())
+        from warphop.kernels.env import TERM_NAMES
+
+        rate = (term_sum / max(steps, 1.0) / self.dt).tolist()
+        rec = {"iteration": self.iteration_k, "loss": float(loss), "grad_norm": gnorm, "value_loss": vloss,
+               "value_mean": float(y.mean()), "reward_per_s": float(sum(rate)),
+               **{f"reward_per_s/{k}": r for k, r in zip(TERM_NAMES, rate)},
+               "falls": int(sum(int(d.sum()) for d in terms_done)), "restarts": restarts,
+               "jvp_rms": step_rms, "time_forward_s": t1 - t0, "time_backward_s": t2 - t1, "time_critic_s": t3 - t2}
+        self.iteration_k += 1
+        return rec
+
+    # -- validation -------------------------------------------------------------------------------
+    def validate(self) -> dict:
+        """The deterministic actor on 24 fixed hoppers (1.0-1.5 m x 4, nominal actuation, no
+        observation noise draw other than the seeded one), plant on: mean power, apex RMSE, falls."""
+        from warphop.tuning.reward import ClosedLoop, RewardTuneConfig
+
+        if self._val is None:
+            c = self.cfg
+            vcfg = RewardTuneConfig(num_envs=24, target_z_range=c.target_z_range, init_z_range=c.init_z_range,
+                                    randomize=False, obs_noise_std=c.obs_noise_std, device=c.device)
+            loop = ClosedLoop(vcfg, self.actor)
+            self._val = (loop, int(round(c.eval_s / loop.dt)))
+        loop, steps = self._val
+        carry = loop.reset(12345)
+        heights = torch.linspace(1.0, 1.5, 6, device=self.dev).repeat_interleave(4)
+        loop.target[:, 2] = heights
+        with torch.no_grad():
+            _, st = loop.rollout(self._theta(), carry, steps, loop.noise(12345, steps), smooth=False)
+        p = st.parts
+        return {"val_power_W": p["power_mean"], "val_apex_rmse_m": p["apex_rmse"], "val_failed": p["failed"],
+                "val_reward_per_s": float(st.J) / (steps * loop.dt)}
+
+    # -- checkpoints ------------------------------------------------------------------------------
+    def save(self, path, extra: dict | None = None) -> None:
+        from warphop.env import EnvConfig
+
+        c = self.cfg
+        env_cfg = EnvConfig(num_envs=c.num_envs, seed=c.seed, device=c.device, obs_noise_std=c.obs_noise_std,
+                            target_z_range=c.target_z_range, init_z_range=c.init_z_range, randomize=c.randomize,
+                            curriculum_max=0.0)
+        d = {"actor_state_dict": self.model.state_dict(), "critic_state_dict": self.critic.state_dict(),
+             "optimizer_state_dict": {"actor": self.actor_opt.state_dict(), "critic": self.critic_opt.state_dict(),
+                                      "target_critic": self.target_critic.state_dict()},
+             "iter": self.iteration_k, "infos": extra,
+             "warphop": {"format": FORMAT, "algo": "apg", "train_cfg": dataclasses.asdict(c),
+                         "env_cfg": dataclasses.asdict(env_cfg), "next_iteration": self.iteration_k,
+                         "env_steps": self.env_steps, "torch_rng": torch.get_rng_state(),
+                         "noise_rng": self.gen.get_state(),
+                         "reset_rng": json.dumps(self.rng.bit_generator.state)}}
+        save_checkpoint(path, d)
+
+    def load(self, path) -> None:
+        """Resume: actor, critics, optimisers, iteration and random streams (the hoppers restart)."""
+        d = load_checkpoint(path)
+        meta = d["warphop"]
+        if meta.get("algo") != "apg":
+            raise CheckpointError(f"{path}: not an APG checkpoint (algo {meta.get('algo', 'ppo')!r}); "
+                                  "resume it with --algo ppo")
+        self.model.load_state_dict(d["actor_state_dict"])
+        self.critic.load_state_dict(d["critic_state_dict"])
+        opt = d["optimizer_state_dict"]
+        self.actor_opt.load_state_dict(opt["actor"])
+        self.critic_opt.load_state_dict(opt["critic"])
+        self.target_critic.load_state_dict(opt["target_critic"])
+        self.iteration_k = int(meta["next_iteration"])
+        self.env_steps = int(meta["env_steps"])
+        torch.set_rng_state(meta["torch_rng"].cpu())
+        self.gen.set_state(meta["noise_rng"])
+        self.rng.bit_generator.state = json.loads(meta["reset_rng"])
+
+
+def train_apg(cfg: APGConfig, run_dir, resume: str | None = None, progress=print) -> dict:
+    """Train; write ``config.json``, tensorboard events, ``model_<it>.pt``, ``policy.pt`` and
+    ``training_record.json`` (with the per-iteration history) into ``run_dir``. Returns the record."""
+    cfg.validate()
+    if cfg.torch_threads > 0:
+        torch.set_num_threads(cfg.torch_threads)
+    run_dir = pathlib.Path(run_dir)
+    created = not run_dir.exists()
+    run_dir.mkdir(parents=True, exist_ok=True)
+    try:
+        return _train(cfg, run_dir, resume, progress)
+    except BaseException:
+        if created and not any(run_dir.glob("model_*.pt")):
+            import shutil
+
+            shutil.rmtree(run_dir, ignore_errors=True)
+        raise
+
+
+def _train(cfg: APGConfig, run_dir: pathlib.Path, resume, progress) -> dict:
+    from torch.utils.tensorboard import SummaryWriter
+
+    t_start = time.perf_counter()
+    trainer = APGTrainer(cfg)
+    history: list[dict] = []
+    if resume:
+        trainer.load(resume)
+        prev = run_dir / "training_record.json"
+        if prev.is_file():
+            try:
+                rows = json.loads(prev.read_text()).get("history") or []
+            except (json.JSONDecodeError, AttributeError):
+                rows = []
+            history.extend(r for r in rows if isinstance(r, dict) and r.get("iteration", 1e9) < trainer.iteration_k)
+    (run_dir / "config.json").write_text(json.dumps({"algo": "apg", "train": dataclasses.asdict(cfg)}, indent=2))
+    writer = SummaryWriter(str(run_dir))
+    wall_prev = history[-1]["wall_s"] if history else 0.0
+    t0 = time.perf_counter()
+    start = trainer.iteration_k
+    if start == 0:
+        trainer.save(run_dir / "model_0.pt")
+    error = None
+    try:
+        for k in range(start, cfg.max_iterations):
+            rec = trainer.iteration()
+            if (k + 1) % cfg.eval_interval == 0 or k == start:
+                rec.update(trainer.validate())
+            rec["wall_s"] = wall_prev + time.perf_counter() - t0
+            rec["transitions"] = (k + 1) * cfg.num_envs * cfg.horizon
+            history.append(rec)
+            for key, v in rec.items():
+                if key != "iteration" and isinstance(v, (int, float)):
+                    tag = key if "/" in key else f"APG/{key}"
+                    writer.add_scalar(tag, v, k)
+            if (k + 1) % cfg.save_interval == 0:
+                trainer.save(run_dir / f"model_{k + 1}.pt")
+                _write_record(run_dir, cfg, history, resume, t_start, None)
+            if progress and ((k + 1) % cfg.eval_interval == 0 or k == start):
+                progress(f"apg {k + 1}/{cfg.max_iterations}  reward/s {rec['reward_per_s']:+.2f}  |g| "
+                         f"{rec['grad_norm']:.3g}  value loss {rec['value_loss']:.3g}  val power "
+                         f"{rec.get('val_power_W', float('nan')):.2f} W  apex rmse "
+                         f"{rec.get('val_apex_rmse_m', float('nan')):.3f} m  fell {rec.get('val_failed', 0):.0%}  "
+                         f"{rec['wall_s']:.0f} s")
+    except APGError as exc:
+        error = str(exc)
+        _write_record(run_dir, cfg, history, resume, t_start, error)
+        writer.close()
+        raise
+    writer.close()
+    trainer.save(run_dir / f"model_{cfg.max_iterations}.pt")
+    final = run_dir / "policy.pt"
+    trainer.save(final)
+    selection = None
+    if cfg.select_best:
+        from warphop.rl.runner import select_best
+
+        selection = select_best(run_dir, seed=cfg.seed, by=cfg.select_by, apex_error=cfg.select_apex_error)
+    return _write_record(run_dir, cfg, history, resume, t_start, None, selection)
+
+
+def _write_record(run_dir, cfg, history, resume, t_start, error, selection=None) -> dict:
+    record = {"algo": "apg", "preset": cfg.preset, "seed": cfg.seed, "iterations": cfg.max_iterations,
+              "resumed_from": str(resume) if resume else None,
+              "wall_time_s": history[-1]["wall_s"] if history else 0.0,
+              "wall_time_total_s": time.perf_counter() - t_start,
+              "transitions": history[-1]["transitions"] if history else 0, "checkpoint": "policy.pt",
+              "torch_threads": torch.get_num_threads(), "error": error,
+              "selected": selection["best"] if selection else None,
+              "selection": selection["candidates"] if selection else None, "history": history}
+    (pathlib.Path(run_dir) / "training_record.json").write_text(json.dumps(record, indent=2, default=float))
+    return record
