@@ -78,6 +78,14 @@ class APGConfig:
     bootstrap: bool = True
     """Add the target critic's value at the window's end to the actor's objective (SHAC); False =
     the window's discounted return alone."""
+    gradient_modes: str = "all"
+    """Which motor modes the reward's gradient may move: ``all``, or ``collective`` (the cotangent of
+    the actions is projected on the collective mode of the asset's rotor layout, so the window's
+    gradient asks only for changes of total thrust; the roll / pitch / yaw loop stays the starting
+    actor's, up to the side effects of shared weights, which ``anchor_weight`` holds back)."""
+    anchor_weight: float = 0.0
+    """Weight of the mean squared change of the roll / pitch / yaw mode outputs from the starting
+    actor on the window's observations, added to the actor's loss (0 = none)."""
     critic_warmup_iterations: int = 50
     """First windows that fit only the critic (the actor stays as it started): the window-end
     value V' enters the actor's loss with its gradient, and an untrained critic's gradient is noise."""
@@ -157,6 +165,10 @@ class APGConfig:
             raise ValueError(f"APGConfig.actor_step must be 'adam' or 'trust', got {self.actor_step!r}")
         if self.action_step <= 0:
             raise ValueError(f"APGConfig.action_step must be > 0, got {self.action_step}")
+        if self.gradient_modes not in ("all", "collective"):
+            raise ValueError(f"APGConfig.gradient_modes must be 'all' or 'collective', got {self.gradient_modes!r}")
+        if self.anchor_weight < 0:
+            raise ValueError(f"APGConfig.anchor_weight must be >= 0, got {self.anchor_weight}")
         if self.select_by not in ("apex", "power"):
             raise ValueError(f"APGConfig.select_by must be 'apex' or 'power', got {self.select_by!r}")
         if self.variant != "full":
@@ -175,9 +187,14 @@ class _Actor(nn.Module):
         super().__init__()
         self.obs_normalizer = model.obs_normalizer
         self.mlp = model.mlp
+        self.project = None  # (4, 4) projector applied to the cotangent of the output, or None
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
-        return self.mlp(self.obs_normalizer(obs))
+        out = self.mlp(self.obs_normalizer(obs))
+        if self.project is not None and out.requires_grad:
+            proj = self.project
+            out.register_hook(lambda g: g @ proj)
+        return out
 
 
 def _mlp(n_in: int, hidden, n_out: int) -> nn.Sequential:
@@ -247,6 +264,18 @@ class APGTrainer:
         self.dev = self.loop.dev
         self.dt = self.loop.dt
         self.P = self.loop.params(None, ())
+        from warphop.rl.noise import motor_modes
+
+        modes = torch.as_tensor(motor_modes(self.loop.asset), dtype=torch.float32)
+        self.collective = modes[:1]  # (1, 4)
+        self.differential = modes[1:]  # (3, 4)
+        if cfg.gradient_modes == "collective":
+            self.actor.project = self.collective.T @ self.collective
+        self.anchor = copy.deepcopy(self.actor) if cfg.anchor_weight > 0 else None
+        if self.anchor is not None:
+            self.anchor.project = None
+            for q in self.anchor.parameters():
+                q.requires_grad_(False)
         self.rng = np.random.default_rng(cfg.seed)
         self.gen = torch.Generator(device="cpu").manual_seed(cfg.seed)
         self.carry = self.loop.reset(int(self.rng.integers(2**31)))
@@ -324,14 +353,13 @@ class APGTrainer:
         return int(ids.numel())
 
     # -- one iteration ----------------------------------------------------------------------------
-    def iteration(self) -> dict:
-        cfg, n, H = self.cfg, self.cfg.num_envs, self.cfg.horizon
-        restarts = self._restart()
-        t0 = time.perf_counter()
+    def window(self, carry, obs_noise, act_noise) -> tuple[torch.Tensor, object, dict]:
+        """The actor's loss over one window from ``carry`` (on torch's graph through the simulator)
+        with the given noise ((H + 1, N, 37) observation, (H, N, 4) action, or None). Returns (loss,
+        the carry at the window's end, the window's detached data for the critic and the logs)."""
+        cfg, n = self.cfg, self.cfg.num_envs
+        H = cfg.horizon
         theta = self._theta()
-        carry = self.carry.detached()
-        obs_noise = self._noise((H + 1, n, 37), cfg.obs_noise_std)
-        act_noise = self._noise((H, n, 4), cfg.action_noise_std)
         ret = torch.zeros(n, device=self.dev)
         rewards, masks, terms_done, feats, seen = [], [], [], [], []
         term_sum = torch.zeros(18, dtype=torch.float64, device=self.dev)
@@ -357,6 +385,27 @@ class APGTrainer:
         m_end = alive.to(v_end.dtype)
         boot = disc * m_end * v_end if cfg.bootstrap else 0.0 * v_end
         loss = -(ret + boot).sum() / (n * H)
+        anchor = torch.zeros(())
+        if self.anchor is not None:
+            o_all = torch.cat(seen)
+            proj, self.actor.project = self.actor.project, None  # the anchor's gradient is not projected
+            diff = (self.actor(o_all) - self.anchor(o_all)) @ self.differential.T
+            self.actor.project = proj
+            anchor = (diff ** 2).sum(1).mean()
+            loss = loss + cfg.anchor_weight * anchor
+        data = {"rewards": rewards, "masks": masks, "terms_done": terms_done, "feats": feats, "seen": seen,
+                "f_end": f_end.detach(), "term_sum": term_sum, "anchor": anchor}
+        return loss, carry, data
+
+    def iteration(self) -> dict:
+        cfg, n, H = self.cfg, self.cfg.num_envs, self.cfg.horizon
+        restarts = self._restart()
+        t0 = time.perf_counter()
+        obs_noise = self._noise((H + 1, n, 37), cfg.obs_noise_std)
+        act_noise = self._noise((H, n, 4), cfg.action_noise_std)
+        loss, carry, data = self.window(self.carry.detached(), obs_noise, act_noise)
+        rewards, masks, terms_done, feats, seen = (data[k] for k in ("rewards", "masks", "terms_done", "feats", "seen"))
+        f_end, term_sum, anchor = data["f_end"], data["term_sum"], data["anchor"]
         t1 = time.perf_counter()
         self.actor_opt.zero_grad(set_to_none=True)
         loss.backward()
@@ -379,7 +428,7 @@ class APGTrainer:
         self.env_steps += H
         # critic: TD(lambda) targets from the target critic
         with torch.no_grad():
-            f_all = torch.stack(feats + [f_end.detach()])  # (H + 1, n, d)
+            f_all = torch.stack(feats + [f_end])  # (H + 1, n, d)
             v_next = self.target_critic(f_all[1:].reshape(-1, f_all.shape[-1])).reshape(H, n)
             target = torch.zeros(H, n, device=self.dev)
             g_next = v_next[-1]
@@ -412,11 +461,11 @@ class APGTrainer:
         from warphop.kernels.env import TERM_NAMES
 
         rate = (term_sum / max(steps, 1.0) / self.dt).tolist()
-        rec = {"iteration": self.iteration_k, "loss": float(loss), "grad_norm": gnorm, "value_loss": vloss,
+        rec = {"iteration": self.iteration_k, "loss": float(loss.detach()), "grad_norm": gnorm, "value_loss": vloss,
                "value_mean": float(y.mean()), "reward_per_s": float(sum(rate)),
                **{f"reward_per_s/{k}": r for k, r in zip(TERM_NAMES, rate)},
                "falls": int(sum(int(d.sum()) for d in terms_done)), "restarts": restarts,
-               "jvp_rms": step_rms, "time_forward_s": t1 - t0, "time_backward_s": t2 - t1, "time_critic_s": t3 - t2}
+               "jvp_rms": step_rms, "anchor": float(anchor.detach()), "time_forward_s": t1 - t0, "time_backward_s": t2 - t1, "time_critic_s": t3 - t2}
         self.iteration_k += 1
         return rec
 

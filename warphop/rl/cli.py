@@ -13,6 +13,8 @@ __all__ = ["add_subcommands"]
 
 
 def cmd_train(args) -> int:
+    if args.algo == "apg":
+        return _train_apg(args)
     from warphop.rl.config import preset
     from warphop.rl.runner import train
 
@@ -40,6 +42,44 @@ def cmd_train(args) -> int:
         (run_dir / "training_record.json").write_text(json.dumps(record, indent=2))
     print(json.dumps(record, indent=2) if args.json else f"trained {record['iterations']} iterations in "
           f"{record['wall_time_s']:.0f} s -> {run_dir / 'policy.pt'}")
+    return 0
+
+
+def _train_apg(args) -> int:
+    from warphop.rl.apg import APGConfig, train_apg
+
+    for flag, dest in (("--preset", "preset"), ("--steps", "steps"), ("--variant", "variant"),
+                       ("--action-noise", "action_noise"), ("--noise-beta", "noise_beta"),
+                       ("--privileged-critic", "privileged_critic"), ("--curriculum-max", "curriculum_max"),
+                       ("--reward-weights", "reward_weights")):
+        if getattr(args, dest) not in (None, "cpu"):
+            raise SystemExit(f"warphop train: {flag} is a PPO option; --algo apg does not take it")
+    cfg = APGConfig()
+    for dest, field in (("seed", "seed"), ("iterations", "max_iterations"), ("num_envs", "num_envs"),
+                        ("horizon", "horizon"), ("device", "device"), ("threads", "torch_threads"),
+                        ("noise_std", "action_noise_std"), ("actor_step", "actor_step"),
+                        ("action_step", "action_step"), ("gradient_modes", "gradient_modes")):
+        v = getattr(args, dest, None)
+        if v is not None:
+            setattr(cfg, field, v)
+    if args.init_actor is not None:
+        cfg.init_actor = "" if args.init_actor in ("", "none") else args.init_actor
+    try:
+        cfg.validate()
+    except ValueError as exc:
+        raise SystemExit(f"warphop train --algo apg: {exc}") from None
+    run_dir = pathlib.Path(args.run_dir or f"runs/apg_seed{cfg.seed}_{time.strftime('%Y%m%d-%H%M%S')}")
+    record = train_apg(cfg, run_dir, resume=args.resume, progress=None if args.quiet else
+                       (lambda m: print(m, flush=True)))
+    record["run_dir"] = str(run_dir)
+    if args.evaluate:
+        from warphop.rl.evaluate import play
+
+        _, metrics = play(f"ppo:{run_dir / 'policy.pt'}", seed=cfg.seed)
+        record["play"] = metrics["envs"][0]
+        (run_dir / "training_record.json").write_text(json.dumps(record, indent=2, default=float))
+    print(json.dumps(record, indent=2, default=float) if args.json else f"trained {record['iterations']} APG "
+          f"iterations in {record['wall_time_s']:.0f} s -> {run_dir / 'policy.pt'}")
     return 0
 
 
@@ -112,7 +152,19 @@ def cmd_compare(args) -> int:
 
 
 def add_subcommands(sub) -> None:
-    t = sub.add_parser("train", help="train the PPO hopping policy with rsl-rl-lib (presets: paper, cpu, finetune)")
+    t = sub.add_parser("train", help="train the hopping policy: PPO with rsl-rl-lib (presets: paper, cpu, finetune) "
+                                     "or analytic policy gradients through the simulator (--algo apg)")
+    t.add_argument("--algo", default="ppo", choices=["ppo", "apg"],
+                   help="ppo: rsl-rl-lib's PPO on the vectorised env (default); apg: short-horizon analytic policy "
+                        "gradients through the differentiable closed loop (SHAC-style, docs/apg.md)")
+    t.add_argument("--horizon", type=_positive_int("--horizon"), default=None,
+                   help="apg: control steps per differentiable window (default 32)")
+    t.add_argument("--actor-step", choices=["adam", "trust"], default=None,
+                   help="apg: Adam on the actor, or a trust-region step of fixed RMS action change (default adam)")
+    t.add_argument("--action-step", type=_finite_floats("--action-step", positive=True), default=None,
+                   help="apg: RMS change of the mean action per trust step (default 0.005)")
+    t.add_argument("--gradient-modes", choices=["all", "collective"], default=None,
+                   help="apg: let the reward's gradient move every motor mode, or the collective only (default all)")
     t.add_argument("--preset", default="cpu", choices=["paper", "cpu", "finetune"],
                    help="paper: Table II exactly (4096 envs x 256 steps x 250 it); cpu: behaviour cloning of the PID "
                         "then PPO, sized for two cores (default); finetune: PPO from the shipped PID clone with a "
