@@ -411,3 +411,16 @@ def test_ppo_update_check_scores_on_common_random_numbers():
     assert a == b  # the same actor on the same numbers scores the same: differences are the update's
     assert a["reward_per_s"] != c["reward_per_s"]
     assert abs(sum(a["terms"].values()) - a["reward_per_s"]) < 1e-9
+
+
+def test_apg_levers_arms_share_their_start_and_validate_on_one_batch(runner):
+    res, out = runner("apg_levers")
+    arms = res["arms"]
+    assert [a["arm"] for a in arms] == ["adam_lr1e-4", "trust_collective"]
+    first = [next(r for r in a["history"] if "val_power_W" in r) for a in arms]
+    # the first validation follows a critic-only window: both arms still hold the clone's actor
+    assert first[0]["val_power_W"] == first[1]["val_power_W"] > 0
+    last = [[r for r in a["history"] if "val_power_W" in r][-1] for a in arms]
+    assert last[0]["val_power_W"] != last[1]["val_power_W"]  # the actors moved, differently
+    lines = (out / "apg_levers.csv").read_text().splitlines()
+    assert len(lines) == 1 + sum(len([r for r in a["history"] if "val_power_W" in r]) for a in arms)
