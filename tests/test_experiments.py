@@ -424,3 +424,13 @@ def test_apg_levers_arms_share_their_start_and_validate_on_one_batch(runner):
     assert last[0]["val_power_W"] != last[1]["val_power_W"]  # the actors moved, differently
     lines = (out / "apg_levers.csv").read_text().splitlines()
     assert len(lines) == 1 + sum(len([r for r in a["history"] if "val_power_W" in r]) for a in arms)
+
+
+def test_apg_gradients_match_finite_differences_on_short_windows(runner):
+    res, out = runner("apg_gradients")
+    assert [r["horizon"] for r in res["rows"]] == [4, 8]
+    for r in res["rows"]:
+        assert r["fd_ratio"]["0.001"] == pytest.approx(1.0, abs=0.05)  # the simulator's derivative is exact
+        assert r["grad_norm_min"] <= r["grad_norm"] <= r["grad_norm_max"] and r["rel_spread"] >= 0
+        assert 0 < r["time_warp_backward_s"] < r["time_backward_s"]  # the adjoint launches were timed
+    assert (out / "apg_gradients.png").stat().st_size > 0
