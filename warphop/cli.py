@@ -145,6 +145,17 @@ def cmd_simulate(args) -> int:
 
 
 def cmd_bench(args) -> int:
+    if args.apg:
+        from warphop.rl.bench import bench_apg_window
+
+        r = bench_apg_window(args.num_envs[0] if args.num_envs != [1024, 4096] else 256, threads=args.threads or 0)
+        if args.json:
+            print(json.dumps(r, indent=2))
+        else:
+            print(f"APG window ({r['num_envs']} hoppers x {r['horizon']} steps, {r['torch_threads']} threads): "
+                  f"forward {1e3 * r['forward_s']:.0f} ms, gradient (forward on the graph + backward) "
+                  f"{1e3 * r['gradient_s']:.0f} ms = {r['gradient_over_forward']:.2f}x the forward")
+        return 0
     if args.train:
         from warphop.rl.bench import bench_training
 
@@ -221,9 +232,12 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--device", default="cpu")
     b.add_argument("--train", action="store_true",
                    help="instead: PPO training throughput vs the bare actor-critic cost (same networks, same process)")
+    b.add_argument("--apg", action="store_true",
+                   help="instead: one APG gradient of a 32-step closed-loop window vs its forward (256 hoppers, "
+                        "or the first --num-envs)")
     b.add_argument("--preset", default="cpu", choices=["cpu", "paper"], help="with --train: the training preset")
     b.add_argument("--iterations", type=_positive_int("--iterations"), default=5, help="with --train: timed iterations")
-    b.add_argument("--threads", type=_positive_int("--threads"), default=None, help="with --train: torch threads")
+    b.add_argument("--threads", type=_positive_int("--threads"), default=None, help="with --train / --apg: torch threads")
     b.add_argument("--json", action="store_true")
     b.set_defaults(func=cmd_bench)
 

@@ -89,3 +89,39 @@ def bench_training(preset_name: str = "cpu", iterations: int = 5, num_envs: int 
             "iterations": iterations, "repeats": repeats, "torch_threads": torch.get_num_threads(),
             "train_samples_per_s": samples / full, "bare_actor_critic_samples_per_s": samples / bare,
             "ratio": bare / full, "env_steps_per_s": cfg.num_envs * cfg.num_steps_per_env / env_s}
+
+
+def bench_apg_window(num_envs: int = 256, horizon: int = 32, repeats: int = 5, threads: int = 0) -> dict:
+    """Cost of one APG gradient (the window's loss on torch's graph through the closed loop, then
+    its backward pass) against the same window's graph-free forward; medians of ``repeats``."""
+    import statistics
+    import time
+
+    import torch
+
+    from warphop.rl.apg import APGConfig, APGTrainer
+
+    if threads > 0:
+        torch.set_num_threads(threads)
+    tr = APGTrainer(APGConfig(num_envs=num_envs, horizon=horizon, critic_warmup_iterations=0))
+    with torch.no_grad():
+        carry = tr.carry
+        for _ in range(60):  # into the first contact, so the window mixes flight and stance
+            carry, _ = tr.loop.step(tr._theta(), carry, None, tr.P)
+    carry = carry.detached()
+    params = list(tr.actor.mlp.parameters())
+    fwd, grad = [], []
+    for k in range(repeats + 1):
+        t0 = time.perf_counter()
+        with torch.no_grad():
+            tr.window(carry.detached(), None, None)
+        t1 = time.perf_counter()
+        loss, _, _ = tr.window(carry.detached(), None, None)
+        torch.autograd.grad(loss, params)
+        t2 = time.perf_counter()
+        if k:  # the first pass compiles and warms up
+            fwd.append(t1 - t0)
+            grad.append(t2 - t1)
+    f, g = statistics.median(fwd), statistics.median(grad)
+    return {"num_envs": num_envs, "horizon": horizon, "torch_threads": torch.get_num_threads(), "forward_s": f,
+            "gradient_s": g, "gradient_over_forward": g / f}
