@@ -74,12 +74,7 @@ def test_torch_reward_and_observation_match_the_env_kernels():
 
     env = HopperEnv(EnvConfig(num_envs=16, obs_noise_std=0.0, seed=5, curriculum_steps=0))
     env.auto_reset = False
-    cfg = env.cfg
-    P = {k: getattr(cfg, k) for k in ("w_surv", "w_dxy", "w_dz", "w_yaw", "w_att", "w_omega", "w_lazy", "w_xy_err",
-                                      "w_goal", "w_lat", "w_rate", "w_progress", "w_term", "term_z", "term_tilt",
-                                      "z_hov", "v_hov", "w_E", "sigma_E", "w_A", "sigma_z", "sigma_v", "lambda_P",
-                                      "lambda_air", "lambda_hov")}
-    P.update(dt=env.dt, g=env.asset.g)
+    P = D.reward_params(env._params)  # the kernel's own parameter struct: one source
     g = torch.Generator().manual_seed(0)
     checked_hover = checked_air = 0
     for t in range(120):
@@ -95,6 +90,49 @@ def test_torch_reward_and_observation_match_the_env_kernels():
         checked_hover += int((env.terms[:, 15] != 0).sum())
         checked_air += int((env.terms[:, 14] != 0).sum())
     assert checked_air > 0 and checked_hover > 0  # the comparison saw the efficiency terms active
+
+
+def test_torch_reward_matches_the_env_kernel_at_every_gate():
+    """Crafted states that cross every gate of eq. 17-18 (contact with z above z_hov, z below 0,
+    the lazy and goal thresholds, termination by height and by tilt, the hover window of |v_z|):
+    the env's reward kernel and the differentiable mirror agree term by term."""
+    import itertools
+
+    from warphop.env import EnvConfig, HopperEnv
+
+    zs, cs, vzs = (-0.1, 0.03, 0.2, 0.45, 0.6, 1.2), (0.0, 1.0), (0.0, 0.2, -0.3, 1.5)
+    tilts, xys = (0.0, 0.8), (0.1, 0.6)
+    combos = list(itertools.product(zs, cs, vzs, tilts, xys))
+    n = len(combos)
+    env = HopperEnv(EnvConfig(num_envs=n, obs_noise_std=0.0, seed=5, curriculum_steps=0, variant="power_proxy"))
+    v = env._views[env._cur]
+    g = torch.Generator().manual_seed(3)
+    for i, (z, c, vz, tilt, xy) in enumerate(combos):
+        v["body_p"][i] = torch.tensor([xy, 0.0, z])
+        v["body_v"][i] = torch.tensor([0.3, -0.1, vz])
+        # unit quaternion (x, y, z, w) with q_x^2 + q_y^2 = tilt
+        v["body_q"][i] = torch.tensor([np.sqrt(tilt / 2), np.sqrt(tilt / 2), 0.05, np.sqrt(1.0 - tilt - 0.0025)])
+        v["body_w"][i] = torch.tensor([0.2, -0.4, 0.1])
+        v["contact"][i] = c
+    env.target[:] = torch.tensor([0.0, 0.0, 1.2])
+    env.action[:] = torch.rand(n, 4, generator=g) * 2 - 1
+    env.action_hist[:] = torch.rand(n, 20, generator=g) * 2 - 1
+    env.power_hat[:] = torch.rand(n, generator=g) * 60
+    env.d_xy_prev[:] = torch.rand(n, generator=g)
+    prev, dxy_prev = env.action_hist[:, -4:].clone(), env.d_xy_prev.clone()
+    env.compute_reward(env.state)
+    st = {k: t for k, t in v.items()}
+    terms, term, dxy = D.reward_terms(D.reward_params(env._params), st, st["contact"], env.target, env.action, prev,
+                                      env.power_hat, dxy_prev)
+    np.testing.assert_allclose(terms.numpy(), env.terms.numpy(), rtol=1e-5, atol=1e-6)
+    assert torch.equal(term, env.terminated)
+    np.testing.assert_allclose(dxy.numpy(), env.d_xy_prev.numpy(), atol=1e-6)
+    # every gate was exercised both ways
+    for col in (6, 8, 15, 17):  # lazy, goal, hover, termination
+        assert (env.terms[:, col] != 0).any() and (env.terms[:, col] == 0).any()
+    assert ((env.terms[:, 14] != 0) & (st["body_p"][:, 2] > env.cfg.z_hov)).any()  # airborne power high up
+    assert (env.terms[:, 14] == 0).any()  # ... and gated off in contact
+    assert (st["body_p"][:, 2] < 0).any() and env.terminated.any() and (~env.terminated).any()
 
 
 def test_power_features_match_the_batched_estimator():

@@ -30,8 +30,8 @@ import warp as wp
 
 from warphop.power.features import HIST, MEAN_LONG, MEAN_SHORT, S_GAIN
 
-__all__ = ["WarpStep", "sim_step", "plant_step", "observation", "reward_terms", "PowerFeatures", "Smoothing",
-           "quat_rotate_inv", "SIM_FIELDS"]
+__all__ = ["WarpStep", "sim_step", "plant_step", "observation", "reward_terms", "reward_params", "PowerFeatures",
+           "Smoothing", "quat_rotate_inv", "SIM_FIELDS"]
 
 SIM_FIELDS = ("body_p", "body_v", "body_q", "body_w", "leg_q", "leg_qd", "motor_u", "motor_hist")
 """State fields a control step reads and writes (the differentiable ones)."""
@@ -210,13 +210,22 @@ def _step_fn(x: torch.Tensor, temp: float) -> torch.Tensor:
     return (x > 0).to(x.dtype) if temp <= 0 else torch.sigmoid(x / temp)
 
 
+def reward_params(struct) -> dict:
+    """The reward kernel's parameters (a ``kernels/env.py::RewardParams``, e.g. from
+    ``warphop.env.make_reward_params``) as the dict :func:`reward_terms` reads: one source for the
+    env's reward and its differentiable mirror."""
+    from warphop.kernels.env import RewardParams
+
+    return {k: float(getattr(struct, k)) for k in RewardParams.vars}
+
+
 def reward_terms(P: dict, state: dict, contact: torch.Tensor, target: torch.Tensor, action: torch.Tensor,
                  prev_action: torch.Tensor, power_hat: torch.Tensor, d_xy_prev: torch.Tensor,
                  smooth: Smoothing | None = None, contact_threshold: float = 0.002):
     """Every reward term's contribution (eq. 17-18) for the transition into ``state``.
 
-    ``P``: reward parameters by ``EnvConfig`` field name (floats or 0-d tensors, e.g. the tuned
-    ones as functions of their logs), plus ``dt`` [s] and ``g`` [m/s^2]; ``contact`` (N,) c_t;
+    ``P``: the reward kernel's parameters by ``RewardParams`` field name (:func:`reward_params`;
+    floats or 0-d tensors, e.g. the tuned ones as functions of their logs); ``contact`` (N,) c_t;
     ``target`` (N, 3) [m]; ``action``/``prev_action`` (N, 4) a_t, a_{t-1}; ``power_hat`` (N,) [W];
     ``d_xy_prev`` (N,) [m]. ``smooth`` None reproduces ``hop_reward`` exactly (up to the 1e-12 m^2
     inside the distance's square root, which keeps its gradient finite at the target).
@@ -233,8 +242,8 @@ def reward_terms(P: dict, state: dict, contact: torch.Tensor, target: torch.Tens
     d_xy = torch.sqrt((dxy * dxy).sum(1) + 1e-12)
     yaw = torch.atan2(2.0 * (q[:, 3] * q[:, 2] + q[:, 0] * q[:, 1]), 1.0 - 2.0 * (q[:, 1] ** 2 + q[:, 2] ** 2))
     r_att = tilt * (1.0 + 5.0 * torch.clamp(1.0 - z, 0.0, 1.0))
-    r_lazy = (z < 0.30).to(z.dtype)
-    r_goal = (d_xy < 0.35).to(z.dtype)
+    r_lazy = (z < P["lazy_z"]).to(z.dtype)
+    r_goal = (d_xy < P["goal_radius"]).to(z.dtype)
     rate = ((action - prev_action) ** 2).sum(1)
     progress = torch.clamp(d_xy_prev - d_xy, -1.0, 1.0)
     eps = P["g"] * torch.clamp(z, min=0.0) + 0.5 * vz * vz
@@ -251,13 +260,13 @@ def reward_terms(P: dict, state: dict, contact: torch.Tensor, target: torch.Tens
         hov = _step_fn(z - P["z_hov"], smooth.hover_z) * _step_fn(P["v_hov"] - torch.abs(vz), smooth.hover_v)
     cols = [
         dt * P["w_surv"] * (1.0 - termf),
-        dt * P["w_dxy"] * torch.exp(-d_xy / 0.5),
-        dt * P["w_dz"] * torch.exp(-torch.abs(target[:, 2] - z) / 0.4),
+        dt * P["w_dxy"] * torch.exp(-d_xy / P["dxy_scale"]),
+        dt * P["w_dz"] * torch.exp(-torch.abs(target[:, 2] - z) / P["dz_scale"]),
         dt * P["w_yaw"] * yaw * yaw,
         dt * P["w_att"] * r_att,
         dt * P["w_omega"] * (w * w).sum(1),
         dt * P["w_lazy"] * r_lazy,
-        dt * P["w_xy_err"] * torch.clamp(d_xy, max=1.0),
+        dt * P["w_xy_err"] * torch.clamp(d_xy, max=P["xy_err_cap"]),
         dt * P["w_goal"] * r_goal,
         dt * P["w_lat"] * (v[:, 0] ** 2 + v[:, 1] ** 2),
         dt * P["w_rate"] * rate,

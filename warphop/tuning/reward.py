@@ -43,7 +43,7 @@ import numpy as np
 import torch
 
 from warphop.tuning.differentiable import (SIM_FIELDS, PowerFeatures, Smoothing, observation, plant_step,
-                                           reward_terms, sim_step)
+                                           reward_params, reward_terms, sim_step)
 
 __all__ = ["RewardTuneConfig", "TUNABLE", "PAPER_WEIGHTS", "WEIGHTS_FORMAT", "RewardWeightsError",
            "load_reward_weights", "save_reward_weights", "ClosedLoop", "Carry", "RewardTuner", "tune",
@@ -298,7 +298,7 @@ class ClosedLoop:
 
     def __init__(self, cfg: RewardTuneConfig, actor: torch.nn.Module, asset=None):
         from warphop.asset import load_asset
-        from warphop.env import EnvConfig
+        from warphop.env import EnvConfig, make_reward_params
         from warphop.power.estimator import TIME_BASE, load_estimator
         from warphop.power.plant import PowerPlant
         from warphop.sim import SimConfig, Simulator
@@ -313,11 +313,8 @@ class ClosedLoop:
         self.plant = PowerPlant(None, n, self.sim.device)
         self.estimator = load_estimator(None).to(self.dev)
         self.stride = int(round(TIME_BASE / self.dt))
-        env = EnvConfig()
-        names = ("w_surv", "w_dxy", "w_dz", "w_yaw", "w_att", "w_omega", "w_lazy", "w_xy_err", "w_goal", "w_lat",
-                 "w_rate", "w_progress", "w_term", "term_z", "term_tilt", "z_hov", "v_hov") + TUNABLE
-        self.base = {k: float(getattr(env, k)) for k in names}
-        self.base.update(dt=self.dt, g=float(self.asset.g))
+        # the env's own reward parameters (kernels/env.py::RewardParams), so the mirror is not a copy
+        self.base = reward_params(make_reward_params(EnvConfig(), self.dt, float(self.asset.g)))
         self.smooth = Smoothing(cfg.hover_z, cfg.hover_v, cfg.contact_smooth)
         self.smooth.validate()
         self.target = torch.zeros(n, 3, device=self.dev)
@@ -333,18 +330,10 @@ class ClosedLoop:
         z0 = rng.uniform(*c.init_z_range, n)
         self.target = torch.as_tensor(np.stack([np.zeros(n), np.zeros(n), tz], 1), dtype=torch.float32,
                                       device=self.dev)
-        act = self.sim.actuation
-        if c.randomize:
-            d = rng.integers(2, 5, n)
-            act.motor_tau.assign(rng.uniform(0.10, 0.14, n).astype(np.float32))
-            act.eff_force.assign(rng.uniform(0.95, 1.05, n).astype(np.float32))
-            act.eff_torque.assign(rng.uniform(0.9, 1.1, (n, 3)).astype(np.float32))
-        else:
-            d = np.full(n, 3)
-            act.motor_tau.fill_(0.125)
-            act.eff_force.fill_(1.0)
-            act.eff_torque.assign(np.ones((n, 3), np.float32))
-        act.set_motor_delay(d)
+        # actuation of paper §II-C from the asset's distribution (training draws, or nominal)
+        draw = self.asset.actuation.draw(c.randomize, rng, n)
+        d = self.sim.actuation.delay_steps(draw.delay)
+        self.asset.actuation.apply(self.sim.actuation, draw)
         self.delay = torch.as_tensor(d, dtype=torch.long, device=self.dev)
         s = self.sim.state()
         self.sim.reset(s, pos=np.stack([np.zeros(n), np.zeros(n), z0], 1))
@@ -366,16 +355,11 @@ class ClosedLoop:
         self.target[ids] = torch.stack([torch.zeros_like(tz), torch.zeros_like(tz), tz], 1)
         act = self.sim.actuation
         f32 = lambda x: torch.as_tensor(np.asarray(x, np.float32), device=self.dev)  # noqa: E731
-        if c.randomize:
-            d = rng.integers(2, 5, k)
-            _torch(act.motor_tau)[ids] = f32(rng.uniform(0.10, 0.14, k))
-            _torch(act.eff_force)[ids] = f32(rng.uniform(0.95, 1.05, k))
-            _torch(act.eff_torque)[ids] = f32(rng.uniform(0.9, 1.1, (k, 3)))
-        else:
-            d = np.full(k, 3)
-            _torch(act.motor_tau)[ids] = 0.125
-            _torch(act.eff_force)[ids] = 1.0
-            _torch(act.eff_torque)[ids] = 1.0
+        draw = self.asset.actuation.draw(c.randomize, rng, k)
+        d = act.delay_steps(draw.delay)
+        _torch(act.motor_tau)[ids] = f32(draw.motor_tau)
+        _torch(act.eff_force)[ids] = f32(draw.eff_force)
+        _torch(act.eff_torque)[ids] = f32(draw.eff_torque)
         delay = self.delay.clone()
         delay[ids] = torch.as_tensor(d, dtype=torch.long, device=self.dev)
         act.set_motor_delay(delay.cpu().numpy())
