@@ -38,6 +38,19 @@ def test_default_lineup_names_the_shipped_files():
     assert any(s.startswith("pid:") and s.endswith("pid_tuned.json") for s in lineup)
 
 
+def test_default_lineup_adds_the_apg_policy_when_one_is_shipped(tmp_path):
+    import shutil
+
+    from warphop.rl.policy import default_policy_path
+
+    (tmp_path / "policy").mkdir()
+    assert default_lineup(tmp_path) == ["pid"]
+    shutil.copyfile(default_policy_path(), tmp_path / "policy" / "ppo_hopper.pt")
+    shutil.copyfile(default_policy_path(), tmp_path / "policy" / "apg_hopper.pt")
+    lineup = default_lineup(tmp_path)
+    assert lineup[0].endswith("ppo_hopper.pt") and lineup[1] == f"ppo:{tmp_path / 'policy' / 'apg_hopper.pt'}"
+
+
 def test_compare_reports_the_models_limit_from_a_min_energy_result(tmp_path):
     from warphop.compare import LIMIT_FILE, model_limit
 

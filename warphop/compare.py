@@ -21,14 +21,21 @@ METRICS = ("sustained_fraction", "cycle_power_mean", "cycle_thrust_ratio_mean", 
            "landing_error_mean", "touchdown_speed_mean", "dz_steady")
 
 
-def default_lineup() -> list[str]:
-    """The shipped PPO policy, the paper's PID and the shipped gradient-tuned gains, where present."""
+APG_POLICY = pathlib.Path("policy") / "apg_hopper.pt"
+"""Where the shipped APG policy (``warphop train --algo apg``, docs/apg.md) lives below assets/."""
+
+
+def default_lineup(root=None) -> list[str]:
+    """The shipped PPO policy, the shipped APG policy, the paper's PID and the shipped
+    gradient-tuned gains, each where present (``root``: the assets folder, default the shipped one)."""
     from warphop.rl.policy import default_policy_path
 
-    root = default_policy_path().parents[1]
+    root = pathlib.Path(root) if root is not None else default_policy_path().parents[1]
     out = []
-    if default_policy_path().is_file():
-        out.append("ppo")
+    if (root / "policy" / "ppo_hopper.pt").is_file():
+        out.append("ppo" if root == default_policy_path().parents[1] else f"ppo:{root / 'policy' / 'ppo_hopper.pt'}")
+    if (root / APG_POLICY).is_file():
+        out.append(f"ppo:{root / APG_POLICY}")
     out.append("pid")
     if (root / "pid_tuned.json").is_file():
         out.append(f"pid:{(root / 'pid_tuned.json')}")

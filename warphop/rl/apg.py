@@ -83,6 +83,9 @@ class APGConfig:
     the actions is projected on the collective mode of the asset's rotor layout, so the window's
     gradient asks only for changes of total thrust; the roll / pitch / yaw loop stays the starting
     actor's, up to the side effects of shared weights, which ``anchor_weight`` holds back)."""
+    attitude_gradient: float = 0.0
+    """With ``gradient_modes = "collective"``: the factor left on the roll / pitch / yaw components
+    of the action cotangent (0 = the collective alone, 1 = the full gradient)."""
     anchor_weight: float = 0.0
     """Weight of the mean squared change of the roll / pitch / yaw mode outputs from the starting
     actor on the window's observations, added to the actor's loss (0 = none)."""
@@ -167,6 +170,8 @@ class APGConfig:
             raise ValueError(f"APGConfig.action_step must be > 0, got {self.action_step}")
         if self.gradient_modes not in ("all", "collective"):
             raise ValueError(f"APGConfig.gradient_modes must be 'all' or 'collective', got {self.gradient_modes!r}")
+        if not 0.0 <= self.attitude_gradient <= 1.0:
+            raise ValueError(f"APGConfig.attitude_gradient must lie in [0, 1], got {self.attitude_gradient}")
         if self.anchor_weight < 0:
             raise ValueError(f"APGConfig.anchor_weight must be >= 0, got {self.anchor_weight}")
         if self.select_by not in ("apex", "power"):
@@ -270,7 +275,8 @@ class APGTrainer:
         self.collective = modes[:1]  # (1, 4)
         self.differential = modes[1:]  # (3, 4)
         if cfg.gradient_modes == "collective":
-            self.actor.project = self.collective.T @ self.collective
+            c = self.collective.T @ self.collective
+            self.actor.project = c + cfg.attitude_gradient * (torch.eye(4) - c)
         self.anchor = copy.deepcopy(self.actor) if cfg.anchor_weight > 0 else None
         if self.anchor is not None:
             self.anchor.project = None
