@@ -11,8 +11,9 @@ Every script in experiments/ reproduces one result of the paper's §IV in simula
 * the result file (:func:`write_result`): ``<name>.json`` with ``comparisons`` (one row per paper
   number: quantity, paper value, ours, unit) that ``warphop report`` puts into REPORT.md, the
   command that produced it, the mode and the configuration;
-* rollouts under the paper's play actuation (delay 3 steps, tau_m 0.125 s, unit effectiveness)
-  through :func:`warphop.rl.evaluate.play`, with the electrical plant running (``power_plant`` is the
+* rollouts under the paper's play actuation (the asset's nominal delay and tau_m, 3 steps and
+  0.125 s in the shipped asset, unit effectiveness; :func:`play_actuation_label` names it in the
+  records) through :func:`warphop.rl.evaluate.play`, with the electrical plant running (``power_plant`` is the
   "measured" P_elec = V_bat I of the paper).
 
 Scripts run from the repository root (``python experiments/<script>.py``); they import this module
@@ -246,6 +247,13 @@ def pyplot():
     import matplotlib.pyplot as plt
 
     return plt
+
+
+def play_actuation_label(effectiveness: bool = True) -> str:
+    """``play: delay 3, tau_m 0.125 s, unit effectiveness`` for the shipped asset, read from it."""
+    from warphop.asset import load_asset
+
+    return "play: " + load_asset().actuation.describe_nominal(effectiveness)
 
 
 def mass_g():

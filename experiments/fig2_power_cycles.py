@@ -161,7 +161,7 @@ def main(argv=None) -> int:
                    {"height_m": HEIGHT, "init_pos": [0, 0, 1.0], "duration_s": duration, "t_start_s": t_start,
                     "seed": args.seed, "controllers": {lab: C.spec_label(C.spec_at(s, HEIGHT)) for lab, s, _ in stacks
                                                        if s is not None},
-                    "actuation": "play: delay 3, tau_m 0.125 s, unit effectiveness", "power": "plant P = V I"},
+                    "actuation": C.play_actuation_label(), "power": "plant P = V I"},
                    notes=[note], figures=[f"{NAME}.png"], tables=[f"{NAME}.json", "fig2_cycles.csv"])
     return 0
 

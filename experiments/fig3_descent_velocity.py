@@ -160,7 +160,7 @@ def main(argv=None) -> int:
                     "cycles": n, "seed": args.seed,
                     "controllers": {lab: C.spec_label(C.spec_at(s, HEIGHT)) for lab, s in ((ppo_label, ppo),
                                                                                             ("PID", "pid")) if s},
-                    "actuation": "play: delay 3, tau_m 0.125 s, unit effectiveness"},
+                    "actuation": C.play_actuation_label()},
                    notes=[note], figures=[f"{NAME}.png"], tables=[f"{NAME}.json", "fig3_cycles.csv"])
     return 0
 

@@ -137,7 +137,7 @@ def main(argv=None) -> int:
                    {"heights_m": list(HEIGHTS), "init_pos": [0, 0, 1.0], "duration_s": duration, "t_start_s": t_start,
                     "apexes_per_height": n_apex, "seed": args.seed,
                     "controllers": {lab: C.spec_label(s) for lab, s in stacks},
-                    "actuation": "play: delay 3, tau_m 0.125 s, unit effectiveness"},
+                    "actuation": C.play_actuation_label()},
                    notes=[note], figures=[f"{NAME}.png"], tables=[f"{NAME}.json", "fig4_apexes.csv"])
     return 0
 

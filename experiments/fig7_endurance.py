@@ -74,7 +74,7 @@ def endurance(condition: str, spec: str | None, soc0: float, max_s: float, seed:
 
     from warphop.power import PowerPlant
     from warphop.power.plant import steady_state
-    from warphop.rl.evaluate import PLAY_PROTOCOL, _delay_steps, _sim_for, make_controller
+    from warphop.rl.evaluate import _sim_for, make_controller, play_actuation
 
     hover = condition == "pid-hover"
     if hover:
@@ -84,8 +84,7 @@ def endurance(condition: str, spec: str | None, soc0: float, max_s: float, seed:
     else:
         ctrl, z_cmd, init, u0 = make_controller(C.spec_at(spec, HOP_HEIGHT), seed), HOP_HEIGHT, (0.0, 0.0, 1.0), 0.0
     sim = _sim_for(ctrl, 1)
-    sim.actuation.set_motor_delay(_delay_steps(PLAY_PROTOCOL["delay"], sim))
-    sim.actuation.motor_tau.fill_(PLAY_PROTOCOL["motor_tau"])
+    play_actuation(sim)
     dt = sim.dt
     s0, s1 = sim.state(), sim.state()
     sim.reset(s0, pos=init, u0=u0)
@@ -255,7 +254,7 @@ def main(argv=None) -> int:
                     "hover_band_s": HOVER_BAND_S, "derating": "eta_F = eta_tau = T_ss(0.669, 1) / T_ss(0.669, soc), "
                                                               f"every {DERATE_EVERY_S} s",
                     "battery_wh": load_plant_spec().battery_capacity_wh,
-                    "actuation": "play: delay 3, tau_m 0.125 s"},
+                    "actuation": C.play_actuation_label(effectiveness=False)},
                    notes=[note], figures=[f"{NAME}.png"], tables=[f"{NAME}.json", "fig7_voltage.csv"])
     return 0
 

@@ -157,9 +157,11 @@ def test_ablation_variants_zero_their_modules():
     nf = make_reward_params(EnvConfig(variant="no_efficiency"), 0.01, G)
     assert nf.lambda_P == nf.lambda_air == nf.lambda_hov == 0 and nf.w_E == 12
     env = HopperEnv(EnvConfig(num_envs=2, variant="power_proxy", proxy_k=20.0))
-    env.step(torch.full((2, 4), 0.6))  # u_target = 0.8
-    u = env._views[env._cur]["motor_u"]
+    env._act["delay"][:] = 0
+    env.step(torch.full((2, 4), 0.6))  # u_target = 0.8, seen by the ESC at once (d = 0)
+    u = env.power_input  # the delayed target command, as the estimator arm reads
     assert env.estimator is None
+    torch.testing.assert_close(u, torch.full((2, 4), 0.8))
     torch.testing.assert_close(env.power_hat, 20.0 * (u * u).sum(1))
 
 

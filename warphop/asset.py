@@ -95,12 +95,30 @@ class HopperAsset:
     restitution: float
     rotors: tuple[RotorSpec, ...]
     motor_time_constant: float
+    """Nominal tau_m [s] (``warphop:motorTimeConstant``): play, evaluation, tests."""
     motor_time_constant_range: tuple[float, float]
+    """Training range of tau_m [s] (``warphop:motorTimeConstantRange``), uniform."""
     motor_delay_steps: int
+    """Nominal command delay d [control steps of ``control_dt``] (``warphop:motorDelaySteps``)."""
     motor_delay_range: tuple[int, int]
+    """Training range of d [control steps], uniform integers, inclusive (``warphop:motorDelayRange``)."""
     control_dt: float
+    thrust_effectiveness_range: tuple[float, float]
+    """Training range of the thrust effectiveness eta_F (``warphop:thrustEffectivenessRange``), uniform."""
+    torque_effectiveness_range: tuple[float, float]
+    """Training range of each torque effectiveness eta_tau,x/y/z (``warphop:torqueEffectivenessRange``)."""
+    actuation_prim: str = "/Hopper"
+    """Prim carrying the actuation attributes (the articulation root)."""
     extra: dict = dataclasses.field(default_factory=dict, compare=False)
     """Any other ``warphop:`` attributes of the root prim (name -> value), for later subsystems."""
+
+    @property
+    def actuation(self):
+        """The actuation distribution of paper §II-C read from this asset
+        (:class:`warphop.actuation.ActuationDistribution`): every consumer draws from it."""
+        from warphop.actuation import ActuationDistribution
+
+        return ActuationDistribution.from_asset(self)
 
     @property
     def total_mass(self) -> float:
@@ -188,6 +206,16 @@ class AttributeReader:
         if positive and any(c <= 0 for c in vals):
             self.fail(prim, name, f"every component must be positive, got {vals}")
         return vals
+
+
+def _range(r: AttributeReader, prim, name: str, *, positive: bool) -> tuple[float, float]:
+    """A (low, high) pair with low <= high (and both > 0 when ``positive``)."""
+    lo, hi = r.vec(prim, name, 2)
+    if positive and (lo <= 0 or hi <= 0):
+        r.fail(prim, name, f"must be positive, got ({lo:g}, {hi:g})")
+    if lo > hi:
+        r.fail(prim, name, f"inverted range ({lo:g}, {hi:g}): low must not exceed high")
+    return lo, hi
 
 
 def open_stage(path: str | os.PathLike | None = None):
@@ -390,22 +418,33 @@ def load_asset(path: str | os.PathLike | None = None) -> HopperAsset:
         if c1 <= 0 or c1 + 2 * c2 <= 0:
             r.fail(stage.GetPrimAtPath(s.prim), "warphop:thrustCoeffs", f"thrust map must increase on u in [0, 1], got {s.thrust_coeffs}")
 
-    # ---- motor chain on the articulation root (the body's parent)
+    # ---- motor chain and actuation distribution (paper §II-C) on the articulation root
     root = body.GetParent()
     tau = r.num(root, "warphop:motorTimeConstant", positive=True)
-    tau_rng = r.vec(root, "warphop:motorTimeConstantRange", 2, positive=True)
-    if not tau_rng[0] <= tau_rng[1]:
-        r.fail(root, "warphop:motorTimeConstantRange", f"inverted range {tau_rng}")
+    tau_rng = _range(r, root, "warphop:motorTimeConstantRange", positive=True)
+    if not tau_rng[0] <= tau <= tau_rng[1]:
+        r.fail(root, "warphop:motorTimeConstant",
+               f"nominal {tau:g} s lies outside warphop:motorTimeConstantRange ({tau_rng[0]:g}, {tau_rng[1]:g})")
     delay = r.attr(root, "warphop:motorDelaySteps")
-    delay_rng = tuple(int(c) for c in r.attr(root, "warphop:motorDelayRange"))
     if not (isinstance(delay, int) and delay >= 0):
         r.fail(root, "warphop:motorDelaySteps", f"must be a non-negative integer, got {delay!r}")
+    raw = r.attr(root, "warphop:motorDelayRange")
+    try:
+        delay_rng = tuple(int(c) for c in raw)
+    except (TypeError, ValueError):
+        r.fail(root, "warphop:motorDelayRange", f"must be a pair of integers, got {raw!r}")
     if len(delay_rng) != 2 or delay_rng[0] < 0 or delay_rng[0] > delay_rng[1]:
         r.fail(root, "warphop:motorDelayRange", f"must be an increasing pair of non-negative ints, got {delay_rng}")
+    if not delay_rng[0] <= delay <= delay_rng[1]:
+        r.fail(root, "warphop:motorDelaySteps",
+               f"nominal {delay} steps lies outside warphop:motorDelayRange {delay_rng}")
+    eff_f = _range(r, root, "warphop:thrustEffectivenessRange", positive=True)
+    eff_t = _range(r, root, "warphop:torqueEffectivenessRange", positive=True)
     dt = r.num(root, "warphop:controlDt", positive=True)
 
     known = {"warphop:motorTimeConstant", "warphop:motorTimeConstantRange", "warphop:motorDelaySteps",
-             "warphop:motorDelayRange", "warphop:controlDt"}
+             "warphop:motorDelayRange", "warphop:controlDt", "warphop:thrustEffectivenessRange",
+             "warphop:torqueEffectivenessRange"}
     extra = {}
     for a in root.GetAttributes():
         n = a.GetName()
@@ -443,5 +482,8 @@ def load_asset(path: str | os.PathLike | None = None) -> HopperAsset:
         motor_delay_steps=int(delay),
         motor_delay_range=delay_rng,
         control_dt=dt,
+        thrust_effectiveness_range=eff_f,
+        torque_effectiveness_range=eff_t,
+        actuation_prim=str(root.GetPath()),
         extra=extra,
     )

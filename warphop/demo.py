@@ -1,6 +1,6 @@
 """``make demo``: the shipped PPO policy and the PID baselines hopping, compared.
 
-1. The play protocol (target (0, 0, 1.3) m, start (0, 0, 1.0) m, delay 3, tau_m 0.125 s, 15 s)
+1. The play protocol (target (0, 0, 1.3) m, start (0, 0, 1.0) m, the asset's nominal delay and tau_m, 15 s)
    for each controller of the default lineup (shipped PPO policy, the paper's PID, the shipped
    gradient-tuned PID): COM height, plant power and F_z / (m g) over time -> ``demo.png``, the
    trajectories as .npz.
@@ -54,7 +54,7 @@ def run_demo(out_dir: str = "out/demo", duration: float = 15.0, per_height: int 
     ax[1].set_ylabel("plant power [W]")
     ax[2].set_ylabel("F_z / (m g)")
     ax[2].set_xlabel("t [s]")
-    ax[0].set_title("play protocol: target 1.3 m, start 1.0 m, delay 3, tau_m 0.125 s")
+    ax[0].set_title(f"play protocol: target 1.3 m, start 1.0 m, {asset.actuation.describe_nominal(False)}")
     fig.tight_layout()
     fig.savefig(os.path.join(out_dir, "demo.png"), dpi=120)
     plt.close(fig)

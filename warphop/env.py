@@ -4,11 +4,13 @@ Per control step (10 ms), with everything on the simulator's device:
 
 1. reject non-finite actions (naming the environments), clip a_t to [-1, 1] and map it to
    u_target = 0.5 a_t + 0.5 (eq. 5);
-2. the delayed command u_target[t-d] (the PWM the ESCs see) feeds the frozen history-aware power
-   estimator (or, for the Power Proxy ablation, P = k sum u_i^2 of the realized commands);
+2. the delayed command u_target[t-d] (the PWM the ESCs see, ``power_input``) feeds the frozen
+   history-aware power estimator or, for the Power Proxy ablation, P = k sum u_i^2 of the same
+   command (k from the estimator's record, computed on that signal: ``warphop power proxy``);
 3. one fused physics launch (``Simulator.step``);
 4. one reward launch (``kernels/env.py``): every term of eq. 17-18, terminations;
-5. resets of terminated / timed-out environments (curriculum and domain randomisation of §II-M);
+5. resets of terminated / timed-out environments (curriculum of §II-M; actuation randomisation of
+   §II-C drawn from the asset's :class:`~warphop.actuation.ActuationDistribution`);
 6. one observation launch (``kernels/observation.py``): the 37-d o_t with N(0, 0.01^2) noise.
 
 Observations come back as a ``TensorDict`` with two groups: ``"policy"``, the paper's o_t (the
@@ -36,7 +38,8 @@ from warphop.kernels.plant import delayed_command
 from warphop.observation import HISTORY, OBS_DIM, observe, privileged_layout
 from warphop.sim import SimConfig, Simulator
 
-__all__ = ["EnvConfig", "HopperEnv", "VARIANTS", "make_reward_params", "curriculum_difficulty"]
+__all__ = ["EnvConfig", "HopperEnv", "VARIANTS", "ACTUATION_FIELDS", "make_reward_params", "curriculum_difficulty",
+           "resolve_actuation"]
 
 VARIANTS = ("full", "no_energy", "no_efficiency", "power_proxy")
 """The paper's ablations (§II-L): Full, No Energy (w_E = w_A = 0), No Efficiency
@@ -63,8 +66,10 @@ class EnvConfig:
     """USD asset path (default: the shipped assets/usd/hopper.usda)."""
     estimator: str | None = None
     """Power estimator checkpoint (default: the shipped assets/power_estimator.pt)."""
-    proxy_k: float = 22.6689
-    """Power Proxy gain k [W] (`warphop power proxy` on the shipped estimator; paper 24.7608 W)."""
+    proxy_k: float | None = None
+    """Power Proxy gain k [W]; None = from the estimator's record (the ``power_proxy`` entry of the
+    JSON beside ``estimator``, written by ``warphop power proxy --write``). The power_proxy variant's
+    ``HopperEnv.cfg`` holds the resolved number."""
     substeps: int = 8
     """Physics substeps per control step."""
 
@@ -89,21 +94,25 @@ class EnvConfig:
     """Cap on the difficulty d in [0, 1] (1 = the paper's full reset distribution). The ``cpu``
     training preset sets 0: see docs/ppo.md, "Why the `cpu` preset warm-starts" (curriculum capped at 0)."""
 
-    # --- domain randomisation (§II-C, Table II) ---
+    # --- actuation randomisation (§II-C, Table II); None = the asset's value (asset.actuation) ---
     randomize: bool = True
     """Sample delay, tau_m and effectiveness per episode; False = the play protocol's nominal values."""
-    delay_range: tuple[int, int] = (2, 4)
-    """Motor command delay d [control steps], uniform integers inclusive (test: 3)."""
-    motor_tau_range: tuple[float, float] = (0.10, 0.14)
-    """Motor time constant tau_m [s], uniform (test: 0.125)."""
-    eff_force_range: tuple[float, float] = (0.95, 1.05)
-    """Thrust effectiveness eta_F (F_z / eta_F applied)."""
-    eff_torque_range: tuple[float, float] = (0.9, 1.1)
-    """Torque effectiveness eta_tau,x/y/z, each independent."""
-    nominal_delay: int = 3
-    """Delay [steps] when not randomising (play protocol)."""
-    nominal_motor_tau: float = 0.125
-    """tau_m [s] when not randomising (play protocol)."""
+    delay_range: tuple[int, int] | None = None
+    """Motor command delay d [control steps], uniform integers inclusive; None = the asset's
+    ``warphop:motorDelayRange``."""
+    motor_tau_range: tuple[float, float] | None = None
+    """Motor time constant tau_m [s], uniform; None = the asset's ``warphop:motorTimeConstantRange``."""
+    eff_force_range: tuple[float, float] | None = None
+    """Thrust effectiveness eta_F (F_z / eta_F applied); None = the asset's
+    ``warphop:thrustEffectivenessRange``."""
+    eff_torque_range: tuple[float, float] | None = None
+    """Torque effectiveness eta_tau,x/y/z, each independent; None = the asset's
+    ``warphop:torqueEffectivenessRange``."""
+    nominal_delay: int | None = None
+    """Delay [steps] when not randomising (play protocol); None = the asset's ``warphop:motorDelaySteps``."""
+    nominal_motor_tau: float | None = None
+    """tau_m [s] when not randomising (play protocol); None = the asset's ``warphop:motorTimeConstant``.
+    ``HopperEnv.cfg`` holds the six resolved numbers, so a checkpoint's ``env_cfg`` records them."""
 
     # --- Energy-Manifold Shaping (§II-F) ---
     w_E: float = 12.0
@@ -174,6 +183,8 @@ class EnvConfig:
                 raise ValueError(f"EnvConfig.{f.name} must be finite, got {v}")
         for name in ("target_z_range", "init_z_range", "delay_range", "motor_tau_range", "eff_force_range",
                      "eff_torque_range"):
+            if getattr(self, name) is None:
+                continue
             lo, hi = getattr(self, name)
             if lo > hi:
                 raise ValueError(f"EnvConfig.{name} must be (low, high) with low <= high, got {(lo, hi)}")
@@ -185,6 +196,19 @@ class EnvConfig:
         if self.episode_s <= 0 or self.obs_noise_std < 0:
             raise ValueError(f"EnvConfig.episode_s must be > 0 and obs_noise_std >= 0, got {self.episode_s}, "
                              f"{self.obs_noise_std}")
+
+
+ACTUATION_FIELDS = ("delay_range", "nominal_delay", "motor_tau_range", "nominal_motor_tau", "eff_force_range",
+                    "eff_torque_range")
+"""EnvConfig fields that override the asset's actuation distribution (None = the asset's)."""
+
+
+def resolve_actuation(cfg: EnvConfig, asset: HopperAsset):
+    """The asset's :class:`~warphop.actuation.ActuationDistribution` with ``cfg``'s explicit overrides."""
+    try:
+        return asset.actuation.replace(**{k: getattr(cfg, k) for k in ACTUATION_FIELDS})
+    except ValueError as exc:
+        raise ValueError(f"EnvConfig: {exc}") from None
 
 
 def make_reward_params(cfg: EnvConfig, dt: float, g: float) -> RewardParams:
@@ -237,17 +261,24 @@ class HopperEnv:
     def __init__(self, cfg: EnvConfig | None = None, asset: HopperAsset | None = None):
         cfg = cfg or EnvConfig()
         cfg.validate()
-        self.cfg = cfg
         self.asset = asset or load_asset(cfg.asset)
+        self.actuation_dist = resolve_actuation(cfg, self.asset)
+        """Per-episode actuation distribution (asset's, with the config's overrides)."""
+        resolved = self.actuation_dist.as_dict()
+        if cfg.variant == "power_proxy" and cfg.proxy_k is None:
+            from warphop.power.proxy import recorded_k
+
+            resolved["proxy_k"] = recorded_k(cfg.estimator)
+        self.cfg = cfg = dataclasses.replace(cfg, **resolved)
         self.sim = Simulator(cfg.num_envs, self.asset, SimConfig(substeps=cfg.substeps), device=cfg.device)
         self.num_envs = n = cfg.num_envs
         self.dt = self.sim.dt
         self.device = wp.device_to_torch(self.sim.device)
         dev = self.device
         lo, hi = cfg.delay_range
-        if lo < 0 or hi > self.sim.actuation.max_delay:
-            raise ValueError(f"EnvConfig.delay_range {cfg.delay_range} outside the asset's warphop:motorDelayRange "
-                             f"[0, {self.sim.actuation.max_delay}]")
+        if lo < 0 or hi > self.sim.actuation.max_delay or cfg.nominal_delay > self.sim.actuation.max_delay:
+            raise ValueError(f"EnvConfig.delay_range {cfg.delay_range} / nominal_delay {cfg.nominal_delay} outside "
+                             f"the asset's warphop:motorDelayRange [0, {self.sim.actuation.max_delay}]")
         self.max_episode_length = int(round(cfg.episode_s / self.dt))
         self.episode_length_buf = torch.zeros(n, dtype=torch.long, device=dev)
         self.common_step_counter = 0
@@ -277,6 +308,8 @@ class HopperEnv:
         self.obs = torch.zeros(n, OBS_DIM, device=dev)
         self.episode_sums = torch.zeros(n, NUM_TERMS, device=dev)
         self._pwm = wp.zeros(n, dtype=wp.vec4, device=self.sim.device)
+        self.power_input = wp.to_torch(self._pwm).view(n, 4)
+        """(N, 4) the delayed command u_target[t-d] both power arms read at the last step (a view)."""
         self._wp = {k: wp.from_torch(getattr(self, k), dtype=dt) for k, dt in (
             ("target", wp.vec3), ("action_hist", wp.float32), ("action", wp.float32), ("power_hat", wp.float32),
             ("d_xy_prev", wp.float32), ("terms", wp.float32), ("reward", wp.float32), ("terminated", wp.bool),
@@ -340,18 +373,18 @@ class HopperEnv:
         s_in, s_out = self._states[self._cur], self._states[1 - self._cur]
         dev = self.sim.device
 
-        # power seen by the reward: estimator on the ESC command u_target[t-d], or the proxy
+        # power seen by the reward, from the ESC command u_target[t-d] in both arms: the estimator,
+        # or the Power Proxy k sum_i u_i^2 (k fitted on this signal, warphop.power.proxy)
+        wp.launch(delayed_command, dim=self.num_envs, inputs=[s_in.motor_hist, self.sim.actuation.motor_delay,
+                                                              self.control.u_target], outputs=[self._pwm], device=dev)
         if self.estimator is not None:
-            wp.launch(delayed_command, dim=self.num_envs, inputs=[s_in.motor_hist, self.sim.actuation.motor_delay,
-                                                                  self.control.u_target], outputs=[self._pwm],
-                      device=dev)
-            self.power_hat.copy_(self.estimator.update(wp.to_torch(self._pwm)))
+            self.power_hat.copy_(self.estimator.update(self.power_input))
+        else:
+            u = self.power_input
+            self.power_hat.copy_(self.cfg.proxy_k * (u * u).sum(1))
 
         self.sim.step(s_in, s_out, self.control)
         self._cur = 1 - self._cur
-        if self.estimator is None:
-            u = self._views[self._cur]["motor_u"]
-            self.power_hat.copy_(self.cfg.proxy_k * (u * u).sum(1))
 
         self.compute_reward(s_out)
         self.action_hist[:, :-4] = self.action_hist[:, 4:].clone()
@@ -435,20 +468,13 @@ class HopperEnv:
         self.target[ids] = torch.stack([torch.zeros_like(z_t), torch.zeros_like(z_t), z_t], 1)
         pos = torch.stack([r * torch.cos(th), r * torch.sin(th), z0], 1)
         quat = _quat_from_euler_xyzw(roll, pitch, yaw)
-        if c.randomize:
-            delay = torch.randint(c.delay_range[0], c.delay_range[1] + 1, (k,), generator=self.gen, device=dev)
-            tau = self._uniform(k, *c.motor_tau_range)
-            eta_f = self._uniform(k, *c.eff_force_range)
-            eta_t = self._uniform(k, *c.eff_torque_range, shape=(3,))
-        else:
-            delay = torch.full((k,), c.nominal_delay, device=dev)
-            tau = torch.full((k,), c.nominal_motor_tau, device=dev)
-            eta_f = torch.ones(k, device=dev)
-            eta_t = torch.ones(k, 3, device=dev)
-        self._act["delay"][ids] = delay.to(torch.int32)
-        self._act["tau"][ids] = tau
-        self._act["eta_f"][ids] = eta_f
-        self._act["eta_t"][ids] = eta_t
+        dist = self.actuation_dist
+        a = dist.sample_torch(self.gen, k, dev) if c.randomize else dist.nominal_torch(k, dev)
+        # the env's simulator steps at the asset's control interval: asset delay steps are its steps
+        self._act["delay"][ids] = a.delay.to(torch.int32)
+        self._act["tau"][ids] = a.motor_tau
+        self._act["eta_f"][ids] = a.eff_force
+        self._act["eta_t"][ids] = a.eff_torque
         self.set_state(ids, pos, quat)
 
     def set_state(self, ids: torch.Tensor, pos: torch.Tensor, quat_xyzw: torch.Tensor, vel=None, omega=None) -> None:

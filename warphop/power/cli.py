@@ -79,7 +79,7 @@ def cmd_train(args) -> int:
         from warphop.power.proxy import compute_k
         from warphop.power.estimator import load_estimator
 
-        record["power_proxy"] = compute_k(load_estimator(args.out))
+        record["power_proxy"] = compute_k(load_estimator(args.out), asset=args.asset)
     with open(json_path, "w") as f:
         json.dump(record, f, indent=2)
     summary = {k: v for k, v in record.items() if not k.endswith("_curve")}
@@ -113,11 +113,13 @@ def cmd_validate(args) -> int:
 
 
 def cmd_proxy(args) -> int:
-    from warphop.power.proxy import compute_k
+    from warphop.power.proxy import compute_k, write_k
 
-    res = compute_k(args.estimator, n=args.n, steps=args.steps, seed=args.seed)
+    res = compute_k(args.estimator, n=args.n, steps=args.steps, seed=args.seed, asset=args.asset)
+    written = write_k(res, args.estimator) if args.write else None
     print(json.dumps(res, indent=2) if args.json else f"Power Proxy k = {res['k_w']:.4f} W "
-          f"(N = {res['n']}, {res['steps']} steps, seed {res['seed']}; paper: 24.7608 W)")
+          f"(N = {res['n']}, {res['steps']} steps, seed {res['seed']}, on the {res['signal']}, delay "
+          f"{res['delay_steps']} steps; paper: 24.7608 W)" + (f"; stored in {written}" if written else ""))
     return 0
 
 
@@ -187,7 +189,11 @@ def add_power_subcommands(subparsers) -> argparse.ArgumentParser:
     c.set_defaults(func=cmd_calibrate)
 
     x = sub.add_parser("proxy", help="the Power Proxy constant k for an estimator (ratio of means, seed 20260718)")
-    x.add_argument("--estimator", default=None)
+    x.add_argument("--estimator", default=None, help="checkpoint (default: the shipped assets/power_estimator.pt)")
+    x.add_argument("--asset", default=None,
+                   help="USD file whose nominal delay the sequences use (default: the shipped asset)")
+    x.add_argument("--write", action="store_true", help="store k as 'power_proxy' in the estimator's record (the "
+                                                         ".json beside the checkpoint), where the env reads it")
     x.add_argument("--n", type=_positive_int("--n"), default=4096)
     x.add_argument("--steps", type=_positive_int("--steps"), default=250)
     x.add_argument("--seed", type=int, default=20260718)

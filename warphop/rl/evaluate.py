@@ -1,9 +1,11 @@
 """Play protocol and evaluation (SPEC §6, §8): any controller, the shared metrics of warphop.metrics.
 
-``play``: the paper's play protocol (target (0, 0, 1.3), start (0, 0, 1.0), delay 3,
-tau_m 0.125 s, unit effectiveness, 15 s). ``evaluate``: several commanded heights with seeded
-random drop heights, optionally with the training randomisation; every rollout runs the electrical
-plant, so cycle power is the plant's.
+``play``: the paper's play protocol (target (0, 0, 1.3), start (0, 0, 1.0), the asset's nominal
+actuation, unit effectiveness, 15 s). ``evaluate``: several commanded heights with seeded random
+drop heights, optionally with the training randomisation; every rollout runs the electrical
+plant, so cycle power is the plant's. The actuation, nominal or drawn, comes from the asset's
+:class:`~warphop.actuation.ActuationDistribution` (paper §II-C: delay 3 steps and tau_m 0.125 s
+nominal in the shipped asset), the same object training draws from.
 """
 
 from __future__ import annotations
@@ -16,11 +18,18 @@ from warphop.metrics import SustainedCriterion, summarize_batch
 from warphop.rollout import run_rollout
 from warphop.sim import SimConfig, Simulator
 
-__all__ = ["PLAY_PROTOCOL", "make_controller", "play", "evaluate"]
+__all__ = ["PLAY_PROTOCOL", "make_controller", "play", "evaluate", "play_actuation"]
 
-PLAY_PROTOCOL = {"target": (0.0, 0.0, 1.3), "init_pos": (0.0, 0.0, 1.0), "delay": 3, "motor_tau": 0.125,
-                 "duration": 15.0}
-"""Paper §II-M: the default play protocol."""
+PLAY_PROTOCOL = {"target": (0.0, 0.0, 1.3), "init_pos": (0.0, 0.0, 1.0), "duration": 15.0}
+"""Paper §II-M: the default play protocol; its actuation is the asset's nominal one (:func:`play_actuation`)."""
+
+
+def play_actuation(sim):
+    """Set the play protocol's actuation on ``sim``: the asset's nominal delay and tau_m
+    (``sim.asset.actuation.nominal``), unit effectiveness. Returns the distribution used."""
+    dist = sim.asset.actuation
+    dist.apply(sim.actuation, dist.nominal(sim.num_envs))
+    return dist
 
 
 def make_controller(spec: str, seed: int = 0, obs_noise_std: float | None = None):
@@ -65,16 +74,10 @@ def play(spec: str = "ppo", seed: int = 0, duration: float = PLAY_PROTOCOL["dura
                          f"below the ground), got {z0}")
     ctrl = make_controller(spec, seed)
     sim = _sim_for(ctrl, num_envs, asset, device)
-    sim.actuation.set_motor_delay(_delay_steps(PLAY_PROTOCOL["delay"], sim))
-    sim.actuation.motor_tau.fill_(PLAY_PROTOCOL["motor_tau"])
+    play_actuation(sim)
     arrays = run_rollout(sim, ctrl, duration, init_pos=init_pos, target=target, progress=progress)
     arrays["meta"] = {"controller": spec, "seed": seed, "protocol": "play"}
     return arrays, summarize_batch(arrays, asset.body_mass + asset.leg_mass, asset.g)
-
-
-def _delay_steps(delay_100hz: int, sim) -> int:
-    """The delay of d 10 ms steps in the simulator's own control steps."""
-    return int(round(delay_100hz * 0.01 / sim.dt))
 
 
 def evaluate(spec: str = "ppo", heights=(1.0, 1.1, 1.2, 1.3, 1.4, 1.5), per_height: int = 4, seed: int = 0,
@@ -97,15 +100,8 @@ def evaluate(spec: str = "ppo", heights=(1.0, 1.1, 1.2, 1.3, 1.4, 1.5), per_heig
     ctrl = make_controller(spec, seed)
     asset = load_asset(asset) if not hasattr(asset, "body_mass") else asset
     sim = _sim_for(ctrl, n, asset, device)
-    act = sim.actuation
-    if randomize:
-        act.set_motor_delay(_delay_steps(1, sim) * rng.integers(2, 5, n))
-        act.motor_tau.assign(rng.uniform(0.10, 0.14, n).astype(np.float32))
-        act.eff_force.assign(rng.uniform(0.95, 1.05, n).astype(np.float32))
-        act.eff_torque.assign(rng.uniform(0.9, 1.1, (n, 3)).astype(np.float32))
-    else:
-        act.set_motor_delay(_delay_steps(PLAY_PROTOCOL["delay"], sim))
-        act.motor_tau.fill_(PLAY_PROTOCOL["motor_tau"])
+    dist = asset.actuation
+    dist.apply(sim.actuation, dist.draw(randomize, rng, n))
     arrays = run_rollout(sim, ctrl, duration, init_pos=init, target=target, progress=progress)
     arrays["meta"] = {"controller": spec, "seed": seed, "protocol": "evaluate", "randomize": randomize}
     return arrays, summarize_batch(arrays, asset.body_mass + asset.leg_mass, asset.g, crit)

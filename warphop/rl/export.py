@@ -11,12 +11,27 @@ import torch
 from warphop.observation import OBS_DIM, OBS_LAYOUT
 from warphop.rl.policy import load_actor_model
 
-__all__ = ["export_onnx", "sidecar"]
+__all__ = ["export_onnx", "sidecar", "resolved_actuation"]
+
+
+def resolved_actuation(env_cfg: dict) -> dict:
+    """The actuation numbers (``warphop.env.ACTUATION_FIELDS``) a checkpoint's ``env_cfg`` trained with:
+    its explicit values, and for any None (= "from the asset") the value of the asset it names
+    (``env_cfg["asset"]``, the shipped one when None)."""
+    from warphop.env import ACTUATION_FIELDS
+
+    given = {k: env_cfg.get(k) for k in ACTUATION_FIELDS}
+    if all(v is not None for v in given.values()):
+        return given
+    from warphop.asset import load_asset
+
+    return load_asset(env_cfg.get("asset")).actuation.replace(**given).as_dict()
 
 
 def sidecar(meta: dict, checkpoint: pathlib.Path) -> dict:
     """What a deployment needs besides the weights: layout, frames, scaling, timing."""
     env = meta["env_cfg"]
+    act = resolved_actuation(env)
     return {
         "format": "warphop-onnx-1",
         "inputs": {"obs": [None, OBS_DIM]}, "outputs": {"actions": [None, 4]},
@@ -34,9 +49,10 @@ def sidecar(meta: dict, checkpoint: pathlib.Path) -> dict:
             "scaling": "u_target = clip(0.5 * a + 0.5, 0, 1); PWM = 1000 * u_target (paper eq. 5)",
             "motor_order": "M1..M4 of the asset (warphop:motorIndex)",
         },
-        "timing": {"control_dt_s": 0.01, "assumed_delay_steps": env["nominal_delay"],
-                   "assumed_motor_tau_s": env["nominal_motor_tau"],
-                   "trained_delay_range_steps": env["delay_range"], "trained_motor_tau_range_s": env["motor_tau_range"]},
+        "timing": {"control_dt_s": 0.01, "assumed_delay_steps": act["nominal_delay"],
+                   "assumed_motor_tau_s": act["nominal_motor_tau"],
+                   "trained_delay_range_steps": list(act["delay_range"]),
+                   "trained_motor_tau_range_s": list(act["motor_tau_range"])},
         "source": {"checkpoint": checkpoint.name,
                    "sha256": hashlib.sha256(checkpoint.read_bytes()).hexdigest(),
                    "preset": meta["train_cfg"]["preset"], "seed": meta["train_cfg"]["seed"],

@@ -101,7 +101,7 @@ def _train(cfg: TrainConfig, run_dir: pathlib.Path, resume, env_overrides, quiet
     env_cfg = make_env_config(cfg, **(env_overrides or {}))
     env = HopperEnv(env_cfg)
     (run_dir / "config.json").write_text(json.dumps({"train": dataclasses.asdict(cfg),
-                                                     "env": dataclasses.asdict(env_cfg)}, indent=2))
+                                                     "env": dataclasses.asdict(env.cfg)}, indent=2))
     t_start = time.perf_counter()
     runner = HopperRunner(env, cfg, str(run_dir))
     history: list[dict] = []

@@ -30,8 +30,9 @@ first apex reaches ``z*``. Start 0 is the *reference pulse* (``ref_trigger_z``, 
 starts draw trigger height and amplitude at random. The replayed command record of a start is its
 initial sequence.
 
-Actuation is the play protocol's nominal one (``warphop.rl.evaluate.PLAY_PROTOCOL``: delay 3
-control steps, ``tau_m`` = 0.125 s; effectiveness 1). There is no noise.
+Actuation is the play protocol's nominal one (``warphop.rl.evaluate.play_actuation``: the asset's
+nominal delay and ``tau_m``, 3 control steps and 0.125 s in the shipped asset; effectiveness 1).
+There is no noise.
 
 Units: SI. Shapes: ``(T, N)`` for T control steps and N starts; recordings ``(T + 1, N)`` (sample 0
 is the initial state, sample t + 1 follows step t).
@@ -190,16 +191,13 @@ REC_KEYS = ("z", "vz", "u_real", "fz", "contact", "power", "rotor")
 
 
 def nominal_actuation(sim) -> dict:
-    """Set the play protocol's nominal actuation (delay, tau_m; effectiveness stays 1) on ``sim``
-    and return it."""
-    from warphop.rl.evaluate import PLAY_PROTOCOL
+    """Set the play protocol's nominal actuation (the asset's delay and tau_m, unit effectiveness) on
+    ``sim`` and return it."""
+    from warphop.rl.evaluate import play_actuation
 
-    act = sim.actuation
-    delay = act.delay_steps(PLAY_PROTOCOL["delay"])
-    act.set_motor_delay(delay)
-    act.motor_tau.fill_(PLAY_PROTOCOL["motor_tau"])
-    return {"delay_steps": int(delay), "motor_tau_s": float(PLAY_PROTOCOL["motor_tau"]), "eff_force": 1.0,
-            "control_dt_s": float(sim.dt)}
+    dist = play_actuation(sim)
+    return {"delay_steps": int(sim.actuation.delay_steps(dist.nominal_delay)), "motor_tau_s": dist.nominal_motor_tau,
+            "eff_force": 1.0, "control_dt_s": float(sim.dt)}
 
 
 class OpenLoopRollout:

@@ -33,7 +33,8 @@ import numpy as np
 
 from warphop.asset import load_asset
 from warphop.viewer.geometry import _cone_frustum, leg_pose, load_visuals
-from warphop.viewer.live import LiveHopper, RunSettings, draw_randomisation
+from warphop.viewer.live import (LiveHopper, RunSettings, actuation_distribution, draw_randomisation,
+                                 randomisation_hints)
 from warphop.viewer.playback import Playback
 
 __all__ = ["ViewerConfig", "Viewer", "default_lineup", "controller_presets"]
@@ -682,12 +683,11 @@ class Viewer:
                     text, "value", self.hoppers[i].spec)))
 
         with gui.add_folder("Randomisation (on reset)"):
-            self._rand_delay = gui.add_checkbox("Random delay", self.settings.randomize_delay,
-                                                hint="d ~ U{%d..%d} steps" % tuple(self.asset.motor_delay_range))
-            self._rand_tau = gui.add_checkbox("Random tau_m", self.settings.randomize_tau,
-                                              hint="tau_m ~ U(%g, %g) s" % tuple(self.asset.motor_time_constant_range))
+            h = randomisation_hints(actuation_distribution(self.settings, self.asset))
+            self._rand_delay = gui.add_checkbox("Random delay", self.settings.randomize_delay, hint=h["delay"])
+            self._rand_tau = gui.add_checkbox("Random tau_m", self.settings.randomize_tau, hint=h["tau"])
             self._rand_eff = gui.add_checkbox("Random effectiveness", self.settings.randomize_effectiveness,
-                                              hint="eta_F ~ U(0.95, 1.05), eta_tau ~ U(0.9, 1.1)")
+                                              hint=h["effectiveness"])
             self._seed = gui.add_number("Seed", initial_value=int(self.settings.seed), step=1)
         self._rand_delay.on_update(self._guard(lambda e: self.set_randomisation(delay=self._rand_delay.value)))
         self._rand_tau.on_update(self._guard(lambda e: self.set_randomisation(tau=self._rand_tau.value)))

@@ -19,7 +19,8 @@ import warp as wp
 
 from warphop.asset import HopperAsset
 
-__all__ = ["RunSettings", "Randomisation", "draw_randomisation", "make_simulator", "CycleTracker", "LiveHopper"]
+__all__ = ["RunSettings", "Randomisation", "actuation_distribution", "randomisation_hints", "draw_randomisation",
+           "make_simulator", "CycleTracker", "LiveHopper"]
 
 
 @dataclasses.dataclass
@@ -35,11 +36,11 @@ class RunSettings:
     randomize_tau: bool = False
     """Draw tau_m uniformly from the asset's ``warphop:motorTimeConstantRange`` [s]."""
     randomize_effectiveness: bool = False
-    """Draw eta_F ~ U(eff_force_range), eta_tau ~ U(eff_torque_range) per axis (paper section II-M)."""
-    eff_force_range: tuple[float, float] = (0.95, 1.05)
-    """Thrust effectiveness range (SPEC section 4)."""
-    eff_torque_range: tuple[float, float] = (0.9, 1.1)
-    """Torque effectiveness range, each axis (SPEC section 4)."""
+    """Draw eta_F ~ U(eff_force_range), eta_tau ~ U(eff_torque_range) per axis (paper §II-C)."""
+    eff_force_range: tuple[float, float] | None = None
+    """Thrust effectiveness range; None = the asset's ``warphop:thrustEffectivenessRange``."""
+    eff_torque_range: tuple[float, float] | None = None
+    """Torque effectiveness range, each axis; None = the asset's ``warphop:torqueEffectivenessRange``."""
     spring_stiffness: float | None = None
     """Override of k_s [N/m]; None keeps the asset's."""
     spring_damping: float | None = None
@@ -62,19 +63,34 @@ class Randomisation:
     """eta_tau per body axis."""
 
 
+def actuation_distribution(settings: RunSettings, asset: HopperAsset):
+    """The asset's :class:`~warphop.actuation.ActuationDistribution` (paper §II-C), the one training
+    draws from, with the effectiveness ranges of ``settings`` where given."""
+    return asset.actuation.replace(eff_force_range=settings.eff_force_range,
+                                   eff_torque_range=settings.eff_torque_range)
+
+
+def randomisation_hints(dist) -> dict:
+    """The viewer's hint texts for the randomisation toggles, from an ActuationDistribution."""
+    return {"delay": "d ~ U{%d..%d} steps (nominal %d)" % (*dist.delay_range, dist.nominal_delay),
+            "tau": "tau_m ~ U(%g, %g) s (nominal %g s)" % (*dist.motor_tau_range, dist.nominal_motor_tau),
+            "effectiveness": "eta_F ~ U(%g, %g), eta_tau ~ U(%g, %g)" % (*dist.eff_force_range, *dist.eff_torque_range)}
+
+
 def draw_randomisation(settings: RunSettings, asset: HopperAsset, rng: np.random.Generator) -> Randomisation:
-    """Nominal values, or a draw for each switched-on toggle of ``settings``."""
-    d = asset.motor_delay_steps
+    """The asset's nominal values, or a draw from its ranges for each switched-on toggle of ``settings``."""
+    dist = actuation_distribution(settings, asset)
+    d = dist.nominal_delay
     if settings.randomize_delay:
-        lo, hi = asset.motor_delay_range
+        lo, hi = dist.delay_range
         d = int(rng.integers(lo, hi + 1))
-    tau = asset.motor_time_constant
+    tau = dist.nominal_motor_tau
     if settings.randomize_tau:
-        tau = float(rng.uniform(*asset.motor_time_constant_range))
+        tau = float(rng.uniform(*dist.motor_tau_range))
     ef, et = 1.0, (1.0, 1.0, 1.0)
     if settings.randomize_effectiveness:
-        ef = float(rng.uniform(*settings.eff_force_range))
-        et = tuple(float(x) for x in rng.uniform(*settings.eff_torque_range, size=3))
+        ef = float(rng.uniform(*dist.eff_force_range))
+        et = tuple(float(x) for x in rng.uniform(*dist.eff_torque_range, size=3))
     return Randomisation(d, tau, ef, et)
 
 
