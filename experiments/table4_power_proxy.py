@@ -9,8 +9,9 @@ apex error 0.043 vs 0.639 m; mean seed-level median apex height 1.043 vs 0.361 m
 energy over 0 < t <= 2.5 s 24.78 vs 19.37 J (both with the same frozen history-aware estimator;
 the proxy's lower value reflects task failure, not economy).
 
-Here: Full and Power Proxy (reward power P_proxy = k sum_i u_i^2, k from `warphop power proxy`,
-22.67 W for the shipped estimator; paper 24.76 W) are trained per seed like Fig. 8 (the Full runs
+Here: Full and Power Proxy (reward power P_proxy = k sum_i u_i^2 of the delayed target command
+u_target[t-d], the signal the estimator reads; k from the estimator's record, `warphop power proxy
+--write`, 22.66 W for the shipped estimator; paper 24.76 W) are trained per seed like Fig. 8 (the Full runs
 are shared with it through ``--runs-dir``) and evaluated under the ablation protocol: start at rest
 at (0, 0, 1.0) m, target (0, 0, 1.0) m, 15 s, play actuation. Sustained target hopping is the
 SPEC §8 criterion (no fall, an apex at least every 1.5 s after 2 s, each within 0.25 m of the
