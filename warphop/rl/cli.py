@@ -58,7 +58,9 @@ def _train_apg(args) -> int:
     for dest, field in (("seed", "seed"), ("iterations", "max_iterations"), ("num_envs", "num_envs"),
                         ("horizon", "horizon"), ("device", "device"), ("threads", "torch_threads"),
                         ("noise_std", "action_noise_std"), ("actor_step", "actor_step"),
-                        ("action_step", "action_step"), ("gradient_modes", "gradient_modes")):
+                        ("action_step", "action_step"), ("gradient_modes", "gradient_modes"),
+                        ("attitude_gradient", "attitude_gradient"), ("save_interval", "save_interval"),
+                        ("bootstrap", "bootstrap")):
         v = getattr(args, dest, None)
         if v is not None:
             setattr(cfg, field, v)
@@ -165,6 +167,13 @@ def add_subcommands(sub) -> None:
                    help="apg: RMS change of the mean action per trust step (default 0.005)")
     t.add_argument("--gradient-modes", choices=["all", "collective"], default=None,
                    help="apg: let the reward's gradient move every motor mode, or the collective only (default all)")
+    t.add_argument("--attitude-gradient", type=_finite_floats("--attitude-gradient"), default=None,
+                   help="apg with --gradient-modes collective: factor left on the roll/pitch/yaw gradient in [0, 1] "
+                        "(default 0)")
+    t.add_argument("--bootstrap", action=argparse.BooleanOptionalAction, default=None,
+                   help="apg: add the target critic's value at the window's end to the actor's objective (default on)")
+    t.add_argument("--save-interval", type=_positive_int("--save-interval"), default=None,
+                   help="apg: write model_<it>.pt every this many iterations (default 50)")
     t.add_argument("--preset", default="cpu", choices=["paper", "cpu", "finetune"],
                    help="paper: Table II exactly (4096 envs x 256 steps x 250 it); cpu: behaviour cloning of the PID "
                         "then PPO, sized for two cores (default); finetune: PPO from the shipped PID clone with a "
