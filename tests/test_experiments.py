@@ -434,3 +434,19 @@ def test_apg_gradients_match_finite_differences_on_short_windows(runner):
         assert r["grad_norm_min"] <= r["grad_norm"] <= r["grad_norm_max"] and r["rel_spread"] >= 0
         assert 0 < r["time_warp_backward_s"] < r["time_backward_s"]  # the adjoint launches were timed
     assert (out / "apg_gradients.png").stat().st_size > 0
+
+
+def test_apg_vs_ppo_starts_both_learners_from_one_clone_and_compares_at_equal_wall_time(runner):
+    res, out = runner("apg_vs_ppo")
+    ppo, apg = res["curves"]["PPO (finetune)"], res["curves"]["APG"]
+    assert ppo[0]["checkpoint"] == apg[0]["checkpoint"] == "model_0.pt"
+    # model_0 of both runs is the PID clone's actor: the same protocol scores them identically
+    for key in ("sustained_fraction", "apex_error_mean", "cycle_power_mean"):
+        assert ppo[0][key] == apg[0][key]
+    assert ppo[0]["cycle_power_mean"] > 0
+    for rows in (ppo, apg):
+        assert [r["wall_s"] for r in rows] == sorted(r["wall_s"] for r in rows)
+    for label, best in res["at_equal_wall"].items():
+        picked = next(r for r in res["curves"][label] if r["checkpoint"] == best["checkpoint"])
+        assert picked["wall_s"] <= res["equal_wall_s"] + 1e-9
+    assert res["reference"]["pid_W"] > 0 and (out / "apg_vs_ppo.png").stat().st_size > 0
