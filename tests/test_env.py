@@ -166,7 +166,7 @@ GATE_CASES = [
 @pytest.mark.parametrize("c,z,vz", GATE_CASES)
 def test_energy_and_efficiency_terms_at_every_gate_against_the_paper(env, c, z, vz):
     """Eq. 9-12 (energy manifold, apex anchor) and eq. 15 (power, airborne power, airborne
-    near-stationarity) by hand, with the paper's constants (§II-F, §II-I), for states that combine
+    near-stationarity) by hand, with the paper's constants (§II-F, §II-H), for states that combine
     contact with z above z_hov and with z below 0."""
     dt, P_hat, z_star = env.dt, 17.25, 1.3
     place(env, 3, [0.0, 0.0, z], quat_xyzw([0, 0, 1], 0.0), [0.0, 0.0, vz], [0, 0, 0], contact=c)

@@ -42,7 +42,29 @@ def test_bench_log_schema_rate_and_seed(tmp_path):
     rec = load_record(str(a))
     assert np.allclose(np.diff(rec.t), 0.02)
     assert np.all((rec.u >= 0) & (rec.u <= 1))
-    np.testing.assert_allclose(rec.power, rec.voltage * rec.current)
+
+
+def test_a_logged_and_reloaded_record_matches_the_plant_it_logged(tmp_path):
+    """The CSV round trip (logger, file, loader, 20 ms resampling) against the plant's own time
+    series: voltage, current and the measured power P_elec = V_bat I of §II-G agree with the
+    plant's within the logger's noise (2 mV, 10 mA, 1.25 mV/mA quantisation) on most samples;
+    only the few samples across a PWM step, where the 50 Hz readings are interpolated, differ more."""
+    from warphop.power.bench import PLANT_DT, simulate_log, write_log
+
+    pwm, _ = bench_schedule(4, hold_s=0.3)
+    log, plant = simulate_log(pwm, PLANT_DT, seed=4)
+    write_log(str(tmp_path / "a.csv"), log)
+    rec = load_record(str(tmp_path / "a.csv"))
+    t = rec.t + log["time"][0]  # the record starts at the first logged sample
+    for key, noise in (("voltage", 0.002), ("current", 0.010), ("power", 0.05)):
+        ref = np.interp(t, plant["t"], plant[key])
+        err = np.abs(getattr(rec, key) - ref)
+        assert np.median(err) < 2 * noise, (key, np.median(err))
+        assert np.mean(err < 10 * noise) > 0.85, (key, np.mean(err < 10 * noise))
+    # the mean power (the energy over the run) within 1 % of the plant's
+    ref_p = np.interp(t, plant["t"], plant["power"])
+    assert abs(rec.power.mean() / ref_p.mean() - 1) < 0.01
+    assert 15.0 < ref_p.mean() < 40.0  # the node circuit spends most of its time at 200-800 counts
 
 
 def _write(p, header, rows, comments=()):
