@@ -1,4 +1,4 @@
-"""``warphop pid-tune`` (issue 5 item 3): a tiny run lowers the loss and writes a gains file that
+"""``warphop pid-tune``: a tiny run lowers the loss and writes a gains file that
 ``--controller pid:FILE`` loads; bad input fails with exit code 2; the shipped tuned gains load."""
 
 import json
@@ -46,7 +46,7 @@ def test_selection_keeps_the_least_energy_among_gains_that_track_the_apex_as_wel
     assert 1 not in feasible  # the low pulse is refused, though it is the cheapest
     assert ev["c1"]["energy_per_hop_J"] < min(ev[f"c{k}"]["energy_per_hop_J"] for k in feasible)
     best = min(feasible, key=lambda k: ev[f"c{k}"]["energy_per_hop_J"])
-    assert sel["constraint_met"] and sel["chosen_iter"] == best and chosen == dict(cands)[best]
+    assert sel["chosen_iter"] == best and chosen == dict(cands)[best]
     assert [r["feasible"] for r in sel["candidates"]] == [k in feasible for k, _ in cands]
 
 
@@ -80,11 +80,19 @@ def test_several_seeds_keep_the_run_with_the_least_validation_energy(tmp_path, c
     rows = summary["seeds"]
     assert [r["seed"] for r in rows] == [0, 1] and sum(r["chosen"] for r in rows) == 1
     met = [r for r in rows if r["constraint_met"]]
-    assert met  # iteration 0 (the initial gains) always meets the constraint
     chosen = next(r for r in rows if r["chosen"])
     assert chosen["val_energy_per_hop_J"] == min(r["val_energy_per_hop_J"] for r in met)
     meta = json.loads((out / "pid_tuned.json").read_text())["meta"]
     assert meta["seed"] == chosen["seed"] and meta["selection"]["chosen_iter"] == chosen["chosen_iter"]
+    # the written gains against an independent evaluation on the validation batch (seed val_seed,
+    # 8 rollouts of 3 s): the recorded energy and apex error are theirs, and they track the apex
+    # and survive no worse than the paper's gains they started from
+    vcfg = TuneConfig(eval_envs=8, eval_duration=3.0, eval_seed=TuneConfig().val_seed)
+    ev = evaluate({"paper": PIDConfig(), "written": load_gains(out / "pid_tuned.json")}, vcfg)["controllers"]
+    assert ev["written"]["energy_per_hop_J"] == pytest.approx(chosen["val_energy_per_hop_J"], rel=1e-6)
+    assert ev["written"]["apex_mae_m"] == pytest.approx(chosen["val_apex_mae_m"], rel=1e-6)
+    assert ev["written"]["apex_mae_m"] <= ev["paper"]["apex_mae_m"]
+    assert ev["written"]["fail_rate"] <= ev["paper"]["fail_rate"]
     assert cli_main(["pid-tune", "--seeds", "0", "1", "--select-every", "0", "--out-dir", str(out)]) == 2
     assert "--seeds needs the validation selection" in capsys.readouterr().err
 
