@@ -30,9 +30,10 @@ TEST_OVERRIDES = {"num_envs": 8, "num_steps_per_env": 8, "max_iterations": 1, "s
 
 def evaluate_policy(policy: str, seed: int, duration: float = 15.0, t0: float = 2.0) -> dict:
     """The ablation protocol's metrics for a checkpoint: Delta z_steady = P95 - P5 of z over
-    t0 <= t <= duration [m]; the sustained-hopping classification (SPEC §8 thresholds); median apex
-    height and median |apex - z*| after t0 [m]; estimated energy over 0 < t <= 2.5 s from the frozen
-    history-aware estimator [J] (and the plant's, for reference); the height trace."""
+    t0 <= t <= duration [m]; the sustained-hopping classification (thresholds of
+    ``warphop.metrics.SustainedCriterion``); median apex height and median |apex - z*| after t0
+    [m]; estimated energy over 0 < t <= 2.5 s from the frozen history-aware estimator [J] (and the
+    plant's, for reference); the height trace."""
     import numpy as np
 
     from warphop import metrics

@@ -11,7 +11,7 @@ bias, drift and 16 g saturation; ESKF with delayed-update replay or the PID stac
 spring state from geometry; safety supervisor). Truth runs see the exact state: a controller's
 synthetic observation noise (obs_noise_std) is off in both runs, so the difference is the
 deployment loop's. Play protocol: start (0, 0, 1.0) m at rest, target
-(0, 0, 1.3) m, delay 3, tau_m 0.125 s. Metrics (warphop.metrics.summarize_batch, SPEC §8):
+(0, 0, 1.3) m, delay 3, tau_m 0.125 s. Metrics (warphop.metrics.summarize_batch):
 sustained-hopping fraction, mean apex and apex error after 2 s, plant power; for estimated runs the
 estimator's RMS errors against truth and the safety trips.
 
@@ -34,7 +34,7 @@ def _available(spec: str):
 
     try:
         return parse_controller(spec), None
-    except Exception as exc:  # a controller another issue has not shipped yet
+    except Exception as exc:  # e.g. a policy whose checkpoint is not in this checkout
         root = os.path.dirname(os.path.dirname(os.path.abspath(__file__))) + os.sep
         return None, f"{type(exc).__name__}: {exc}".replace(root, "")  # no machine paths in the table
 

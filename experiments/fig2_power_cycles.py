@@ -10,7 +10,7 @@ F_z/(m g) = 0.287 +- 0.028, the tuned PID 16.26 +- 0.30 W at 0.572 +- 0.012 (30.
 
 Here: one hopper per stack under the play actuation (delay 3 steps, tau_m 0.125 s, unit
 effectiveness), start at rest at (0, 0, 1.0) m, command (0, 0, 1.2) m. Cycles run between
-successive lowest-height points (warphop.metrics.cycle_boundaries, SPEC §8); the first boundary at
+successive lowest-height points (warphop.metrics.cycle_boundaries, paper §III-B); the first boundary at
 or after t = 2 s is B1 (the drop and the first bounces are left out), and the next six (PPO) / five
 (PID) cycles are averaged. Power is the electrical plant's P_elec = V_bat I (the "measured"
 power; docs/power.md); F_z/(m g) is the sum of the four thrust-map forces over the total mass's weight.

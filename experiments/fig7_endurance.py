@@ -19,7 +19,7 @@ the battery sags and compensate with their own feedback.
 Physical failure (choice, documented in docs/experiments.md), the first of:
   * a fall: the env's termination rule (z < 0.05 m or q_x^2 + q_y^2 > 0.5);
   * loss of stable hopping: no apex within 0.25 m of the command (the sustained criterion's
-    tolerance, SPEC §8) for 3 s; the failure time is the last good apex;
+    tolerance, ``warphop.metrics.SustainedCriterion``) for 3 s; the failure time is the last good apex;
   * loss of stable hovering: |z - z*| > 0.25 m for 1 s; the failure time is where it began;
   * battery exhausted: soc reaches 0, the end of the plant's OCV table (the model would otherwise
     hold 3.27 V open-circuit and make energy; a real cell's voltage collapses there).

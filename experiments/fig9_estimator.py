@@ -9,10 +9,10 @@ history-aware estimator 1.46 and 4.04 W; (C) on a separate 1082-sample held-out 
 D = 1..4 estimators reduce MAE from 5.78 to 3.71 W and saturate at 6.82 W RMSE, the history-aware
 estimator achieves 1.61 W MAE and 3.04 W RMSE.
 
-This is the power issue's validation (warphop.power.validate.run_validation, the code of
+This is the estimator's validation (warphop.power.validate.run_validation, the code of
 `warphop power validate` and experiments/estimator_validation.py) on records of the electrical
 plant the estimator never saw, with the paper's numbers put beside ours. Writes fig9a_hopping.png,
-fig9b_threshold.png, fig9c_heldout.png, fig9.json (the power issue's table), the CSV records and
+fig9b_threshold.png, fig9c_heldout.png, fig9.json (the table of docs/power.md, section 4), the CSV records and
 fig9_estimator.json (comparisons).
 """
 

@@ -13,9 +13,9 @@ Here: Full and Power Proxy (reward power P_proxy = k sum_i u_i^2 of the delayed 
 u_target[t-d], the signal the estimator reads; k from the estimator's record, `warphop power proxy
 --write`, 22.66 W for the shipped estimator; paper 24.76 W) are trained per seed like Fig. 8 (the Full runs
 are shared with it through ``--runs-dir``) and evaluated under the ablation protocol: start at rest
-at (0, 0, 1.0) m, target (0, 0, 1.0) m, 15 s, play actuation. Sustained target hopping is the
-SPEC §8 criterion (no fall, an apex at least every 1.5 s after 2 s, each within 0.25 m of the
-command; the paper's criterion is behavioural). Seed-level medians are over the apexes after 2 s;
+at (0, 0, 1.0) m, target (0, 0, 1.0) m, 15 s, play actuation. Sustained target hopping is
+``warphop.metrics.SustainedCriterion`` (no fall, an apex at least every 1.5 s after 2 s, each
+within 0.25 m of the command; the paper's criterion, §II-J, is behavioural). Seed-level medians are over the apexes after 2 s;
 energy is the frozen estimator's P_hat on the PWM (the rollout's ``power_est``) summed over
 0 < t <= 2.5 s.
 

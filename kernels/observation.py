@@ -1,6 +1,6 @@
 """The paper's 37-d observation (§II-D), built in one kernel from any state source.
 
-The env passes simulator truth; the deployment stack (issue 8) passes its estimates. Both call
+The env passes simulator truth; the deployment stack (§II-M, docs/deployment.md) passes its estimates. Both call
 :func:`compose_observation` with the same layout, so a policy sees one definition of o_t.
 """
 

@@ -29,9 +29,9 @@ All numbers come in through :class:`PIDGains` (per environment, so finite differ
 per-environment gradients need no extra runs) and :class:`PIDConsts`; none are literals here.
 
 :func:`pid_update` has a hand-written adjoint (:func:`adj_pid_update`, ``wp.func_grad``): it
-replays the forward once and applies the transposed Jacobian term by term, 3.0x the forward where
-Warp's generated adjoint cost 3.7x (docs/pid.md, "Cost of a gradient"); tests/test_adjoints.py
-checks it against Warp's own adjoint of the same code.
+replays the forward once and applies the transposed Jacobian term by term (its cost against the
+forward and against Warp's generated adjoint: docs/benchmarks.md, "PID gradient vs forward
+rollout"); tests/test_adjoints.py checks it against Warp's own adjoint of the same code.
 """
 
 from __future__ import annotations
@@ -512,8 +512,8 @@ def pid_update(
 
 # ------------------------------------------------------------------------------------------------
 # Hand-written adjoint of pid_update (``wp.func_grad``). Warp's generated adjoint of the controller
-# cost 3.7x its forward inside the taped rollout; this one replays the forward once and applies
-# the transposed Jacobian term by term (tests/test_adjoints.py checks it against Warp's own adjoint
+# is several times its forward inside the taped rollout (docs/benchmarks.md); this one replays the
+# forward once and applies the transposed Jacobian term by term (tests/test_adjoints.py checks it against Warp's own adjoint
 # of the same code). Gradients flow to the gains, the memory and the true state (p, v, q, w); the
 # target, the noise draws and the constants (PIDConsts) get none, and the debug output carries none.
 
@@ -1015,7 +1015,7 @@ class LossMemory:
     e_last: float
     """Energy at the last touchdown [J]."""
     failed: float
-    """1 once the SPEC section 6 termination holds (z < z_fail or q_x^2 + q_y^2 > tilt_fail)."""
+    """1 once the termination r_term of paper Table III holds (z < z_fail or q_x^2 + q_y^2 > tilt_fail)."""
 
 
 @wp.struct
@@ -1031,9 +1031,9 @@ class LossWeights:
     failure: float
     """Added when a rollout fails (terminates or completes no hop)."""
     z_fail: float
-    """Termination height [m] (SPEC section 6: 0.05)."""
+    """Termination height [m] (paper Table III, r_term: 0.05)."""
     tilt_fail: float
-    """Termination tilt q_x^2 + q_y^2 (SPEC section 6: 0.5)."""
+    """Termination tilt q_x^2 + q_y^2 (paper Table III, r_term: 0.5)."""
 
 
 @wp.kernel

@@ -1,6 +1,6 @@
 """Electrical plant of the hopper as Warp kernels: four PWM-driven brushed DC motors on one 1S LiPo.
 
-This stands in for the paper's INA260 bench (SPEC section 5, docs/power.md). Per motor j, with PWM
+This stands in for the paper's INA260 measurement (P_elec = V_bat I, §II-G and §III-B; docs/power.md). Per motor j, with PWM
 duty ``D_j = clip(u_j, 0, 1)``, rotor speed ``W_j`` [rad/s] and battery terminal voltage ``V``:
 
     back-EMF          e_j = k_e W_j
@@ -137,9 +137,10 @@ def electrical(P: PlantParams, D: wp.vec4, W: wp.vec4, ocv: float):
 
 
 # Hand-written adjoints (``wp.func_grad``). Warp's generated adjoint of the plant step replays each
-# nested function once more per nesting level (the three active-set passes ran five times) and cost
-# 3.7x the forward; these replay the forward once and apply the transposed Jacobian directly
-# (2.1x). tests/test_adjoints.py checks them against Warp's own adjoint of the same code.
+# nested function once more per nesting level (the three active-set passes run five times); these
+# replay the forward once and apply the transposed Jacobian directly (the measured adjoint/forward
+# ratios of both are in docs/benchmarks.md, "PID gradient vs forward rollout").
+# tests/test_adjoints.py checks them against Warp's own adjoint of the same code.
 
 
 @wp.func

@@ -1,9 +1,9 @@
-"""The ``warphop`` command line (SPEC section 9).
+"""The ``warphop`` command line (``warphop --help`` lists the subcommands; README.md has examples).
 
-Subcommands present now: ``simulate``, ``bench``, ``power {bench,train,validate,proxy,calibrate}``,
-``demo``. Each measuring command has ``--json``
-for a machine-readable summary on stdout. Errors in user input (a bad asset, a bad flag value)
-exit with status 2 and a message naming the problem.
+``simulate``, ``bench`` and ``demo`` are defined here; the other subcommands come from the modules
+in ``SUBCOMMAND_MODULES``. Each measuring command has ``--json`` for a machine-readable summary on
+stdout. Errors in user input (a bad asset, a bad flag value) exit with status 2 and a message
+naming the problem.
 """
 
 from __future__ import annotations

@@ -9,7 +9,7 @@ control step. ``parse_controller`` turns the command line's ``--controller`` spe
 * ``scripted`` or ``scripted:APEX``: a phase-scripted hopper (collective pulse after maximum
   compression, its length adapted hop to hop toward the commanded apex; default 1.3 m). A
   reference open-loop-ish baseline and the source of the estimator's hopping record, not the
-  paper's PID (issue 5)
+  paper's PID (``pid``, below)
 
 * ``pid`` / ``pid:GAINS.json``, ``ppo:CHECKPOINT.pt``, ``onnx:POLICY.onnx``: registered in
   ``CONTROLLER_FACTORIES`` below as lazily imported ``module:function`` factories, each taking the

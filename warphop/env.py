@@ -345,7 +345,7 @@ class HopperEnv:
         """o_t as a fresh tensor. A copy, not a view of the env's buffer: rsl-rl's ``PPO.act``
         keeps a reference to the observations it acted on and stores them only after
         ``step`` returns, so a view would be overwritten with o_{t+1} by then and PPO would fit
-        a_t to the wrong observation (this silently wrecked every fine-tuning run before)."""
+        a_t to the wrong observation (docs/ppo.md, "Why `get_observations()` returns a copy")."""
         return TensorDict({"policy": self.obs.clone(), "privileged": self.privileged()}, batch_size=[self.num_envs])
 
     def privileged(self) -> torch.Tensor:

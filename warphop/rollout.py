@@ -1,4 +1,4 @@
-"""Run a controller in the simulator and record the trajectory (SPEC section 9)."""
+"""Run a controller in the simulator and record the trajectory (the ``.npz`` format of :mod:`warphop.trajectory`)."""
 
 from __future__ import annotations
 

@@ -1,5 +1,5 @@
 """The paper's phase-scheduled cascaded PID baseline (§III-A), differentiable rollouts of it, and
-gradient-based tuning of its gains (issue 5, docs/pid.md).
+gradient-based tuning of its gains (docs/pid.md).
 
 * :mod:`warphop.pid.config` -- :class:`PIDConfig` (every gain and threshold, the paper's values as
   defaults), :class:`RelaxConfig`, gains files (``--controller pid:FILE``).

@@ -1,4 +1,4 @@
-"""``warphop pid-tune``: gradient-based tuning of the PID gains (issue 5, docs/pid.md).
+"""``warphop pid-tune``: gradient-based tuning of the PID gains (docs/pid.md).
 
 ``add_subcommands(subparsers)`` is called by :mod:`warphop.cli` (SUBCOMMAND_MODULES); imports of
 the tuner stay inside the handler so ``warphop --help`` stays fast.

@@ -46,7 +46,7 @@ class LossConfig:
     """Per m^2 of mean squared landing error (radial distance of each post-lift-off touchdown
     from the xy target; 10 cm -> 0.2)."""
     w_failure: float = 20.0
-    """Added per rollout that terminates (z < 0.05 m or q_x^2 + q_y^2 > 0.5, SPEC section 6) or
+    """Added per rollout that terminates (z < 0.05 m or q_x^2 + q_y^2 > 0.5, paper Table III) or
     completes no hop cycle; carries no gradient (the tuner drops such rollouts' gradients)."""
 
     def validate(self) -> "LossConfig":
@@ -130,7 +130,7 @@ class ClosedLoop:
         a, L = self.sim.asset, self.loss_config
         W = LossWeights()
         W.energy, W.apex, W.landing, W.failure = L.w_energy, L.w_apex, L.w_landing, L.w_failure
-        W.z_fail, W.tilt_fail = 0.05, 0.5  # SPEC section 6 termination
+        W.z_fail, W.tilt_fail = 0.05, 0.5  # the termination r_term of paper Table III
         self.W = W
 
     def set_temperature(self, temperature: float) -> None:

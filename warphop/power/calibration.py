@@ -1,4 +1,4 @@
-"""Calibration figures and numbers of the electrical plant (docs/power.md, SPEC section 5).
+"""Calibration figures and numbers of the electrical plant (docs/power.md, section 1).
 
 ``warphop power calibrate`` writes:
   * ``power_thrust_map.png``: steady-state plant thrust vs the paper's thrust map over u;

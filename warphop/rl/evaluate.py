@@ -1,4 +1,4 @@
-"""Play protocol and evaluation (SPEC §6, §8): any controller, the shared metrics of warphop.metrics.
+"""Play protocol and evaluation (paper §II-L, §III): any controller, the shared metrics of warphop.metrics.
 
 ``play``: the paper's play protocol (target (0, 0, 1.3), start (0, 0, 1.0), the asset's nominal
 actuation, unit effectiveness, 15 s). ``evaluate``: several commanded heights with seeded random
@@ -21,7 +21,7 @@ from warphop.sim import SimConfig, Simulator
 __all__ = ["PLAY_PROTOCOL", "make_controller", "play", "evaluate", "play_actuation"]
 
 PLAY_PROTOCOL = {"target": (0.0, 0.0, 1.3), "init_pos": (0.0, 0.0, 1.0), "duration": 15.0}
-"""Paper §II-M: the default play protocol; its actuation is the asset's nominal one (:func:`play_actuation`)."""
+"""Paper §II-L (last paragraph): the default play protocol; its actuation is the asset's nominal one (:func:`play_actuation`)."""
 
 
 def play_actuation(sim):

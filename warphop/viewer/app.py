@@ -62,7 +62,7 @@ class ViewerConfig:
     device: str = "cpu"
     """Warp device of the simulators."""
     init_pos: tuple[float, float, float] = (0.0, 0.0, 1.0)
-    """Initial body COM position in every lane [m] (SPEC section 6 play protocol)."""
+    """Initial body COM position in every lane [m] (the paper's play protocol, §II-L)."""
     target: tuple[float, float, float] = (0.0, 0.0, 1.3)
     """Initial commanded (x*, y*, apex z*) [m]."""
     lane_spacing: float = 0.9
@@ -152,7 +152,7 @@ def default_lineup() -> tuple[list[str], list[str]]:
         else:
             notes.append("gradient-tuned PID: no assets/pid_tuned.json yet")
     else:
-        notes.append("PID: warphop.pid is not available yet")
+        notes.append("PID: warphop.pid is not installed")
     if not specs:
         specs = ["scripted:1.3"]
         notes.append("showing the scripted hopper instead")
@@ -720,7 +720,7 @@ class Viewer:
         return float(a.spring_damping if s.spring_damping is None else s.spring_damping)
 
     def _build_playback_gui(self, gui) -> None:
-        gui.add_markdown("Load a trajectory `.npz` (SPEC section 9), e.g. from `warphop simulate --out`.")
+        gui.add_markdown("Load a trajectory `.npz` (the format of `warphop.trajectory`), e.g. from `warphop simulate --out`.")
         self._pb_path = gui.add_text("Trajectory file", initial_value=self.config.trajectory or "")
         self._pb_load = gui.add_button("Load")
         self._pb_info = gui.add_markdown("no file loaded")
@@ -793,7 +793,7 @@ class Viewer:
             mark = "" if h.fell_at is None else f" (fell {h.fell_at:.1f} s)"
             rows.append(f"| {i + 1} {h.name[:18]}{mark} | {f(c['power_last'])} | {f(c['power_mean'])} | "
                         f"{f(c['fz_mg_mean'])} | {f(c['period'])} | {f(c['apex_last'])} |")
-        self._cycle_md.content = ("**Cycle averages** (between successive lowest points, SPEC section 8)\n\n"
+        self._cycle_md.content = ("**Cycle averages** (between successive lowest points, paper §III-B)\n\n"
                                   + "\n".join(rows))
 
     def _update_plots_playback(self, k: int) -> None:

@@ -28,7 +28,7 @@ class RunSettings:
     """What a reset applies to every live hopper, so that all start identically."""
 
     init_pos: tuple[float, float, float] = (0.0, 0.0, 1.0)
-    """Initial body COM position in each hopper's own lane [m] (SPEC section 6 play protocol)."""
+    """Initial body COM position in each hopper's own lane [m] (the paper's play protocol, §II-L)."""
     target: tuple[float, float, float] = (0.0, 0.0, 1.3)
     """Commanded (x*, y*, apex z*) in each hopper's lane [m]; applied at once, not only on reset."""
     randomize_delay: bool = False
@@ -115,7 +115,7 @@ def make_simulator(controller, asset: HopperAsset, device=None, num_envs: int = 
 
 
 class CycleTracker:
-    """Streaming hop cycles of SPEC section 8: between successive lowest-height points.
+    """Streaming hop cycles (paper §III-B): between successive lowest-height points.
 
     The lowest point of a cycle is the sample of least z in a complete stance phase (contact
     c_t = 1 from touchdown to lift-off), the same rule as :func:`warphop.metrics.cycle_boundaries`
@@ -248,7 +248,7 @@ class LiveHopper:
         """Set when the controller raised or the state went non-finite; the hopper then stops."""
         self.fell_at: float | None = None
         """Time [s] the env's termination rule first fired (z < 0.05 m or q_x^2 + q_y^2 > 0.5,
-        SPEC section 6); the viewer keeps simulating and marks the hopper."""
+        r_term of paper Table III); the viewer keeps simulating and marks the hopper."""
         self.time = 0.0
         self.step_count = 0
         self.target = np.zeros(3, np.float32)

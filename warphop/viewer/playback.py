@@ -1,4 +1,4 @@
-"""Playback of a saved trajectory file (SPEC section 9) in the viewer.
+"""Playback of a saved trajectory file (the format of :mod:`warphop.trajectory`) in the viewer.
 
 :class:`Playback` reads a ``.npz`` through :func:`warphop.trajectory.load_trajectory` (the same
 validation as every other reader) and hands the viewer one time sample at a time. No viser here.
