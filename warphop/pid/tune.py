@@ -105,7 +105,8 @@ class TuneConfig:
     """Every this many iterations (and after the last) the gains become a candidate; the tuner
     returns the candidate that uses the least plant energy per hop on a validation batch among
     those that track the apex at least as well as, and fail no more often than, the initial gains
-    (the issue's goal as a constraint). 0 returns the final gains."""
+    (the tuner's goal, less energy at no worse tracking, as a constraint; docs/pid.md). 0 returns
+    the final gains."""
     val_envs: int = 64
     """Validation rollouts of ``eval_duration`` seconds for the selection (exact controller)."""
     val_seed: int = 20_000
