@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 
 import numpy as np
 
@@ -18,18 +19,43 @@ def test_controllers_see_identical_starts_and_the_outputs_are_written(tmp_path):
     c, _ = evaluate("pid", heights=(1.1, 1.4), per_height=2, seed=6, duration=0.3)
     assert not np.array_equal(a["p"][0], c["p"][0])
 
-    table = compare(["ppo", "pid"], heights=(1.3,), per_height=1, seed=0, duration=6.0, out_dir=tmp_path)
+    # against the shipped headline comparison (docs/figures/experiments/headline_compare: the same
+    # controllers over 1.0-1.5 m, mean 1.28 m, 15 s, 20 starts each): at 1.3 m both sustain hopping
+    # there (every start at 1.3 m), and cycle power and F_z/(m g) lie within 5 % of the shipped means
+    # (which vary by about 2 % between 1.2 m, Fig. 2's record, and the 1.0-1.5 m mean)
+    shipped = json.loads(open("docs/figures/experiments/headline_compare/compare.json").read())["controllers"]
+    ref = {"ppo": next(r for k, r in shipped.items() if k.startswith("ppo") and "apg" not in k), "pid": shipped["pid"]}
+    table = compare(["ppo", "pid"], heights=(1.3,), per_height=2, seed=0, duration=6.0, out_dir=tmp_path)
     rows = table["controllers"]
     assert set(rows) == {"ppo", "pid"} and rows["ppo"]["label"] == "PPO"
-    for r in rows.values():
-        assert r["sustained_fraction"] in (0.0, 1.0)
-        assert 5.0 < r["cycle_power_mean"] < 40.0  # hopping, not hovering (~50 W) or idle
-        assert 0.2 < r["cycle_thrust_ratio_mean"] < 1.0
-        assert np.isfinite(r["apex_error_mean"]) and "1.30" in r["per_target"]
+    for spec, r in rows.items():
+        assert ref[spec]["per_target"]["1.30"]["sustained_fraction"] == 1.0
+        assert r["sustained_fraction"] == 1.0 and r["per_target"]["1.30"]["n"] == 2
+        assert abs(r["cycle_power_mean"] / ref[spec]["cycle_power_mean"] - 1) < 0.05, (spec, r["cycle_power_mean"])
+        assert abs(r["cycle_thrust_ratio_mean"] / ref[spec]["cycle_thrust_ratio_mean"] - 1) < 0.05, spec
+        assert abs(r["apex_mean"] - 1.3) < 0.1, (spec, r["apex_mean"])
     saved = json.loads((tmp_path / "compare.json").read_text())
     assert saved["controllers"]["pid"]["cycle_power_mean"] == rows["pid"]["cycle_power_mean"]
     assert (tmp_path / "compare.png").stat().st_size > 10_000
     assert len((tmp_path / "compare.csv").read_text().splitlines()) == 3
+
+
+def test_the_sustained_fraction_counts_every_start():
+    """Two starts at 1.2 m, which the PID sustains (every start at 1.2 m in the shipped headline
+    comparison), and two at 3.5 m, which no controller can sustain: an apex within 0.25 m of 3.5 m
+    means a flight of at least 2 sqrt(2 (3.25 - 0.295) / g) = 1.55 s, longer than the criterion's
+    1.5 s between apexes (thrust, upward while the body tilts less than 90 degrees, beyond which the
+    start counts as fallen, only lengthens a flight). The table must read 1/2 overall, 1 and 0 per
+    commanded height."""
+    from warphop.metrics import SustainedCriterion
+
+    crit = SustainedCriterion()
+    assert 2 * math.sqrt(2 * (3.5 - crit.apex_tol - 0.295) / 9.81) > crit.max_gap
+    rows = compare(["pid"], heights=(1.2, 3.5), per_height=2, seed=0, duration=6.0)["controllers"]
+    r = rows["pid"]
+    assert r["sustained_fraction"] == 0.5
+    assert r["per_target"]["1.20"]["sustained_fraction"] == 1.0 and r["per_target"]["3.50"]["sustained_fraction"] == 0.0
+    assert [r["per_target"][h]["n"] for h in ("1.20", "3.50")] == [2, 2]
 
 
 def test_default_lineup_names_the_shipped_files():
