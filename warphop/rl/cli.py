@@ -60,7 +60,7 @@ def _train_apg(args) -> int:
                         ("noise_std", "action_noise_std"), ("actor_step", "actor_step"),
                         ("action_step", "action_step"), ("gradient_modes", "gradient_modes"),
                         ("attitude_gradient", "attitude_gradient"), ("save_interval", "save_interval"),
-                        ("bootstrap", "bootstrap")):
+                        ("bootstrap", "bootstrap"), ("critic_warmup", "critic_warmup_iterations")):
         v = getattr(args, dest, None)
         if v is not None:
             setattr(cfg, field, v)
@@ -172,6 +172,8 @@ def add_subcommands(sub) -> None:
                         "(default 0)")
     t.add_argument("--bootstrap", action=argparse.BooleanOptionalAction, default=None,
                    help="apg: add the target critic's value at the window's end to the actor's objective (default on)")
+    t.add_argument("--critic-warmup", type=int, default=None,
+                   help="apg: first windows that fit only the critic, the actor held (default 50)")
     t.add_argument("--save-interval", type=_positive_int("--save-interval"), default=None,
                    help="apg: write model_<it>.pt every this many iterations (default 50)")
     t.add_argument("--preset", default="cpu", choices=["paper", "cpu", "finetune"],
