@@ -13,7 +13,9 @@ SHAC's critic bootstrap, gradient through every motor mode, 50 critic-only windo
 * ``trust``: a trust-region step of 0.005 RMS mean-action change per window instead of Adam;
 * ``trust_no_bootstrap``: the same without the critic's value at the window's end;
 * ``trust_collective``: the trust step with the action gradient projected on the collective mode;
-* ``trust_collective_h64``: the same with 64-step windows.
+* ``trust_collective_h64``: the same with 64-step windows;
+* ``trust_collective_h128_no_bootstrap``: 128-step windows (longer than a hop), step 0.003, no
+  critic in the actor's objective (run with ``--arms`` on its own: it takes ~4x an arm of 32 steps).
 
 Every 25 windows the deterministic actor runs a fixed validation batch (24 hoppers, 1.0-1.5 m,
 nominal actuation, 8 s, plant on). Writes apg_levers.json (each arm's history: reward per second by
@@ -42,6 +44,8 @@ ARMS = {
     "trust_collective": {"actor_step": "trust", "action_step": 0.005, "gradient_modes": "collective"},
     "trust_collective_h64": {"actor_step": "trust", "action_step": 0.005, "gradient_modes": "collective",
                              "horizon": 64},
+    "trust_collective_h128_no_bootstrap": {"actor_step": "trust", "action_step": 0.003,
+                                           "gradient_modes": "collective", "horizon": 128, "bootstrap": False},
 }
 VAL_KEYS = ("val_power_W", "val_apex_rmse_m", "val_failed", "val_reward_per_s")
 
@@ -86,7 +90,7 @@ def main(argv=None) -> int:
     ap.add_argument("--arms", nargs="+", default=None, choices=sorted(ARMS), help="arms to run (default: all)")
     args = ap.parse_args(argv)
     out = C.setup(args)
-    names = args.arms or (["adam_lr1e-4", "trust_collective"] if args.test else list(ARMS))
+    names = args.arms or (["adam_lr1e-4", "trust_collective"] if args.test else list(ARMS)[:6])
     seed = 42 if args.seed == 0 else args.seed
     arms = []
     with tempfile.TemporaryDirectory() as tmp:
