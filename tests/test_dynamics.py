@@ -54,16 +54,41 @@ def test_flight_conserves_energy(asset):
     assert np.max(np.abs(E - E[0])) < 1e-3 * abs(E[0])
 
 
-def test_stance_duration(asset):
-    """Passive drop from 1.2 m: stance lasts about pi / omega_d of the body on the spring (within 10 %)."""
-    a = rollout(make_sim(), 60, rotors_on=False, pos=(0, 0, 1.2))
+def _pinned_stance_time(k, d, m, v_td, g=G):
+    """Closed form of the stance of a body of mass m on the damped spring, foot pinned, with gravity:
+    q'' = g - (k q + d q') / m, q(0) = 0, q'(0) = v_td gives
+    q(t) = q_eq [1 - e^(-zeta w t) (cos w_d t + zeta w / w_d sin w_d t)] + v_td / w_d e^(-zeta w t) sin w_d t
+    with q_eq = m g / k; returns its first return to q = 0 after t = 0 (bisection)."""
+    w = np.sqrt(k / m)
+    zeta = d / (2 * np.sqrt(k * m))
+    wd, s = w * np.sqrt(1 - zeta ** 2), zeta * w
+    q_eq = m * g / k
+
+    def q(t):
+        e = np.exp(-s * t)
+        return q_eq * (1 - e * (np.cos(wd * t) + s / wd * np.sin(wd * t))) + v_td / wd * e * np.sin(wd * t)
+
+    lo, hi = 0.5 * np.pi / wd, 1.5 * np.pi / wd  # q > 0 at lo, q < 0 at hi
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if q(mid) > 0 else (lo, mid)
+    return lo
+
+
+@pytest.mark.parametrize("z0", [0.6, 1.2, 1.5])
+def test_stance_duration(z0, asset):
+    """Passive drop: the first stance (q_s > 0, touchdown to the leg's return to its stop) lasts as
+    long as the closed form of the body on the damped spring with the foot pinned and gravity
+    acting (:func:`_pinned_stance_time`, touchdown speed sqrt(2 g (z0 - foot offset))), within 1 %.
+    Without gravity the half damped period pi / w_d is 2.5-5 % shorter and would fail."""
+    a = rollout(make_sim(), 60 + int(np.sqrt(2 * z0 / G) * 100), rotors_on=False, pos=(0, 0, z0))
     t = np.arange(len(a["leg_q"])) * 0.01
     (t0, t1), *_ = metrics.stance_intervals(t, a["leg_q"][:, 0], a["foot_p"][:, 0, 2])
     k, d, m = asset.spring_stiffness, asset.spring_damping, asset.body_mass
-    zeta = d / (2 * np.sqrt(k * m))
-    wd = np.sqrt(k / m) * np.sqrt(1 - zeta ** 2)
-    assert np.pi / wd == pytest.approx(0.0536, abs=5e-4)
-    assert t1 - t0 == pytest.approx(np.pi / wd, rel=0.10)
+    T = _pinned_stance_time(k, d, m, np.sqrt(2 * G * (z0 - asset.foot_offset)))
+    assert t1 - t0 == pytest.approx(T, rel=0.01), (t1 - t0, T)
+    wd = np.sqrt(k / m - (d / (2 * m)) ** 2)
+    assert abs(np.pi / wd - T) > 0.02 * T  # the gravity term is resolved by the 1 % band
 
 
 def test_passive_rebound_matches_the_two_mass_impact_model(asset):
