@@ -1,13 +1,14 @@
 # warphop: two commands do all the setup on a fresh machine.
 #   make demo   creates .venv, installs everything, runs the demo (plots in out/demo/)
 #   make test   creates .venv, installs everything, runs the test suite
+#   make test-fast   the same without the tests marked slow (tests/conftest.py): under 2 minutes warm
 PY ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 export WARPHOP_KERNEL_CACHE := $(CURDIR)/.cache/warp
 
-.PHONY: demo test bench install clean chromium
+.PHONY: demo test test-fast bench install clean chromium
 
 $(STAMP): pyproject.toml
 	$(PY) -m venv $(VENV)
@@ -35,6 +36,11 @@ chromium:
 
 test: $(STAMP) chromium
 	$(BIN)/python -m pytest -q tests
+
+# the fast tier: every test but those marked slow (the list SLOW_TESTS in tests/conftest.py);
+# `make test` (what CI runs) stays the full suite
+test-fast: $(STAMP)
+	$(BIN)/python -m pytest -q -m "not slow" tests
 
 bench: $(STAMP)
 	$(BIN)/warphop bench --json
