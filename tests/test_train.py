@@ -249,3 +249,14 @@ def test_behaviour_cloning_imitates_the_teacher_and_freezes_the_normaliser():
     from tensordict import TensorDict
     actor.update_normalization(TensorDict({"policy": obs[:64] + 5.0}, batch_size=[64]))
     assert actor.obs_normalizer.count.item() == n0
+
+
+def test_hopper_env_is_an_rsl_rl_vecenv_with_the_declared_sizes():
+    from rsl_rl.env import VecEnv
+
+    from warphop.env import EnvConfig, HopperEnv
+
+    env = HopperEnv(EnvConfig(num_envs=3))
+    assert isinstance(env, VecEnv)
+    assert (env.num_envs, env.num_actions, env.max_episode_length) == (3, 4, 1500)
+    assert env.get_observations()["policy"].shape == (3, 37) and env.episode_length_buf.shape == (3,)

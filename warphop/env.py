@@ -30,6 +30,7 @@ from typing import Literal
 
 import torch
 import warp as wp
+from rsl_rl.env import VecEnv
 from tensordict import TensorDict
 
 from warphop.asset import HopperAsset, load_asset
@@ -240,8 +241,8 @@ def curriculum_difficulty(step: int, total_steps: int, start: float = 0.4, end: 
     return float(min(max((frac - start) / (end - start), 0.0), 1.0))
 
 
-class HopperEnv:
-    """N hoppers, each commanded to hop at its apex target; implements rsl-rl-lib's ``VecEnv``.
+class HopperEnv(VecEnv):
+    """N hoppers, each commanded to hop at its apex target; an rsl-rl-lib ``VecEnv``.
 
     Attributes used by rsl-rl: ``num_envs``, ``num_actions`` (4), ``max_episode_length`` (1500
     steps), ``episode_length_buf`` (N,) int64, ``device``, ``cfg``.
