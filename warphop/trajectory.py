@@ -1,4 +1,4 @@
-"""The trajectory file format (SPEC section 9) and a device-side recorder.
+"""The trajectory file format (read by experiments, the viewer and tests) and a device-side recorder.
 
 One ``.npz`` per rollout, arrays over time (T) and environments (N):
 
