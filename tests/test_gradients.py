@@ -1,11 +1,13 @@
-"""Gradients of taped rollouts against central finite differences (SPEC section 3, issue 2 item 4).
+"""Gradients of taped rollouts against central finite differences.
 
-Smooth segments only: a flight segment and a stance segment with a fixed contact mode. Across
-contact events the gradient is the one-sided derivative of the discrete map (docs/dynamics.md).
+Segments with a fixed contact mode: a flight segment, a stance segment and a whole hop whose
+contact flags stay those of the nominal run under the perturbations. Across a change of the
+contact mode the gradient is the one-sided derivative of the discrete map (docs/dynamics.md).
 
 The kernels run in float32, whose rounding over hundreds of substeps puts ~1e-7 m of noise on a
-position; finite-difference steps are therefore large (0.02-0.04 in u, 1 % in k_s) and the smooth
-segments make the O(eps^2) truncation error negligible.
+position; finite-difference steps are therefore as large as the segment allows (0.02-0.04 in u, 1 %
+in k_s within one phase; 2e-3 along blocks of commands across a whole hop, where larger steps
+move a touchdown into another substep) and the O(eps^2) truncation error stays negligible.
 """
 
 import numpy as np
@@ -98,22 +100,80 @@ def test_stance_gradient_wrt_commands_and_spring_stiffness():
         assert _rel_err(g, fd) < 1e-2, (g, fd)
 
 
-def test_gradient_through_a_whole_hop_is_finite():
-    """Drop, touchdown, stance, thrust pulse, lift-off, flight: every gradient finite, none NaN."""
-    K = 120
-    u = np.zeros((K, 8, 4), np.float32)
-    u[45:60] = 0.9
-    u[60:] = 0.15
-    z0 = np.linspace(0.9, 1.4, 8)
-    sim, ro = _rollout(8, K, dict(pos=np.c_[np.zeros((8, 2)), z0]), u)
-    ro.forward(_loss_fn())
+def test_gradient_through_a_whole_hop_matches_finite_differences():
+    """Drop, touchdown, stance, lift-off and flight in one rollout (4 drop heights, a small sideways
+    velocity and tilt, so friction and attitude enter): the taped gradient of the final pose
+    functional along command directions that act before touchdown, in stance (collective and
+    roll) and after lift-off, and with respect to k_s and d_s, in sign and magnitude against
+    central differences (within 5 %, 2 % for d_s). Each environment gets its own directions,
+    timed by its own contact steps (environments do not interact), and the steps are small enough
+    that no touchdown or lift-off moves: the contact flags of every perturbed run equal the
+    nominal ones. The differences are taken per environment in float64 from the final states."""
+    K, N, d = 100, 4, 3
+    u = np.full((K, N, 4), 0.25, np.float32)
+    reset = dict(pos=np.c_[np.zeros((N, 2)), np.linspace(0.9, 1.35, N)], vel=(0.2, -0.1, 0.0),
+                 quat_wxyz=(1.0, 0.02, -0.01, 0.0))
+    sim, ro = _rollout(N, K, reset, u)
+    c, c_leg = np.array([0.3, -0.2, 1.0]), 2.0
+    fn = _loss_fn(tuple(c), c_leg)
+
+    def per_env():
+        p, q = ro.states[-1].body_p.numpy().astype(np.float64), ro.states[-1].leg_q.numpy().astype(np.float64)
+        return p @ c + c_leg * q
+
+    def flags():
+        return np.stack([np.r_[s.ground.numpy(), s.contact.numpy()] for s in ro.states])
+
+    ro.forward(fn)
+    nominal = flags()
     ro.backward()
-    assert np.all(np.isfinite(ro.u_seq.grad.numpy()))
-    assert np.all(np.isfinite(sim.model.leg_ke.grad.numpy()))
-    assert np.any(ro.u_seq.grad.numpy() != 0)
+    g_u = ro.u_seq.grad.numpy().reshape(K, N, 4).astype(np.float64)
+    g_k = sim.model.leg_ke.grad.numpy().astype(np.float64)
+    g_d = sim.model.leg_kd.grad.numpy().astype(np.float64)
     for s in ro.states[::10]:
         for a in (s.body_p, s.body_v, s.body_q, s.leg_q):
             assert np.all(np.isfinite(a.grad.numpy()))
+    ground = nominal[:, :N] > 0
+    td = [int(np.nonzero(ground[:, e])[0][0]) for e in range(N)]
+    lo = [int(np.nonzero(ground[:, e])[0][-1]) for e in range(N)]
+    assert all(0 < a < b < K - 30 for a, b in zip(td, lo))  # one stance each, then flight
+    assert not any(ground[b + 1:, e].any() for e, b in enumerate(lo))
+
+    def direction(kind):  # commands act d = 3 steps after they are set (the motor delay)
+        D = np.zeros((K, N, 4))
+        for e in range(N):
+            if kind == "before touchdown":
+                D[td[e] - d - 15:td[e] - d, e] = 1.0
+            elif kind == "stance collective":
+                D[td[e] - d:lo[e] - d, e] = 1.0
+            elif kind == "stance roll":
+                D[td[e] - d:lo[e] - d, e] = (1.0, -1.0, -1.0, 1.0)
+            else:
+                D[lo[e]:lo[e] + 20, e] = (1.0, 0.5, -0.3, 0.2)
+        return D
+
+    def central(perturb, eps):
+        vals = []
+        for sgn in (+1, -1):
+            perturb(sgn * eps)
+            ro.forward(fn)
+            vals.append(per_env())
+            np.testing.assert_array_equal(flags(), nominal)  # no contact event moved
+        perturb(0.0)
+        return (vals[0] - vals[1]) / (2 * eps)
+
+    def check(name, tape, fd, rel):
+        assert np.all(np.sign(tape) == np.sign(fd)), (name, tape, fd)
+        assert np.all(np.abs(tape - fd) <= rel * np.abs(fd)), (name, tape, fd)
+
+    for kind in ("before touchdown", "stance collective", "stance roll", "after lift-off"):
+        D = direction(kind)
+        fd = central(lambda x: ro.set_commands((u + x * D).astype(np.float32)), 2e-3)
+        check(kind, (g_u * D).sum(axis=(0, 2)), fd, 0.05)
+    for name, arr, g, eps, rel in (("k_s", sim.model.leg_ke, g_k, 1.0, 0.05),
+                                   ("d_s", sim.model.leg_kd, g_d, 0.02, 0.02)):
+        base = arr.numpy().copy()
+        check(name, g, central(lambda x: arr.assign(base + x), eps), rel)
 
 
 def test_apex_gradient_wrt_pulse_matches_fd():
