@@ -100,6 +100,7 @@ SLOW_TESTS = (
     "tests/test_pid.py::test_paper_gains_sustain_hopping_at_1p2m",
     "tests/test_pid.py::test_gradients_match_finite_differences_*",
     "tests/test_compare.py::test_controllers_see_identical_starts_and_the_outputs_are_written",
+    "tests/test_compare.py::test_the_sustained_fraction_counts_every_start",
     "tests/test_estimation.py::test_eskf_tracks_truth_in_nominal_hopping",
     "tests/test_estimation.py::test_delayed_replay_equals_on_time_filter",
     "tests/test_estimation.py::test_spring_geometry_matches_the_simulator",
