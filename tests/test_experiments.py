@@ -68,16 +68,39 @@ def _check_common(res, out, name):
     assert str(ROOT) not in res["command"], "no machine paths in the recorded command"
 
 
+def _shipped(name):
+    """The shipped full-scale result of experiments/<name>.py (docs/figures/experiments/<name>/)."""
+    return json.loads((pathlib.Path(ROOT) / "docs" / "figures" / "experiments" / name / f"{name}.json").read_text())
+
+
+def _same_controller(res, shipped, lab):
+    """Whether the --test run's controller in slot ``lab`` is the one the shipped result used (the
+    PPO slot holds the scripted hopper when no policy is shipped)."""
+    return res["config"]["controllers"].get(lab) == shipped["config"]["controllers"].get(lab)
+
+
 def test_fig2_power_cycles(runner):
     res, out = runner("fig2_power_cycles")
     _check_common(res, out, "fig2_power_cycles")
     stacks = res["data"]["stacks"]
     assert len(stacks) == 2 and "PID" in stacks
+    shipped = _shipped("fig2_power_cycles")
     for lab, tab in stacks.items():
         assert tab["cycles"] == 2 and len(tab["boundaries_s"]) == 3
-        assert all(_finite(p) and 1.0 < p < 60.0 for p in tab["cycle_power_w"])  # watts: between idle and hover
-        assert all(_finite(f) and 0.1 < f < 1.5 for f in tab["cycle_thrust_ratio"])
         assert tab["boundaries_s"] == sorted(tab["boundaries_s"]) and tab["boundaries_s"][0] >= 1.0
+        # physics: a hop cycle averages less thrust than the weight (the ground carries the rest)
+        # and less power than the plant's 50 W hover
+        assert all(_finite(f) and 0.2 < f < 1.0 for f in tab["cycle_thrust_ratio"])
+        assert all(_finite(p) and 2.0 < p < 50.0 for p in tab["cycle_power_w"])
+        if _same_controller(res, shipped, lab):
+            # the same protocol and controller as the shipped ten-cycle record (PPO 13.2 W, 0.431;
+            # PID 14.0 W, 0.442, cycle-to-cycle SD 1-3 %): its first two cycles after the drop within
+            # 10 % in power and 5 % in F_z/(m g)
+            ref = shipped["data"]["stacks"][lab]
+            p_ref = sum(ref["cycle_power_w"]) / len(ref["cycle_power_w"])
+            f_ref = sum(ref["cycle_thrust_ratio"]) / len(ref["cycle_thrust_ratio"])
+            assert all(abs(p / p_ref - 1) < 0.10 for p in tab["cycle_power_w"]), (lab, tab["cycle_power_w"], p_ref)
+            assert all(abs(f / f_ref - 1) < 0.05 for f in tab["cycle_thrust_ratio"]), (lab, tab["cycle_thrust_ratio"])
     assert len(res["comparisons"]) == 6  # power and thrust per stack, two reductions
     assert (out / "fig2_ppo.npz").is_file() and (out / "fig2_pid.npz").is_file()
 
@@ -102,7 +125,13 @@ def test_fig4_apex_tracking(runner):
         assert [r["height_m"] for r in rows] == [0.8, 1.0, 1.2, 1.4]
         for r in rows:
             assert 1 <= r["n"] <= 2 and len(r["apexes_m"]) == r["n"]
-            assert all(0.3 < z < 2.5 for z in r["apexes_m"])
+            # every apex within the sustained-hopping tolerance (0.25 m) of its command: the shipped
+            # 20-apex means lie within 0.13 m (PPO) and 0.10 m (PID) of theirs
+            assert all(abs(z - r["height_m"]) < 0.25 for z in r["apexes_m"]), (lab, r)
+        # the apex follows the command: each 0.2 m step of the command raises the mean apex by
+        # more than 0.1 m (shipped: 0.14-0.15 m for PPO, 0.17-0.28 m for PID)
+        means = [sum(r["apexes_m"]) / r["n"] for r in rows]
+        assert all(b - a > 0.1 for a, b in zip(means, means[1:])), (lab, means)
     assert sum(c["quantity"].startswith("PPO apex at") for c in res["comparisons"]) == 4
 
 
@@ -113,12 +142,17 @@ def test_fig5_landing(runner):
     assert len(trials) == 2
     for lab, per_h in trials.items():
         assert list(per_h) == ["0.8", "1.0", "1.2", "1.4"]
+        errs = []
         for h, tr in per_h.items():
             assert len(tr) == 3
             for t in tr:
                 if t["error_m"] is not None:
-                    assert 0.0 <= t["error_m"] < 2.0
                     assert abs(math.hypot(t["dx_m"], t["dy_m"]) - t["error_m"]) < 1e-9
+                    errs.append(t["error_m"])
+        # the shipped 80 trials per stack: largest error 0.37 m (PPO) and 0.25 m (PID), medians per
+        # height 0.08-0.18 m; the paper's errors reach 0.40 m
+        assert len(errs) >= 10 and all(0.0 <= e < 0.4 for e in errs), (lab, errs)
+        assert sorted(errs)[len(errs) // 2] < 0.2, (lab, errs)
     assert res["config"]["randomize_actuation"] is True
     assert (out / "fig6_landing_error.png").is_file()
 
@@ -128,16 +162,32 @@ def test_fig7_endurance(runner):
     _check_common(res, out, "fig7_endurance")
     cond = res["data"]["conditions"]
     assert list(cond) == ["ppo-hop", "pid-hop", "pid-hover"]
+    from warphop.power.plant import load_plant_spec
+
+    import numpy as np
+
+    spec = load_plant_spec()
+    e_cap, ocv = spec.battery_capacity_wh, spec.ocv_table()
+    shipped = _shipped("fig7_endurance")["data"]["conditions"]
     for c, r in cond.items():
         assert r["soc0"] == 0.01 and 0 < r["simulated_s"] <= 20.0 + 1e-6
         assert _finite(r["endurance_min"]) and r["endurance_min"] > 0
-        assert _finite(r["end_voltage_v"]) and 2.0 < r["end_voltage_v"] < 4.3
-        assert _finite(r["energy_wh"]) and 0 < r["energy_wh"] < 0.05  # at most the 1 % of 3.1 Wh it started with (+ losses)
         assert r["final_soc"] <= r["soc0"]
         assert 0.7 < r["thrust_derating_final"] <= 1.0
         assert len(r["envelope"]["v_mid"]) == len(r["envelope"]["t_min"])
-    # an almost empty battery: hover (about 50 W) fails first, and within seconds
-    assert cond["pid-hover"]["failed"] and cond["pid-hover"]["mean_power_w"] > 30
+        # energy balance of the plant (d soc/dt = -OCV I / E_cap, terminal power V I = (OCV - R I) I):
+        # the terminal energy is at most the charge spent, and above 60 % of it at these currents
+        spent = e_cap * (r["soc0"] - r["final_soc"])
+        assert _finite(r["energy_wh"]) and 0.6 * spent < r["energy_wh"] <= spent * (1 + 1e-3), (c, r["energy_wh"], spent)
+        # under load the terminal voltage stays below the open-circuit voltage of the charge it
+        # started with (3.34 V at soc 0.01); above 2.5 V (a choice; the shipped runs end at 2.64-3.27 V)
+        ocv0 = float(np.interp(r["soc0"], np.linspace(0.0, 1.0, len(ocv)), ocv))
+        assert _finite(r["end_voltage_v"]) and 2.5 < r["end_voltage_v"] < ocv0, (c, r["end_voltage_v"], ocv0)
+        # mean power within 15 % of the shipped full-battery run of the same condition (13.0, 13.1, 49.2 W)
+        assert abs(r["mean_power_w"] / shipped[c]["mean_power_w"] - 1) < 0.15, (c, r["mean_power_w"])
+    # an almost empty battery: hover (the plant's calibrated 50 W) fails first, and within seconds
+    assert cond["pid-hover"]["failed"] and cond["pid-hover"]["endurance_min"] < cond["pid-hop"]["endurance_min"]
+    assert abs(cond["pid-hover"]["mean_power_w"] / 50.0 - 1) < 0.10
 
 
 def test_fig7_derating_matches_the_plant():
@@ -245,6 +295,10 @@ def test_fig9_estimator(runner):
     assert h["history_aware"]["n"] == 200
     for k in ("history_aware", "static_d1", "static_d4"):
         assert _finite(h[k]["mae"]) and 0 < h[k]["mae"] < h[k]["rmse"] + 1e-9
+    # the paper's ordering (Fig. 9c), which the shipped result reproduces (0.95 < 1.47 < 5.05 W):
+    # the history-aware estimator beats the static quartic, which beats the static linear map
+    assert h["history_aware"]["mae"] < h["static_d4"]["mae"] < h["static_d1"]["mae"], h
+    assert h["history_aware"]["mae"] < 2.0 and h["history_aware"]["r2"] > 0.9, h["history_aware"]  # paper 1.61 W
     assert (out / "fig9.json").is_file()
 
 
@@ -253,8 +307,13 @@ def test_headline_compare(runner):
     _check_common(res, out, "headline_compare")
     rows = res["data"]["controllers"]
     assert "pid" in rows and len(rows) >= 2
-    for r in rows.values():
-        assert _finite(r["cycle_power_mean"]) and r["cycle_power_mean"] > 0
+    shipped = _shipped("headline_compare")["data"]["controllers"]
+    for spec, r in rows.items():
+        # between the idle rotors and the plant's 50 W hover (3 s are too short for whole cycles)
+        assert _finite(r["cycle_power_mean"]) and 2.0 < r["cycle_power_mean"] < 50.0, (spec, r["cycle_power_mean"])
+        if spec in shipped:  # the shipped comparison: every start at 1.2 m sustained, within 0.04 m
+            assert shipped[spec]["per_target"]["1.20"]["sustained_fraction"] == 1.0
+            assert r["sustained_fraction"] == 1.0 and r["apex_error_mean"] < 0.1, (spec, r)
     assert (out / "compare.json").is_file() and (out / "compare.csv").is_file()
 
 
