@@ -54,12 +54,12 @@ def pytest_runtest_makereport(item, call):
 # The two tiers: `make test` (what CI runs) runs every test; `make test-fast` runs
 # `pytest -m "not slow"`. The slow tests are marked here, in this one list, by node-id pattern
 # (fnmatch, relative to the repository root): a file marks every test in it, a test name marks
-# every parametrisation of it. tests/test_slow_marks.py checks that each pattern still names a
-# test file and function that exist.
+# every parametrisation of it. Every test marked `newton` (the Newton backend) is slow as well.
+# tests/test_slow_marks.py checks that each pattern still names a test file and function that exist.
 SLOW_TESTS = (
     # experiments' --test runs, the report, training sweeps
     "tests/test_experiments.py",
-    # the Newton backend
+    # the Newton backend (and every test marked newton, below)
     "tests/test_newton.py",
     # headless-Chromium viewer sessions
     "tests/test_viewer.py::test_viewer_in_headless_chromium",
@@ -119,5 +119,5 @@ def _is_slow(nodeid: str) -> bool:
 
 def pytest_collection_modifyitems(config, items):
     for item in items:
-        if _is_slow(item.nodeid):
+        if _is_slow(item.nodeid) or item.get_closest_marker("newton") is not None:
             item.add_marker(pytest.mark.slow)
