@@ -1,19 +1,37 @@
 """Cross-check of the fused kernel (warphop.Simulator) against Newton (warphop.newton_backend).
 
-The same USD asset, the same scripted open-loop command sequences, two engines:
+The same USD asset, the same scripted open-loop command sequences, two engines. What the two
+engines share and what they do not:
+
+* shared code: the motor chain and the rotor wrench. The Newton backend calls the fused kernels'
+  own ``motor_chain`` and ``rotor_wrench`` and applies the result through ``body_f``, so the two
+  engines' agreement on motor commands and thrusts checks nothing; each engine's recorded
+  commands and thrusts are checked against the paper's eq. 6-7 computed here in numpy instead;
+* independent: the rigid-body and contact response (Newton's Featherstone articulation with
+  penalty contact and joint-limit springs against the fused kernel's mass blocks with impulse
+  contact and stops). Those are compared between the engines and with closed forms.
+
+Runs:
 
 * passive drop: body COM from 1.2 m at rest, rotors off (``rotors_on = False``), through the first
   touchdown, stance and rebound to the next apex;
 * thrust pulse: the same drop with the rotors on at u_target = 0 through descent and stance, a
   0.15 s pulse of u_target = 0.9 on all motors from the first control step after the body starts
   moving up in stance (each engine triggers on its own state; the trigger steps must agree), then
-  u_target = 0.15 in flight, to the next apex.
+  u_target = 0.15 in flight, to the next apex;
+* free flight with an asymmetric command: each engine's body rates and climb rate against the
+  Euler and Newton equations integrated in numpy from the recorded thrusts (paper eq. 8).
 
-Compared, per run: touchdown speed (within 1%), stance duration (within 5%), next apex (within 5%).
-How they are measured from the 100 Hz samples (the same code for both engines):
+Compared, per run: stance duration (within 2 % between the engines, and within 2 % of the closed
+form of the damped spring with the foot pinned, tests/test_dynamics.py, for the passive drop),
+next apex (within 1.5 %), the passive rebound against the two-mass impact model (0.482 of the
+drop height). The touchdown speed read here extrapolates the last airborne sample along the
+flight parabola, so it checks the flight integration only (within 0.5 % of sqrt(2 g h));
+tests/test_dynamics.py reads the fused kernel's at its first contact substep. How the events are
+measured from the 100 Hz samples (the same code for both engines):
 
-* touchdown speed: from the last sample before the foot touches, extrapolated along the flight
-  parabola to foot height 0: ``sqrt(v_z^2 + 2 a f_z)`` with ``a = g - F_rotor / m_total``;
+* touchdown: the last sample before the foot touches, extrapolated along the flight parabola to
+  foot height 0: ``sqrt(v_z^2 + 2 a f_z)`` with ``a = g - F_rotor / m_total``;
 * stance duration: from touchdown (the same parabola's zero crossing of the foot height) to the
   zero crossing of q_s (q_s > 0 in stance) linearly extrapolated from the last in-stance sample
   with its rate q_s / -qd_s (interpolating q_s between samples would be biased: q_s sits at 0
@@ -21,11 +39,8 @@ How they are measured from the 100 Hz samples (the same code for both engines):
 * apex: the sampled maximum of the body height after liftoff, refined by a parabola through the
   three samples around it.
 
-A third check flies both engines with an asymmetric command to compare the rotor wrench's
-sign and size (roll, pitch, yaw) through Newton's ``body_f``.
-
 Run time: one Newton simulator (Featherstone, 100 substeps) built once, ~210 control steps,
-well under a minute on two CPU cores.
+about a minute on two CPU cores.
 """
 
 from __future__ import annotations
@@ -115,9 +130,18 @@ def _report(name, mf, mn):
 
 
 def _assert_close(mf, mn):
-    assert mn["v_td"] == pytest.approx(mf["v_td"], rel=0.01)
-    assert mn["stance"] == pytest.approx(mf["stance"], rel=0.05)
-    assert mn["apex"] == pytest.approx(mf["apex"], rel=0.05)
+    """The engines' contact response: stance within 2 % (they differ by ~0.7 %: Newton's penalty
+    contact lets the foot sink ~0.4 mm), next apex within 1.5 % (~0.4 %)."""
+    assert mn["stance"] == pytest.approx(mf["stance"], rel=0.02)
+    assert mn["apex"] == pytest.approx(mf["apex"], rel=0.015)
+
+
+def _pinned_stance_time(asset, v_td):
+    """Closed-form stance time of the body on the damped spring, foot pinned, gravity acting
+    (tests/test_dynamics.py derives it)."""
+    import test_dynamics
+
+    return test_dynamics._pinned_stance_time(asset.spring_stiffness, asset.spring_damping, asset.body_mass, v_td)
 
 
 def test_passive_drop_matches(asset, fused, newton_sim):
@@ -129,16 +153,19 @@ def test_passive_drop_matches(asset, fused, newton_sim):
     mf = hop_metrics(Lf, asset, fused.dt)
     mn = hop_metrics(Ln, asset, newton_sim.dt)
     _report("passive drop from 1.2 m, rotors off", mf, mn)
-    # both against the ballistic touchdown speed
+    # flight integration only (the touchdown is extrapolated from the last airborne sample): both
+    # against the ballistic touchdown speed
     v_ref = math.sqrt(2 * asset.g * (1.2 - asset.foot_offset))
     assert mf["v_td"] == pytest.approx(v_ref, rel=0.005)
     assert mn["v_td"] == pytest.approx(v_ref, rel=0.005)
     _assert_close(mf, mn)
-    # a real hop: stance of tens of ms; rebound near the two-mass impact model's 0.48 of the drop
-    # height (tests/test_dynamics.py derives it; a massless leg would give 0.54)
+    # the contact response of each engine against closed forms: the stance of the damped spring
+    # with the foot pinned (without gravity, pi / w_d, it would be 2.9 % shorter), and the rebound
+    # of the two-mass impact model, 0.482 of the drop height (a massless leg would give 0.539)
+    T = _pinned_stance_time(asset, v_ref)
     for m in (mf, mn):
-        assert 0.04 < m["stance"] < 0.08
-        assert abs((m["apex"] - asset.foot_offset) / (1.2 - asset.foot_offset) - 0.482) < 0.03
+        assert m["stance"] == pytest.approx(T, rel=0.02), (m["stance"], T)
+        assert abs((m["apex"] - asset.foot_offset) / (1.2 - asset.foot_offset) - 0.482) < 0.02
     assert np.all(np.isfinite(Ln["body_p"]))
     assert np.abs(Ln["body_p"][:, :2]).max() < 1e-4  # a vertical drop stays vertical
 
@@ -169,11 +196,10 @@ def test_thrust_pulse_matches(asset, fused, newton_sim):
     _assert_close(mf, mn)
     # the pulse adds energy: the apex is above the drop height
     assert mf["apex"] > 1.2 and mn["apex"] > 1.2
-    # The motor chain is not cross-checked by the two engines agreeing: the Newton backend calls
-    # the fused kernels' motor_chain and rotor_wrench. Instead each engine's recorded commands and
-    # thrusts are checked against paper eq. 6-7 computed here from the asset: the target delayed
-    # by d steps, then u_t = a u_target,t-d + (1 - a) u_t-1 with a = dt / (tau_m + dt), and
-    # F = c2 u^2 + c1 u + c0.
+    # Shared actuation code, not a cross-engine check: the Newton backend calls the fused kernels'
+    # motor_chain and rotor_wrench. Each engine's recorded commands and thrusts are checked against
+    # paper eq. 6-7 computed here from the asset: the target delayed by d steps, then
+    # u_t = a u_target,t-d + (1 - a) u_t-1 with a = dt / (tau_m + dt), and F = c2 u^2 + c1 u + c0.
     k0 = tf["k"]
     target = np.array([0.0 if k < k0 else (0.9 if k < k0 + PULSE_STEPS else 0.15) for k in range(115)])
     d, tau, dt = asset.motor_delay_steps, asset.motor_time_constant, fused.dt
@@ -188,24 +214,37 @@ def test_thrust_pulse_matches(asset, fused, newton_sim):
                                    atol=1e-5)
 
 
-def test_rotor_wrench_in_flight_matches(asset, fused, newton_sim):
-    """An asymmetric command in free flight: roll, pitch and yaw rates agree in sign and size."""
+def test_rigid_body_response_to_the_rotor_wrench_in_flight(asset, fused, newton_sim):
+    """An asymmetric command in free flight. The wrench is shared code (``rotor_wrench``); what each
+    engine does with it is not: its body rates and climb rate after 0.1 s against the Euler and
+    Newton equations integrated in numpy from the recorded thrusts and commands with the paper's
+    wrench map (eq. 8: L = 0.0813 m, K_tau = 5.4e-2 N m) and the asset's masses and inertias (the
+    leg on the Z axis adds m_b m_l s^2 / M to the roll and pitch inertia), within 1 %; and the
+    engines against each other."""
     u = (0.75, 0.70, 0.62, 0.72)
 
     def policy(k, s):
         return True, u
 
     kw = dict(pos=(0.0, 0.0, 2.0), u0=0.669)
-    Lf = rollout(fused, 10, policy, **kw)
-    Ln = rollout(newton_sim, 10, policy, **kw)
-    wf, wn = Lf["body_w"][-1], Ln["body_w"][-1]
-    vf, vn = Lf["body_v"][-1], Ln["body_v"][-1]
-    print(f"\nbody_w after 0.1 s: fused {wf}  newton {wn}\nbody_v: fused {vf}  newton {vn}")
-    # paper wrench map: tau_x = L(F1+F4-F2-F3) > 0, tau_y = L(F1+F2-F3-F4) > 0,
-    # tau_z = -K(u1^2+u3^2-u2^2-u4^2) > 0 for this command
-    assert np.all(wf > 0) and np.all(wn > 0)
-    np.testing.assert_allclose(wn, wf, rtol=0.02)
-    np.testing.assert_allclose(vn, vf, rtol=0.02, atol=2e-3)
+    steps = 10
+    Lf = rollout(fused, steps, policy, **kw)
+    Ln = rollout(newton_sim, steps, policy, **kw)
+    dt, L, K = fused.dt, 0.0813, 5.4e-2
+    mb, ml, s = asset.body_mass, asset.leg_mass, asset.leg_com[2]
+    J = np.array(asset.body_inertia) + np.array(asset.leg_inertia) + np.array([1, 1, 0]) * mb * ml * s * s / (mb + ml)
+    for lab, Lr in (("fused", Lf), ("newton", Ln)):
+        F, ur = Lr["rotor_thrust"][1:].astype(np.float64), Lr["motor_u"][1:].astype(np.float64)  # held over step k
+        tau = np.stack([L * (F[:, 0] + F[:, 3] - F[:, 1] - F[:, 2]), L * (F[:, 0] + F[:, 1] - F[:, 2] - F[:, 3]),
+                        -K * (ur[:, 0] ** 2 + ur[:, 2] ** 2 - ur[:, 1] ** 2 - ur[:, 3] ** 2)], 1)
+        w_ref = (tau / J).sum(0) * dt  # rates stay below 0.1 rad/s: the gyroscopic term is ~1e-6 of tau
+        vz_ref = (F.sum(1) / (mb + ml) - asset.g).sum() * dt  # level within 0.01 rad: thrust along +Z
+        print(f"\n{lab}: body_w {Lr['body_w'][-1]}  Euler {w_ref}  v_z {Lr['body_v'][-1, 2]:.5f}  Newton {vz_ref:.5f}")
+        assert np.all(w_ref > 0)  # tau_x, tau_y, tau_z > 0 for this command
+        np.testing.assert_allclose(Lr["body_w"][-1], w_ref, rtol=0.01)
+        assert Lr["body_v"][-1, 2] == pytest.approx(vz_ref, rel=0.01)
+    np.testing.assert_allclose(Ln["body_w"][-1], Lf["body_w"][-1], rtol=0.01)
+    np.testing.assert_allclose(Ln["body_v"][-1], Lf["body_v"][-1], rtol=0.02, atol=2e-3)
     np.testing.assert_allclose(Ln["body_q"][-1], Lf["body_q"][-1], atol=2e-4)
 
 
