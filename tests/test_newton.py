@@ -237,7 +237,7 @@ def test_rigid_body_response_to_the_rotor_wrench_in_flight(asset, fused, newton_
         F, ur = Lr["rotor_thrust"][1:].astype(np.float64), Lr["motor_u"][1:].astype(np.float64)  # held over step k
         tau = np.stack([L * (F[:, 0] + F[:, 3] - F[:, 1] - F[:, 2]), L * (F[:, 0] + F[:, 1] - F[:, 2] - F[:, 3]),
                         -K * (ur[:, 0] ** 2 + ur[:, 2] ** 2 - ur[:, 1] ** 2 - ur[:, 3] ** 2)], 1)
-        w_ref = (tau / J).sum(0) * dt  # rates stay below 0.1 rad/s: the gyroscopic term is ~1e-6 of tau
+        w_ref = (tau / J).sum(0) * dt  # rates stay below 0.1 rad/s: the gyroscopic term is ~0.1 % of tau
         vz_ref = (F.sum(1) / (mb + ml) - asset.g).sum() * dt  # level within 0.01 rad: thrust along +Z
         print(f"\n{lab}: body_w {Lr['body_w'][-1]}  Euler {w_ref}  v_z {Lr['body_v'][-1, 2]:.5f}  Newton {vz_ref:.5f}")
         assert np.all(w_ref > 0)  # tau_x, tau_y, tau_z > 0 for this command
