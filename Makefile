@@ -6,6 +6,7 @@ PY ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
+SWEEP_STAMP := $(VENV)/.installed-sweep
 export WARPHOP_KERNEL_CACHE := $(CURDIR)/.cache/warp
 
 .PHONY: demo test test-fast bench install clean chromium
@@ -18,7 +19,13 @@ $(STAMP): pyproject.toml
 	$(BIN)/python -m pip install -e ".[newton,learn,view,test]"
 	touch $(STAMP)
 
-install: $(STAMP)
+# Ray (pyproject's extra sweep, pinned) for the test that runs a Fig. 8 sweep on a local two-worker
+# Ray cluster against the sequential one; about a minute of pip, installed only for `make test`
+$(SWEEP_STAMP): $(STAMP)
+	$(BIN)/python -m pip install -e ".[sweep]"
+	touch $(SWEEP_STAMP)
+
+install: $(STAMP) $(SWEEP_STAMP)
 
 demo: $(STAMP)
 	$(BIN)/warphop demo --out-dir out/demo
@@ -34,7 +41,7 @@ chromium:
 	  { echo "error: could not install chromium with apt-get (the viewer's browser test needs it);" \
 	         "install it, or set WARPHOP_CHROMIUM, or run with WARPHOP_NO_BROWSER=1" >&2; exit 1; }
 
-test: $(STAMP) chromium
+test: $(STAMP) $(SWEEP_STAMP) chromium
 	$(BIN)/python -m pytest -q tests
 
 # the fast tier: every test but those marked slow (the list SLOW_TESTS in tests/conftest.py);

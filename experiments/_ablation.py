@@ -8,6 +8,11 @@ paper §II-M: start level and motionless at (0, 0, 1.0) m, command (0, 0, 1.0) m
 
 A finished run is reused when its resolved training config (config.json) is the one this job would
 train with, so Fig. 8 and Table IV share the Full runs, a changed preset is retrained and a rerun only trains what is missing (``retrain`` forces it).
+A job holds a lock on its run folder while it trains and evaluates, so two jobs of one folder on
+one machine (the same variant and seed twice, or Fig. 8 and Table IV sweeping the shared Full runs
+at once) run one after the other: the second finds the first's finished run. ``run_dir`` is
+absolute (``make_jobs`` resolves it where the script runs): a Ray worker runs in its own copy of
+experiments/, where a relative path would name another folder.
 The job returns everything the tables and figures need (by value: it may run on another machine).
 """
 
@@ -18,7 +23,8 @@ import dataclasses
 import json
 import pathlib
 
-__all__ = ["TEST_OVERRIDES", "ABLATION_PROTOCOL", "train_and_evaluate", "evaluate_policy", "make_jobs", "clear_run"]
+__all__ = ["TEST_OVERRIDES", "ABLATION_PROTOCOL", "train_and_evaluate", "evaluate_policy", "make_jobs", "clear_run",
+           "run_lock"]
 
 ABLATION_PROTOCOL = {"init_pos": (0.0, 0.0, 1.0), "target": (0.0, 0.0, 1.0), "duration": 15.0}
 
@@ -66,6 +72,10 @@ def train_and_evaluate(variant: str, seed: int, run_dir: str, preset_name: str =
     """Train (or reuse) one ablation run and evaluate its final policy (and the intermediate
     checkpoints ``model_<it>.pt`` of the iterations in ``checkpoints``, where saved: how the
     variant's reward moves the policy during training); returns a JSON-able dict."""
+    run = pathlib.Path(run_dir)
+    if not run.is_absolute():
+        raise ValueError(f"run_dir must be an absolute path (make_jobs resolves it), got {run_dir!r}: the job "
+                         "may run in a Ray worker, whose working directory is its own copy of experiments/")
     import time
 
     import torch
@@ -79,39 +89,58 @@ def train_and_evaluate(variant: str, seed: int, run_dir: str, preset_name: str =
 
     if threads > 0:
         torch.set_num_threads(int(threads))
-    run = pathlib.Path(run_dir)
     job = {"preset": preset_name, "variant": variant, "seed": int(seed), "overrides": dict(overrides or {})}
     cfg = preset(preset_name, seed=int(seed), variant=variant, torch_threads=int(threads), **job["overrides"])
     marker = run / "sweep_job.json"
     policy = run / "policy.pt"
-    reused = not retrain and marker.is_file() and policy.is_file() and _same_config(run, cfg)
-    t0 = time.perf_counter()
-    if not reused:
-        clear_run(run)
-        # rsl-rl prints the networks and per-iteration blocks: keep them in the run folder
-        with open(run / "train.log", "w") as f, contextlib.redirect_stdout(f):
-            record = train(cfg, run, quiet=True)
-        marker.write_text(json.dumps({"job": job, "record": record, "train": dataclasses.asdict(cfg)}, indent=2,
-                                     default=str))
-    else:
-        record = json.loads(marker.read_text())["record"]
-    train_s = time.perf_counter() - t0
-    ev = evaluate_policy(str(policy), eval_seed, eval_duration)
-    drift = []
-    for it in checkpoints or ():
-        ck = run / f"model_{int(it)}.pt"
-        if ck.is_file():
-            e = evaluate_policy(str(ck), eval_seed, eval_duration)
-            drift.append({"iteration": int(it), **{k: e[k] for k in ("dz_steady_m", "sustained", "fell_at_s",
-                                                                     "apex_median_m", "power_plant_mean_w")}})
+    with run_lock(run):
+        reused = not retrain and marker.is_file() and policy.is_file() and _same_config(run, cfg)
+        t0 = time.perf_counter()
+        if not reused:
+            clear_run(run)
+            # rsl-rl prints the networks and per-iteration blocks: keep them in the run folder
+            with open(run / "train.log", "w") as f, contextlib.redirect_stdout(f):
+                record = train(cfg, run, quiet=True)
+            marker.write_text(json.dumps({"job": job, "record": record, "train": dataclasses.asdict(cfg)}, indent=2,
+                                         default=str))
+        else:
+            record = json.loads(marker.read_text())["record"]
+        train_s = time.perf_counter() - t0
+        ev = evaluate_policy(str(policy), eval_seed, eval_duration)
+        drift = []
+        for it in checkpoints or ():
+            ck = run / f"model_{int(it)}.pt"
+            if ck.is_file():
+                e = evaluate_policy(str(ck), eval_seed, eval_duration)
+                drift.append({"iteration": int(it), **{k: e[k] for k in ("dz_steady_m", "sustained", "fell_at_s",
+                                                                         "apex_median_m", "power_plant_mean_w")}})
     return {**job, "run_dir": str(run), "reused": bool(reused), "train_wall_s": train_s,
             "training_record": {k: record.get(k) for k in ("iterations", "transitions", "wall_time_s", "selected")},
             "eval": ev, "checkpoints": drift}
 
 
 RUN_OUTPUTS = ("model_*.pt", "policy.pt", "selection.json", "training_record.json", "sweep_job.json",
-               "config.json", "train.log", "events.out.tfevents.*")
-"""What a training run writes into its folder (removed before a run is retrained)."""
+               "config.json", "train.log", "history.jsonl", "events.out.tfevents.*")
+"""What a training run writes into its folder (removed before a run is retrained; history.jsonl is
+appended to, so a retrained run would otherwise carry the old run's rows)."""
+
+
+@contextlib.contextmanager
+def run_lock(run: pathlib.Path):
+    """Hold an exclusive lock on the run folder ``run`` (created if missing; the lock file is
+    ``run/.sweep.lock``) for the duration of the block. Jobs on one machine that share a folder wait
+    for each other instead of emptying and training it at the same time. The lock is per machine:
+    on a cluster, two nodes see each other's runs only through a shared file system whose locks
+    work across nodes."""
+    import fcntl
+
+    run.mkdir(parents=True, exist_ok=True)
+    with open(run / ".sweep.lock", "a") as f:
+        fcntl.flock(f.fileno(), fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(f.fileno(), fcntl.LOCK_UN)
 
 
 def clear_run(run: pathlib.Path) -> None:

@@ -6,25 +6,37 @@ loop where it is not.
 * ``backend="auto"`` (default): Ray if ``import ray`` works, otherwise sequential in this process;
   ``"ray"`` insists on Ray (an error naming the install command if it is missing);
   ``"sequential"`` never uses Ray.
-* Ray, locally (default): ``ray.init()`` starts a local cluster on this machine and runs up to
-  (cores / cpus_per_job) jobs at once.
-* Ray, on a cluster: ``address="ray://head:10001"`` (or ``"auto"`` on a cluster node) connects to
-  it. Every node needs warphop installed (``pip install -e .[learn]`` from the same checkout);
-  the experiments folder travels as the job's ``working_dir``, so the job function and
-  ``_common`` import on the workers. Jobs return their results by value (the driver writes every
-  table and figure), so run folders on the workers need no shared file system.
+* Ray, locally (default): ``ray.init()`` joins the cluster ``ray start`` runs on this machine, if
+  any, or starts a throwaway one with every core, and runs up to (CPUs / cpus_per_job) jobs at once.
+  A caller that has started Ray already (``ray.init(num_cpus=2, runtime_env=runtime_env())``) keeps
+  it: run_jobs uses it and leaves it running.
+* Ray, on a cluster: ``address="ray://head:10001"`` (Ray Client) or ``"auto"`` (on a cluster node)
+  connects to it. Every node needs the same Python and Ray release and warphop installed from the
+  same commit (``pip install -e .[learn,sweep]``); the experiments folder travels as the job's
+  ``working_dir``, so the job function and ``_common`` import on the workers. Jobs return their
+  results by value (the driver writes every table and figure); the arguments travel as they are,
+  so paths in them (the ablation's absolute run folders) must be valid on every node.
 
-Install Ray with ``pip install -e .[sweep]`` (pyproject's optional extra ``sweep = ["ray[default]"]``).
+Install Ray with ``pip install -e .[sweep]`` (pyproject's optional extra ``sweep``, Ray pinned).
 Results come back in job order either way; ``progress(done, total)`` is called as jobs finish.
+docs/experiments.md says how to set a cluster up.
 """
 
 from __future__ import annotations
 
 import pathlib
 
-__all__ = ["ray_available", "run_jobs"]
+__all__ = ["ray_available", "run_jobs", "runtime_env"]
 
 EXPERIMENTS_DIR = pathlib.Path(__file__).resolve().parent
+
+
+def runtime_env() -> dict:
+    """The Ray job's runtime environment: the experiments folder (this module, _common and the job
+    function's module) as the workers' working directory, so they import the job function the
+    driver pickled by name. A caller that starts Ray itself (``ray.init(num_cpus=2,
+    runtime_env=runtime_env())``) before ``run_jobs`` gets the same."""
+    return {"working_dir": str(EXPERIMENTS_DIR), "excludes": ["__pycache__"]}
 
 
 def ray_available() -> bool:
@@ -57,13 +69,10 @@ def run_jobs(fn, jobs: list[dict], backend: str = "auto", address: str | None = 
                            "with --backend sequential)") from None
     started = False
     if not ray.is_initialized():
-        # the experiments folder (this module, _common and the job function's module) as the
-        # job's working directory, so workers import the job function the driver pickled by name
-        runtime_env = {"working_dir": str(EXPERIMENTS_DIR), "excludes": ["__pycache__"]}
         if address:
-            ray.init(address=address, runtime_env=runtime_env)
+            ray.init(address=address, runtime_env=runtime_env())
         else:
-            ray.init(runtime_env=runtime_env)
+            ray.init(runtime_env=runtime_env())
         started = True
     try:
         remote = ray.remote(num_cpus=cpus_per_job)(fn)

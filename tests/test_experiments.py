@@ -11,6 +11,7 @@ from __future__ import annotations
 import importlib
 import json
 import math
+import os
 import pathlib
 import sys
 import types
@@ -233,13 +234,50 @@ def test_a_retrained_ablation_run_keeps_no_checkpoint_of_the_old_run(tmp_path):
         sys.path.remove(str(EXP))
     run = tmp_path / "full_s42"
     run.mkdir()
-    for name in ("model_0.pt", "model_50.pt", "policy.pt", "config.json", "sweep_job.json",
+    for name in ("model_0.pt", "model_50.pt", "policy.pt", "config.json", "sweep_job.json", "history.jsonl",
                  "events.out.tfevents.1.vm.2.0", "notes.txt"):
         (run / name).write_text("old")
     ablation.clear_run(run)
     assert sorted(f.name for f in run.iterdir()) == ["notes.txt"]
     ablation.clear_run(tmp_path / "new_s1")
     assert (tmp_path / "new_s1").is_dir()
+
+
+def test_jobs_of_one_run_folder_wait_for_each_other_and_run_folders_are_absolute(tmp_path):
+    """Two jobs of one run folder (the same variant and seed twice, or Fig. 8 and Table IV at once)
+    hold its lock one after the other; a relative run folder is refused (in a Ray worker it would
+    resolve against the worker's copy of experiments/)."""
+    import threading
+
+    sys.path.insert(0, str(EXP))
+    try:
+        ablation = importlib.import_module("_ablation")
+    finally:
+        sys.path.remove(str(EXP))
+    run = tmp_path / "full_s42"
+    first_in, release, second_in = threading.Event(), threading.Event(), threading.Event()
+
+    def first():
+        with ablation.run_lock(run):
+            first_in.set()
+            release.wait(10)
+
+    def second():
+        first_in.wait(10)
+        with ablation.run_lock(run):
+            second_in.set()
+
+    threads = [threading.Thread(target=first), threading.Thread(target=second)]
+    for t in threads:
+        t.start()
+    assert first_in.wait(10) and not second_in.wait(0.3)  # the second job waits ...
+    release.set()
+    assert second_in.wait(10)  # ... until the first is done
+    for t in threads:
+        t.join(10)
+    assert run.is_dir()
+    with pytest.raises(ValueError, match="absolute"):
+        ablation.train_and_evaluate("full", 42, "out/experiments/ablation_runs/full_s42")
 
 
 def test_an_interrupted_retrain_is_not_taken_for_a_finished_run(tmp_path):
@@ -286,6 +324,54 @@ def test_table4_power_proxy_reuses_the_full_runs(runner):
         assert tab[v]["n"] == 2 and 0 <= tab[v]["sustained"] <= 2
         assert _finite(tab[v]["energy_est_j"]) and tab[v]["energy_est_j"] > 0
     assert len(res["comparisons"]) == 8
+
+
+# what legitimately differs between two sweeps of the same jobs: timings, where the runs and the
+# command went, which backend ran them, whether a finished run was reused
+_NOT_COMPARED = {"command", "backend", "runs_dir", "reused", "train_wall_s", "wall_time_s"}
+
+
+def _differences(a, b, where="") -> list[str]:
+    """Field-by-field differences of two JSON values (exact: floats equal, NaN equals NaN)."""
+    if isinstance(a, dict) and isinstance(b, dict):
+        out = [f"{where}.{k}: only in one" for k in sorted(set(a) ^ set(b)) if k not in _NOT_COMPARED]
+        for k in sorted(set(a) & set(b) - _NOT_COMPARED):
+            out += _differences(a[k], b[k], f"{where}.{k}")
+        return out
+    if isinstance(a, list) and isinstance(b, list):
+        if len(a) != len(b):
+            return [f"{where}: {len(a)} vs {len(b)} items"]
+        return [d for i, (x, y) in enumerate(zip(a, b)) for d in _differences(x, y, f"{where}[{i}]")]
+    if isinstance(a, float) and isinstance(b, float) and a != a and b != b:
+        return []
+    return [] if type(a) is type(b) and a == b else [f"{where}: {a!r} vs {b!r}"]
+
+
+def test_fig8_on_a_two_worker_ray_cluster_matches_the_sequential_sweep(runner, tmp_path):
+    """Fig. 8's --test sweep (3 variants x 2 seeds) through a real local Ray cluster of 2 CPUs: the
+    jobs train and evaluate in Ray worker processes that import the job function from the shipped
+    copy of experiments/, into fresh run folders, and the result equals the sequential sweep's
+    field by field; only the fields in _NOT_COMPARED may differ."""
+    ray = pytest.importorskip("ray", reason="Ray is not installed (pip install -e .[sweep]; make test installs it)")
+    seq, _ = runner("fig8_reward_ablation")  # the sequential sweep, in this process
+    sweep = importlib.import_module("_sweep")  # the runner fixture put experiments/ on sys.path
+    fig8 = importlib.import_module("fig8_reward_ablation")
+    out, runs = tmp_path / "fig8_ray", tmp_path / "runs"
+    ray.init(num_cpus=2, runtime_env=sweep.runtime_env(), include_dashboard=False)
+    try:
+        assert ray.cluster_resources()["CPU"] == 2
+        assert fig8.main(["--test", "--out-dir", str(out), "--no-progress", "--runs-dir", str(runs),
+                          "--backend", "ray"]) == 0
+    finally:
+        ray.shutdown()
+    res = json.loads((out / "fig8_reward_ablation.json").read_text())
+    assert res["config"]["backend"] == "ray (local)"
+    assert len(res["data"]["runs"]) == 6 and not any(r["reused"] for r in res["data"]["runs"])
+    # every run was trained in a Ray worker, not here, and by more than one worker: tensorboard
+    # names its event file events.out.tfevents.<time>.<host>.<pid>.<n> after the training process
+    pids = {int(f.name.split(".")[-2]) for f in runs.glob("*/events.out.tfevents.*")}
+    assert len(list(runs.glob("*/policy.pt"))) == 6 and len(pids) >= 2 and os.getpid() not in pids, pids
+    assert _differences(res, seq) == []
 
 
 def test_fig9_estimator(runner):
