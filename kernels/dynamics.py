@@ -28,20 +28,30 @@ Integrator per substep (time step h):
      stiff spring stays symplectic Euler (stable);
   4. constraints on ``nu_e`` by projected Gauss-Seidel on impulses: the foot-ground contact as a
      speculative, unilateral, zero-restitution constraint ``gap + h v_n >= 0`` (no penetration at
-     any touchdown speed), regularised Coulomb friction, and the joint's inelastic end stops;
+     any touchdown speed), regularised Coulomb friction, and the joint's inelastic end stops; when
+     a contact point of the main body (``HopperParams.body_points``, the corners of the asset's
+     collision box) reaches the ground, the same constraints on every body point join them;
   5. ``nu+ = nu_e + h/2 nudot_c``, joint speed clamp, then ``p += h v_e``, ``q <- q (x) exp(h w_e / 2)``,
      ``q_s += h qd_e``.
 
 Steps 1-3 are :func:`substep_predict` and step 5 :func:`substep_advance`, both with hand-written
-adjoints (``wp.func_grad``); step 4's contact solve is ``foot_contact`` inside
-:func:`make_step_kernel`, differentiated by Warp (docs/dynamics.md, "Adjoints").
+adjoints (``wp.func_grad``); step 4's contact solve is ``foot_contact`` (or ``body_contact`` with
+the body on the ground) inside :func:`make_step_kernel`, differentiated by Warp (docs/dynamics.md,
+"Adjoints" and "Body-ground contact").
 """
 
 from __future__ import annotations
 
 import functools
+from typing import Any
 
 import warp as wp
+
+BODY_POINTS_MAX = 8
+"""Most ground-contact points of the main body a kernel takes (one collision box, or eight
+spheres); the parameter struct carries them by value, so it stays small."""
+BodyPoints = wp.types.matrix(shape=(BODY_POINTS_MAX, 4), dtype=float)
+"""Rows (x, y, z, radius): the main body's contact points in the body frame [m]."""
 
 
 @wp.struct
@@ -96,6 +106,13 @@ class HopperParams:
     """Fraction of an existing penetration removed per substep."""
     friction_reg: float
     """Friction regularisation: the smooth saturation keeps gradients at stick/slip transitions."""
+    body_points: BodyPoints
+    """The main body's ground-contact points from its collision prims, body frame, rows
+    (x, y, z, radius) [m]; the step kernel reads the first ``body_points`` rows (a static count)."""
+    body_reach: float
+    """max over the contact points of |centre| + radius [m]: no body point is farther from the COM."""
+    body_friction: float
+    """Coulomb coefficient mu of the body-ground pair."""
 
 
 # ------------------------------------------------------------------------------------------------
@@ -628,18 +645,109 @@ def adj_stops_airborne(P: HopperParams, R: wp.mat33, qs: float, qd: float, v_e: 
 
 
 # ------------------------------------------------------------------------------------------------
+# body-ground contact: the main body's collision points (docs/dynamics.md, "Body-ground contact")
+
+
+@wp.func
+def speculative_target(P: HopperParams, gap: float, inv_h: float):
+    """Bound on the normal velocity of a contact point ``gap`` above the ground [m/s]: it may reach
+    the ground within the substep but not pass it, and a penetration (gap < 0) is removed at the
+    rate ``baumgarte`` per substep (the foot's rule, :func:`foot_target`)."""
+    return -wp.max(gap, 0.0) * inv_h - P.baumgarte * wp.min(gap, 0.0) * inv_h
+
+
+@wp.func
+def point_response(P: HopperParams, b: MassBlocks, d: wp.vec3):
+    """Inverse effective mass [1/kg] of a point of the main body at ``d`` from its COM (body
+    coordinates): column j is the point's velocity change per unit impulse along body axis j applied
+    there, with the leg coordinate free (the impulse acts on the body, not on the leg)."""
+    ex = wp.vec3(1.0, 0.0, 0.0)
+    ey = wp.vec3(0.0, 1.0, 0.0)
+    ez = wp.vec3(0.0, 0.0, 1.0)
+    A0, al0, _q0 = solve_accel(P, b, ex, 0.0, wp.cross(d, ex))
+    A1, al1, _q1 = solve_accel(P, b, ey, 0.0, wp.cross(d, ey))
+    A2, al2, _q2 = solve_accel(P, b, ez, 0.0, wp.cross(d, ez))
+    return wp.matrix_from_cols(A0 + wp.cross(al0, d), A1 + wp.cross(al1, d), A2 + wp.cross(al2, d))
+
+
+vec6 = wp.types.vector(length=6, dtype=float)
+
+
+@wp.func
+def body_point_offset(nB: wp.vec3, c4: wp.vec4):
+    """Offset of a body point's ground contact from the body COM, body coordinates [m]: the
+    sphere's lowest point, centre - radius nB (``nB`` = world +Z in body coordinates)."""
+    return wp.vec3(c4[0], c4[1], c4[2]) - nB * c4[3]
+
+
+@wp.func
+def body_point_delassus(P: HopperParams, b: MassBlocks, R: wp.mat33, nB: wp.vec3, c4: wp.vec4, p_z: float,
+                        inv_h: float):
+    """One body point's world Delassus entries (W_xx, W_xy, W_yy, W_xz, W_yz, W_zz) [1/kg],
+    W = R point_response R^T, and its speculative normal target [m/s]."""
+    W = R * point_response(P, b, body_point_offset(nB, c4)) * wp.transpose(R)
+    gap = p_z + wp.dot(nB, wp.vec3(c4[0], c4[1], c4[2])) - c4[3]
+    return vec6(W[0, 0], W[0, 1], W[1, 1], W[0, 2], W[1, 2], W[2, 2]), speculative_target(P, gap, inv_h)
+
+
+@wp.func
+def body_point_impulse(P: HopperParams, b: MassBlocks, R: wp.mat33, nB: wp.vec3, c4: wp.vec4, imp: wp.vec3,
+                       v: wp.vec3, w: wp.vec3, qd: float):
+    """Apply the world impulse ``imp`` [N s] at a body point's contact to the generalized
+    velocities (v world, w body, joint rate qd; the leg coordinate is free). Returns (v, w, qd)."""
+    PB = wp.transpose(R) * imp
+    dA, dal, dq = solve_accel(P, b, PB, 0.0, wp.cross(body_point_offset(nB, c4), PB))
+    return v + R * dA, w + dal, qd + dq
+
+
+@wp.func
+def body_point_pgs(P: HopperParams, b: MassBlocks, R: wp.mat33, nB: wp.vec3, c4: wp.vec4, Wr: vec6, target: float,
+                   lam: wp.vec3, v: wp.vec3, w: wp.vec3, qd: float):
+    """One Gauss-Seidel projection of a body point: the normal impulse (world +Z, speculative,
+    unilateral), then the sticking friction impulse (world X, Y) smoothly capped at
+    mu lambda_n (:func:`saturate2`), both applied at once.
+
+    ``lam`` is the point's accumulated (normal, friction x, friction y) impulse [N s]. Returns
+    (its increment, v, w, qd)."""
+    d = body_point_offset(nB, c4)
+    vk = v + R * wp.cross(w, d)
+    dn = wp.max(lam[0] + (target - vk[2]) / Wr[5], 0.0) - lam[0]
+    ln = lam[0] + dn
+    vk = vk + wp.vec3(Wr[3], Wr[4], Wr[5]) * dn
+    inv_det = -1.0 / (Wr[0] * Wr[2] - Wr[1] * Wr[1])
+    stick = wp.vec2(Wr[2] * vk[0] - Wr[1] * vk[1], Wr[0] * vk[1] - Wr[1] * vk[0]) * inv_det
+    lt = wp.vec2(lam[1], lam[2])
+    dlt = saturate2(lt + stick, P.body_friction * ln, P.friction_reg) - lt
+    v_new, w_new, qd_new = body_point_impulse(P, b, R, nB, c4, wp.vec3(dlt[0], dlt[1], dn), v, w, qd)
+    return wp.vec3(dn, dlt[0], dlt[1]), v_new, w_new, qd_new
+
+
+# ------------------------------------------------------------------------------------------------
 # the fused control step
 
 
 @functools.lru_cache(maxsize=None)
-def make_step_kernel(substeps: int, pgs_iterations: int):
+def make_step_kernel(substeps: int, pgs_iterations: int, body_points: int = 0):
     """Build the fused control-step kernel for a static substep and PGS iteration count.
 
-    One Warp module per (substeps, pgs_iterations) pair; module names derive from the function's
-    qualified name and the static values, so they do not depend on Python's hash seed.
+    ``body_points`` is the number of the main body's ground-contact points the kernel checks
+    (rows of ``HopperParams.body_points``); 0 builds the foot-only kernel, in which nothing of the
+    body contact is compiled.
+
+    One Warp module per (substeps, pgs_iterations, body_points); module names derive from the
+    function's qualified name and the static values, so they do not depend on Python's hash seed.
     """
     S = int(substeps)
     K = int(pgs_iterations)
+    NB = int(body_points)
+    if not 0 <= NB <= BODY_POINTS_MAX:
+        raise ValueError(f"body_points must lie in [0, {BODY_POINTS_MAX}], got {NB}")
+    NL = max(NB, 1)
+    BodyLam = wp.types.matrix(shape=(NL, 3), dtype=float)  # per point: normal, friction x, friction y
+    BodyDel = wp.types.matrix(shape=(NL, 6), dtype=float)  # per point: W_xx, W_xy, W_yy, W_xz, W_yz, W_zz
+    _unit = wp.types.vector(length=NL, dtype=float)
+    # row selectors: "row k += x" as a sum of outer products (a component write would have no adjoint)
+    ONE_HOT = [_unit(*[1.0 if j == k else 0.0 for j in range(NL)]) for k in range(NL)]
 
     @wp.func(module="unique")
     def foot_contact(
@@ -709,6 +817,119 @@ def make_step_kernel(substeps: int, pgs_iterations: int):
         dA, dal, _dq = solve_accel(P, b, PB, PB[2] + Ls, TB)
         return v_e_in + R * dA, w_e_in + dal, qd, lam_n, Ls
 
+    @wp.func(module="unique")
+    def body_reaches_ground(P: HopperParams, R: wp.mat33, p: wp.vec3, v_e: wp.vec3, w_e: wp.vec3, h: float,
+                            inv_h: float):
+        """Whether a contact point of the main body reaches the ground within this substep (its
+        velocity falls below :func:`speculative_target`); a branch condition, no gradient. The
+        bound ``body_reach`` skips the per-point test when the body is clearly above the ground."""
+        hit = False
+        # |w x c| <= |w| |c| <= (|w_x| + |w_y| + |w_z|) body_reach
+        w1 = wp.abs(w_e[0]) + wp.abs(w_e[1]) + wp.abs(w_e[2])
+        if p[2] - P.body_reach + h * (v_e[2] - w1 * P.body_reach) < 0.0:
+            nB = wp.vec3(R[2, 0], R[2, 1], R[2, 2])  # world +Z in body coordinates
+            for k in range(wp.static(NB)):
+                c4 = P.body_points[k]
+                c = wp.vec3(c4[0], c4[1], c4[2])
+                gap = p[2] + wp.dot(nB, c) - c4[3]
+                # vertical velocity of the point: v_z + e_z . R (w x c) = v_z + w . (c x nB)
+                if v_e[2] + wp.dot(w_e, wp.cross(c, nB)) < speculative_target(P, gap, inv_h):
+                    hit = True
+        return hit
+
+    @wp.func_grad(body_reaches_ground)
+    def adj_body_reaches_ground(P: HopperParams, R: wp.mat33, p: wp.vec3, v_e: wp.vec3, w_e: wp.vec3, h: float,
+                                inv_h: float, adj_ret: bool):
+        pass
+
+    @wp.func(module="unique")
+    def body_contact(
+        P: HopperParams,
+        R: wp.mat33,
+        p: wp.vec3,
+        qs: float,
+        inv_h: float,
+        qd_in: float,
+        v_e_in: wp.vec3,
+        w_e_in: wp.vec3,
+        lam_warm: Any,  # BodyLam (a closure type: not resolvable as an annotation)
+    ):
+        """Step 4 when the main body reaches the ground: K projected Gauss-Seidel sweeps over the
+        foot contact, the joint's end stops and every body contact point (speculative normal,
+        regularised Coulomb friction with ``body_friction``, zero restitution), each impulse
+        applied to the generalized velocities at once (:func:`solve_accel`), so every coupling
+        between them is exact. Delassus blocks: the foot's as in ``foot_contact``, a body point's
+        ``R point_response R^T``.
+
+        ``lam_warm`` (rows: normal, friction x, friction y impulse [N s], world) warm-starts the
+        body points with the previous substep's impulses: applied first, refined by the sweeps.
+
+        Returns (v_e, w_e, qd_e, lam_n, Ls, lam_b): as ``foot_contact`` (lam_n is the foot's normal
+        impulse), and the body points' impulses for the next substep's warm start."""
+        inv_mb = P.inv_body_mass
+        inv_ml = P.inv_leg_mass
+        w_stop = (P.body_mass + P.leg_mass) * inv_mb * inv_ml
+        m_stop = 1.0 / w_stop
+        b = mass_blocks(P, P.leg_com_z + qs)
+        bz = wp.vec3(R[0, 2], R[1, 2], R[2, 2])  # body Z axis in world
+        nB = wp.vec3(R[2, 0], R[2, 1], R[2, 2])  # world +Z in body coordinates
+        h_f = P.foot_z + qs
+        _vf, target_n = foot_target(P, R, p, qs, v_e_in, w_e_in, qd_in, inv_h)
+        Wd = foot_response(b, h_f, inv_ml)
+        RW = wp.matrix_from_cols(
+            wp.vec3(R[0, 0], R[1, 0], R[2, 0]) * Wd[0],
+            wp.vec3(R[0, 1], R[1, 1], R[2, 1]) * Wd[1],
+            bz * Wd[2],
+        )
+        W = RW * wp.transpose(R)
+        inv_detW = -1.0 / (W[0, 0] * W[1, 1] - W[0, 1] * W[0, 1])
+        m_n = 1.0 / W[2, 2]
+        v = v_e_in
+        w = w_e_in
+        qd = qd_in
+        # the body points' Delassus entries and targets, once per substep, and the warm start
+        Wb = BodyDel()
+        tgt = _unit()
+        for k in range(wp.static(NB)):
+            Wk, tk = body_point_delassus(P, b, R, nB, P.body_points[k], p[2], inv_h)
+            Wb = Wb + wp.outer(wp.static(ONE_HOT[k]), Wk)
+            tgt = tgt + wp.static(ONE_HOT[k]) * tk
+            lw = lam_warm[k]
+            v, w, qd = body_point_impulse(P, b, R, nB, P.body_points[k], wp.vec3(lw[1], lw[2], lw[0]), v, w, qd)
+        lam_n = float(0.0)
+        lam_t = wp.vec2(0.0, 0.0)
+        lam_lo = float(0.0)
+        lam_hi = float(0.0)
+        lam_b = lam_warm
+        for _it in range(wp.static(K)):
+            # foot: normal (world +Z, speculative) and friction (world X, Y), as in foot_contact
+            vf = v + R * wp.vec3(w[1] * h_f, -w[0] * h_f, qd)
+            dl = wp.max(lam_n + (target_n - vf[2]) * m_n, 0.0) - lam_n
+            lam_n = lam_n + dl
+            vf = vf + wp.vec3(W[0, 2], W[1, 2], W[2, 2]) * dl
+            stick = wp.vec2(W[1, 1] * vf[0] - W[0, 1] * vf[1], W[0, 0] * vf[1] - W[0, 1] * vf[0]) * inv_detW
+            lt_new = saturate2(lam_t + stick, P.friction * lam_n, P.friction_reg)
+            dlt = lt_new - lam_t
+            lam_t = lt_new
+            PB = wp.transpose(R) * wp.vec3(dlt[0], dlt[1], dl)
+            dA, dal, dq = solve_accel(P, b, PB, PB[2], wp.vec3(-h_f * PB[1], h_f * PB[0], 0.0))
+            v = v + R * dA
+            w = w + dal
+            qd = qd + dq
+            # joint end stops, inelastic; a stop impulse moves the leg against the body
+            dlo = wp.max(lam_lo + ((P.q_lower - qs) * inv_h - qd) * m_stop, 0.0) - lam_lo
+            lam_lo = lam_lo + dlo
+            dhi = wp.max(lam_hi + (qd - (P.q_upper - qs) * inv_h) * m_stop, 0.0) - lam_hi
+            lam_hi = lam_hi + dhi
+            dls = dlo - dhi
+            v = v - bz * (dls * inv_mb)
+            qd = qd + w_stop * dls
+            # the body's contact points (one function call each keeps the generated code small)
+            for k in range(wp.static(NB)):
+                dlam, v, w, qd = body_point_pgs(P, b, R, nB, P.body_points[k], Wb[k], tgt[k], lam_b[k], v, w, qd)
+                lam_b = lam_b + wp.outer(wp.static(ONE_HOT[k]), dlam)
+        return v, w, qd, lam_n, lam_lo - lam_hi, lam_b
+
     # -O3 (Warp's CPU default is -O2): faster airborne substeps in a one-off -O2/-O3 comparison
     @wp.kernel(module="unique", module_options={"optimization_level": 3})
     def step_kernel(
@@ -766,6 +987,8 @@ def make_step_kernel(substeps: int, pgs_iterations: int):
         qs = leg_q[i]
         qsd = leg_qd[i]
         lam_n = float(0.0)
+        if wp.static(NB > 0):
+            lam_w = BodyLam()  # the body points' impulses of the previous substep (warm start)
 
         for _sub in range(wp.static(S)):
             # 1.-3. smooth accelerations and effective velocities (hand-written adjoint)
@@ -775,10 +998,22 @@ def make_step_kernel(substeps: int, pgs_iterations: int):
             #    one generalized-impulse application (foot_contact); airborne only the stops
             lam_n = float(0.0)
             Ls = float(0.0)
-            if foot_reaches_ground(P, R, p, qs, v_e, w_e, qd, inv_h):
-                v_e, w_e, qd, lam_n, Ls = foot_contact(P, R, p, qs, inv_h, qd, v_e, w_e)
+            if wp.static(NB > 0):
+                # the body reaching the ground joins foot and stops in one PGS (body_contact);
+                # otherwise exactly the foot-only step below
+                if body_reaches_ground(P, R, p, v_e, w_e, h, inv_h):
+                    v_e, w_e, qd, lam_n, Ls, lam_w = body_contact(P, R, p, qs, inv_h, qd, v_e, w_e, lam_w)
+                elif foot_reaches_ground(P, R, p, qs, v_e, w_e, qd, inv_h):
+                    v_e, w_e, qd, lam_n, Ls = foot_contact(P, R, p, qs, inv_h, qd, v_e, w_e)
+                    lam_w = BodyLam()
+                else:
+                    qd, v_e, Ls = stops_airborne(P, R, qs, qd, v_e, inv_h)
+                    lam_w = BodyLam()
             else:
-                qd, v_e, Ls = stops_airborne(P, R, qs, qd, v_e, inv_h)
+                if foot_reaches_ground(P, R, p, qs, v_e, w_e, qd, inv_h):
+                    v_e, w_e, qd, lam_n, Ls = foot_contact(P, R, p, qs, inv_h, qd, v_e, w_e)
+                else:
+                    qd, v_e, Ls = stops_airborne(P, R, qs, qd, v_e, inv_h)
 
             # 5. new velocities, joint speed limit, positions (hand-written adjoint)
             p, v, q, w, qs, qsd = substep_advance(P, h, p, q, qs, R, Ac_w, alc, qddc, v_e, w_e, qd, Ls)

@@ -11,6 +11,8 @@ Conventions (see docs/asset.md):
   * Leg compression ``q_s`` is the prismatic joint position: the leg moves along body +Z as the
     spring compresses.
   * The foot contact point is the lowest point of the foot's collision sphere.
+  * The main body's collision prims (``Cube`` or ``Sphere`` with ``PhysicsCollisionAPI``) become
+    contact points: a box's eight corners (radius 0), a sphere's centre with its radius.
 """
 
 from __future__ import annotations
@@ -20,7 +22,8 @@ import math
 import os
 from importlib import resources
 
-__all__ = ["AssetError", "AttributeReader", "HopperAsset", "RotorSpec", "default_asset_path", "load_asset", "open_stage"]
+__all__ = ["AssetError", "AttributeReader", "HopperAsset", "RotorSpec", "default_asset_path", "load_asset", "open_stage",
+           "body_collision_points"]
 
 
 class AssetError(ValueError):
@@ -109,6 +112,16 @@ class HopperAsset:
     """Training range of each torque effectiveness eta_tau,x/y/z (``warphop:torqueEffectivenessRange``)."""
     actuation_prim: str = "/Hopper"
     """Prim carrying the actuation attributes (the articulation root)."""
+    body_collision_prims: tuple[str, ...] = ()
+    """The main body's collision prims (``Cube`` / ``Sphere`` with ``PhysicsCollisionAPI``)."""
+    body_collision_points: tuple[tuple[float, float, float, float], ...] = ()
+    """The main body's ground-contact points in the body frame, (x, y, z, radius) [m]: the corners
+    of each collision box (radius 0) and the centre and radius of each collision sphere. Empty when
+    the body has no collision prim (then only the foot touches the ground)."""
+    body_friction_static: float = 0.0
+    body_friction_dynamic: float = 0.0
+    """Coulomb coefficients of the body-ground pair (body and ground materials averaged)."""
+    body_restitution: float = 0.0
     extra: dict = dataclasses.field(default_factory=dict, compare=False)
     """Any other ``warphop:`` attributes of the root prim (name -> value), for later subsystems."""
 
@@ -132,6 +145,33 @@ class HopperAsset:
     @property
     def g(self) -> float:
         return math.sqrt(sum(c * c for c in self.gravity))
+
+
+def body_collision_points(prim, to_body) -> list[tuple[float, float, float, float]]:
+    """Contact points of one body collision prim in the body frame, (x, y, z, radius) [m].
+
+    A ``Cube`` gives its eight corners under ``to_body`` (the prim's local-to-body
+    ``Gf.Matrix4d``, row-vector convention: scale, rotation and translation are honoured), radius
+    0; a ``Sphere`` its centre and its radius times the transform's (uniform) scale. Returns None
+    for any other prim type.
+    """
+    from pxr import Gf, UsdGeom
+
+    if prim.IsA(UsdGeom.Cube):
+        h = 0.5 * float(UsdGeom.Cube(prim).GetSizeAttr().Get())
+        pts = []
+        for sx in (-1.0, 1.0):
+            for sy in (-1.0, 1.0):
+                for sz in (-1.0, 1.0):
+                    c = to_body.Transform(Gf.Vec3d(sx * h, sy * h, sz * h))
+                    pts.append((float(c[0]), float(c[1]), float(c[2]), 0.0))
+        return pts
+    if prim.IsA(UsdGeom.Sphere):
+        r = float(UsdGeom.Sphere(prim).GetRadiusAttr().Get())
+        c = to_body.ExtractTranslation()
+        scale = to_body.TransformDir(Gf.Vec3d(1.0, 0.0, 0.0)).GetLength()
+        return [(float(c[0]), float(c[1]), float(c[2]), r * scale)]
+    return None
 
 
 def default_asset_path() -> str:
@@ -391,6 +431,28 @@ def load_asset(path: str | os.PathLike | None = None) -> HopperAsset:
     mu_d = 0.5 * (foot_mat[1] + ground_mat[1])
     rest = 0.5 * (foot_mat[2] + ground_mat[2])
 
+    # ---- main body collision: boxes and spheres under the body (not under the leg)
+    body_cols, body_points = [], []
+    for p in Usd.PrimRange(body):
+        if not p.HasAPI(UsdPhysics.CollisionAPI) or str(p.GetPath()).startswith(str(leg.GetPath()) + "/"):
+            continue
+        pts = body_collision_points(p, cache.GetLocalToWorldTransform(p) * Xb.GetInverse())
+        if pts is None:
+            r.fail(p, "PhysicsCollisionAPI", f"body collision prims must be Cube or Sphere, got {p.GetTypeName()}")
+        if p.IsA(UsdGeom.Sphere) and not pts[0][3] > 0:
+            r.fail(p, "radius", f"must be positive, got {pts[0][3]}")
+        body_cols.append(str(p.GetPath()))
+        body_points.extend(pts)
+    body_mu_s = body_mu_d = body_rest = 0.0
+    if body_cols:
+        mats = [material(stage.GetPrimAtPath(c)) for c in body_cols]
+        if any(m != mats[0] for m in mats[1:]):
+            r.fail(stage.GetPrimAtPath(body_cols[1]), "material:binding:physics",
+                   "every body collision prim must bind the same physics material")
+        body_mu_s = 0.5 * (mats[0][0] + ground_mat[0])
+        body_mu_d = 0.5 * (mats[0][1] + ground_mat[1])
+        body_rest = 0.5 * (mats[0][2] + ground_mat[2])
+
     # ---- rotors: Xform descendants of the body with warphop:thrustCoeffs
     rotors = []
     for p in Usd.PrimRange(body):
@@ -486,4 +548,9 @@ def load_asset(path: str | os.PathLike | None = None) -> HopperAsset:
         torque_effectiveness_range=eff_t,
         actuation_prim=str(root.GetPath()),
         extra=extra,
+        body_collision_prims=tuple(body_cols),
+        body_collision_points=tuple(body_points),
+        body_friction_static=body_mu_s,
+        body_friction_dynamic=body_mu_d,
+        body_restitution=body_rest,
     )

@@ -20,8 +20,12 @@ Model construction
       usable ground at z = 0 (checked at build time).
     * ``ModelBuilder.replicate`` puts ``num_envs`` robots in one Model, one world each, so robots
       never collide with each other. Body ``2 i`` is env i's main body, ``2 i + 1`` its leg.
-    * Only the foot sphere and the plane collide (the USD's visual geometry has no
-      CollisionAPI and is not loaded).
+    * The foot sphere, the main body's collision box (``/Hopper/Body/Collision``, the bounds of
+      frame, arms and propeller discs) and the plane collide; the USD's visual geometry has no
+      CollisionAPI and is not loaded. Newton's importer filters the body-leg pair (joint
+      parent), so only robot-ground contacts arise; its plane-box test keeps the four deepest
+      corners. The import check compares the body shapes' corners (spheres: centre and radius)
+      and friction with :attr:`~warphop.asset.HopperAsset.body_collision_points`.
 
 Contact and joint-stop parameters (Newton's penalty model; these are numerics, not robot
 physics, so they live here and not in the USD). Newton's rigid contact
@@ -38,6 +42,14 @@ same numbers. Joint stops are ``ke (limit - q) - kd qd`` while violated (drive o
       0.5); ``kd h / m_leg >= 2`` diverges. With 1e5 / 100 the foot's rebound after touchdown is
       < 0.05 m/s: zero restitution, as in the fused kernel. Scale kd with h if you change
       ``substeps``;
+    * ``body_contact_kd = 300 N s/m``, the damping of a body-ground pair (the body shape gets
+      ``2 * 300 - contact_kd`` so the pair's mean is 300): the body lands on up to four corners of
+      its box, each with its own spring-damper, and Newton integrates them explicitly, so
+      ``4 kd h / M = 0.66`` for the 183 g robot landing flat (stable: 600 N s/m, 1.3, bounces
+      the robot back up at 3.8 m/s from a 0.5 m upside-down drop), and ``kd h / m_eff < 1`` for
+      one corner (effective mass >= 0.05 kg). With 300 the upside-down drop leaves the ground at
+      < 0.01 m/s (zero restitution, as the fused kernel's); at rest each corner carries its
+      share of the weight on ``contact_ke`` (M g / (4 ke) = 4.5 um penetration flat on four);
     * ``contact_kf = 100 N s/m`` (friction slope, ``kf h / m_eff < 1`` for the foot's ~14 g
       tangential effective mass), mu = 1.5 from the USD materials;
     * joint stops ``limit_ke = 1e5 N/m``, ``limit_kd = 80 N s/m`` (the import's defaults, 1e4 /
@@ -112,6 +124,7 @@ class NewtonConfig:
         contact_ke: float = 1.0e5,
         contact_kd: float = 100.0,
         contact_kf: float = 100.0,
+        body_contact_kd: float = 300.0,
         limit_ke: float = 1.0e5,
         limit_kd: float = 80.0,
         joint_attach_ke: float = 1.0e3,
@@ -124,6 +137,7 @@ class NewtonConfig:
         self.contact_ke = float(contact_ke)
         self.contact_kd = float(contact_kd)
         self.contact_kf = float(contact_kf)
+        self.body_contact_kd = float(body_contact_kd)
         self.limit_ke = float(limit_ke)
         self.limit_kd = float(limit_kd)
         self.joint_attach_ke = float(joint_attach_ke)
@@ -358,7 +372,8 @@ class NewtonSimulator:
         self._check_import(robot, res)
         for s in range(robot.shape_count):
             robot.shape_material_ke[s] = cfg.contact_ke
-            robot.shape_material_kd[s] = cfg.contact_kd
+            # the pair's kd is the mean of the shape's and the ground's (contact_kd)
+            robot.shape_material_kd[s] = cfg.contact_kd if robot.shape_body[s] == 1 else 2.0 * cfg.body_contact_kd - cfg.contact_kd
             robot.shape_material_kf[s] = cfg.contact_kf
         for j in range(robot.joint_dof_count):
             robot.joint_limit_ke[j] = cfg.limit_ke if robot.joint_limit_ke[j] > 0 else 0.0
@@ -460,6 +475,31 @@ class NewtonSimulator:
                   (a.joint_lower, a.joint_upper))
             close("spring k_s", robot.joint_target_ke[k], a.spring_stiffness)
             close("spring d_s", robot.joint_target_kd[k], a.spring_damping)
+        body_pts = []
+        for s in range(robot.shape_count):
+            if robot.shape_body[s] != 0:
+                continue
+            tf = robot.shape_transform[s]
+            c = np.asarray(tf.p, np.float64)
+            x, y, z, w = (float(v) for v in tf.q)
+            rot = np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+                            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+                            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
+            sc = np.asarray(robot.shape_scale[s], np.float64)
+            if int(robot.shape_type[s]) == int(newton.GeoType.BOX):
+                for corner in np.array(np.meshgrid([-1, 1], [-1, 1], [-1, 1], indexing="ij")).reshape(3, -1).T:
+                    body_pts.append((*(c + rot @ (corner * sc)), 0.0))
+            elif int(robot.shape_type[s]) == int(newton.GeoType.SPHERE):
+                body_pts.append((*c, sc[0]))
+            else:
+                problems.append(f"body collision shape {s} has type {robot.shape_type[s]}: expected a box or a sphere")
+            close("body mu", robot.shape_material_mu[s], a.body_friction_dynamic)
+        if body_pts or a.body_collision_points:
+            if len(body_pts) != len(a.body_collision_points):
+                problems.append(f"body contact points: newton {len(body_pts)} vs warphop {len(a.body_collision_points)}")
+            else:
+                close("body contact points", sorted(np.round(body_pts, 9).tolist()),
+                      sorted(np.round(np.asarray(a.body_collision_points, np.float64), 9).tolist()), 1e-6)
         feet = [s for s in range(robot.shape_count) if robot.shape_body[s] == 1]
         if len(feet) != 1:
             problems.append(f"expected one collision shape on the leg, got {len(feet)}")

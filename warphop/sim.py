@@ -20,9 +20,9 @@ import numpy as np
 import warp as wp
 
 from warphop.asset import HopperAsset, load_asset
-from warphop.kernels.dynamics import HopperParams, make_step_kernel
+from warphop.kernels.dynamics import BODY_POINTS_MAX, BodyPoints, HopperParams, make_step_kernel
 
-__all__ = ["SimConfig", "resolve_control_dt", "Actuation", "Model", "State", "Control", "Simulator", "initial_conditions"]
+__all__ = ["SimConfig", "resolve_control_dt", "body_point_count", "Actuation", "Model", "State", "Control", "Simulator", "initial_conditions"]
 
 
 @dataclasses.dataclass
@@ -41,6 +41,10 @@ class SimConfig:
     """Smoothing of the friction cap [N s] so gradients exist through stick/slip."""
     requires_grad: bool = False
     """Allocate gradient buffers for states and the differentiable model arrays."""
+    body_collision: bool = True
+    """The main body's collision prims touch the ground too (docs/dynamics.md, "Body-ground
+    contact"); False builds the foot-only kernel. While the body stays clear of the ground both
+    give the same numbers bit for bit."""
     control_dt: float | None = None
     """Control step [s]; None (default) = the asset's ``warphop:controlDt`` (0.01 s). Another
     value (0.005 s for the 200 Hz PID of issue 5) keeps the physics substep: the kernel runs
@@ -101,7 +105,22 @@ def make_params(asset: HopperAsset, config: SimConfig) -> HopperParams:
     P.dt = resolve_control_dt(asset, config)[0]
     P.baumgarte = config.baumgarte
     P.friction_reg = config.friction_reg
+    pts = np.asarray(asset.body_collision_points, np.float64).reshape(-1, 4)
+    if len(pts) > BODY_POINTS_MAX:
+        raise ValueError(f"{asset.path}: the main body has {len(pts)} collision points (box corners and "
+                         f"spheres); the kernels take at most {BODY_POINTS_MAX}")
+    rows = np.zeros((BODY_POINTS_MAX, 4), np.float32)
+    rows[:len(pts)] = pts
+    P.body_points = BodyPoints(*rows.ravel().tolist())
+    P.body_reach = float(np.max(np.linalg.norm(pts[:, :3], axis=1) + pts[:, 3])) if len(pts) else 0.0
+    P.body_friction = asset.body_friction_dynamic
     return P
+
+
+def body_point_count(asset: HopperAsset, config: SimConfig) -> int:
+    """Contact points of the main body the step kernel checks: all of the asset's, or 0 when
+    ``config.body_collision`` is off (the foot-only kernel)."""
+    return len(asset.body_collision_points) if config.body_collision else 0
 
 
 class Actuation:
@@ -294,7 +313,8 @@ class Simulator:
         self.dt = self.model.dt
         self.substeps = self.model.substeps  # kernel substeps per control step (scaled with control_dt)
         self.actuation: Actuation = self.model  # the per-env actuation arrays (same name on the Newton backend)
-        self._kernel = make_step_kernel(self.substeps, self.config.pgs_iterations)
+        self._kernel = make_step_kernel(self.substeps, self.config.pgs_iterations,
+                                        body_point_count(self.asset, self.config))
 
     # -- allocation ------------------------------------------------------------------------
     def state(self, requires_grad: bool | None = None) -> State:
