@@ -966,6 +966,7 @@ def make_step_kernel(substeps: int, pgs_iterations: int, body_points: int = 0):
         out_foot: wp.array(dtype=wp.vec3),
         out_contact: wp.array(dtype=float),
         out_ground: wp.array(dtype=float),
+        out_contact_vz: wp.array(dtype=float),
     ):
         i = wp.tid()
 
@@ -987,6 +988,7 @@ def make_step_kernel(substeps: int, pgs_iterations: int, body_points: int = 0):
         qs = leg_q[i]
         qsd = leg_qd[i]
         lam_n = float(0.0)
+        vz_contact = float(wp.nan)  # COM v_z at the end of the first substep with foot contact
         if wp.static(NB > 0):
             lam_w = BodyLam()  # the body points' impulses of the previous substep (warm start)
 
@@ -1017,6 +1019,7 @@ def make_step_kernel(substeps: int, pgs_iterations: int, body_points: int = 0):
 
             # 5. new velocities, joint speed limit, positions (hand-written adjoint)
             p, v, q, w, qs, qsd = substep_advance(P, h, p, q, qs, R, Ac_w, alc, qddc, v_e, w_e, qd, Ls)
+            vz_contact = wp.where(lam_n > 0.0 and wp.isnan(vz_contact), v[2], vz_contact)
 
         out_p[i] = p
         out_v[i] = v
@@ -1027,5 +1030,6 @@ def make_step_kernel(substeps: int, pgs_iterations: int, body_points: int = 0):
         out_foot[i] = p + wp.quat_rotate(q, wp.vec3(0.0, 0.0, P.foot_z + qs))
         out_contact[i] = wp.where(qs > P.contact_threshold, 1.0, 0.0)
         out_ground[i] = wp.where(lam_n > 0.0, 1.0, 0.0)
+        out_contact_vz[i] = vz_contact  # a record for reading touchdowns (no loss uses it)
 
     return step_kernel

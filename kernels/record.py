@@ -24,6 +24,7 @@ def record_step(
     rotor_thrust: wp.array(dtype=wp.vec4),
     u_target: wp.array(dtype=wp.vec4),
     target: wp.array(dtype=wp.vec3),
+    contact_vz: wp.array(dtype=float),
     # buffers, shape (T, N)
     rec_p: wp.array2d(dtype=wp.vec3),
     rec_v: wp.array2d(dtype=wp.vec3),
@@ -37,6 +38,7 @@ def record_step(
     rec_thrust: wp.array2d(dtype=wp.vec4),
     rec_u_target: wp.array2d(dtype=wp.vec4),
     rec_target: wp.array2d(dtype=wp.vec3),
+    rec_vz_contact: wp.array2d(dtype=float),
 ):
     i = wp.tid()
     q = body_q[i]
@@ -52,6 +54,7 @@ def record_step(
     rec_thrust[t, i] = rotor_thrust[i]
     rec_u_target[t, i] = u_target[i]
     rec_target[t, i] = target[i]
+    rec_vz_contact[t, i] = contact_vz[i]
 
 
 @wp.kernel

@@ -37,12 +37,30 @@ def mech_energy(a, asset, i=0):
 
 @pytest.mark.parametrize("z0", [0.6, 1.2, 1.5])
 def test_free_fall_touchdown_speed(z0, asset):
-    a = rollout(make_sim(), int(np.sqrt(2 * z0 / G) * 100) + 10, rotors_on=False, pos=(0, 0, z0))
-    td = metrics.touchdown_speeds(a["body_v"][:, 0, 2], a["foot_p"][:, 0, 2], accel=-G)
-    expected = np.sqrt(2 * G * (z0 - asset.foot_offset))
-    assert td[0] == pytest.approx(expected, rel=0.005)
+    """Rotors off, dropped from rest: the COM speed the simulator records at the first physics
+    substep with foot contact (``vz_contact``, warphop.trajectory) is the free-fall speed
+    sqrt(2 g (z0 - foot offset)) plus at most one substep of gravity (the foot meets the ground
+    within that substep and the body falls on to its end). This reads the contact, not only the
+    flight: a contact that fired at another height or slowed the body would move it (a 2 mm
+    height error moves it by g 2 mm / v, 5-8 mm/s). The touchdown extrapolated from the last
+    airborne sample, which checks the flight integration only, agrees to 0.5 %."""
+    from warphop.controllers import ConstantController
+    from warphop.rollout import run_rollout
+
+    sim = make_sim()
+    a = run_rollout(sim, ConstantController(rotors_on=False), np.sqrt(2 * z0 / G) + 0.1, init_pos=(0, 0, z0),
+                    plant=False)
+    vc = a["vz_contact"][:, 0]
+    k = metrics.contact_touchdowns(vc)
+    assert len(k) == 1 and k[0] == metrics.touchdowns(a["foot"][:, 0, 2])[0]  # the step the foot reaches the ground
+    assert np.all(np.isnan(vc[:k[0]])) and np.all(np.isfinite(vc[k[0]:k[0] + 5]))  # none in flight, each stance step
+    v_ff = np.sqrt(2 * G * (z0 - asset.foot_offset))
+    h = sim.dt / sim.substeps
+    assert v_ff - 1e-4 <= -vc[k[0]] <= v_ff + G * h + 1e-4, (-vc[k[0]], v_ff, G * h)
+    td = metrics.touchdown_speeds(a["v"][:, 0, 2], a["foot"][:, 0, 2], accel=-G)  # extrapolated
+    assert td[0] == pytest.approx(v_ff, rel=0.005)
     # the foot never sinks more than 2 mm into the ground, even at 4 m/s
-    assert a["foot_p"][:, 0, 2].min() > -0.002
+    assert a["foot"][:, 0, 2].min() > -0.002
 
 
 def test_flight_conserves_energy(asset):

@@ -1,4 +1,4 @@
-"""Metrics over trajectories (SPEC section 8), shared by tests, experiments, the CLI and the viewer.
+"""Metrics over trajectories, shared by tests, experiments, the CLI and the viewer.
 
 All functions take numpy arrays of one environment (time along axis 0) unless noted.
 Event times are interpolated between 100 Hz samples where the signal allows it, so that event
@@ -12,7 +12,7 @@ import dataclasses
 import numpy as np
 
 __all__ = [
-    "ground_contacts", "touchdowns", "touchdown_speeds", "stance_intervals", "apexes", "fell",
+    "ground_contacts", "touchdowns", "contact_touchdowns", "touchdown_speeds", "stance_intervals", "apexes", "fell",
     "cycle_boundaries", "cycle_means", "thrust_ratio", "landing_errors", "steady_excursion",
     "SustainedCriterion", "sustained_hopping", "hop_summary", "summarize_batch",
 ]
@@ -29,15 +29,28 @@ def touchdowns(foot_z: np.ndarray, tol: float = 1e-4) -> np.ndarray:
     return np.nonzero(~g[:-1] & g[1:])[0] + 1
 
 
+def contact_touchdowns(vz_contact: np.ndarray) -> np.ndarray:
+    """Sample indices k whose step had foot contact in some physics substep while the step before
+    had none: the touchdowns of a record's ``vz_contact`` (NaN where a step had no foot contact)."""
+    f = np.isfinite(np.asarray(vz_contact, np.float64))
+    return np.nonzero(~f[:-1] & f[1:])[0] + 1
+
+
 def touchdown_speeds(v_z: np.ndarray, foot_z: np.ndarray, accel: float | np.ndarray = -9.81,
-                     tol: float = 1e-4) -> np.ndarray:
+                     tol: float = 1e-4, vz_contact: np.ndarray | None = None) -> np.ndarray:
     """Vertical speed at each touchdown [m/s] (positive numbers).
 
-    ``accel``: the vertical acceleration in flight [m/s^2], a scalar or one value per sample.
-    The last airborne sample (foot height h, vertical speed v) is extrapolated to the ground at
-    constant acceleration ``accel`` (gravity for a passive drop): |v_td| = sqrt(v^2 - 2 a h).
-    Without this the 100 Hz sampling would under-read a 4 m/s touchdown by up to 0.1 m/s.
+    With ``vz_contact`` (the record's COM vertical velocity at the first foot-contact substep of
+    each step, NaN without contact; :mod:`warphop.trajectory`) holding any value, the speed is read
+    there, at the substep in which the foot meets the ground: it then depends on where and when
+    the contact fires, not only on the flight. Otherwise (a backend that does not report it) the
+    last airborne sample (foot height h, vertical speed v) is extrapolated to the ground at
+    constant acceleration ``accel`` [m/s^2] (gravity for a passive drop; a scalar or one value per
+    sample): |v_td| = sqrt(v^2 - 2 a h), which checks the flight integration only.
     """
+    if vz_contact is not None and np.isfinite(np.asarray(vz_contact, np.float64)).any():
+        vc = np.asarray(vz_contact, np.float64)
+        return np.abs(vc[contact_touchdowns(vc)])
     k = touchdowns(foot_z, tol) - 1
     a = np.broadcast_to(np.asarray(accel, np.float64), np.shape(v_z))[k]
     v = np.asarray(v_z, np.float64)[k]
@@ -240,7 +253,8 @@ def hop_summary(arrays: dict, env: int, mass: float, g: float, crit: SustainedCr
     le = landing_errors(p, c, tgt)
     out["landing_error_mean"] = float(le.mean()) if len(le) else float("nan")
     out["landings"] = int(len(le))
-    td = touchdown_speeds(arrays["v"][:, env, 2], arrays["foot"][:, env, 2])
+    vc = arrays["vz_contact"][:, env] if "vz_contact" in arrays else None
+    td = touchdown_speeds(arrays["v"][:, env, 2], arrays["foot"][:, env, 2], vz_contact=vc)
     out["touchdown_speed_mean"] = float(td[1:].mean()) if len(td) > 1 else float("nan")
     return out
 

@@ -229,6 +229,9 @@ class State:
     * outputs of the last step: ``rotor_thrust`` F_i [N], ``foot_p`` foot contact point, world [m],
       ``contact`` c_t = 1[q_s > 0.002 m] (paper eq. 8), ``ground`` 1 if the foot touched the
       ground in the last substep
+    * ``contact_vz``: the main body's COM vertical velocity [m/s] at the end of the step's first
+      substep with foot contact, NaN if none had it (where a touchdown is read, the trajectory's
+      ``vz_contact``); a record outside ``FIELDS``, so :meth:`numpy` and :meth:`torch` leave it out
     """
 
     FIELDS = ("body_p", "body_v", "body_q", "body_w", "leg_q", "leg_qd", "motor_u", "motor_hist",
@@ -249,6 +252,7 @@ class State:
         self.foot_p = wp.zeros(n, dtype=wp.vec3, device=d, requires_grad=rg)
         self.contact = wp.zeros(n, dtype=float, device=d, requires_grad=rg)
         self.ground = wp.zeros(n, dtype=float, device=d, requires_grad=rg)
+        self.contact_vz = wp.full(n, wp.nan, dtype=float, device=d)
         self.model = model
 
     def numpy(self) -> dict[str, np.ndarray]:
@@ -355,6 +359,8 @@ class Simulator:
         state.foot_p.assign(foot)
         state.contact.zero_()
         state.ground.zero_()
+        if hasattr(state, "contact_vz"):
+            state.contact_vz.fill_(wp.nan)
 
     # -- stepping ---------------------------------------------------------------------------
     def step(self, state_in: State, state_out: State, control: Control, dt: float | None = None) -> None:
@@ -365,6 +371,11 @@ class Simulator:
         if state_in is state_out:
             raise ValueError("step needs distinct state_in and state_out (double buffering keeps it differentiable)")
         m = self.model
+        contact_vz = getattr(state_out, "contact_vz", None)
+        if contact_vz is None:  # a duck-typed state without the record: write it to scratch
+            if getattr(self, "_scratch_contact_vz", None) is None:
+                self._scratch_contact_vz = wp.full(self.num_envs, wp.nan, dtype=float, device=self.device)
+            contact_vz = self._scratch_contact_vz
         wp.launch(
             self._kernel,
             dim=self.num_envs,
@@ -377,7 +388,7 @@ class Simulator:
             outputs=[
                 state_out.body_p, state_out.body_v, state_out.body_q, state_out.body_w,
                 state_out.leg_q, state_out.leg_qd, state_out.motor_u, state_out.motor_hist,
-                state_out.rotor_thrust, state_out.foot_p, state_out.contact, state_out.ground,
+                state_out.rotor_thrust, state_out.foot_p, state_out.contact, state_out.ground, contact_vz,
             ],
             device=self.device,
         )

@@ -15,6 +15,10 @@ foot               [T, N, 3]    foot contact point, world [m]
 u_target, u        [T, N, 4]    target and realized motor commands in [0, 1]
 thrust             [T, N, 4]    rotor thrusts F_i [N]
 target             [T, N, 3]    commanded (x*, y*, z*) [m]
+vz_contact         [T, N]       COM vertical velocity [m/s] at the end of the first physics substep
+                                of the step into sample k in which the foot touches the ground; NaN
+                                where no substep of that step had foot contact (and from a backend
+                                that does not report it). A touchdown is a finite value after a NaN.
 power_plant        [T, N]       electrical power of the plant model, P = V_bat I [W] ("measured")
 power_est          [T, N]       history-aware estimator's P_hat on the same PWM [W]
 battery_voltage    [T, N]       battery terminal voltage [V]
@@ -54,23 +58,27 @@ class Recorder:
 
     _KEYS = (("p", wp.vec3), ("v", wp.vec3), ("q", wp.vec4), ("w", wp.vec3), ("qs", float), ("qsd", float),
              ("contact", float), ("foot", wp.vec3), ("u", wp.vec4), ("thrust", wp.vec4), ("u_target", wp.vec4),
-             ("target", wp.vec3))
+             ("target", wp.vec3), ("vz_contact", float))
 
     def __init__(self, num_steps: int, num_envs: int, dt: float, device=None):
         self.T = int(num_steps) + 1
         self.dt = dt
         self.device = wp.get_device(device)
         self.buffers = {k: wp.zeros((self.T, num_envs), dtype=d, device=self.device) for k, d in self._KEYS}
+        # recorded where a state carries no contact_vz (a backend without substep contact data)
+        self._no_contact_vz = wp.full(num_envs, wp.nan, dtype=float, device=self.device)
         self.count = 0
 
     def record(self, t: int, state, u_target: wp.array, target: wp.array) -> None:
         if not 0 <= t < self.T:
             raise IndexError(f"sample {t} outside [0, {self.T})")
         b = self.buffers
+        vz_contact = getattr(state, "contact_vz", None)
         wp.launch(
             record_step, dim=state.body_p.shape[0],
             inputs=[t, state.body_p, state.body_v, state.body_q, state.body_w, state.leg_q, state.leg_qd,
-                    state.contact, state.foot_p, state.motor_u, state.rotor_thrust, u_target, target],
+                    state.contact, state.foot_p, state.motor_u, state.rotor_thrust, u_target, target,
+                    self._no_contact_vz if vz_contact is None else vz_contact],
             outputs=[b[k] for k, _ in self._KEYS],
             device=self.device,
         )
