@@ -60,7 +60,8 @@ def _train_apg(args) -> int:
                         ("noise_std", "action_noise_std"), ("actor_step", "actor_step"),
                         ("action_step", "action_step"), ("gradient_modes", "gradient_modes"),
                         ("attitude_gradient", "attitude_gradient"), ("save_interval", "save_interval"),
-                        ("bootstrap", "bootstrap"), ("critic_warmup", "critic_warmup_iterations")):
+                        ("bootstrap", "bootstrap"), ("critic_warmup", "critic_warmup_iterations"),
+                        ("anchor_weight", "anchor_weight")):
         v = getattr(args, dest, None)
         if v is not None:
             setattr(cfg, field, v)
@@ -172,6 +173,9 @@ def add_subcommands(sub) -> None:
                         "(default 0)")
     t.add_argument("--bootstrap", action=argparse.BooleanOptionalAction, default=None,
                    help="apg: add the target critic's value at the window's end to the actor's objective (default on)")
+    t.add_argument("--anchor-weight", type=_finite_floats("--anchor-weight"), default=None,
+                   help="apg: weight of the mean squared change of the roll/pitch/yaw outputs from the starting actor "
+                        "(default 0)")
     t.add_argument("--critic-warmup", type=int, default=None,
                    help="apg: first windows that fit only the critic, the actor held (default 50)")
     t.add_argument("--save-interval", type=_positive_int("--save-interval"), default=None,
