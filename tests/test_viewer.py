@@ -137,6 +137,23 @@ def test_default_lineup_names_what_is_missing():
     assert presets[: len(specs)] == specs and "off" in presets
 
 
+def test_default_lineup_shows_the_apg_policy_beside_ppo_when_shipped(tmp_path, monkeypatch):
+    import shutil
+
+    import warphop.viewer.app as app
+    from warphop.rl.policy import default_policy_path
+
+    (tmp_path / "policy").mkdir()
+    shutil.copyfile(default_policy_path(), tmp_path / "policy" / "ppo_hopper.pt")
+    monkeypatch.setattr(app, "_asset_dir", lambda: str(tmp_path))
+    specs, _ = app.default_lineup()
+    assert specs[0].endswith("ppo_hopper.pt") and not any("apg_hopper" in s for s in specs)
+    shutil.copyfile(default_policy_path(), tmp_path / "policy" / "apg_hopper.pt")
+    specs, _ = app.default_lineup()
+    assert specs[0].endswith("ppo_hopper.pt") and specs[1] == f"ppo:{tmp_path / 'policy' / 'apg_hopper.pt'}"
+    assert "pid" in specs
+
+
 def test_view_command_line_rejects_bad_controllers():
     import subprocess
     import sys

@@ -131,9 +131,10 @@ def _factory_available(prefix: str) -> bool:
 
 
 def default_lineup() -> tuple[list[str], list[str]]:
-    """The default hoppers: PPO (shipped policy), hand-tuned PID, gradient-tuned PID.
+    """The default hoppers: PPO (shipped policy), APG (``assets/policy/apg_hopper.pt``, trained by
+    ``warphop train --algo apg``), hand-tuned PID, gradient-tuned PID.
 
-    Each one is included only when its pieces exist (the policy file, the PID module, the tuned
+    Each one is included only when its pieces exist (the policy files, the PID module, the tuned
     gains ``assets/pid_tuned.json``), so the viewer picks them up as they are shipped without code
     changes. Returns (specs, notes): ``notes`` say what is missing; with nothing available the
     lineup is the scripted hopper.
@@ -144,6 +145,9 @@ def default_lineup() -> tuple[list[str], list[str]]:
         specs.append(policy)
     else:
         notes.append("PPO: " + ("no policy shipped in assets/policy/" if not policy else "its loader is not installed"))
+    apg = os.path.join(_asset_dir(), "policy", "apg_hopper.pt")
+    if os.path.isfile(apg) and _factory_available("ppo"):
+        specs.append("ppo:" + _display_path(apg))
     if _factory_available("pid"):
         specs.append("pid")
         tuned = os.path.join(_asset_dir(), "pid_tuned.json")
