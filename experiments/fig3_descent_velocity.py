@@ -12,9 +12,14 @@ Here: the Fig. 2 protocol (play actuation, start (0, 0, 1.0) m, command 1.2 m, s
 first 15 s are Fig. 2's record) run for 20 s. For each of ten consecutive cycles from t = 2 s:
 apex = maximum of z in the flight phase (warphop.metrics.apexes), maximum compression = maximum
 of q_s in the stance that follows; the phase axis is normalised apex (0 %) -> maximum compression
-(100 %), v_z is interpolated onto 101 phase points. Touchdown is where the foot reaches the ground,
-extrapolated from the last airborne sample at its flight acceleration. Ballistic prediction: v_free = -sqrt(2 g (z_apex - z)) at the height z
-reached at each phase point until touchdown, i.e. sqrt(2 g dh) at touchdown with dh = z_apex - z_touchdown.
+(100 %), v_z is interpolated onto 101 phase points. The touchdown velocity is the COM vertical
+velocity the simulator records at the first physics substep in which the foot meets the ground
+(``vz_contact`` of warphop.trajectory); the touchdown time and height are where the last airborne
+sample, extrapolated at its flight acceleration, puts the foot on the ground. Ballistic
+prediction: v_free = -sqrt(2 g (z_apex - z)) at the height z reached at each phase point until
+touchdown, i.e. sqrt(2 g dh) at touchdown with dh = z_apex - z_touchdown. It is context for the
+touchdown rows (how much of the free-fall speed the thrust removes), not a comparison row: our
+sqrt(2 g dh) against the paper's restates our apex height against the paper's.
 
 Writes fig3_descent_velocity.png, fig3_descent_velocity.json and fig3_cycles.csv.
 """
@@ -41,6 +46,8 @@ def descent_cycles(arrays: dict, n_cycles: int, t_start: float, g: float) -> dic
 
     t = arrays["t"]
     z, vz, c = arrays["p"][:, 0, 2], arrays["v"][:, 0, 2], arrays["contact"][:, 0]
+    vc = arrays["vz_contact"][:, 0] if "vz_contact" in arrays else np.full(len(t), np.nan)
+    substep = bool(np.isfinite(vc).any())
     qs, foot = arrays["qs"][:, 0], arrays["foot"][:, 0, 2]
     dt = t[1] - t[0]
     ph = np.linspace(0.0, 1.0, PHASE)
@@ -58,12 +65,18 @@ def descent_cycles(arrays: dict, n_cycles: int, t_start: float, g: float) -> dic
             break
         kend = ktd + int(off[0])
         kmc = ktd + int(np.argmax(qs[ktd:kend + 1]))
-        # touchdown: extrapolate the last airborne sample at its flight acceleration (the foot moves
-        # with the body in flight); the first ground sample is already decelerated by the spring
+        # touchdown time and height: extrapolate the last airborne sample at its flight acceleration
+        # (the foot moves with the body in flight); the first ground sample is already decelerated
+        # by the spring. The velocity: the simulator's at the first contact substep (the step into
+        # sample ktd, or the one before when the foot came down in its last substep)
         a = (vz[ktd - 1] - vz[ktd - 2]) / dt
         v0, h = vz[ktd - 1], max(foot[ktd - 1], 0.0)
-        v_td = -np.sqrt(max(v0 * v0 - 2.0 * a * h, 0.0))
-        tau = (v_td - v0) / a if abs(a) > 1e-6 else h / max(-v0, 1e-6)
+        v_par = -np.sqrt(max(v0 * v0 - 2.0 * a * h, 0.0))
+        tau = (v_par - v0) / a if abs(a) > 1e-6 else h / max(-v0, 1e-6)
+        k_sub = next((k for k in (ktd - 1, ktd) if np.isfinite(vc[k]) and not np.isfinite(vc[k - 1])), None)
+        if substep and k_sub is None:
+            raise RuntimeError(f"no first contact substep recorded at the touchdown near t = {t[ktd]:.2f} s")
+        v_td = float(vc[k_sub]) if substep else v_par
         t_td = t[ktd - 1] + tau
         z_td = z[ktd - 1] - h
         t_mc = t[kmc]
@@ -86,6 +99,7 @@ def descent_cycles(arrays: dict, n_cycles: int, t_start: float, g: float) -> dic
            "ballistic_mean": free_mean.tolist()}
     for k in ("v_touchdown_mps", "v_min_mps", "ballistic_v_mps", "touchdown_phase", "z_apex_m", "z_touchdown_m"):
         out[k] = C.mean_sd([r[k] for r in rows])
+    out["touchdown_read"] = "first contact substep" if substep else "extrapolated from the last airborne sample"
     return out
 
 
@@ -147,15 +161,11 @@ def main(argv=None) -> int:
         if lab in tables:
             tab = tables[lab]
             comps.append(C.comparison(f"{key} touchdown v_z", PAPER[key], list(tab["v_touchdown_mps"]), "m/s",
-                                      f"mean (SD), {tab['n']} cycles", tol=0.3))
-            comps.append(C.comparison(f"{key} ballistic prediction sqrt(2 g dh)", PAPER["ballistic"],
-                                      tab["ballistic_v_mps"][0], "m/s",
-                                      f"dh = {tab['z_apex_m'][0] - tab['z_touchdown_m'][0]:.3f} m (paper 0.90 m)",
-                                      tol=0.2))
+                                      f"mean (SD), {tab['n']} cycles, at the {tab['touchdown_read']}", tol=0.3))
     if ppo_label in tables and "PID" in tables:
         r = (tables[ppo_label]["v_touchdown_mps"][0] / tables["PID"]["v_touchdown_mps"][0]) ** 2
         comps.append(C.comparison("touchdown kinetic-energy ratio PPO/PID", PAPER["energy_ratio"], r, ""))
-    C.write_result(out, NAME, NAME, argv, args, comps, {"stacks": tables},
+    C.write_result(out, NAME, NAME, argv, args, comps, {"stacks": tables, "paper": PAPER},
                    {"height_m": HEIGHT, "init_pos": [0, 0, 1.0], "duration_s": duration, "t_start_s": t_start,
                     "cycles": n, "seed": args.seed,
                     "controllers": {lab: C.spec_label(C.spec_at(s, HEIGHT)) for lab, s in ((ppo_label, ppo),

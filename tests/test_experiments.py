@@ -109,14 +109,25 @@ def test_fig2_power_cycles(runner):
 def test_fig3_descent_velocity(runner):
     res, out = runner("fig3_descent_velocity")
     _check_common(res, out, "fig3_descent_velocity")
+    shipped = _shipped("fig3_descent_velocity")
+    assert [c["quantity"] for c in res["comparisons"]] == [
+        "PPO touchdown v_z", "PID touchdown v_z", "touchdown kinetic-energy ratio PPO/PID"]  # no identity rows
+    g_h = 9.81 * 0.01 / 8  # one physics substep of gravity
     for lab, tab in res["data"]["stacks"].items():
         assert tab["n"] == 2 and len(tab["v_mean"]) == len(tab["phase"]) == 101
         assert tab["phase"][0] == 0.0 and tab["phase"][-1] == 1.0
+        assert tab["touchdown_read"] == "first contact substep"
         v_td, _ = tab["v_touchdown_mps"]
-        assert -6.0 < v_td < -1.0  # descending at touchdown
-        assert tab["ballistic_v_mps"][0] <= v_td + 0.05  # free fall is at least as fast as any braked descent
-        assert abs(tab["v_mean"][0]) < 0.3  # the phase axis starts at the apex
-        assert 0.5 < tab["touchdown_phase"][0] < 1.0
+        # thrust only brakes the fall: free fall from the apex is at least as fast, to within the one
+        # substep the body falls on after the foot meets the ground
+        assert tab["ballistic_v_mps"][0] <= v_td + g_h, (lab, tab["ballistic_v_mps"], v_td)
+        assert abs(tab["v_mean"][0]) < 0.05  # the phase axis starts at the apex (v_z = 0 within g dt / 2)
+        if _same_controller(res, shipped, lab):
+            # the shipped ten cycles of the same protocol (PPO -3.64, PID -3.50 m/s, SD 0.02-0.04;
+            # touchdown at 95 % of the way to maximum compression): the first two within 0.15 m/s
+            ref = shipped["data"]["stacks"][lab]
+            assert abs(v_td - ref["v_touchdown_mps"][0]) < 0.15, (lab, v_td, ref["v_touchdown_mps"])
+            assert abs(tab["touchdown_phase"][0] - ref["touchdown_phase"][0]) < 0.02, (lab, tab["touchdown_phase"])
 
 
 def test_fig4_apex_tracking(runner):

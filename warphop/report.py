@@ -150,12 +150,9 @@ _HOVER = ("the plant is calibrated to draw 50 W at hover (u = 0.669) and, with t
 RULES: list[tuple[str, str, Rule]] = [
     ("fig2_power_cycles", "", _REL),
     ("fig3_descent_velocity", "PPO touchdown v_z", Rule("abs", 0.3, "0.3 m/s: g x 30 ms, the change of v_z over "
-     "three 10 ms samples at touchdown, where the simulation (foot at the ground) and the paper "
-     "(Vicon-differentiated velocity near contact) read it differently")),
+     "three 10 ms samples at touchdown, where the simulation (COM velocity at the first contact substep) and "
+     "the paper (Vicon-differentiated velocity near contact) read it differently")),
     ("fig3_descent_velocity", "PID touchdown v_z", Rule("abs", 0.3, "as PPO touchdown v_z")),
-    ("fig3_descent_velocity", "PPO ballistic", Rule("abs", 0.2, "a choice: 0.2 m/s of sqrt(2 g dh) is 0.085 m of "
-     "drop height (d v = g dh / v)")),
-    ("fig3_descent_velocity", "PID ballistic", Rule("abs", 0.2, "as PPO ballistic")),
     ("fig3_descent_velocity", "touchdown kinetic-energy ratio", _REL),
     ("fig4_apex_tracking", "PPO apex at ", _APEX),
     ("fig4_apex_tracking", "PPO max |mean apex error|", Rule("upper", None, "the paper's number is a bound "
@@ -409,14 +406,25 @@ def _why_fig2(r):
     return out
 
 
+def _fig3_ballistic(r, lab):
+    """The free-fall speed sqrt(2 g dh) from the stack's own apex to its touchdown [m/s] (negative),
+    from the result's data: context for the touchdown row, not a row of its own."""
+    for name, tab in ((r or {}).get("data") or {}).get("stacks", {}).items():
+        if name.startswith("PID") == (lab == "PID"):
+            b = tab.get("ballistic_v_mps")
+            return _first(b)
+    return None
+
+
 def _why_fig3(r):
     out = []
     vp, vd = _v(r, "PPO touchdown"), _v(r, "PID touchdown")
-    bp, bd = _v(r, "PPO ballistic"), _v(r, "PID ballistic")
+    bp, bd = _fig3_ballistic(r, "PPO"), _fig3_ballistic(r, "PID")
+    b_paper = (((r or {}).get("data") or {}).get("paper") or {}).get("ballistic", -4.20)
     for lab, v, b in (("PID", vd, bd), ("PPO", vp, bp)):
         if _ok(v, b):
             out.append(f"{lab} touches down at {v:.2f} m/s against a ballistic {b:.2f} m/s from its own apex (paper "
-                       f"{_p(r, lab + ' touchdown'):.1f} vs {_p(r, lab + ' ballistic'):.1f} m/s): "
+                       f"{_p(r, lab + ' touchdown'):.1f} vs {b_paper:.1f} m/s): "
                        + (f"its thrust in flight removes {abs(b) - abs(v):.2f} m/s of the fall; " if abs(v) < abs(b)
                           else "it falls at least as fast as ballistic; ")
                        + f"the touchdown row {_phrase(r, lab + ' touchdown')}.")
@@ -426,8 +434,13 @@ def _why_fig3(r):
         out.append(f"PPO reaches the ground {abs(dv):.2f} m/s {'faster' if dv >= 0 else 'slower'} than the PID (paper: "
                    f"{pdv:.1f} m/s faster): the direction {'agrees' if dv > 0 else 'disagrees'}; the kinetic-energy "
                    f"ratio {_phrase(r, 'touchdown kinetic-energy ratio')}.")
-    out.append("Touchdown velocities are read where the foot reaches the ground (extrapolated from the last airborne "
-               "sample); the paper reads them from Vicon-differentiated velocity near contact.")
+    reads = {tab.get("touchdown_read") for tab in ((r or {}).get("data") or {}).get("stacks", {}).values()}
+    where = ("the COM vertical velocity at the first physics substep in which the foot meets the ground"
+             if reads == {"first contact substep"} else
+             "read where the foot reaches the ground, extrapolated from the last airborne sample")
+    out.append(f"Touchdown velocities are {where}; the paper reads them from Vicon-differentiated velocity near "
+               "contact. The ballistic speeds are context, not rows: ours against the paper's would only restate "
+               "the apex heights.")
     return out
 
 
