@@ -821,20 +821,16 @@ def make_step_kernel(substeps: int, pgs_iterations: int, body_points: int = 0):
     def body_reaches_ground(P: HopperParams, R: wp.mat33, p: wp.vec3, v_e: wp.vec3, w_e: wp.vec3, h: float,
                             inv_h: float):
         """Whether a contact point of the main body reaches the ground within this substep (its
-        velocity falls below :func:`speculative_target`); a branch condition, no gradient. The
-        bound ``body_reach`` skips the per-point test when the body is clearly above the ground."""
+        velocity falls below :func:`speculative_target`); a branch condition, no gradient."""
         hit = False
-        # |w x c| <= |w| |c| <= (|w_x| + |w_y| + |w_z|) body_reach
-        w1 = wp.abs(w_e[0]) + wp.abs(w_e[1]) + wp.abs(w_e[2])
-        if p[2] - P.body_reach + h * (v_e[2] - w1 * P.body_reach) < 0.0:
-            nB = wp.vec3(R[2, 0], R[2, 1], R[2, 2])  # world +Z in body coordinates
-            for k in range(wp.static(NB)):
-                c4 = P.body_points[k]
-                c = wp.vec3(c4[0], c4[1], c4[2])
-                gap = p[2] + wp.dot(nB, c) - c4[3]
-                # vertical velocity of the point: v_z + e_z . R (w x c) = v_z + w . (c x nB)
-                if v_e[2] + wp.dot(w_e, wp.cross(c, nB)) < speculative_target(P, gap, inv_h):
-                    hit = True
+        nB = wp.vec3(R[2, 0], R[2, 1], R[2, 2])  # world +Z in body coordinates
+        for k in range(wp.static(NB)):
+            c4 = P.body_points[k]
+            c = wp.vec3(c4[0], c4[1], c4[2])
+            gap = p[2] + wp.dot(nB, c) - c4[3]
+            # vertical velocity of the point: v_z + e_z . R (w x c) = v_z + w . (c x nB)
+            if v_e[2] + wp.dot(w_e, wp.cross(c, nB)) < speculative_target(P, gap, inv_h):
+                hit = True
         return hit
 
     @wp.func_grad(body_reaches_ground)
@@ -852,7 +848,7 @@ def make_step_kernel(substeps: int, pgs_iterations: int, body_points: int = 0):
         qd_in: float,
         v_e_in: wp.vec3,
         w_e_in: wp.vec3,
-        lam_warm: Any,  # BodyLam (a closure type: not resolvable as an annotation)
+        lam_warm: Any,  # a vector of NB floats (a closure type: not resolvable as an annotation)
     ):
         """Step 4 when the main body reaches the ground: K projected Gauss-Seidel sweeps over the
         foot contact, the joint's end stops and every body contact point (speculative normal,
@@ -861,11 +857,12 @@ def make_step_kernel(substeps: int, pgs_iterations: int, body_points: int = 0):
         between them is exact. Delassus blocks: the foot's as in ``foot_contact``, a body point's
         ``R point_response R^T``.
 
-        ``lam_warm`` (rows: normal, friction x, friction y impulse [N s], world) warm-starts the
-        body points with the previous substep's impulses: applied first, refined by the sweeps.
+        ``lam_warm`` (the body points' normal impulses [N s] of the previous substep, zero after a
+        substep without body contact) warm-starts the normal impulses: applied first, refined by
+        the sweeps (this cuts the creep of a resting body eightfold; friction starts from zero).
 
-        Returns (v_e, w_e, qd_e, lam_n, Ls, lam_b): as ``foot_contact`` (lam_n is the foot's normal
-        impulse), and the body points' impulses for the next substep's warm start."""
+        Returns (v_e, w_e, qd_e, lam_n, Ls, lam_bn): as ``foot_contact`` (lam_n is the foot's normal
+        impulse), and the body points' normal impulses for the next substep's warm start."""
         inv_mb = P.inv_body_mass
         inv_ml = P.inv_leg_mass
         w_stop = (P.body_mass + P.leg_mass) * inv_mb * inv_ml
@@ -894,13 +891,12 @@ def make_step_kernel(substeps: int, pgs_iterations: int, body_points: int = 0):
             Wk, tk = body_point_delassus(P, b, R, nB, P.body_points[k], p[2], inv_h)
             Wb = Wb + wp.outer(wp.static(ONE_HOT[k]), Wk)
             tgt = tgt + wp.static(ONE_HOT[k]) * tk
-            lw = lam_warm[k]
-            v, w, qd = body_point_impulse(P, b, R, nB, P.body_points[k], wp.vec3(lw[1], lw[2], lw[0]), v, w, qd)
+            v, w, qd = body_point_impulse(P, b, R, nB, P.body_points[k], wp.vec3(0.0, 0.0, lam_warm[k]), v, w, qd)
         lam_n = float(0.0)
         lam_t = wp.vec2(0.0, 0.0)
         lam_lo = float(0.0)
         lam_hi = float(0.0)
-        lam_b = lam_warm
+        lam_b = wp.outer(lam_warm, wp.vec3(1.0, 0.0, 0.0))
         for _it in range(wp.static(K)):
             # foot: normal (world +Z, speculative) and friction (world X, Y), as in foot_contact
             vf = v + R * wp.vec3(w[1] * h_f, -w[0] * h_f, qd)
@@ -928,7 +924,10 @@ def make_step_kernel(substeps: int, pgs_iterations: int, body_points: int = 0):
             for k in range(wp.static(NB)):
                 dlam, v, w, qd = body_point_pgs(P, b, R, nB, P.body_points[k], Wb[k], tgt[k], lam_b[k], v, w, qd)
                 lam_b = lam_b + wp.outer(wp.static(ONE_HOT[k]), dlam)
-        return v, w, qd, lam_n, lam_lo - lam_hi, lam_b
+        lam_bn = _unit()
+        for k in range(wp.static(NB)):
+            lam_bn = lam_bn + wp.static(ONE_HOT[k]) * lam_b[k][0]
+        return v, w, qd, lam_n, lam_lo - lam_hi, lam_bn
 
     # -O3 (Warp's CPU default is -O2): faster airborne substeps in a one-off -O2/-O3 comparison
     @wp.kernel(module="unique", module_options={"optimization_level": 3})
@@ -990,7 +989,7 @@ def make_step_kernel(substeps: int, pgs_iterations: int, body_points: int = 0):
         lam_n = float(0.0)
         vz_contact = float(wp.nan)  # COM v_z at the end of the first substep with foot contact
         if wp.static(NB > 0):
-            lam_w = BodyLam()  # the body points' impulses of the previous substep (warm start)
+            lam_w = _unit()  # the body points' normal impulses of the previous substep (warm start)
 
         for _sub in range(wp.static(S)):
             # 1.-3. smooth accelerations and effective velocities (hand-written adjoint)
@@ -1002,15 +1001,21 @@ def make_step_kernel(substeps: int, pgs_iterations: int, body_points: int = 0):
             Ls = float(0.0)
             if wp.static(NB > 0):
                 # the body reaching the ground joins foot and stops in one PGS (body_contact);
-                # otherwise exactly the foot-only step below
-                if body_reaches_ground(P, R, p, v_e, w_e, h, inv_h):
+                # otherwise exactly the foot-only step below. No body point lies farther than
+                # body_reach from the COM, nor moves down faster than v_z + |w|_1 body_reach, so the
+                # per-point test runs only when that bound reaches the ground within the substep.
+                body_hit = False
+                w1 = wp.abs(w_e[0]) + wp.abs(w_e[1]) + wp.abs(w_e[2])
+                if p[2] - P.body_reach + h * (v_e[2] - w1 * P.body_reach) < 0.0:
+                    body_hit = body_reaches_ground(P, R, p, v_e, w_e, h, inv_h)
+                if body_hit:
                     v_e, w_e, qd, lam_n, Ls, lam_w = body_contact(P, R, p, qs, inv_h, qd, v_e, w_e, lam_w)
                 elif foot_reaches_ground(P, R, p, qs, v_e, w_e, qd, inv_h):
                     v_e, w_e, qd, lam_n, Ls = foot_contact(P, R, p, qs, inv_h, qd, v_e, w_e)
-                    lam_w = BodyLam()
+                    lam_w = _unit()
                 else:
                     qd, v_e, Ls = stops_airborne(P, R, qs, qd, v_e, inv_h)
-                    lam_w = BodyLam()
+                    lam_w = _unit()
             else:
                 if foot_reaches_ground(P, R, p, qs, v_e, w_e, qd, inv_h):
                     v_e, w_e, qd, lam_n, Ls = foot_contact(P, R, p, qs, inv_h, qd, v_e, w_e)

@@ -75,10 +75,10 @@ def _assert_rests_on_its_body(asset, tr: dict, dt: float, rest_penetration: floa
     assert np.all(h[-1].min(axis=1) < 1e-3)
     top = np.asarray(asset.body_collision_points)[:, 2] > 0
     assert np.all(np.abs(h[-1, 0, top]) < 1e-3), h[-1, 0]
-    # at rest: the positions move by less than 0.5 mm over the last second (the fused kernel's
-    # two PGS sweeps leave a creep of ~0.1 mm/s on eight corners), the stored velocities are the
+    # at rest: the positions move by less than 0.2 mm over the last second (the fused kernel's
+    # two PGS sweeps leave a creep of ~0.04 mm/s on eight corners), the stored velocities are the
     # integrator's half-kick residue (h g / 2 = 6 mm/s at the fused kernel's 1.25 ms substep)
-    assert np.abs(tr["body_p"][last] - tr["body_p"][-1]).max() < 5e-4
+    assert np.abs(tr["body_p"][last] - tr["body_p"][-1]).max() < 2e-4
     assert np.linalg.norm(tr["body_v"][last], axis=-1).max() < rest_speed
     assert np.linalg.norm(tr["body_w"][last], axis=-1).max() < 0.05
 
