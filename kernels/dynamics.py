@@ -743,11 +743,10 @@ def make_step_kernel(substeps: int, pgs_iterations: int, body_points: int = 0):
     if not 0 <= NB <= BODY_POINTS_MAX:
         raise ValueError(f"body_points must lie in [0, {BODY_POINTS_MAX}], got {NB}")
     NL = max(NB, 1)
-    BodyLam = wp.types.matrix(shape=(NL, 3), dtype=float)  # per point: normal, friction x, friction y
     BodyDel = wp.types.matrix(shape=(NL, 6), dtype=float)  # per point: W_xx, W_xy, W_yy, W_xz, W_yz, W_zz
-    _unit = wp.types.vector(length=NL, dtype=float)
+    BodyVec = wp.types.vector(length=NL, dtype=float)  # one value per point
     # row selectors: "row k += x" as a sum of outer products (a component write would have no adjoint)
-    ONE_HOT = [_unit(*[1.0 if j == k else 0.0 for j in range(NL)]) for k in range(NL)]
+    ONE_HOT = [BodyVec(*[1.0 if j == k else 0.0 for j in range(NL)]) for k in range(NL)]
 
     @wp.func(module="unique")
     def foot_contact(
@@ -886,7 +885,7 @@ def make_step_kernel(substeps: int, pgs_iterations: int, body_points: int = 0):
         qd = qd_in
         # the body points' Delassus entries and targets, once per substep, and the warm start
         Wb = BodyDel()
-        tgt = _unit()
+        tgt = BodyVec()
         for k in range(wp.static(NB)):
             Wk, tk = body_point_delassus(P, b, R, nB, P.body_points[k], p[2], inv_h)
             Wb = Wb + wp.outer(wp.static(ONE_HOT[k]), Wk)
@@ -924,7 +923,7 @@ def make_step_kernel(substeps: int, pgs_iterations: int, body_points: int = 0):
             for k in range(wp.static(NB)):
                 dlam, v, w, qd = body_point_pgs(P, b, R, nB, P.body_points[k], Wb[k], tgt[k], lam_b[k], v, w, qd)
                 lam_b = lam_b + wp.outer(wp.static(ONE_HOT[k]), dlam)
-        lam_bn = _unit()
+        lam_bn = BodyVec()
         for k in range(wp.static(NB)):
             lam_bn = lam_bn + wp.static(ONE_HOT[k]) * lam_b[k][0]
         return v, w, qd, lam_n, lam_lo - lam_hi, lam_bn
@@ -989,7 +988,7 @@ def make_step_kernel(substeps: int, pgs_iterations: int, body_points: int = 0):
         lam_n = float(0.0)
         vz_contact = float(wp.nan)  # COM v_z at the end of the first substep with foot contact
         if wp.static(NB > 0):
-            lam_w = _unit()  # the body points' normal impulses of the previous substep (warm start)
+            lam_w = BodyVec()  # the body points' normal impulses of the previous substep (warm start)
 
         for _sub in range(wp.static(S)):
             # 1.-3. smooth accelerations and effective velocities (hand-written adjoint)
@@ -1012,10 +1011,10 @@ def make_step_kernel(substeps: int, pgs_iterations: int, body_points: int = 0):
                     v_e, w_e, qd, lam_n, Ls, lam_w = body_contact(P, R, p, qs, inv_h, qd, v_e, w_e, lam_w)
                 elif foot_reaches_ground(P, R, p, qs, v_e, w_e, qd, inv_h):
                     v_e, w_e, qd, lam_n, Ls = foot_contact(P, R, p, qs, inv_h, qd, v_e, w_e)
-                    lam_w = _unit()
+                    lam_w = BodyVec()
                 else:
                     qd, v_e, Ls = stops_airborne(P, R, qs, qd, v_e, inv_h)
-                    lam_w = _unit()
+                    lam_w = BodyVec()
             else:
                 if foot_reaches_ground(P, R, p, qs, v_e, w_e, qd, inv_h):
                     v_e, w_e, qd, lam_n, Ls = foot_contact(P, R, p, qs, inv_h, qd, v_e, w_e)
