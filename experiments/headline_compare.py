@@ -1,4 +1,5 @@
-"""The library's headline result: PPO vs hand-tuned PID vs gradient-tuned PID on identical seeded starts.
+"""The library's headline result: PPO (and APG, where shipped) vs hand-tuned PID vs gradient-tuned PID
+on identical seeded starts.
 
     python experiments/headline_compare.py               # full: 1.0-1.5 m, 4 starts per height, 15 s
     python experiments/headline_compare.py --test        # one height, one start, 3 s (seconds)
@@ -42,7 +43,9 @@ def main(argv=None) -> int:
     duration = args.duration or (3.0 if args.test else 15.0)
     ppo, ppo_label, note = C.resolve_ppo(args)
     tuned = C.resolve_pid_tuned(args)
-    specs = ([ppo] if ppo else []) + ["pid"] + ([tuned] if tuned else [])
+    apg_path = C.ROOT / "assets" / "policy" / "apg_hopper.pt"
+    apg = f"ppo:{C.rel(apg_path)}" if apg_path.is_file() else None  # the shipped APG policy (docs/apg.md)
+    specs = ([ppo] if ppo else []) + ([apg] if apg else []) + ["pid"] + ([tuned] if tuned else [])
     notes = [note, None if tuned else f"no gradient-tuned gains at {C.rel(args.pid_tuned)}: that row is missing"]
     table = compare(specs=specs, heights=heights, per_height=per_height, seed=args.seed, duration=duration,
                     randomize=args.randomize, out_dir=out, progress=C.progress(args.progress, "controllers"))
@@ -59,6 +62,11 @@ def main(argv=None) -> int:
                                   f"{len(heights)} heights x {per_height} starts"))
         comps.append(C.comparison("PPO F_z/(m g) reduction vs hand-tuned PID", PAPER["thrust_reduction_pct"],
                                   100 * (1 - pp["cycle_thrust_ratio_mean"] / pd_["cycle_thrust_ratio_mean"]), "%"))
+    if apg and apg in rows:
+        ap_, pd_ = rows[apg], rows["pid"]
+        comps.append(C.comparison("APG cycle-power reduction vs hand-tuned PID (warphop, no paper number)", None,
+                                  100 * (1 - ap_["cycle_power_mean"] / pd_["cycle_power_mean"]), "%",
+                                  f"{len(heights)} heights x {per_height} starts"))
     if tuned and tuned in rows:
         tr, pd_ = rows[tuned], rows["pid"]
         comps.append(C.comparison("gradient-tuned PID cycle-power reduction vs hand-tuned (warphop, no paper number)",
