@@ -60,7 +60,8 @@ def measure(num_envs: int, horizons, starts: int, seed: int) -> list[dict]:
     D.WarpStep.backward = staticmethod(timer.wrap(D.WarpStep.backward.__func__ if hasattr(D.WarpStep.backward, "__func__")
                                                   else D.WarpStep.backward))
     rows = []
-    tr = APGTrainer(APGConfig(num_envs=num_envs, seed=seed, bootstrap=False, critic_warmup_iterations=0))
+    tr = APGTrainer(APGConfig(num_envs=num_envs, seed=seed, bootstrap=False, critic_warmup_iterations=0,
+                              gradient_modes="all"))  # the loss's true gradient, no projection
     params = list(tr.actor.mlp.parameters())
     gen = torch.Generator().manual_seed(seed)
     carries = []

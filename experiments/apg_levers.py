@@ -35,7 +35,7 @@ import _common as C
 NAME = "apg_levers"
 
 BASE = {"actor_step": "adam", "actor_lr": 1.0e-4, "bootstrap": True, "gradient_modes": "all",
-        "critic_warmup_iterations": 50}
+        "critic_warmup_iterations": 50, "horizon": 32, "action_step": 0.005}
 ARMS = {
     "adam_lr1e-4": {},
     "adam_lr1e-5": {"actor_lr": 1.0e-5},

@@ -30,7 +30,7 @@ def test_apg_loss_gradient_matches_central_finite_differences():
     """The window loss's gradient along a random parameter direction equals the central finite
     difference of the loss within 5 % (same carry, same noise; contact included)."""
     torch.manual_seed(0)
-    tr = APGTrainer(_small(bootstrap=True))
+    tr = APGTrainer(_small(bootstrap=True, gradient_modes="all"))  # the true gradient, no projection
     carry = _hopping(tr)
     noise = 0.01 * torch.randn(tr.cfg.horizon + 1, tr.cfg.num_envs, 37, generator=torch.Generator().manual_seed(1))
     params = list(tr.actor.mlp.parameters())
@@ -60,7 +60,8 @@ def test_apg_steps_lower_the_loss_on_a_fixed_batch():
     """Seeded APG actor steps on one fixed window (carry and noise held) lower its loss, for both
     the Adam and the trust-region step."""
     for step in ("adam", "trust"):
-        tr = APGTrainer(_small(bootstrap=False, actor_step=step, actor_lr=1e-4, action_step=0.01))
+        tr = APGTrainer(_small(bootstrap=False, actor_step=step, actor_lr=1e-4, action_step=0.01,
+                               gradient_modes="all"))
         carry = _hopping(tr)
         noise = torch.zeros(tr.cfg.horizon + 1, tr.cfg.num_envs, 37)
         first = None

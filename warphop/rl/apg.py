@@ -43,15 +43,18 @@ __all__ = ["APGConfig", "APGTrainer", "APGError", "train_apg"]
 
 @dataclasses.dataclass
 class APGConfig:
-    """Settings of ``warphop train --algo apg``. Defaults fit two CPU cores."""
+    """Settings of ``warphop train --algo apg``. The defaults are the recipe of the shipped
+    ``assets/policy/apg_hopper.pt`` (docs/apg.md): 128-step windows, the trust-region step on the
+    collective mode, no critic in the actor's objective; it fits two CPU cores."""
 
     preset: str = "apg"
     """Name written into the run record and the checkpoint (``train_cfg.preset``)."""
     num_envs: int = 256
     """Hoppers rolled out in parallel."""
-    horizon: int = 32
-    """Control steps per differentiable window (0.32 s at 100 Hz; a hop cycle at 1.2 m is ~0.9 s)."""
-    max_iterations: int = 1500
+    horizon: int = 128
+    """Control steps per differentiable window (1.28 s at 100 Hz: longer than a hop cycle at 1.5 m,
+    so every window holds a touchdown, a stance and an apex)."""
+    max_iterations: int = 150
     """Windows (actor updates)."""
     gamma: float = 0.99
     """Discount per control step."""
@@ -69,16 +72,16 @@ class APGConfig:
     """Target critic update V' <- alpha V' + (1 - alpha) V after each window."""
     max_grad_norm: float = 1.0
     """Clip of the actor's gradient norm."""
-    actor_step: str = "adam"
+    actor_step: str = "trust"
     """How the actor moves along its gradient: ``adam`` (Adam with ``actor_lr``, SHAC's choice) or
     ``trust`` (a step that changes the actor's mean actions on the window's own observations by an
     RMS of ``action_step``: a KL trust region, as the reward tuner's look-ahead step)."""
-    action_step: float = 0.005
+    action_step: float = 0.003
     """RMS change of the mean action per ``trust`` step (actions in [-1, 1])."""
-    bootstrap: bool = True
+    bootstrap: bool = False
     """Add the target critic's value at the window's end to the actor's objective (SHAC); False =
     the window's discounted return alone."""
-    gradient_modes: str = "all"
+    gradient_modes: str = "collective"
     """Which motor modes the reward's gradient may move: ``all``, or ``collective`` (the cotangent of
     the actions is projected on the collective mode of the asset's rotor layout, so the window's
     gradient asks only for changes of total thrust; the roll / pitch / yaw loop stays the starting
@@ -90,8 +93,10 @@ class APGConfig:
     """Weight of the mean squared change of the roll / pitch / yaw mode outputs from the starting
     actor on the window's observations, added to the actor's loss (0 = none)."""
     critic_warmup_iterations: int = 50
-    """First windows that fit only the critic (the actor stays as it started): the window-end
-    value V' enters the actor's loss with its gradient, and an untrained critic's gradient is noise."""
+    """First windows that fit only the critic (the actor stays as it started): with ``bootstrap`` the
+    window-end value V' enters the actor's loss with its gradient, and an untrained critic's
+    gradient is noise. Without it the warm-up only delays the first actor step; the default keeps it
+    because the shipped policy was trained with it."""
     actor_hidden: tuple[int, ...] = (256, 128)
     """Actor MLP hidden layers (ELU), as PPO's."""
     critic_hidden: tuple[int, ...] = (256, 128)
@@ -121,7 +126,7 @@ class APGConfig:
     """Evaluate the deterministic actor on a fixed validation batch every this many iterations."""
     eval_s: float = 8.0
     """Length of the validation rollout [s] (24 hoppers, 1.0-1.5 m, nominal actuation, plant on)."""
-    save_interval: int = 50
+    save_interval: int = 25
     """Write ``model_<it>.pt`` every this many iterations (and at the end)."""
     select_best: bool = True
     """After training, evaluate the saved checkpoints (``warphop evaluate`` at 1.0 / 1.3 / 1.5 m)

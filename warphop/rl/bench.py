@@ -103,7 +103,7 @@ def bench_apg_window(num_envs: int = 256, horizon: int = 32, repeats: int = 5, t
 
     if threads > 0:
         torch.set_num_threads(threads)
-    tr = APGTrainer(APGConfig(num_envs=num_envs, horizon=horizon, critic_warmup_iterations=0))
+    tr = APGTrainer(APGConfig(num_envs=num_envs, horizon=horizon, critic_warmup_iterations=0, gradient_modes="all"))
     with torch.no_grad():
         carry = tr.carry
         for _ in range(60):  # into the first contact, so the window mixes flight and stance

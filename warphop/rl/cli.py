@@ -161,25 +161,25 @@ def add_subcommands(sub) -> None:
                    help="ppo: rsl-rl-lib's PPO on the vectorised env (default); apg: short-horizon analytic policy "
                         "gradients through the differentiable closed loop (SHAC-style, docs/apg.md)")
     t.add_argument("--horizon", type=_positive_int("--horizon"), default=None,
-                   help="apg: control steps per differentiable window (default 32)")
+                   help="apg: control steps per differentiable window (default 128)")
     t.add_argument("--actor-step", choices=["adam", "trust"], default=None,
-                   help="apg: Adam on the actor, or a trust-region step of fixed RMS action change (default adam)")
+                   help="apg: Adam on the actor, or a trust-region step of fixed RMS action change (default trust)")
     t.add_argument("--action-step", type=_finite_floats("--action-step", positive=True), default=None,
-                   help="apg: RMS change of the mean action per trust step (default 0.005)")
+                   help="apg: RMS change of the mean action per trust step (default 0.003)")
     t.add_argument("--gradient-modes", choices=["all", "collective"], default=None,
-                   help="apg: let the reward's gradient move every motor mode, or the collective only (default all)")
+                   help="apg: let the reward's gradient move every motor mode, or the collective only (default collective)")
     t.add_argument("--attitude-gradient", type=_finite_floats("--attitude-gradient"), default=None,
                    help="apg with --gradient-modes collective: factor left on the roll/pitch/yaw gradient in [0, 1] "
                         "(default 0)")
     t.add_argument("--bootstrap", action=argparse.BooleanOptionalAction, default=None,
-                   help="apg: add the target critic's value at the window's end to the actor's objective (default on)")
+                   help="apg: add the target critic's value at the window's end to the actor's objective (default off)")
     t.add_argument("--anchor-weight", type=_finite_floats("--anchor-weight"), default=None,
                    help="apg: weight of the mean squared change of the roll/pitch/yaw outputs from the starting actor "
                         "(default 0)")
     t.add_argument("--critic-warmup", type=int, default=None,
                    help="apg: first windows that fit only the critic, the actor held (default 50)")
     t.add_argument("--save-interval", type=_positive_int("--save-interval"), default=None,
-                   help="apg: write model_<it>.pt every this many iterations (default 50)")
+                   help="apg: write model_<it>.pt every this many iterations (default 25)")
     t.add_argument("--preset", default="cpu", choices=["paper", "cpu", "finetune"],
                    help="paper: Table II exactly (4096 envs x 256 steps x 250 it); cpu: behaviour cloning of the PID "
                         "then PPO, sized for two cores (default); finetune: PPO from the shipped PID clone with a "
