@@ -83,6 +83,15 @@ def test_default_lineup_adds_the_apg_policy_when_one_is_shipped(tmp_path):
     assert lineup[0].endswith("ppo_hopper.pt") and lineup[1] == f"ppo:{tmp_path / 'policy' / 'apg_hopper.pt'}"
 
 
+def test_rows_are_labelled_by_the_learner_that_wrote_the_checkpoint():
+    from warphop.compare import _label
+    from warphop.rl.policy import default_policy_path
+
+    assert _label(f"ppo:{default_policy_path()}") == "PPO"
+    assert _label(f"ppo:{default_policy_path().with_name('apg_hopper.pt')}") == "APG"
+    assert _label("pid") == "PID (hand-tuned)"
+
+
 def test_compare_reports_the_models_limit_from_a_min_energy_result(tmp_path):
     from warphop.compare import LIMIT_FILE, model_limit
 

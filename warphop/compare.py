@@ -60,7 +60,15 @@ def model_limit(path=LIMIT_FILE) -> dict | None:
 
 
 def _label(spec: str) -> str:
-    if spec == "ppo" or spec.startswith("ppo:"):
+    if spec.startswith("ppo:"):
+        from warphop.rl.checkpoint import CheckpointError, load_checkpoint
+
+        try:  # a checkpoint written by ``warphop train --algo apg`` is labelled by its learner
+            algo = load_checkpoint(spec.partition(":")[2])["warphop"].get("algo", "ppo")
+        except CheckpointError:
+            algo = "ppo"
+        return "APG" if algo == "apg" else "PPO"
+    if spec == "ppo":
         return "PPO"
     if spec == "pid":
         return "PID (hand-tuned)"
