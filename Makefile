@@ -42,11 +42,13 @@ chromium:
 	         "install it, or set WARPHOP_CHROMIUM, or run with WARPHOP_NO_BROWSER=1" >&2; exit 1; }
 
 test: $(STAMP) $(SWEEP_STAMP) chromium
+	$(BIN)/python -m ruff check .
 	$(BIN)/python -m pytest -q tests
 
 # the fast tier: every test but those marked slow (the list SLOW_TESTS in tests/conftest.py);
 # `make test` (what CI runs) stays the full suite
 test-fast: $(STAMP)
+	$(BIN)/python -m ruff check .
 	$(BIN)/python -m pytest -q -m "not slow" tests
 
 bench: $(STAMP)

@@ -7,7 +7,8 @@ paper §II-M: start level and motionless at (0, 0, 1.0) m, command (0, 0, 1.0) m
 (delay 3 steps, tau_m 0.125 s, unit effectiveness), 15 s, observation noise 0.01 (seeded).
 
 A finished run is reused when its resolved training config (config.json) is the one this job would
-train with, so Fig. 8 and Table IV share the Full runs, a changed preset is retrained and a rerun only trains what is missing (``retrain`` forces it).
+train with, so Fig. 8 and Table IV share the Full runs, a changed preset is retrained and a rerun only
+trains what is missing (``retrain`` forces it).
 A job holds a lock on its run folder while it trains and evaluates, so two jobs of one folder on
 one machine (the same variant and seed twice, or Fig. 8 and Table IV sweeping the shared Full runs
 at once) run one after the other: the second finds the first's finished run. ``run_dir`` is

@@ -105,7 +105,8 @@ def resolve_ppo(args) -> tuple[str | None, str, str | None]:
     if p.is_file():
         return f"ppo:{p}", "PPO", None
     if args.test:
-        return "scripted", "PPO slot: scripted stand-in", f"no policy at {rel(args.policy)}: the scripted hopper stands in (--test)"
+        return ("scripted", "PPO slot: scripted stand-in",
+                f"no policy at {rel(args.policy)}: the scripted hopper stands in (--test)")
     return None, "PPO", f"no policy at {rel(args.policy)}: PPO skipped (train one or pass --policy)"
 
 

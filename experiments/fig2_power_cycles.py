@@ -54,7 +54,6 @@ def cycle_table(arrays: dict, n_cycles: int, t_start: float, mass: float, g: flo
 
 
 def figure(records: dict, tables: dict, mass: float, g: float, path) -> None:
-    import numpy as np
 
     from warphop import metrics
 

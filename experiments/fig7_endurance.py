@@ -175,7 +175,8 @@ def endurance(condition: str, spec: str | None, soc0: float, max_s: float, seed:
     last = log["v"][max(k_end - win, 0): k_end]  # the last envelope window before failure
     return {"condition": condition, "controller": "pid-hover (experiments/_hover.py)" if hover else C.spec_label(
         C.spec_at(spec, HOP_HEIGHT)), "command_z_m": z_cmd, "soc0": soc0, "failed": t_fail is not None,
-        "reason": reason, "endurance_min": t_end / 60.0, "end_voltage_v": float(0.5 * (last.max() + last.min())) if len(last) else None,
+        "reason": reason, "endurance_min": t_end / 60.0,
+        "end_voltage_v": float(0.5 * (last.max() + last.min())) if len(last) else None,
         "cutoff_3v_min": float((cut[0] + 1) / 60.0) if len(cut) else None, "final_soc": float(log["soc"][-1]) if n else soc0,
         "mean_power_w": float(log["p"].mean()) if n else None,
         "energy_wh": float(log["p"].sum() * dt / 3600.0), "thrust_derating_final": float(log["d"][-1]) if n else 1.0,

@@ -104,7 +104,8 @@ def main(argv=None) -> int:
     ap.add_argument("--variants", default=",".join(VARIANTS), help="comma-separated (default %(default)s)")
     ap.add_argument("--checkpoints", default=None,
                     help="also evaluate these saved iterations (model_<it>.pt) to show how each reward moves the policy "
-                         "during training (default 0,10,20: the cpu preset saves every 5th of its 30; --test 0; 'none' for the final "
+                         "during training (default 0,10,20: the cpu preset saves every 5th of its 30; --test 0; "
+                         "'none' for the final "
                          "policy only)")
     args = ap.parse_args(argv)
     out = C.setup(args)

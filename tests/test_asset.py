@@ -70,7 +70,8 @@ def test_missing_mass(tmp_path):
 
 
 def test_negative_inertia(tmp_path):
-    p = _edited(tmp_path, lambda s: s.GetPrimAtPath("/Hopper/Leg").GetAttribute("physics:diagonalInertia").Set((1e-5, -1e-5, 1e-5)))
+    p = _edited(tmp_path, lambda s: s.GetPrimAtPath("/Hopper/Leg").GetAttribute("physics:diagonalInertia")
+                .Set((1e-5, -1e-5, 1e-5)))
     _expect(p, "/Hopper/Leg", "physics:diagonalInertia", "positive")
 
 

@@ -7,7 +7,6 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch
-from tensordict import TensorDict
 
 from warphop.rl.config import preset
 from warphop.rl.noise import ColoredGaussianDistribution, colored_noise, rollout_sampling

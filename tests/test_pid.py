@@ -209,7 +209,8 @@ def test_pwm_correction_and_clipping():
     # a yaw-rate error gives the yaw mixer pattern with the yaw gain (P + D on the first step)
     c = d["corr"][3]
     assert np.all(np.sign(c) == -yaw)
-    assert abs(c[0]) == pytest.approx((PAPER.yaw_kp + PAPER.yaw_kd / DT) * math.degrees(0.01) + PAPER.yaw_ki * math.degrees(0.01) * DT, rel=1e-3)
+    expected = (PAPER.yaw_kp + PAPER.yaw_kd / DT) * math.degrees(0.01) + PAPER.yaw_ki * math.degrees(0.01) * DT
+    assert abs(c[0]) == pytest.approx(expected, rel=1e-3)
 
 
 def test_mixer_matches_the_asset_wrench(asset):

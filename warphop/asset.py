@@ -478,7 +478,8 @@ def load_asset(path: str | os.PathLike | None = None) -> HopperAsset:
         c2, c1, c0 = s.thrust_coeffs
         # the map must be monotone increasing on [0, 1] for the command to mean anything
         if c1 <= 0 or c1 + 2 * c2 <= 0:
-            r.fail(stage.GetPrimAtPath(s.prim), "warphop:thrustCoeffs", f"thrust map must increase on u in [0, 1], got {s.thrust_coeffs}")
+            r.fail(stage.GetPrimAtPath(s.prim), "warphop:thrustCoeffs",
+                   f"thrust map must increase on u in [0, 1], got {s.thrust_coeffs}")
 
     # ---- motor chain and actuation distribution (paper §II-C) on the articulation root
     root = body.GetParent()

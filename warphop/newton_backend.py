@@ -373,7 +373,8 @@ class NewtonSimulator:
         for s in range(robot.shape_count):
             robot.shape_material_ke[s] = cfg.contact_ke
             # the pair's kd is the mean of the shape's and the ground's (contact_kd)
-            robot.shape_material_kd[s] = cfg.contact_kd if robot.shape_body[s] == 1 else 2.0 * cfg.body_contact_kd - cfg.contact_kd
+            robot.shape_material_kd[s] = (cfg.contact_kd if robot.shape_body[s] == 1
+                                          else 2.0 * cfg.body_contact_kd - cfg.contact_kd)
             robot.shape_material_kf[s] = cfg.contact_kf
         for j in range(robot.joint_dof_count):
             robot.joint_limit_ke[j] = cfg.limit_ke if robot.joint_limit_ke[j] > 0 else 0.0

@@ -710,7 +710,8 @@ def _deployment_section(root: pathlib.Path, rel) -> list[str]:
              f"--out-dir docs/figures/deployment` (docs/deployment.md, §7; its committed output `{rel(p)}`). "
              f"Protocol: {json.dumps(d.get('protocol', {}))}.", "",
              "| controller | state | estimator | sustained | apex mean [m] | apex error [m] | power [W] | "
-             "position RMS [mm] | attitude RMS [deg] | safety trips |", "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+             "position RMS [mm] | attitude RMS [deg] | safety trips |",
+             "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     for r in d.get("rows", []):
         pos = r.get("pos_rms_m")
         lines.append(f"| {r['controller']} | {r['state']} | {r.get('estimator') or '-'} | {_fmt(r['sustained_fraction'])} | "

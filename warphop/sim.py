@@ -4,7 +4,8 @@ Follows Newton's split: a :class:`Model` holds what does not change during a rol
 parameters as a ``HopperParams`` struct plus per-environment arrays that domain randomisation or
 gradient-based tuning may change), a :class:`State` holds what does, a :class:`Control` holds the
 motor command. ``Simulator.step(state_in, state_out, control)`` advances one control step
-(``model.dt``: the asset's 0.01 s, or ``SimConfig.control_dt``) with one kernel launch; double-buffered states keep it differentiable.
+(``model.dt``: the asset's 0.01 s, or ``SimConfig.control_dt``) with one kernel launch; double-buffered
+states keep it differentiable.
 
 Arrays live on the simulator's device (``cpu`` by default, ``cuda`` unchanged). ``State.torch()``
 gives zero-copy torch views for the env.
@@ -22,7 +23,8 @@ import warp as wp
 from warphop.asset import HopperAsset, load_asset
 from warphop.kernels.dynamics import BODY_POINTS_MAX, BodyPoints, HopperParams, make_step_kernel
 
-__all__ = ["SimConfig", "resolve_control_dt", "body_point_count", "Actuation", "Model", "State", "Control", "Simulator", "initial_conditions"]
+__all__ = ["SimConfig", "resolve_control_dt", "body_point_count", "Actuation", "Model", "State", "Control", "Simulator",
+           "initial_conditions"]
 
 
 @dataclasses.dataclass

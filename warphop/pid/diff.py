@@ -127,7 +127,7 @@ class ClosedLoop:
 
     # -- configuration ---------------------------------------------------------------------
     def _weights(self) -> None:
-        a, L = self.sim.asset, self.loss_config
+        L = self.loss_config
         W = LossWeights()
         W.energy, W.apex, W.landing, W.failure = L.w_energy, L.w_apex, L.w_landing, L.w_failure
         W.z_fail, W.tilt_fail = 0.05, 0.5  # the termination r_term of paper Table III

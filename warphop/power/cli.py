@@ -160,7 +160,8 @@ def add_power_subcommands(subparsers) -> argparse.ArgumentParser:
     t.add_argument("--data", default=None, help="bench CSV log (simulated or real); default: run the bench with --seed")
     t.add_argument("--out", default=DEFAULT_PT, help=f"checkpoint to write (default {DEFAULT_PT}; record beside it as .json)")
     t.add_argument("--seed", type=int, default=0, help="bench and training seed")
-    t.add_argument("--hold", type=_finite_floats("--hold", positive=True), default=1.5, help="bench hold [s] when generating data")
+    t.add_argument("--hold", type=_finite_floats("--hold", positive=True), default=1.5,
+                   help="bench hold [s] when generating data")
     t.add_argument("--epochs", type=_positive_int("--epochs"), default=150)
     t.add_argument("--batch-size", type=_positive_int("--batch-size"), default=512)
     t.add_argument("--lr", type=_finite_floats("--lr", positive=True), default=1e-3)

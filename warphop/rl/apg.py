@@ -476,7 +476,8 @@ class APGTrainer:
                "value_mean": float(y.mean()), "reward_per_s": float(sum(rate)),
                **{f"reward_per_s/{k}": r for k, r in zip(TERM_NAMES, rate)},
                "falls": int(sum(int(d.sum()) for d in terms_done)), "restarts": restarts,
-               "jvp_rms": step_rms, "anchor": float(anchor.detach()), "time_forward_s": t1 - t0, "time_backward_s": t2 - t1, "time_critic_s": t3 - t2}
+               "jvp_rms": step_rms, "anchor": float(anchor.detach()), "time_forward_s": t1 - t0,
+               "time_backward_s": t2 - t1, "time_critic_s": t3 - t2}
         self.iteration_k += 1
         return rec
 

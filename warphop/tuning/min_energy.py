@@ -723,7 +723,8 @@ def _tag(h: float) -> str:
 def write_outputs(summary: dict, out_dir, command: str | None = None) -> list[str]:
     """Write ``min_energy.json`` (the summary without the optimisation history),
     ``min_energy_history.csv`` (height, iteration, start, objective, energy per hop, feasible, max
-    apex error; every ``HISTORY_STRIDE``-th iteration and the last) and one ``min_energy_<height>.png`` per height; returns the paths. Everything is
+    apex error; every ``HISTORY_STRIDE``-th iteration and the last) and one ``min_energy_<height>.png`` per
+    height; returns the paths. Everything is
     written to temporaries first and renamed at the end."""
     out = pathlib.Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
