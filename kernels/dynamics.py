@@ -35,9 +35,10 @@ Integrator per substep (time step h):
      ``q_s += h qd_e``.
 
 Steps 1-3 are :func:`substep_predict` and step 5 :func:`substep_advance`, both with hand-written
-adjoints (``wp.func_grad``); step 4's contact solve is ``foot_contact`` (or ``body_contact`` with
-the body on the ground) inside :func:`make_step_kernel`, differentiated by Warp (docs/dynamics.md,
-"Adjoints" and "Body-ground contact").
+adjoints (``wp.func_grad``); step 4's contact solve is ``foot_contact`` inside
+:func:`make_step_kernel`, differentiated by Warp (docs/dynamics.md, "Adjoints"). A control step in
+which a body point may reach the ground is redone by ``body_step``, whose step 4 adds the body's
+points (``body_contact``; docs/dynamics.md, "Body-ground contact").
 """
 
 from __future__ import annotations
@@ -674,6 +675,20 @@ vec6 = wp.types.vector(length=6, dtype=float)
 
 
 @wp.func
+def body_may_reach_ground(P: HopperParams, p: wp.vec3, v_e: wp.vec3, w_e: wp.vec3, h: float):
+    """A bound (a dozen flops): no body point lies farther than ``body_reach`` from the COM nor
+    moves down faster than ``v_z + |w|_1 body_reach``, so unless this is true no body point reaches
+    the ground within the substep. A branch condition, no gradient."""
+    w1 = wp.abs(w_e[0]) + wp.abs(w_e[1]) + wp.abs(w_e[2])
+    return p[2] - P.body_reach + h * (v_e[2] - w1 * P.body_reach) < 0.0
+
+
+@wp.func_grad(body_may_reach_ground)
+def adj_body_may_reach_ground(P: HopperParams, p: wp.vec3, v_e: wp.vec3, w_e: wp.vec3, h: float, adj_ret: bool):
+    pass
+
+
+@wp.func
 def body_point_offset(nB: wp.vec3, c4: wp.vec4):
     """Offset of a body point's ground contact from the body COM, body coordinates [m]: the
     sphere's lowest point, centre - radius nB (``nB`` = world +Z in body coordinates)."""
@@ -928,6 +943,57 @@ def make_step_kernel(substeps: int, pgs_iterations: int, body_points: int = 0):
             lam_bn = lam_bn + wp.static(ONE_HOT[k]) * lam_b[k][0]
         return v, w, qd, lam_n, lam_lo - lam_hi, lam_bn
 
+    @wp.func(module="unique")
+    def body_step(
+        P: HopperParams,
+        ke: float,
+        kd: float,
+        Fz: float,
+        tau_rotor: wp.vec3,
+        h: float,
+        inv_h: float,
+        p_in: wp.vec3,
+        v_in: wp.vec3,
+        q_in: wp.quat,
+        w_in: wp.vec3,
+        qs_in: float,
+        qsd_in: float,
+    ):
+        """The control step's substeps with body-ground contact (the step kernel's loop, step 4
+        extended): while no body point reaches the ground, the same operations as the foot-only
+        loop, so the same numbers bit for bit. The step kernel calls it only when the bound on
+        the lowest body point came near the ground in some substep (one call site per step: a call
+        inside the unrolled substep loop would slow every substep, taken or not).
+
+        Returns (p, v, q, w, qs, qsd, lam_n, vz_contact) as the step kernel's loop leaves them."""
+        p = p_in
+        v = v_in
+        q = q_in
+        w = w_in
+        qs = qs_in
+        qsd = qsd_in
+        lam_n = float(0.0)
+        vz_contact = float(wp.nan)
+        lam_w = BodyVec()  # the body points' normal impulses of the previous substep (warm start)
+        for _sub in range(wp.static(S)):
+            R, Ac_w, alc, qddc, v_e, w_e, qd = substep_predict(P, ke, kd, Fz, tau_rotor, h, q, w, v, qs, qsd)
+            lam_n = float(0.0)
+            Ls = float(0.0)
+            body_hit = False
+            if body_may_reach_ground(P, p, v_e, w_e, h):
+                body_hit = body_reaches_ground(P, R, p, v_e, w_e, h, inv_h)
+            if body_hit:
+                v_e, w_e, qd, lam_n, Ls, lam_w = body_contact(P, R, p, qs, inv_h, qd, v_e, w_e, lam_w)
+            elif foot_reaches_ground(P, R, p, qs, v_e, w_e, qd, inv_h):
+                v_e, w_e, qd, lam_n, Ls = foot_contact(P, R, p, qs, inv_h, qd, v_e, w_e)
+                lam_w = BodyVec()
+            else:
+                qd, v_e, Ls = stops_airborne(P, R, qs, qd, v_e, inv_h)
+                lam_w = BodyVec()
+            p, v, q, w, qs, qsd = substep_advance(P, h, p, q, qs, R, Ac_w, alc, qddc, v_e, w_e, qd, Ls)
+            vz_contact = wp.where(lam_n > 0.0 and wp.isnan(vz_contact), v[2], vz_contact)
+        return p, v, q, w, qs, qsd, lam_n, vz_contact
+
     # -O3 (Warp's CPU default is -O2): faster airborne substeps in a one-off -O2/-O3 comparison
     @wp.kernel(module="unique", module_options={"optimization_level": 3})
     def step_kernel(
@@ -987,8 +1053,7 @@ def make_step_kernel(substeps: int, pgs_iterations: int, body_points: int = 0):
         qsd = leg_qd[i]
         lam_n = float(0.0)
         vz_contact = float(wp.nan)  # COM v_z at the end of the first substep with foot contact
-        if wp.static(NB > 0):
-            lam_w = BodyVec()  # the body points' normal impulses of the previous substep (warm start)
+        near_ground = False  # the bound on the lowest body point came near the ground
 
         for _sub in range(wp.static(S)):
             # 1.-3. smooth accelerations and effective velocities (hand-written adjoint)
@@ -999,31 +1064,25 @@ def make_step_kernel(substeps: int, pgs_iterations: int, body_points: int = 0):
             lam_n = float(0.0)
             Ls = float(0.0)
             if wp.static(NB > 0):
-                # the body reaching the ground joins foot and stops in one PGS (body_contact);
-                # otherwise exactly the foot-only step below. No body point lies farther than
-                # body_reach from the COM, nor moves down faster than v_z + |w|_1 body_reach, so the
-                # per-point test runs only when that bound reaches the ground within the substep.
-                body_hit = False
-                w1 = wp.abs(w_e[0]) + wp.abs(w_e[1]) + wp.abs(w_e[2])
-                if p[2] - P.body_reach + h * (v_e[2] - w1 * P.body_reach) < 0.0:
-                    body_hit = body_reaches_ground(P, R, p, v_e, w_e, h, inv_h)
-                if body_hit:
-                    v_e, w_e, qd, lam_n, Ls, lam_w = body_contact(P, R, p, qs, inv_h, qd, v_e, w_e, lam_w)
-                elif foot_reaches_ground(P, R, p, qs, v_e, w_e, qd, inv_h):
-                    v_e, w_e, qd, lam_n, Ls = foot_contact(P, R, p, qs, inv_h, qd, v_e, w_e)
-                    lam_w = BodyVec()
-                else:
-                    qd, v_e, Ls = stops_airborne(P, R, qs, qd, v_e, inv_h)
-                    lam_w = BodyVec()
+                # a body point may reach the ground this substep: body_step redoes the control step
+                if body_may_reach_ground(P, p, v_e, w_e, h):
+                    near_ground = True
+            if foot_reaches_ground(P, R, p, qs, v_e, w_e, qd, inv_h):
+                v_e, w_e, qd, lam_n, Ls = foot_contact(P, R, p, qs, inv_h, qd, v_e, w_e)
             else:
-                if foot_reaches_ground(P, R, p, qs, v_e, w_e, qd, inv_h):
-                    v_e, w_e, qd, lam_n, Ls = foot_contact(P, R, p, qs, inv_h, qd, v_e, w_e)
-                else:
-                    qd, v_e, Ls = stops_airborne(P, R, qs, qd, v_e, inv_h)
+                qd, v_e, Ls = stops_airborne(P, R, qs, qd, v_e, inv_h)
 
             # 5. new velocities, joint speed limit, positions (hand-written adjoint)
             p, v, q, w, qs, qsd = substep_advance(P, h, p, q, qs, R, Ac_w, alc, qddc, v_e, w_e, qd, Ls)
             vz_contact = wp.where(lam_n > 0.0 and wp.isnan(vz_contact), v[2], vz_contact)
+
+        if wp.static(NB > 0):
+            # Until a body point reaches the ground both loops take the same steps, so the bound
+            # fires in body_step's loop exactly where it fired here: a step with body contact always
+            # sets near_ground. Without body contact body_step returns this loop's numbers.
+            if near_ground:
+                p, v, q, w, qs, qsd, lam_n, vz_contact = body_step(
+                    P, ke, kd, Fz, tau_rotor, h, inv_h, body_p[i], body_v[i], body_q[i], body_w[i], leg_q[i], leg_qd[i])
 
         out_p[i] = p
         out_v[i] = v
