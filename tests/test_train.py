@@ -216,8 +216,13 @@ def test_onnx_export_matches_torch_and_drives_the_same_rollout(tiny_run, tmp_pat
     assert np.abs(got - ref).max() < 1e-5
     a_t, _ = play(f"ppo:{d / 'policy.pt'}", seed=2, duration=1.0)
     a_o, _ = play(f"onnx:{out}", seed=2, duration=1.0)
-    np.testing.assert_allclose(a_o["p"], a_t["p"], atol=1e-4)
-    np.testing.assert_allclose(a_o["u_target"], a_t["u_target"], atol=1e-4)
+    # the tiny policy tips over; once its body strikes the ground the impact amplifies the two runtimes'
+    # 1e-6 output differences, so the rollouts are compared until the COM comes within 0.2 m of the
+    # ground (the body box reaches 0.15 m from it), here the first ~70 of 100 steps
+    k = int(np.argmax(a_t["p"][:, 0, 2] < 0.2)) or len(a_t["p"])
+    assert k > 50
+    np.testing.assert_allclose(a_o["p"][:k], a_t["p"][:k], atol=1e-4)
+    np.testing.assert_allclose(a_o["u_target"][:k], a_t["u_target"][:k], atol=1e-4)
 
 
 def test_behaviour_cloning_imitates_the_teacher_and_freezes_the_normaliser():
