@@ -80,7 +80,7 @@ def test_rollouts_record_plant_and_estimated_power(tmp_path):
     a, _ = load_trajectory(out)
     for k in ("power_plant", "power_est", "battery_voltage", "soc"):
         assert a[k].shape == (151, 1), k
-    # SPEC section 5: four motors at hover draw about 50 W; the estimator agrees at steady state
+    # the plant is calibrated to about 50 W for four motors at hover (docs/power.md); the estimator agrees at steady state
     assert a["power_plant"][-1, 0] == pytest.approx(50, rel=0.1)
     assert a["power_est"][-1, 0] == pytest.approx(a["power_plant"][-1, 0], rel=0.05)
     assert np.all(np.diff(a["soc"][:, 0]) <= 0) and a["soc"][-1, 0] < 1.0

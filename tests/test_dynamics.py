@@ -1,4 +1,4 @@
-"""Analytic checks of the hybrid dynamics (SPEC section 3) and the motor chain (section 4)."""
+"""Analytic checks of the hybrid dynamics (paper §II-A) and the motor chain (§II-C)."""
 
 import os
 import subprocess
@@ -159,7 +159,7 @@ def test_hover_command_holds_altitude(asset):
     assert up > 1.005 and dn < 0.995
 
 
-# torque signs of SPEC section 2: tau_x = L(F1+F4-F2-F3), tau_y = L(F1+F2-F3-F4),
+# torque signs of the wrench map (paper §II-C; docs/dynamics.md): tau_x = L(F1+F4-F2-F3), tau_y = L(F1+F2-F3-F4),
 # tau_z = -K(u1^2+u3^2-u2^2-u4^2)
 SIGNS = {0: (+1, +1, -1), 1: (-1, +1, +1), 2: (-1, -1, -1), 3: (+1, -1, +1)}
 
@@ -190,7 +190,7 @@ def test_wrench_signs_and_magnitude_per_motor(motor, asset):
 
 
 def test_roll_from_m1_m4():
-    """Raising M1 and M4 rolls positive (SPEC section 3)."""
+    """Raising M1 and M4 rolls positive (the wrench map of paper §II-C)."""
     import warphop
 
     u_h = hover_command(warphop.load_asset())

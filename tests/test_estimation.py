@@ -1,4 +1,4 @@
-"""Deployment stack (issue 8): sensor models, ESKF against ground truth, delayed-update replay,
+"""Deployment stack (paper §II-M, docs/deployment.md): sensor models, ESKF against ground truth, delayed-update replay,
 spring reconstruction, the PID stack's estimator, the estimated closed loop and its protocols."""
 
 import json

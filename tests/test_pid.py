@@ -1,4 +1,4 @@
-"""The paper's PID baseline (issue 5 items 1-2): 200 Hz simulator, phase logic on hand-built
+"""The paper's PID baseline (§III-A): 200 Hz simulator, phase logic on hand-built
 states, landing-feedback limits, PWM clipping, gains files, sustained hopping, gradients."""
 
 import json
@@ -254,7 +254,8 @@ def test_attitude_loop_recovers_from_a_tilt(asset):
 
 
 def test_paper_gains_sustain_hopping_at_1p2m(asset):
-    """SPEC section 8: no termination, an apex at least every 1.5 s after 2 s, each within 0.25 m."""
+    """The sustained-hopping criterion (warphop.metrics.SustainedCriterion): no termination, an apex at least
+    every 1.5 s after 2 s, each within 0.25 m."""
     n, dur = 2, 10.0
     sim = _pid_sim(n, asset)
     ctrl = PIDController()  # the paper's gains, the policy's observation noise (0.01)
@@ -342,7 +343,7 @@ def test_cli_simulate_pid_at_200hz(tmp_path, capsys):
 
 
 # ------------------------------------------------------------------------------------------------
-# differentiable rollouts of the relaxed controller (issue 5 item 2)
+# differentiable rollouts of the relaxed controller (warphop pid-tune, docs/pid.md)
 
 from warphop.kernels.pid import terminal_loss  # noqa: E402
 from warphop.pid.config import RelaxConfig  # noqa: E402

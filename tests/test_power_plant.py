@@ -1,4 +1,4 @@
-"""Electrical plant: calibration targets of SPEC section 5, loader errors, kernel consistency, gradients."""
+"""Electrical plant: calibration targets (docs/power.md), loader errors, kernel consistency, gradients."""
 
 
 import numpy as np

@@ -1,4 +1,4 @@
-"""The browser viewer (issue 7): geometry from USD, live hoppers, cycles, and the page itself.
+"""The browser viewer (docs/viewer.md): geometry from USD, live hoppers, cycles, and the page itself.
 
 The browser test drives the real page in headless Chromium (Debian's package, through
 Playwright with ``executable_path``): it waits for the scene, checks the robot's pixels, clicks

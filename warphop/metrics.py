@@ -135,7 +135,7 @@ def fell(z: np.ndarray, quat_wxyz: np.ndarray, z_min: float = 0.05, tilt_max: fl
 
 
 def cycle_boundaries(z: np.ndarray, contact: np.ndarray) -> np.ndarray:
-    """Sample index of the lowest height in each complete stance phase (SPEC §8: a cycle runs
+    """Sample index of the lowest height in each complete stance phase (a cycle runs
     between successive lowest points). Stance phases cut by either end of the record are dropped."""
     c = np.asarray(contact) > 0.5
     z = np.asarray(z)
@@ -163,7 +163,7 @@ def thrust_ratio(thrust: np.ndarray, mass: float, g: float) -> np.ndarray:
 
 def landing_errors(p: np.ndarray, contact: np.ndarray, target_xy) -> np.ndarray:
     """Radial distance [m] of the COM from the xy target at each touchdown that follows a lift-off
-    (SPEC §8: the next post-liftoff contact). The first contact of a drop is not a landing."""
+    (the next post-liftoff contact). The first contact of a drop is not a landing."""
     c = np.asarray(contact) > 0.5
     k = np.nonzero(~c[:-1] & c[1:])[0] + 1
     first_lift = np.nonzero(c[:-1] & ~c[1:])[0]
@@ -186,8 +186,8 @@ def steady_excursion(t: np.ndarray, z: np.ndarray, t0: float = 2.0, t1: float = 
 
 @dataclasses.dataclass
 class SustainedCriterion:
-    """Thresholds of the sustained-target-hopping classification (choice: the paper's criterion is
-    behavioural, §II-L; SPEC §8 fixes these)."""
+    """Thresholds of the sustained-target-hopping classification: the paper's criterion is behavioural,
+    these numbers are this library's choice (docs/ppo.md)."""
 
     t_start: float = 2.0
     """Ignore apexes before this time [s] (the drop and the first bounces)."""
@@ -220,7 +220,7 @@ def sustained_hopping(t, z, contact, quat_wxyz, target_z: float,
 
 
 def hop_summary(arrays: dict, env: int, mass: float, g: float, crit: SustainedCriterion | None = None) -> dict:
-    """Every SPEC §8 metric of environment ``env`` of a trajectory (the arrays of
+    """Every metric of environment ``env`` of a trajectory (the arrays of
     :mod:`warphop.trajectory`): sustained classification, apex statistics and error, Delta z_steady,
     cycle-averaged plant power and F_z/(m g), landing errors, touchdown speeds."""
     crit = crit or SustainedCriterion()

@@ -35,7 +35,7 @@ approaching), plus regularised Coulomb friction ``|f_t| <= mu f_n`` with viscous
 the pair's ke/kd/kf/mu are the averages of the two shapes' values, so foot and ground get the
 same numbers. Joint stops are ``ke (limit - q) - kd qd`` while violated (drive off meanwhile).
     * ``contact_ke = 1e5 N/m``: penetration ~0.4 mm at a 4.2 m/s touchdown and under the ~45 N
-      peak stance force of a 1.2 m drop (the spec asks for < 2 mm);
+      peak stance force of a 1.2 m drop (the design bound: < 2 mm);
     * ``contact_kd = 100 N s/m`` = m_leg / h at h = 0.1 ms: Newton integrates the damper
       explicitly, and ``kd h / m_leg = 1`` removes the 10 g foot's approach speed in one substep
       (dead-beat). Larger kd overshoots (150 N s/m bounces the foot back up at 2 m/s, restitution

@@ -33,7 +33,7 @@ class SimConfig:
 
     substeps: int = 8
     """Physics substeps per 10 ms control step (1.25 ms each). tests/test_dynamics.py shows
-    halving the substep changes the passive rebound height by 0.6% (the spec asks < 1%)."""
+    halving the substep changes the passive rebound height by 0.6% (the design bound: < 1 %)."""
     pgs_iterations: int = 2
     """Projected Gauss-Seidel sweeps over contact, friction and joint stops per substep."""
     baumgarte: float = 0.2
@@ -49,7 +49,7 @@ class SimConfig:
     give the same numbers bit for bit."""
     control_dt: float | None = None
     """Control step [s]; None (default) = the asset's ``warphop:controlDt`` (0.01 s). Another
-    value (0.005 s for the 200 Hz PID of issue 5) keeps the physics substep: the kernel runs
+    value (0.005 s for the paper's 200 Hz PID, §III-A) keeps the physics substep: the kernel runs
     ``substeps * control_dt / asset_dt`` substeps (must be a whole number >= 1), the motor lag uses
     alpha = control_dt / (tau_m + control_dt), and delays given in asset steps become
     ``round(d * asset_dt / control_dt)`` simulator steps (:meth:`Actuation.delay_steps`)."""

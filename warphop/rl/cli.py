@@ -233,7 +233,7 @@ def add_subcommands(sub) -> None:
                    metavar=("X", "Y", "Z"))
     p.set_defaults(func=cmd_play)
 
-    e = sub.add_parser("evaluate", help="sustained hopping, apex error per height, power, landing (SPEC §8)")
+    e = sub.add_parser("evaluate", help="sustained hopping, apex error per height, power, landing (warphop.metrics)")
     common(e, 15.0)
     e.add_argument("--heights", nargs="+", type=_finite_floats("--heights", positive=True),
                    default=[1.0, 1.1, 1.2, 1.3, 1.4, 1.5], help="commanded apex heights [m]")

@@ -100,7 +100,7 @@ class RewardTuneConfig:
     w_apex: float = 300.0
     """Outer objective weight per m^2 of mean squared apex-height error (10 cm -> 3)."""
     w_fail: float = 20.0
-    """Outer objective weight of the soft failure probability (terminations of SPEC §6)."""
+    """Outer objective weight of the soft failure probability (the env's terminations, Table III r_term)."""
     fail_scale_z: float = 0.02
     """Softness of the z < 0.05 m termination in the failure probability [m]."""
     fail_scale_tilt: float = 0.05
