@@ -16,7 +16,8 @@ def _run(*args):
 
 
 def test_simulate_passive_drop_touchdown_speed(tmp_path):
-    """The issue's check: drop from 1.2 m touches down at 4.21 m/s +- 0.5 %."""
+    """A drop from 1.2 m touches down at the free-fall speed, 4.21 m/s +- 0.5 %, read at the first contact
+    substep."""
     out = tmp_path / "drop.npz"
     r = _run("simulate", "--controller", "off", "--init-pos", "0", "0", "1.2", "--duration", "2",
              "--out", str(out), "--json")

@@ -65,7 +65,8 @@ def summarize(arrays: dict, g: float) -> dict:
     for i in range(min(n, 8)):
         vz = arrays["v"][:, i, 2]
         fz = arrays["foot"][:, i, 2]
-        td = metrics.touchdown_speeds(vz, fz, accel=-g)
+        vc = arrays["vz_contact"][:, i] if "vz_contact" in arrays else None  # read at the first contact substep
+        td = metrics.touchdown_speeds(vz, fz, accel=-g, vz_contact=vc)
         st = metrics.stance_intervals(arrays["t"], arrays["qs"][:, i], fz)
         ap = metrics.apexes(arrays["t"], arrays["p"][:, i, 2], arrays["contact"][:, i])
         out["envs"].append({
