@@ -129,7 +129,8 @@ def test_play_and_evaluate_actuation_follow_the_asset(modified, monkeypatch):
 
 
 def test_closed_loop_resets_follow_the_asset(modified):
-    from warphop.tuning.reward import ClosedLoop, RewardTuneConfig
+    from warphop.tuning.closed_loop import ClosedLoop
+    from warphop.tuning.reward import RewardTuneConfig
 
     loop = ClosedLoop(RewardTuneConfig(num_envs=64, randomize=True), torch.nn.Linear(37, 4), asset=modified)
     carry = loop.reset(0)

@@ -12,7 +12,7 @@ nominal (play-protocol) values:
   independent, nominal 1).
 
 Training (:class:`warphop.env.HopperEnv`), play and evaluation (:mod:`warphop.rl.evaluate`), the
-reward tuner and the APG trainer (:class:`warphop.tuning.reward.ClosedLoop`), the Power Proxy k
+reward tuner and the APG trainer (:class:`warphop.tuning.closed_loop.ClosedLoop`), the Power Proxy k
 (:mod:`warphop.power.proxy`) and the viewer (:mod:`warphop.viewer.live`) all take their numbers
 from ``asset.actuation``; editing the asset changes all of them. ``EnvConfig`` may override single
 fields explicitly (:meth:`ActuationDistribution.replace`).

@@ -4,7 +4,7 @@ The actor is the PPO actor (37-d o_t, 256-128 ELU, 4 motor commands, rsl-rl's ``
 gradient comes from the simulator instead of from sampled returns. One iteration:
 
 1. ``horizon`` control steps of ``num_envs`` hoppers from where the previous window stopped, on
-   torch's graph through the closed loop of ``warphop.tuning.reward.ClosedLoop`` (actor ->
+   torch's graph through the closed loop of ``warphop.tuning.closed_loop.ClosedLoop`` (actor ->
    u_target -> delay -> estimator P_hat and ``Simulator.step`` through ``wp.Tape`` -> every reward
    term of eq. 17-18, the env's reward);
 2. actor loss L = -1 / (N H) sum_i [ sum_t gamma^t m_it R_it + gamma^H m_iH V'(s_iH) ], m the
@@ -247,7 +247,8 @@ class APGTrainer:
         from tensordict import TensorDict
 
         from warphop.observation import OBS_DIM
-        from warphop.tuning.reward import ClosedLoop, RewardTuneConfig
+        from warphop.tuning.closed_loop import ClosedLoop
+        from warphop.tuning.reward import RewardTuneConfig
 
         self.cfg = cfg.validate()
         torch.manual_seed(cfg.seed)
@@ -485,7 +486,8 @@ class APGTrainer:
     def validate(self) -> dict:
         """The deterministic actor on 24 fixed hoppers (1.0-1.5 m x 4, nominal actuation, no
         observation noise draw other than the seeded one), plant on: mean power, apex RMSE, falls."""
-        from warphop.tuning.reward import ClosedLoop, RewardTuneConfig
+        from warphop.tuning.closed_loop import ClosedLoop
+        from warphop.tuning.reward import RewardTuneConfig
 
         if self._val is None:
             c = self.cfg
