@@ -347,7 +347,7 @@ def test_cli_simulate_pid_at_200hz(tmp_path, capsys):
 
 from warphop.kernels.pid import terminal_loss  # noqa: E402
 from warphop.pid.config import RelaxConfig  # noqa: E402
-from warphop.pid.diff import ClosedLoop, LossConfig, make_pid_simulator  # noqa: E402
+from warphop.pid.diff import PIDClosedLoop, LossConfig, make_pid_simulator  # noqa: E402
 
 # Segments with a fixed contact mode of the simulator (across a touchdown or lift-off the discrete
 # map's gradient omits the event-time sensitivity, docs/dynamics.md), together exercising every
@@ -387,7 +387,7 @@ def _fd_check(name, rel=0.01, tol=0.08):
         sim.model.set_motor_delay(delay)
     # no failure constant in the loss (a segment completes no hop): the energy term (zero without
     # a hop cycle) and the pose functional remain, so the finite differences stay clean
-    cl = ClosedLoop(sim, int(round(horizon / sim.dt)), loss=LossConfig(w_failure=0.0),
+    cl = PIDClosedLoop(sim, int(round(horizon / sim.dt)), loss=LossConfig(w_failure=0.0),
                     relax=RelaxConfig(temperature=0.5), obs_noise_std=0.0, requires_grad=True)
     cl.set_batch(**batch)
 
@@ -436,7 +436,7 @@ def test_relaxed_controller_tends_to_the_exact_one():
     n = 4
     rng = np.random.default_rng(3)
     sim = make_pid_simulator(n)
-    cl = ClosedLoop(sim, 400, relax=RelaxConfig(), obs_noise_std=0.0, requires_grad=True)
+    cl = PIDClosedLoop(sim, 400, relax=RelaxConfig(), obs_noise_std=0.0, requires_grad=True)
     cl.set_batch(np.c_[rng.uniform(-0.1, 0.1, (n, 2)), rng.uniform(0.9, 1.3, n)], np.c_[np.zeros((n, 2)),
                                                                                          rng.uniform(1.1, 1.4, n)])
     cl.set_temperature(0.0)

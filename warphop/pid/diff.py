@@ -30,7 +30,7 @@ from warphop.pid.config import GAIN_KEYS, PIDConfig, RelaxConfig
 from warphop.pid.controller import gains_array, make_consts, noise_seed
 from warphop.sim import Control, SimConfig, Simulator
 
-__all__ = ["LossConfig", "ClosedLoop", "make_pid_simulator"]
+__all__ = ["LossConfig", "PIDClosedLoop", "make_pid_simulator"]
 
 
 @dataclasses.dataclass
@@ -63,7 +63,7 @@ def make_pid_simulator(num_envs: int, asset=None, device="cpu", requires_grad: b
     return Simulator(num_envs, asset, SimConfig(control_dt=control_dt, requires_grad=requires_grad), device=device)
 
 
-class ClosedLoop:
+class PIDClosedLoop:
     """``steps`` control steps of N hoppers under the PID, plant and loss; differentiable if asked.
 
     Args:
@@ -220,7 +220,7 @@ class ClosedLoop:
         """
         tape = self.requires_grad if tape is None else tape
         if tape and not self.requires_grad:
-            raise ValueError("this ClosedLoop was built without requires_grad")
+            raise ValueError("this PIDClosedLoop was built without requires_grad")
         self._reset()
         self.loss.zero_()
         if tape:

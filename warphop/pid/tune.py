@@ -1,7 +1,7 @@
 """``warphop pid-tune``: Adam on the PID gains through differentiable closed-loop rollouts.
 
 Each iteration draws a batch of randomised starts and targets (:class:`TuneConfig`), runs the
-relaxed controller on ``wp.Tape`` (:class:`warphop.pid.diff.ClosedLoop`) for ``horizon`` seconds
+relaxed controller on ``wp.Tape`` (:class:`warphop.pid.diff.PIDClosedLoop`) for ``horizon`` seconds
 with the electrical plant, and takes one Adam step on the tuned gains in log coordinates
 (``g = g0 exp(theta)``: steps are relative, gains keep their sign), clipped to per-gain bounds.
 The temperature of the relaxation anneals geometrically toward the exact controller. Rollouts that
@@ -25,8 +25,9 @@ import time
 
 import numpy as np
 
+from warphop.optim import Adam
 from warphop.pid.config import GAIN_KEYS, PIDConfig, RelaxConfig, load_gains, save_gains
-from warphop.pid.diff import ClosedLoop, LossConfig, make_pid_simulator
+from warphop.pid.diff import PIDClosedLoop, LossConfig, make_pid_simulator
 
 __all__ = ["TuneConfig", "TUNED_KEYS", "sample_batch", "tune", "select_gains", "pick_seed", "evaluate", "bench",
            "run_cli"]
@@ -208,18 +209,6 @@ class LogGains:
         return g
 
 
-class Adam:
-    def __init__(self, n: int, lr: float, b1: float, b2: float, eps: float = 1e-8):
-        self.m, self.v, self.k = np.zeros(n), np.zeros(n), 0
-        self.lr, self.b1, self.b2, self.eps = lr, b1, b2, eps
-
-    def step(self, grad: np.ndarray) -> np.ndarray:
-        self.k += 1
-        self.m = self.b1 * self.m + (1 - self.b1) * grad
-        self.v = self.b2 * self.v + (1 - self.b2) * grad * grad
-        mh = self.m / (1 - self.b1 ** self.k)
-        vh = self.v / (1 - self.b2 ** self.k)
-        return -self.lr * mh / (np.sqrt(vh) + self.eps)
 
 
 # ------------------------------------------------------------------------------------------------
@@ -248,7 +237,7 @@ def tune(cfg: TuneConfig, init: PIDConfig | None = None, device="cpu", progress=
     sim = make_pid_simulator(cfg.num_envs, device=device)
     steps = int(round(cfg.horizon / sim.dt))
     t_build = time.perf_counter()
-    cl = ClosedLoop(sim, steps, loss=cfg.loss_config(), relax=RelaxConfig(temperature=cfg.temperature_start),
+    cl = PIDClosedLoop(sim, steps, loss=cfg.loss_config(), relax=RelaxConfig(temperature=cfg.temperature_start),
                     obs_noise_std=cfg.obs_noise_std, requires_grad=True)
     build_s = time.perf_counter() - t_build
     params = LogGains(base, cfg.tuned_keys)
@@ -369,7 +358,7 @@ def evaluate(configs: dict[str, PIDConfig], cfg: TuneConfig, device="cpu", progr
     batch = sample_batch(n, cfg, rng)
     noise_seed = int(rng.integers(0, 2 ** 31 - 1))
     sim = make_pid_simulator(n, device=device)
-    cl = ClosedLoop(sim, int(round(cfg.eval_duration / sim.dt)), loss=cfg.loss_config(), relax=None,
+    cl = PIDClosedLoop(sim, int(round(cfg.eval_duration / sim.dt)), loss=cfg.loss_config(), relax=None,
                     obs_noise_std=cfg.obs_noise_std, seed=noise_seed, requires_grad=False)
     cl.set_batch(**batch)
     out = {"eval_seed": cfg.eval_seed, "num_envs": n, "duration_s": cfg.eval_duration,
@@ -427,7 +416,7 @@ def bench(num_envs: int = 256, horizon: float = 3.0, repeats: int = 3, device="c
     sim = make_pid_simulator(num_envs, device=device)
     steps = int(round(horizon / sim.dt))
     t0 = time.perf_counter()
-    cl = ClosedLoop(sim, steps, loss=cfg.loss_config(), relax=RelaxConfig(temperature=0.5),
+    cl = PIDClosedLoop(sim, steps, loss=cfg.loss_config(), relax=RelaxConfig(temperature=0.5),
                     obs_noise_std=cfg.obs_noise_std, requires_grad=True)
     alloc_s = time.perf_counter() - t0
     cl.set_batch(**sample_batch(num_envs, cfg, np.random.default_rng(seed)))

@@ -42,6 +42,7 @@ import time
 import numpy as np
 import torch
 
+from warphop.optim import Adam
 from warphop.tuning.closed_loop import Carry, ClosedLoop, StepOut, WindowStats  # noqa: F401  (re-exported)
 
 __all__ = ["RewardTuneConfig", "TUNABLE", "PAPER_WEIGHTS", "WEIGHTS_FORMAT", "RewardWeightsError",
@@ -230,21 +231,6 @@ def save_reward_weights(path, weights: dict, **info) -> pathlib.Path:
 
 # -- the tuner ----------------------------------------------------------------------------------
 
-class _Adam:
-    """Adam on a numpy vector (the handful of log weights)."""
-
-    def __init__(self, n: int, lr: float, b1: float = 0.9, b2: float = 0.999, eps: float = 1e-8):
-        self.lr, self.b1, self.b2, self.eps = lr, b1, b2, eps
-        self.m, self.v, self.k = np.zeros(n), np.zeros(n), 0
-
-    def step(self, x: np.ndarray, g: np.ndarray) -> np.ndarray:
-        self.k += 1
-        self.m = self.b1 * self.m + (1 - self.b1) * g
-        self.v = self.b2 * self.v + (1 - self.b2) * g * g
-        mh, vh = self.m / (1 - self.b1 ** self.k), self.v / (1 - self.b2 ** self.k)
-        return x - self.lr * mh / (np.sqrt(vh) + self.eps)
-
-
 def _flat(gs) -> torch.Tensor:
     return torch.cat([g.reshape(-1) for g in gs])
 
@@ -266,7 +252,7 @@ class RewardTuner:
         self.loop.set_values(init)
         self.log0 = np.log([init[k] for k in self.names])
         self.logphi = self.log0.copy()
-        self.adam = _Adam(len(self.names), cfg.meta_lr)
+        self.adam = Adam(len(self.names), cfg.meta_lr)
         self.theta = {k: p.detach().clone() for k, p in actor.named_parameters()}
         self.keys = list(self.theta)
         self.k = 0
@@ -417,7 +403,7 @@ class RewardTuner:
         rec = {"iteration": self.k, "seed": seed, "values": self.values(), "ok": res["ok"]}
         if res["ok"]:
             g = res["meta_grad"]
-            x = self.adam.step(self.logphi, g)
+            x = self.logphi + self.adam.step(g)
             lim = math.log(cfg.max_ratio)
             self.logphi = np.clip(x, self.log0 - lim, self.log0 + lim)
             if cfg.carry_policy:
