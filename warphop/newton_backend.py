@@ -109,7 +109,7 @@ import warp as wp
 
 from warphop.asset import HopperAsset, load_asset
 from warphop.kernels.dynamics import HopperParams, motor_chain, rotor_wrench
-from warphop.sim import Actuation, Control, SimConfig, initial_conditions, make_params
+from warphop.sim import STATE_FIELDS, Actuation, Control, SimConfig, allocate_state, initial_conditions, make_params
 
 __all__ = ["NewtonConfig", "NewtonSimulator", "NewtonState", "bench_newton"]
 
@@ -297,24 +297,11 @@ class NewtonState:
     after every :meth:`NewtonSimulator.step` and :meth:`NewtonSimulator.reset`.
     """
 
-    FIELDS = ("body_p", "body_v", "body_q", "body_w", "leg_q", "leg_qd", "motor_u", "motor_hist",
-              "rotor_thrust", "foot_p", "contact", "ground")
+    FIELDS = tuple(STATE_FIELDS)
 
     def __init__(self, sim: "NewtonSimulator"):
-        n, d = sim.num_envs, sim.device
         self.sim_state = sim.model.state()
-        self.body_p = wp.zeros(n, dtype=wp.vec3, device=d)
-        self.body_v = wp.zeros(n, dtype=wp.vec3, device=d)
-        self.body_q = wp.array(np.tile(np.array([0, 0, 0, 1], np.float32), (n, 1)), dtype=wp.quat, device=d)
-        self.body_w = wp.zeros(n, dtype=wp.vec3, device=d)
-        self.leg_q = wp.zeros(n, dtype=float, device=d)
-        self.leg_qd = wp.zeros(n, dtype=float, device=d)
-        self.motor_u = wp.zeros(n, dtype=wp.vec4, device=d)
-        self.motor_hist = wp.zeros((n, sim.history_len), dtype=wp.vec4, device=d)
-        self.rotor_thrust = wp.zeros(n, dtype=wp.vec4, device=d)
-        self.foot_p = wp.zeros(n, dtype=wp.vec3, device=d)
-        self.contact = wp.zeros(n, dtype=float, device=d)
-        self.ground = wp.zeros(n, dtype=float, device=d)
+        allocate_state(self, sim.num_envs, sim.history_len, sim.device)
 
     def numpy(self) -> dict[str, np.ndarray]:
         """Host copies of every field; quaternions converted to (w, x, y, z)."""

@@ -24,6 +24,7 @@ from warphop.asset import HopperAsset, load_asset
 from warphop.kernels.dynamics import BODY_POINTS_MAX, BodyPoints, HopperParams, make_step_kernel
 
 __all__ = ["SimConfig", "resolve_control_dt", "body_point_count", "Actuation", "Model", "State", "Control", "Simulator",
+           "STATE_FIELDS", "STEP_FIELDS", "allocate_state",
            "initial_conditions"]
 
 
@@ -219,6 +220,28 @@ def initial_conditions(num_envs: int, pos, vel, quat_wxyz, omega, u0):
     return vec3("pos", pos), vec3("vel", vel), q, vec3("omega", omega), u0
 
 
+STATE_FIELDS: dict[str, type] = {
+    "body_p": wp.vec3, "body_v": wp.vec3, "body_q": wp.quat, "body_w": wp.vec3, "leg_q": wp.float32,
+    "leg_qd": wp.float32, "motor_u": wp.vec4, "motor_hist": wp.vec4, "rotor_thrust": wp.vec4, "foot_p": wp.vec3,
+    "contact": wp.float32, "ground": wp.float32,
+}
+"""The state arrays of N hoppers and their Warp dtypes, one table for every backend (:class:`State`,
+``warphop.newton_backend.NewtonState``) and the differentiable bridge (``warphop.tuning.differentiable``).
+Each is shape (num_envs,), ``motor_hist`` (num_envs, history_len); meanings in :class:`State`."""
+
+STEP_FIELDS = ("body_p", "body_v", "body_q", "body_w", "leg_q", "leg_qd", "motor_u", "motor_hist")
+"""The fields a control step reads and writes (the rest are outputs of the last step)."""
+
+
+def allocate_state(obj, num_envs: int, history_len: int, device, requires_grad: bool = False) -> None:
+    """Set every :data:`STATE_FIELDS` array on ``obj``: zeros, ``body_q`` the identity rotation."""
+    for f, dtype in STATE_FIELDS.items():
+        shape = (num_envs, history_len) if f == "motor_hist" else num_envs
+        setattr(obj, f, wp.zeros(shape, dtype=dtype, device=device, requires_grad=requires_grad))
+    obj.body_q = wp.array(np.tile(np.array([0, 0, 0, 1], np.float32), (num_envs, 1)), dtype=wp.quat, device=device,
+                          requires_grad=requires_grad)
+
+
 class State:
     """Dynamic state of N hoppers (all arrays shape (num_envs,) unless noted).
 
@@ -236,24 +259,11 @@ class State:
       ``vz_contact``); a record outside ``FIELDS``, so :meth:`numpy` and :meth:`torch` leave it out
     """
 
-    FIELDS = ("body_p", "body_v", "body_q", "body_w", "leg_q", "leg_qd", "motor_u", "motor_hist",
-              "rotor_thrust", "foot_p", "contact", "ground")
+    FIELDS = tuple(STATE_FIELDS)
 
     def __init__(self, model: Model, requires_grad: bool = False):
-        n, d, rg = model.num_envs, model.device, requires_grad
-        self.body_p = wp.zeros(n, dtype=wp.vec3, device=d, requires_grad=rg)
-        self.body_v = wp.zeros(n, dtype=wp.vec3, device=d, requires_grad=rg)
-        self.body_q = wp.array(np.tile(np.array([0, 0, 0, 1], np.float32), (n, 1)), dtype=wp.quat, device=d,
-                               requires_grad=rg)
-        self.body_w = wp.zeros(n, dtype=wp.vec3, device=d, requires_grad=rg)
-        self.leg_q = wp.zeros(n, dtype=float, device=d, requires_grad=rg)
-        self.leg_qd = wp.zeros(n, dtype=float, device=d, requires_grad=rg)
-        self.motor_u = wp.zeros(n, dtype=wp.vec4, device=d, requires_grad=rg)
-        self.motor_hist = wp.zeros((n, model.history_len), dtype=wp.vec4, device=d, requires_grad=rg)
-        self.rotor_thrust = wp.zeros(n, dtype=wp.vec4, device=d, requires_grad=rg)
-        self.foot_p = wp.zeros(n, dtype=wp.vec3, device=d, requires_grad=rg)
-        self.contact = wp.zeros(n, dtype=float, device=d, requires_grad=rg)
-        self.ground = wp.zeros(n, dtype=float, device=d, requires_grad=rg)
+        n, d = model.num_envs, model.device
+        allocate_state(self, n, model.history_len, d, requires_grad)
         self.contact_vz = wp.full(n, wp.nan, dtype=float, device=d)
         self.model = model
 

@@ -29,15 +29,14 @@ import torch
 import warp as wp
 
 from warphop.power.features import HIST, MEAN_LONG, MEAN_SHORT, S_GAIN
+from warphop.sim import STATE_FIELDS, STEP_FIELDS
 
 __all__ = ["WarpStep", "sim_step", "plant_step", "observation", "reward_terms", "reward_params", "PowerFeatures",
            "Smoothing", "quat_rotate_inv", "SIM_FIELDS"]
 
-SIM_FIELDS = ("body_p", "body_v", "body_q", "body_w", "leg_q", "leg_qd", "motor_u", "motor_hist")
-"""State fields a control step reads and writes (the differentiable ones)."""
-_SIM_DTYPES = {"body_p": wp.vec3, "body_v": wp.vec3, "body_q": wp.quat, "body_w": wp.vec3, "leg_q": wp.float32,
-               "leg_qd": wp.float32, "motor_u": wp.vec4, "motor_hist": wp.vec4, "rotor_thrust": wp.vec4,
-               "foot_p": wp.vec3, "contact": wp.float32, "ground": wp.float32}
+SIM_FIELDS = STEP_FIELDS
+"""State fields a control step reads and writes (the differentiable ones; ``warphop.sim.STEP_FIELDS``)."""
+_SIM_DTYPES = STATE_FIELDS
 _SIM_OUT_EXTRA = ("rotor_thrust", "foot_p", "contact", "ground")
 
 
