@@ -70,3 +70,18 @@ def test_bench_json_has_the_issue_keys():
     assert all(v > 0 for v in res["fused_steps_per_s"].values())
     assert res["backward_over_forward"] > 0
     assert set(res["fused_ns_per_substep"]) == {"airborne", "contact"}
+
+
+@pytest.mark.newton
+def test_both_backends_implement_the_backend_protocol_on_one_state_table():
+    from warphop.newton_backend import NewtonSimulator
+    from warphop.sim import STATE_FIELDS, Backend, Simulator
+
+    for sim in (Simulator(2), NewtonSimulator(num_envs=2)):
+        assert isinstance(sim, Backend), type(sim).__name__
+        s = sim.state()
+        assert tuple(s.FIELDS) == tuple(STATE_FIELDS)
+        for f, dtype in STATE_FIELDS.items():
+            assert getattr(s, f).dtype == dtype and getattr(s, f).shape[0] == 2, (type(sim).__name__, f)
+        sim.reset(s, pos=(0.0, 0.0, 1.0))
+        assert s.numpy()["body_q"][0].tolist() == [1.0, 0.0, 0.0, 0.0]

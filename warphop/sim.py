@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from typing import Sequence
+from typing import Protocol, Sequence, runtime_checkable
 
 import numpy as np
 import warp as wp
@@ -24,7 +24,7 @@ from warphop.asset import HopperAsset, load_asset
 from warphop.kernels.dynamics import BODY_POINTS_MAX, BodyPoints, HopperParams, make_step_kernel
 
 __all__ = ["SimConfig", "resolve_control_dt", "body_point_count", "Actuation", "Model", "State", "Control", "Simulator",
-           "STATE_FIELDS", "STEP_FIELDS", "allocate_state",
+           "STATE_FIELDS", "STEP_FIELDS", "allocate_state", "Backend",
            "initial_conditions"]
 
 
@@ -276,6 +276,28 @@ class State:
     def torch(self) -> dict:
         """Zero-copy torch views of every array (quaternions stay x, y, z, w)."""
         return {f: wp.to_torch(getattr(self, f)) for f in self.FIELDS}
+
+
+@runtime_checkable
+class Backend(Protocol):
+    """What every simulator backend offers (:class:`Simulator`, ``warphop.newton_backend.NewtonSimulator``):
+    the explicit State / Control API the rollouts, controllers and experiments are written against."""
+
+    num_envs: int
+    asset: HopperAsset
+
+    def state(self):
+        """A fresh state (arrays of :data:`STATE_FIELDS`)."""
+
+    def control(self) -> "Control":
+        """A fresh control (``u_target``, ``rotors_on``)."""
+
+    def reset(self, state, pos=(0.0, 0.0, 1.0), vel=(0.0, 0.0, 0.0), quat_wxyz=(1.0, 0.0, 0.0, 0.0),
+              omega=(0.0, 0.0, 0.0), u0=0.0) -> None:
+        """Place every environment at rest-leg initial conditions."""
+
+    def step(self, state_in, state_out, control, dt=None) -> None:
+        """Advance one control step from ``state_in`` into ``state_out``."""
 
 
 class Control:
