@@ -52,7 +52,7 @@ def measure(num_envs: int, horizons, starts: int, seed: int) -> list[dict]:
     import torch
 
     import warphop.tuning.differentiable as D
-    import warphop.tuning.reward as R
+    import warphop.tuning.closed_loop as R
     from warphop.rl.apg import APGConfig, APGTrainer
 
     timer = _Timer()
@@ -159,7 +159,7 @@ def main(argv=None) -> int:
     else:
         num_envs, horizons, starts = 256, (8, 16, 32, 64, 96), 8
     import warphop.tuning.differentiable as D
-    import warphop.tuning.reward as R
+    import warphop.tuning.closed_loop as R
 
     saved = (R.sim_step, D.WarpStep.__dict__["backward"])
     try:
