@@ -111,7 +111,8 @@ class APGConfig:
     init_z_range: tuple[float, float] = (0.8, 1.5)
     """Drop heights [m] (§II-M)."""
     randomize: bool = True
-    """Delay 2-4 steps, tau_m 0.10-0.14 s and effectiveness drawn per episode, as in training."""
+    """Delay, tau_m and effectiveness drawn per episode from the asset's actuation distribution
+    (``asset.actuation``, §II-C), as in training; False = its nominal values."""
     obs_noise_std: float = 0.01
     """Observation noise of the actor's input (§II-D)."""
     action_noise_std: float = 0.0
