@@ -56,6 +56,13 @@ ARMS: dict[str, dict] = {
                            "num_mini_batches": 2},
     "modes_white": {"action_noise": "modes", "noise_beta": 0.0, "noise_collective_std": 0.1},
     "batch4x": {"num_steps_per_env": 192},
+    "coll0.2_priv_kl0.003": {"action_noise": "collective", "noise_beta": 0.0, "noise_collective_std": 0.2,
+                             "privileged_critic": True, "desired_kl": 0.003},
+    "coll0.2_priv_kl0.003_anchor": {"action_noise": "collective", "noise_beta": 0.0, "noise_collective_std": 0.2,
+                                    "privileged_critic": True, "desired_kl": 0.003, "anchor_epochs": 1},
+    "priv_kl0.003_anchor": {"privileged_critic": True, "desired_kl": 0.003, "anchor_epochs": 1},
+    "pinkcoll0.1_priv_kl0.003": {"action_noise": "collective", "noise_beta": 1.0, "noise_collective_std": 0.1,
+                                 "privileged_critic": True, "desired_kl": 0.003},
 }
 """Lever -> TrainConfig overrides on top of ``BASE`` (the cpu preset's PPO settings)."""
 

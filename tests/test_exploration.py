@@ -250,3 +250,64 @@ def test_checkpoint_selection_by_power_keeps_tracking_and_sustain_first():
     assert pick_checkpoint(rows, "power", 0.01)["checkpoint"] == "a"  # nothing qualifies: the apex rule
     with pytest.raises(ValueError, match="select_by"):
         preset("cpu", select_by="energy")
+
+
+def test_collective_noise_moves_only_the_collective_and_its_likelihood_ignores_the_attitude_modes():
+    from warphop.asset import load_asset
+    from warphop.rl.noise import motor_modes
+
+    torch.manual_seed(5)
+    basis = torch.tensor(motor_modes(load_asset()))
+    d = ColoredGaussianDistribution(4, init_std=0.05, beta=0.0, seq_len=256, basis=basis.tolist(),
+                                    mode_stds=[0.2, 0.05, 0.05, 0.05], active_modes=[True, False, False, False])
+    mu = (torch.randn(300, 4) * 0.1).requires_grad_(True)
+    for rollout in (True, False):  # the rollout's noise sequences and the update's plain draws
+        d.rollout = rollout
+        d.update(mu)
+        z = (d.sample() - mu).detach() @ basis.T
+        assert torch.allclose(z[:, 1:], torch.zeros_like(z[:, 1:]), atol=1e-6)
+        assert abs(float(z[:, 0].std()) - 0.2) < 0.03
+    d.rollout = False
+    # log_prob is the 1-d Gaussian of the collective coordinate; its gradient has no attitude part
+    a = (mu + torch.randn(300, 4) * 0.1).detach()
+    d.update(mu)
+    lp = d.log_prob(a)
+    c = (a - mu) @ basis[0]
+    assert torch.allclose(lp, torch.distributions.Normal(0.0, 0.2).log_prob(c), atol=1e-5)
+    (g,) = torch.autograd.grad(lp.sum(), mu)
+    assert float((g @ basis[1:].T).abs().max()) < 1e-5 and float((g @ basis[0]).abs().max()) > 1.0
+    # KL and the logged std see the collective only: an attitude shift of the mean costs nothing
+    d2 = ColoredGaussianDistribution(4, init_std=0.05, basis=basis.tolist(), mode_stds=[0.2, 0.05, 0.05, 0.05],
+                                     active_modes=[True, False, False, False])
+    d2.update(mu.detach() + 0.3 * basis[1])
+    assert float(d.kl_divergence(tuple(p.detach() for p in d.params), d2.params).abs().max()) < 1e-9
+    assert d.std.shape[-1] == 1 and abs(float(d.std.mean()) - 0.2) < 1e-6
+    with pytest.raises(ValueError, match="active_modes"):
+        ColoredGaussianDistribution(4, active_modes=[False] * 4)
+
+
+def test_anchor_phase_returns_the_attitude_outputs_to_the_warm_start_and_leaves_the_collective():
+    from warphop.env import HopperEnv
+    from warphop.rl.runner import HopperRunner, init_actor_from, make_env_config
+
+    torch.manual_seed(6)
+    cfg = preset("cpu", seed=6, init_actor="assets/policy/pid_clone.pt", anchor_epochs=20,
+                 anchor_learning_rate=1e-3, **TINY)
+    env = HopperEnv(make_env_config(cfg))
+    runner = HopperRunner(env, cfg, None)
+    alg = runner.alg
+    init_actor_from(alg.get_policy(), cfg.init_actor)
+    obs = torch.cat([env.get_observations()["policy"] + 0.1 * torch.randn(16, 37) for _ in range(8)])
+    from tensordict import TensorDict
+
+    td = TensorDict({"policy": obs}, batch_size=[obs.shape[0]])
+    alg._take_reference()
+    assert alg.mode_drift(td) == {"drift_collective": 0.0, "drift_attitude": 0.0}
+    with torch.no_grad():  # an output shift of 0.1 on the collective and on each attitude mode
+        alg.actor.mlp[-1].bias += 0.1 * alg.basis.sum(0)
+    before = alg.mode_drift(td)
+    assert abs(before["drift_collective"] - 0.1) < 1e-5 and abs(before["drift_attitude"] - 0.1 * 3 ** 0.5) < 1e-5
+    alg.anchor_phase(td)
+    after = alg.mode_drift(td)
+    assert after["drift_attitude"] < 0.2 * before["drift_attitude"]
+    assert abs(after["drift_collective"] - 0.1) < 0.02  # a fit of the attitude part alone moved it by 0.035

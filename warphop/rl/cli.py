@@ -192,7 +192,7 @@ def add_subcommands(sub) -> None:
                    help="reward ablation (default full)")
     t.add_argument("--curriculum-max", type=_finite_floats("--curriculum-max"), default=None,
                    help="cap on the curriculum difficulty in [0, 1] (paper 1; the cpu preset 0)")
-    t.add_argument("--action-noise", choices=["white", "colored", "modes"], default=None,
+    t.add_argument("--action-noise", choices=["white", "colored", "modes", "collective"], default=None,
                    help="exploration noise: white (i.i.d., the paper), colored (1/f^beta in time, per motor) or "
                         "modes (colored on the collective, white on roll/pitch/yaw)")
     t.add_argument("--noise-beta", type=_finite_floats("--noise-beta"), default=None,

@@ -31,16 +31,20 @@ class TrainConfig:
     """Critic MLP hidden layers (ELU)."""
     init_noise_std: float = 0.4
     """Initial action-noise standard deviation."""
-    action_noise: Literal["white", "colored", "modes"] = "white"
+    action_noise: Literal["white", "colored", "modes", "collective"] = "white"
     """Exploration noise of the rollouts (warphop/rl/noise.py): ``white`` (i.i.d. Gaussian per motor
     and step, the paper); ``colored`` (per motor, correlated in time with spectrum 1 / f^beta);
     ``modes`` (in the motor-mode basis of the asset: coloured noise of std
     ``noise_collective_std`` on the collective, white noise of std ``init_noise_std`` on roll,
-    pitch and yaw). log-probabilities are the Gaussian marginal in every case."""
+    pitch and yaw); ``collective`` (noise of std ``noise_collective_std`` and exponent ``noise_beta``
+    on the collective mode only: roll, pitch and yaw follow the policy mean and are left out of
+    the likelihood, so PPO's update moves the actor only through its collective output).
+    log-probabilities are the Gaussian marginal of the noisy modes in every case."""
     learn_noise_std: bool = True
     """PPO learns the action std (rsl-rl's default); False keeps the initial std all run."""
     noise_collective_std: float = 0.1
-    """Initial std of the collective mode with ``action_noise = "modes"``."""
+    """Initial std of the collective mode with ``action_noise = "modes"`` or ``"collective"``, in
+    the orthonormal mode basis (a collective step of s moves every motor's action by s / 2)."""
     noise_beta: float = 1.0
     """Spectral exponent of ``colored`` noise, in [0, 2] (0 white, 1 pink, 2 red)."""
     noise_seq_len: int = 1500
@@ -49,6 +53,12 @@ class TrainConfig:
     privileged_critic: bool = False
     """The critic also reads the env's ``privileged`` group (noise-free state, realized and pending
     motor commands, tau_m, delay, effectiveness, P_hat); the actor keeps the paper's 37 inputs."""
+    anchor_epochs: int = 0
+    """Passes of an auxiliary phase after each PPO update that pulls the actor's roll, pitch and yaw
+    outputs back to the warm start's on the rollout's observations (``WarmStartPPO.anchor_phase``;
+    the collective output stays free). 0 = off (the paper)."""
+    anchor_learning_rate: float = 1.0e-4
+    """Adam learning rate of the anchor phase."""
     learning_rate: float = 3.0e-4
     """Adam learning rate (initial value of the adaptive schedule)."""
     schedule: Literal["adaptive", "fixed"] = "adaptive"
@@ -141,6 +151,9 @@ class TrainConfig:
             raise ValueError(f"TrainConfig.select_by must be 'apex' or 'power', got {self.select_by!r}")
         if self.noise_collective_std <= 0:
             raise ValueError(f"TrainConfig.noise_collective_std must be > 0, got {self.noise_collective_std}")
+        if self.anchor_epochs < 0 or self.anchor_learning_rate <= 0:
+            raise ValueError(f"TrainConfig.anchor_epochs must be >= 0 and anchor_learning_rate > 0, got "
+                             f"{self.anchor_epochs}, {self.anchor_learning_rate}")
         if self.init_noise_std <= 0 or self.learning_rate <= 0:
             raise ValueError(f"TrainConfig.init_noise_std and learning_rate must be > 0, got {self.init_noise_std}, "
                              f"{self.learning_rate}")
@@ -151,17 +164,21 @@ class TrainConfig:
             return {"class_name": "GaussianDistribution", **base}
         cfg = {"class_name": "warphop.rl.noise:ColoredGaussianDistribution", **base, "beta": self.noise_beta,
                "seq_len": self.noise_seq_len}
-        if self.action_noise == "modes":
+        if self.action_noise in ("modes", "collective"):
             if modes is None:
-                raise ValueError("TrainConfig.action_noise = 'modes' needs the asset's motor modes "
+                raise ValueError(f"TrainConfig.action_noise = {self.action_noise!r} needs the asset's motor modes "
                                  "(to_rsl_rl(modes=warphop.rl.noise.motor_modes(asset)))")
             cfg.update(basis=modes, mode_betas=[self.noise_beta, 0.0, 0.0, 0.0],
                        mode_stds=[self.noise_collective_std] + [self.init_noise_std] * 3)
+            if self.action_noise == "collective":
+                cfg["active_modes"] = [True, False, False, False]
         return cfg
 
     def to_rsl_rl(self, modes: list[list[float]] | None = None) -> dict:
         """The ``train_cfg`` dict of rsl-rl-lib 5.5's OnPolicyRunner (``modes``: the motor-mode
-        basis of the asset, needed by ``action_noise = "modes"``)."""
+        basis of the asset, :func:`warphop.rl.noise.motor_modes`; needed by ``action_noise`` =
+        ``"modes"`` or ``"collective"`` and by ``anchor_epochs``, and with it the algorithm logs the
+        actor's drift from its warm start per mode)."""
         return {
             "num_steps_per_env": self.num_steps_per_env,
             "save_interval": self.save_interval,
@@ -172,6 +189,9 @@ class TrainConfig:
             "algorithm": {
                 "class_name": "warphop.rl.algorithm:WarmStartPPO",
                 "frozen_actor_updates": self.critic_warmup_iterations,
+                "mode_basis": modes,
+                "anchor_epochs": self.anchor_epochs,
+                "anchor_learning_rate": self.anchor_learning_rate,
                 "num_learning_epochs": self.num_learning_epochs,
                 "num_mini_batches": self.num_mini_batches,
                 "clip_param": self.clip_param,

@@ -38,9 +38,10 @@ __all__ = ["BETA_RANGE", "DISTRIBUTIONS", "colored_noise", "motor_modes", "Color
 BETA_RANGE = (0.0, 2.0)
 """Allowed spectral exponents: 0 is white noise, 1 pink, 2 red (Brownian)."""
 
-DISTRIBUTIONS = ("white", "colored", "modes")
+DISTRIBUTIONS = ("white", "colored", "modes", "collective")
 """Names of ``TrainConfig.action_noise``: i.i.d. Gaussian per motor; coloured noise per motor;
-coloured noise on the collective and white noise on the roll, pitch and yaw modes."""
+coloured noise on the collective and white noise on the roll, pitch and yaw modes; noise on the
+collective only (roll, pitch and yaw follow the policy mean, and the likelihood is the collective's)."""
 
 
 def colored_noise(shape: tuple[int, ...], beta: float, length: int, generator: torch.Generator | None = None,
@@ -109,12 +110,15 @@ class ColoredGaussianDistribution(GaussianDistribution):
             :func:`motor_modes`); None = the identity.
         mode_betas: per-mode exponents (override ``beta``).
         mode_stds: per-mode initial std (override ``init_std``).
+        active_modes: per-mode flags; the inactive modes carry no noise (the action there is the
+            policy mean) and are left out of ``log_prob``, entropy, KL and ``std``, so PPO's ratio,
+            its surrogate gradient and its KL-adaptive step see only the active modes. None = all.
     """
 
     def __init__(self, output_dim: int, init_std: float = 1.0, std_range: tuple[float, float] = (1e-6, 1e6),
                  std_type: str = "scalar", learn_std: bool = True, beta: float = 1.0, seq_len: int = 1500,
                  basis: list[list[float]] | None = None, mode_betas: list[float] | None = None,
-                 mode_stds: list[float] | None = None) -> None:
+                 mode_stds: list[float] | None = None, active_modes: list[bool] | None = None) -> None:
         super().__init__(output_dim, init_std=init_std, std_range=std_range, std_type=std_type, learn_std=learn_std)
         betas = [float(beta)] * output_dim if mode_betas is None else [float(b) for b in mode_betas]
         if len(betas) != output_dim:
@@ -140,6 +144,12 @@ class ColoredGaussianDistribution(GaussianDistribution):
             self.register_buffer("basis", b, persistent=False)
         else:
             self.basis = None
+        if active_modes is None:
+            active_modes = [True] * output_dim
+        if len(active_modes) != output_dim or not any(active_modes):
+            raise ValueError(f"distribution_cfg.active_modes needs {output_dim} flags, at least one True, got {active_modes}")
+        self.register_buffer("active", torch.as_tensor([bool(a) for a in active_modes]), persistent=False)
+        self.all_active = bool(self.active.all())
         self.betas = betas
         self.seq_len = int(seq_len)
         self.rollout = False
@@ -193,16 +203,32 @@ class ColoredGaussianDistribution(GaussianDistribution):
     def mean(self) -> torch.Tensor:
         return self._mu
 
+    def _active(self, z: torch.Tensor) -> torch.Tensor:
+        return z if self.all_active else z[..., self.active]
+
+    @property
+    def std(self) -> torch.Tensor:
+        """Std of the active modes (all modes unless ``active_modes`` says otherwise)."""
+        return self._active(self._distribution.stddev)
+
+    @property
+    def entropy(self) -> torch.Tensor:
+        return self._active(self._distribution.entropy()).sum(dim=-1)
+
     @property
     def params(self) -> tuple[torch.Tensor, ...]:
-        """(mode-space mean B mu, mode std sigma): what KL(old || new) needs."""
-        return (self._distribution.mean, self._distribution.stddev)
+        """(mode-space mean B mu, mode std sigma) of the active modes: what KL(old || new) needs."""
+        return (self._active(self._distribution.mean), self._active(self._distribution.stddev))
 
     def log_prob(self, outputs: torch.Tensor) -> torch.Tensor:
-        return super().log_prob(self._to_modes(outputs))
+        return self._active(self._distribution.log_prob(self._to_modes(outputs))).sum(dim=-1)
 
     def sample(self) -> torch.Tensor:
         z_mean, std = self._distribution.mean, self._distribution.stddev
+        if not self.all_active:
+            std = std * self.active  # inactive modes: the mean
+            if not self.rollout:
+                return self._mu + self._from_modes(std * torch.randn_like(z_mean))
         if not self.rollout:
             return self._from_modes(self._distribution.sample())
         n = z_mean.shape[0]

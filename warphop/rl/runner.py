@@ -37,7 +37,8 @@ class HopperRunner(OnPolicyRunner):
         self.train_config = cfg
         from warphop.rl.noise import motor_modes
 
-        modes = motor_modes(env.asset) if cfg.action_noise == "modes" else None
+        asset = getattr(env, "asset", None)  # None: a stand-in env (warphop bench --train)
+        modes = motor_modes(asset) if asset is not None else None
         super().__init__(env, cfg.to_rsl_rl(modes), log_dir=log_dir, device=cfg.device)
 
     def save(self, path: str, infos: dict | None = None) -> None:
