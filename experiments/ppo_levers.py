@@ -61,6 +61,9 @@ ARMS: dict[str, dict] = {
     "coll0.2_priv_kl0.003_anchor": {"action_noise": "collective", "noise_beta": 0.0, "noise_collective_std": 0.2,
                                     "privileged_critic": True, "desired_kl": 0.003, "anchor_epochs": 1},
     "priv_kl0.003_anchor": {"privileged_critic": True, "desired_kl": 0.003, "anchor_epochs": 1},
+    "priv_kl0.003_capg": {"privileged_critic": True, "desired_kl": 0.003, "clipped_likelihood": True},
+    "priv_kl0.003_capg_anchor": {"privileged_critic": True, "desired_kl": 0.003, "clipped_likelihood": True,
+                                 "anchor_epochs": 1},
     "pinkcoll0.1_priv_kl0.003": {"action_noise": "collective", "noise_beta": 1.0, "noise_collective_std": 0.1,
                                  "privileged_critic": True, "desired_kl": 0.003},
 }

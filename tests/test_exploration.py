@@ -311,3 +311,20 @@ def test_anchor_phase_returns_the_attitude_outputs_to_the_warm_start_and_leaves_
     after = alg.mode_drift(td)
     assert after["drift_attitude"] < 0.2 * before["drift_attitude"]
     assert abs(after["drift_collective"] - 0.1) < 0.02  # a fit of the attitude part alone moved it by 0.035
+
+
+def test_clipped_likelihood_counts_a_sample_beyond_a_bound_as_the_whole_tail():
+    from warphop.rl.noise import ClippedGaussianDistribution
+
+    d = ClippedGaussianDistribution(2, init_std=0.1)
+    mu = torch.tensor([[0.95, -0.2], [-0.97, 0.0]])
+    d.update(mu)
+    a = torch.tensor([[1.3, -0.25], [-1.05, 0.02]])  # beyond +1 / inside; beyond -1 / inside
+    n = torch.distributions.Normal(mu, 0.1)
+    ref0 = torch.log(1 - n.cdf(torch.tensor(1.0)))[0, 0] + n.log_prob(a)[0, 1]
+    ref1 = torch.log(n.cdf(torch.tensor(-1.0)))[1, 0] + n.log_prob(a)[1, 1]
+    assert torch.allclose(d.log_prob(a), torch.stack([ref0, ref1]), atol=1e-5)
+    # every sample beyond the bound acts the same in the env, so it has the same likelihood
+    assert torch.allclose(d.log_prob(a), d.log_prob(torch.tensor([[2.0, -0.25], [-3.0, 0.02]])))
+    with pytest.raises(ValueError, match="clipped_likelihood"):
+        preset("cpu", action_noise="colored", clipped_likelihood=True)

@@ -40,6 +40,11 @@ class TrainConfig:
     on the collective mode only: roll, pitch and yaw follow the policy mean and are left out of
     the likelihood, so PPO's update moves the actor only through its collective output).
     log-probabilities are the Gaussian marginal of the noisy modes in every case."""
+    clipped_likelihood: bool = False
+    """With ``action_noise = "white"``: PPO's likelihood is that of the executed (clipped to
+    [-1, 1]) action, a sample beyond a bound counting as the whole tail beyond it (clipped-action
+    policy gradient; ``warphop.rl.noise.ClippedGaussianDistribution``). False = the Gaussian
+    density of the unclipped sample (rsl-rl, the paper)."""
     learn_noise_std: bool = True
     """PPO learns the action std (rsl-rl's default); False keeps the initial std all run."""
     noise_collective_std: float = 0.1
@@ -151,6 +156,8 @@ class TrainConfig:
             raise ValueError(f"TrainConfig.select_by must be 'apex' or 'power', got {self.select_by!r}")
         if self.noise_collective_std <= 0:
             raise ValueError(f"TrainConfig.noise_collective_std must be > 0, got {self.noise_collective_std}")
+        if self.clipped_likelihood and self.action_noise != "white":
+            raise ValueError(f"TrainConfig.clipped_likelihood needs action_noise = 'white', got {self.action_noise!r}")
         if self.anchor_epochs < 0 or self.anchor_learning_rate <= 0:
             raise ValueError(f"TrainConfig.anchor_epochs must be >= 0 and anchor_learning_rate > 0, got "
                              f"{self.anchor_epochs}, {self.anchor_learning_rate}")
@@ -161,6 +168,8 @@ class TrainConfig:
     def _distribution_cfg(self, modes: list[list[float]] | None) -> dict:
         base = {"init_std": self.init_noise_std, "std_type": "scalar", "learn_std": self.learn_noise_std}
         if self.action_noise == "white":
+            if self.clipped_likelihood:
+                return {"class_name": "warphop.rl.noise:ClippedGaussianDistribution", **base}
             return {"class_name": "GaussianDistribution", **base}
         cfg = {"class_name": "warphop.rl.noise:ColoredGaussianDistribution", **base, "beta": self.noise_beta,
                "seq_len": self.noise_seq_len}

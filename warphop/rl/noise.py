@@ -32,8 +32,8 @@ import torch
 from rsl_rl.models import MLPModel
 from rsl_rl.modules.distribution import GaussianDistribution
 
-__all__ = ["BETA_RANGE", "DISTRIBUTIONS", "colored_noise", "motor_modes", "ColoredGaussianDistribution", "NoiseStateMLPModel",
-           "rollout_sampling"]
+__all__ = ["BETA_RANGE", "DISTRIBUTIONS", "colored_noise", "motor_modes", "ClippedGaussianDistribution",
+           "ColoredGaussianDistribution", "NoiseStateMLPModel", "rollout_sampling"]
 
 BETA_RANGE = (0.0, 2.0)
 """Allowed spectral exponents: 0 is white noise, 1 pink, 2 red (Brownian)."""
@@ -239,6 +239,34 @@ class ColoredGaussianDistribution(GaussianDistribution):
         if bool(spent.any()):
             self.reset(spent)
         return self._mu + self._from_modes(std * eps)
+
+
+class ClippedGaussianDistribution(GaussianDistribution):
+    """rsl-rl's ``GaussianDistribution`` with the likelihood of the action the env executes.
+
+    The env clips every action to [-1, 1] (paper eq. 5). A sample beyond a bound acts exactly like
+    the bound, yet the Gaussian log-density rewards or blames it for how far beyond it lies; near a
+    bound (the motors off in flight, full thrust in the pulse) that biases the policy gradient
+    toward the bound. As in clipped-action policy gradient (Fujita and Maeda, ICML 2018), a motor
+    whose sample lies beyond a bound contributes the log-probability of that whole tail,
+    log Phi((low - mu) / sigma) or log Phi((mu - high) / sigma), and the others their Gaussian
+    log-density. Sampling, entropy and KL are the Gaussian's, so the checkpoints are plain
+    ``GaussianDistribution`` ones.
+    """
+
+    def __init__(self, output_dim: int, low: float = -1.0, high: float = 1.0, **kwargs) -> None:
+        super().__init__(output_dim, **kwargs)
+        if not low < high:
+            raise ValueError(f"distribution_cfg.low must be below high, got {low}, {high}")
+        self.low, self.high = float(low), float(high)
+
+    def log_prob(self, outputs: torch.Tensor) -> torch.Tensor:
+        mu, std = self._distribution.mean, self._distribution.stddev
+        inner = self._distribution.log_prob(outputs)
+        below = torch.special.log_ndtr((self.low - mu) / std)
+        above = torch.special.log_ndtr((mu - self.high) / std)
+        lp = torch.where(outputs <= self.low, below, torch.where(outputs >= self.high, above, inner))
+        return lp.sum(dim=-1)
 
 
 class NoiseStateMLPModel(MLPModel):
