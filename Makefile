@@ -19,7 +19,7 @@ $(STAMP): pyproject.toml
 	$(BIN)/python -m pip install -e ".[newton,learn,view,test]"
 	touch $(STAMP)
 
-# Ray (pyproject's extra sweep, pinned) for the test that runs a Fig. 8 sweep on a local two-worker
+# Ray (pyproject's extra sweep, pinned) for the test that runs a Fig. 9 sweep on a local two-worker
 # Ray cluster against the sequential one; about a minute of pip, installed only for `make test`
 $(SWEEP_STAMP): $(STAMP)
 	$(BIN)/python -m pip install -e ".[sweep]"

@@ -1,4 +1,4 @@
-"""Train-and-evaluate jobs of the reward and estimator ablations (Fig. 8, Table IV), shared by
+"""Train-and-evaluate jobs of the reward and estimator ablations (Fig. 9, Table IV), shared by
 fig8_reward_ablation.py and table4_power_proxy.py and dispatched by _sweep.run_jobs.
 
 One job = one (variant, seed): train with warphop.rl.runner.train (a preset plus overrides) into
@@ -7,10 +7,10 @@ paper §II-M: start level and motionless at (0, 0, 1.0) m, command (0, 0, 1.0) m
 (delay 3 steps, tau_m 0.125 s, unit effectiveness), 15 s, observation noise 0.01 (seeded).
 
 A finished run is reused when its resolved training config (config.json) is the one this job would
-train with, so Fig. 8 and Table IV share the Full runs, a changed preset is retrained and a rerun only
+train with, so Fig. 9 and Table IV share the Full runs, a changed preset is retrained and a rerun only
 trains what is missing (``retrain`` forces it).
 A job holds a lock on its run folder while it trains and evaluates, so two jobs of one folder on
-one machine (the same variant and seed twice, or Fig. 8 and Table IV sweeping the shared Full runs
+one machine (the same variant and seed twice, or Fig. 9 and Table IV sweeping the shared Full runs
 at once) run one after the other: the second finds the first's finished run. ``run_dir`` is
 absolute (``make_jobs`` resolves it where the script runs): a Ray worker runs in its own copy of
 experiments/, where a relative path would name another folder.

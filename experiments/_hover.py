@@ -1,4 +1,4 @@
-"""A cascaded PID hover controller for the endurance experiment's "PID hovering" condition (Fig. 7).
+"""A cascaded PID hover controller for the endurance experiment's "PID hovering" condition (Fig. 8).
 
 The paper flies its hover run with the PID stack but gives no hover gains (its PID is the hopping
 controller of §III-A), so this is a choice: a textbook cascade at the 100 Hz control rate, written

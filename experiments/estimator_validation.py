@@ -1,4 +1,4 @@
-"""Fig. 9 of the paper: prediction-level validation of the history-aware power estimator.
+"""Fig. 10 of the paper: prediction-level validation of the history-aware power estimator.
 
     python experiments/estimator_validation.py            # full: 1754-sample hopping record, 1082-sample held-out
     python experiments/estimator_validation.py --test     # tiny records, seconds (smoke test)

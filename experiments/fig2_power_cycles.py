@@ -1,4 +1,4 @@
-"""Fig. 2 of the paper: electrical power and rotor thrust over consecutive 1.2 m hopping cycles, PPO vs PID.
+"""Fig. 3 of the paper: electrical power and rotor thrust over consecutive 1.2 m hopping cycles, PPO vs PID.
 
     python experiments/fig2_power_cycles.py                       # full: 15 s records, 6 PPO / 5 PID cycles
     python experiments/fig2_power_cycles.py --test                # 5 s, 2 cycles each (seconds)

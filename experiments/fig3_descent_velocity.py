@@ -1,4 +1,4 @@
-"""Fig. 3 of the paper: COM vertical velocity from apex to maximum compression, PPO vs PID, with the ballistic prediction.
+"""Fig. 4 of the paper: COM vertical velocity from apex to maximum compression, PPO vs PID, with the ballistic prediction.
 
     python experiments/fig3_descent_velocity.py            # full: 20 s records at 1.2 m, ten cycles each
     python experiments/fig3_descent_velocity.py --test     # 5 s, two cycles (seconds)
@@ -6,10 +6,10 @@
 Paper (§IV-B): from apex to contact the PPO stack reaches -4.0 m/s and the PID stack -3.0 m/s;
 for the apex-to-contact drop of 0.90 m the ballistic free-fall speed is sqrt(2 g 0.90) = 4.20 m/s,
 so PPO descends nearly ballistically and PID brakes with thrust; (4.0 / 3.0)^2 = 1.78 is the
-touchdown kinetic-energy ratio. Mean +- 1 SD over ten consecutive complete cycles of the Fig. 2 record.
+touchdown kinetic-energy ratio. Mean +- 1 SD over ten consecutive complete cycles of the Fig. 3 record.
 
-Here: the Fig. 2 protocol (play actuation, start (0, 0, 1.0) m, command 1.2 m, same seed, so the
-first 15 s are Fig. 2's record) run for 20 s. For each of ten consecutive cycles from t = 2 s:
+Here: the Fig. 3 protocol (play actuation, start (0, 0, 1.0) m, command 1.2 m, same seed, so the
+first 15 s are Fig. 3's record) run for 20 s. For each of ten consecutive cycles from t = 2 s:
 apex = maximum of z in the flight phase (warphop.metrics.apexes), maximum compression = maximum
 of q_s in the stance that follows; the phase axis is normalised apex (0 %) -> maximum compression
 (100 %), v_z is interpolated onto 101 phase points. The touchdown velocity is the COM vertical

@@ -1,4 +1,4 @@
-"""Fig. 4 of the paper: commanded apex-height tracking at 0.8, 1.0, 1.2 and 1.4 m, 20 apexes each.
+"""Fig. 5 of the paper: commanded apex-height tracking at 0.8, 1.0, 1.2 and 1.4 m, 20 apexes each.
 
     python experiments/fig4_apex_tracking.py               # full: 30 s per height, first 20 apexes after 2 s
     python experiments/fig4_apex_tracking.py --test        # 5 s (seconds)

@@ -1,4 +1,4 @@
-"""Figs. 5 and 6 of the paper: target-centred landing positions and paired radial landing-error box plots.
+"""Figs. 6 and 7 of the paper: target-centred landing positions and paired radial landing-error box plots.
 
     python experiments/fig5_landing.py              # full: 20 trials per height per stack, 0.8-1.4 m
     python experiments/fig5_landing.py --test       # 3 trials per height, short records (seconds)
@@ -119,7 +119,7 @@ def figures(res: dict, out) -> None:
     fig.savefig(out / "fig5_landing.png", dpi=120)
     plt.close(fig)
 
-    # Fig. 6: PID left, PPO right within each height pair
+    # Fig. 7: PID left, PPO right within each height pair
     order = [lab for lab in labels if lab == "PID"] + [lab for lab in labels if lab != "PID"]
     fig, ax = plt.subplots(figsize=(7.5, 4.2))
     data, pos, cols = [], [], []

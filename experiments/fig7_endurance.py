@@ -1,4 +1,4 @@
-"""Fig. 7 of the paper: endurance from a full battery to physical failure (PPO hopping, PID hopping, PID hovering).
+"""Fig. 8 of the paper: endurance from a full battery to physical failure (PPO hopping, PID hopping, PID hovering).
 
     python experiments/fig7_endurance.py                  # full: from soc 1 (about 15-20 min simulated per condition)
     python experiments/fig7_endurance.py --test           # from soc 0.01, at most 20 s simulated (seconds)
@@ -27,7 +27,7 @@ The voltage curve is the midpoint of the upper and lower terminal-voltage envelo
 (several hop cycles); the end voltage is that midpoint over the last 5 s before failure. The time
 the 1 s mean terminal voltage first falls below the 3.0 V reference is reported too.
 
-Conditions: PPO hopping and PID hopping at the Fig. 2 protocol (start (0, 0, 1.0) m, command
+Conditions: PPO hopping and PID hopping at the Fig. 3 protocol (start (0, 0, 1.0) m, command
 1.2 m; play actuation), PID hovering at (0, 0, 1.0) m with the cascaded hover PID of
 experiments/_hover.py (the paper gives no hover gains), starting in hover.
 

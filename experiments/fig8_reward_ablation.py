@@ -1,4 +1,4 @@
-"""Fig. 8 of the paper: reward-module ablation (Full, No Energy, No Efficiency) over training seeds 42-46.
+"""Fig. 9 of the paper: reward-module ablation (Full, No Energy, No Efficiency) over training seeds 42-46.
 
     python experiments/fig8_reward_ablation.py                    # full: 3 variants x 5 seeds, cpu preset (hours on 2 cores)
     python experiments/fig8_reward_ablation.py --test             # 1 PPO iteration on 8 envs, seeds 42, 43 (seconds)

@@ -1,9 +1,9 @@
-"""Fig. 9 of the paper beside ours: prediction-level validation of the history-aware power estimator.
+"""Fig. 10 of the paper beside ours: prediction-level validation of the history-aware power estimator.
 
     python experiments/fig9_estimator.py            # full: 1754-sample 1.3 m hopping record, 1082-sample held-out record
     python experiments/fig9_estimator.py --test     # tiny records (seconds)
 
-Paper (§IV-G, Fig. 9): (A, B) on an independent 1.3 m record the static quartic scaled by the
+Paper (§IV-G, Fig. 10): (A, B) on an independent 1.3 m record the static quartic scaled by the
 label-informed beta_oracle = 1.35 has MAE 2.78 W overall and 11.63 W for P_elec >= 40 W, the
 history-aware estimator 1.46 and 4.04 W; (C) on a separate 1082-sample held-out record static
 D = 1..4 estimators reduce MAE from 5.78 to 3.71 W and saturate at 6.82 W RMSE, the history-aware

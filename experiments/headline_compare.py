@@ -6,7 +6,7 @@ on identical seeded starts.
     python experiments/headline_compare.py --randomize   # with the training's actuation randomisation
 
 Not a figure of the paper: the paper compares PPO with its hand-tuned PID (30.7 % less cycle power,
-49.8 % less F_z/(m g) in Fig. 2's runs); warphop adds the PID whose gains were tuned by gradients
+49.8 % less F_z/(m g) in Fig. 3's runs); warphop adds the PID whose gains were tuned by gradients
 through the differentiable simulator (``warphop pid-tune``, shipped as assets/pid_tuned.json).
 Runs warphop.compare.compare (``warphop compare``): every controller on the same seeded starts
 (rest at (0, 0, z0), z0 ~ U[0.8, 1.5] m) at each commanded height, metrics of warphop.metrics

@@ -11,7 +11,7 @@ the proxy's lower value reflects task failure, not economy).
 
 Here: Full and Power Proxy (reward power P_proxy = k sum_i u_i^2 of the delayed target command
 u_target[t-d], the signal the estimator reads; k from the estimator's record, `warphop power proxy
---write`, 22.66 W for the shipped estimator; paper 24.76 W) are trained per seed like Fig. 8 (the Full runs
+--write`, 22.66 W for the shipped estimator; paper 24.76 W) are trained per seed like Fig. 9 (the Full runs
 are shared with it through ``--runs-dir``) and evaluated under the ablation protocol: start at rest
 at (0, 0, 1.0) m, target (0, 0, 1.0) m, 15 s, play actuation. Sustained target hopping is
 ``warphop.metrics.SustainedCriterion`` (no fall, an apex at least every 1.5 s after 2 s, each

@@ -20,7 +20,7 @@ def test_controllers_see_identical_starts_and_the_outputs_are_written(tmp_path):
     assert not np.array_equal(a["p"][0], c["p"][0])
 
     # against the shipped results: the headline comparison (docs/figures/experiments/headline_compare,
-    # 1.0-1.5 m, 20 starts each) has both controllers sustain every start at 1.3 m; Fig. 2's shipped
+    # 1.0-1.5 m, 20 starts each) has both controllers sustain every start at 1.3 m; Fig. 3's shipped
     # ten-cycle record at 1.2 m (PPO 13.2 W, F_z/(m g) 0.431; PID 14.0 W, 0.442) sets cycle power and
     # thrust ratio within 5 % (they vary by about 2 % between 1.2 m and the 1.0-1.5 m mean)
     root = "docs/figures/experiments/"

@@ -255,7 +255,7 @@ def test_a_retrained_ablation_run_keeps_no_checkpoint_of_the_old_run(tmp_path):
 
 
 def test_jobs_of_one_run_folder_wait_for_each_other_and_run_folders_are_absolute(tmp_path):
-    """Two jobs of one run folder (the same variant and seed twice, or Fig. 8 and Table IV at once)
+    """Two jobs of one run folder (the same variant and seed twice, or Fig. 9 and Table IV at once)
     hold its lock one after the other; a relative run folder is refused (in a Ray worker it would
     resolve against the worker's copy of experiments/)."""
     import threading
@@ -359,7 +359,7 @@ def _differences(a, b, where="") -> list[str]:
 
 
 def test_fig8_on_a_two_worker_ray_cluster_matches_the_sequential_sweep(runner, tmp_path):
-    """Fig. 8's --test sweep (3 variants x 2 seeds) through a real local Ray cluster of 2 CPUs: the
+    """Fig. 9's --test sweep (3 variants x 2 seeds) through a real local Ray cluster of 2 CPUs: the
     jobs train and evaluate in Ray worker processes that import the job function from the shipped
     copy of experiments/, into fresh run folders, and the result equals the sequential sweep's
     field by field; only the fields in _NOT_COMPARED may differ."""
@@ -392,7 +392,7 @@ def test_fig9_estimator(runner):
     assert h["history_aware"]["n"] == 200
     for k in ("history_aware", "static_d1", "static_d4"):
         assert _finite(h[k]["mae"]) and 0 < h[k]["mae"] < h[k]["rmse"] + 1e-9
-    # the paper's ordering (Fig. 9c), which the shipped result reproduces (0.95 < 1.47 < 5.05 W):
+    # the paper's ordering (Fig. 10(C)), which the shipped result reproduces (0.95 < 1.47 < 5.05 W):
     # the history-aware estimator beats the static quartic, which beats the static linear map
     assert h["history_aware"]["mae"] < h["static_d4"]["mae"] < h["static_d1"]["mae"], h
     assert h["history_aware"]["mae"] < 2.0 and h["history_aware"]["r2"] > 0.9, h["history_aware"]  # paper 1.61 W

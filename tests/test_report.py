@@ -104,7 +104,7 @@ def test_table4_apex_error_is_judged_by_its_stated_tolerance():
 
 
 def test_the_report_prints_each_rows_tolerance_and_verdict(tmp_path):
-    """A constructed Fig. 7 result: the calibrated rows read "calibrated" at any value, a row beyond its
+    """A constructed Fig. 8 result: the calibrated rows read "calibrated" at any value, a row beyond its
     tolerance does not agree, and the summary carries the tolerance column."""
     res = {"experiment": "fig7_endurance", "mode": "test", "command": "python experiments/fig7_endurance.py --test",
            "config": {"battery_wh": 3.1},
@@ -121,11 +121,11 @@ def test_the_report_prints_each_rows_tolerance_and_verdict(tmp_path):
     text = out.read_text()
     summary = text[text.index("## Summary"):text.index("## Verdict rules")]
     assert "| result | quantity | paper | ours | tolerance | verdict |" in summary
-    assert "| Fig. 7 | pid-hop endurance | 11.49 min | 99.00 min | calibrated | calibrated |" in summary
-    assert "| Fig. 7 | pid-hover endurance | 3.580 min | 0.500 min | calibrated | calibrated |" in summary
+    assert "| Fig. 8 | pid-hop endurance | 11.49 min | 99.00 min | calibrated | calibrated |" in summary
+    assert "| Fig. 8 | pid-hover endurance | 3.580 min | 0.500 min | calibrated | calibrated |" in summary
     # the report's rule (0.15 V) wins over the 1.0 V the result wrote: 0.36 V off does not agree
-    assert "| Fig. 7 | ppo-hop end voltage | 2.240 V | 2.600 V | 0.15 V | close |" in summary
-    assert "| Fig. 7 | ppo-hop endurance | 18.16 min | 18.20 min | 10 % | agrees |" in summary
+    assert "| Fig. 8 | ppo-hop end voltage | 2.240 V | 2.600 V | 0.15 V | close |" in summary
+    assert "| Fig. 8 | ppo-hop endurance | 18.16 min | 18.20 min | 10 % | agrees |" in summary
     assert "16.26 W x 11.49 min" in text  # the calibration sentence, computed from the result's battery
 
 

@@ -175,7 +175,7 @@ def landing_errors(p: np.ndarray, contact: np.ndarray, target_xy) -> np.ndarray:
 
 
 def steady_excursion(t: np.ndarray, z: np.ndarray, t0: float = 2.0, t1: float = 15.0) -> float:
-    """Delta z_steady = P95 - P5 of z over t0 <= t <= t1 [m] (the ablation's Fig. 8 metric)."""
+    """Delta z_steady = P95 - P5 of z over t0 <= t <= t1 [m] (the ablation's Fig. 9 metric)."""
     t = np.asarray(t)
     m = (t >= t0) & (t <= t1 + 1e-9)
     if not m.any():

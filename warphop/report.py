@@ -41,21 +41,22 @@ def find_root() -> pathlib.Path:
     return pathlib.Path.cwd()
 
 
-# (name = script = result folder, paper reference, title, figures, sweep?)
+# (name = script = result folder, paper reference, title, figures, sweep?); a name's number is one
+# below the paper's figure number (docs/paper_map.md)
 EXPERIMENTS = [
-    ("fig2_power_cycles", "Fig. 2", "Electrical power and thrust over consecutive 1.2 m cycles",
+    ("fig2_power_cycles", "Fig. 3", "Electrical power and thrust over consecutive 1.2 m cycles",
      ["fig2_power_cycles.png"], False),
-    ("fig3_descent_velocity", "Fig. 3", "Descent velocity from apex to maximum compression",
+    ("fig3_descent_velocity", "Fig. 4", "Descent velocity from apex to maximum compression",
      ["fig3_descent_velocity.png"], False),
-    ("fig4_apex_tracking", "Fig. 4", "Commanded apex-height tracking", ["fig4_apex_tracking.png"], False),
-    ("fig5_landing", "Figs. 5, 6", "Target-centred landing accuracy", ["fig5_landing.png", "fig6_landing_error.png"],
+    ("fig4_apex_tracking", "Fig. 5", "Commanded apex-height tracking", ["fig4_apex_tracking.png"], False),
+    ("fig5_landing", "Figs. 6, 7", "Target-centred landing accuracy", ["fig5_landing.png", "fig6_landing_error.png"],
      False),
-    ("fig7_endurance", "Fig. 7", "Endurance from full battery to physical failure", ["fig7_endurance.png"], False),
-    ("fig8_reward_ablation", "Fig. 8", "Reward-module ablation (Full, No Energy, No Efficiency), seeds 42-46",
+    ("fig7_endurance", "Fig. 8", "Endurance from full battery to physical failure", ["fig7_endurance.png"], False),
+    ("fig8_reward_ablation", "Fig. 9", "Reward-module ablation (Full, No Energy, No Efficiency), seeds 42-46",
      ["fig8_reward_ablation.png"], True),
     ("table4_power_proxy", "Table IV", "Estimator-level ablation: Power Proxy, seeds 42-46",
      ["table4_power_proxy.png"], True),
-    ("fig9_estimator", "Fig. 9", "Power-estimator validation", ["fig9a_hopping.png", "fig9b_threshold.png",
+    ("fig9_estimator", "Fig. 10", "Power-estimator validation", ["fig9a_hopping.png", "fig9b_threshold.png",
                                                                  "fig9c_heldout.png"], False),
     ("headline_compare", "(warphop)", "PPO vs hand-tuned vs gradient-tuned PID", ["compare.png"], False),
 ]
@@ -138,9 +139,9 @@ class Rule:
 _REL = Rule("rel", 0.10, "default: no finer scale for this quantity (the paper gives single values or a "
                          "cycle-to-cycle SD; agrees within 10 %, close within 30 %)")
 _APEX = Rule("abs", 0.025, "0.025 m: the SD of the paper's apexes at one commanded height (0.021-0.028 m, "
-                           "Fig. 4); a smaller difference lies inside the scatter of a single apex")
+                           "Fig. 5); a smaller difference lies inside the scatter of a single apex")
 _CAP = ("the battery capacity, 3.1 Wh, is the paper's PID-hop cycle power times its endurance "
-        "(16.26 W x 11.49 min = 3.11 Wh, Fig. 2 and Fig. 7)")
+        "(16.26 W x 11.49 min = 3.11 Wh, Fig. 3 and Fig. 8)")
 _HOVER = ("the plant is calibrated to draw 50 W at hover (u = 0.669) and, with the 3.1 Wh battery, to drain "
           "in a few minutes of PID hover (paper 3.58 min; docs/power.md)")
 
@@ -158,12 +159,12 @@ RULES: list[tuple[str, str, Rule]] = [
     ("fig4_apex_tracking", "PPO max |mean apex error|", Rule("upper", None, "the paper's number is a bound "
      "(every height within 0.055 m): agrees at or below it, close up to 1.3 times it")),
     ("fig5_landing", "PID median landing error", Rule("abs", 0.03, "a choice: 0.03 m; the paper's medians "
-     "(Fig. 6) span 0.05-0.25 m over heights and controllers and come without an uncertainty")),
+     "(Fig. 7) span 0.05-0.25 m over heights and controllers and come without an uncertainty")),
     ("fig5_landing", "PPO median landing error", Rule("abs", 0.03, "as PID median landing error")),
     ("fig5_landing", "PID largest landing error", Rule("abs", 0.1, "a choice: the paper's 'errors up to 0.40 m' "
      "is a rounded phrase")),
     ("fig7_endurance", "pid-hop endurance", Rule("calibrated", None, _CAP + ": with the paper's PID power the "
-     "simulated endurance would equal the paper's by construction, so the row restates Fig. 2's PID power")),
+     "simulated endurance would equal the paper's by construction, so the row restates Fig. 3's PID power")),
     ("fig7_endurance", "pid-hover endurance", Rule("calibrated", None, _HOVER)),
     ("fig7_endurance", "ppo-hop endurance", _REL),
     ("fig7_endurance", "ppo-hop end voltage", Rule("abs", 0.15, "a choice: 0.15 V; the paper's end voltages "
@@ -498,7 +499,7 @@ def _ocv_range():
         return None
 
 
-PAPER_PID_HOP_W = 16.26  # the paper's PID cycle power at 1.2 m (Fig. 2), which sized the battery
+PAPER_PID_HOP_W = 16.26  # the paper's PID cycle power at 1.2 m (Fig. 3), which sized the battery
 
 
 def _calibration(root: pathlib.Path) -> dict:

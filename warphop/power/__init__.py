@@ -1,4 +1,4 @@
-"""Electrical plant, power bench and the history-aware power estimator (paper Sec. II-G, Fig. 9).
+"""Electrical plant, power bench and the history-aware power estimator (paper Sec. II-G, Fig. 10).
 
 * :mod:`warphop.power.plant` -- the plant (brushed DC motors + 1S LiPo) on Warp, read from the
   asset's ``/Hopper/Power`` prim: :class:`PowerPlant` for the simulator, :func:`run_pwm_series`

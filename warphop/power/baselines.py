@@ -1,4 +1,4 @@
-"""Static (memoryless) power estimators of paper Sec. II-N and the metrics of Fig. 9.
+"""Static (memoryless) power estimators of paper Sec. II-N and the metrics of Fig. 10.
 
 Symmetric-additive polynomial of maximum degree D with coefficients shared by the motors:
 
@@ -6,7 +6,7 @@ Symmetric-additive polynomial of maximum degree D with coefficients shared by th
 
 For each D, ridge strengths from a fixed grid are fitted on the first 85% of the fitting record
 and the one with the lowest MAE on its last 15% is kept (the model fitted on the 85%, no refit);
-the intercept is not penalised. ``beta_oracle`` is the label-informed amplitude scale of Fig. 9(A):
+the intercept is not penalised. ``beta_oracle`` is the label-informed amplitude scale of Fig. 10(A):
 the MAE-optimal beta for beta * P_4 on the record it is evaluated on (a weighted median).
 """
 

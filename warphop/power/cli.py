@@ -143,9 +143,9 @@ def add_power_subcommands(subparsers) -> argparse.ArgumentParser:
     subparsers object; each leaf sets ``func(args) -> int``."""
     from warphop.cli import _finite_floats, _positive_int
 
-    p = subparsers.add_parser("power", help="electrical plant bench, history-aware power estimator, Fig. 9, Power Proxy",
+    p = subparsers.add_parser("power", help="electrical plant bench, history-aware power estimator, Fig. 10, Power Proxy",
                               description="Electrical plant bench, history-aware power estimator (paper Sec. II-G), "
-                                          "its validation (Fig. 9) and the Power Proxy constant. See docs/power.md.")
+                                          "its validation (Fig. 10) and the Power Proxy constant. See docs/power.md.")
     sub = p.add_subparsers(dest="power_command", required=True)
 
     b = sub.add_parser("bench", help="run the paper's 36-transition bench protocol on the plant, write a CSV log")
@@ -172,14 +172,14 @@ def add_power_subcommands(subparsers) -> argparse.ArgumentParser:
     t.add_argument("--json", action="store_true")
     t.set_defaults(func=cmd_train)
 
-    v = sub.add_parser("validate", help="reproduce Fig. 9 (A, B, C) on plant records the estimator never saw")
+    v = sub.add_parser("validate", help="reproduce Fig. 10 (A, B, C) on plant records the estimator never saw")
     v.add_argument("--estimator", default=None, help="checkpoint (default: the shipped assets/power_estimator.pt)")
     v.add_argument("--fit-data", default=None, help="fitting record for the static baselines (default: regenerate "
                                                      "the estimator's own training bench from its seed)")
     v.add_argument("--out-dir", default="out/power_validation")
     v.add_argument("--test", action="store_true", help="tiny records (smoke test)")
     v.add_argument("--no-plots", action="store_true")
-    v.add_argument("--json", action="store_true", help="print the Fig. 9 table as JSON")
+    v.add_argument("--json", action="store_true", help="print the Fig. 10 table as JSON")
     v.set_defaults(func=cmd_validate)
 
     c = sub.add_parser("calibrate", help="the plant's calibration figures (thrust map, spin-up, hover power, transient)")

@@ -1,13 +1,13 @@
-"""Plant records the estimator never saw (Fig. 9 validation) and a scripted hopping controller.
+"""Plant records the estimator never saw (Fig. 10 validation) and a scripted hopping controller.
 
-* :func:`hopping_record` -- the "independent 1.3 m hopping record" of Fig. 9(A). A scripted,
+* :func:`hopping_record` -- the "independent 1.3 m hopping record" of Fig. 10(A). A scripted,
   height-regulated pulse controller makes the hops, so the record depends on no trained policy:
   u = 0 in stance until the body moves up (positive rebound velocity, as the paper's PID), then a
   pulse at u = 0.9 whose length adapts once per cycle to the last apex error, then u = 0.15 in
   flight until touchdown. It runs in :class:`warphop.Simulator`; the PWM at the motors (the target command
   delayed by the motor delay, 3 steps) drives the plant; the plant is logged like the bench and
   resampled at 20 ms.
-* :func:`heldout_record` -- the separate held-out record of Fig. 9(C): a different protocol (random
+* :func:`heldout_record` -- the separate held-out record of Fig. 10(C): a different protocol (random
   PWM levels in [0, 850] counts with random 0.2-1.5 s holds and the bench's perturbations), a
   different seed, 1082 samples (paper: 1,082).
 

@@ -1,4 +1,4 @@
-"""Fig. 9 of the paper on plant records the estimator never saw.
+"""Fig. 10 of the paper on plant records the estimator never saw.
 
 (A) independent 1.3 m hopping record: measured P_elec vs the history-aware estimator vs the static
     quartic scaled by the label-informed beta_oracle; (B) MAE over samples with P_elec >= P_th;
