@@ -3,7 +3,7 @@ fig8_reward_ablation.py and table4_power_proxy.py and dispatched by _sweep.run_j
 
 One job = one (variant, seed): train with warphop.rl.runner.train (a preset plus overrides) into
 ``<runs_dir>/<variant>_s<seed>/``, then evaluate the final policy under the ablation protocol of
-paper §II-M: start level and motionless at (0, 0, 1.0) m, command (0, 0, 1.0) m, play actuation
+paper §II-L: start level and motionless at (0, 0, 1.0) m, command (0, 0, 1.0) m, play actuation
 (delay 3 steps, tau_m 0.125 s, unit effectiveness), 15 s, observation noise 0.01 (seeded).
 
 A finished run is reused when its resolved training config (config.json) is the one this job would

@@ -1,4 +1,4 @@
-"""Deployment in simulation (paper §II-P): the same controllers on simulator truth and on estimated state.
+"""Deployment in simulation (paper §II-M): the same controllers on simulator truth and on estimated state.
 
     python experiments/estimated_vs_truth.py            # full: 15 s, 8 environments, every available controller
     python experiments/estimated_vs_truth.py --test     # 3 s, 1 environment, scripted only (smoke test)

@@ -7,7 +7,7 @@
     python experiments/ppo_levers.py --threads 2           # torch threads (default 1; 2 only on an idle machine:
                                                            # two threads on a busy 2-core box run ~10x slower)
 
-Not a figure of the paper: the measurement behind the training recipe (paper §II-J trains PPO on
+Not a figure of the paper: the measurement behind the training recipe (paper §II-E trains PPO on
 the reward of §II-F to §II-I; Table II's budget needs a GPU). Every arm starts from the same actor,
 ``assets/policy/pid_clone.pt`` (the behaviour clone of the hand-tuned PID), trains the critic
 alone for the first iterations, then runs PPO on the paper's reward with one lever changed

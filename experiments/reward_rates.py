@@ -6,7 +6,7 @@ the energy-efficient hop?
 
 Not a figure of the paper: a check of its reward (eq. 17-18, Table III, §II-F to §II-I) on this
 model. Each controller acts in ``HopperEnv`` (the PPO env: the training reset distribution at
-curriculum difficulty 0, the actuation randomisation of §II-M, estimated power) without extra
+curriculum difficulty 0, the actuation randomisation of §II-L, estimated power) without extra
 noise; the PIDs act from simulator truth. The reward of every step is summed by term over the
 environments that have not fallen, divided by their time alive. Controllers: the hand-tuned PID,
 the gradient-tuned PID (``assets/pid_tuned.json``), two PIDs whose pulse is timed for efficiency

@@ -1,4 +1,4 @@
-"""The Power Proxy ablation (paper §II-L): k is fitted on the signal both arms read, the delayed
+"""The Power Proxy ablation (paper §II-J): k is fitted on the signal both arms read, the delayed
 target command u_target[t-d] the ESCs see; it is stored in the estimator's record and read from
 there; on fresh commands the proxy and the estimator agree in the sense k was fitted for."""
 

@@ -1,4 +1,4 @@
-"""Safety supervisor (paper §II-P): each rule zeroes the PWM when, and only when, it should.
+"""Safety supervisor (paper §II-M): each rule zeroes the PWM when, and only when, it should.
 
 Unit tests drive :class:`SafetySupervisor` with synthetic inputs; the fault-injection tests run
 the whole estimated loop (scripted hopper, motion-capture dropouts off so the timing is exact)

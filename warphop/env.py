@@ -1,4 +1,4 @@
-"""Vectorised hopping environment for PPO (paper §II-D to §II-J, §II-M), an rsl-rl-lib ``VecEnv``.
+"""Vectorised hopping environment for PPO (paper §II-D to §II-J, §II-L), an rsl-rl-lib ``VecEnv``.
 
 Per control step (10 ms), with everything on the simulator's device:
 
@@ -9,7 +9,7 @@ Per control step (10 ms), with everything on the simulator's device:
    command (k from the estimator's record, computed on that signal: ``warphop power proxy``);
 3. one fused physics launch (``Simulator.step``);
 4. one reward launch (``kernels/env.py``): every term of eq. 17-18, terminations;
-5. resets of terminated / timed-out environments (curriculum of §II-M; actuation randomisation of
+5. resets of terminated / timed-out environments (curriculum of §II-L; actuation randomisation of
    §II-C drawn from the asset's :class:`~warphop.actuation.ActuationDistribution`);
 6. one observation launch (``kernels/observation.py``): the 37-d o_t with N(0, 0.01^2) noise.
 
@@ -43,13 +43,13 @@ __all__ = ["EnvConfig", "HopperEnv", "VARIANTS", "ACTUATION_FIELDS", "make_rewar
            "resolve_actuation"]
 
 VARIANTS = ("full", "no_energy", "no_efficiency", "power_proxy")
-"""The paper's ablations (§II-L): Full, No Energy (w_E = w_A = 0), No Efficiency
+"""The paper's ablations (§II-J): Full, No Energy (w_E = w_A = 0), No Efficiency
 (lambda_P = lambda_air = lambda_hov = 0), Power Proxy (P_hat = k sum u_i^2)."""
 
 
 @dataclasses.dataclass
 class EnvConfig:
-    """Every number of the env; defaults are the paper's (Table II, Table III, §II-F to §II-M)."""
+    """Every number of the env; defaults are the paper's (Table II, Table III, §II-F to §II-L)."""
 
     num_envs: int = 4096
     """Parallel environments (Table II: 4096)."""
@@ -58,7 +58,7 @@ class EnvConfig:
     obs_noise_std: float = 0.01
     """Std of the zero-mean Gaussian noise added to every observation entry (§II-D)."""
     variant: Literal["full", "no_energy", "no_efficiency", "power_proxy"] = "full"
-    """Reward ablation (§II-L)."""
+    """Reward ablation (§II-J)."""
     seed: int = 0
     """Seeds resets, randomisation and observation noise (actions are seeded by the trainer)."""
     device: str = "cpu"
@@ -74,7 +74,7 @@ class EnvConfig:
     substeps: int = 8
     """Physics substeps per control step."""
 
-    # --- reset distribution and curriculum (§II-M, Table II) ---
+    # --- reset distribution and curriculum (§II-L, Table II) ---
     target_z_range: tuple[float, float] = (1.0, 1.5)
     """Commanded apex height z* [m], uniform."""
     init_z_range: tuple[float, float] = (0.8, 1.5)
@@ -229,7 +229,7 @@ def make_reward_params(cfg: EnvConfig, dt: float, g: float) -> RewardParams:
 
 
 def curriculum_difficulty(step: int, total_steps: int, start: float = 0.4, end: float = 0.8) -> float:
-    """Difficulty in [0, 1]: 0 through ``start`` of training, linear to 1 at ``end``, then 1 (§II-M).
+    """Difficulty in [0, 1]: 0 through ``start`` of training, linear to 1 at ``end``, then 1 (§II-L).
 
     ``total_steps`` <= 0 means no schedule (difficulty 1).
     """
@@ -455,7 +455,7 @@ class HopperEnv(VecEnv):
         return lo + (hi - lo) * torch.rand((k, *shape), generator=self.gen, device=self.device)
 
     def _reset_envs(self, ids: torch.Tensor) -> None:
-        """New episode for ``ids``: target, start, attitude, randomisation, buffers (§II-M)."""
+        """New episode for ``ids``: target, start, attitude, randomisation, buffers (§II-L)."""
         c, k, dev = self.cfg, ids.numel(), self.device
         diff = self.difficulty
         z_t = self._uniform(k, *c.target_z_range)

@@ -706,7 +706,7 @@ def _deployment_section(root: pathlib.Path, rel) -> list[str]:
     if not p.is_file():
         return []
     d = json.loads(p.read_text())
-    lines = ["## Deployment in simulation (paper §II-P): controllers on truth vs on estimated state", "",
+    lines = ["## Deployment in simulation (paper §II-M): controllers on truth vs on estimated state", "",
              "Command: `python experiments/estimated_vs_truth.py --controller scripted,pid,onnx --estimators auto,eskf "
              f"--out-dir docs/figures/deployment` (docs/deployment.md, §7; its committed output `{rel(p)}`). "
              f"Protocol: {json.dumps(d.get('protocol', {}))}.", "",

@@ -1,4 +1,4 @@
-"""Deployment stack in simulation (paper §II-P, §III-A): sensor models, the 15-state ESKF with
+"""Deployment stack in simulation (paper §II-M, §III-A): sensor models, the 15-state ESKF with
 delayed-update replay, the PID stack's estimator, spring reconstruction, the safety supervisor,
 and :class:`EstimatedController`, which runs any controller on estimated state.
 

@@ -1,4 +1,4 @@
-"""Typed configuration of the deployment stack (paper §II-P, §III-A): sensors, filters, safety, faults.
+"""Typed configuration of the deployment stack (paper §II-M, §III-A): sensors, filters, safety, faults.
 
 Every config is a flat dataclass (no nesting) with a docstring per field giving its unit and where
 the default comes from: "paper" (the seed paper), "datasheet" (MPU6050 / Vicon public figures) or
@@ -157,7 +157,7 @@ class EskfConfig:
 
 @dataclasses.dataclass
 class SpringConfig:
-    """Spring state and contact reconstructed from the estimated pose (paper §II-P)."""
+    """Spring state and contact reconstructed from the estimated pose (paper §II-M)."""
 
     contact_height: float | None = None
     """Contact if the estimated COM height is below this [m]; None: the asset's foot offset
@@ -201,7 +201,7 @@ class PidEstimatorConfig:
 
 @dataclasses.dataclass
 class SafetyConfig:
-    """Rules that zero the PWM (paper §II-P): three unhealthy samples, IMU age above 50 ms, or a
+    """Rules that zero the PWM (paper §II-M): three unhealthy samples, IMU age above 50 ms, or a
     command/radio fault. A sample is one 200 Hz filter tick; it is unhealthy when any of the
     checks below fails (see docs/deployment.md)."""
 

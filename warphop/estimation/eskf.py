@@ -1,4 +1,4 @@
-"""15-state error-state Kalman filter with buffered delayed-update replay (paper §II-P).
+"""15-state error-state Kalman filter with buffered delayed-update replay (paper §II-M).
 
 Nominal state per environment: position p and velocity v (world) [m, m/s], orientation q
 (w, x, y, z, body -> world), gyro bias b_g [rad/s], accelerometer bias b_a [m/s^2]. Error state

@@ -1,4 +1,4 @@
-"""Safety supervisor (paper §II-P): "three unhealthy samples, IMU age above 50 ms, or
+"""Safety supervisor (paper §II-M): "three unhealthy samples, IMU age above 50 ms, or
 command/radio faults zero PWM". Vectorised per environment.
 
 Rules, evaluated every filter tick (5 ms) except the command rule (every command):

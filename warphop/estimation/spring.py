@@ -1,4 +1,4 @@
-"""Spring state and contact from the estimated pose (paper §II-P "geometry-reconstructed spring
+"""Spring state and contact from the estimated pose (paper §II-M "geometry-reconstructed spring
 state", "contact uses z_t < 0.295 m").
 
 The leg slides along the body -Z axis; its foot contact point sits at ``p + R (0, 0, q_s - f)``

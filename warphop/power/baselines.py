@@ -1,4 +1,4 @@
-"""Static (memoryless) power estimators of paper Sec. II-N and the metrics of Fig. 10.
+"""Static (memoryless) power estimators of paper Sec. II-K and the metrics of Fig. 10.
 
 Symmetric-additive polynomial of maximum degree D with coefficients shared by the motors:
 

@@ -1,4 +1,4 @@
-"""The Power Proxy constant k of the estimator-level ablation (paper §II-L).
+"""The Power Proxy constant k of the estimator-level ablation (paper §II-J).
 
 P_proxy = k sum_i u_i^2, where u is the **delayed target command u_target[t-d]**, the PWM the ESCs
 see: the same signal the history-aware estimator reads in the env (``HopperEnv.power_input``), so

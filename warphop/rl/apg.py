@@ -107,9 +107,9 @@ class APGConfig:
     episode_s: float = 15.0
     """Episodes restart after this long (checked between windows) [s]."""
     target_z_range: tuple[float, float] = (1.0, 1.5)
-    """Commanded apex heights [m] (§II-M)."""
+    """Commanded apex heights [m] (§II-L)."""
     init_z_range: tuple[float, float] = (0.8, 1.5)
-    """Drop heights [m] (§II-M)."""
+    """Drop heights [m] (§II-L)."""
     randomize: bool = True
     """Delay, tau_m and effectiveness drawn per episode from the asset's actuation distribution
     (``asset.actuation``, §II-C), as in training; False = its nominal values."""

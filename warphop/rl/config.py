@@ -86,7 +86,7 @@ class TrainConfig:
     variant: Literal["full", "no_energy", "no_efficiency", "power_proxy"] = "full"
     """Reward ablation of the env."""
     curriculum_max: float = 1.0
-    """Cap on the env's curriculum difficulty (``EnvConfig.curriculum_max``; 1 = the paper's §II-M)."""
+    """Cap on the env's curriculum difficulty (``EnvConfig.curriculum_max``; 1 = the paper's §II-L)."""
     seed: int = 42
     """Seeds torch (actions, initialisation) and the env (resets, noise)."""
     device: str = "cpu"

@@ -112,7 +112,7 @@ class RewardTuneConfig:
     contact_smooth: float = 0.0
     """Smooth surrogate of c_t = 1[q_s > 2 mm] in the airborne terms [m] (0 = the simulator's flag)."""
     target_z_range: tuple[float, float] = (1.0, 1.5)
-    """Commanded apex heights [m] (training range, §II-M)."""
+    """Commanded apex heights [m] (training range, §II-L)."""
     init_z_range: tuple[float, float] = (0.8, 1.5)
     """Drop heights of the starts [m]."""
     randomize: bool = True
