@@ -4,7 +4,7 @@ the energy-efficient hop?
     python experiments/reward_rates.py             # 256 envs x 5 s per controller, seed 3 (about a minute)
     python experiments/reward_rates.py --test      # 16 envs x 0.5 s (seconds)
 
-Not a figure of the paper: a check of its reward (eq. 17-18, Table III, §II-F to §II-I) on this
+Not a figure of the paper: a check of its reward (eq. 20-21, Table III, §II-F to §II-I) on this
 model. Each controller acts in ``HopperEnv`` (the PPO env: the training reset distribution at
 curriculum difficulty 0, the actuation randomisation of §II-L, estimated power) without extra
 noise; the PIDs act from simulator truth. The reward of every step is summed by term over the

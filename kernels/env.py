@@ -1,8 +1,8 @@
-"""Reward and termination kernels of the hopping env (paper §II-F, §II-H, §II-I, Table III, eq. 17-18).
+"""Reward and termination kernels of the hopping env (paper §II-F, §II-H, §II-I, Table III, eq. 20-21).
 
 One launch per control step computes every reward term of every environment from the new state.
 Weights and thresholds enter through :class:`RewardParams` (built from ``EnvConfig``); each term's
-*contribution* (already weighted, and multiplied by dt where eq. 18 does) is written to its own
+*contribution* (already weighted, and multiplied by dt where eq. 21 does) is written to its own
 column so the env can log ``Episode_Reward/<term>`` and the reward-weight tuner can take the
 per-term returns.
 """
@@ -22,11 +22,11 @@ NUM_TERMS = wp.constant(len(TERM_NAMES))
 
 @wp.struct
 class RewardParams:
-    """Weights (signed as they enter eq. 17-18) and scales of the reward terms."""
+    """Weights (signed as they enter eq. 20-21) and scales of the reward terms."""
 
-    dt: float  # control step [s]; eq. 18 multiplies the rate-like terms by it
+    dt: float  # control step [s]; eq. 21 multiplies the rate-like terms by it
     g: float  # gravity magnitude [m/s^2] (specific energy)
-    # baseline weights, eq. 17 (signs included)
+    # baseline weights, eq. 20 (signs included)
     w_surv: float
     w_dxy: float
     w_dz: float
@@ -48,13 +48,13 @@ class RewardParams:
     xy_err_cap: float  # 1 m
     term_z: float  # 0.05 m
     term_tilt: float  # 0.5 (q_x^2 + q_y^2)
-    # Energy-Manifold Shaping, eq. 9-12
+    # Energy-Manifold Shaping, eq. 10-14
     w_E: float
     sigma_E: float
     w_A: float
     sigma_z: float
     sigma_v: float
-    # Efficiency Shaping, eq. 15
+    # Efficiency Shaping, eq. 18
     lambda_P: float
     lambda_air: float
     lambda_hov: float
@@ -85,7 +85,7 @@ def hop_reward(
     reward: wp.array(dtype=float),
     terminated: wp.array(dtype=wp.bool),
 ):
-    """Reward R_t (eq. 18) of the transition into the state given, per environment.
+    """Reward R_t (eq. 21) of the transition into the state given, per environment.
 
     ``action`` is a_t (num_envs, 4) in [-1, 1]; ``action_hist`` (num_envs, 20) still holds
     a_{t-5..t-1} (its last four columns are a_{t-1}); ``power_hat`` the estimated electrical power
@@ -131,14 +131,14 @@ def hop_reward(
     progress = wp.clamp(d_xy_prev[i] - d_xy, -1.0, 1.0)
     d_xy_prev[i] = d_xy
 
-    # --- Energy-Manifold Shaping (eq. 9-12) ---
+    # --- Energy-Manifold Shaping (eq. 10-14) ---
     vz = v[2]
     eps = P.g * wp.max(z, 0.0) + 0.5 * vz * vz
     eps_star = P.g * tgt[2]
     r_E = P.w_E * wp.exp(-wp.abs(eps - eps_star) / P.sigma_E)
     r_A = P.w_A * wp.exp(-wp.abs(z - tgt[2]) / P.sigma_z) * wp.exp(-wp.abs(vz) / P.sigma_v)
 
-    # --- Efficiency Shaping (eq. 15) ---
+    # --- Efficiency Shaping (eq. 18) ---
     ph = power_hat[i]
     air = 1.0 - c
     hov = 0.0
@@ -162,8 +162,8 @@ def hop_reward(
     terms[i, 13] = -dt * P.lambda_P * ph
     terms[i, 14] = -dt * P.lambda_air * air * ph
     terms[i, 15] = -dt * P.lambda_hov * air * hov
-    terms[i, 16] = P.w_progress * progress  # eq. 18: outside the dt bracket
-    terms[i, 17] = P.w_term * term  # eq. 18: outside the dt bracket
+    terms[i, 16] = P.w_progress * progress  # eq. 21: outside the dt bracket
+    terms[i, 17] = P.w_term * term  # eq. 21: outside the dt bracket
     total = float(0.0)
     for k in range(NUM_TERMS):
         total += terms[i, k]

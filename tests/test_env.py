@@ -149,15 +149,15 @@ def test_hover_lazy_goal_and_termination_fire_on_their_thresholds(env):
         assert bool(env.terminated[0]) == dead
 
 
-# (contact c_t, z [m], v_z [m/s]): every combination of the gates of eq. 15 ((1 - c_t), z > z_hov,
-# |v_z| < v_hov) and of the max(z, 0) of eq. 9, the COM below the ground included
+# (contact c_t, z [m], v_z [m/s]): every combination of the gates of eq. 18 ((1 - c_t), z > z_hov,
+# |v_z| < v_hov) and of the max(z, 0) of eq. 10, the COM below the ground included
 GATE_CASES = [
     (1.0, 0.80, 0.10),    # in contact above z_hov and slow: the (1 - c) gate silences hover and air power
     (0.0, 0.80, 0.10),    # airborne, above z_hov, slow: every efficiency term fires
     (0.0, 0.80, -0.30),   # airborne above z_hov but |v_z| >= v_hov: no hover penalty
     (0.0, 0.50, 0.10),    # airborne, slow, below z_hov: no hover penalty
     (1.0, 0.56, -0.24),   # in contact just above z_hov and just under v_hov: still silenced
-    (0.0, -0.02, -1.20),  # airborne with the COM below the ground: eq. 9 takes max(z, 0) = 0
+    (0.0, -0.02, -1.20),  # airborne with the COM below the ground: eq. 10 takes max(z, 0) = 0
     (1.0, -0.02, -1.20),  # the same in contact
     (1.0, 0.03, 0.00),    # in contact at 3 cm: no clamp (z > 0), terminated (z < 0.05 m)
 ]
@@ -165,7 +165,7 @@ GATE_CASES = [
 
 @pytest.mark.parametrize("c,z,vz", GATE_CASES)
 def test_energy_and_efficiency_terms_at_every_gate_against_the_paper(env, c, z, vz):
-    """Eq. 9-12 (energy manifold, apex anchor) and eq. 15 (power, airborne power, airborne
+    """Eq. 10-14 (energy manifold, apex anchor) and eq. 18 (power, airborne power, airborne
     near-stationarity) by hand, with the paper's constants (§II-F, §II-H), for states that combine
     contact with z above z_hov and with z below 0."""
     dt, P_hat, z_star = env.dt, 17.25, 1.3
@@ -174,14 +174,14 @@ def test_energy_and_efficiency_terms_at_every_gate_against_the_paper(env, c, z, 
     env.power_hat[3] = P_hat
     env.compute_reward(env.state)
     got = dict(zip(TERM_NAMES, env.terms[3].tolist()))
-    eps = G * max(z, 0.0) + 0.5 * vz * vz  # eq. 9
+    eps = G * max(z, 0.0) + 0.5 * vz * vz  # eq. 10
     airborne = 1.0 - c
     hovering = 1.0 if (z > 0.55 and abs(vz) < 0.25) else 0.0  # z_hov = 0.55 m, v_hov = 0.25 m/s
     dead = z < 0.05
     want = {
-        "energy_manifold": dt * 12.0 * math.exp(-abs(eps - G * z_star) / 2.0),  # eq. 11: w_E = 12, sigma_E = 2
-        "apex_anchor": dt * 8.0 * math.exp(-abs(z - z_star) / 0.18) * math.exp(-abs(vz) / 0.35),  # eq. 12
-        "power": -dt * 0.08 * P_hat,  # eq. 15, lambda_P
+        "energy_manifold": dt * 12.0 * math.exp(-abs(eps - G * z_star) / 2.0),  # eq. 13: w_E = 12, sigma_E = 2
+        "apex_anchor": dt * 8.0 * math.exp(-abs(z - z_star) / 0.18) * math.exp(-abs(vz) / 0.35),  # eq. 14
+        "power": -dt * 0.08 * P_hat,  # eq. 18, lambda_P
         "air_power": -dt * 0.6 * airborne * P_hat,  # lambda_air (1 - c)
         "hover": -dt * 12.0 * airborne * hovering,  # lambda_hov (1 - c) 1[z > z_hov] 1[|v_z| < v_hov]
         "termination": -10.0 if dead else 0.0,

@@ -1,4 +1,4 @@
-"""Features (eq. 14), temporal split, checkpoints, batched evaluator, the shipped estimator vs static
+"""Features (eq. 16), temporal split, checkpoints, batched evaluator, the shipped estimator vs static
 baselines, and the Power Proxy's reproducibility."""
 
 import json

@@ -93,7 +93,7 @@ def test_torch_reward_and_observation_match_the_env_kernels():
 
 
 def test_torch_reward_matches_the_env_kernel_at_every_gate():
-    """Crafted states that cross every gate of eq. 17-18 (contact with z above z_hov, z below 0,
+    """Crafted states that cross every gate of eq. 20-21 (contact with z above z_hov, z below 0,
     the lazy and goal thresholds, termination by height and by tilt, the hover window of |v_z|):
     the env's reward kernel and the differentiable mirror agree term by term."""
     import itertools

@@ -8,7 +8,7 @@ Per control step (10 ms), with everything on the simulator's device:
    history-aware power estimator or, for the Power Proxy ablation, P = k sum u_i^2 of the same
    command (k from the estimator's record, computed on that signal: ``warphop power proxy``);
 3. one fused physics launch (``Simulator.step``);
-4. one reward launch (``kernels/env.py``): every term of eq. 17-18, terminations;
+4. one reward launch (``kernels/env.py``): every term of eq. 20-21, terminations;
 5. resets of terminated / timed-out environments (curriculum of §II-L; actuation randomisation of
    §II-C drawn from the asset's :class:`~warphop.actuation.ActuationDistribution`);
 6. one observation launch (``kernels/observation.py``): the 37-d o_t with N(0, 0.01^2) noise.
@@ -139,7 +139,7 @@ class EnvConfig:
     v_hov: float = 0.25
     """Vertical speed below which the hopper counts as stationary [m/s]."""
 
-    # --- baseline terms, eq. 17-18 (weights as they enter the sum) ---
+    # --- baseline terms, eq. 20-21 (weights as they enter the sum) ---
     w_surv: float = 5.0
     """Survival."""
     w_dxy: float = 15.0
@@ -149,7 +149,7 @@ class EnvConfig:
     w_yaw: float = -7.0
     """Squared wrapped yaw error."""
     w_att: float = -20.0
-    """Near-ground attitude term r_att (eq. 16)."""
+    """Near-ground attitude term r_att (eq. 19)."""
     w_omega: float = -0.5
     """Squared body rate."""
     w_lazy: float = -10.0

@@ -39,7 +39,7 @@ def privileged_layout(history_len: int) -> dict[str, tuple[int, int, str]]:
         ("ang_vel_b", 3, "body angular velocity [rad/s]"),
         ("spring", 2, "compression q_s [m] and its rate [m/s]"),
         ("contact", 1, "c_t = 1[q_s > 0.002 m]"),
-        ("energy_error", 1, "g max(z, 0) + v_z^2 / 2 - g z* [m^2/s^2] (eq. 9)"),
+        ("energy_error", 1, "g max(z, 0) + v_z^2 / 2 - g z* [m^2/s^2] (eq. 10-11)"),
         ("target_z", 1, "commanded apex z* [m]"),
         ("motor_u", 4, "realized motor commands u_t in [0, 1]"),
         ("pending", 4 * history_len, "past targets u_target[t-1-j], j = 0..H-1, not yet or just applied"),

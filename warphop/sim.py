@@ -252,7 +252,7 @@ class State:
     * ``motor_u`` realized commands u_t in [0, 1]; ``motor_hist`` past targets, shape (num_envs, H):
       column j holds u_target of step t-1-j
     * outputs of the last step: ``rotor_thrust`` F_i [N], ``foot_p`` foot contact point, world [m],
-      ``contact`` c_t = 1[q_s > 0.002 m] (paper eq. 8), ``ground`` 1 if the foot touched the
+      ``contact`` c_t = 1[q_s > 0.002 m] (paper eq. 9), ``ground`` 1 if the foot touched the
       ground in the last substep
     * ``contact_vz``: the main body's COM vertical velocity [m/s] at the end of the step's first
       substep with foot contact, NaN if none had it (where a touchdown is read, the trajectory's

@@ -10,7 +10,7 @@ p, v               [T, N, 3]    main-body COM position [m] and velocity [m/s], w
 q                  [T, N, 4]    orientation quaternion (w, x, y, z)
 w                  [T, N, 3]    angular velocity, body frame [rad/s]
 qs, qsd            [T, N]       leg compression [m] and its rate [m/s]
-contact            [T, N]       c_t = 1[q_s > 0.002 m] (paper eq. 8)
+contact            [T, N]       c_t = 1[q_s > 0.002 m] (paper eq. 9)
 foot               [T, N, 3]    foot contact point, world [m]
 u_target, u        [T, N, 4]    target and realized motor commands in [0, 1]
 thrust             [T, N, 4]    rotor thrusts F_i [N]

@@ -4,7 +4,7 @@
   asset's ``/Hopper/Power`` prim: :class:`PowerPlant` for the simulator, :func:`run_pwm_series`
   for time series.
 * :mod:`warphop.power.bench` -- the paper's 36-transition bench protocol and the CSV log schema.
-* :mod:`warphop.power.features` -- the 49-d input of paper eq. 14.
+* :mod:`warphop.power.features` -- the 49-d input of paper eq. 16.
 * :mod:`warphop.power.estimator` -- the MLP, its training and the batched in-env evaluator.
 * :mod:`warphop.power.baselines`, :mod:`warphop.power.validate`, :mod:`warphop.power.proxy`.
 * :mod:`warphop.power.cli` -- ``add_power_subcommands(subparsers)`` for ``warphop power ...``.

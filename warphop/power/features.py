@@ -1,4 +1,4 @@
-"""The 49-d input of the history-aware power estimator (paper eq. 14).
+"""The 49-d input of the history-aware power estimator (paper eq. 16).
 
 For a command series u_t in [0, 1]^4 on the estimator's time base (20 ms, paper Sec. II-G):
 

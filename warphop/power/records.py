@@ -11,7 +11,7 @@
   PWM levels in [0, 850] counts with random 0.2-1.5 s holds and the bench's perturbations), a
   different seed, 1082 samples (paper: 1,082).
 
-Every record starts from a fully charged battery (soc = 1, consistent with s_0 = 0 of eq. 14).
+Every record starts from a fully charged battery (soc = 1, consistent with s_0 = 0 of eq. 16).
 """
 
 from __future__ import annotations

@@ -6,7 +6,7 @@ gradient comes from the simulator instead of from sampled returns. One iteration
 1. ``horizon`` control steps of ``num_envs`` hoppers from where the previous window stopped, on
    torch's graph through the closed loop of ``warphop.tuning.closed_loop.ClosedLoop`` (actor ->
    u_target -> delay -> estimator P_hat and ``Simulator.step`` through ``wp.Tape`` -> every reward
-   term of eq. 17-18, the env's reward);
+   term of eq. 20-21, the env's reward);
 2. actor loss L = -1 / (N H) sum_i [ sum_t gamma^t m_it R_it + gamma^H m_iH V'(s_iH) ], m the
    alive mask (a terminating step still earns its reward, nothing after it), V' the target
    critic at the window's end (on the graph: the state's gradient flows through it);

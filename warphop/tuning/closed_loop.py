@@ -2,7 +2,7 @@
 history-aware power estimator and the electrical plant, on torch's graph through the simulator.
 
 :meth:`ClosedLoop.step` is one control step (o_t, a_t, the delayed ESC command into the estimator,
-``Simulator.step`` through ``wp.Tape``, every reward term of eq. 17-18); :meth:`ClosedLoop.rollout`
+``Simulator.step`` through ``wp.Tape``, every reward term of eq. 20-21); :meth:`ClosedLoop.rollout`
 runs windows of it with the plant and the hop events that ``warphop reward-tune`` scores, and
 ``warphop train --algo apg`` (warphop/rl/apg.py) differentiates windows of it. The configuration it
 reads (``num_envs``, ``device``, target and drop ranges, ``randomize``, ``obs_noise_std``, the

@@ -12,9 +12,9 @@ readable torch.
 What is written in torch here mirrors a Warp kernel of the env, and the tests check they agree:
 
 * :func:`observation` = ``kernels/observation.py::compose_observation`` (the 37-d o_t);
-* :func:`reward_terms` = ``kernels/env.py::hop_reward`` (every term of eq. 17-18), with optional
+* :func:`reward_terms` = ``kernels/env.py::hop_reward`` (every term of eq. 20-21), with optional
   smooth surrogates for the indicator terms that would otherwise carry no gradient;
-* :class:`PowerFeatures` = ``warphop.power.estimator.BatchedPowerEstimator`` (eq. 14 features).
+* :class:`PowerFeatures` = ``warphop.power.estimator.BatchedPowerEstimator`` (eq. 16 features).
 
 Units: SI throughout; shapes (N, ...) with N environments.
 """
@@ -221,7 +221,7 @@ def reward_params(struct) -> dict:
 def reward_terms(P: dict, state: dict, contact: torch.Tensor, target: torch.Tensor, action: torch.Tensor,
                  prev_action: torch.Tensor, power_hat: torch.Tensor, d_xy_prev: torch.Tensor,
                  smooth: Smoothing | None = None, contact_threshold: float = 0.002):
-    """Every reward term's contribution (eq. 17-18) for the transition into ``state``.
+    """Every reward term's contribution (eq. 20-21) for the transition into ``state``.
 
     ``P``: the reward kernel's parameters by ``RewardParams`` field name (:func:`reward_params`;
     floats or 0-d tensors, e.g. the tuned ones as functions of their logs); ``contact`` (N,) c_t;
@@ -281,7 +281,7 @@ def reward_terms(P: dict, state: dict, contact: torch.Tensor, target: torch.Tens
 
 
 class PowerFeatures:
-    """The history-aware estimator's 49-d input (eq. 14), differentiable in the commands.
+    """The history-aware estimator's 49-d input (eq. 16), differentiable in the commands.
 
     Same index arithmetic as ``BatchedPowerEstimator`` (``stride = 0.02 s / dt`` samples per
     estimator step, history of ``L = stride * 24 + 1`` samples, s_t += 1e-4 sum u / stride), but the
