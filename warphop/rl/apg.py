@@ -6,7 +6,7 @@ gradient comes from the simulator instead of from sampled returns. One iteration
 1. ``horizon`` control steps of ``num_envs`` hoppers from where the previous window stopped, on
    torch's graph through the closed loop of ``warphop.tuning.closed_loop.ClosedLoop`` (actor ->
    u_target -> delay -> estimator P_hat and ``Simulator.step`` through ``wp.Tape`` -> every reward
-   term of eq. 17-18, the env's reward);
+   term of eq. 20-21, the env's reward);
 2. actor loss L = -1 / (N H) sum_i [ sum_t gamma^t m_it R_it + gamma^H m_iH V'(s_iH) ], m the
    alive mask (a terminating step still earns its reward, nothing after it), V' the target
    critic at the window's end (on the graph: the state's gradient flows through it);
@@ -107,9 +107,9 @@ class APGConfig:
     episode_s: float = 15.0
     """Episodes restart after this long (checked between windows) [s]."""
     target_z_range: tuple[float, float] = (1.0, 1.5)
-    """Commanded apex heights [m] (§II-M)."""
+    """Commanded apex heights [m] (§II-L)."""
     init_z_range: tuple[float, float] = (0.8, 1.5)
-    """Drop heights [m] (§II-M)."""
+    """Drop heights [m] (§II-L)."""
     randomize: bool = True
     """Delay, tau_m and effectiveness drawn per episode from the asset's actuation distribution
     (``asset.actuation``, §II-C), as in training; False = its nominal values."""
