@@ -64,6 +64,16 @@ ARMS: dict[str, dict] = {
     "priv_kl0.003_capg": {"privileged_critic": True, "desired_kl": 0.003, "clipped_likelihood": True},
     "priv_kl0.003_capg_anchor": {"privileged_critic": True, "desired_kl": 0.003, "clipped_likelihood": True,
                                  "anchor_epochs": 1},
+    "frozen_priv": {"privileged_critic": True, "critic_warmup_iterations": 60},
+    "priv_kl0.003_lam1": {"privileged_critic": True, "desired_kl": 0.003, "lam": 1.0},
+    "coll0.2_priv_kl0.003_anchor_lam1": {"action_noise": "collective", "noise_beta": 0.0, "noise_collective_std": 0.2,
+                                         "privileged_critic": True, "desired_kl": 0.003, "anchor_epochs": 1,
+                                         "lam": 1.0},
+    "priv_kl0.003_plainv": {"privileged_critic": True, "desired_kl": 0.003, "clipped_value_loss": False},
+    "coll0.2_priv_kl0.003_anchor_lam1_plainv": {"action_noise": "collective", "noise_beta": 0.0,
+                                                "noise_collective_std": 0.2, "privileged_critic": True,
+                                                "desired_kl": 0.003, "anchor_epochs": 1, "lam": 1.0,
+                                                "clipped_value_loss": False},
     "pinkcoll0.1_priv_kl0.003": {"action_noise": "collective", "noise_beta": 1.0, "noise_collective_std": 0.1,
                                  "privileged_critic": True, "desired_kl": 0.003},
 }
@@ -89,6 +99,40 @@ def run_arm(arm: str, seed: int, runs_dir, test: bool, threads: int = 0) -> dict
     return train(cfg, run_dir, quiet=True)
 
 
+EVAL = {"env_seed": 1234, "num_envs": 256, "seconds": 8.0}
+"""The fixed evaluation set of every checkpoint: the same resets and observation noise for every
+arm and checkpoint, the deterministic actor (its mean), curriculum difficulty 0."""
+
+
+def fixed_eval(run_dir, test: bool = False) -> list[dict]:
+    """Reward per second alive (total and by term) of every ``model_<it>.pt`` of a run on the fixed
+    evaluation set ``EVAL``. The rollout reward of the training history is no learning curve for
+    the first 1500 / num_steps_per_env iterations: every env starts at rest and the population's
+    episode ages settle only after one 15 s episode, so the rollouts' reward falls even with a
+    frozen actor. Cached in ``fixed_eval.json`` of the run folder."""
+    import pathlib as _p
+
+    from ppo_update_check import score
+
+    from warphop.rl.policy import load_actor_model
+
+    run_dir = _p.Path(run_dir)
+    cache = run_dir / "fixed_eval.json"
+    cks = sorted(run_dir.glob("model_*.pt"), key=lambda p: int(p.stem.split("_")[1]))
+    if cache.is_file():
+        rows = json.loads(cache.read_text())
+        if [r["checkpoint"] for r in rows] == [c.name for c in cks]:
+            return rows
+    n, secs = (16, 0.5) if test else (EVAL["num_envs"], EVAL["seconds"])
+    rows = []
+    for ck in cks:
+        actor, _ = load_actor_model(ck)
+        sc = score(actor, 0.0, EVAL["env_seed"], n, int(round(secs / 0.01)), 0)
+        rows.append({"checkpoint": ck.name, "iteration": int(ck.stem.split("_")[1]), **sc})
+    cache.write_text(json.dumps(rows, indent=1))
+    return rows
+
+
 def summarize(arm: str, seed: int, rec: dict) -> dict:
     sel = (rec.get("selected") or {})
     cands = {c["checkpoint"]: c for c in (rec.get("selection") or [])}
@@ -103,7 +147,9 @@ def summarize(arm: str, seed: int, rec: dict) -> dict:
             "reward_per_s_first": hist[0]["reward_per_s"], "reward_per_s_last10": mean("reward_per_s"),
             "power_hat_W_last10": mean("power_hat_W"), "value_loss_last10": mean("loss/value"),
             "kl_last10": mean("loss/kl"), "noise_std_last": hist[-1]["noise_std"],
-            "wall_time_s": rec.get("wall_time_total_s")}
+            "wall_time_s": rec.get("wall_time_total_s"),
+            "fixed_eval_reward_per_s": [[r["iteration"], round(r["reward_per_s"], 3)] for r in rec.get("fixed_eval", [])],
+            "fixed_eval_alive": [[r["iteration"], round(r["alive_fraction"], 3)] for r in rec.get("fixed_eval", [])]}
 
 
 def figure(records: dict, path) -> None:
@@ -115,7 +161,7 @@ def figure(records: dict, path) -> None:
     keys = [("reward_per_s", "reward per second"), ("power_hat_W", "P_hat of the rollouts [W]"),
             ("loss/value", "value loss"), ("loss/kl", "KL after update"), ("time_out_fraction", "episodes to time-out"),
             ("noise_std", "noise std")]
-    fig, axes = plt.subplots(2, 4, figsize=(17, 7.5))
+    fig, axes = plt.subplots(3, 3, figsize=(15, 11))
     for (key, label), ax in zip(keys, axes.flat):
         for (arm, seed), rec in records.items():
             h = rec["history"]
@@ -130,6 +176,12 @@ def figure(records: dict, path) -> None:
             ax.plot(its, [c.get(key) for c in cands], "o-", label=f"{arm} s{seed}", ms=3, lw=1)
         ax.set_title(label, fontsize=9)
         ax.set_xlabel("iteration")
+    ax = axes.flat[8]
+    for (arm, seed), rec in records.items():
+        ev = rec.get("fixed_eval") or []
+        ax.plot([r["iteration"] for r in ev], [r["reward_per_s"] for r in ev], "o-", label=f"{arm} s{seed}", ms=3, lw=1)
+    ax.set_title("checkpoint reward per second on the fixed evaluation set (deterministic)", fontsize=9)
+    ax.set_xlabel("iteration")
     axes.flat[0].legend(fontsize=7)
     fig.suptitle("PPO from the PID clone on the paper's reward: one lever per arm (cpu preset sizes)")
     fig.tight_layout()
@@ -155,6 +207,7 @@ def main(argv=None) -> int:
             if args.finished_only and not done.is_file():
                 continue
             rec = run_arm(arm, seed, runs_dir, args.test, args.threads)
+            rec["fixed_eval"] = fixed_eval(runs_dir / f"{arm}_s{seed}", args.test)
             records[(arm, seed)] = rec
             rows.append(summarize(arm, seed, rec))
             print(json.dumps(rows[-1]), file=sys.stderr, flush=True)

@@ -82,6 +82,9 @@ class TrainConfig:
     """PPO clip range."""
     entropy_coef: float = 0.01
     """Entropy bonus."""
+    clipped_value_loss: bool = True
+    """rsl-rl's clipped value loss (the critic's change per update is held near ``clip_param``,
+    0.2, while the returns are O(10)); False = plain squared error."""
     value_loss_coef: float = 1.0
     """Value-loss weight (rsl-rl default)."""
     max_grad_norm: float = 1.0
@@ -212,7 +215,7 @@ class TrainConfig:
                 "max_grad_norm": self.max_grad_norm,
                 "schedule": self.schedule,
                 "desired_kl": self.desired_kl,
-                "use_clipped_value_loss": True,
+                "use_clipped_value_loss": self.clipped_value_loss,
             },
             "actor": {
                 "class_name": "MLPModel" if self.action_noise == "white" else "warphop.rl.noise:NoiseStateMLPModel",
