@@ -4,11 +4,17 @@ Warp compiles kernels on first use and caches the binaries. warphop keeps that c
 checkout (``.cache/warp``, git-ignored) so a clean clone compiles once and every later process,
 test and CI step reuses it. ``WARPHOP_KERNEL_CACHE`` overrides the folder. When warphop runs from an
 installed wheel (no checkout around it) Warp's own default cache is used.
+
+``import warphop`` does not import Warp (the command line prints its help without it):
+:func:`configure_warp_on_import` configures Warp right after its first import, wherever that happens.
 """
 
 from __future__ import annotations
 
+import importlib.abc
+import importlib.util
 import os
+import sys
 from pathlib import Path
 
 
@@ -30,3 +36,33 @@ def configure_warp() -> None:
         wp.config.kernel_cache_dir = cache
     if os.environ.get("WARPHOP_WARP_VERBOSE", "0") != "1":
         wp.config.log_level = wp.LOG_WARNING
+
+
+class _ConfigureAfterImport(importlib.abc.MetaPathFinder):
+    """Finds ``warp`` through the other finders and runs :func:`configure_warp` once its module
+    has executed (before any caller can launch a kernel). Removes itself on first use."""
+
+    def find_spec(self, name, path=None, target=None):
+        if name != "warp":
+            return None
+        if self in sys.meta_path:
+            sys.meta_path.remove(self)
+        spec = importlib.util.find_spec(name)
+        if spec is None or spec.loader is None or not hasattr(spec.loader, "exec_module"):
+            return spec
+        exec_module = spec.loader.exec_module
+
+        def exec_then_configure(module):
+            exec_module(module)
+            configure_warp()
+
+        spec.loader.exec_module = exec_then_configure
+        return spec
+
+
+def configure_warp_on_import() -> None:
+    """Configure Warp now if it is imported already, else right after its first import."""
+    if "warp" in sys.modules:
+        configure_warp()
+    elif not any(isinstance(f, _ConfigureAfterImport) for f in sys.meta_path):
+        sys.meta_path.insert(0, _ConfigureAfterImport())

@@ -16,7 +16,8 @@ import json
 import math
 import os
 
-__all__ = ["PIDConfig", "RelaxConfig", "GAIN_KEYS", "FILE_FORMAT", "load_gains", "save_gains"]
+__all__ = ["PIDConfig", "RelaxConfig", "TuneConfig", "TUNED_KEYS", "GAIN_KEYS", "FILE_FORMAT", "load_gains",
+           "save_gains"]
 
 FILE_FORMAT = "warphop-pid-gains"
 
@@ -193,3 +194,108 @@ def load_gains(path: str | os.PathLike, base: PIDConfig | None = None) -> PIDCon
             raise ValueError(f"PID gains file {path!r}: key 'gains.{k}' must be a finite number, got {v!r}")
         setattr(cfg, k, float(v))
     return cfg.validate(where=f"PID gains file {path!r}")
+
+
+# ------------------------------------------------------------------------------------------------
+# settings of `warphop pid-tune` (warphop.pid.tune); here so that its --help needs no Warp
+
+TUNED_KEYS: tuple[str, ...] = (
+    "pulse_u", "pulse_s", "aerial_u", "rebound_vz", "apex_kp", "apex_ki",
+    "landing_kp", "landing_kv", "tilt_per_speed", "landing_ttc", "deadband_m", "speed_limit", "tilt_limit_deg",
+    "att_gain", "rate_kp", "rate_ki", "rate_kd", "yaw_kp", "yaw_ki", "yaw_kd",
+)
+"""Gains Adam moves by default: collective, pulse timing and height law, landing feedback, attitude
+loops. Fixed: the contact thresholds and touchdown height (geometry), the final-phase time, the
+correction and PWM limits (hardware), the pulse-duration clamps, and the stance collective (thrust
+while the spring compresses only costs energy)."""
+
+
+@dataclasses.dataclass
+class TuneConfig:
+    """Settings of ``warphop pid-tune`` (flat; every field has a command-line flag or a default)."""
+
+    iters: int = 100
+    """Adam iterations (one gradient each)."""
+    num_envs: int = 256
+    """Rollouts per gradient."""
+    horizon: float = 3.0
+    """Seconds per training rollout."""
+    lr: float = 0.03
+    """Adam step size on log-gains (0.03: about 3 % per step at most)."""
+    beta1: float = 0.9
+    """Adam first-moment decay."""
+    beta2: float = 0.999
+    """Adam second-moment decay."""
+    temperature_start: float = 0.3
+    """Relaxation temperature of the first iteration."""
+    temperature_end: float = 0.1
+    """Temperature of the last iteration (geometric schedule in between)."""
+    seed: int = 0
+    """Training seed: batch k is drawn from seed and k (starts, targets, noise)."""
+    resample: bool = True
+    """Draw a new batch every iteration (False: one fixed batch, for tests)."""
+    obs_noise_std: float = 0.01
+    """The controller's observation noise in training and evaluation (the policy's)."""
+    init_z: tuple[float, float] = (0.8, 1.5)
+    """Start heights, uniform [m] (the paper's 0.8-1.5 m initial drops)."""
+    target_z: tuple[float, float] = (1.0, 1.5)
+    """Commanded apex heights, uniform [m] (the paper's 1.0-1.5 m training targets)."""
+    init_xy_radius: float = 0.3
+    """Start offsets from the xy target, area-uniform within this radius [m]."""
+    init_tilt: float = 0.05
+    """Start roll and pitch, uniform in +- this [rad]; yaw uniform in +-pi."""
+    w_energy: float = 1.0
+    """Loss weight per joule of plant energy per hop (LossConfig.w_energy)."""
+    w_apex: float = 400.0
+    """Loss weight per m^2 of mean squared apex error (LossConfig.w_apex; 5 cm RMSE -> 1 J)."""
+    w_landing: float = 20.0
+    """Loss weight per m^2 of mean squared landing error (LossConfig.w_landing)."""
+    w_failure: float = 20.0
+    """Loss added per failed rollout (LossConfig.w_failure)."""
+    tuned_keys: tuple[str, ...] = TUNED_KEYS
+    """Gains Adam moves."""
+    clip_factor: float = 3.0
+    """Each rollout's gradient is clipped to this many times the batch's median gradient norm."""
+    eval_envs: int = 128
+    """Held-out rollouts per controller in the evaluation."""
+    eval_duration: float = 10.0
+    """Seconds per evaluation rollout."""
+    eval_seed: int = 10_000
+    """Evaluation seed (disjoint from the training draws, which use seed * 100_003 + k)."""
+    select_every: int = 1
+    """Every this many iterations (and after the last) the gains become a candidate; the tuner
+    returns the candidate that uses the least plant energy per hop on a validation batch among
+    those that track the apex at least as well as, and fail no more often than, the initial gains
+    (the tuner's goal, less energy at no worse tracking, as a constraint; docs/pid.md). 0 returns
+    the final gains."""
+    val_envs: int = 64
+    """Validation rollouts of ``eval_duration`` seconds for the selection (exact controller)."""
+    val_seed: int = 20_000
+    """Validation seed, disjoint from the training draws and from ``eval_seed``."""
+
+    def loss_config(self):
+        """The tuning loss weights (:class:`warphop.pid.diff.LossConfig`; that module imports Warp)."""
+        from warphop.pid.diff import LossConfig
+
+        return LossConfig(w_energy=self.w_energy, w_apex=self.w_apex, w_landing=self.w_landing,
+                          w_failure=self.w_failure)
+
+    def validate(self) -> "TuneConfig":
+        for k in ("iters", "num_envs", "eval_envs", "val_envs"):
+            if int(getattr(self, k)) < 1:
+                raise ValueError(f"TuneConfig.{k} must be >= 1, got {getattr(self, k)}")
+        if int(self.select_every) < 0:
+            raise ValueError(f"TuneConfig.select_every must be >= 0 (0: keep the final gains), got {self.select_every}")
+        for k in ("horizon", "lr", "temperature_start", "temperature_end", "eval_duration"):
+            x = getattr(self, k)
+            if not math.isfinite(x) or x <= 0:
+                raise ValueError(f"TuneConfig.{k} must be > 0, got {x}")
+        for k in ("init_z", "target_z"):
+            lo, hi = getattr(self, k)
+            if not (0.3 < lo <= hi < 5.0):
+                raise ValueError(f"TuneConfig.{k} must be a range within (0.3, 5) m, got {(lo, hi)}")
+        unknown = [k for k in self.tuned_keys if k not in GAIN_KEYS]
+        if unknown:
+            raise ValueError(f"TuneConfig.tuned_keys: unknown gains {unknown}")
+        self.loss_config().validate()
+        return self

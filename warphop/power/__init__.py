@@ -12,6 +12,12 @@
 See docs/power.md.
 """
 
-from warphop.power.plant import PlantSpec, PlantState, PowerPlant, load_plant_spec, run_pwm_series
-
 __all__ = ["PlantSpec", "PlantState", "PowerPlant", "load_plant_spec", "run_pwm_series"]
+
+
+def __getattr__(name):  # the plant (and Warp) load on first use: `warphop power --help` needs neither
+    if name in __all__:
+        from warphop.power import plant
+
+        return getattr(plant, name)
+    raise AttributeError(f"module 'warphop.power' has no attribute {name!r}")

@@ -1,4 +1,6 @@
-"""Training configuration: one flat dataclass, two presets (``paper`` = Table II, ``cpu``).
+"""Training configuration: :class:`TrainConfig` (PPO, one flat dataclass) with its presets
+(``paper`` = Table II, ``cpu``, ``finetune``), and :class:`APGConfig` (``train --algo apg``).
+These modules import neither torch nor Warp: ``warphop train --help`` is generated from them.
 
 ``TrainConfig.to_rsl_rl()`` builds the dict that rsl-rl-lib 5.5's ``OnPolicyRunner`` expects
 (its schema changes between releases; pyproject pins 5.5.1).
@@ -10,7 +12,7 @@ import dataclasses
 import math
 from typing import Literal
 
-__all__ = ["TrainConfig", "PRESETS", "preset"]
+__all__ = ["TrainConfig", "APGConfig", "PRESETS", "preset"]
 
 
 @dataclasses.dataclass
@@ -263,3 +265,149 @@ def preset(name: str, **overrides) -> TrainConfig:
         setattr(cfg, k, v)
     cfg.validate()
     return cfg
+
+
+@dataclasses.dataclass
+class APGConfig:
+    """Settings of ``warphop train --algo apg``. The defaults are the recipe of the shipped
+    ``assets/policy/apg_hopper.pt`` (docs/apg.md): 128-step windows, the trust-region step on the
+    collective mode, no critic in the actor's objective; it fits two CPU cores."""
+
+    preset: str = "apg"
+    """Name written into the run record and the checkpoint (``train_cfg.preset``)."""
+    num_envs: int = 256
+    """Hoppers rolled out in parallel."""
+    horizon: int = 128
+    """Control steps per differentiable window (1.28 s at 100 Hz: longer than a hop cycle at 1.5 m,
+    so every window holds a touchdown, a stance and an apex)."""
+    max_iterations: int = 150
+    """Windows (actor updates)."""
+    gamma: float = 0.99
+    """Discount per control step."""
+    lam: float = 0.95
+    """TD(lambda) of the critic targets."""
+    actor_lr: float = 1.0e-4
+    """Adam learning rate of the actor."""
+    critic_lr: float = 1.0e-3
+    """Adam learning rate of the critic."""
+    critic_iterations: int = 8
+    """Critic mini-batch steps per window."""
+    critic_mini_batches: int = 4
+    """Mini-batches the window's samples are split into for each critic step."""
+    target_alpha: float = 0.2
+    """Target critic update V' <- alpha V' + (1 - alpha) V after each window."""
+    max_grad_norm: float = 1.0
+    """Clip of the actor's gradient norm."""
+    actor_step: Literal["adam", "trust"] = "trust"
+    """How the actor moves along its gradient: ``adam`` (Adam with ``actor_lr``, SHAC's choice) or
+    ``trust`` (a step that changes the actor's mean actions on the window's own observations by an
+    RMS of ``action_step``: a KL trust region, as the reward tuner's look-ahead step)."""
+    action_step: float = 0.003
+    """RMS change of the mean action per ``trust`` step (actions in [-1, 1])."""
+    bootstrap: bool = False
+    """Add the target critic's value at the window's end to the actor's objective (SHAC); False =
+    the window's discounted return alone."""
+    gradient_modes: Literal["all", "collective"] = "collective"
+    """Which motor modes the reward's gradient may move: ``all``, or ``collective`` (the cotangent of
+    the actions is projected on the collective mode of the asset's rotor layout, so the window's
+    gradient asks only for changes of total thrust; the roll / pitch / yaw loop stays the starting
+    actor's, up to the side effects of shared weights, which ``anchor_weight`` holds back)."""
+    attitude_gradient: float = 0.0
+    """With ``gradient_modes = "collective"``: the factor left on the roll / pitch / yaw components
+    of the action cotangent (0 = the collective alone, 1 = the full gradient)."""
+    anchor_weight: float = 0.0
+    """Weight of the mean squared change of the roll / pitch / yaw mode outputs from the starting
+    actor on the window's observations, added to the actor's loss (0 = none)."""
+    critic_warmup_iterations: int = 50
+    """First windows that fit only the critic (the actor stays as it started): with ``bootstrap`` the
+    window-end value V' enters the actor's loss with its gradient, and an untrained critic's
+    gradient is noise. Without it the warm-up only delays the first actor step; the default keeps it
+    because the shipped policy was trained with it."""
+    actor_hidden: tuple[int, ...] = (256, 128)
+    """Actor MLP hidden layers (ELU), as PPO's."""
+    critic_hidden: tuple[int, ...] = (256, 128)
+    """Critic MLP hidden layers (ELU)."""
+    init_actor: str = "assets/policy/pid_clone.pt"
+    """Start the actor (weights and frozen observation normaliser) from this checkpoint; "" = a
+    random actor whose normaliser is fitted on its own first rollout."""
+    episode_s: float = 15.0
+    """Episodes restart after this long (checked between windows) [s]."""
+    target_z_range: tuple[float, float] = (1.0, 1.5)
+    """Commanded apex heights [m] (§II-L)."""
+    init_z_range: tuple[float, float] = (0.8, 1.5)
+    """Drop heights [m] (§II-L)."""
+    randomize: bool = True
+    """Delay, tau_m and effectiveness drawn per episode from the asset's actuation distribution
+    (``asset.actuation``, §II-C), as in training; False = its nominal values."""
+    obs_noise_std: float = 0.01
+    """Observation noise of the actor's input (§II-D)."""
+    action_noise_std: float = 0.0
+    """Std of Gaussian noise added to the actor's mean action in the rollouts (reparameterised:
+    the gradient passes through it); 0 = deterministic rollouts."""
+    hover_z: float = 0.05
+    """Smooth surrogate temperature of 1[z > z_hov] in the hover penalty [m] (0 = the env's hard
+    indicator)."""
+    hover_v: float = 0.05
+    """Smooth surrogate temperature of 1[|v_z| < v_hov] [m/s]."""
+    eval_interval: int = 25
+    """Evaluate the deterministic actor on a fixed validation batch every this many iterations."""
+    eval_s: float = 8.0
+    """Length of the validation rollout [s] (24 hoppers, 1.0-1.5 m, nominal actuation, plant on)."""
+    save_interval: int = 25
+    """Write ``model_<it>.pt`` every this many iterations (and at the end)."""
+    select_best: bool = True
+    """After training, evaluate the saved checkpoints (``warphop evaluate`` at 1.0 / 1.3 / 1.5 m)
+    and make the best by ``select_by`` ``policy.pt``."""
+    select_by: Literal["apex", "power"] = "power"
+    """``apex`` or ``power`` (see ``TrainConfig.select_by``)."""
+    select_apex_error: float = 0.06
+    """Apex-error bound [m] of ``select_by = "power"``."""
+    seed: int = 42
+    """Seeds the actor/critic initialisation, resets, actuation draws and noise."""
+    device: str = "cpu"
+    """Warp / torch device."""
+    torch_threads: int = 0
+    """torch intra-op threads (0 = torch's default)."""
+    # fields the shared checkpoint format reads (``warphop.rl.policy.load_actor_model``, export)
+    obs_normalization: bool = True
+    """The actor normalises its input (always, as PPO's)."""
+    init_noise_std: float = 0.05
+    """Std stored in the checkpoint's Gaussian head (unused by APG, read by PPO fine-tuning)."""
+    variant: str = "full"
+    """Reward variant (APG trains on the full reward)."""
+
+    def validate(self) -> "APGConfig":
+        for f in dataclasses.fields(self):
+            v = getattr(self, f.name)
+            vals = v if isinstance(v, tuple) else (v,)
+            if any(isinstance(x, float) and not math.isfinite(x) for x in vals):
+                raise ValueError(f"APGConfig.{f.name} must be finite, got {v}")
+        if self.critic_warmup_iterations < 0:
+            raise ValueError(f"APGConfig.critic_warmup_iterations must be >= 0, got {self.critic_warmup_iterations}")
+        for name in ("num_envs", "horizon", "max_iterations", "critic_iterations", "critic_mini_batches",
+                     "eval_interval", "save_interval"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"APGConfig.{name} must be >= 1, got {getattr(self, name)}")
+        for name in ("gamma", "lam", "target_alpha"):
+            if not 0.0 <= getattr(self, name) <= 1.0:
+                raise ValueError(f"APGConfig.{name} must lie in [0, 1], got {getattr(self, name)}")
+        for name in ("actor_lr", "critic_lr", "max_grad_norm", "episode_s", "eval_s"):
+            if getattr(self, name) <= 0:
+                raise ValueError(f"APGConfig.{name} must be > 0, got {getattr(self, name)}")
+        if self.action_noise_std < 0 or self.obs_noise_std < 0:
+            raise ValueError("APGConfig.action_noise_std and obs_noise_std must be >= 0")
+        if self.actor_step not in ("adam", "trust"):
+            raise ValueError(f"APGConfig.actor_step must be 'adam' or 'trust', got {self.actor_step!r}")
+        if self.action_step <= 0:
+            raise ValueError(f"APGConfig.action_step must be > 0, got {self.action_step}")
+        if self.gradient_modes not in ("all", "collective"):
+            raise ValueError(f"APGConfig.gradient_modes must be 'all' or 'collective', got {self.gradient_modes!r}")
+        if not 0.0 <= self.attitude_gradient <= 1.0:
+            raise ValueError(f"APGConfig.attitude_gradient must lie in [0, 1], got {self.attitude_gradient}")
+        if self.anchor_weight < 0:
+            raise ValueError(f"APGConfig.anchor_weight must be >= 0, got {self.anchor_weight}")
+        if self.select_by not in ("apex", "power"):
+            raise ValueError(f"APGConfig.select_by must be 'apex' or 'power', got {self.select_by!r}")
+        if self.variant != "full":
+            raise ValueError(f"APGConfig.variant: APG trains on the full reward only, got {self.variant!r}")
+        return self
