@@ -472,12 +472,14 @@ def _write_history(history: list[dict], out_dir: str) -> tuple[str, str]:
     return csv_path, json_path
 
 
-def run_cli(args) -> int:
+def run_cli(cfg: TuneConfig, args, argv=None) -> int:
+    """``warphop pid-tune``: ``cfg`` the tuning settings, ``args`` the run's options
+    (:class:`warphop.pid.cli.PidTuneRun`), ``argv`` the command line (recorded in the gains file)."""
     import warp as wp
 
     if args.bench:
-        r = bench(num_envs=args.num_envs or 256, horizon=args.horizon or 3.0, repeats=args.bench_repeats,
-                  device=args.device, seed=args.seed or 0)
+        r = bench(num_envs=cfg.num_envs, horizon=cfg.horizon, repeats=args.bench_repeats, device=args.device,
+                  seed=cfg.seed)
         if args.json:
             print(json.dumps(r, indent=2))
         else:
@@ -489,16 +491,6 @@ def run_cli(args) -> int:
                   f"{r['gradient_over_forward_exact']:.2f}x the exact forward, "
                   f"{r['gradient_over_forward_relaxed']:.2f}x the relaxed forward")
         return 0
-    cfg = TuneConfig()
-    for name, attr in (("iters", "iters"), ("num_envs", "num_envs"), ("horizon", "horizon"), ("lr", "lr"),
-                       ("seed", "seed"), ("eval_envs", "eval_envs"), ("eval_duration", "eval_duration"),
-                       ("w_energy", "w_energy"), ("w_apex", "w_apex"), ("w_landing", "w_landing"),
-                       ("w_failure", "w_failure"), ("select_every", "select_every"), ("val_envs", "val_envs")):
-        v = getattr(args, name)
-        if v is not None:
-            setattr(cfg, attr, type(getattr(cfg, attr))(v))
-    if args.fixed_batch:
-        cfg.resample = False
     cfg.validate()
     init = load_gains(args.init) if args.init else PIDConfig()
     os.makedirs(args.out_dir, exist_ok=True)
@@ -519,7 +511,7 @@ def run_cli(args) -> int:
                   file=sys.stderr, flush=True)
 
     wp.init()
-    seeds = list(args.seeds) if getattr(args, "seeds", None) else [cfg.seed]
+    seeds = list(args.seeds) if args.seeds else [cfg.seed]
     if len(seeds) > 1 and not cfg.select_every:
         print("warphop pid-tune: error: --seeds needs the validation selection (--select-every >= 1) to compare "
               "the runs", file=sys.stderr)
@@ -535,7 +527,7 @@ def run_cli(args) -> int:
     csv_path, json_path = _write_history(res["history"], args.out_dir)
     png = os.path.join(args.out_dir, "loss_curve.png")
     _plot(res["history"], png, res["selection"])
-    command = "warphop " + " ".join(getattr(args, "argv", []) or ["pid-tune"])
+    command = "warphop " + " ".join(argv or ["pid-tune"])
     meta = {"made_by": command, "iterations": cfg.iters, "num_envs": cfg.num_envs, "horizon_s": cfg.horizon,
             "seed": cfg.seed, "wall_s": round(res["wall_s"], 1), "tuned_keys": list(cfg.tuned_keys),
             "loss_weights": dataclasses.asdict(cfg.loss_config()), "init": args.init or "paper gains",
@@ -547,7 +539,7 @@ def run_cli(args) -> int:
                "selection": res["selection"], "seeds": per_seed,
                "gains": {k: getattr(tuned, k) for k in cfg.tuned_keys},
                "gains_initial": {k: getattr(init, k) for k in cfg.tuned_keys}}
-    if not args.no_eval:
+    if args.evaluate:
         if show:
             print(f"evaluating hand-tuned vs gradient-tuned on {cfg.eval_envs} held-out rollouts x "
                   f"{cfg.eval_duration:g} s (exact controller)...", file=sys.stderr, flush=True)

@@ -12,6 +12,8 @@ import platform
 import sys
 import time
 
+from warphop._cli_common import finite_float, positive_int, run_argparse
+
 __all__ = ["add_power_subcommands", "main"]
 
 DEFAULT_PT = os.path.join("assets", "power_estimator.pt")
@@ -141,8 +143,6 @@ def cmd_calibrate(args) -> int:
 def add_power_subcommands(subparsers) -> argparse.ArgumentParser:
     """Register ``power`` with its ``bench|train|validate|proxy`` subcommands on an argparse
     subparsers object; each leaf sets ``func(args) -> int``."""
-    from warphop.cli import _finite_floats, _positive_int
-
     p = subparsers.add_parser("power", help="electrical plant bench, history-aware power estimator, Fig. 10, Power Proxy",
                               description="Electrical plant bench, history-aware power estimator (paper Sec. II-G), "
                                           "its validation (Fig. 10) and the Power Proxy constant. See docs/power.md.")
@@ -151,7 +151,7 @@ def add_power_subcommands(subparsers) -> argparse.ArgumentParser:
     b = sub.add_parser("bench", help="run the paper's 36-transition bench protocol on the plant, write a CSV log")
     b.add_argument("--out", default="out/power/bench.csv", help="CSV log to write (schema: time,pwm1-4,voltage,current)")
     b.add_argument("--seed", type=int, default=0, help="fixes transition order, perturbations, jitter, noise")
-    b.add_argument("--hold", type=_finite_floats("--hold", positive=True), default=1.5, help="hold per node [s] (default 1.5)")
+    b.add_argument("--hold", type=finite_float("--hold", positive=True), default=1.5, help="hold per node [s] (default 1.5)")
     b.add_argument("--asset", default=None, help="USD file (default: the shipped asset)")
     b.add_argument("--json", action="store_true", help="print a JSON summary")
     b.set_defaults(func=cmd_bench)
@@ -160,12 +160,12 @@ def add_power_subcommands(subparsers) -> argparse.ArgumentParser:
     t.add_argument("--data", default=None, help="bench CSV log (simulated or real); default: run the bench with --seed")
     t.add_argument("--out", default=DEFAULT_PT, help=f"checkpoint to write (default {DEFAULT_PT}; record beside it as .json)")
     t.add_argument("--seed", type=int, default=0, help="bench and training seed")
-    t.add_argument("--hold", type=_finite_floats("--hold", positive=True), default=1.5,
+    t.add_argument("--hold", type=finite_float("--hold", positive=True), default=1.5,
                    help="bench hold [s] when generating data")
-    t.add_argument("--epochs", type=_positive_int("--epochs"), default=150)
-    t.add_argument("--batch-size", type=_positive_int("--batch-size"), default=512)
-    t.add_argument("--lr", type=_finite_floats("--lr", positive=True), default=1e-3)
-    t.add_argument("--threads", type=_positive_int("--threads"), default=2, help="torch CPU threads (default 2)")
+    t.add_argument("--epochs", type=positive_int("--epochs"), default=150)
+    t.add_argument("--batch-size", type=positive_int("--batch-size"), default=512)
+    t.add_argument("--lr", type=finite_float("--lr", positive=True), default=1e-3)
+    t.add_argument("--threads", type=positive_int("--threads"), default=2, help="torch CPU threads (default 2)")
     t.add_argument("--work-dir", default="out/power", help="where a generated bench log goes")
     t.add_argument("--asset", default=None)
     t.add_argument("--no-proxy", dest="proxy", action="store_false", help="do not add the Power Proxy k to the record")
@@ -195,8 +195,8 @@ def add_power_subcommands(subparsers) -> argparse.ArgumentParser:
                    help="USD file whose nominal delay the sequences use (default: the shipped asset)")
     x.add_argument("--write", action="store_true", help="store k as 'power_proxy' in the estimator's record (the "
                                                          ".json beside the checkpoint), where the env reads it")
-    x.add_argument("--n", type=_positive_int("--n"), default=4096)
-    x.add_argument("--steps", type=_positive_int("--steps"), default=250)
+    x.add_argument("--n", type=positive_int("--n"), default=4096)
+    x.add_argument("--steps", type=positive_int("--steps"), default=250)
     x.add_argument("--seed", type=int, default=20260718)
     x.add_argument("--json", action="store_true")
     x.set_defaults(func=cmd_proxy)
@@ -205,10 +205,8 @@ def add_power_subcommands(subparsers) -> argparse.ArgumentParser:
 
 def main(argv=None) -> int:
     """``python -m warphop.power.cli ...`` is ``warphop power ...``."""
-    from warphop.cli import main as warphop_main
-
     argv = list(sys.argv[1:] if argv is None else argv)
-    return warphop_main(argv if argv[:1] == ["power"] else ["power"] + argv)
+    return run_argparse("power", add_power_subcommands, argv[1:] if argv[:1] == ["power"] else argv)
 
 
 if __name__ == "__main__":

@@ -20,7 +20,9 @@ class TrainConfig:
     """PPO and run settings. Defaults are the paper's Table II; see ``PRESETS``."""
 
     preset: str = "paper"
-    """Name of the preset these values came from (written into the run record)."""
+    """Name of the preset these values came from (written into the run record): ``paper`` (Table II),
+    ``cpu`` or ``finetune`` (``PRESETS``). On the command line the preset's values are the defaults
+    of every other option (``warphop train --preset paper --help`` shows them)."""
     num_envs: int = 4096
     """Parallel environments."""
     num_steps_per_env: int = 256

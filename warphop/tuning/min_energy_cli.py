@@ -1,7 +1,7 @@
 """``warphop min-energy-hop``: the least plant energy per hop of a periodic vertical hop
 (docs/min_energy.md).
 
-``add_subcommands(subparsers)`` is called by :mod:`warphop.cli` (SUBCOMMAND_MODULES). The optimiser
+``add_subcommands(subparsers)`` registers the argparse parser (:data:`warphop.cli.COMMANDS`). The optimiser
 is imported inside the handler, so ``warphop --help`` stays fast.
 """
 
@@ -10,6 +10,8 @@ from __future__ import annotations
 import json
 import shlex
 import sys
+
+from warphop._cli_common import finite_float, positive_int
 
 __all__ = ["add_subcommands", "cmd_min_energy_hop"]
 
@@ -60,8 +62,6 @@ def cmd_min_energy_hop(args) -> int:
 
 
 def add_subcommands(sub) -> None:
-    from warphop.cli import _finite_floats, _positive_int
-
     p = sub.add_parser(
         "min-energy-hop",
         help="least plant energy per hop of a periodic vertical hop (open-loop command optimised through wp.Tape)",
@@ -72,33 +72,34 @@ def add_subcommands(sub) -> None:
                     "actuation is the play protocol's nominal one, with no noise. The best feasible sequence "
                     "is re-run forward and measured: plant energy per hop, cycle-averaged plant power, "
                     "apexes, period, F_z/(m g).")
-    p.add_argument("--height", type=_finite_floats("--height"), default=None,
+    p.add_argument("--height", type=finite_float("--height"), default=None,
                    help="commanded apex z* [m] (default 1.2)")
-    p.add_argument("--heights", type=_finite_floats("--heights"), nargs="+", default=None,
+    p.add_argument("--heights", type=finite_float("--heights"), nargs="+", default=None,
                    help="several commanded apexes, each optimised; the minimum over them is reported")
-    p.add_argument("--hops", type=_positive_int("--hops"), default=None, help="measured hop cycles (default 2)")
+    p.add_argument("--hops", type=positive_int("--hops"), default=None, help="measured hop cycles (default 2)")
     p.add_argument("--lead-in", type=int, default=None, help="hop cycles before the measured window (default 1)")
-    p.add_argument("--iters", type=_positive_int("--iters"), default=None, help="Adam iterations (default 1000)")
-    p.add_argument("--starts", type=_positive_int("--starts"), default=None,
+    p.add_argument("--iterations", "--iters", dest="iters", type=positive_int("--iters"), default=None,
+                   help="Adam iterations (default 1000)")
+    p.add_argument("--starts", type=positive_int("--starts"), default=None,
                    help="starting sequences; start 0 is the reference pulse (default 8)")
-    p.add_argument("--lr", type=_finite_floats("--lr", positive=True), default=None,
+    p.add_argument("--lr", type=finite_float("--lr", positive=True), default=None,
                    help="initial Adam step on the command logits (default 0.1)")
-    p.add_argument("--lr-final", type=_finite_floats("--lr-final", positive=True), default=None,
+    p.add_argument("--lr-final", type=finite_float("--lr-final", positive=True), default=None,
                    help="the step decays along a cosine to LR * this at the last iteration (default 0.1)")
-    p.add_argument("--rho", type=_finite_floats("--rho", positive=True), default=None,
+    p.add_argument("--rho", type=finite_float("--rho", positive=True), default=None,
                    help="augmented-Lagrangian penalty [J per squared residual] (default 2000)")
     p.add_argument("--al-every", type=int, default=None, help="multiplier update period (default 25; 0: none)")
-    p.add_argument("--apex-tol", type=_finite_floats("--apex-tol", positive=True), default=None,
+    p.add_argument("--apex-tol", type=finite_float("--apex-tol", positive=True), default=None,
                    help="feasible: every apex within this of z* [m] (default 0.01)")
-    p.add_argument("--periodic-tol", type=_finite_floats("--periodic-tol", positive=True), default=None,
+    p.add_argument("--periodic-tol", type=finite_float("--periodic-tol", positive=True), default=None,
                    help="feasible: motor-state periodicity residuals at most this (default 0.02)")
-    p.add_argument("--margin", type=_finite_floats("--margin", positive=True), default=None,
+    p.add_argument("--margin", type=finite_float("--margin", positive=True), default=None,
                    help="horizon beyond the starts' last needed apex [s] (default 0.3)")
-    p.add_argument("--ref-trigger-z", type=_finite_floats("--ref-trigger-z"), default=None,
+    p.add_argument("--ref-trigger-z", type=finite_float("--ref-trigger-z"), default=None,
                    help="reference pulse trigger height in descent [m] (default 0.35)")
-    p.add_argument("--ref-u", type=_finite_floats("--ref-u"), default=None,
+    p.add_argument("--ref-u", type=finite_float("--ref-u"), default=None,
                    help="reference pulse amplitude (default 0.9)")
-    p.add_argument("--log-every", type=_positive_int("--log-every"), default=None,
+    p.add_argument("--log-every", type=positive_int("--log-every"), default=None,
                    help="progress line every N iterations (default 25)")
     p.add_argument("--seed", type=int, default=None, help="seed of the random starts (default 0)")
     p.add_argument("--asset", default=None, help="USD file of the robot (default: the shipped asset)")

@@ -10,6 +10,7 @@ import dataclasses
 import json
 import math
 import pathlib
+from typing import Literal
 
 __all__ = ["RewardTuneConfig", "TUNABLE", "PAPER_WEIGHTS", "WEIGHTS_FORMAT", "RewardWeightsError",
            "load_reward_weights", "save_reward_weights"]
@@ -93,7 +94,7 @@ class RewardTuneConfig:
     validation: bool = True
     """After each iteration, evaluate O of the (carried) policy on one fixed batch of starts (one
     graph-free rollout): the comparable objective curve of the plot."""
-    select: str = "best"
+    select: Literal["best", "last"] = "best"
     """Which weights the tuned file gets: ``best`` = those of the iteration whose look-ahead policy
     has the lowest validation objective (3-iteration moving average; early stopping against the
     short-horizon bias, docs/reward_tuning.md), ``last`` = the final values."""
