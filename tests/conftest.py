@@ -8,7 +8,7 @@ pytest_plugins = ["pytester"]  # tests/test_suite_rules.py runs this conftest's 
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
-import warphop  # noqa: E402  (configures Warp's kernel cache inside the checkout)
+import warphop  # noqa: E402  (configures Warp's kernel cache inside the checkout once Warp is imported)
 
 
 @pytest.fixture(scope="session")

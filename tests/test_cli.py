@@ -1,8 +1,16 @@
-"""The command line: simulate writes the trajectory format; bad input exits non-zero, naming it."""
+"""The command line: simulate writes the trajectory format; bad input exits non-zero, naming it; the
+generated commands take their help from the settings dataclasses' field docstrings and their defaults
+from the fields, keep the earlier flag spellings, and print their help without torch or Warp."""
 
+import ast
+import dataclasses
+import inspect
 import json
+import re
 import subprocess
 import sys
+import textwrap
+import typing
 
 import numpy as np
 import pytest
@@ -97,3 +105,151 @@ def test_scripted_hopper_keeps_hopping_near_its_apex():
     assert len(ap) >= 6
     assert all(abs(h - 1.3) < 0.25 for h in ap[1:]), ap
     assert envs[1]["apex_heights"] == ap  # vectorised: identical starts give identical hops
+
+
+# --------------------------------------------------------------------------------------------
+# the generated command line (tyro over the settings dataclasses, docs/cli.md)
+
+
+def _help(*args) -> str:
+    """``warphop ARGS --help`` as one line of words (tyro draws boxes and wraps the text)."""
+    r = _run(*args, "--help")
+    assert r.returncode == 0, r.stderr
+    return " ".join(re.sub("[\u2500-\u257f]", " ", r.stdout).split())
+
+
+def _field_docstrings(cls) -> dict[str, str]:
+    """{field: its docstring (the string literal after it), whitespace collapsed} of a dataclass."""
+    out = {}
+    for klass in reversed(cls.__mro__[:-1]):
+        body = ast.parse(textwrap.dedent(inspect.getsource(klass))).body[0].body
+        for a, b in zip(body, body[1:]):
+            if isinstance(a, ast.AnnAssign) and isinstance(b, ast.Expr) and isinstance(b.value, ast.Constant):
+                out[a.target.id] = " ".join(b.value.value.replace("``", "").split())
+    return out
+
+
+def _generated_commands():
+    """(name, settings dataclasses, flag table) of each command tyro generates."""
+    from warphop import cli
+    from warphop.pid import cli as pid_cli
+    from warphop.rl import cli as rl_cli
+    from warphop.rl.config import APGConfig, TrainConfig
+    from warphop.tuning import cli as tuning_cli
+    from warphop.viewer import cli as viewer_cli
+
+    return [("simulate", [cli.SimulateConfig], {}), ("bench", [cli.BenchConfig], {}), ("demo", [cli.DemoConfig], {}),
+            ("train", [TrainConfig, rl_cli.TrainRun, rl_cli.PPOTrain], rl_cli.TRAIN_FLAGS),
+            ("train --algo apg", [APGConfig, rl_cli.TrainRun], rl_cli.TRAIN_FLAGS),
+            ("play", [rl_cli.PlayConfig], {}), ("evaluate", [rl_cli.EvaluateConfig], {}),
+            ("compare", [rl_cli.CompareConfig], {}),
+            ("pid-tune", [pid_cli.TuneConfig, pid_cli.PidTuneRun], pid_cli.PID_TUNE_FLAGS),
+            ("reward-tune", [tuning_cli.RewardTuneConfig, tuning_cli.RewardTuneRun], tuning_cli.REWARD_TUNE_FLAGS),
+            ("view", [viewer_cli.ViewerConfig, viewer_cli.ViewRun], viewer_cli.VIEW_FLAGS)]
+
+
+def test_help_text_is_the_dataclass_field_docstring():
+    from warphop.pid.config import TuneConfig
+    from warphop.rl.config import APGConfig, TrainConfig
+
+    for args, cls, field, flag in ((["train"], TrainConfig, "noise_beta", "--noise-beta"),
+                                   (["train", "--algo", "apg"], APGConfig, "anchor_weight", "--anchor-weight"),
+                                   (["pid-tune"], TuneConfig, "select_every", "--select-every")):
+        doc = _field_docstrings(cls)[field]
+        text = _help(*args)
+        assert f"{flag} " in text and doc in text, (args, doc)
+
+
+def test_every_generated_option_has_help_and_every_seed_a_number():
+    for name, classes, flags in _generated_commands():
+        for cls in classes:
+            docs = _field_docstrings(cls)
+            hints = typing.get_type_hints(cls)
+            for f in dataclasses.fields(cls):
+                hidden = getattr(flags.get(cls, {}).get(f.name), "hidden", False)
+                if not hidden and not dataclasses.is_dataclass(hints[f.name]):
+                    assert docs.get(f.name), f"warphop {name}: {cls.__name__}.{f.name} has no docstring (no help)"
+                if f.name == "seed":  # one documented default per command, never None
+                    assert isinstance(f.default, int), f"warphop {name}: seed defaults to {f.default!r}"
+
+
+def test_a_default_is_written_once_in_the_dataclass():
+    """The help shows the dataclass's value: TuneConfig.iters for pid-tune --iterations, the preset's
+    max_iterations for train (cpu by default, paper with --preset paper)."""
+    from warphop.pid.config import TuneConfig
+    from warphop.rl.cli import DEFAULT_PRESET
+    from warphop.rl.config import PRESETS, TrainConfig
+
+    def default_of(text, flag):
+        m = re.search(re.escape(flag) + r" INT (?:[^(]|\([^d])*\(default: (\S+?)\)", text)
+        assert m, (flag, text[:2000])
+        return m.group(1)
+
+    assert default_of(_help("pid-tune"), "--iterations") == str(TuneConfig().iters)
+    assert default_of(_help("train"), "--iterations") == str(PRESETS[DEFAULT_PRESET]["max_iterations"])
+    assert default_of(_help("train", "--preset", "paper"), "--iterations") == str(TrainConfig().max_iterations)
+
+
+def test_earlier_flag_spellings_parse_to_the_same_config():
+    from warphop.pid.cli import pid_tune_args
+    from warphop.rl.cli import train_args
+    from warphop.tuning.cli import reward_tune_args
+    from warphop.viewer.cli import view_args
+
+    pairs = [
+        (train_args, "--iters 7 --steps 5 --threads 1 --noise-std 0.1 --critic-warmup 3",
+         "--iterations 7 --num-steps-per-env 5 --torch-threads 1 --init-noise-std 0.1 --critic-warmup-iterations 3"),
+        (train_args, "--algo apg --iters 7 --threads 1 --noise-std 0.1 --critic-warmup 3 --no-bootstrap",
+         "--algo apg --max-iterations 7 --torch-threads 1 --action-noise-std 0.1 --critic-warmup-iterations 3"),
+        (pid_tune_args, "--iters 3 --fixed-batch --no-eval", "--iterations 3 --no-resample --no-evaluate"),
+        (reward_tune_args, "--iters 2 --burn-in 0.5 --spread 0.2 --horizon 0.1 --no-carry --threads 1",
+         "--iterations 2 --burn-in-s 0.5 --burn-in-spread-s 0.2 --horizon-s 0.1 --no-carry-policy --torch-threads 1"),
+        (view_args, "--paused --port 8090", "--start-paused --port 8090"),
+    ]
+    for parse, old, new in pairs:
+        a, b = parse(old.split()), parse(new.split())
+        assert a == b, (old, a, b)
+    cfg = train_args("--iters 7 --steps 5".split()).training
+    assert (cfg.max_iterations, cfg.num_steps_per_env) == (7, 5)
+    assert pid_tune_args(["--fixed-batch"]).tuning.resample is False
+
+
+def test_preset_values_are_the_defaults_and_explicit_flags_override_them():
+    from warphop.rl.cli import DEFAULT_PRESET, train_args
+    from warphop.rl.config import preset
+
+    cmd = train_args(["--preset", "finetune", "--iterations", "7", "--seed", "3"])
+    assert cmd.training == preset("finetune", max_iterations=7, seed=3)
+    assert train_args([]).training == preset(DEFAULT_PRESET)
+    assert train_args(["--preset=paper", "--no-select-best"]).training == preset("paper", select_best=False)
+    r = _run("train", "--preset", "gpu-cluster")
+    assert r.returncode == 2 and "--preset" in r.stderr
+
+
+def test_help_imports_neither_torch_nor_warp():
+    code = textwrap.dedent("""
+        import sys
+        from warphop.cli import COMMANDS, main
+        for argv in [["--help"], ["train", "--algo", "apg", "--help"]] + [[name, "--help"] for name in COMMANDS]:
+            try:
+                main(argv)
+            except SystemExit as exc:
+                assert exc.code in (0, None), (argv, exc.code)
+        print(sorted(m for m in ("torch", "warp", "viser", "numpy") if m in sys.modules))
+    """)
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.strip().splitlines()[-1] == "[]"
+
+
+def test_apg_refuses_ppo_only_flags_and_lists_its_own():
+    r = _run("train", "--algo", "apg", "--steps", "5")
+    assert r.returncode != 0 and "--steps is a PPO option" in r.stderr
+    text = _help("train", "--algo", "apg")
+    assert "--horizon INT" in text and "--num-steps-per-env" not in text and "--preset" not in text
+
+
+def test_unknown_command_and_no_command_exit_2():
+    assert _run("warp-drive").returncode == 2 and "unknown command 'warp-drive'" in _run("warp-drive").stderr
+    r = _run()
+    assert r.returncode == 2 and "COMMAND" in r.stderr

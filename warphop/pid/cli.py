@@ -10,7 +10,7 @@ import dataclasses
 from warphop._cli_common import Flag, check_at_least, parse, report_errors
 from warphop.pid.config import TuneConfig
 
-__all__ = ["PidTuneRun", "PidTune", "PID_TUNE_FLAGS", "pid_tune_main"]
+__all__ = ["PidTuneRun", "PidTune", "PID_TUNE_FLAGS", "PID_TUNE_RENAMES", "pid_tune_args", "pid_tune_main"]
 
 
 @dataclasses.dataclass
@@ -62,10 +62,14 @@ _DESCRIPTION = ("Adam on the PID gains over a batch of randomised starts and tar
                 "held-out seeds.")
 
 
+def pid_tune_args(argv) -> PidTune:
+    """The parsed ``warphop pid-tune`` command line."""
+    return parse(PidTune, argv, prog="warphop pid-tune", description=_DESCRIPTION, flags=PID_TUNE_FLAGS,
+                 renames=PID_TUNE_RENAMES, default=PidTune(TuneConfig(), PidTuneRun()))
+
+
 def pid_tune_main(argv) -> int:
-    cmd = parse(PidTune, argv, prog="warphop pid-tune", description=_DESCRIPTION, flags=PID_TUNE_FLAGS,
-                renames=PID_TUNE_RENAMES, default=PidTune(TuneConfig(), PidTuneRun()))
-    return report_errors("pid-tune", _run, cmd, ["pid-tune", *argv])
+    return report_errors("pid-tune", _run, pid_tune_args(argv), ["pid-tune", *argv])
 
 
 def _run(cmd: PidTune, argv) -> int:

@@ -16,7 +16,7 @@ from warphop._cli_common import (Flag, check_at_least, check_finite, option_name
                                  progress_printer, report_errors)
 from warphop.rl.config import PRESETS, APGConfig, TrainConfig
 
-__all__ = ["train_main", "play_main", "evaluate_main", "compare_main", "add_export_subcommand", "TrainRun",
+__all__ = ["train_args", "train_main", "play_main", "evaluate_main", "compare_main", "add_export_subcommand", "TrainRun",
            "PPOTrain", "APGTrain", "PlayConfig", "EvaluateConfig", "CompareConfig", "DEFAULT_PRESET"]
 
 DEFAULT_PRESET = "cpu"
@@ -89,20 +89,25 @@ _APG_HELP = ("Train the hopping policy by short-horizon analytic policy gradient
              "shipped assets/policy/apg_hopper.pt.")
 
 
-def train_main(argv) -> int:
+def train_args(argv) -> PPOTrain | APGTrain:
+    """The parsed ``warphop train`` command line: ``--algo`` picks the dataclass, ``--preset`` the
+    defaults of PPO's (then the explicit options override them)."""
     algo = preparse(argv, "--algo", choices=("ppo", "apg"), default=TrainRun.algo, prog="warphop train")
     if algo == "apg":
         ppo_only = option_names(PPOTrain, TRAIN_FLAGS) - option_names(APGTrain, TRAIN_FLAGS)
         for a in argv:
             if a.partition("=")[0] in ppo_only:
                 raise SystemExit(f"warphop train: {a.partition('=')[0]} is a PPO option; --algo apg does not take it")
-        cmd = parse(APGTrain, argv, prog="warphop train --algo apg", description=_APG_HELP, flags=TRAIN_FLAGS,
-                    default=APGTrain(APGConfig(), TrainRun(algo="apg")))
-        return report_errors("train", _train_apg, cmd)
+        return parse(APGTrain, argv, prog="warphop train --algo apg", description=_APG_HELP, flags=TRAIN_FLAGS,
+                     default=APGTrain(APGConfig(), TrainRun(algo="apg")))
     name = preparse(argv, "--preset", choices=PRESETS, default=DEFAULT_PRESET, prog="warphop train")
     default = PPOTrain(TrainConfig(preset=name, **PRESETS[name]), TrainRun())
-    cmd = parse(PPOTrain, argv, prog="warphop train", description=_TRAIN_HELP, flags=TRAIN_FLAGS, default=default)
-    return report_errors("train", _train_ppo, cmd)
+    return parse(PPOTrain, argv, prog="warphop train", description=_TRAIN_HELP, flags=TRAIN_FLAGS, default=default)
+
+
+def train_main(argv) -> int:
+    cmd = train_args(argv)
+    return report_errors("train", _train_apg if isinstance(cmd, APGTrain) else _train_ppo, cmd)
 
 
 def _train_ppo(cmd: PPOTrain) -> int:

@@ -16,7 +16,7 @@ import sys
 from warphop._cli_common import Flag, check_at_least, check_finite, parse, report_errors
 from warphop.tuning.reward_config import TUNABLE, RewardTuneConfig
 
-__all__ = ["RewardTuneRun", "RewardTune", "REWARD_TUNE_FLAGS", "reward_tune_main", "cmd_reward_tune"]
+__all__ = ["RewardTuneRun", "RewardTune", "REWARD_TUNE_FLAGS", "reward_tune_args", "reward_tune_main", "cmd_reward_tune"]
 
 
 @dataclasses.dataclass
@@ -77,10 +77,14 @@ _DESCRIPTION = ("Meta-gradient tuning of w_E, w_A, lambda_P, lambda_air, lambda_
                 "paper and tuned weights on the same seeds and evaluates both.")
 
 
+def reward_tune_args(argv) -> RewardTune:
+    """The parsed ``warphop reward-tune`` command line."""
+    return parse(RewardTune, argv, prog="warphop reward-tune", description=_DESCRIPTION, flags=REWARD_TUNE_FLAGS,
+                 default=RewardTune(RewardTuneConfig(), RewardTuneRun()))
+
+
 def reward_tune_main(argv) -> int:
-    cmd = parse(RewardTune, argv, prog="warphop reward-tune", description=_DESCRIPTION, flags=REWARD_TUNE_FLAGS,
-                default=RewardTune(RewardTuneConfig(), RewardTuneRun()))
-    return report_errors("reward-tune", cmd_reward_tune, cmd)
+    return report_errors("reward-tune", cmd_reward_tune, reward_tune_args(argv))
 
 
 def cmd_reward_tune(cmd: RewardTune) -> int:

@@ -11,7 +11,7 @@ import time
 from warphop._cli_common import Flag, check_at_least, check_finite, parse, report_errors
 from warphop.viewer.config import ViewerConfig
 
-__all__ = ["ViewRun", "View", "VIEW_FLAGS", "view_main", "cmd_view"]
+__all__ = ["ViewRun", "View", "VIEW_FLAGS", "view_args", "view_main", "cmd_view"]
 
 
 @dataclasses.dataclass
@@ -42,10 +42,14 @@ _DESCRIPTION = ("Start a viser server showing PPO, PID and tuned-PID hoppers sim
                 "URL in a browser; Ctrl-C stops it.")
 
 
+def view_args(argv) -> View:
+    """The parsed ``warphop view`` command line."""
+    return parse(View, argv, prog="warphop view", description=_DESCRIPTION, flags=VIEW_FLAGS,
+                 default=View(ViewerConfig(), ViewRun()))
+
+
 def view_main(argv) -> int:
-    cmd = parse(View, argv, prog="warphop view", description=_DESCRIPTION, flags=VIEW_FLAGS,
-                default=View(ViewerConfig(), ViewRun()))
-    return report_errors("view", cmd_view, cmd)
+    return report_errors("view", cmd_view, view_args(argv))
 
 
 def cmd_view(cmd: View) -> int:
