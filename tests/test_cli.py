@@ -136,6 +136,7 @@ def _generated_commands():
     from warphop.rl import cli as rl_cli
     from warphop.rl.config import APGConfig, TrainConfig
     from warphop.tuning import cli as tuning_cli
+    from warphop.tuning import min_energy_cli
     from warphop.viewer import cli as viewer_cli
 
     return [("simulate", [cli.SimulateConfig], {}), ("bench", [cli.BenchConfig], {}), ("demo", [cli.DemoConfig], {}),
@@ -145,7 +146,9 @@ def _generated_commands():
             ("compare", [rl_cli.CompareConfig], {}),
             ("pid-tune", [pid_cli.TuneConfig, pid_cli.PidTuneRun], pid_cli.PID_TUNE_FLAGS),
             ("reward-tune", [tuning_cli.RewardTuneConfig, tuning_cli.RewardTuneRun], tuning_cli.REWARD_TUNE_FLAGS),
-            ("view", [viewer_cli.ViewerConfig, viewer_cli.ViewRun], viewer_cli.VIEW_FLAGS)]
+            ("view", [viewer_cli.ViewerConfig, viewer_cli.ViewRun], viewer_cli.VIEW_FLAGS),
+            ("min-energy-hop", [min_energy_cli.MinEnergyConfig, min_energy_cli.MinEnergyRun],
+             min_energy_cli.MIN_ENERGY_FLAGS)]
 
 
 def test_help_text_is_the_dataclass_field_docstring():
@@ -194,6 +197,7 @@ def test_earlier_flag_spellings_parse_to_the_same_config():
     from warphop.pid.cli import pid_tune_args
     from warphop.rl.cli import train_args
     from warphop.tuning.cli import reward_tune_args
+    from warphop.tuning.min_energy_cli import min_energy_hop_args
     from warphop.viewer.cli import view_args
 
     pairs = [
@@ -205,6 +209,7 @@ def test_earlier_flag_spellings_parse_to_the_same_config():
         (reward_tune_args, "--iters 2 --burn-in 0.5 --spread 0.2 --horizon 0.1 --no-carry --threads 1",
          "--iterations 2 --burn-in-s 0.5 --burn-in-spread-s 0.2 --horizon-s 0.1 --no-carry-policy --torch-threads 1"),
         (view_args, "--paused --port 8090", "--start-paused --port 8090"),
+        (min_energy_hop_args, "--iters 5 --margin 0.2", "--iterations 5 --margin-s 0.2"),
     ]
     for parse, old, new in pairs:
         a, b = parse(old.split()), parse(new.split())

@@ -147,22 +147,16 @@ def test_cli_writes_json_and_png_and_is_seeded(tmp_path, capsys):
     (["--lead-in", "-1"], "--lead-in"),
     (["--al-every", "-2"], "--al-every"),
     (["--ref-u", "1.5"], "--ref-u"),
+    (["--iterations", "0"], "--iterations"),
+    (["--starts", "0"], "--starts"),
+    (["--hops", "-1"], "--hops"),
+    (["--height", "nan"], "--height"),
 ])
 def test_bad_input_is_refused_naming_the_flag(tmp_path, capsys, argv, flag):
     out = tmp_path / "never"
     assert cli_main(["min-energy-hop", *argv, "--out-dir", str(out)]) == 2
     err = capsys.readouterr().err
     assert flag in err and argv[-1] in err, err
-    assert not out.exists()
-
-
-@pytest.mark.parametrize("argv, flag", [(["--iters", "0"], "--iters"), (["--starts", "0"], "--starts"),
-                                        (["--hops", "-1"], "--hops"), (["--height", "nan"], "--height")])
-def test_bad_counts_are_refused_by_the_parser(tmp_path, capsys, argv, flag):
-    out = tmp_path / "never"
-    with pytest.raises(SystemExit) as e:
-        cli_main(["min-energy-hop", *argv, "--out-dir", str(out)])
-    assert e.value.code == 2 and flag in capsys.readouterr().err
     assert not out.exists()
 
 

@@ -53,8 +53,8 @@ COMMANDS: dict[str, Command] = {
                                                          "closed-loop rollouts"),
     "reward-tune": Command("warphop.tuning.cli:reward_tune_main", "tune the Energy-Manifold and Efficiency weights by "
                                                                   "meta-gradients through differentiable rollouts"),
-    "min-energy-hop": Command("warphop.tuning.min_energy_cli:add_subcommands", "least plant energy per hop of a "
-                              "periodic vertical hop (open-loop command optimised through wp.Tape)", argparse=True),
+    "min-energy-hop": Command("warphop.tuning.min_energy_cli:min_energy_hop_main", "least plant energy per hop of a "
+                              "periodic vertical hop (open-loop command optimised through wp.Tape)"),
     "power": Command("warphop.power.cli:add_power_subcommands", "electrical plant bench, history-aware power "
                      "estimator, Fig. 10, Power Proxy", argparse=True),
     "report": Command("warphop.report:add_subcommands", "run the paper-result experiments (or read their outputs) "
