@@ -219,6 +219,68 @@ def test_earlier_flag_spellings_parse_to_the_same_config():
     assert pid_tune_args(["--fixed-batch"]).tuning.resample is False
 
 
+EARLIER_COMMAND_LINES = {
+    # every flag these commands took before they were generated from their dataclasses
+    "simulate": "--controller off --asset a.usda --init-pos 0 0 1 --target 0 0 1.2 --duration 1 --num-envs 2 "
+                "--backend newton --substeps 4 --estimated --seed 1 --device cpu --out o.npz --json --no-progress",
+    "bench": "--num-envs 8 16 --steps 3 --newton-steps 2 --substeps 8 --no-newton --device cpu --train --apg "
+             "--preset paper --iterations 2 --threads 1 --json",
+    "train": "--algo ppo --preset cpu --seed 1 --iterations 2 --num-envs 8 --steps 4 --variant no_energy "
+             "--curriculum-max 0.5 --action-noise colored --noise-beta 1 --noise-std 0.1 --privileged-critic "
+             "--no-privileged-critic --init-actor x.pt --device cpu --threads 1 --run-dir r --resume c.pt "
+             "--reward-weights w.json --evaluate --quiet --json",
+    "train --algo apg": "--horizon 8 --actor-step adam --action-step 0.01 --gradient-modes all --attitude-gradient 0.5 "
+                        "--bootstrap --no-bootstrap --anchor-weight 1 --critic-warmup 2 --save-interval 3 --seed 1 "
+                        "--iterations 2 --num-envs 8 --device cpu --threads 1 --noise-std 0.1 --init-actor none "
+                        "--run-dir r --resume c.pt --evaluate --quiet --json",
+    "play": "--controller pid --seed 1 --duration 2 --out o.npz --plot p.png --json --no-progress --target 0 0 1.2 "
+            "--init-pos 0 0 1",
+    "evaluate": "--controller pid --seed 1 --duration 2 --out o.npz --plot p.png --json --no-progress --heights 1.0 1.2 "
+                "--per-height 2 --randomize",
+    "compare": "--controllers pid ppo --heights 1.0 1.2 --per-height 2 --seed 1 --duration 2 --randomize --out-dir o "
+               "--json --no-progress",
+    "view": "--host 0.0.0.0 --port 8090 --controllers pid off --asset a.usda --init-pos 0 0 1 --target 0 0 1.2 "
+            "--trajectory t.npz --speed 2 --paused --seed 1 --device cpu --verbose --screenshot s.png --warmup 2",
+    "pid-tune": "--iters 2 --num-envs 8 --horizon 1 --lr 0.01 --seed 1 --seeds 0 1 --w-energy 1 --w-apex 2 "
+                "--w-landing 3 --w-failure 4 --init g.json --fixed-batch --out-dir o --gains-out g.json --eval-envs 4 "
+                "--eval-duration 2 --select-every 0 --val-envs 4 --no-eval --bench --bench-repeats 2 --device cpu "
+                "--json --no-progress",
+    "reward-tune": "--policy p.pt --iters 2 --num-envs 4 --horizon 0.1 --burn-in 0.1 --spread 0.1 --inner-step 0.01 "
+                   "--meta-lr 0.1 --max-ratio 2 --params w_E w_A --tune-sigmas --init w.json --no-carry "
+                   "--no-validation --select last --seed 1 --out-dir o --weights-out w.json --compare "
+                   "--eval-weights e.json --eval-seeds 42 43 --eval-iterations 2 --eval-per-height 1 "
+                   "--eval-duration 2 --eval-checkpoints --threads 1 --device cpu --json --no-progress",
+    "min-energy-hop": "--height 1.0 --heights 1.0 1.2 --hops 1 --lead-in 0 --iters 3 --starts 2 --lr 0.1 "
+                      "--lr-final 0.5 --rho 100 --al-every 0 --apex-tol 0.02 --periodic-tol 0.03 --margin 0.2 "
+                      "--ref-trigger-z 0.33 --ref-u 0.8 --log-every 1 --seed 1 --asset a.usda --device cpu "
+                      "--out-dir o --json --no-progress",
+    "demo": "--out-dir o",
+}
+
+
+@pytest.mark.parametrize("command", sorted(EARLIER_COMMAND_LINES))
+def test_every_earlier_flag_still_parses(command):
+    from warphop import cli
+    from warphop._cli_common import parse
+    from warphop.pid.cli import pid_tune_args
+    from warphop.rl import cli as rl_cli
+    from warphop.tuning.cli import reward_tune_args
+    from warphop.tuning.min_energy_cli import min_energy_hop_args
+    from warphop.viewer.cli import view_args
+
+    parsers = {"simulate": cli.SimulateConfig, "bench": cli.BenchConfig, "demo": cli.DemoConfig,
+               "play": rl_cli.PlayConfig, "evaluate": rl_cli.EvaluateConfig, "compare": rl_cli.CompareConfig}
+    argv = EARLIER_COMMAND_LINES[command].split()
+    if command in parsers:
+        parsed = parse(parsers[command], argv, prog=f"warphop {command}")
+    else:
+        fn = {"train": rl_cli.train_args, "train --algo apg": lambda a: rl_cli.train_args(["--algo", "apg", *a]),
+              "view": view_args, "pid-tune": pid_tune_args, "reward-tune": reward_tune_args,
+              "min-energy-hop": min_energy_hop_args}[command]
+        parsed = fn(argv)
+    assert dataclasses.is_dataclass(parsed)
+
+
 def test_preset_values_are_the_defaults_and_explicit_flags_override_them():
     from warphop.rl.cli import DEFAULT_PRESET, train_args
     from warphop.rl.config import preset
