@@ -12,6 +12,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import math
+import re
 import sys
 from typing import Any, Callable, Iterable, Sequence
 
@@ -46,7 +47,10 @@ def flag(field: str, flags: dict[str, Flag] | None = None) -> str:
 
 def _tidy(text: str | None) -> str | None:
     """One paragraph of plain text from a field docstring (no reST literals, no hard line breaks)."""
-    return None if text is None else " ".join(text.replace("``", "").split())
+    if text is None:
+        return None
+    text = re.sub(r":[a-z]+:`~?([^`]*)`", r"\1", text)  # :func:`name` -> name
+    return " ".join(text.replace("``", "").split())
 
 
 def _tidied(helptext):
