@@ -6,6 +6,7 @@ import ast
 import dataclasses
 import inspect
 import json
+import os
 import re
 import subprocess
 import sys
@@ -320,3 +321,18 @@ def test_unknown_command_and_no_command_exit_2():
     assert _run("warp-drive").returncode == 2 and "unknown command 'warp-drive'" in _run("warp-drive").stderr
     r = _run()
     assert r.returncode == 2 and "COMMAND" in r.stderr
+
+
+def test_import_warphop_defers_warp_and_configures_it_when_imported(tmp_path):
+    code = textwrap.dedent("""
+        import importlib.util, sys
+        import warphop
+        assert "warp" not in sys.modules
+        assert importlib.util.find_spec("warp") is not None  # a lookup alone imports and configures nothing
+        import warp as wp
+        print(wp.config.kernel_cache_dir, wp.config.log_level == wp.LOG_WARNING, warphop.Simulator.__module__)
+    """)
+    env = {**os.environ, "WARPHOP_KERNEL_CACHE": str(tmp_path / "cache")}
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, env=env)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.split() == [str(tmp_path / "cache"), "True", "warphop.sim"]

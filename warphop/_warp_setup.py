@@ -40,20 +40,28 @@ def configure_warp() -> None:
 
 class _ConfigureAfterImport(importlib.abc.MetaPathFinder):
     """Finds ``warp`` through the other finders and runs :func:`configure_warp` once its module
-    has executed (before any caller can launch a kernel). Removes itself on first use."""
+    has executed (before any caller can launch a kernel); leaves ``sys.meta_path`` then. A lookup
+    that imports nothing (``importlib.util.find_spec("warp")``) leaves it in place."""
+
+    def __init__(self):
+        self._busy = False
 
     def find_spec(self, name, path=None, target=None):
-        if name != "warp":
+        if name != "warp" or self._busy:
             return None
-        if self in sys.meta_path:
-            sys.meta_path.remove(self)
-        spec = importlib.util.find_spec(name)
+        self._busy = True
+        try:
+            spec = importlib.util.find_spec(name)
+        finally:
+            self._busy = False
         if spec is None or spec.loader is None or not hasattr(spec.loader, "exec_module"):
             return spec
         exec_module = spec.loader.exec_module
 
         def exec_then_configure(module):
             exec_module(module)
+            if self in sys.meta_path:
+                sys.meta_path.remove(self)
             configure_warp()
 
         spec.loader.exec_module = exec_then_configure

@@ -1,4 +1,5 @@
-"""Typed configuration of the PID baseline: gains with the paper's values, relaxation, gains files.
+"""Typed configuration of the PID baseline: gains with the paper's values, relaxation, gains files,
+and the settings of ``warphop pid-tune`` (:class:`TuneConfig`). Imports nothing heavy (no Warp).
 
 Every number of the paper's §III-A is a default below (docs/pid.md lists each and where it acts);
 the few numbers the paper does not give are marked "choice". A gains file is JSON::
