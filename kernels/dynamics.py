@@ -252,6 +252,24 @@ def foot_response(b: MassBlocks, h_f: float, inv_ml: float):
 
 
 @wp.func
+def foot_world_response(b: MassBlocks, R: wp.mat33, bz: wp.vec3, h_f: float, inv_ml: float):
+    """The foot point's inverse effective mass in world coordinates [1/kg], a 3x3 matrix:
+    ``W = R diag(foot_response) R^T`` (``R`` body to world), the foot-foot Delassus block of the
+    contact solve.
+
+    ``bz`` is ``R``'s third column (the body Z axis in world), which the callers use as well. It
+    comes in as an argument so its gradient sums with theirs in the caller; re-reading it from
+    ``R`` here would add the same terms to R's gradient in another order (a last-bit change)."""
+    Wd = foot_response(b, h_f, inv_ml)
+    RW = wp.matrix_from_cols(
+        wp.vec3(R[0, 0], R[1, 0], R[2, 0]) * Wd[0],
+        wp.vec3(R[0, 1], R[1, 1], R[2, 1]) * Wd[1],
+        bz * Wd[2],
+    )
+    return RW * wp.transpose(R)
+
+
+@wp.func
 def saturate2(p: wp.vec2, limit: float, reg: float):
     """Smooth Coulomb cap: ~p for |p| << limit, |result| -> limit for |p| >> limit.
 
@@ -789,13 +807,7 @@ def make_step_kernel(substeps: int, pgs_iterations: int, body_points: int = 0):
         h_f = P.foot_z + qs
         vf, target_n = foot_target(P, R, p, qs, v_e_in, w_e_in, qd_in, inv_h)
         qd = qd_in
-        Wd = foot_response(b, h_f, inv_ml)
-        RW = wp.matrix_from_cols(
-            wp.vec3(R[0, 0], R[1, 0], R[2, 0]) * Wd[0],
-            wp.vec3(R[0, 1], R[1, 1], R[2, 1]) * Wd[1],
-            bz * Wd[2],
-        )
-        W = RW * wp.transpose(R)
+        W = foot_world_response(b, R, bz, h_f, inv_ml)
         inv_detW = -1.0 / (W[0, 0] * W[1, 1] - W[0, 1] * W[0, 1])
         m_n = 1.0 / W[2, 2]
         lam_n = float(0.0)
@@ -886,13 +898,7 @@ def make_step_kernel(substeps: int, pgs_iterations: int, body_points: int = 0):
         nB = wp.vec3(R[2, 0], R[2, 1], R[2, 2])  # world +Z in body coordinates
         h_f = P.foot_z + qs
         _vf, target_n = foot_target(P, R, p, qs, v_e_in, w_e_in, qd_in, inv_h)
-        Wd = foot_response(b, h_f, inv_ml)
-        RW = wp.matrix_from_cols(
-            wp.vec3(R[0, 0], R[1, 0], R[2, 0]) * Wd[0],
-            wp.vec3(R[0, 1], R[1, 1], R[2, 1]) * Wd[1],
-            bz * Wd[2],
-        )
-        W = RW * wp.transpose(R)
+        W = foot_world_response(b, R, bz, h_f, inv_ml)
         inv_detW = -1.0 / (W[0, 0] * W[1, 1] - W[0, 1] * W[0, 1])
         m_n = 1.0 / W[2, 2]
         v = v_e_in
