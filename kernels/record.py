@@ -1,4 +1,4 @@
-"""Kernels that copy a step's state into device-side trajectory buffers and build open-loop commands.
+"""Kernels that copy a step's state into device-side recording buffers and build open-loop commands.
 
 Recording on the device keeps host-device copies out of the stepping loop: the buffers come to
 the host once, when the trajectory is saved.
@@ -72,3 +72,24 @@ def pulse_command(
     k = (t + phase[i]) % period
     u = wp.where(k < width, u_high, u_low)
     u_target[i] = wp.vec4(u, u, u, u)
+
+
+@wp.kernel
+def record_hop(t: int, body_p: wp.array(dtype=wp.vec3), body_v: wp.array(dtype=wp.vec3),
+               motor_u: wp.array(dtype=wp.vec4), rotor_thrust: wp.array(dtype=wp.vec4),
+               contact: wp.array(dtype=float), power: wp.array(dtype=float), rotor_speed: wp.array(dtype=wp.vec4),
+               z: wp.array2d(dtype=float), vz: wp.array2d(dtype=float), u_real: wp.array2d(dtype=float),
+               fz: wp.array2d(dtype=float), c: wp.array2d(dtype=float), p_elec: wp.array2d(dtype=float),
+               w: wp.array2d(dtype=float)):
+    """Row t of a hop's recording (:class:`warphop.tuning.min_energy.OpenLoopRollout`; inputs of
+    length N, outputs (T + 1, N)): COM z [m], v_z [m/s], the realized command (mean of 4), the
+    thrust sum F_z [N], c_t, plant power [W], the plant's rotor speed (mean of 4) [rad/s]."""
+    i = wp.tid()
+    one = wp.vec4(0.25, 0.25, 0.25, 0.25)
+    z[t, i] = body_p[i][2]
+    vz[t, i] = body_v[i][2]
+    u_real[t, i] = wp.dot(motor_u[i], one)
+    fz[t, i] = 4.0 * wp.dot(rotor_thrust[i], one)
+    c[t, i] = contact[i]
+    p_elec[t, i] = power[i]
+    w[t, i] = wp.dot(rotor_speed[i], one)

@@ -20,24 +20,10 @@ import time
 import numpy as np
 import warp as wp
 
+from warphop.kernels.diff_loss import loss_height, loss_position
 from warphop.sim import Control, Simulator
 
 __all__ = ["DiffRollout", "loss_height", "loss_position"]
-
-
-@wp.kernel
-def loss_height(body_p: wp.array(dtype=wp.vec3), weight: float, loss: wp.array(dtype=float)):
-    """loss += weight * sum_i z_i."""
-    i = wp.tid()
-    wp.atomic_add(loss, 0, weight * body_p[i][2])
-
-
-@wp.kernel
-def loss_position(body_p: wp.array(dtype=wp.vec3), leg_q: wp.array(dtype=float), c: wp.vec3, c_leg: float,
-                  loss: wp.array(dtype=float)):
-    """loss += sum_i (c . p_i + c_leg q_s,i): a linear functional of the final configuration."""
-    i = wp.tid()
-    wp.atomic_add(loss, 0, wp.dot(c, body_p[i]) + c_leg * leg_q[i])
 
 
 class DiffRollout:

@@ -108,7 +108,7 @@ import warphop  # noqa: F401  (configures Warp's kernel cache before newton init
 import warp as wp
 
 from warphop.asset import HopperAsset, load_asset
-from warphop.kernels.dynamics import HopperParams, motor_chain, rotor_wrench
+from warphop.kernels import newton_coupling
 from warphop.sim import STATE_FIELDS, Actuation, Control, SimConfig, allocate_state, initial_conditions, make_params
 
 __all__ = ["NewtonConfig", "NewtonSimulator", "NewtonState", "bench_newton"]
@@ -147,141 +147,6 @@ class NewtonConfig:
 
     def as_dict(self) -> dict:
         return dict(self.__dict__)
-
-
-# ------------------------------------------------------------------------------------------------
-# kernels
-
-
-@wp.kernel
-def _motor_chain_kernel(
-    P: HopperParams,
-    u_target: wp.array(dtype=wp.vec4),
-    rotors_on: float,
-    motor_tau: wp.array(dtype=float),
-    motor_delay: wp.array(dtype=wp.int32),
-    eff_force: wp.array(dtype=float),
-    eff_torque: wp.array(dtype=wp.vec3),
-    motor_u: wp.array(dtype=wp.vec4),
-    motor_hist: wp.array2d(dtype=wp.vec4),
-    # outputs
-    out_u: wp.array(dtype=wp.vec4),
-    out_hist: wp.array2d(dtype=wp.vec4),
-    out_thrust: wp.array(dtype=wp.vec4),
-    wrench_body: wp.array(dtype=wp.spatial_vector),
-):
-    """Delay + first-order lag, thrust and wrench map (body frame): the fused kernel's own functions."""
-    i = wp.tid()
-    u = motor_chain(P.dt, motor_tau[i], motor_delay[i], u_target[i], motor_u[i], motor_hist, out_hist, i)
-    out_u[i] = u
-    F, Fz, tau = rotor_wrench(P, u, rotors_on, eff_force[i], eff_torque[i])
-    out_thrust[i] = F
-    wrench_body[i] = wp.spatial_vector(wp.vec3(0.0, 0.0, Fz), tau)
-
-
-@wp.kernel
-def _apply_wrench_kernel(
-    wrench_body: wp.array(dtype=wp.spatial_vector),
-    body_q: wp.array(dtype=wp.transform),
-    bodies_per_env: int,
-    body_f: wp.array(dtype=wp.spatial_vector),
-):
-    """Rotor wrench to world at the current orientation into Newton's body_f (world, about COM)."""
-    i = wp.tid()
-    b = i * bodies_per_env
-    r = wp.transform_get_rotation(body_q[b])
-    wb = wrench_body[i]
-    body_f[b] = wp.spatial_vector(wp.quat_rotate(r, wp.spatial_top(wb)), wp.quat_rotate(r, wp.spatial_bottom(wb)))
-    for k in range(1, bodies_per_env):
-        body_f[b + k] = wp.spatial_vector()
-
-
-@wp.kernel
-def _readout_kernel(
-    body_q: wp.array(dtype=wp.transform),
-    body_qd: wp.array(dtype=wp.spatial_vector),
-    body_com: wp.array(dtype=wp.vec3),
-    bodies_per_env: int,
-    foot_z: float,
-    foot_center: wp.vec3,
-    foot_radius: float,
-    contact_threshold: float,
-    # outputs
-    out_p: wp.array(dtype=wp.vec3),
-    out_v: wp.array(dtype=wp.vec3),
-    out_q: wp.array(dtype=wp.quat),
-    out_w: wp.array(dtype=wp.vec3),
-    out_leg_q: wp.array(dtype=float),
-    out_leg_qd: wp.array(dtype=float),
-    out_foot: wp.array(dtype=wp.vec3),
-    out_contact: wp.array(dtype=float),
-    out_ground: wp.array(dtype=float),
-):
-    """Newton body states -> warphop's State fields (same meanings as the fused kernel's)."""
-    i = wp.tid()
-    b = i * bodies_per_env
-    l = b + 1
-    Xb = body_q[b]
-    Xl = body_q[l]
-    qb = wp.transform_get_rotation(Xb)
-    pb0 = wp.transform_get_translation(Xb)  # body origin (= COM for the hopper)
-    pb = wp.transform_point(Xb, body_com[b])
-    vb = wp.spatial_top(body_qd[b])  # COM velocity, world
-    wb = wp.spatial_bottom(body_qd[b])  # angular velocity, world
-    pl0 = wp.transform_get_translation(Xl)  # leg origin
-    pl = wp.transform_point(Xl, body_com[l])
-    vl = wp.spatial_top(body_qd[l])
-    wl = wp.spatial_bottom(body_qd[l])
-    ez = wp.quat_rotate(qb, wp.vec3(0.0, 0.0, 1.0))
-    # joint frames sit at both origins (the loader enforces it): q_s = e_z . (p_leg0 - p_body0)
-    rel = pl0 - pb0
-    qs = wp.dot(ez, rel)
-    vb0 = vb + wp.cross(wb, pb0 - pb)
-    vl0 = vl + wp.cross(wl, pl0 - pl)
-    qsd = wp.dot(ez, vl0 - vb0) + wp.dot(wp.cross(wb, ez), rel)
-    out_p[i] = pb
-    out_v[i] = vb
-    out_q[i] = qb
-    out_w[i] = wp.quat_rotate_inv(qb, wb)
-    out_leg_q[i] = qs
-    out_leg_qd[i] = qsd
-    out_foot[i] = pb0 + ez * (foot_z + qs)
-    out_contact[i] = wp.where(qs > contact_threshold, 1.0, 0.0)
-    c = wp.transform_point(Xl, foot_center)
-    out_ground[i] = wp.where(c[2] - foot_radius < 0.0, 1.0, 0.0)
-
-
-@wp.kernel
-def _reset_joints_kernel(
-    pos: wp.array(dtype=wp.vec3),
-    vel: wp.array(dtype=wp.vec3),
-    quat: wp.array(dtype=wp.quat),
-    omega_body: wp.array(dtype=wp.vec3),
-    coords_per_env: int,
-    dofs_per_env: int,
-    joint_q: wp.array(dtype=float),
-    joint_qd: wp.array(dtype=float),
-):
-    """FREE joint: q = (origin position, quat xyzw), qd = (COM velocity, angular velocity), world."""
-    i = wp.tid()
-    c = i * coords_per_env
-    d = i * dofs_per_env
-    p = pos[i]
-    q = quat[i]
-    v = vel[i]
-    w = wp.quat_rotate(q, omega_body[i])
-    for k in range(3):
-        joint_q[c + k] = p[k]
-        joint_qd[d + k] = v[k]
-        joint_qd[d + 3 + k] = w[k]
-    joint_q[c + 3] = q[0]
-    joint_q[c + 4] = q[1]
-    joint_q[c + 5] = q[2]
-    joint_q[c + 6] = q[3]
-    for k in range(7, coords_per_env):
-        joint_q[c + k] = 0.0
-    for k in range(6, dofs_per_env):
-        joint_qd[d + k] = 0.0
 
 
 # ------------------------------------------------------------------------------------------------
@@ -525,7 +390,7 @@ class NewtonSimulator:
         d = self.device
         ns = state.sim_state
         wp.launch(
-            _reset_joints_kernel, dim=n,
+            newton_coupling.reset_free_joints, dim=n,
             inputs=[wp.array(pos, dtype=wp.vec3, device=d), wp.array(vel, dtype=wp.vec3, device=d),
                     wp.array(q, dtype=wp.quat, device=d), wp.array(om, dtype=wp.vec3, device=d),
                     self.coords_per_env, self.dofs_per_env],
@@ -544,7 +409,7 @@ class NewtonSimulator:
         a = self.asset
         ns = state.sim_state
         wp.launch(
-            _readout_kernel, dim=self.num_envs,
+            newton_coupling.read_state, dim=self.num_envs,
             inputs=[ns.body_q, ns.body_qd, self.model.body_com, self.bodies_per_env, -a.foot_offset,
                     wp.vec3(*a.foot_center), a.foot_radius, a.contact_threshold],
             outputs=[state.body_p, state.body_v, state.body_q, state.body_w, state.leg_q, state.leg_qd,
@@ -561,7 +426,7 @@ class NewtonSimulator:
             raise ValueError("step needs distinct state_in and state_out")
         d = self.device
         wp.launch(
-            _motor_chain_kernel, dim=self.num_envs,
+            newton_coupling.motor_chain_wrench, dim=self.num_envs,
             inputs=[self._params, control.u_target, 1.0 if control.rotors_on else 0.0, self.motor_tau,
                     self.motor_delay, self.eff_force, self.eff_torque, state_in.motor_u, state_in.motor_hist],
             outputs=[state_out.motor_u, state_out.motor_hist, state_out.rotor_thrust, self._wrench],
@@ -574,7 +439,7 @@ class NewtonSimulator:
             dst = state_out.sim_state if k == S - 1 else self._scratch[k % 2]
             if per_substep or k == 0:
                 self.pipeline.collide(src, self.contacts)
-            wp.launch(_apply_wrench_kernel, dim=self.num_envs,
+            wp.launch(newton_coupling.apply_rotor_wrench, dim=self.num_envs,
                       inputs=[self._wrench, src.body_q, self.bodies_per_env], outputs=[src.body_f], device=d)
             self.solver.step(src, dst, self._newton_control, self.contacts, self.sim_dt)
             src = dst

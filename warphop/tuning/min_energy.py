@@ -54,6 +54,7 @@ import torch
 import warp as wp
 
 from warphop.controllers import Controller
+from warphop.kernels.record import record_hop
 from warphop.tuning.min_energy_config import MAX_APEX, MinEnergyConfig
 
 __all__ = ["MinEnergyConfig", "OpenLoopRollout", "PulseController", "SequenceController", "hop_objective",
@@ -68,26 +69,6 @@ DUTY_FULL, DUTY_OFF = 0.7, 0.02
 
 # ------------------------------------------------------------------------------------------------
 # the differentiable open-loop rollout (simulator + plant on one tape)
-
-
-@wp.kernel
-def record_hop(t: int, body_p: wp.array(dtype=wp.vec3), body_v: wp.array(dtype=wp.vec3),
-               motor_u: wp.array(dtype=wp.vec4), rotor_thrust: wp.array(dtype=wp.vec4),
-               contact: wp.array(dtype=float), power: wp.array(dtype=float), rotor_speed: wp.array(dtype=wp.vec4),
-               z: wp.array2d(dtype=float), vz: wp.array2d(dtype=float), u_real: wp.array2d(dtype=float),
-               fz: wp.array2d(dtype=float), c: wp.array2d(dtype=float), p_elec: wp.array2d(dtype=float),
-               w: wp.array2d(dtype=float)):
-    """Row t of the recording: COM z [m], v_z [m/s], the realized command (mean of 4), the thrust
-    sum F_z [N], c_t, plant power [W], the plant's rotor speed (mean of 4) [rad/s]."""
-    i = wp.tid()
-    one = wp.vec4(0.25, 0.25, 0.25, 0.25)
-    z[t, i] = body_p[i][2]
-    vz[t, i] = body_v[i][2]
-    u_real[t, i] = wp.dot(motor_u[i], one)
-    fz[t, i] = 4.0 * wp.dot(rotor_thrust[i], one)
-    c[t, i] = contact[i]
-    p_elec[t, i] = power[i]
-    w[t, i] = wp.dot(rotor_speed[i], one)
 
 
 REC_KEYS = ("z", "vz", "u_real", "fz", "contact", "power", "rotor")
