@@ -345,7 +345,7 @@ def test_cli_simulate_pid_at_200hz(tmp_path, capsys):
 # ------------------------------------------------------------------------------------------------
 # differentiable rollouts of the relaxed controller (warphop pid-tune, docs/pid.md)
 
-from warphop.kernels.pid import terminal_loss  # noqa: E402
+from warphop.kernels.pid_loss import terminal_loss  # noqa: E402
 from warphop.pid.config import RelaxConfig  # noqa: E402
 from warphop.pid.diff import PIDClosedLoop, LossConfig, make_pid_simulator  # noqa: E402
 

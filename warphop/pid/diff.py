@@ -6,7 +6,7 @@ Per 5 ms control step, four launches over all environments::
                                      PWM at the driver during the step, u_target[t - d]
     Simulator.step (kernels/dynamics.py) motor chain + 4 physics substeps
     PowerPlant.step (kernels/plant.py) brushed DC motors + LiPo: P_elec = V I
-    loss_track    (kernels/pid.py)   energy, apexes, landing errors, failure
+    loss_track    (kernels/pid_loss.py) energy, apexes, landing errors, failure
 
 then ``loss_final``. The observation noise of every step is drawn before the rollout
 (``pid_noise``), outside the tape. With ``requires_grad`` every step writes fresh arrays (one simulator state,
@@ -24,8 +24,8 @@ import time
 import numpy as np
 import warp as wp
 
-from warphop.kernels.pid import (LossMemory, LossWeights, PIDDebug, PIDMemory, PIDNoise, loss_final, loss_reset,
-                                 loss_track, pid_noise, pid_reset, pid_step)
+from warphop.kernels.pid import PIDDebug, PIDMemory, PIDNoise, pid_noise, pid_reset, pid_step
+from warphop.kernels.pid_loss import LossMemory, LossWeights, loss_final, loss_reset, loss_track
 from warphop.pid.config import GAIN_KEYS, PIDConfig, RelaxConfig
 from warphop.pid.controller import gains_array, make_consts, noise_seed
 from warphop.sim import Control, SimConfig, Simulator
