@@ -125,7 +125,7 @@ def test_playback_reads_the_trajectory_format(tmp_path, asset):
 
 
 def test_default_lineup_names_what_is_missing():
-    from warphop.viewer.app import controller_presets, default_lineup
+    from warphop.viewer.lineup import controller_presets, default_lineup
 
     specs, notes = default_lineup()
     assert specs
@@ -140,16 +140,16 @@ def test_default_lineup_names_what_is_missing():
 def test_default_lineup_shows_the_apg_policy_beside_ppo_when_shipped(tmp_path, monkeypatch):
     import shutil
 
-    import warphop.viewer.app as app
+    import warphop.viewer.lineup as lineup
     from warphop.rl.policy import default_policy_path
 
     (tmp_path / "policy").mkdir()
     shutil.copyfile(default_policy_path(), tmp_path / "policy" / "ppo_hopper.pt")
-    monkeypatch.setattr(app, "_asset_dir", lambda: str(tmp_path))
-    specs, _ = app.default_lineup()
+    monkeypatch.setattr(lineup, "_asset_dir", lambda: str(tmp_path))
+    specs, _ = lineup.default_lineup()
     assert specs[0].endswith("ppo_hopper.pt") and not any("apg_hopper" in s for s in specs)
     shutil.copyfile(default_policy_path(), tmp_path / "policy" / "apg_hopper.pt")
-    specs, _ = app.default_lineup()
+    specs, _ = lineup.default_lineup()
     assert specs[0].endswith("ppo_hopper.pt") and specs[1] == f"ppo:{tmp_path / 'policy' / 'apg_hopper.pt'}"
     assert "pid" in specs
 

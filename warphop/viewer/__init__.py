@@ -1,7 +1,7 @@
 """Interactive browser viewer (``warphop view``) built on viser; see docs/viewer.md.
 
-Only :mod:`warphop.viewer.app` imports viser, so the geometry, live-hopper and playback helpers
-work without the ``view`` extra.
+Only building a :class:`~warphop.viewer.app.Viewer` imports viser, so the geometry, lineup,
+live-hopper and playback helpers work without the ``view`` extra.
 """
 
 from __future__ import annotations
