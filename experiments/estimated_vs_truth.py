@@ -53,7 +53,7 @@ def run(controllers, estimators, duration: float, num_envs: int, seed: int, out_
 
     from warphop import metrics
     from warphop.estimation import EstimatedController
-    from warphop.rollout import run_rollout
+    from warphop.power.rollout import run_rollout
 
     rows, skipped, traces = [], {}, {}
     for spec in controllers:

@@ -107,7 +107,7 @@ def test_policy_controllers_run_in_a_live_hopper(asset):
 
 def test_playback_reads_the_trajectory_format(tmp_path, asset):
     from warphop.controllers import parse_controller
-    from warphop.rollout import run_rollout
+    from warphop.power.rollout import run_rollout
     from warphop.trajectory import TrajectoryError, save_trajectory
 
     sim = warphop.Simulator(num_envs=2, asset=asset)
@@ -324,7 +324,7 @@ def test_playback_in_the_viewer(tmp_path, asset):
     """Playback without a browser: load, seek, back to live; GUI-level errors keep the old state."""
     pytest.importorskip("viser")
     from warphop.controllers import parse_controller
-    from warphop.rollout import run_rollout
+    from warphop.power.rollout import run_rollout
     from warphop.trajectory import save_trajectory
     from warphop.viewer.app import Viewer, ViewerConfig
 

@@ -169,7 +169,7 @@ def summarize(arrays: dict, g: float) -> dict:
 def cmd_simulate(args: SimulateConfig) -> int:
     import warphop
     from warphop.controllers import parse_controller
-    from warphop.rollout import run_rollout
+    from warphop.power.rollout import run_rollout
     from warphop.trajectory import save_trajectory
 
     controller = parse_controller(args.controller)

@@ -7,6 +7,8 @@
 * :mod:`warphop.power.features` -- the 49-d input of paper eq. 16.
 * :mod:`warphop.power.estimator` -- the MLP, its training and the batched in-env evaluator.
 * :mod:`warphop.power.baselines`, :mod:`warphop.power.validate`, :mod:`warphop.power.proxy`.
+* :mod:`warphop.power.rollout` -- :class:`~warphop.power.rollout.PlantCoupling`, the plant and the estimator
+  beside the dynamics in :func:`warphop.rollout.run_rollout`; ``run_rollout`` with them by default.
 * :mod:`warphop.power.cli` -- ``add_power_subcommands(subparsers)`` for ``warphop power ...``.
 
 See docs/power.md.

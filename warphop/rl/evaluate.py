@@ -15,7 +15,7 @@ import numpy as np
 from warphop.asset import load_asset
 from warphop.controllers import parse_controller
 from warphop.metrics import SustainedCriterion, summarize_batch
-from warphop.rollout import run_rollout
+from warphop.power.rollout import run_rollout
 from warphop.sim import SimConfig, Simulator
 
 __all__ = ["PLAY_PROTOCOL", "make_controller", "play", "evaluate", "play_actuation"]

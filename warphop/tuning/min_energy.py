@@ -20,7 +20,7 @@ eq. 5-8) and the electrical plant that stands in for the paper's INA260 measurem
 contact indicator ``c_t = 1[q_s > 0.002 m]`` (§II-D eq. 9). Nothing is relaxed: the forward pass of
 each iteration is the exact simulator, so every iterate is an exact evaluation, and the optimiser
 keeps each start's cheapest feasible iterate. That iterate is then re-run through the independent
-recording path (``warphop.rollout.run_rollout`` with the shared metrics of ``warphop.metrics``),
+recording path (``warphop.power.rollout.run_rollout`` with the shared metrics of ``warphop.metrics``),
 and that re-run gives the reported numbers. Cycle power follows §III-B: the mean of
 ``P_elec`` over a cycle.
 
@@ -377,7 +377,7 @@ def verify_sequence(u: np.ndarray, z_target: float, lead_in: int, hops: int, ass
     """
     from warphop import metrics
     from warphop.power.plant import run_pwm_series
-    from warphop.rollout import run_rollout
+    from warphop.power.rollout import run_rollout
 
     u = np.asarray(u, np.float32)
     single = u.ndim == 1
