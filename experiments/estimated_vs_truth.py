@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import sys
 import time
@@ -140,6 +141,35 @@ def _figure(traces, controllers, path):
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
+
+
+def _ok(*xs) -> bool:
+    return all(isinstance(x, (int, float)) and math.isfinite(x) for x in xs)
+
+
+def explain(result: dict, verdicts=None) -> list[str]:
+    """The sentences REPORT.md prints under this result (``result``: estimated_vs_truth.json; its rows
+    have no paper number, so ``verdicts`` goes unused): per controller, the largest change of each
+    metric from its truth run to its estimated runs."""
+    rows = result.get("rows", [])
+    out = []
+    for ctl in dict.fromkeys(r["controller"] for r in rows):
+        truth = next((r for r in rows if r["controller"] == ctl and r["state"] == "truth"), None)
+        est = [r for r in rows if r["controller"] == ctl and r["state"] != "truth"]
+        keys = ("sustained_fraction", "apex_mean_m", "apex_error_mean_m", "power_mean_W")
+        if truth is None or not est or not all(_ok(truth.get(k)) for k in keys):
+            continue
+        est = [r for r in est if all(_ok(r.get(k)) for k in keys)]
+        if not est:
+            continue
+        dmax = {k: max(abs(r[k] - truth[k]) for r in est) for k in keys}
+        pw = 100 * dmax["power_mean_W"] / truth["power_mean_W"]
+        trips = sum(int(r.get("safety_trips") or 0) for r in est)
+        out.append(f"{ctl} on estimated state ({', '.join(str(r.get('estimator')) for r in est)}) against truth: the "
+                   f"sustained fraction changes by at most {dmax['sustained_fraction']:.3f}, the mean apex by "
+                   f"{dmax['apex_mean_m']:.3f} m, the apex error by {dmax['apex_error_mean_m']:.3f} m and the power "
+                   f"by {pw:.1f} %; {trips} safety trips.")
+    return out
 
 
 def main(argv=None) -> int:

@@ -25,6 +25,7 @@ from __future__ import annotations
 import sys
 
 import _common as C
+import _explain as E
 
 NAME = "fig2_power_cycles"
 PAPER = {"PPO": {"power_w": (11.27, 0.78), "thrust_ratio": (0.287, 0.028), "cycles": 6},
@@ -102,6 +103,51 @@ def figure(records: dict, tables: dict, mass: float, g: float, path) -> None:
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
+
+
+# ---- the report's sentences -------------------------------------------------------------------
+
+def _aerial_thrust():
+    """(aerial collective u, pulse u, pulse s, 4 F(u) / (m g)) of the PID's defaults and the asset."""
+    try:
+        from warphop.asset import load_asset
+        from warphop.pid.config import PIDConfig
+
+        a, cfg = load_asset(), PIDConfig()
+        u = cfg.aerial_u
+        f = sum(c2 * u * u + c1 * u + c0 for c2, c1, c0 in (rot.thrust_coeffs for rot in a.rotors))
+        return u, cfg.pulse_u, cfg.pulse_s, f / (a.total_mass * a.g)
+    except Exception:
+        return None
+
+
+def explain(r: dict, verdicts) -> list[str]:
+    """The sentences REPORT.md prints under this result (``r``: its result file; ``verdicts``:
+    the report's verdict rules, experiments/_explain.py)."""
+    pp, pd_ = E.ours(r, "PPO cycle power"), E.ours(r, "PID cycle power")
+    fp, fd = E.ours(r, "PPO F_z/(m g), mean"), E.ours(r, "PID F_z/(m g), mean")
+    out = []
+    if E.ok(pd_, fd):
+        out.append(f"The simulated PID draws {pd_:.2f} W at F_z/(m g) = {fd:.3f} (paper {E.paper(r, 'PID cycle power'):.2f} W "
+                   f"at {E.paper(r, 'PID F_z/(m g), mean'):.3f}): its cycle power {verdicts.phrase('PID cycle power')}, its "
+                   f"normalised thrust {verdicts.phrase('PID F_z/(m g), mean')}.")
+        at = _aerial_thrust()
+        if at:
+            u, pu, ps, x = at
+            out.append(f"The PID's aerial collective u = {u:.2f} gives 4 F(u)/(m g) = {x:.3f} through the thrust map; "
+                       f"the cycle mean of {fd:.3f} also holds its {ps:.2f} s rebound pulse at u = {pu:.2f} and the "
+                       "stance.")
+    if E.ok(pp, pd_, fp, fd):
+        dp, df = 100 * (1 - pp / pd_), 100 * (1 - fp / fd)
+        line = (f"PPO draws {E.less(dp, 'cycle power')} and {E.less(df, 'normalised thrust')} than the PID (paper: "
+                f"{E.paper(r, 'PPO power reduction'):.1f} % and {E.paper(r, 'PPO F_z/(m g) reduction'):.1f} % less). ")
+        if dp > 0 and df > 0:
+            line += (f"The direction agrees with the paper; the power reduction {verdicts.phrase('PPO power reduction')}, "
+                     f"the thrust reduction {verdicts.phrase('PPO F_z/(m g) reduction')}.")
+        else:
+            line += "The direction disagrees with the paper."
+        out.append(line + f" The PPO policy is {E.policy_of(r)}." + E.shipped_note(r))
+    return out
 
 
 def main(argv=None) -> int:

@@ -30,6 +30,7 @@ import sys
 import warnings
 
 import _common as C
+import _explain as E
 
 NAME = "fig3_descent_velocity"
 PAPER = {"PPO": -4.0, "PID": -3.0, "ballistic": -4.20, "drop_m": 0.90, "energy_ratio": 1.78, "cycles": 10}
@@ -127,6 +128,48 @@ def figure(tables: dict, path) -> None:
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
+
+
+# ---- the report's sentences -------------------------------------------------------------------
+
+def _fig3_ballistic(r, lab):
+    """The free-fall speed sqrt(2 g dh) from the stack's own apex to its touchdown [m/s] (negative),
+    from the result's data: context for the touchdown row, not a row of its own."""
+    for name, tab in ((r or {}).get("data") or {}).get("stacks", {}).items():
+        if name.startswith("PID") == (lab == "PID"):
+            b = tab.get("ballistic_v_mps")
+            return E.first(b)
+    return None
+
+
+def explain(r: dict, verdicts) -> list[str]:
+    """The sentences REPORT.md prints under this result (``r``: its result file; ``verdicts``:
+    the report's verdict rules, experiments/_explain.py)."""
+    out = []
+    vp, vd = E.ours(r, "PPO touchdown"), E.ours(r, "PID touchdown")
+    bp, bd = _fig3_ballistic(r, "PPO"), _fig3_ballistic(r, "PID")
+    b_paper = (((r or {}).get("data") or {}).get("paper") or {}).get("ballistic", -4.20)
+    for lab, v, b in (("PID", vd, bd), ("PPO", vp, bp)):
+        if E.ok(v, b):
+            out.append(f"{lab} touches down at {v:.2f} m/s against a ballistic {b:.2f} m/s from its own apex (paper "
+                       f"{E.paper(r, lab + ' touchdown'):.1f} vs {b_paper:.1f} m/s): "
+                       + (f"its thrust in flight removes {abs(b) - abs(v):.2f} m/s of the fall; " if abs(v) < abs(b)
+                          else "it falls at least as fast as ballistic; ")
+                       + f"the touchdown row {verdicts.phrase(lab + ' touchdown')}.")
+    if E.ok(vp, vd):
+        dv = abs(vp) - abs(vd)
+        pdv = abs(E.paper(r, "PPO touchdown")) - abs(E.paper(r, "PID touchdown"))
+        out.append(f"PPO reaches the ground {abs(dv):.2f} m/s {'faster' if dv >= 0 else 'slower'} than the PID (paper: "
+                   f"{pdv:.1f} m/s faster): the direction {'agrees' if dv > 0 else 'disagrees'}; the kinetic-energy "
+                   f"ratio {verdicts.phrase('touchdown kinetic-energy ratio')}.")
+    reads = {tab.get("touchdown_read") for tab in ((r or {}).get("data") or {}).get("stacks", {}).values()}
+    where = ("the COM vertical velocity at the first physics substep in which the foot meets the ground"
+             if reads == {"first contact substep"} else
+             "read where the foot reaches the ground, extrapolated from the last airborne sample")
+    out.append(f"Touchdown velocities are {where}; the paper reads them from Vicon-differentiated velocity near "
+               "contact. The ballistic speeds are context, not rows: ours against the paper's would only restate "
+               "the apex heights.")
+    return out
 
 
 def main(argv=None) -> int:

@@ -22,6 +22,7 @@ from __future__ import annotations
 import sys
 
 import _common as C
+import _explain as E
 
 NAME = "fig4_apex_tracking"
 HEIGHTS = (0.8, 1.0, 1.2, 1.4)
@@ -82,6 +83,34 @@ def figure(results: dict, arrays: dict, path) -> None:
     fig.savefig(path, dpi=120)
     plt.close(fig)
     del np
+
+
+# ---- the report's sentences -------------------------------------------------------------------
+
+def explain(r: dict, verdicts) -> list[str]:
+    """The sentences REPORT.md prints under this result (``r``: its result file; ``verdicts``:
+    the report's verdict rules, experiments/_explain.py)."""
+    out = []
+    e = E.ours(r, "PPO max |mean apex error|")
+    bound = E.paper(r, "PPO max |mean apex error|")
+    rows = next((rows for lab, rows in (r.get("data") or {}).get("stacks", {}).items() if lab != "PID"), [])
+    if E.ok(e, bound) and rows:
+        errs = ", ".join(f"{x['signed_error_m']:+.3f} m at {x['height_m']:.1f} m" for x in rows)
+        within = [x for x in rows if E.ok(x["signed_error_m"]) and abs(x["signed_error_m"]) <= bound]
+        worst = max(rows, key=lambda x: abs(x["signed_error_m"]) if E.ok(x["signed_error_m"]) else -1)
+        out.append(f"PPO's mean apex errors are {errs} (paper: every height within {bound:.3f} m); "
+                   f"{len(within)} of {len(rows)} heights are within {bound:.3f} m here"
+                   + ("." if len(within) == len(rows) else f", the worst at {worst['height_m']:.1f} m."))
+    pe = E.ours(r, "PID max |mean apex error|")
+    if E.ok(pe):
+        fell = [f"{x['height_m']:.1f} m" for x in (r.get("data") or {}).get("stacks", {}).get("PID", []) if x.get("fell")]
+        out.append(f"For reference, the simulated PID's largest mean apex error is {pe:.3f} m"
+                   + (f"; it falls at {', '.join(fell)} (fewer than 20 apexes there)." if fell else "."))
+    ppo_fell = [f"{x['height_m']:.1f} m" for lab, rows in (r.get("data") or {}).get("stacks", {}).items()
+                if lab != "PID" for x in rows if x.get("fell")]
+    if ppo_fell:
+        out.append(f"PPO falls during the 30 s record at {', '.join(ppo_fell)}: fewer than 20 apexes there.")
+    return out
 
 
 def main(argv=None) -> int:

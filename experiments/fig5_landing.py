@@ -29,6 +29,7 @@ from __future__ import annotations
 import sys
 
 import _common as C
+import _explain as E
 
 NAME = "fig5_landing"
 HEIGHTS = (0.8, 1.0, 1.2, 1.4)
@@ -143,6 +144,30 @@ def figures(res: dict, out) -> None:
     fig.tight_layout()
     fig.savefig(out / "fig6_landing_error.png", dpi=120)
     plt.close(fig)
+
+
+# ---- the report's sentences -------------------------------------------------------------------
+
+def explain(r: dict, verdicts) -> list[str]:
+    """The sentences REPORT.md prints under this result (``r``: its result file; ``verdicts``:
+    the report's verdict rules, experiments/_explain.py)."""
+    out = []
+    rows = [c for c in r.get("comparisons", []) if "median landing error" in c["quantity"]]
+    ppo = [c for c in rows if c["quantity"].startswith("PPO")]
+    pid = [c for c in rows if c["quantity"].startswith("PID")]
+    if ppo and pid and len(ppo) == len(pid) and all(E.ok(c["ours"]) for c in ppo + pid):
+        better = sum(a["ours"] < b["ours"] for a, b in zip(ppo, pid))
+        paper_better = sum(E.first(a["paper"]) < E.first(b["paper"]) for a, b in zip(ppo, pid))
+        lo = lambda cs: min(c["ours"] for c in cs)  # noqa: E731
+        hi = lambda cs: max(c["ours"] for c in cs)  # noqa: E731
+        out.append(f"PPO's median landing error is below the PID's at {better} of {len(ppo)} heights (paper: "
+                   f"{paper_better} of {len(ppo)}); here PPO's medians are {lo(ppo):.3f}-{hi(ppo):.3f} m and the PID's "
+                   f"{lo(pid):.3f}-{hi(pid):.3f} m. "
+                   + ("The ordering agrees with the paper." if better == paper_better else
+                      "The ordering disagrees with the paper."))
+    out.append("Trial-to-trial spread comes from the training's actuation randomisation and observation noise, a "
+               "stand-in for the hardware's; both stacks see identical draws (paired boxes).")
+    return out
 
 
 def main(argv=None) -> int:

@@ -38,9 +38,11 @@ fig7_voltage.csv (the envelopes).
 
 from __future__ import annotations
 
+import json
 import sys
 
 import _common as C
+import _explain as E
 
 NAME = "fig7_endurance"
 PAPER = {"ppo-hop": {"min": 18.16, "end_v": 2.24}, "pid-hop": {"min": 11.49, "end_v": 3.34},
@@ -204,6 +206,74 @@ def figure(rows: dict, cutoff: float, path) -> None:
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
+
+
+# ---- the report's sentences -------------------------------------------------------------------
+
+def _ocv_range():
+    """(min, max) of the plant's open-circuit voltage table [V], None without a plant spec."""
+    try:
+        from warphop.power.plant import load_plant_spec
+
+        s = load_plant_spec()
+        return min(s.ocv_voltage), max(s.ocv_voltage)
+    except Exception:
+        return None
+
+
+def _calibration() -> dict:
+    """The plant calibration's record (``warphop power calibrate``), {} when there is none."""
+    try:
+        return json.loads((C.ROOT / "docs" / "figures" / "power" / "calibration.json").read_text())
+    except (OSError, json.JSONDecodeError):
+        return {}
+
+
+def explain(r: dict, verdicts) -> list[str]:
+    """The sentences REPORT.md prints under this result (``r``: its result file; ``verdicts``:
+    the report's verdict rules, experiments/_explain.py)."""
+    from warphop.report import PAPER_PID_HOP_W  # the paper's PID power that sized the battery (a calibration rule)
+
+    out = []
+    d = (r.get("data") or {}).get("conditions", {})
+    for c, lab in (("pid-hover", "PID hovering"), ("pid-hop", "PID hopping"), ("ppo-hop", "PPO hopping")):
+        if c in d:
+            x = d[c]
+            out.append(f"{lab}: {x['endurance_min']:.2f} min, {x['reason']}, {x['mean_power_w']:.1f} W mean, "
+                       f"{x['energy_wh']:.2f} Wh delivered, final soc {x['final_soc']:.3f}.")
+    if "ppo-hop" in d and "pid-hop" in d and not d["ppo-hop"]["reason"].startswith("battery"):
+        e, pw = d["pid-hop"]["energy_wh"], d["ppo-hop"]["mean_power_w"]
+        if E.ok(e, pw) and pw > 0:
+            out.append(f"PPO's run ended with soc {d['ppo-hop']['final_soc']:.3f} left, not by the battery (reason: "
+                       f"{d['ppo-hop']['reason']}): the {e:.2f} Wh the PID-hop run delivered would carry PPO's "
+                       f"{pw:.1f} W for {60 * e / pw:.1f} min.")
+    cap = (r.get("config") or {}).get("battery_wh")
+    ph = E.paper(r, "pid-hop endurance")
+    if E.ok(cap) and E.ok(ph):
+        th = PAPER_PID_HOP_W * ph / 60
+        if abs(cap - th) <= 0.02 * th:
+            hover = _calibration().get("hover_u0.669", {}).get("power_w")
+            pred = [c["quantity"] for c in r.get("comparisons", [])
+                    if c["paper"] is not None and verdicts.kind(c) != "calibrated"]
+            calib = [c["quantity"] for c in r.get("comparisons", [])
+                     if c["paper"] is not None and verdicts.kind(c) == "calibrated"]
+            out.append(f"The battery's {cap:g} Wh is the paper's PID-hop cycle power times its endurance "
+                       f"({PAPER_PID_HOP_W} W x {ph:g} min = {th:.2f} Wh)"
+                       + (f", and the plant draws {hover:.1f} W at hover by calibration (docs/power.md)" if E.ok(hover)
+                          else "")
+                       + f", so the rows {E.and_(calib)} restate the calibration and read \"calibrated\"; the rows "
+                         f"that test the model are {E.and_(pred)}.")
+    x = d.get("pid-hop", {})
+    if E.ok(cap, x.get("mean_power_w"), x.get("endurance_min")) and x["mean_power_w"] > 0:
+        out.append(f"The battery's {cap:g} Wh would carry the simulated PID's {x['mean_power_w']:.1f} W for "
+                   f"{60 * cap / x['mean_power_w']:.1f} min; its run ended after {x['endurance_min']:.2f} min at soc "
+                   f"{x['final_soc']:.3f} (reason: {x['reason']}).")
+    ocv = _ocv_range()
+    if ocv:
+        out.append(f"The plant's open-circuit voltage table spans {ocv[0]:.2f}-{ocv[1]:.2f} V; a terminal voltage below "
+                   f"{ocv[0]:.2f} V is the internal-resistance sag under load. The paper's end voltages come from single "
+                   "hardware runs.")
+    return out
 
 
 def main(argv=None) -> int:

@@ -24,10 +24,12 @@ median bars), fig8_reward_ablation.json and fig8_seeds.csv.
 
 from __future__ import annotations
 
+import json
 import sys
 
 import _ablation as A
 import _common as C
+import _explain as E
 from _sweep import run_jobs
 
 NAME = "fig8_reward_ablation"
@@ -95,6 +97,78 @@ def figure(results: list[dict], seeds, path, show_seed: int) -> None:
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
+
+
+# ---- the report's sentences -------------------------------------------------------------------
+
+def _all_fell(data: dict) -> bool:
+    falls, runs = data.get("falls", {}), data.get("runs", [])
+    return bool(falls) and all(falls[v] == sum(x["variant"] == v for x in runs) for v in falls)
+
+
+def _seed_spread(data: dict) -> dict:
+    """{variant: (min, max) of the per-seed Delta z_steady}."""
+    by: dict = {}
+    for x in data.get("runs", []):
+        dz = (x.get("eval") or {}).get("dz_steady_m")
+        if E.ok(dz):
+            by.setdefault(x["variant"], []).append(dz)
+    return {v: (min(z), max(z)) for v, z in by.items() if len(z) >= 2}
+
+
+def explain(r: dict, verdicts) -> list[str]:
+    """The sentences REPORT.md prints under this result (``r``: its result file; ``verdicts``:
+    the report's verdict rules, experiments/_explain.py)."""
+    out = []
+    data = r.get("data") or {}
+    m = data.get("medians_m", {})
+    if m:
+        s = ", ".join(f"{k} {v:.3g} m" for k, v in m.items())
+        out.append(f"Median Delta z_steady: {s} (paper: full {E.paper(r, 'Full'):.3g}, no_energy {E.paper(r, 'No Energy'):.3g}, "
+                   f"no_efficiency {E.paper(r, 'No Efficiency'):.3g} m).")
+    vals = [v for v in m.values() if E.ok(v)]
+    start = (data.get("medians_by_iteration_m", {}).get("full") or {}).get("0")
+    spread = _seed_spread(data)
+    if len(vals) == len(m) >= 2 and spread:
+        between = max(vals) - min(vals)
+        within = max(hi - lo for lo, hi in spread.values())
+        out.append(f"The variants' medians span {between:.3f} m; the seeds of one variant span up to {within:.3f} m. "
+                   + ("The variants do not differ beyond the spread over seeds, so these runs show no effect of the "
+                      "reward modules." if between <= within else
+                      "The variants differ by more than the spread over seeds."))
+    if len(vals) == len(m) >= 2 and E.ok(start) and max(vals + [start]) <= 1.1 * min(vals + [start]):
+        out.append(f"Every variant's median is within 10 % of the behaviour-cloned start ({start:.3g} m at iteration 0): "
+                   f"the Full row, which {verdicts.phrase('Full median')}, measures the cloned PID's hop.")
+    falls, runs = data.get("falls", {}), data.get("runs", [])
+    n = {v: sum(x["variant"] == v for x in runs) for v in falls} if falls and runs else {}
+    if n:
+        out.append("Final policies that fall within the 15 s evaluation: "
+                   + ", ".join(f"{v} {k}/{n[v]}" for v, k in falls.items()) + "."
+                   + (" Every final policy falls, so these excursions measure crashes, not gaits." if _all_fell(data)
+                      else ""))
+    by_it = data.get("medians_by_iteration_m", {})
+    if any(by_it.values()):
+        parts = []
+        for v, d in by_it.items():
+            if d:
+                fi = data.get("falls_by_iteration", {}).get(v, {})
+                parts.append(f"{v}: " + ", ".join(f"it {k}: {x:.3g} m" + (f" ({fi[k]} fell)" if k in fi else "")
+                                                  for k, x in d.items()))
+        out.append("Median Delta z_steady of the intermediate checkpoints (iteration 0 is the behaviour-cloned start): "
+                   + "; ".join(parts) + ".")
+        first = {}
+        for v, fi in data.get("falls_by_iteration", {}).items():
+            bad = [int(k) for k, c in fi.items() if c > n.get(v, 1) / 2] if n else []
+            first[v] = min(bad) if bad else None
+        if first and len(set(first.values())) == 1 and None not in first.values():
+            out.append(f"Most seeds of every variant crash from iteration {next(iter(first.values()))} on, under all "
+                       "three rewards alike.")
+    cfg = r.get("config", {})
+    out.append(f"Scale: preset `{cfg.get('preset')}` with overrides {json.dumps(cfg.get('overrides', {}))}, "
+               f"{E.iterations(r)}, seeds {cfg.get('seeds')}, backend {cfg.get('backend')}. Every variant starts from "
+               "the same behaviour-cloned PID hopper; the paper trains each variant from scratch (262 M transitions), "
+               "so these runs do not test the paper's contrast between the variants.")
+    return out
 
 
 def main(argv=None) -> int:

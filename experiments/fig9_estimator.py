@@ -21,11 +21,37 @@ from __future__ import annotations
 import sys
 
 import _common as C
+import _explain as E
 
 NAME = "fig9_estimator"
 PAPER = {"beta_oracle": 1.35, "hop_mae_quartic": 2.78, "hop_mae_history": 1.46, "hop40_mae_quartic": 11.63,
          "hop40_mae_history": 4.04, "heldout_mae_d1": 5.78, "heldout_mae_d4": 3.71, "heldout_rmse_static": 6.82,
          "heldout_mae_history": 1.61, "heldout_rmse_history": 3.04, "heldout_n": 1082, "hop_n": 1754}
+
+
+# ---- the report's sentences -------------------------------------------------------------------
+
+def explain(r: dict, verdicts) -> list[str]:
+    """The sentences REPORT.md prints under this result (``r``: its result file; ``verdicts``:
+    the report's verdict rules, experiments/_explain.py)."""
+    out = []
+    ha, d4 = E.ours(r, "(C) held-out MAE, history-aware"), E.ours(r, "(C) held-out MAE, static D = 4")
+    if E.ok(ha, d4):
+        pha, pd4 = E.paper(r, "(C) held-out MAE, history-aware"), E.paper(r, "(C) held-out MAE, static D = 4")
+        out.append(f"Held-out MAE: history-aware {ha:.2f} W vs static quartic {d4:.2f} W (paper {pha:.2f} vs {pd4:.2f} W): "
+                   f"the ordering {'agrees' if (ha < d4) == (pha < pd4) else 'disagrees'}.")
+    sa, ha_a = E.ours(r, "(A) hopping MAE, static"), E.ours(r, "(A) hopping MAE, history-aware")
+    if E.ok(sa, ha_a):
+        psa, pha_a = E.paper(r, "(A) hopping MAE, static"), E.paper(r, "(A) hopping MAE, history-aware")
+        out.append(f"On the hopping record the history-aware estimator's MAE is {abs(sa - ha_a):.2f} W "
+                   f"{'below' if sa >= ha_a else 'above'} the scaled static quartic's (paper {psa - pha_a:.2f} W "
+                   "below). That record's scripted pulses (u = 0.9) lie above "
+                   "the bench's 0-0.85 range, so both estimators extrapolate there.")
+    b = E.ours(r, "(A) beta_oracle")
+    if E.ok(b):
+        out.append(f"beta_oracle is {b:.3f} (paper {E.paper(r, '(A) beta_oracle'):.2f}); here the static fit and the records "
+                   "it is scored on come from the same plant. All numbers are on the plant model, not INA260 logs.")
+    return out
 
 
 def main(argv=None) -> int:

@@ -22,9 +22,36 @@ from __future__ import annotations
 import sys
 
 import _common as C
+import _explain as E
 
 NAME = "headline_compare"
 PAPER = {"power_reduction_pct": 30.7, "thrust_reduction_pct": 49.8}
+
+
+# ---- the report's sentences -------------------------------------------------------------------
+
+def explain(r: dict, verdicts) -> list[str]:
+    """The sentences REPORT.md prints under this result (``r``: its result file; ``verdicts``:
+    the report's verdict rules, experiments/_explain.py)."""
+    out = []
+    p = E.ours(r, "PPO cycle-power reduction")
+    if E.ok(p):
+        out.append(f"Over 1.0-1.5 m, PPO's cycle power is {abs(p):.1f} % {'below' if p >= 0 else 'above'} the "
+                   f"hand-tuned PID's (paper, 1.2 m: {E.paper(r, 'PPO cycle-power reduction'):.1f} % below): the row "
+                   f"{verdicts.phrase('PPO cycle-power reduction')}.")
+    t = E.ours(r, "gradient-tuned PID cycle-power reduction")
+    tuned, hand = E.row(r, "PID (gradient-tuned)"), E.row(r, "PID (hand-tuned)")
+    if E.ok(t):
+        line = (f"The gradient-tuned PID (gains tuned through the differentiable simulator) draws {abs(t):.1f} % "
+                f"{'less' if t >= 0 else 'more'} cycle power than the hand-tuned one")
+        if tuned and hand and len(tuned["ours"]) == 3 and len(hand["ours"]) == 3 and E.ok(*tuned["ours"], *hand["ours"]):
+            (st, _, et), (sh, _, eh) = tuned["ours"], hand["ours"]
+            line += (f", with a sustained fraction of {st:.2f} against {sh:.2f} and an apex error of {et:.3f} against "
+                     f"{eh:.3f} m")
+        out.append(line + ".")
+    elif E.row(r, "gradient-tuned") is None:
+        out.append("No gradient-tuned gains were present (assets/pid_tuned.json), so that row is missing.")
+    return out
 
 
 def main(argv=None) -> int:

@@ -24,10 +24,12 @@ Writes table4_power_proxy.json, table4_power_proxy.csv (per seed) and table4_pow
 
 from __future__ import annotations
 
+import json
 import sys
 
 import _ablation as A
 import _common as C
+import _explain as E
 from _sweep import run_jobs
 
 NAME = "table4_power_proxy"
@@ -75,6 +77,33 @@ def figure(results: list[dict], path) -> None:
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
+
+
+# ---- the report's sentences -------------------------------------------------------------------
+
+def explain(r: dict, verdicts) -> list[str]:
+    """The sentences REPORT.md prints under this result (``r``: its result file; ``verdicts``:
+    the report's verdict rules, experiments/_explain.py)."""
+    out = []
+    t = (r.get("data") or {}).get("table", {})
+    if "full" in t and "power_proxy" in t:
+        f, p = t["full"], t["power_proxy"]
+        out.append(f"Full sustains target hopping in {f['sustained']}/{f['n']} seeds, Power Proxy in "
+                   f"{p['sustained']}/{p['n']} (paper {E.paper(r, 'Full: sustained')} vs "
+                   f"{E.paper(r, 'Power Proxy: sustained')}); "
+                   f"estimated energy over 0-2.5 s {f['energy_est_j']:.2f} vs {p['energy_est_j']:.2f} J (paper "
+                   f"{E.paper(r, 'Full: estimated energy'):.2f} vs {E.paper(r, 'Power Proxy: estimated energy'):.2f} J). Full's "
+                   f"apex error {verdicts.phrase('Full: mean seed-level median apex error')}; the Power Proxy's "
+                   f"{verdicts.phrase('Power Proxy: mean seed-level median apex error')}.")
+    cfg = r.get("config", {})
+    out.append(f"Scale: preset `{cfg.get('preset')}` with overrides {json.dumps(cfg.get('overrides', {}))}, "
+               f"{E.iterations(r)}, seeds {cfg.get('seeds')}. Both variants start from the same behaviour-cloned PID "
+               "hopper; the paper's are trained from scratch, so a Power Proxy that hops here does not test the "
+               "paper's 0/5.")
+    if "full" in t and "power_proxy" in t and t["full"]["sustained"] == 0:
+        out.append("Full fails as well, so the Power Proxy's failure here says nothing about the history-aware "
+                   "estimator.")
+    return out
 
 
 def main(argv=None) -> int:

@@ -10,7 +10,8 @@ Each experiment writes ``<results-dir>/<name>/<name>.json`` with a ``comparisons
 paper, ours, unit, note), its command and its mode (experiments/_common.py); this module turns
 those into tables and judges each row by its rule in :data:`RULES` (a tolerance with its basis, or
 "calibrated" for a row whose simulated value is fixed by a calibration target taken from the
-paper), and adds, per result, sentences computed from the same numbers. The deployment experiment
+paper), and adds, per result, the sentences its script's ``explain(result, verdicts)`` computes
+from the same numbers (:class:`Verdicts` phrases the rows' verdicts for them). The deployment experiment
 (docs/figures/deployment) and the plant's calibration (docs/figures/power) are read from their
 committed outputs. The report names the commit it was generated at (tests/test_report.py checks
 that no later commit changed assets/policy/ or experiments/).
@@ -20,6 +21,7 @@ from __future__ import annotations
 
 import dataclasses
 import datetime
+import importlib.util
 import json
 import math
 import os
@@ -140,6 +142,7 @@ _REL = Rule("rel", 0.10, "default: no finer scale for this quantity (the paper g
                          "cycle-to-cycle SD; agrees within 10 %, close within 30 %)")
 _APEX = Rule("abs", 0.025, "0.025 m: the SD of the paper's apexes at one commanded height (0.021-0.028 m, "
                            "Fig. 5); a smaller difference lies inside the scatter of a single apex")
+PAPER_PID_HOP_W = 16.26  # the paper's PID cycle power at 1.2 m (Fig. 3), which sized the battery
 _CAP = ("the battery capacity, 3.1 Wh, is the paper's PID-hop cycle power times its endurance "
         "(16.26 W x 11.49 min = 3.11 Wh, Fig. 3 and Fig. 8)")
 _HOVER = ("the plant is calibrated to draw 50 W at hover (u = 0.669) and, with the 3.1 Wh battery, to drain "
@@ -216,15 +219,6 @@ def _verdict(experiment: str, c: dict) -> str:
     return _rule(experiment, c).judge(c["paper"], c["ours"])
 
 
-def _judged(r, prefix: str):
-    """(verdict, tolerance text) of the first row of result ``r`` whose quantity starts with ``prefix``."""
-    c = _row(r, prefix) if r else None
-    if c is None:
-        return None, ""
-    rule = _rule(r.get("experiment", ""), c)
-    return rule.judge(c["paper"], c["ours"]), rule.text(c.get("unit", ""))
-
-
 def _fmt(x, unit: str = "") -> str:
     if x is None:
         return "-"
@@ -290,415 +284,52 @@ def _row(res: dict, prefix: str):
     return None
 
 
-def _v(res, prefix, i=0):
-    c = _row(res, prefix) if res else None
-    if c is None:
-        return None
-    o = c["ours"]
-    if isinstance(o, (list, tuple)):
-        return o[i] if len(o) > i else None
-    return o
+class Verdicts:
+    """The verdict rules as an experiment's ``explain(result, verdicts)`` reads them, for one result
+    (experiments/_explain.py)."""
+
+    def __init__(self, result: dict):
+        self.result = result or {}
+
+    def kind(self, c: dict) -> str:
+        """The kind of the rule that judges comparison row ``c`` ("rel", "abs", "upper", "equal", "calibrated")."""
+        return _rule(self.result.get("experiment", ""), c).kind
+
+    def phrase(self, prefix: str) -> str:
+        """How the verdict of the first row whose quantity starts with ``prefix`` reads in a
+        sentence, with its tolerance: "agrees within 10 %"."""
+        r = self.result
+        c = _row(r, prefix) if r else None
+        if c is None:
+            return "has no row"
+        rule = _rule(r.get("experiment", ""), c)
+        v, tol = rule.judge(c["paper"], c["ours"]), rule.text(c.get("unit", ""))
+        if v == "calibrated":
+            return "is calibrated (no prediction)"
+        if rule.kind == "upper":
+            return {"agrees": "is within the paper's bound", "close": "exceeds the paper's bound by at most 30 %",
+                    "differs": "exceeds the paper's bound by more than 30 %"}.get(v, v)
+        if rule.kind == "equal":
+            return {"agrees": "equals the paper's", "differs": "differs from the paper's"}.get(v, v)
+        return {"agrees": f"agrees within {tol}", "close": f"is close (outside {tol}, within three times it)",
+                "differs": f"differs (by more than three times {tol})"}.get(v, v)
 
 
-def _ok(*xs) -> bool:
-    return all(isinstance(x, (int, float)) and math.isfinite(x) for x in xs)
-
-
-def _policy_of(res) -> str:
-    ctl = (res or {}).get("config", {}).get("controllers", {})
-    if isinstance(ctl, dict):
-        for k, v in ctl.items():
-            if k.startswith("PPO"):
-                return v
-    return "?"
-
-
-# ---- per-result discussion: sentences computed from the numbers the report prints ---------------
-
-def _p(res, prefix):
-    """The paper's (first) value of the first row whose quantity starts with ``prefix``."""
-    c = _row(res, prefix) if res else None
-    return _first(c["paper"]) if c else None
-
-
-def _phrase(r, prefix: str) -> str:
-    """How the row's verdict reads in a sentence, with its tolerance: "agrees within 10 %"."""
-    c = _row(r, prefix) if r else None
-    if c is None:
-        return "has no row"
-    rule = _rule(r.get("experiment", ""), c)
-    v, tol = rule.judge(c["paper"], c["ours"]), rule.text(c.get("unit", ""))
-    if v == "calibrated":
-        return "is calibrated (no prediction)"
-    if rule.kind == "upper":
-        return {"agrees": "is within the paper's bound", "close": "exceeds the paper's bound by at most 30 %",
-                "differs": "exceeds the paper's bound by more than 30 %"}.get(v, v)
-    if rule.kind == "equal":
-        return {"agrees": "equals the paper's", "differs": "differs from the paper's"}.get(v, v)
-    return {"agrees": f"agrees within {tol}", "close": f"is close (outside {tol}, within three times it)",
-            "differs": f"differs (by more than three times {tol})"}.get(v, v)
-
-
-def _and(xs) -> str:
-    xs = list(xs)
-    return " and ".join(xs) if len(xs) <= 2 else ", ".join(xs[:-1]) + " and " + xs[-1]
-
-
-def _less(x: float, what: str) -> str:
-    return f"{abs(x):.1f} % {'less' if x >= 0 else 'more'} {what}"
-
-
-def _shipped_note(r) -> str:
-    """What the shipped policy is, from its training record, when the result used it."""
-    if "assets/policy/ppo_hopper.pt" not in _policy_of(r):
-        return ""
-    p = find_root() / "assets" / "policy" / "ppo_hopper.training.json"
+def explain(root: pathlib.Path, name: str, result: dict) -> list[str]:
+    """The sentences under a result in REPORT.md: ``explain(result, verdicts)`` of its script,
+    experiments/<name>.py, which computes them from the result's numbers."""
+    folder = str(root / "experiments")
+    added = folder not in sys.path
+    if added:  # the scripts import their shared helpers (_common, _explain) by name, as when run
+        sys.path.insert(0, folder)
     try:
-        rec = json.loads(p.read_text())
-    except (OSError, json.JSONDecodeError):
-        return ""
-    sel = (rec.get("selected") or {}).get("checkpoint")
-    teacher = (rec.get("behaviour_cloning") or {}).get("teacher")
-    if sel == "model_0.pt" and teacher:
-        return (f" The shipped checkpoint is the behaviour-cloned warm start of a {rec.get('preset')}-preset run "
-                f"(its training record selected model_0 over the {rec.get('iterations')} PPO iterations' "
-                f"checkpoints; teacher: {teacher}).")
-    return f" The shipped checkpoint is {sel} of a {rec.get('iterations')}-iteration {rec.get('preset')}-preset run."
-
-
-def _aerial_thrust():
-    """(aerial collective u, pulse u, pulse s, 4 F(u) / (m g)) of the PID's defaults and the asset."""
-    try:
-        from warphop.asset import load_asset
-        from warphop.pid.config import PIDConfig
-
-        a, cfg = load_asset(), PIDConfig()
-        u = cfg.aerial_u
-        f = sum(c2 * u * u + c1 * u + c0 for c2, c1, c0 in (rot.thrust_coeffs for rot in a.rotors))
-        return u, cfg.pulse_u, cfg.pulse_s, f / (a.total_mass * a.g)
-    except Exception:
-        return None
-
-
-def _why_fig2(r):
-    pp, pd_ = _v(r, "PPO cycle power"), _v(r, "PID cycle power")
-    fp, fd = _v(r, "PPO F_z/(m g), mean"), _v(r, "PID F_z/(m g), mean")
-    out = []
-    if _ok(pd_, fd):
-        out.append(f"The simulated PID draws {pd_:.2f} W at F_z/(m g) = {fd:.3f} (paper {_p(r, 'PID cycle power'):.2f} W "
-                   f"at {_p(r, 'PID F_z/(m g), mean'):.3f}): its cycle power {_phrase(r, 'PID cycle power')}, its "
-                   f"normalised thrust {_phrase(r, 'PID F_z/(m g), mean')}.")
-        at = _aerial_thrust()
-        if at:
-            u, pu, ps, x = at
-            out.append(f"The PID's aerial collective u = {u:.2f} gives 4 F(u)/(m g) = {x:.3f} through the thrust map; "
-                       f"the cycle mean of {fd:.3f} also holds its {ps:.2f} s rebound pulse at u = {pu:.2f} and the "
-                       "stance.")
-    if _ok(pp, pd_, fp, fd):
-        dp, df = 100 * (1 - pp / pd_), 100 * (1 - fp / fd)
-        line = (f"PPO draws {_less(dp, 'cycle power')} and {_less(df, 'normalised thrust')} than the PID (paper: "
-                f"{_p(r, 'PPO power reduction'):.1f} % and {_p(r, 'PPO F_z/(m g) reduction'):.1f} % less). ")
-        if dp > 0 and df > 0:
-            line += (f"The direction agrees with the paper; the power reduction {_phrase(r, 'PPO power reduction')}, "
-                     f"the thrust reduction {_phrase(r, 'PPO F_z/(m g) reduction')}.")
-        else:
-            line += "The direction disagrees with the paper."
-        out.append(line + f" The PPO policy is {_policy_of(r)}." + _shipped_note(r))
-    return out
-
-
-def _fig3_ballistic(r, lab):
-    """The free-fall speed sqrt(2 g dh) from the stack's own apex to its touchdown [m/s] (negative),
-    from the result's data: context for the touchdown row, not a row of its own."""
-    for name, tab in ((r or {}).get("data") or {}).get("stacks", {}).items():
-        if name.startswith("PID") == (lab == "PID"):
-            b = tab.get("ballistic_v_mps")
-            return _first(b)
-    return None
-
-
-def _why_fig3(r):
-    out = []
-    vp, vd = _v(r, "PPO touchdown"), _v(r, "PID touchdown")
-    bp, bd = _fig3_ballistic(r, "PPO"), _fig3_ballistic(r, "PID")
-    b_paper = (((r or {}).get("data") or {}).get("paper") or {}).get("ballistic", -4.20)
-    for lab, v, b in (("PID", vd, bd), ("PPO", vp, bp)):
-        if _ok(v, b):
-            out.append(f"{lab} touches down at {v:.2f} m/s against a ballistic {b:.2f} m/s from its own apex (paper "
-                       f"{_p(r, lab + ' touchdown'):.1f} vs {b_paper:.1f} m/s): "
-                       + (f"its thrust in flight removes {abs(b) - abs(v):.2f} m/s of the fall; " if abs(v) < abs(b)
-                          else "it falls at least as fast as ballistic; ")
-                       + f"the touchdown row {_phrase(r, lab + ' touchdown')}.")
-    if _ok(vp, vd):
-        dv = abs(vp) - abs(vd)
-        pdv = abs(_p(r, "PPO touchdown")) - abs(_p(r, "PID touchdown"))
-        out.append(f"PPO reaches the ground {abs(dv):.2f} m/s {'faster' if dv >= 0 else 'slower'} than the PID (paper: "
-                   f"{pdv:.1f} m/s faster): the direction {'agrees' if dv > 0 else 'disagrees'}; the kinetic-energy "
-                   f"ratio {_phrase(r, 'touchdown kinetic-energy ratio')}.")
-    reads = {tab.get("touchdown_read") for tab in ((r or {}).get("data") or {}).get("stacks", {}).values()}
-    where = ("the COM vertical velocity at the first physics substep in which the foot meets the ground"
-             if reads == {"first contact substep"} else
-             "read where the foot reaches the ground, extrapolated from the last airborne sample")
-    out.append(f"Touchdown velocities are {where}; the paper reads them from Vicon-differentiated velocity near "
-               "contact. The ballistic speeds are context, not rows: ours against the paper's would only restate "
-               "the apex heights.")
-    return out
-
-
-def _why_fig4(r):
-    out = []
-    e = _v(r, "PPO max |mean apex error|")
-    bound = _p(r, "PPO max |mean apex error|")
-    rows = next((rows for lab, rows in (r.get("data") or {}).get("stacks", {}).items() if lab != "PID"), [])
-    if _ok(e, bound) and rows:
-        errs = ", ".join(f"{x['signed_error_m']:+.3f} m at {x['height_m']:.1f} m" for x in rows)
-        within = [x for x in rows if _ok(x["signed_error_m"]) and abs(x["signed_error_m"]) <= bound]
-        worst = max(rows, key=lambda x: abs(x["signed_error_m"]) if _ok(x["signed_error_m"]) else -1)
-        out.append(f"PPO's mean apex errors are {errs} (paper: every height within {bound:.3f} m); "
-                   f"{len(within)} of {len(rows)} heights are within {bound:.3f} m here"
-                   + ("." if len(within) == len(rows) else f", the worst at {worst['height_m']:.1f} m."))
-    pe = _v(r, "PID max |mean apex error|")
-    if _ok(pe):
-        fell = [f"{x['height_m']:.1f} m" for x in (r.get("data") or {}).get("stacks", {}).get("PID", []) if x.get("fell")]
-        out.append(f"For reference, the simulated PID's largest mean apex error is {pe:.3f} m"
-                   + (f"; it falls at {', '.join(fell)} (fewer than 20 apexes there)." if fell else "."))
-    ppo_fell = [f"{x['height_m']:.1f} m" for lab, rows in (r.get("data") or {}).get("stacks", {}).items()
-                if lab != "PID" for x in rows if x.get("fell")]
-    if ppo_fell:
-        out.append(f"PPO falls during the 30 s record at {', '.join(ppo_fell)}: fewer than 20 apexes there.")
-    return out
-
-
-def _why_fig5(r):
-    out = []
-    rows = [c for c in r.get("comparisons", []) if "median landing error" in c["quantity"]]
-    ppo = [c for c in rows if c["quantity"].startswith("PPO")]
-    pid = [c for c in rows if c["quantity"].startswith("PID")]
-    if ppo and pid and len(ppo) == len(pid) and all(_ok(c["ours"]) for c in ppo + pid):
-        better = sum(a["ours"] < b["ours"] for a, b in zip(ppo, pid))
-        paper_better = sum(_first(a["paper"]) < _first(b["paper"]) for a, b in zip(ppo, pid))
-        lo = lambda cs: min(c["ours"] for c in cs)  # noqa: E731
-        hi = lambda cs: max(c["ours"] for c in cs)  # noqa: E731
-        out.append(f"PPO's median landing error is below the PID's at {better} of {len(ppo)} heights (paper: "
-                   f"{paper_better} of {len(ppo)}); here PPO's medians are {lo(ppo):.3f}-{hi(ppo):.3f} m and the PID's "
-                   f"{lo(pid):.3f}-{hi(pid):.3f} m. "
-                   + ("The ordering agrees with the paper." if better == paper_better else
-                      "The ordering disagrees with the paper."))
-    out.append("Trial-to-trial spread comes from the training's actuation randomisation and observation noise, a "
-               "stand-in for the hardware's; both stacks see identical draws (paired boxes).")
-    return out
-
-
-def _ocv_range():
-    try:
-        from warphop.power.plant import load_plant_spec
-
-        s = load_plant_spec()
-        return min(s.ocv_voltage), max(s.ocv_voltage)
-    except Exception:
-        return None
-
-
-PAPER_PID_HOP_W = 16.26  # the paper's PID cycle power at 1.2 m (Fig. 3), which sized the battery
-
-
-def _calibration(root: pathlib.Path) -> dict:
-    try:
-        return json.loads((root / "docs" / "figures" / "power" / "calibration.json").read_text())
-    except (OSError, json.JSONDecodeError):
-        return {}
-
-
-def _why_fig7(r):
-    out = []
-    d = (r.get("data") or {}).get("conditions", {})
-    for c, lab in (("pid-hover", "PID hovering"), ("pid-hop", "PID hopping"), ("ppo-hop", "PPO hopping")):
-        if c in d:
-            x = d[c]
-            out.append(f"{lab}: {x['endurance_min']:.2f} min, {x['reason']}, {x['mean_power_w']:.1f} W mean, "
-                       f"{x['energy_wh']:.2f} Wh delivered, final soc {x['final_soc']:.3f}.")
-    if "ppo-hop" in d and "pid-hop" in d and not d["ppo-hop"]["reason"].startswith("battery"):
-        e, pw = d["pid-hop"]["energy_wh"], d["ppo-hop"]["mean_power_w"]
-        if _ok(e, pw) and pw > 0:
-            out.append(f"PPO's run ended with soc {d['ppo-hop']['final_soc']:.3f} left, not by the battery (reason: "
-                       f"{d['ppo-hop']['reason']}): the {e:.2f} Wh the PID-hop run delivered would carry PPO's "
-                       f"{pw:.1f} W for {60 * e / pw:.1f} min.")
-    cap = (r.get("config") or {}).get("battery_wh")
-    ph = _p(r, "pid-hop endurance")
-    if _ok(cap) and _ok(ph):
-        th = PAPER_PID_HOP_W * ph / 60
-        if abs(cap - th) <= 0.02 * th:
-            hover = _calibration(find_root()).get("hover_u0.669", {}).get("power_w")
-            pred = [c["quantity"] for c in r.get("comparisons", [])
-                    if c["paper"] is not None and _rule("fig7_endurance", c).kind != "calibrated"]
-            calib = [c["quantity"] for c in r.get("comparisons", [])
-                     if c["paper"] is not None and _rule("fig7_endurance", c).kind == "calibrated"]
-            out.append(f"The battery's {cap:g} Wh is the paper's PID-hop cycle power times its endurance "
-                       f"({PAPER_PID_HOP_W} W x {ph:g} min = {th:.2f} Wh)"
-                       + (f", and the plant draws {hover:.1f} W at hover by calibration (docs/power.md)" if _ok(hover)
-                          else "")
-                       + f", so the rows {_and(calib)} restate the calibration and read \"calibrated\"; the rows "
-                         f"that test the model are {_and(pred)}.")
-    x = d.get("pid-hop", {})
-    if _ok(cap, x.get("mean_power_w"), x.get("endurance_min")) and x["mean_power_w"] > 0:
-        out.append(f"The battery's {cap:g} Wh would carry the simulated PID's {x['mean_power_w']:.1f} W for "
-                   f"{60 * cap / x['mean_power_w']:.1f} min; its run ended after {x['endurance_min']:.2f} min at soc "
-                   f"{x['final_soc']:.3f} (reason: {x['reason']}).")
-    ocv = _ocv_range()
-    if ocv:
-        out.append(f"The plant's open-circuit voltage table spans {ocv[0]:.2f}-{ocv[1]:.2f} V; a terminal voltage below "
-                   f"{ocv[0]:.2f} V is the internal-resistance sag under load. The paper's end voltages come from single "
-                   "hardware runs.")
-    return out
-
-
-def _iterations(r) -> str:
-    """What the runs actually trained: PPO iterations and transitions from their training records."""
-    runs = (r.get("data") or {}).get("runs", [])
-    its = sorted({x["training_record"].get("iterations") for x in runs if x.get("training_record")} - {None})
-    tr = sorted({x["training_record"].get("transitions") for x in runs if x.get("training_record")} - {None})
-    if not its:
-        return "iterations unknown"
-    return (f"{'/'.join(str(i) for i in its)} PPO iterations per run ({'/'.join(f'{t:,}' for t in tr)} "
-            "transitions after the behaviour-cloning warm start)")
-
-
-def _all_fell(data: dict) -> bool:
-    falls, runs = data.get("falls", {}), data.get("runs", [])
-    return bool(falls) and all(falls[v] == sum(x["variant"] == v for x in runs) for v in falls)
-
-
-def _seed_spread(data: dict) -> dict:
-    """{variant: (min, max) of the per-seed Delta z_steady}."""
-    by: dict = {}
-    for x in data.get("runs", []):
-        dz = (x.get("eval") or {}).get("dz_steady_m")
-        if _ok(dz):
-            by.setdefault(x["variant"], []).append(dz)
-    return {v: (min(z), max(z)) for v, z in by.items() if len(z) >= 2}
-
-
-def _why_fig8(r):
-    out = []
-    data = r.get("data") or {}
-    m = data.get("medians_m", {})
-    if m:
-        s = ", ".join(f"{k} {v:.3g} m" for k, v in m.items())
-        out.append(f"Median Delta z_steady: {s} (paper: full {_p(r, 'Full'):.3g}, no_energy {_p(r, 'No Energy'):.3g}, "
-                   f"no_efficiency {_p(r, 'No Efficiency'):.3g} m).")
-    vals = [v for v in m.values() if _ok(v)]
-    start = (data.get("medians_by_iteration_m", {}).get("full") or {}).get("0")
-    spread = _seed_spread(data)
-    if len(vals) == len(m) >= 2 and spread:
-        between = max(vals) - min(vals)
-        within = max(hi - lo for lo, hi in spread.values())
-        out.append(f"The variants' medians span {between:.3f} m; the seeds of one variant span up to {within:.3f} m. "
-                   + ("The variants do not differ beyond the spread over seeds, so these runs show no effect of the "
-                      "reward modules." if between <= within else
-                      "The variants differ by more than the spread over seeds."))
-    if len(vals) == len(m) >= 2 and _ok(start) and max(vals + [start]) <= 1.1 * min(vals + [start]):
-        out.append(f"Every variant's median is within 10 % of the behaviour-cloned start ({start:.3g} m at iteration 0): "
-                   f"the Full row, which {_phrase(r, 'Full median')}, measures the cloned PID's hop.")
-    falls, runs = data.get("falls", {}), data.get("runs", [])
-    n = {v: sum(x["variant"] == v for x in runs) for v in falls} if falls and runs else {}
-    if n:
-        out.append("Final policies that fall within the 15 s evaluation: "
-                   + ", ".join(f"{v} {k}/{n[v]}" for v, k in falls.items()) + "."
-                   + (" Every final policy falls, so these excursions measure crashes, not gaits." if _all_fell(data)
-                      else ""))
-    by_it = data.get("medians_by_iteration_m", {})
-    if any(by_it.values()):
-        parts = []
-        for v, d in by_it.items():
-            if d:
-                fi = data.get("falls_by_iteration", {}).get(v, {})
-                parts.append(f"{v}: " + ", ".join(f"it {k}: {x:.3g} m" + (f" ({fi[k]} fell)" if k in fi else "")
-                                                  for k, x in d.items()))
-        out.append("Median Delta z_steady of the intermediate checkpoints (iteration 0 is the behaviour-cloned start): "
-                   + "; ".join(parts) + ".")
-        first = {}
-        for v, fi in data.get("falls_by_iteration", {}).items():
-            bad = [int(k) for k, c in fi.items() if c > n.get(v, 1) / 2] if n else []
-            first[v] = min(bad) if bad else None
-        if first and len(set(first.values())) == 1 and None not in first.values():
-            out.append(f"Most seeds of every variant crash from iteration {next(iter(first.values()))} on, under all "
-                       "three rewards alike.")
-    cfg = r.get("config", {})
-    out.append(f"Scale: preset `{cfg.get('preset')}` with overrides {json.dumps(cfg.get('overrides', {}))}, "
-               f"{_iterations(r)}, seeds {cfg.get('seeds')}, backend {cfg.get('backend')}. Every variant starts from "
-               "the same behaviour-cloned PID hopper; the paper trains each variant from scratch (262 M transitions), "
-               "so these runs do not test the paper's contrast between the variants.")
-    return out
-
-
-def _why_table4(r):
-    out = []
-    t = (r.get("data") or {}).get("table", {})
-    if "full" in t and "power_proxy" in t:
-        f, p = t["full"], t["power_proxy"]
-        out.append(f"Full sustains target hopping in {f['sustained']}/{f['n']} seeds, Power Proxy in "
-                   f"{p['sustained']}/{p['n']} (paper {_p(r, 'Full: sustained')} vs {_p(r, 'Power Proxy: sustained')}); "
-                   f"estimated energy over 0-2.5 s {f['energy_est_j']:.2f} vs {p['energy_est_j']:.2f} J (paper "
-                   f"{_p(r, 'Full: estimated energy'):.2f} vs {_p(r, 'Power Proxy: estimated energy'):.2f} J). Full's "
-                   f"apex error {_phrase(r, 'Full: mean seed-level median apex error')}; the Power Proxy's "
-                   f"{_phrase(r, 'Power Proxy: mean seed-level median apex error')}.")
-    cfg = r.get("config", {})
-    out.append(f"Scale: preset `{cfg.get('preset')}` with overrides {json.dumps(cfg.get('overrides', {}))}, "
-               f"{_iterations(r)}, seeds {cfg.get('seeds')}. Both variants start from the same behaviour-cloned PID "
-               "hopper; the paper's are trained from scratch, so a Power Proxy that hops here does not test the "
-               "paper's 0/5.")
-    if "full" in t and "power_proxy" in t and t["full"]["sustained"] == 0:
-        out.append("Full fails as well, so the Power Proxy's failure here says nothing about the history-aware "
-                   "estimator.")
-    return out
-
-
-def _why_fig9(r):
-    out = []
-    ha, d4 = _v(r, "(C) held-out MAE, history-aware"), _v(r, "(C) held-out MAE, static D = 4")
-    if _ok(ha, d4):
-        pha, pd4 = _p(r, "(C) held-out MAE, history-aware"), _p(r, "(C) held-out MAE, static D = 4")
-        out.append(f"Held-out MAE: history-aware {ha:.2f} W vs static quartic {d4:.2f} W (paper {pha:.2f} vs {pd4:.2f} W): "
-                   f"the ordering {'agrees' if (ha < d4) == (pha < pd4) else 'disagrees'}.")
-    sa, ha_a = _v(r, "(A) hopping MAE, static"), _v(r, "(A) hopping MAE, history-aware")
-    if _ok(sa, ha_a):
-        psa, pha_a = _p(r, "(A) hopping MAE, static"), _p(r, "(A) hopping MAE, history-aware")
-        out.append(f"On the hopping record the history-aware estimator's MAE is {abs(sa - ha_a):.2f} W "
-                   f"{'below' if sa >= ha_a else 'above'} the scaled static quartic's (paper {psa - pha_a:.2f} W "
-                   "below). That record's scripted pulses (u = 0.9) lie above "
-                   "the bench's 0-0.85 range, so both estimators extrapolate there.")
-    b = _v(r, "(A) beta_oracle")
-    if _ok(b):
-        out.append(f"beta_oracle is {b:.3f} (paper {_p(r, '(A) beta_oracle'):.2f}); here the static fit and the records "
-                   "it is scored on come from the same plant. All numbers are on the plant model, not INA260 logs.")
-    return out
-
-
-def _why_headline(r):
-    out = []
-    p = _v(r, "PPO cycle-power reduction")
-    if _ok(p):
-        out.append(f"Over 1.0-1.5 m, PPO's cycle power is {abs(p):.1f} % {'below' if p >= 0 else 'above'} the "
-                   f"hand-tuned PID's (paper, 1.2 m: {_p(r, 'PPO cycle-power reduction'):.1f} % below): the row "
-                   f"{_phrase(r, 'PPO cycle-power reduction')}.")
-    t = _v(r, "gradient-tuned PID cycle-power reduction")
-    tuned, hand = _row(r, "PID (gradient-tuned)"), _row(r, "PID (hand-tuned)")
-    if _ok(t):
-        line = (f"The gradient-tuned PID (gains tuned through the differentiable simulator) draws {abs(t):.1f} % "
-                f"{'less' if t >= 0 else 'more'} cycle power than the hand-tuned one")
-        if tuned and hand and len(tuned["ours"]) == 3 and len(hand["ours"]) == 3 and _ok(*tuned["ours"], *hand["ours"]):
-            (st, _, et), (sh, _, eh) = tuned["ours"], hand["ours"]
-            line += (f", with a sustained fraction of {st:.2f} against {sh:.2f} and an apex error of {et:.3f} against "
-                     f"{eh:.3f} m")
-        out.append(line + ".")
-    elif _row(r, "gradient-tuned") is None:
-        out.append("No gradient-tuned gains were present (assets/pid_tuned.json), so that row is missing.")
-    return out
-
-
-WHY = {"fig2_power_cycles": _why_fig2, "fig3_descent_velocity": _why_fig3, "fig4_apex_tracking": _why_fig4,
-       "fig5_landing": _why_fig5, "fig7_endurance": _why_fig7, "fig8_reward_ablation": _why_fig8,
-       "table4_power_proxy": _why_table4, "fig9_estimator": _why_fig9, "headline_compare": _why_headline}
+        spec = importlib.util.spec_from_file_location(f"_experiment_{name}", root / "experiments" / f"{name}.py")
+        mod = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(mod)
+    finally:
+        if added:
+            sys.path.remove(folder)
+    return mod.explain(result, Verdicts(result))
 
 
 def _deployment_section(root: pathlib.Path, rel) -> list[str]:
@@ -722,32 +353,10 @@ def _deployment_section(root: pathlib.Path, rel) -> list[str]:
     lines.append("")
     for k, v in d.get("skipped", {}).items():
         lines.append(f"* Skipped {k}: {v}")
-    lines += [f"* {x}" for x in _deployment_deltas(d.get("rows", []))]
+    lines += [f"* {x}" for x in explain(root, "estimated_vs_truth", d)]
     lines += ["* The paper gives no numbers for this (it describes the deployment stack), so these rows have no "
               "verdict.", "", f"![]({rel(p.with_suffix('.png'))})", ""]
     return lines
-
-
-def _deployment_deltas(rows: list[dict]) -> list[str]:
-    """Per controller: the largest change of each metric from its truth run to its estimated runs."""
-    out = []
-    for ctl in dict.fromkeys(r["controller"] for r in rows):
-        truth = next((r for r in rows if r["controller"] == ctl and r["state"] == "truth"), None)
-        est = [r for r in rows if r["controller"] == ctl and r["state"] != "truth"]
-        keys = ("sustained_fraction", "apex_mean_m", "apex_error_mean_m", "power_mean_W")
-        if truth is None or not est or not all(_ok(truth.get(k)) for k in keys):
-            continue
-        est = [r for r in est if all(_ok(r.get(k)) for k in keys)]
-        if not est:
-            continue
-        dmax = {k: max(abs(r[k] - truth[k]) for r in est) for k in keys}
-        pw = 100 * dmax["power_mean_W"] / truth["power_mean_W"]
-        trips = sum(int(r.get("safety_trips") or 0) for r in est)
-        out.append(f"{ctl} on estimated state ({', '.join(str(r.get('estimator')) for r in est)}) against truth: the "
-                   f"sustained fraction changes by at most {dmax['sustained_fraction']:.3f}, the mean apex by "
-                   f"{dmax['apex_mean_m']:.3f} m, the apex error by {dmax['apex_error_mean_m']:.3f} m and the power "
-                   f"by {pw:.1f} %; {trips} safety trips.")
-    return out
 
 
 def _calibration_lines(root: pathlib.Path) -> list[str]:
@@ -777,9 +386,9 @@ def _git_state(root: pathlib.Path, inputs) -> tuple[str, list[str]]:
 
 
 def _inputs(root: pathlib.Path, results_dir: pathlib.Path, names, ran: bool) -> list[str]:
-    """What the report reads (and, when it ran them, the experiment scripts), relative to ``root``."""
-    paths = ["warphop/report.py", "assets/policy", "docs/figures/deployment",
-             "docs/figures/power"] + (["experiments"] if ran else [])
+    """What the report reads, relative to ``root``: the experiment scripts always (their ``explain``
+    writes each result's sentences, and they ran when ``ran``), the results and the shipped policy."""
+    paths = ["warphop/report.py", "assets/policy", "docs/figures/deployment", "docs/figures/power", "experiments"]
     for n in names:
         try:
             paths.append(str((pathlib.Path(results_dir) / n).resolve().relative_to(root.resolve())))
@@ -876,7 +485,7 @@ def write_report(results_dir: pathlib.Path, out_path: pathlib.Path, root: pathli
             L.append(f"| {_cell(c['quantity'])} | {_fmt(c['paper'], c['unit'])} | {_fmt(c['ours'], c['unit'])} | "
                      f"{c['unit']} | {_cell(tol)} | {_verdict(n, c)} | {_cell(c.get('note') or '')} |")
         L.append("")
-        for line in WHY[n](r):
+        for line in explain(root, n, r):
             L.append(f"* {line}")
         for note in r.get("notes", []):
             L.append(f"* Note: {note}")
