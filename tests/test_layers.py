@@ -28,7 +28,7 @@ CORE = (
     "warphop.kernels.pid_loss", "warphop.kernels.diff_loss", "warphop.kernels.newton_coupling",
 )
 FEATURES = ("warphop.power", "warphop.estimation", "warphop.rl", "warphop.pid", "warphop.tuning", "warphop.viewer",
-            "warphop.env", "warphop.compare", "warphop.demo", "warphop.report", "warphop.cli")
+            "warphop.env", "warphop.compare", "warphop.demo", "warphop.report", "warphop.cli", "warphop._cli_common")
 """Feature packages and the modules that compose them (the env, compare, demo, report, the CLI)."""
 
 
