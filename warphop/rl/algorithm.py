@@ -120,7 +120,7 @@ class WarmStartPPO(PPO):
                 self._anchor_optimizer.zero_grad()
                 loss.backward()
                 self._anchor_optimizer.step()
-                total += float(loss) * idx.numel() / n
+                total += loss.item() * idx.numel() / n
         return total
 
     def save(self) -> dict:
