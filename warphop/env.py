@@ -34,10 +34,11 @@ from rsl_rl.env import VecEnv
 from tensordict import TensorDict
 
 from warphop.asset import HopperAsset, load_asset
-from warphop.kernels.env import NUM_TERMS, TERM_NAMES, RewardParams, hop_reward, horizontal_distance
+from warphop.kernels.env import RewardParams, horizontal_distance, make_hop_reward
 from warphop.kernels.plant import delayed_command
 from warphop.observation import HISTORY, OBS_DIM, observe, privileged_layout
 from warphop.sim import SimConfig, Simulator
+from warphop.task import CONFIG_PARAMS, PARAMS, RESET, TASK, TERM_NAMES, Task
 
 __all__ = ["EnvConfig", "HopperEnv", "VARIANTS", "ACTUATION_FIELDS", "make_reward_params", "curriculum_difficulty",
            "resolve_actuation"]
@@ -75,15 +76,15 @@ class EnvConfig:
     """Physics substeps per control step."""
 
     # --- reset distribution and curriculum (§II-L, Table II) ---
-    target_z_range: tuple[float, float] = (1.0, 1.5)
+    target_z_range: tuple[float, float] = RESET.target_z
     """Commanded apex height z* [m], uniform."""
-    init_z_range: tuple[float, float] = (0.8, 1.5)
+    init_z_range: tuple[float, float] = RESET.init_z
     """Initial drop height of the COM [m], uniform."""
-    reset_xy_radius: float = 5.0
+    reset_xy_radius: float = RESET.xy_radius
     """Largest horizontal start offset from the target at full difficulty [m] (area-uniform disk)."""
-    reset_tilt: float = 0.25
+    reset_tilt: float = RESET.tilt
     """Largest initial roll/pitch at full difficulty [rad] (uniform in +-)."""
-    reset_yaw: float = math.pi
+    reset_yaw: float = RESET.yaw
     """Largest initial yaw at full difficulty [rad] (uniform in +-)."""
     curriculum_start: float = 0.4
     """Fraction of training at which the difficulty starts to rise from 0."""
@@ -116,59 +117,59 @@ class EnvConfig:
     ``HopperEnv.cfg`` holds the six resolved numbers, so a checkpoint's ``env_cfg`` records them."""
 
     # --- Energy-Manifold Shaping (§II-F) ---
-    w_E: float = 12.0
+    w_E: float = PARAMS["w_E"]
     """Energy-reward weight."""
-    sigma_E: float = 2.0
+    sigma_E: float = PARAMS["sigma_E"]
     """Energy-reward scale [m^2/s^2]."""
-    w_A: float = 8.0
+    w_A: float = PARAMS["w_A"]
     """Apex-anchor weight."""
-    sigma_z: float = 0.18
+    sigma_z: float = PARAMS["sigma_z"]
     """Apex-anchor height scale [m]."""
-    sigma_v: float = 0.35
+    sigma_v: float = PARAMS["sigma_v"]
     """Apex-anchor vertical-speed scale [m/s]."""
 
     # --- Efficiency Shaping (§II-H) ---
-    lambda_P: float = 0.08
+    lambda_P: float = PARAMS["lambda_P"]
     """Weight of the estimated electrical power [1/W]."""
-    lambda_air: float = 0.6
+    lambda_air: float = PARAMS["lambda_air"]
     """Extra weight of airborne estimated power [1/W]."""
-    lambda_hov: float = 12.0
+    lambda_hov: float = PARAMS["lambda_hov"]
     """Penalty of airborne near-stationarity."""
-    z_hov: float = 0.55
+    z_hov: float = PARAMS["z_hov"]
     """Height above which near-stationarity counts as hovering [m]."""
-    v_hov: float = 0.25
+    v_hov: float = PARAMS["v_hov"]
     """Vertical speed below which the hopper counts as stationary [m/s]."""
 
     # --- baseline terms, eq. 20-21 (weights as they enter the sum) ---
-    w_surv: float = 5.0
+    w_surv: float = PARAMS["w_surv"]
     """Survival."""
-    w_dxy: float = 15.0
+    w_dxy: float = PARAMS["w_dxy"]
     """exp(-d_xy / 0.5)."""
-    w_dz: float = 2.0
+    w_dz: float = PARAMS["w_dz"]
     """exp(-|z* - z| / 0.4)."""
-    w_yaw: float = -7.0
+    w_yaw: float = PARAMS["w_yaw"]
     """Squared wrapped yaw error."""
-    w_att: float = -20.0
+    w_att: float = PARAMS["w_att"]
     """Near-ground attitude term r_att (eq. 19)."""
-    w_omega: float = -0.5
+    w_omega: float = PARAMS["w_omega"]
     """Squared body rate."""
-    w_lazy: float = -10.0
+    w_lazy: float = PARAMS["w_lazy"]
     """1[z < 0.30 m]."""
-    w_xy_err: float = -1.5
+    w_xy_err: float = PARAMS["w_xy_err"]
     """min(d_xy, 1)."""
-    w_goal: float = 8.0
+    w_goal: float = PARAMS["w_goal"]
     """1[d_xy < 0.35 m]."""
-    w_lat: float = -10.0
+    w_lat: float = PARAMS["w_lat"]
     """Squared horizontal speed."""
-    w_rate: float = -0.5
+    w_rate: float = PARAMS["w_rate"]
     """Squared action increment."""
-    w_progress: float = 20.0
+    w_progress: float = PARAMS["w_progress"]
     """clip(d_xy,t-1 - d_xy,t, -1, 1), outside the dt bracket."""
-    w_term: float = -10.0
+    w_term: float = PARAMS["w_term"]
     """Termination, outside the dt bracket."""
-    term_z: float = 0.05
+    term_z: float = PARAMS["term_z"]
     """Terminate below this COM height [m]."""
-    term_tilt: float = 0.5
+    term_tilt: float = PARAMS["term_tilt"]
     """Terminate above this q_x^2 + q_y^2."""
 
     def validate(self) -> None:
@@ -212,20 +213,10 @@ def resolve_actuation(cfg: EnvConfig, asset: HopperAsset):
         raise ValueError(f"EnvConfig: {exc}") from None
 
 
-def make_reward_params(cfg: EnvConfig, dt: float, g: float) -> RewardParams:
-    """The reward kernel's parameter struct; the ablation variant zeroes its module's weights."""
-    P = RewardParams()
-    P.dt, P.g = float(dt), float(g)
-    for name in ("w_surv", "w_dxy", "w_dz", "w_yaw", "w_att", "w_omega", "w_lazy", "w_xy_err", "w_goal", "w_lat",
-                 "w_rate", "w_progress", "w_term", "term_z", "term_tilt", "w_E", "sigma_E", "w_A", "sigma_z",
-                 "sigma_v", "lambda_P", "lambda_air", "lambda_hov", "z_hov", "v_hov"):
-        setattr(P, name, float(getattr(cfg, name)))
-    P.dxy_scale, P.dz_scale, P.lazy_z, P.goal_radius, P.xy_err_cap = 0.5, 0.4, 0.30, 0.35, 1.0  # Table III
-    if cfg.variant == "no_energy":
-        P.w_E = P.w_A = 0.0
-    elif cfg.variant == "no_efficiency":
-        P.lambda_P = P.lambda_air = P.lambda_hov = 0.0
-    return P
+def make_reward_params(cfg: EnvConfig, dt: float, g: float, task: Task | None = None) -> RewardParams:
+    """The reward kernel's parameter struct of ``task`` (default the paper's, ``warphop.task.TASK``)
+    with ``cfg``'s reward numbers; the ablation variant zeroes its module's weights."""
+    return (task or TASK).configured(cfg).reward_params(dt, g)
 
 
 def curriculum_difficulty(step: int, total_steps: int, start: float = 0.4, end: float = 0.8) -> float:
@@ -248,24 +239,35 @@ class HopperEnv(VecEnv):
     steps), ``episode_length_buf`` (N,) int64, ``device``, ``cfg``.
     Useful to researchers: ``sim`` (the :class:`Simulator`), ``state`` (the current
     :class:`State`), ``target`` (N, 3) [m] torch view, ``power_hat`` (N,) [W] of the last step,
-    ``terms`` (N, 18) last step's reward contributions (columns ``TERM_NAMES``).
+    ``terms`` (N, len(task.terms)) last step's reward contributions (columns ``term_names``).
+
+    ``task``: the reward terms and numbers (``warphop.task.Task``; default the paper's,
+    ``warphop.task.TASK``); ``cfg``'s reward fields that differ from the paper's values and its
+    ablation variant apply on top, and ``self.cfg`` records the numbers in use.
     """
 
     num_actions = 4
     term_names = TERM_NAMES
+    """Column names of ``terms`` (the task's terms; the paper's by default)."""
     auto_reset = True
     """Reset terminated and timed-out environments inside ``step`` (rsl-rl's contract); teacher
     data collection turns it off and masks finished environments itself."""
     difficulty_override: float | None = None
     """Fix the curriculum difficulty (evaluation, teacher data); None follows the schedule."""
 
-    def __init__(self, cfg: EnvConfig | None = None, asset: HopperAsset | None = None):
+    def __init__(self, cfg: EnvConfig | None = None, asset: HopperAsset | None = None, task: Task | None = None):
         cfg = cfg or EnvConfig()
         cfg.validate()
+        base = task or TASK
+        self.task = base.configured(cfg)
+        """The reward terms and numbers of this env (``warphop.task.Task``, the ablation applied)."""
+        self.term_names = self.task.terms
         self.asset = asset or load_asset(cfg.asset)
         self.actuation_dist = resolve_actuation(cfg, self.asset)
         """Per-episode actuation distribution (asset's, with the config's overrides)."""
         resolved = self.actuation_dist.as_dict()
+        numbers = base.configured(dataclasses.replace(cfg, variant="full")).params  # before the ablation's zeros
+        resolved.update({k: numbers[k] for k in CONFIG_PARAMS})
         if cfg.variant == "power_proxy" and cfg.proxy_k is None:
             from warphop.power.proxy import recorded_k
 
@@ -303,11 +305,12 @@ class HopperEnv(VecEnv):
         self.action = torch.zeros(n, 4, device=dev)
         self.power_hat = torch.zeros(n, device=dev)
         self.d_xy_prev = torch.zeros(n, device=dev)
-        self.terms = torch.zeros(n, NUM_TERMS, device=dev)
+        n_terms = len(self.term_names)
+        self.terms = torch.zeros(n, n_terms, device=dev)
         self.reward = torch.zeros(n, device=dev)
         self.terminated = torch.zeros(n, dtype=torch.bool, device=dev)
         self.obs = torch.zeros(n, OBS_DIM, device=dev)
-        self.episode_sums = torch.zeros(n, NUM_TERMS, device=dev)
+        self.episode_sums = torch.zeros(n, n_terms, device=dev)
         self._pwm = wp.zeros(n, dtype=wp.vec4, device=self.sim.device)
         self.power_input = wp.to_torch(self._pwm).view(n, 4)
         """(N, 4) the delayed command u_target[t-d] both power arms read at the last step (a view)."""
@@ -315,10 +318,11 @@ class HopperEnv(VecEnv):
             ("target", wp.vec3), ("action_hist", wp.float32), ("action", wp.float32), ("power_hat", wp.float32),
             ("d_xy_prev", wp.float32), ("terms", wp.float32), ("reward", wp.float32), ("terminated", wp.bool),
             ("obs", wp.float32))}
-        self._params = make_reward_params(cfg, self.dt, self.asset.g)
+        self._params = self.task.reward_params(self.dt, self.asset.g)
+        self._hop_reward = make_hop_reward(self.task.terms)
         self.privileged_layout = privileged_layout(self.sim.model.history_len)
         self.privileged_dim = max(stop for _, stop, _ in self.privileged_layout.values())
-        self.rollout_stats = RolloutStats(dev)
+        self.rollout_stats = RolloutStats(dev, self.term_names)
 
         if cfg.variant == "power_proxy":
             self.estimator = None
@@ -418,7 +422,7 @@ class HopperEnv(VecEnv):
         ``self.action`` (a_t), ``self.action_hist`` (a_{t-5..t-1}), ``self.power_hat`` and
         ``self.d_xy_prev`` (updated in place)."""
         w = self._wp
-        wp.launch(hop_reward, dim=self.num_envs,
+        wp.launch(self._hop_reward, dim=self.num_envs,
                   inputs=[self._params, state.body_p, state.body_v, state.body_q, state.body_w, state.contact,
                           w["target"], w["action"], w["action_hist"], w["power_hat"], w["d_xy_prev"]],
                   outputs=[w["terms"], w["reward"], w["terminated"]], device=self.sim.device)
@@ -445,7 +449,7 @@ class HopperEnv(VecEnv):
 
     def _log_episodes(self, ids: torch.Tensor, log: dict, time_outs: torch.Tensor) -> None:
         sums = self.episode_sums[ids].mean(0) / self.cfg.episode_s
-        for k, name in enumerate(TERM_NAMES):
+        for k, name in enumerate(self.term_names):
             log[f"Episode_Reward/{name}"] = sums[k]
         log["Episode_Termination/fall"] = self.terminated[ids].float().sum()
         log["Episode_Termination/time_out"] = time_outs[ids].float().sum()
@@ -514,13 +518,14 @@ class RolloutStats:
     """Running sums over the env steps since the last :meth:`pop` (the trainer pops once per PPO
     iteration): each reward term's contribution, P_hat, thrust, contact, falls and time-outs."""
 
-    def __init__(self, device):
+    def __init__(self, device, term_names: tuple[str, ...] = TERM_NAMES):
         self.device = device
+        self.term_names = tuple(term_names)
         self.clear()
 
     def clear(self) -> None:
         d = self.device
-        self.terms = torch.zeros(NUM_TERMS, dtype=torch.float64, device=d)
+        self.terms = torch.zeros(len(self.term_names), dtype=torch.float64, device=d)
         self.steps = 0
         self.power = torch.zeros((), dtype=torch.float64, device=d)
         self.thrust = torch.zeros((), dtype=torch.float64, device=d)
@@ -543,7 +548,7 @@ class RolloutStats:
         finished episodes that ran to the time-out; then clear."""
         n = max(self.steps, 1)
         rate = (self.terms / (n * dt)).tolist()
-        out = {f"reward_per_s/{k}": r for k, r in zip(TERM_NAMES, rate)}
+        out = {f"reward_per_s/{k}": r for k, r in zip(self.term_names, rate)}
         ended = float(self.falls + self.time_outs)
         out.update({"reward_per_s": float(sum(rate)), "power_hat_W": float(self.power / n),
                     "thrust_ratio": float(self.thrust / n), "stance_fraction": float(self.contact / n),

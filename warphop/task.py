@@ -1,0 +1,257 @@
+"""The hopping task in one place: reward terms, terminations, observation, resets and hop events.
+
+Every consumer reads the task from here: the PPO env (``warphop.env.HopperEnv``, its reward kernel
+``kernels/env.py::make_hop_reward``), the differentiable closed loop of the reward tuner and the
+APG trainer (``warphop.tuning.closed_loop.ClosedLoop``, its torch reward
+``warphop.tuning.differentiable.reward_terms``), the PID tuner's loss (``kernels/pid_loss.py``)
+and the metrics (``warphop.metrics``).
+
+* **Reward** (paper eq. 20-21, Table III, eq. 10-14 and 18): :data:`TERMS` lists the terms in
+  their column order, each with the weight that scales it and whether eq. 21 multiplies it by dt;
+  :data:`PARAMS` holds every number (the weights as they enter the sum, signs included, and the
+  scales and thresholds). A :class:`Task` is a choice of terms and numbers; :data:`TASK` is the
+  paper's. Changing a weight is an edit of :data:`PARAMS` (or ``TASK.replace(w_E=...)``);
+  removing a term is ``TASK.without("hover")`` (or deleting its line of :data:`TERMS`): the env's
+  kernel and the differentiable mirror are both built from the task's term list. A new term is a
+  line of :data:`TERMS` plus its formula in both backends, ``kernels/env.py::TERM_FUNCS`` (Warp)
+  and ``warphop.tuning.differentiable.TORCH_TERMS`` (torch); ``tests/test_task.py`` fails naming
+  a term that lacks one and checks the two agree.
+* **Terminations** (Table III r_term): :data:`TERMINATION`.
+* **Observation** (§II-D): :data:`OBS_LAYOUT`, the 37-d o_t that ``kernels/observation.py``
+  composes.
+* **Resets** (§II-L): :data:`RESET`, the commanded apex and drop-height ranges every trainer and
+  tuner draws from, and the curriculum's full-difficulty offsets.
+* **Hop events** (§III-B, §III-C): :func:`is_apex`, :func:`cycle_energy` (energy per hop) and
+  :func:`hop_period`.
+
+Imports neither Warp nor torch; the torch formulas of the mirror use tensor methods only.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from types import MappingProxyType
+
+import numpy as np
+
+__all__ = ["RewardTerm", "TERMS", "TERM_NAMES", "PARAMS", "CONFIG_PARAMS", "Task", "TASK", "Termination",
+           "TERMINATION", "OBS_LAYOUT", "Reset", "RESET", "is_apex", "cycle_energy", "hop_period",
+           "STEP_STAGES"]
+
+
+@dataclasses.dataclass(frozen=True)
+class RewardTerm:
+    """One term of R_t (eq. 21)."""
+
+    name: str
+    """Column name (``Episode_Reward/<name>``, ``reward_per_s/<name>``)."""
+    weight: str
+    """The :data:`PARAMS` entry that scales it."""
+    in_dt: bool
+    """Inside eq. 21's dt bracket (a rate) or outside it (progress, termination)."""
+    paper: str
+    """Where the paper defines it."""
+
+
+TERMS: tuple[RewardTerm, ...] = (
+    RewardTerm("survival", "w_surv", True, "Table III r_surv"),
+    RewardTerm("xy_distance", "w_dxy", True, "Table III exp(-d_xy / 0.5)"),
+    RewardTerm("z_distance", "w_dz", True, "Table III exp(-|z* - z| / 0.4)"),
+    RewardTerm("yaw", "w_yaw", True, "Table III yaw error^2"),
+    RewardTerm("attitude", "w_att", True, "eq. 19 r_att"),
+    RewardTerm("ang_vel", "w_omega", True, "Table III |omega|^2"),
+    RewardTerm("lazy", "w_lazy", True, "Table III 1[z < 0.30 m]"),
+    RewardTerm("xy_error", "w_xy_err", True, "Table III min(d_xy, 1)"),
+    RewardTerm("goal", "w_goal", True, "Table III 1[d_xy < 0.35 m]"),
+    RewardTerm("lateral_vel", "w_lat", True, "Table III |v_xy|^2"),
+    RewardTerm("action_rate", "w_rate", True, "Table III |a_t - a_t-1|^2"),
+    RewardTerm("energy_manifold", "w_E", True, "eq. 10-13 r_E"),
+    RewardTerm("apex_anchor", "w_A", True, "eq. 14 r_A"),
+    RewardTerm("power", "lambda_P", True, "eq. 18 -lambda_P P_hat"),
+    RewardTerm("air_power", "lambda_air", True, "eq. 18 -lambda_air (1 - c_t) P_hat"),
+    RewardTerm("hover", "lambda_hov", True, "eq. 18 -lambda_hov (1 - c_t) 1[z > z_hov] 1[|v_z| < v_hov]"),
+    RewardTerm("progress", "w_progress", False, "eq. 21 clip(d_xy,t-1 - d_xy,t, -1, 1)"),
+    RewardTerm("termination", "w_term", False, "eq. 21 r_term"),
+)
+"""Every reward term, in column order (the order of the logs and of the sum)."""
+
+TERM_NAMES: tuple[str, ...] = tuple(t.name for t in TERMS)
+
+PARAMS = MappingProxyType({
+    # baseline weights, eq. 20-21 (signs included)
+    "w_surv": 5.0, "w_dxy": 15.0, "w_dz": 2.0, "w_yaw": -7.0, "w_att": -20.0, "w_omega": -0.5, "w_lazy": -10.0,
+    "w_xy_err": -1.5, "w_goal": 8.0, "w_lat": -10.0, "w_rate": -0.5, "w_progress": 20.0, "w_term": -10.0,
+    # Table III scales and thresholds
+    "dxy_scale": 0.5, "dz_scale": 0.4, "lazy_z": 0.30, "goal_radius": 0.35, "xy_err_cap": 1.0,
+    "term_z": 0.05, "term_tilt": 0.5,
+    # Energy-Manifold Shaping, eq. 10-14
+    "w_E": 12.0, "sigma_E": 2.0, "w_A": 8.0, "sigma_z": 0.18, "sigma_v": 0.35,
+    # Efficiency Shaping, eq. 18 (lambda_* enter with a minus sign)
+    "lambda_P": 0.08, "lambda_air": 0.6, "lambda_hov": 12.0, "z_hov": 0.55, "v_hov": 0.25,
+})
+"""Every number of the reward and the terminations (``kernels/env.py::RewardParams`` fields but
+dt and g), the paper's values."""
+
+CONFIG_PARAMS: tuple[str, ...] = tuple(k for k in PARAMS if k not in (
+    "dxy_scale", "dz_scale", "lazy_z", "goal_radius", "xy_err_cap"))
+"""The :data:`PARAMS` that ``EnvConfig`` exposes as fields (its defaults are these values)."""
+
+VARIANT_ZEROS = MappingProxyType({"full": (), "power_proxy": (), "no_energy": ("w_E", "w_A"),
+                                  "no_efficiency": ("lambda_P", "lambda_air", "lambda_hov")})
+"""The weights each ablation of §II-J sets to 0 (Power Proxy changes P_hat, not a weight)."""
+
+
+@dataclasses.dataclass(frozen=True)
+class Task:
+    """A choice of reward terms (names from :data:`TERMS`, in that order) and numbers (:data:`PARAMS`)."""
+
+    terms: tuple[str, ...] = TERM_NAMES
+    params: MappingProxyType = dataclasses.field(default_factory=lambda: PARAMS)
+
+    def __post_init__(self):
+        unknown = [t for t in self.terms if t not in TERM_NAMES]
+        if unknown:
+            raise ValueError(f"unknown reward terms {unknown}; known: {TERM_NAMES}")
+        if len(set(self.terms)) != len(self.terms):
+            raise ValueError(f"reward terms repeat: {self.terms}")
+        missing = [k for k in PARAMS if k not in self.params]
+        if missing:
+            raise ValueError(f"task parameters missing: {missing}")
+        object.__setattr__(self, "terms", tuple(t for t in TERM_NAMES if t in self.terms))
+        object.__setattr__(self, "params", MappingProxyType({k: float(self.params[k]) for k in PARAMS}))
+
+    def replace(self, **params: float) -> "Task":
+        """The same terms with some numbers changed (``PARAMS`` keys)."""
+        bad = [k for k in params if k not in PARAMS]
+        if bad:
+            raise ValueError(f"unknown task parameters {bad}")
+        return Task(self.terms, {**self.params, **params})
+
+    def without(self, *names: str) -> "Task":
+        """The task without the named terms (their columns disappear from the env and the mirror)."""
+        bad = [k for k in names if k not in self.terms]
+        if bad:
+            raise ValueError(f"{bad} are not terms of this task ({self.terms})")
+        return Task(tuple(t for t in self.terms if t not in names), self.params)
+
+    def configured(self, cfg) -> "Task":
+        """This task with an ``EnvConfig``'s explicit reward numbers (fields that differ from
+        :data:`PARAMS`) and its ablation variant (§II-J) applied."""
+        over = {k: float(getattr(cfg, k)) for k in CONFIG_PARAMS if float(getattr(cfg, k)) != PARAMS[k]}
+        over.update({k: 0.0 for k in VARIANT_ZEROS[getattr(cfg, "variant", "full")]})
+        return self.replace(**over) if over else self
+
+    def param_dict(self, dt: float, g: float) -> dict[str, float]:
+        """The reward kernel's parameters by name (``RewardParams`` fields): these numbers plus dt, g."""
+        return {"dt": float(dt), "g": float(g), **self.params}
+
+    def reward_params(self, dt: float, g: float):
+        """The reward kernel's ``RewardParams`` struct (imports Warp)."""
+        from warphop.kernels.env import RewardParams
+
+        P = RewardParams()
+        for k, v in self.param_dict(dt, g).items():
+            setattr(P, k, v)
+        return P
+
+    def term(self, name: str) -> RewardTerm:
+        return TERMS[TERM_NAMES.index(name)]
+
+
+TASK = Task()
+"""The paper's task: every term of eq. 20-21 with the paper's numbers."""
+
+
+@dataclasses.dataclass(frozen=True)
+class Termination:
+    """r_term of Table III: an episode ends when z < z_min or q_x^2 + q_y^2 > tilt_max."""
+
+    z_min: float = PARAMS["term_z"]
+    """[m]"""
+    tilt_max: float = PARAMS["term_tilt"]
+    """q_x^2 + q_y^2 (0.5: a tilt of 90 degrees)."""
+
+    def fired(self, z, qx, qy):
+        """1[z < z_min or q_x^2 + q_y^2 > tilt_max] elementwise (numpy or torch)."""
+        return (z < self.z_min) | (qx * qx + qy * qy > self.tilt_max)
+
+
+TERMINATION = Termination()
+
+OBS_LAYOUT: dict[str, tuple[int, int, str]] = {
+    "lin_vel_b": (0, 3, "body-frame COM velocity R^T v [m/s]"),
+    "ang_vel_b": (3, 6, "body-frame angular velocity [rad/s]"),
+    "quat_wxyz": (6, 10, "orientation, scalar first (w, x, y, z)"),
+    "target_rel_b": (10, 13, "body-frame target-relative position R^T (p* - p) [m]"),
+    "z": (13, 14, "COM height [m]"),
+    "contact": (14, 15, "c_t = 1[q_s > 0.002 m] (truth) or 1[z < 0.295 m] (deployment)"),
+    "q_s": (15, 16, "spring compression [m]"),
+    "qd_s": (16, 17, "spring compression rate [m/s]"),
+    "action_hist": (17, 37, "actor actions a_{t-5}, ..., a_{t-1} (4 each, oldest first) in [-1, 1]"),
+}
+"""o_t of §II-D: name -> (start, stop, meaning); the slices tile 0..37. ``kernels/observation.py``
+composes it in Warp, ``warphop.tuning.differentiable.observation`` in torch."""
+
+
+@dataclasses.dataclass(frozen=True)
+class Reset:
+    """The reset distribution of §II-L (Table II)."""
+
+    target_z: tuple[float, float] = (1.0, 1.5)
+    """Commanded apex height z* [m], uniform."""
+    init_z: tuple[float, float] = (0.8, 1.5)
+    """Drop height of the COM [m], uniform; level, at rest, motors off."""
+    xy_radius: float = 5.0
+    """Largest horizontal start offset at full curriculum difficulty [m] (area-uniform disk)."""
+    tilt: float = 0.25
+    """Largest initial roll / pitch at full difficulty [rad]."""
+    yaw: float = math.pi
+    """Largest initial yaw at full difficulty [rad]."""
+
+
+RESET = Reset()
+
+STEP_STAGES = ("action", "delay", "power_estimate", "simulate", "reward", "observe")
+"""One control step, in order: a_t clipped to [-1, 1] and mapped to u_target = (a_t + 1) / 2
+(eq. 5); the ESC command u_target[t-d] from the delay queue; P_hat from that command (the
+history-aware estimator, eq. 16-17, or the Power Proxy); ``Simulator.step``; the reward terms and
+terminations of the new state; the observation. ``HopperEnv.step`` and ``ClosedLoop.step`` both run
+it through ``warphop.step.ControlStep``."""
+
+
+# -- hop events (§III-B, §III-C) ----------------------------------------------------------------
+
+def is_apex(vz_prev, vz, contact):
+    """An apex during a step: airborne, v_z turns from positive to non-positive (numpy or torch)."""
+    return (vz_prev > 0) & (vz <= 0) & (contact < 0.5)
+
+
+def cycle_energy(power, boundaries, dt: float) -> tuple[float, int]:
+    """Energy per hop [J] and the number of hops it averages: the plant electrical energy drawn
+    between the first and the last cycle boundary over the complete cycles between them.
+
+    The task's one definition of energy per hop. Cycles run between successive lowest COM points
+    of stance (paper §III-B, ``warphop.metrics.cycle_boundaries``): there the body's kinetic energy
+    is nil and the spring holds the stance's energy, so every cycle is the same physical state to
+    the same state, independent of the contact threshold that flags a touchdown. ``power[k]`` is
+    the power during the step into sample k, so the energy between samples a and b is
+    sum_{k=a+1..b} P_k dt. Returns (nan, 0) with fewer than two boundaries. The PID tuner's loss
+    (``kernels/pid_loss.py``) accumulates the same quantity step by step.
+    """
+    b = np.asarray(boundaries, np.int64)
+    if len(b) < 2:
+        return float("nan"), 0
+    P = np.asarray(power, np.float64)
+    return float(P[b[0] + 1:b[-1] + 1].sum() * dt / (len(b) - 1)), int(len(b) - 1)
+
+
+def hop_period(z_target, foot_offset: float, g: float, floor: float = 0.01):
+    """The ballistic flight time 2 sqrt(2 (z* - z_td) / g) of a hop to apex z* [s] (z_td the COM
+    height at touchdown, ``foot_offset``): the period a window shorter than a cycle multiplies its
+    mean power by to estimate :func:`cycle_energy` (the reward tuner's objective). It leaves out
+    the stance and any thrust in flight, so it is below the measured cycle of a thrusting policy
+    (docs/reward_tuning.md, section 1.4). Works on floats, numpy and torch (``.clamp``/``.sqrt``)."""
+    if hasattr(z_target, "clamp"):
+        return 2.0 * ((2.0 * (z_target - foot_offset).clamp(min=floor)) / g).sqrt()
+    return 2.0 * np.sqrt(2.0 * np.maximum(np.asarray(z_target) - foot_offset, floor) / g)
