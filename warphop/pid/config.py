@@ -17,6 +17,8 @@ import json
 import math
 import os
 
+from warphop.task import RESET
+
 __all__ = ["PIDConfig", "RelaxConfig", "TuneConfig", "TUNED_KEYS", "GAIN_KEYS", "FILE_FORMAT", "load_gains",
            "save_gains"]
 
@@ -237,9 +239,9 @@ class TuneConfig:
     """Draw a new batch every iteration (False: one fixed batch, for tests)."""
     obs_noise_std: float = 0.01
     """The controller's observation noise in training and evaluation (the policy's)."""
-    init_z: tuple[float, float] = (0.8, 1.5)
+    init_z: tuple[float, float] = RESET.init_z
     """Start heights, uniform [m] (the paper's 0.8-1.5 m initial drops)."""
-    target_z: tuple[float, float] = (1.0, 1.5)
+    target_z: tuple[float, float] = RESET.target_z
     """Commanded apex heights, uniform [m] (the paper's 1.0-1.5 m training targets)."""
     init_xy_radius: float = 0.3
     """Start offsets from the xy target, area-uniform within this radius [m]."""

@@ -230,7 +230,7 @@ class APGTrainer:
         theta = self._theta()
         ret = torch.zeros(n, device=self.dev)
         rewards, masks, terms_done, feats, seen = [], [], [], [], []
-        term_sum = torch.zeros(18, dtype=torch.float64, device=self.dev)
+        term_sum = torch.zeros(len(self.loop.task.terms), dtype=torch.float64, device=self.dev)
         alive = carry.alive.clone()
         disc = 1.0
         for t in range(H):
@@ -326,12 +326,10 @@ class APGTrainer:
                 p_t.mul_(cfg.target_alpha).add_((1.0 - cfg.target_alpha) * p)
         t3 = time.perf_counter()
         steps = float(torch.stack(masks).sum())
-        from warphop.kernels.env import TERM_NAMES
-
         rate = (term_sum / max(steps, 1.0) / self.dt).tolist()
         rec = {"iteration": self.iteration_k, "loss": float(loss.detach()), "grad_norm": gnorm, "value_loss": vloss,
                "value_mean": float(y.mean()), "reward_per_s": float(sum(rate)),
-               **{f"reward_per_s/{k}": r for k, r in zip(TERM_NAMES, rate)},
+               **{f"reward_per_s/{k}": r for k, r in zip(self.loop.task.terms, rate)},
                "falls": int(sum(int(d.sum()) for d in terms_done)), "restarts": restarts,
                "jvp_rms": step_rms, "anchor": float(anchor.detach()), "time_forward_s": t1 - t0,
                "time_backward_s": t2 - t1, "time_critic_s": t3 - t2}

@@ -12,6 +12,8 @@ import dataclasses
 import math
 from typing import Literal
 
+from warphop.task import RESET
+
 __all__ = ["TrainConfig", "APGConfig", "PRESETS", "preset"]
 
 
@@ -334,9 +336,9 @@ class APGConfig:
     random actor whose normaliser is fitted on its own first rollout."""
     episode_s: float = 15.0
     """Episodes restart after this long (checked between windows) [s]."""
-    target_z_range: tuple[float, float] = (1.0, 1.5)
+    target_z_range: tuple[float, float] = RESET.target_z
     """Commanded apex heights [m] (§II-L)."""
-    init_z_range: tuple[float, float] = (0.8, 1.5)
+    init_z_range: tuple[float, float] = RESET.init_z
     """Drop heights [m] (§II-L)."""
     randomize: bool = True
     """Delay, tau_m and effectiveness drawn per episode from the asset's actuation distribution

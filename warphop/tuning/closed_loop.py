@@ -17,8 +17,9 @@ import dataclasses
 import numpy as np
 import torch
 
+from warphop.task import hop_period, is_apex
 from warphop.tuning.differentiable import (SIM_FIELDS, PowerFeatures, Smoothing, observation, plant_step,
-                                           reward_params, reward_terms, sim_step)
+                                           reward_terms, sim_step)
 
 __all__ = ["Carry", "StepOut", "WindowStats", "ClosedLoop"]
 
@@ -62,7 +63,7 @@ class StepOut:
     pwm: torch.Tensor
     """The ESC command u_target[t-d] (N, 4), what the estimator and the plant read."""
     terms: torch.Tensor
-    """Every reward term's contribution (N, 18), ``TERM_NAMES`` order."""
+    """Every reward term's contribution (N, len(task.terms)), the task's term order."""
     terminated: torch.Tensor
     """The env's termination of this transition (N,) bool."""
     vz_prev: torch.Tensor
@@ -90,9 +91,9 @@ class ClosedLoop:
     serves theta and theta'.
     """
 
-    def __init__(self, cfg, actor: torch.nn.Module, asset=None):
+    def __init__(self, cfg, actor: torch.nn.Module, asset=None, task=None):
         from warphop.asset import load_asset
-        from warphop.env import EnvConfig, make_reward_params
+        from warphop.task import TASK
         from warphop.power.estimator import TIME_BASE, load_estimator
         from warphop.power.plant import PowerPlant
         from warphop.sim import SimConfig, Simulator
@@ -107,8 +108,9 @@ class ClosedLoop:
         self.plant = PowerPlant(None, n, self.sim.device)
         self.estimator = load_estimator(None).to(self.dev)
         self.stride = int(round(TIME_BASE / self.dt))
-        # the env's own reward parameters (kernels/env.py::RewardParams), so the mirror is not a copy
-        self.base = reward_params(make_reward_params(EnvConfig(), self.dt, float(self.asset.g)))
+        self.task = task or TASK
+        """The reward terms and numbers (``warphop.task.Task``; default the paper's, as the env's)."""
+        self.base = self.task.param_dict(self.dt, float(self.asset.g))
         self.smooth = Smoothing(cfg.hover_z, cfg.hover_v, cfg.contact_smooth)
         self.smooth.validate()
         self.target = torch.zeros(n, 3, device=self.dev)
@@ -208,7 +210,7 @@ class ClosedLoop:
         st2 = {f: out[f] for f in SIM_FIELDS}
         c = out["contact"]
         terms, term, dxy = reward_terms(P, st2, c, self.target, a, hist[:, -4:], p_hat, carry.d_xy,
-                                        self.smooth if smooth else None, self.contact_threshold)
+                                        self.smooth if smooth else None, self.contact_threshold, self.task.terms)
         new = Carry(st2, c, carry.rotor_speed, carry.soc, pf, torch.cat([hist[:, 4:], a], 1), dxy, carry.alive)
         return new, StepOut(obs, a, pwm, terms, term, st["body_v"][:, 2])
 
@@ -227,7 +229,7 @@ class ClosedLoop:
         cur = carry
         w_r, soc, alive = carry.rotor_speed, carry.soc, carry.alive.clone()
         J = torch.zeros((), device=self.dev)
-        terms_sum = torch.zeros(n, 18, device=self.dev)
+        terms_sum = torch.zeros(n, len(self.task.terms), device=self.dev)
         energy = torch.zeros(n, device=self.dev)
         apex_sq = torch.zeros(n, device=self.dev)
         apex_n = torch.zeros(n, device=self.dev)
@@ -248,7 +250,7 @@ class ClosedLoop:
                 w_r, soc, p_el = plant_step(self.plant, w_r, soc, o.pwm, self.dt)
                 energy = energy + p_el * self.dt * m
                 z, vz = st["body_p"][:, 2], st["body_v"][:, 2]
-                apex = ((o.vz_prev > 0) & (vz <= 0) & (c < 0.5)).to(z.dtype) * m
+                apex = is_apex(o.vz_prev, vz, c).to(z.dtype) * m
                 apex_sq = apex_sq + apex * (z - tz) ** 2
                 apex_n = apex_n + apex
                 q = st["body_q"]
@@ -273,7 +275,9 @@ class ClosedLoop:
         O = None
         if plant:
             cfg = self.cfg
-            t_hop = 2.0 * torch.sqrt(2.0 * torch.clamp(tz - self.asset.foot_offset, min=0.01) / self.base["g"])
+            # the task's energy per hop (warphop.task.cycle_energy) estimated for a window shorter
+            # than a cycle: each hopper's mean plant power times the period of its commanded hop
+            t_hop = hop_period(tz, self.asset.foot_offset, self.base["g"])
             p_mean = energy / (alive_steps.clamp(min=1.0) * self.dt)
             e_hop = (p_mean * t_hop).mean()
             apex_mse = apex_sq.sum() / apex_n.sum().clamp(min=1.0)

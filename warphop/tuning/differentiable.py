@@ -12,8 +12,9 @@ readable torch.
 What is written in torch here mirrors a Warp kernel of the env, and the tests check they agree:
 
 * :func:`observation` = ``kernels/observation.py::compose_observation`` (the 37-d o_t);
-* :func:`reward_terms` = ``kernels/env.py::hop_reward`` (every term of eq. 20-21), with optional
-  smooth surrogates for the indicator terms that would otherwise carry no gradient;
+* :func:`reward_terms` = ``kernels/env.py::make_hop_reward`` (the terms of a ``warphop.task.Task``,
+  one formula per term in :data:`TORCH_TERMS`), with optional smooth surrogates for the indicator
+  terms that would otherwise carry no gradient;
 * :class:`PowerFeatures` = ``warphop.power.estimator.BatchedPowerEstimator`` (eq. 16 features).
 
 Units: SI throughout; shapes (N, ...) with N environments.
@@ -32,7 +33,7 @@ from warphop.power.features import HIST, MEAN_LONG, MEAN_SHORT, S_GAIN
 from warphop.sim import STATE_FIELDS, STEP_FIELDS
 
 __all__ = ["WarpStep", "sim_step", "plant_step", "observation", "reward_terms", "reward_params", "PowerFeatures",
-           "Smoothing", "quat_rotate_inv", "SIM_FIELDS"]
+           "Smoothing", "quat_rotate_inv", "SIM_FIELDS", "TORCH_TERMS"]
 
 SIM_FIELDS = STEP_FIELDS
 """State fields a control step reads and writes (the differentiable ones; ``warphop.sim.STEP_FIELDS``)."""
@@ -211,73 +212,84 @@ def _step_fn(x: torch.Tensor, temp: float) -> torch.Tensor:
 
 def reward_params(struct) -> dict:
     """The reward kernel's parameters (a ``kernels/env.py::RewardParams``, e.g. from
-    ``warphop.env.make_reward_params``) as the dict :func:`reward_terms` reads: one source for the
-    env's reward and its differentiable mirror."""
+    ``warphop.task.Task.reward_params``) as the dict :func:`reward_terms` reads; the same dict as
+    ``Task.param_dict(dt, g)``."""
     from warphop.kernels.env import RewardParams
 
     return {k: float(getattr(struct, k)) for k in RewardParams.vars}
 
 
+# the torch formula of each term of warphop.task.TERMS (its contribution to R_t), the mirror of
+# kernels/env.py TERM_FUNCS; ``x`` holds the shared quantities of :func:`reward_terms`
+TORCH_TERMS = {
+    "survival": lambda P, x: x.dt * P["w_surv"] * (1.0 - x.termf),
+    "xy_distance": lambda P, x: x.dt * P["w_dxy"] * torch.exp(-x.d_xy / P["dxy_scale"]),
+    "z_distance": lambda P, x: x.dt * P["w_dz"] * torch.exp(-torch.abs(x.tz - x.z) / P["dz_scale"]),
+    "yaw": lambda P, x: x.dt * P["w_yaw"] * x.yaw * x.yaw,
+    "attitude": lambda P, x: x.dt * P["w_att"] * x.r_att,
+    "ang_vel": lambda P, x: x.dt * P["w_omega"] * (x.w * x.w).sum(1),
+    "lazy": lambda P, x: x.dt * P["w_lazy"] * x.r_lazy,
+    "xy_error": lambda P, x: x.dt * P["w_xy_err"] * torch.clamp(x.d_xy, max=P["xy_err_cap"]),
+    "goal": lambda P, x: x.dt * P["w_goal"] * x.r_goal,
+    "lateral_vel": lambda P, x: x.dt * P["w_lat"] * (x.v[:, 0] ** 2 + x.v[:, 1] ** 2),
+    "action_rate": lambda P, x: x.dt * P["w_rate"] * x.rate,
+    "energy_manifold": lambda P, x: x.dt * x.r_E,
+    "apex_anchor": lambda P, x: x.dt * x.r_A,
+    "power": lambda P, x: -x.dt * P["lambda_P"] * x.ph,
+    "air_power": lambda P, x: -x.dt * P["lambda_air"] * x.air * x.ph,
+    "hover": lambda P, x: -x.dt * P["lambda_hov"] * x.air * x.hov,
+    "progress": lambda P, x: P["w_progress"] * x.progress,
+    "termination": lambda P, x: P["w_term"] * x.termf,
+}
+
+
 def reward_terms(P: dict, state: dict, contact: torch.Tensor, target: torch.Tensor, action: torch.Tensor,
                  prev_action: torch.Tensor, power_hat: torch.Tensor, d_xy_prev: torch.Tensor,
-                 smooth: Smoothing | None = None, contact_threshold: float = 0.002):
+                 smooth: Smoothing | None = None, contact_threshold: float = 0.002, terms=None):
     """Every reward term's contribution (eq. 20-21) for the transition into ``state``.
 
-    ``P``: the reward kernel's parameters by ``RewardParams`` field name (:func:`reward_params`;
+    ``P``: the reward kernel's parameters by ``RewardParams`` field name (``Task.param_dict``;
     floats or 0-d tensors, e.g. the tuned ones as functions of their logs); ``contact`` (N,) c_t;
     ``target`` (N, 3) [m]; ``action``/``prev_action`` (N, 4) a_t, a_{t-1}; ``power_hat`` (N,) [W];
-    ``d_xy_prev`` (N,) [m]. ``smooth`` None reproduces ``hop_reward`` exactly (up to the 1e-12 m^2
-    inside the distance's square root, which keeps its gradient finite at the target).
+    ``d_xy_prev`` (N,) [m]; ``terms`` the task's term list (``Task.terms``; default every term of
+    ``warphop.task.TERMS``). ``smooth`` None reproduces the env's kernel exactly (up to the
+    1e-12 m^2 inside the distance's square root, which keeps its gradient finite at the target).
 
-    Returns (terms (N, 18) in ``TERM_NAMES`` order, terminated (N,) bool, d_xy (N,) [m]).
+    Returns (terms (N, len(terms)) in that order, terminated (N,) bool, d_xy (N,) [m]).
     """
+    from warphop.task import TERM_NAMES
+
+    names = TERM_NAMES if terms is None else tuple(terms)
+    missing = [t for t in names if t not in TORCH_TERMS]
+    if missing:
+        raise KeyError(f"reward terms without a torch formula in warphop.tuning.differentiable.TORCH_TERMS: {missing}")
     p, v, q, w = state["body_p"], state["body_v"], state["body_q"], state["body_w"]
     z, vz = p[:, 2], v[:, 2]
-    dt = P["dt"]
-    tilt = q[:, 0] ** 2 + q[:, 1] ** 2
-    term = ((z < P["term_z"]) | (tilt > P["term_tilt"]))
-    termf = term.to(z.dtype)
+    x = SimpleNamespace(dt=P["dt"], z=z, vz=vz, v=v, w=w, tz=target[:, 2], ph=power_hat)
+    x.tilt = q[:, 0] ** 2 + q[:, 1] ** 2
+    term = ((z < P["term_z"]) | (x.tilt > P["term_tilt"]))
+    x.termf = term.to(z.dtype)
     dxy = p[:, :2] - target[:, :2]
-    d_xy = torch.sqrt((dxy * dxy).sum(1) + 1e-12)
-    yaw = torch.atan2(2.0 * (q[:, 3] * q[:, 2] + q[:, 0] * q[:, 1]), 1.0 - 2.0 * (q[:, 1] ** 2 + q[:, 2] ** 2))
-    r_att = tilt * (1.0 + 5.0 * torch.clamp(1.0 - z, 0.0, 1.0))
-    r_lazy = (z < P["lazy_z"]).to(z.dtype)
-    r_goal = (d_xy < P["goal_radius"]).to(z.dtype)
-    rate = ((action - prev_action) ** 2).sum(1)
-    progress = torch.clamp(d_xy_prev - d_xy, -1.0, 1.0)
+    x.d_xy = torch.sqrt((dxy * dxy).sum(1) + 1e-12)
+    x.yaw = torch.atan2(2.0 * (q[:, 3] * q[:, 2] + q[:, 0] * q[:, 1]), 1.0 - 2.0 * (q[:, 1] ** 2 + q[:, 2] ** 2))
+    x.r_att = x.tilt * (1.0 + 5.0 * torch.clamp(1.0 - z, 0.0, 1.0))
+    x.r_lazy = (z < P["lazy_z"]).to(z.dtype)
+    x.r_goal = (x.d_xy < P["goal_radius"]).to(z.dtype)
+    x.rate = ((action - prev_action) ** 2).sum(1)
+    x.progress = torch.clamp(d_xy_prev - x.d_xy, -1.0, 1.0)
     eps = P["g"] * torch.clamp(z, min=0.0) + 0.5 * vz * vz
     eps_star = P["g"] * target[:, 2]
-    r_E = P["w_E"] * torch.exp(-torch.abs(eps - eps_star) / P["sigma_E"])
-    r_A = P["w_A"] * torch.exp(-torch.abs(z - target[:, 2]) / P["sigma_z"]) * torch.exp(-torch.abs(vz) / P["sigma_v"])
+    x.r_E = P["w_E"] * torch.exp(-torch.abs(eps - eps_star) / P["sigma_E"])
+    x.r_A = P["w_A"] * torch.exp(-torch.abs(z - target[:, 2]) / P["sigma_z"]) * torch.exp(-torch.abs(vz) / P["sigma_v"])
     if smooth is None or smooth.contact <= 0:
-        air = 1.0 - contact
+        x.air = 1.0 - contact
     else:
-        air = 1.0 - torch.sigmoid((state["leg_q"] - contact_threshold) / smooth.contact)
+        x.air = 1.0 - torch.sigmoid((state["leg_q"] - contact_threshold) / smooth.contact)
     if smooth is None:
-        hov = ((z > P["z_hov"]) & (torch.abs(vz) < P["v_hov"])).to(z.dtype)
+        x.hov = ((z > P["z_hov"]) & (torch.abs(vz) < P["v_hov"])).to(z.dtype)
     else:
-        hov = _step_fn(z - P["z_hov"], smooth.hover_z) * _step_fn(P["v_hov"] - torch.abs(vz), smooth.hover_v)
-    cols = [
-        dt * P["w_surv"] * (1.0 - termf),
-        dt * P["w_dxy"] * torch.exp(-d_xy / P["dxy_scale"]),
-        dt * P["w_dz"] * torch.exp(-torch.abs(target[:, 2] - z) / P["dz_scale"]),
-        dt * P["w_yaw"] * yaw * yaw,
-        dt * P["w_att"] * r_att,
-        dt * P["w_omega"] * (w * w).sum(1),
-        dt * P["w_lazy"] * r_lazy,
-        dt * P["w_xy_err"] * torch.clamp(d_xy, max=P["xy_err_cap"]),
-        dt * P["w_goal"] * r_goal,
-        dt * P["w_lat"] * (v[:, 0] ** 2 + v[:, 1] ** 2),
-        dt * P["w_rate"] * rate,
-        dt * r_E,
-        dt * r_A,
-        -dt * P["lambda_P"] * power_hat,
-        -dt * P["lambda_air"] * air * power_hat,
-        -dt * P["lambda_hov"] * air * hov,
-        P["w_progress"] * progress,
-        P["w_term"] * termf,
-    ]
-    return torch.stack(cols, 1), term, d_xy
+        x.hov = _step_fn(z - P["z_hov"], smooth.hover_z) * _step_fn(P["v_hov"] - torch.abs(vz), smooth.hover_v)
+    return torch.stack([TORCH_TERMS[k](P, x) for k in names], 1), term, x.d_xy
 
 
 class PowerFeatures:

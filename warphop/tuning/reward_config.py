@@ -12,14 +12,15 @@ import math
 import pathlib
 from typing import Literal
 
+from warphop.task import PARAMS, RESET
+
 __all__ = ["RewardTuneConfig", "TUNABLE", "PAPER_WEIGHTS", "WEIGHTS_FORMAT", "RewardWeightsError",
            "load_reward_weights", "save_reward_weights"]
 
 TUNABLE = ("w_E", "w_A", "lambda_P", "lambda_air", "lambda_hov", "sigma_E", "sigma_z", "sigma_v")
 """Reward parameters the tuner may move (``EnvConfig`` field names; all positive)."""
-PAPER_WEIGHTS = {"w_E": 12.0, "w_A": 8.0, "lambda_P": 0.08, "lambda_air": 0.6, "lambda_hov": 12.0,
-                 "sigma_E": 2.0, "sigma_z": 0.18, "sigma_v": 0.35}
-"""The paper's values (§II-F, §II-H; ``EnvConfig`` defaults)."""
+PAPER_WEIGHTS = {k: PARAMS[k] for k in TUNABLE}
+"""The paper's values (§II-F, §II-H; ``warphop.task.PARAMS``, the ``EnvConfig`` defaults)."""
 WEIGHTS_FORMAT = "warphop.reward_weights/1"
 
 
@@ -77,9 +78,9 @@ class RewardTuneConfig:
     """Smooth surrogate temperature of 1[|v_z| < v_hov] [m/s] (0 = hard, no gradient)."""
     contact_smooth: float = 0.0
     """Smooth surrogate of c_t = 1[q_s > 2 mm] in the airborne terms [m] (0 = the simulator's flag)."""
-    target_z_range: tuple[float, float] = (1.0, 1.5)
+    target_z_range: tuple[float, float] = RESET.target_z
     """Commanded apex heights [m] (training range, §II-L)."""
-    init_z_range: tuple[float, float] = (0.8, 1.5)
+    init_z_range: tuple[float, float] = RESET.init_z
     """Drop heights of the starts [m]."""
     randomize: bool = True
     """Sample delay 2-4 steps, tau_m 0.10-0.14 s and effectiveness per start as in training."""
