@@ -1,9 +1,12 @@
 """The PID tuning loss as Warp kernels (host side: ``warphop.pid.diff.PIDClosedLoop``).
 
 Per-step event tracking on the simulator's truth (:func:`loss_track`), then a per-environment loss
-(:func:`loss_final`). Events (touchdown, lift-off) use the simulator's contact indicator c_t (hard,
-like the metrics); the quantities they pick up (apex height, touchdown position, energy) are
-differentiable functions of the state. Arrays hold one entry per environment (length N).
+(:func:`loss_final`). Events (touchdown, lift-off, the lowest point of each stance) use the
+simulator's contact indicator c_t (hard, like the metrics); the quantities they pick up (apex
+height, touchdown position, energy) are differentiable functions of the state. Energy per hop is
+the task's (``warphop.task.cycle_energy``): plant energy between successive lowest points of
+stance (paper §III-B), here accumulated step by step. Arrays hold one entry per environment
+(length N).
 """
 
 from __future__ import annotations
@@ -36,10 +39,18 @@ class LossMemory:
     """Counted hops (touchdowns after a lift-off)."""
     n_td: float
     """Touchdowns, the first landing of the start included."""
+    stance: float
+    """1 during a stance that began inside the rollout (its lowest point is being tracked)."""
+    z_low: float
+    """Lowest COM height of the current stance so far [m]."""
+    e_low: float
+    """Energy at that lowest point [J]."""
+    n_low: float
+    """Completed stances: cycle boundaries (lowest points) so far."""
     e_first: float
-    """Energy at the first touchdown [J]."""
+    """Energy at the first cycle boundary [J]."""
     e_last: float
-    """Energy at the last touchdown [J]."""
+    """Energy at the last cycle boundary [J]."""
     failed: float
     """1 once the termination r_term of paper Table III holds (z < z_fail or q_x^2 + q_y^2 > tilt_fail)."""
 
@@ -83,7 +94,8 @@ def loss_track(
     target: wp.array(dtype=wp.vec3),
     mem_out: wp.array(dtype=LossMemory),
 ):
-    """Accumulate one step: energy, apexes and landing errors at touchdowns after a lift-off."""
+    """Accumulate one step: energy, apexes and landing errors at touchdowns after a lift-off, and the
+    energy at each stance's lowest point (a cycle boundary, committed at the stance's lift-off)."""
     i = wp.tid()
     m = mem_in[i]
     p = body_p[i]
@@ -104,8 +116,18 @@ def loss_track(
     o.apex_abs = m.apex_abs + count * wp.abs(err)
     o.land_sq = m.land_sq + count * d2
     o.land_abs = m.land_abs + count * wp.sqrt(d2 + 1.0e-12)
-    o.e_first = wp.where(td > 0.0 and m.n_td == 0.0, energy, m.e_first)
-    o.e_last = wp.where(td > 0.0, energy, m.e_last)
+    # the lowest point of each stance that began inside the rollout (first minimum, as
+    # warphop.metrics.cycle_boundaries); the boundary counts once the stance has ended
+    lower = td > 0.0 or (m.stance > 0.0 and c > 0.0 and p[2] < m.z_low)
+    z_low = wp.where(lower, p[2], m.z_low)
+    e_low = wp.where(lower, energy, m.e_low)
+    commit = m.stance > 0.0 and lift > 0.0
+    o.z_low = z_low
+    o.e_low = e_low
+    o.stance = wp.where(td > 0.0, 1.0, wp.where(lift > 0.0, 0.0, m.stance))
+    o.e_first = wp.where(commit and m.n_low == 0.0, e_low, m.e_first)
+    o.e_last = wp.where(commit, e_low, m.e_last)
+    o.n_low = m.n_low + wp.where(commit, 1.0, 0.0)
     o.n_td = m.n_td + td
     o.n_hops = m.n_hops + count
     o.hopped = wp.max(m.hopped, lift)
@@ -129,15 +151,15 @@ def loss_final(
     """Per-environment loss and its terms (energy per hop [J], apex MSE [m^2], landing MSE [m^2],
     failed); ``loss`` gets the batch mean.
 
-    Energy per hop: the plant energy between the first and the last touchdown over the cycles
-    between them (whole hop cycles only: energy spent after the last touchdown, whose share of a
-    cycle depends on where the rollout happens to end, is not counted). A rollout with fewer than
-    two touchdowns or no hop apex fails.
+    Energy per hop (``warphop.task.cycle_energy``): the plant energy between the first and the last
+    lowest point of stance over the cycles between them (whole hop cycles only: energy spent
+    outside them, whose share of a cycle depends on where the rollout starts and ends, is not
+    counted). A rollout with fewer than two completed stances or no hop apex fails.
     """
     i = wp.tid()
     m = mem[i]
     n = wp.max(m.n_hops, 1.0)
-    cycles = m.n_td - 1.0
+    cycles = m.n_low - 1.0
     e_hop = wp.where(cycles > 0.0, (m.e_last - m.e_first) / wp.max(cycles, 1.0), 0.0)
     apex = m.apex_sq / n
     land = m.land_sq / n

@@ -11,9 +11,11 @@ import dataclasses
 
 import numpy as np
 
+from warphop.task import TERMINATION, cycle_energy
+
 __all__ = [
     "ground_contacts", "touchdowns", "contact_touchdowns", "touchdown_speeds", "stance_intervals", "apexes", "fell",
-    "cycle_boundaries", "cycle_means", "thrust_ratio", "landing_errors", "steady_excursion",
+    "cycle_boundaries", "cycle_means", "energy_per_hop", "thrust_ratio", "landing_errors", "steady_excursion",
     "SustainedCriterion", "sustained_hopping", "hop_summary", "summarize_batch",
 ]
 
@@ -125,9 +127,10 @@ def apexes(t: np.ndarray, z: np.ndarray, contact: np.ndarray) -> list[tuple[floa
     return out
 
 
-def fell(z: np.ndarray, quat_wxyz: np.ndarray, z_min: float = 0.05, tilt_max: float = 0.5) -> int | None:
-    """First sample index where the env's termination rule fires (z < 0.05 m or q_x^2 + q_y^2 > 0.5,
-    paper Table III), or None."""
+def fell(z: np.ndarray, quat_wxyz: np.ndarray, z_min: float = TERMINATION.z_min,
+         tilt_max: float = TERMINATION.tilt_max) -> int | None:
+    """First sample index where the task's termination rule fires (``warphop.task.TERMINATION``:
+    z < 0.05 m or q_x^2 + q_y^2 > 0.5, paper Table III), or None."""
     q = np.asarray(quat_wxyz)
     bad = (np.asarray(z) < z_min) | (q[:, 1] ** 2 + q[:, 2] ** 2 > tilt_max)
     k = np.nonzero(bad)[0]
@@ -154,6 +157,13 @@ def cycle_means(x: np.ndarray, boundaries: np.ndarray) -> np.ndarray:
     """Mean of ``x`` [T] over each cycle [b_k, b_{k+1}); shape (len(boundaries) - 1,)."""
     x = np.asarray(x, np.float64)
     return np.asarray([x[a:b].mean() for a, b in zip(boundaries[:-1], boundaries[1:])])
+
+
+def energy_per_hop(power: np.ndarray, z: np.ndarray, contact: np.ndarray, dt: float) -> tuple[float, int]:
+    """(energy per hop [J], hops): the task's definition (``warphop.task.cycle_energy``), the plant
+    energy between the first and the last of the :func:`cycle_boundaries` (lowest points of
+    stance, paper §III-B) over the complete cycles between them; (nan, 0) without a complete cycle."""
+    return cycle_energy(power, cycle_boundaries(z, contact), dt)
 
 
 def thrust_ratio(thrust: np.ndarray, mass: float, g: float) -> np.ndarray:
@@ -222,7 +232,8 @@ def sustained_hopping(t, z, contact, quat_wxyz, target_z: float,
 def hop_summary(arrays: dict, env: int, mass: float, g: float, crit: SustainedCriterion | None = None) -> dict:
     """Every metric of environment ``env`` of a trajectory (the arrays of
     :mod:`warphop.trajectory`): sustained classification, apex statistics and error, Delta z_steady,
-    cycle-averaged plant power and F_z/(m g), landing errors, touchdown speeds."""
+    cycle-averaged plant power and F_z/(m g), energy per hop [J] (the task's definition over the
+    same cycles), landing errors, touchdown speeds."""
     crit = crit or SustainedCriterion()
     t = arrays["t"]
     p, c, q = arrays["p"][:, env], arrays["contact"][:, env], arrays["q"][:, env]
@@ -248,6 +259,7 @@ def hop_summary(arrays: dict, env: int, mass: float, g: float, crit: SustainedCr
         cyc = cycle_means(P, b) if len(b) > 1 else np.zeros(0)
         out["cycle_power_mean"] = float(cyc.mean()) if len(cyc) else float(P[t >= crit.t_start].mean())
         out["power_mean"] = float(P[t >= crit.t_start].mean())
+        out["energy_per_hop"] = cycle_energy(P, b, float(t[1] - t[0]))[0] if len(t) > 1 else float("nan")
     out["cycle_thrust_ratio_mean"] = (float(cycle_means(thrust_ratio(arrays["thrust"][:, env], mass, g), b).mean())
                                       if len(b) > 1 else float("nan"))
     le = landing_errors(p, c, tgt)

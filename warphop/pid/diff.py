@@ -29,6 +29,7 @@ from warphop.kernels.pid_loss import LossMemory, LossWeights, loss_final, loss_r
 from warphop.pid.config import GAIN_KEYS, PIDConfig, RelaxConfig
 from warphop.pid.controller import gains_array, make_consts, noise_seed
 from warphop.sim import Control, SimConfig, Simulator
+from warphop.task import TERMINATION
 
 __all__ = ["LossConfig", "PIDClosedLoop", "make_pid_simulator"]
 
@@ -38,8 +39,8 @@ class LossConfig:
     """Weights of the tuning loss L = w_E E_hop + w_apex MSE_apex + w_land MSE_land + w_fail fail."""
 
     w_energy: float = 1.0
-    """Per joule of plant electrical energy per hop (energy between the first and the last
-    touchdown over the cycles between them)."""
+    """Per joule of plant electrical energy per hop (``warphop.task.cycle_energy``: energy between
+    the first and the last lowest point of stance over the cycles between them)."""
     w_apex: float = 400.0
     """Per m^2 of mean squared apex-height error over the rollout's hops (5 cm RMSE -> 1, a joule's worth)."""
     w_landing: float = 20.0
@@ -130,7 +131,7 @@ class PIDClosedLoop:
         L = self.loss_config
         W = LossWeights()
         W.energy, W.apex, W.landing, W.failure = L.w_energy, L.w_apex, L.w_landing, L.w_failure
-        W.z_fail, W.tilt_fail = 0.05, 0.5  # the termination r_term of paper Table III
+        W.z_fail, W.tilt_fail = TERMINATION.z_min, TERMINATION.tilt_max  # the task's r_term (Table III)
         self.W = W
 
     def set_temperature(self, temperature: float) -> None:
@@ -268,7 +269,8 @@ class PIDClosedLoop:
         """Per-environment results of the last rollout (host arrays, shape (N,)).
 
         ``loss`` and its terms ``energy_per_hop`` [J] (plant energy between the first and last
-        touchdown over the cycles between them; 0 with fewer than two touchdowns), ``apex_mse``
+        lowest point of stance over the cycles between them; 0 with fewer than two completed
+        stances), ``apex_mse``
         [m^2], ``landing_mse`` [m^2], ``failed``; ``apex_mae`` [m], ``landing_mean`` [m] (mean
         radial error over the hops), ``hops``, ``touchdowns``, ``energy`` [J] and ``mean_power`` [W]
         over the whole rollout.
