@@ -38,7 +38,7 @@ from warphop.kernels.env import RewardParams, horizontal_distance, make_hop_rewa
 from warphop.kernels.plant import delayed_command
 from warphop.observation import HISTORY, OBS_DIM, observe, privileged_layout
 from warphop.sim import SimConfig, Simulator
-from warphop.task import CONFIG_PARAMS, PARAMS, RESET, TASK, TERM_NAMES, Task
+from warphop.task import CONFIG_PARAMS, PARAMS, RESET, TASK, TERM_NAMES, Task, control_step
 
 __all__ = ["EnvConfig", "HopperEnv", "VARIANTS", "ACTUATION_FIELDS", "make_reward_params", "curriculum_difficulty",
            "resolve_actuation"]
@@ -371,27 +371,12 @@ class HopperEnv(VecEnv):
         return self.get_observations()
 
     def step(self, actions: torch.Tensor) -> tuple[TensorDict, torch.Tensor, torch.Tensor, dict]:
-        """Apply a_t (num_envs, 4); return (o_{t+1}, R_t, done, extras). See the module docstring."""
+        """Apply a_t (num_envs, 4); return (o_{t+1}, R_t, done, extras). See the module docstring.
+        The step's stages up to the reward are ``warphop.task.control_step``'s (shared with the
+        differentiable ``ClosedLoop.step``)."""
         a = self._check_actions(actions)
-        self.action.copy_(a.clamp(-1.0, 1.0))
-        self._u_target.copy_(0.5 * self.action + 0.5)
-        s_in, s_out = self._states[self._cur], self._states[1 - self._cur]
-        dev = self.sim.device
-
-        # power seen by the reward, from the ESC command u_target[t-d] in both arms: the estimator,
-        # or the Power Proxy k sum_i u_i^2 (k fitted on this signal, warphop.power.proxy)
-        wp.launch(delayed_command, dim=self.num_envs, inputs=[s_in.motor_hist, self.sim.actuation.motor_delay,
-                                                              self.control.u_target], outputs=[self._pwm], device=dev)
-        if self.estimator is not None:
-            self.power_hat.copy_(self.estimator.update(self.power_input))
-        else:
-            u = self.power_input
-            self.power_hat.copy_(self.cfg.proxy_k * (u * u).sum(1))
-
-        self.sim.step(s_in, s_out, self.control)
-        self._cur = 1 - self._cur
-
-        self.compute_reward(s_out)
+        control_step(_BatchedStages(self), a)
+        s_out = self.state
         self.action_hist[:, :-4] = self.action_hist[:, 4:].clone()
         self.action_hist[:, -4:] = self.action
 
@@ -512,6 +497,44 @@ class HopperEnv(VecEnv):
         self.target[:] = torch.as_tensor(target, dtype=torch.float32, device=self.device)
         wp.launch(horizontal_distance, dim=self.num_envs, inputs=[self.state.body_p, self._wp["target"]],
                   outputs=[self._wp["d_xy_prev"]], device=self.sim.device)
+
+
+class _BatchedStages:
+    """The env's stages of ``warphop.task.control_step``: in place on the env's buffers, one launch
+    each, no tape."""
+
+    def __init__(self, env: HopperEnv):
+        self.env = env
+
+    def delayed_command(self, u_target):
+        e = self.env
+        e._u_target.copy_(u_target)
+        wp.launch(delayed_command, dim=e.num_envs, inputs=[e.state.motor_hist, e.sim.actuation.motor_delay,
+                                                           e.control.u_target], outputs=[e._pwm], device=e.sim.device)
+        return e.power_input
+
+    def estimate_power(self, pwm):
+        # power seen by the reward, from the ESC command u_target[t-d] in both arms: the estimator,
+        # or the Power Proxy k sum_i u_i^2 (k fitted on this signal, warphop.power.proxy)
+        e = self.env
+        if e.estimator is not None:
+            e.power_hat.copy_(e.estimator.update(pwm))
+        else:
+            e.power_hat.copy_(e.cfg.proxy_k * (pwm * pwm).sum(1))
+        return e.power_hat
+
+    def simulate(self, u_target):
+        e = self.env
+        s_in, s_out = e._states[e._cur], e._states[1 - e._cur]
+        e.sim.step(s_in, s_out, e.control)
+        e._cur = 1 - e._cur
+        return s_out
+
+    def reward(self, state, action, power_hat):
+        e = self.env
+        e.action.copy_(action)
+        e.compute_reward(state)
+        return e.terms, e.terminated
 
 
 class RolloutStats:

@@ -32,12 +32,13 @@ from __future__ import annotations
 import dataclasses
 import math
 from types import MappingProxyType
+from typing import Protocol
 
 import numpy as np
 
 __all__ = ["RewardTerm", "TERMS", "TERM_NAMES", "PARAMS", "CONFIG_PARAMS", "Task", "TASK", "Termination",
            "TERMINATION", "OBS_LAYOUT", "Reset", "RESET", "is_apex", "cycle_energy", "hop_period",
-           "STEP_STAGES"]
+           "STEP_STAGES", "StepStages", "StepResult", "command_from_action", "control_step"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -213,11 +214,62 @@ class Reset:
 RESET = Reset()
 
 STEP_STAGES = ("action", "delay", "power_estimate", "simulate", "reward", "observe")
-"""One control step, in order: a_t clipped to [-1, 1] and mapped to u_target = (a_t + 1) / 2
+"""One control step, in order: a_t clipped to [-1, 1] and mapped to u_target = 0.5 a_t + 0.5
 (eq. 5); the ESC command u_target[t-d] from the delay queue; P_hat from that command (the
 history-aware estimator, eq. 16-17, or the Power Proxy); ``Simulator.step``; the reward terms and
-terminations of the new state; the observation. ``HopperEnv.step`` and ``ClosedLoop.step`` both run
-it through ``warphop.step.ControlStep``."""
+terminations of the new state; the observation. :func:`control_step` runs the first five for
+``HopperEnv.step`` (batched, in place, no tape) and ``ClosedLoop.step`` (on torch's graph through
+``wp.Tape``); each observes on its own (the env after its resets, the closed loop as the actor's
+input at the start of the next step)."""
+
+
+class StepStages(Protocol):
+    """What an implementation of the control step provides (:func:`control_step` calls them in order)."""
+
+    def delayed_command(self, u_target):
+        """u_target[t-d] (N, 4): the command the ESCs see during this step."""
+
+    def estimate_power(self, pwm):
+        """P_hat (N,) [W] during this step, from the ESC command."""
+
+    def simulate(self, u_target):
+        """The next simulator state (``Simulator.step``)."""
+
+    def reward(self, state, action, power_hat):
+        """(terms (N, len(task.terms)), terminated (N,) bool) of the transition into ``state``."""
+
+
+@dataclasses.dataclass
+class StepResult:
+    action: object
+    """a_t, clipped to [-1, 1] (N, 4)."""
+    u_target: object
+    """0.5 a_t + 0.5 (N, 4), eq. 5."""
+    pwm: object
+    """u_target[t-d] (N, 4)."""
+    power_hat: object
+    """P_hat (N,) [W]."""
+    state: object
+    """The state after the step."""
+    terms: object
+    terminated: object
+
+
+def command_from_action(a):
+    """u_target = 0.5 a + 0.5 in [0, 1] for a in [-1, 1] (eq. 5; numpy or torch)."""
+    return 0.5 * a + 0.5
+
+
+def control_step(stages: StepStages, action) -> StepResult:
+    """One control step of the task (:data:`STEP_STAGES` up to the reward) for ``action`` a_t
+    (N, 4, torch): clip, eq. 5, delay queue, power estimate, ``Simulator.step``, reward terms."""
+    a = action.clamp(-1.0, 1.0)
+    u = command_from_action(a)
+    pwm = stages.delayed_command(u)
+    p_hat = stages.estimate_power(pwm)
+    state = stages.simulate(u)
+    terms, terminated = stages.reward(state, a, p_hat)
+    return StepResult(a, u, pwm, p_hat, state, terms, terminated)
 
 
 # -- hop events (§III-B, §III-C) ----------------------------------------------------------------

@@ -17,7 +17,7 @@ import dataclasses
 import numpy as np
 import torch
 
-from warphop.task import hop_period, is_apex
+from warphop.task import control_step, hop_period, is_apex
 from warphop.tuning.differentiable import (SIM_FIELDS, PowerFeatures, Smoothing, observation, plant_step,
                                            reward_terms, sim_step)
 
@@ -195,24 +195,16 @@ class ClosedLoop:
         """One closed-loop control step from ``carry`` (on torch's graph unless under ``no_grad``):
         o_t, a_t = clip(actor(o_t) (+ ``action_noise``), -1, 1), the ESC command u_target[t-d] into
         the estimator's history, the simulator step and every reward term of the env. The plant and
-        the ``alive`` mask are left to the caller (``alive`` is carried unchanged)."""
+        the ``alive`` mask are left to the caller (``alive`` is carried unchanged). The stages from
+        the action to the reward are ``warphop.task.control_step``'s (shared with ``HopperEnv.step``)."""
         st, hist = carry.state, carry.action_hist
         obs = observation(st, carry.contact, self.target, hist, noise_t)
         mean = torch.func.functional_call(self.actor, theta, (obs,))
-        a = (mean if action_noise is None else mean + action_noise).clamp(-1.0, 1.0)
-        u = 0.5 * a + 0.5
-        mh = st["motor_hist"]
-        ar = torch.arange(u.shape[0], device=self.dev)
-        pwm = torch.where((self.delay > 0)[:, None], mh[ar, (self.delay - 1).clamp(min=0)], u)  # u_target[t-d]
-        pf = carry.power.push(pwm)
-        p_hat = self.estimator(pf.features())
-        out = sim_step(self.sim, st, u)
-        st2 = {f: out[f] for f in SIM_FIELDS}
-        c = out["contact"]
-        terms, term, dxy = reward_terms(P, st2, c, self.target, a, hist[:, -4:], p_hat, carry.d_xy,
-                                        self.smooth if smooth else None, self.contact_threshold, self.task.terms)
-        new = Carry(st2, c, carry.rotor_speed, carry.soc, pf, torch.cat([hist[:, 4:], a], 1), dxy, carry.alive)
-        return new, StepOut(obs, a, pwm, terms, term, st["body_v"][:, 2])
+        stages = _TapedStages(self, carry, P, smooth)
+        r = control_step(stages, mean if action_noise is None else mean + action_noise)
+        new = Carry(stages.state, stages.contact, carry.rotor_speed, carry.soc, stages.power,
+                    torch.cat([hist[:, 4:], r.action], 1), stages.d_xy, carry.alive)
+        return new, StepOut(obs, r.action, r.pwm, r.terms, r.terminated, st["body_v"][:, 2])
 
     # -- rollout ----------------------------------------------------------------------------
     def rollout(self, theta: dict, carry: Carry, steps: int, noise: torch.Tensor, logphi=None, names=(),
@@ -287,6 +279,35 @@ class ClosedLoop:
                          apexes=float(apex_n.sum()), fail_soft=float(fail.detach()),
                          power_mean=float(p_mean.detach().mean()), objective=float(O.detach()))
         return new, WindowStats(J, O, parts)
+
+
+class _TapedStages:
+    """The closed loop's stages of ``warphop.task.control_step``: torch ops on the carry's tensors,
+    the simulator through ``wp.Tape`` (``sim_step``), so the whole step is on torch's graph."""
+
+    def __init__(self, loop: ClosedLoop, carry: Carry, P: dict, smooth: bool):
+        self.loop, self.carry, self.P, self.smooth = loop, carry, P, smooth
+
+    def delayed_command(self, u_target):
+        loop, mh = self.loop, self.carry.state["motor_hist"]
+        ar = torch.arange(u_target.shape[0], device=loop.dev)
+        return torch.where((loop.delay > 0)[:, None], mh[ar, (loop.delay - 1).clamp(min=0)], u_target)
+
+    def estimate_power(self, pwm):
+        self.power = self.carry.power.push(pwm)
+        return self.loop.estimator(self.power.features())
+
+    def simulate(self, u_target):
+        out = sim_step(self.loop.sim, self.carry.state, u_target)
+        self.state, self.contact = {f: out[f] for f in SIM_FIELDS}, out["contact"]
+        return self.state
+
+    def reward(self, state, action, power_hat):
+        loop, c = self.loop, self.carry
+        terms, term, self.d_xy = reward_terms(self.P, state, self.contact, loop.target, action, c.action_hist[:, -4:],
+                                              power_hat, c.d_xy, loop.smooth if self.smooth else None,
+                                              loop.contact_threshold, loop.task.terms)
+        return terms, term
 
 
 def _torch(a):
