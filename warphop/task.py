@@ -24,7 +24,8 @@ and the metrics (``warphop.metrics``).
 * **Hop events** (§III-B, §III-C): :func:`is_apex`, :func:`cycle_energy` (energy per hop) and
   :func:`hop_period`.
 
-Imports neither Warp nor torch; the torch formulas of the mirror use tensor methods only.
+Imports neither Warp, torch nor numpy at import time (the settings dataclasses read it, and
+``--help`` stays light).
 """
 
 from __future__ import annotations
@@ -33,8 +34,6 @@ import dataclasses
 import math
 from types import MappingProxyType
 from typing import Protocol
-
-import numpy as np
 
 __all__ = ["RewardTerm", "TERMS", "TERM_NAMES", "PARAMS", "CONFIG_PARAMS", "Task", "TASK", "Termination",
            "TERMINATION", "OBS_LAYOUT", "Reset", "RESET", "is_apex", "cycle_energy", "hop_period",
@@ -291,6 +290,8 @@ def cycle_energy(power, boundaries, dt: float) -> tuple[float, int]:
     sum_{k=a+1..b} P_k dt. Returns (nan, 0) with fewer than two boundaries. The PID tuner's loss
     (``kernels/pid_loss.py``) accumulates the same quantity step by step.
     """
+    import numpy as np
+
     b = np.asarray(boundaries, np.int64)
     if len(b) < 2:
         return float("nan"), 0
@@ -306,4 +307,6 @@ def hop_period(z_target, foot_offset: float, g: float, floor: float = 0.01):
     (docs/reward_tuning.md, section 1.4). Works on floats, numpy and torch (``.clamp``/``.sqrt``)."""
     if hasattr(z_target, "clamp"):
         return 2.0 * ((2.0 * (z_target - foot_offset).clamp(min=floor)) / g).sqrt()
+    import numpy as np
+
     return 2.0 * np.sqrt(2.0 * np.maximum(np.asarray(z_target) - foot_offset, floor) / g)
