@@ -170,6 +170,9 @@ def figure(records: dict, path) -> None:
     keys = [("reward_per_s", "reward per second"), ("power_hat_W", "P_hat of the rollouts [W]"),
             ("loss/value", "value loss"), ("loss/kl", "KL after update"), ("time_out_fraction", "episodes to time-out"),
             ("noise_std", "noise std")]
+    from cycler import cycler
+
+    plt.rcParams["axes.prop_cycle"] = cycler(color=plt.cm.tab20.colors)  # one colour per arm beyond ten
     fig, axes = plt.subplots(3, 3, figsize=(15, 11))
     for (key, label), ax in zip(keys, axes.flat):
         for (arm, seed), rec in records.items():
