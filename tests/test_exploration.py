@@ -328,3 +328,22 @@ def test_clipped_likelihood_counts_a_sample_beyond_a_bound_as_the_whole_tail():
     assert torch.allclose(d.log_prob(a), d.log_prob(torch.tensor([[2.0, -0.25], [-3.0, 0.02]])))
     with pytest.raises(ValueError, match="clipped_likelihood"):
         preset("cpu", action_noise="colored", clipped_likelihood=True)
+
+
+def test_the_collective_preset_is_the_lever_arm_it_was_measured_as():
+    """docs/ppo.md measures the recipe as a lever of experiments/ppo_levers.py; the preset must train
+    exactly that configuration (only the name, the length and the selection rule may differ)."""
+    import dataclasses
+    import pathlib
+    import sys
+
+    sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1] / "experiments"))
+    from ppo_levers import ARMS, BASE
+
+    over = {**BASE, **ARMS["coll0.2_priv_kl0.003_anchor_lam1_batch4x"]}
+    arm = dataclasses.asdict(preset(over.pop("preset"), **over))
+    rec = dataclasses.asdict(preset("collective"))
+    differ = {k for k in rec if rec[k] != arm[k]}
+    # bc_* fields do nothing with init_actor (no cloning)
+    assert differ <= {"preset", "max_iterations", "select_by", "bc_dagger_rounds", "bc_episodes", "bc_epochs"}, differ
+    assert rec["init_actor"] == arm["init_actor"] != "" and rec["bc_teacher"] == arm["bc_teacher"] == ""

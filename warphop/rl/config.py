@@ -255,6 +255,15 @@ PRESETS: dict[str, dict] = {
                  "init_noise_std": 0.05, "entropy_coef": 0.0, "learning_rate": 1.0e-4, "desired_kl": 0.003,
                  "privileged_critic": True, "curriculum_max": 0.0, "save_interval": 10, "select_best": True,
                  "select_by": "power"},
+    # PPO on the collective mode only, the attitude outputs anchored to the clone, Monte Carlo
+    # advantages (lambda 1) and four times the finetune batch: the first recipe whose checkpoints
+    # keep the fixed-set reward while the power falls (docs/ppo.md, "A fixed evaluation set")
+    "collective": {"num_envs": 1024, "num_steps_per_env": 192, "max_iterations": 80,
+                   "init_actor": "assets/policy/pid_clone.pt", "critic_warmup_iterations": 10,
+                   "init_noise_std": 0.05, "entropy_coef": 0.0, "learning_rate": 1.0e-4, "desired_kl": 0.003,
+                   "privileged_critic": True, "action_noise": "collective", "noise_beta": 0.0,
+                   "noise_collective_std": 0.2, "anchor_epochs": 1, "lam": 1.0, "curriculum_max": 0.0,
+                   "save_interval": 10, "select_best": True, "select_by": "power"},
 }
 
 
