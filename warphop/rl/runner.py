@@ -130,7 +130,9 @@ def _train(cfg: TrainConfig, run_dir: pathlib.Path, resume, env_overrides, quiet
     remaining = cfg.max_iterations - start
     t0 = time.perf_counter()
     if remaining > 0:
-        runner.learn(remaining, init_at_random_ep_len=start == 0)
+        # a resumed run restores the RNGs but not the environments' states: they start from reset,
+        # so their episode lengths are spread again, or every episode would time out in the same step
+        runner.learn(remaining, init_at_random_ep_len=True)
     wall = time.perf_counter() - t0
     final = run_dir / "policy.pt"
     runner.save(str(final))
