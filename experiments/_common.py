@@ -25,21 +25,26 @@ from __future__ import annotations
 import argparse
 import csv
 import json
+import logging
 import math
 import os
 import pathlib
 import sys
-import time
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 """The checkout (experiments/ lives at its top)."""
+
+logger = logging.getLogger("warphop.experiments")  # under warphop: the CLI's log handler applies
 
 SHIPPED_POLICY = pathlib.Path("assets/policy/ppo_hopper.pt")
 SHIPPED_PID_TUNED = pathlib.Path("assets/pid_tuned.json")
 
 
 def parser(name: str, doc: str) -> argparse.ArgumentParser:
-    """The options every experiment has; scripts add their own."""
+    """The options every experiment has; scripts add their own. Sets up logging to stderr."""
+    from warphop.progress import configure_logging
+
+    configure_logging()
     ap = argparse.ArgumentParser(prog=f"experiments/{name}.py", description=doc.strip().splitlines()[0],
                                  formatter_class=argparse.RawDescriptionHelpFormatter,
                                  epilog="\n".join(doc.strip().splitlines()[1:]))
@@ -141,25 +146,16 @@ def command_line(script: str, argv) -> str:
     return " ".join(parts)
 
 
-def progress(enabled: bool, label: str):
-    """A ``progress(k, n)`` callback that redraws one stderr line every 5%, or None."""
-    if not enabled:
-        return None
-    state = {"last": -1, "t0": time.perf_counter()}
+def progress(enabled: bool, label: str, unit: str = "steps"):
+    """A ``progress(k, n)`` callback drawing one stderr line (:func:`warphop.progress.progress_line`), or None."""
+    from warphop.progress import progress_line
 
-    def cb(k, n):
-        pct = int(100 * k / max(n, 1))
-        if pct // 5 != state["last"] // 5 or k == n:
-            state["last"] = pct
-            el = time.perf_counter() - state["t0"]
-            eta = el / max(k, 1) * (n - k)
-            print(f"\r{label}: {pct:3d}% ({k}/{n}, {el:.0f} s, eta {eta:.0f} s)", end="" if k < n else "\n",
-                  file=sys.stderr, flush=True)
-    return cb
+    return progress_line(enabled, label, unit)
 
 
 def log(msg: str) -> None:
-    print(msg, file=sys.stderr, flush=True)
+    """A line on stderr, through the ``warphop.experiments`` logger (:func:`parser` configures it)."""
+    logger.info(msg)
 
 
 def _clean(x):

@@ -117,8 +117,8 @@ def measure(num_envs: int, horizons, starts: int, seed: int) -> list[dict]:
                **{f"time_{k}_s": v / n for k, v in times.items()}}
         row["gradient_over_forward"] = (row["time_forward_s"] + row["time_backward_s"]) / row["time_nograd_s"]
         rows.append(row)
-        print(f"H {H:3d}  |g| {row['grad_norm']:.3g}  spread {spread:.3g}  fd {fd}  gradient/forward "
-              f"{row['gradient_over_forward']:.2f}", file=sys.stderr, flush=True)
+        C.log(f"H {H:3d}  |g| {row['grad_norm']:.3g}  spread {spread:.3g}  fd {fd}  gradient/forward "
+              f"{row['gradient_over_forward']:.2f}")
     return rows
 
 

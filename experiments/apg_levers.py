@@ -95,7 +95,7 @@ def main(argv=None) -> int:
     arms = []
     with tempfile.TemporaryDirectory() as tmp:
         for name in names:
-            prog = (lambda m, n=name: print(f"[{n}] {m}", file=sys.stderr, flush=True)) if args.progress else None
+            prog = (lambda m, n=name: C.log(f"[{n}] {m}")) if args.progress else None
             arms.append(run_arm(name, args.test, seed, pathlib.Path(tmp), prog))
     rows = []
     for a in arms:

@@ -137,8 +137,8 @@ def main(argv=None) -> int:
     figure(curves, ref, out / f"{NAME}.png")
     for label, r in table.items():
         if r:
-            print(f"{label:16s} at {wall / 60:.1f} min: {r['checkpoint']} sustained {r['sustained_fraction']:.0%}, "
-                  f"apex error {r['apex_error_mean']:.3f} m, {r['cycle_power_mean']:.2f} W", file=sys.stderr)
+            C.log(f"{label:16s} at {wall / 60:.1f} min: {r['checkpoint']} sustained {r['sustained_fraction']:.0%}, "
+                  f"apex error {r['apex_error_mean']:.3f} m, {r['cycle_power_mean']:.2f} W")
     C.write_study(out, NAME, argv, args, {"seed": seed, "heights": list(HEIGHTS), "duration_s": duration,
                                           "runs": {"PPO (finetune)": str(ppo_dir), "APG": str(apg_dir)},
                                           "equal_wall_s": wall, "at_equal_wall": table, "reference": ref,

@@ -23,10 +23,13 @@ from __future__ import annotations
 
 import argparse
 import json
+import logging
 import math
 import os
 import sys
 import time
+
+logger = logging.getLogger("warphop.experiments")  # under warphop: the CLI's log handler applies
 
 
 def _available(spec: str):
@@ -98,12 +101,11 @@ def run(controllers, estimators, duration: float, num_envs: int, seed: int, out_
             else:
                 traces[(spec, "truth")] = (arrays["t"], arrays["p"][:, 0, 2], None)
             rows.append(row)
-            print(f"{spec:10s} {row['state']:9s} {str(row['estimator'] or ''):5s} sustained "
-                  f"{row['sustained_fraction']:.2f}  apex {row['apex_mean_m']:.3f} m  err {row['apex_error_mean_m']:.3f} m"
-                  f"  power {row['power_mean_W']:.1f} W" + (f"  pos {1e3 * row['pos_rms_m']:.2f} mm RMS  att "
-                                                           f"{row['att_rms_deg']:.3f} deg RMS  trips {row['safety_trips']}"
-                                                           if est != "truth" else "") + f"  ({wall:.1f} s)",
-                  file=sys.stderr)
+            logger.info(f"{spec:10s} {row['state']:9s} {str(row['estimator'] or ''):5s} sustained "
+                        f"{row['sustained_fraction']:.2f}  apex {row['apex_mean_m']:.3f} m  err "
+                        f"{row['apex_error_mean_m']:.3f} m  power {row['power_mean_W']:.1f} W"
+                        + (f"  pos {1e3 * row['pos_rms_m']:.2f} mm RMS  att {row['att_rms_deg']:.3f} deg RMS  trips "
+                           f"{row['safety_trips']}" if est != "truth" else "") + f"  ({wall:.1f} s)")
     os.makedirs(out_dir, exist_ok=True)
     res = {"protocol": {"init_pos": [0, 0, 1.0], "target": [0, 0, 1.3], "duration_s": duration,
                         "num_envs": num_envs, "seed": seed, "metrics": "warphop.metrics.summarize_batch (t >= 2 s)"},
@@ -186,6 +188,9 @@ def main(argv=None) -> int:
     ap.add_argument("--test", action="store_true", help="tiny run (smoke test)")
     ap.add_argument("--json", action="store_true", help="print the table as JSON")
     args = ap.parse_args(argv)
+    from warphop.progress import configure_logging
+
+    configure_logging()
     ctrls = (args.controller or ("scripted" if args.test else "scripted,pid,onnx")).split(",")
     ests = [e.strip() for e in args.estimators.split(",") if e.strip()]
     for e in ests:

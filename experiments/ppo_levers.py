@@ -102,7 +102,7 @@ def run_arm(arm: str, seed: int, runs_dir, test: bool, threads: int = 0) -> dict
     if rec_path.is_file() and not test:
         rec = json.loads(rec_path.read_text())
         if rec.get("iterations") == over["max_iterations"] and rec.get("history"):
-            print(f"{arm} seed {seed}: reusing {run_dir}", file=sys.stderr)
+            C.log(f"{arm} seed {seed}: reusing {run_dir}")
             return rec
     cfg = preset(name, **over)
     return train(cfg, run_dir, quiet=True)
@@ -222,7 +222,7 @@ def main(argv=None) -> int:
             rec["fixed_eval"] = fixed_eval(runs_dir / f"{arm}_s{seed}", args.test)
             records[(arm, seed)] = rec
             rows.append(summarize(arm, seed, rec))
-            print(json.dumps(rows[-1]), file=sys.stderr, flush=True)
+            C.log(json.dumps(rows[-1]))
     figure(records, out / f"{NAME}.png")
     with open(out / f"{NAME}.csv", "w") as f:
         keys = sorted({k for rec in records.values() for r in rec["history"] for k in r})

@@ -104,8 +104,8 @@ def main(argv=None) -> int:
         a = score(after_actor, std, seed_k, args.eval_envs, steps, seed_k)
         rows.append({"update": k, "before": b, "after": a, "delta": a["reward_per_s"] - b["reward_per_s"],
                      "noise_std": std})
-        print(f"update {k}: {b['reward_per_s']:+.2f} -> {a['reward_per_s']:+.2f} per s "
-              f"(delta {rows[-1]['delta']:+.3f})", file=sys.stderr, flush=True)
+        C.log(f"update {k}: {b['reward_per_s']:+.2f} -> {a['reward_per_s']:+.2f} per s "
+              f"(delta {rows[-1]['delta']:+.3f})")
     import numpy as np
 
     d = np.array([r["delta"] for r in rows])

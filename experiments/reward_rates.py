@@ -134,8 +134,8 @@ def main(argv=None) -> int:
             if gains is not None:  # the gains file was temporary: record its content instead
                 r["controller"], r["gains"] = "pid", gains
             rows.append(r)
-            print(f"{label:30s} {r['reward_per_s']:+7.2f}/s  P_hat {r['power_hat_W']:.2f} W  alive "
-                  f"{r['alive_fraction']:.0%}", file=sys.stderr, flush=True)
+            C.log(f"{label:30s} {r['reward_per_s']:+7.2f}/s  P_hat {r['power_hat_W']:.2f} W  alive "
+                  f"{r['alive_fraction']:.0%}")
     figure(rows, out / f"{NAME}.png")
     C.write_study(out, NAME, argv, args, {"num_envs": num_envs, "duration_s": steps / 100, "seed": seed, "rows": rows})
     return 0

@@ -22,7 +22,7 @@ from conftest import ROOT
 CORE = (
     "warphop", "warphop._warp_setup", "warphop.asset", "warphop.actuation", "warphop.sim", "warphop.observation",
     "warphop.trajectory", "warphop.metrics", "warphop.controllers", "warphop.rollout", "warphop.diff",
-    "warphop.optim", "warphop.newton_backend", "warphop.bench", "warphop.task",
+    "warphop.optim", "warphop.newton_backend", "warphop.bench", "warphop.task", "warphop.progress",
     "warphop.kernels", "warphop.kernels.dynamics", "warphop.kernels.record", "warphop.kernels.observation",
     "warphop.kernels.env", "warphop.kernels.plant", "warphop.kernels.pid", "warphop.kernels.pid_adjoint",
     "warphop.kernels.pid_loss", "warphop.kernels.diff_loss", "warphop.kernels.newton_coupling",

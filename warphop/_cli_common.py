@@ -3,7 +3,9 @@ aliases that differ from the field names, checks whose errors name the flag, and
 types of the commands still written with argparse.
 
 The top-level :mod:`warphop.cli` and the feature ``cli`` modules import this module; it imports
-nothing of warphop and nothing heavy (tyro only inside :func:`parse`), so ``--help`` stays fast.
+nothing heavy (tyro only inside :func:`parse`, :mod:`warphop.progress` only inside
+:func:`progress_printer`), so ``--help`` stays fast. Errors of a command are its output: they are
+printed (``warphop LABEL: error: ...``), not logged.
 Field docstrings are the help text, dataclass defaults are the defaults (docs/cli.md).
 """
 
@@ -233,14 +235,7 @@ def positive_int(name: str):
 
 
 def progress_printer(enabled: bool, label: str):
-    """``cb(k, n)`` printing ``label: k/n steps (p%)`` on stderr every 10 %, or None."""
-    if not enabled:
-        return None
-    state = {"last": -1}
+    """``cb(k, n)`` drawing ``label``'s progress line on stderr (:func:`warphop.progress.progress_line`), or None."""
+    from warphop.progress import progress_line
 
-    def cb(k, n):
-        pct = int(100 * k / n)
-        if pct // 10 != state["last"] // 10 or k == n:
-            state["last"] = pct
-            print(f"\r{label}: {k}/{n} steps ({pct}%)", end="" if k < n else "\n", file=sys.stderr, flush=True)
-    return cb
+    return progress_line(enabled, label, unit="steps")

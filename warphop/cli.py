@@ -6,7 +6,8 @@ defaults = field defaults); :data:`COMMANDS` maps each name to the function that
 arguments, imported only when the command runs, so ``--help`` imports neither torch nor Warp.
 ``simulate``, ``bench`` and ``demo`` are defined here. Each measuring command has ``--json`` for a
 machine-readable summary on stdout. Errors in user input (a bad asset, a bad flag value) exit with
-status 2 and a message naming the problem.
+status 2 and a message naming the problem. Diagnostics and progress lines go to stderr through
+:mod:`warphop.progress` (logging, INFO by default).
 """
 
 from __future__ import annotations
@@ -84,6 +85,9 @@ def main(argv=None) -> int:
         print(f"{usage().splitlines()[0]}\nwarphop: error: unknown command {name!r}; choose from "
               f"{', '.join(COMMANDS)}", file=sys.stderr)
         raise SystemExit(2)
+    from warphop.progress import configure_logging
+
+    configure_logging()  # INFO on stderr; a command with --quiet / --verbose sets its level once parsed
     module, func = cmd.target.split(":")
     # this module's own commands from globals(): `python -m warphop.cli` runs it as __main__
     fn = globals()[func] if module == "warphop.cli" else getattr(importlib.import_module(module), func)

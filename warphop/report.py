@@ -23,6 +23,7 @@ import dataclasses
 import datetime
 import importlib.util
 import json
+import logging
 import math
 import os
 import pathlib
@@ -32,6 +33,8 @@ import time
 
 __all__ = ["EXPERIMENTS", "RULES", "Rule", "add_subcommands", "find_root", "rule_for", "run_experiments",
            "write_report", "verdict"]
+
+logger = logging.getLogger(__name__)
 
 
 def find_root() -> pathlib.Path:
@@ -259,11 +262,11 @@ def run_experiments(names, root: pathlib.Path, results_dir: pathlib.Path, test: 
             if runs_dir:
                 cmd += ["--runs-dir", runs_dir]
         cmd += (extra or {}).get(name, [])
-        print(f"report: {name} ...", file=sys.stderr, flush=True)
+        logger.info(f"report: {name} ...")
         t0 = time.perf_counter()
         rc = subprocess.call(cmd, cwd=str(root))
         status[name] = (rc, time.perf_counter() - t0)
-        print(f"report: {name} exit {rc} ({status[name][1]:.0f} s)", file=sys.stderr, flush=True)
+        logger.info(f"report: {name} exit {rc} ({status[name][1]:.0f} s)")
     return status
 
 

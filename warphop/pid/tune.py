@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import logging
 import math
 import os
 import platform
@@ -28,9 +29,12 @@ import numpy as np
 from warphop.optim import Adam
 from warphop.pid.config import TUNED_KEYS, PIDConfig, RelaxConfig, TuneConfig, load_gains, save_gains
 from warphop.pid.diff import PIDClosedLoop, make_pid_simulator
+from warphop.progress import progress_line
 
 __all__ = ["TuneConfig", "TUNED_KEYS", "sample_batch", "tune", "select_gains", "pick_seed", "evaluate", "bench",
            "run_cli"]
+
+logger = logging.getLogger(__name__)
 
 BOUNDS: dict[str, tuple[float, float]] = {"pulse_u": (0.3, 1.0), "aerial_u": (0.0, 0.6), "pulse_s": (0.03, 0.4),
                                           "rebound_vz": (-0.5, 1.5)}
@@ -497,18 +501,19 @@ def run_cli(cfg: TuneConfig, args, argv=None) -> int:
     gains_out = args.gains_out or os.path.join(args.out_dir, "pid_tuned.json")
     show = args.progress and not args.json
 
+    bar = progress_line(show, "pid-tune", unit="iterations")
+    sel_bar = progress_line(show, "pid-tune selection: validation rollouts", unit="candidates")
+
     def prog(k, n, row):
-        if show:
-            print(f"\rpid-tune {k}/{n}  T={row['temperature']:.3f}  loss relaxed {row['loss_relaxed']:.3f} "
-                  f"exact {row['loss_exact']:.3f}  (E/hop {row['exact_energy_per_hop_J']:.2f} J, apex "
-                  f"{100 * row['exact_apex_rmse_m']:.1f} cm, landing {100 * row['exact_landing_rmse_m']:.1f} cm, "
-                  f"fail {100 * row['exact_fail_rate']:.0f}%)  {row['grad_s']:.1f} s/grad",
-                  end="\n" if k == n else "", file=sys.stderr, flush=True)
+        if bar:
+            bar(k, n, f"T={row['temperature']:.3f}  loss relaxed {row['loss_relaxed']:.3f} "
+                f"exact {row['loss_exact']:.3f}  (E/hop {row['exact_energy_per_hop_J']:.2f} J, apex "
+                f"{100 * row['exact_apex_rmse_m']:.1f} cm, landing {100 * row['exact_landing_rmse_m']:.1f} cm, "
+                f"fail {100 * row['exact_fail_rate']:.0f}%)  {row['grad_s']:.1f} s/grad")
 
     def sel_prog(j, n, name):
-        if show:
-            print(f"\rpid-tune selection: validation rollouts of candidate {j}/{n}", end="\n" if j == n else "",
-                  file=sys.stderr, flush=True)
+        if sel_bar:
+            sel_bar(j, n)
 
     wp.init()
     seeds = list(args.seeds) if args.seeds else [cfg.seed]
@@ -519,7 +524,7 @@ def run_cli(cfg: TuneConfig, args, argv=None) -> int:
     runs = []
     for sd in seeds:
         if show and len(seeds) > 1:
-            print(f"pid-tune: training seed {sd} ({len(runs) + 1}/{len(seeds)})", file=sys.stderr, flush=True)
+            logger.info(f"pid-tune: training seed {sd} ({len(runs) + 1}/{len(seeds)})")
         cfg.seed = int(sd)
         runs.append((int(sd), tune(cfg, init, device=args.device, progress=prog, select_progress=sel_prog)))
     cfg.seed, res, per_seed = pick_seed(runs)
@@ -541,8 +546,8 @@ def run_cli(cfg: TuneConfig, args, argv=None) -> int:
                "gains_initial": {k: getattr(init, k) for k in cfg.tuned_keys}}
     if args.evaluate:
         if show:
-            print(f"evaluating hand-tuned vs gradient-tuned on {cfg.eval_envs} held-out rollouts x "
-                  f"{cfg.eval_duration:g} s (exact controller)...", file=sys.stderr, flush=True)
+            logger.info(f"evaluating hand-tuned vs gradient-tuned on {cfg.eval_envs} held-out rollouts x "
+                        f"{cfg.eval_duration:g} s (exact controller)...")
         ev = evaluate({"hand": init, "tuned": tuned}, cfg, device=args.device)
         summary["evaluation"] = ev
         meta["evaluation"] = {k: ev[k] for k in ("eval_seed", "num_envs", "duration_s")} | {

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import logging
 import os
 import platform
 import sys
@@ -16,13 +17,15 @@ from warphop._cli_common import finite_float, positive_int, run_argparse
 
 __all__ = ["add_power_subcommands", "main"]
 
+logger = logging.getLogger(__name__)
+
 DEFAULT_PT = os.path.join("assets", "power_estimator.pt")
 
 
 def _say(args):
     def log(msg):
         if not getattr(args, "json", False):
-            print(msg, file=sys.stderr, flush=True)
+            logger.info(msg)
     return log
 
 

@@ -8,16 +8,20 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import logging
 import pathlib
 import time
 from typing import Literal
 
 from warphop._cli_common import (Flag, check_at_least, check_finite, option_names, parse, preparse,
                                  progress_printer, report_errors)
+from warphop.progress import configure_logging
 from warphop.rl.config import PRESETS, APGConfig, TrainConfig
 
 __all__ = ["train_args", "train_main", "play_main", "evaluate_main", "compare_main", "add_export_subcommand", "TrainRun",
            "PPOTrain", "APGTrain", "PlayConfig", "EvaluateConfig", "CompareConfig", "DEFAULT_PRESET"]
+
+logger = logging.getLogger(__name__)
 
 DEFAULT_PRESET = "cpu"
 """The preset of ``warphop train`` without ``--preset`` (TrainConfig's own defaults are ``paper``)."""
@@ -42,7 +46,7 @@ class TrainRun:
     evaluate: bool = False
     """Run the play protocol on the result and record it."""
     quiet: bool = False
-    """One progress line instead of rsl-rl's iteration blocks."""
+    """One progress line instead of rsl-rl's iteration blocks; log warnings only."""
     json: bool = False
     """Print the run record as JSON."""
 
@@ -107,6 +111,7 @@ def train_args(argv) -> PPOTrain | APGTrain:
 
 def train_main(argv) -> int:
     cmd = train_args(argv)
+    configure_logging(quiet=cmd.run.quiet)
     return report_errors("train", _train_apg if isinstance(cmd, APGTrain) else _train_ppo, cmd)
 
 
@@ -148,7 +153,7 @@ def _train_apg(cmd: APGTrain) -> int:
         raise SystemExit(f"warphop train --algo apg: {exc}") from None
     run_dir = pathlib.Path(run.run_dir or f"runs/apg_seed{cfg.seed}_{time.strftime('%Y%m%d-%H%M%S')}")
     record = train_apg(cfg, run_dir, resume=run.resume, progress=None if run.quiet else
-                       (lambda m: print(m, flush=True)))
+                       logger.info)
     record["run_dir"] = str(run_dir)
     if run.evaluate:
         from warphop.rl.evaluate import play

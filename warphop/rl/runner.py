@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import logging
 import pathlib
 import time
 
@@ -13,10 +14,13 @@ import torch
 from rsl_rl.runners import OnPolicyRunner
 
 from warphop.env import EnvConfig, HopperEnv
+from warphop.progress import progress_line
 from warphop.rl.checkpoint import FORMAT, CheckpointError, load_checkpoint, save_checkpoint
 from warphop.rl.config import TrainConfig
 
 __all__ = ["HopperRunner", "make_env_config", "train"]
+
+logger = logging.getLogger(__name__)
 
 
 def make_env_config(cfg: TrainConfig, **overrides) -> EnvConfig:
@@ -165,8 +169,8 @@ def select_best(run_dir, seed: int = 0, heights=(1.0, 1.3, 1.5), duration: float
         s = m["summary"]
         rows.append({"checkpoint": ck.name, "sustained_fraction": s["sustained_fraction"],
                      "apex_error_mean": s["apex_error_mean"], "cycle_power_mean": s.get("cycle_power_mean")})
-        print(f"selection: {ck.name} sustained {s['sustained_fraction']:.0%}, apex error "
-              f"{s['apex_error_mean']:.3f} m", flush=True)
+        logger.info(f"selection: {ck.name} sustained {s['sustained_fraction']:.0%}, apex error "
+                    f"{s['apex_error_mean']:.3f} m")
 
     best = pick_checkpoint(rows, by, apex_error)
     if best["checkpoint"] != "policy.pt":
@@ -202,7 +206,7 @@ def warm_start(runner: HopperRunner, cfg: TrainConfig, env_cfg: EnvConfig, quiet
     bc = BCConfig(teacher=cfg.bc_teacher, num_envs=min(cfg.num_envs, 512), episodes=cfg.bc_episodes,
                   episode_s=cfg.bc_episode_s, epochs=cfg.bc_epochs, dagger_rounds=cfg.bc_dagger_rounds)
     actor = runner.alg.get_policy()
-    stats = behaviour_clone(actor, env_cfg, bc, seed=cfg.seed, log=lambda m: print(m, flush=True))
+    stats = behaviour_clone(actor, env_cfg, bc, seed=cfg.seed, log=logger.info)
     freeze_normaliser(actor)
     return stats
 
@@ -269,11 +273,13 @@ def _history_log(log, runner: HopperRunner, history: list):
 
 def _quiet_log(log):
     """Wrap rsl-rl's per-iteration console block with a one-line progress display."""
+    line = progress_line(True, "training", unit="iterations")
+
     def wrapper(*args, it, start_it, total_it, **kw):
         import contextlib
         import io
 
         with contextlib.redirect_stdout(io.StringIO()):
             log(*args, it=it, start_it=start_it, total_it=total_it, **kw)
-        print(f"\riteration {it + 1}/{total_it}", end="\n" if it + 1 == total_it else "", flush=True)
+        line(it + 1, total_it)
     return wrapper

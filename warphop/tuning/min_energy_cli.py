@@ -8,14 +8,16 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import logging
 import shlex
-import sys
 
 from warphop._cli_common import Flag, parse, report_errors
 from warphop.tuning.min_energy_config import MinEnergyConfig
 
 __all__ = ["MinEnergyRun", "MinEnergyHop", "MIN_ENERGY_FLAGS", "min_energy_hop_args", "min_energy_hop_main",
            "cmd_min_energy_hop"]
+
+logger = logging.getLogger(__name__)
 
 
 @dataclasses.dataclass
@@ -71,7 +73,7 @@ def cmd_min_energy_hop(cmd: MinEnergyHop, argv=None) -> int:
     cfg, args = cmd.optimiser, cmd.run
     cfg.validate(load_asset(cfg.asset).foot_offset)  # before any work or file: bad input names its flag
     torch.set_num_threads(1)  # the optimiser's torch work is a few small tensors per iteration
-    progress = (lambda s: print(s, file=sys.stderr, flush=True)) if args.progress and not args.json else None
+    progress = logger.info if args.progress and not args.json else None
     summary = run_min_energy(cfg, progress=progress)
     command = "warphop " + " ".join(shlex.quote(a) for a in argv) if argv else None
     if args.out_dir:

@@ -34,9 +34,9 @@ from __future__ import annotations
 import csv
 import dataclasses
 import json
+import logging
 import math
 import pathlib
-import sys
 import time
 
 import numpy as np
@@ -50,6 +50,8 @@ from warphop.tuning.reward_config import (PAPER_WEIGHTS, TUNABLE, WEIGHTS_FORMAT
 __all__ = ["RewardTuneConfig", "TUNABLE", "PAPER_WEIGHTS", "WEIGHTS_FORMAT", "RewardWeightsError",
            "load_reward_weights", "save_reward_weights", "ClosedLoop", "Carry", "RewardTuner", "tune",
            "compare_ppo", "plot_history"]
+
+logger = logging.getLogger(__name__)
 
 # the differentiable closed loop lives in warphop/tuning/closed_loop.py
 
@@ -331,7 +333,7 @@ def _print_progress(rec, k, n, names, elapsed):
         msg += f"val O {rec['validation']['objective']:.3f}  "
     msg += " ".join(f"{nm} {rec['values_next'][nm]:.4g}" for nm in names)
     eta = elapsed / (k + 1) * (n - k - 1)
-    print(msg + f"  [{rec['wall_s']:.1f} s/it, eta {eta:.0f} s]", file=sys.stderr, flush=True)
+    logger.info(msg + f"  [{rec['wall_s']:.1f} s/it, eta {eta:.0f} s]")
 
 
 def _write_csv(path, rows, names):
@@ -432,7 +434,7 @@ def compare_ppo(weights: dict, out_dir, seeds=(42,), iterations: int = 20, eval_
         for arm, over in arms.items():
             run = out / f"ppo_{arm}_seed{seed}"
             if progress:
-                print(f"compare: training {arm} weights, seed {seed} -> {run}", file=sys.stderr, flush=True)
+                logger.info(f"compare: training {arm} weights, seed {seed} -> {run}")
             cfg = preset("cpu", seed=int(seed), max_iterations=int(iterations), **over_train)
             t0 = time.perf_counter()
             train(cfg, run, env_overrides=over, quiet=True)
@@ -443,9 +445,8 @@ def compare_ppo(weights: dict, out_dir, seeds=(42,), iterations: int = 20, eval_
                 curves[f"{arm}_seed{seed}"] = evaluate_run_checkpoints(run, heights, eval_per_height, eval_seed,
                                                                        eval_duration)
             if progress:
-                print(f"compare: {arm} seed {seed}: sustained {row['sustained_fraction']:.0%}, apex error "
-                      f"{row['apex_error_mean']:.3f} m, cycle power {row['cycle_power_mean']:.2f} W",
-                      file=sys.stderr, flush=True)
+                logger.info(f"compare: {arm} seed {seed}: sustained {row['sustained_fraction']:.0%}, apex error "
+                            f"{row['apex_error_mean']:.3f} m, cycle power {row['cycle_power_mean']:.2f} W")
         init = {arm: load_checkpoint(out / f"ppo_{arm}_seed{seed}" / "model_0.pt")["actor_state_dict"] for arm in arms}
         same = all(torch.equal(init["paper"][k], init["tuned"][k]) for k in init["paper"])
         rows.append({"arm": "warm_start", "seed": int(seed), "same_for_both_arms": same,

@@ -5,6 +5,7 @@
 from __future__ import annotations
 
 import dataclasses
+import logging
 import sys
 import time
 
@@ -12,6 +13,8 @@ from warphop._cli_common import Flag, check_at_least, check_finite, parse, repor
 from warphop.viewer.config import ViewerConfig
 
 __all__ = ["ViewRun", "View", "VIEW_FLAGS", "view_args", "view_main", "cmd_view"]
+
+logger = logging.getLogger(__name__)
 
 
 @dataclasses.dataclass
@@ -53,6 +56,9 @@ def view_main(argv) -> int:
 
 
 def cmd_view(cmd: View) -> int:
+    from warphop.progress import configure_logging
+
+    configure_logging(verbose=cmd.viewer.verbose)
     cfg = cmd.viewer
     check_at_least(cfg, 1, "port", "max_frames_per_tick")
     check_finite(cfg, "init_pos", "target")
@@ -69,10 +75,9 @@ def cmd_view(cmd: View) -> int:
     except (OSError, ImportError, RuntimeError) as exc:  # a policy file that is missing, a loader not installed
         print(f"warphop view: error: {exc}", file=sys.stderr)
         return 2
-    print(f"warphop view: {viewer.url}  ({', '.join(h.name for h in viewer.hoppers)}); Ctrl-C stops",
-          file=sys.stderr, flush=True)
+    logger.info(f"warphop view: {viewer.url}  ({', '.join(h.name for h in viewer.hoppers)}); Ctrl-C stops")
     for note in viewer.notices:
-        print(f"  note: {note}", file=sys.stderr)
+        logger.info(f"  note: {note}")
     if cmd.run.screenshot:
         from warphop.viewer.browser import screenshot
 

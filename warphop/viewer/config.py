@@ -50,6 +50,6 @@ class ViewerConfig:
     seed: int = 0
     """Seed of the domain randomisation draws."""
     verbose: bool = False
-    """Let viser print its banner and connection log."""
+    """Let viser print its banner and connection log, and show warphop's debug log messages."""
     shadows: bool = True
     """Let the default lights cast shadows (off: cheaper for software-rendered browsers)."""
