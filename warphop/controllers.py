@@ -17,24 +17,118 @@ control step. ``parse_controller`` turns the command line's ``--controller`` spe
 
 Controllers that need the commanded target (PPO, PID) read ``self.target`` (N, 3) [m], which
 rollouts set through :meth:`Controller.set_target` before ``reset``.
+
+The seams are :class:`typing.Protocol` classes, checked structurally (no inheritance needed):
+
+* :class:`ControllerProtocol`: what every rollout drives (``run_rollout``, play / evaluate, the
+  viewer's live hoppers, ``EstimatedController``'s inner controller): ``name``, ``rotors_on``,
+  ``set_target(target)``, ``reset(sim, state, control)``, ``compute(sim, state, t, control)``; an
+  optional ``control_dt`` [s] (its own control period; absent or None: the asset's).
+  :class:`Controller` is a convenience base that satisfies it.
+* what the deployment stack (``warphop.estimation.loop.EstimatedController``, docs/deployment.md)
+  can feed from estimated state instead of simulator truth: :class:`ObservationConsumer`
+  (``compute_from_obs(obs) -> actions``), :class:`EstimateConsumer` (``compute_from_estimate(est)
+  -> u_target``) or :class:`DeclaresStateInputs` (a ``state_inputs`` tuple of the ``State`` fields
+  it reads).
+
+:func:`check_controller` rejects an object that lacks a member of :class:`ControllerProtocol`,
+naming it; :func:`parse_controller` applies it to what a registered factory returns.
 """
 
 from __future__ import annotations
 
+import inspect
 import math
+from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 import warp as wp
 
-__all__ = ["Controller", "ConstantController", "ScriptedHopController", "parse_controller", "ControllerSpecError"]
+__all__ = ["ControllerProtocol", "ObservationConsumer", "EstimateConsumer", "DeclaresStateInputs", "Controller",
+           "ConstantController", "ScriptedHopController", "parse_controller", "check_controller",
+           "ControllerSpecError", "CONTROLLER_FACTORIES"]
 
 
 class ControllerSpecError(ValueError):
     """A ``--controller`` value that cannot be parsed; the message names the value."""
 
 
+@runtime_checkable
+class ControllerProtocol(Protocol):
+    """What a rollout drives: ``set_target`` and ``reset`` once per rollout, ``compute`` once per control step."""
+
+    name: str
+    """Shown in trajectory metadata, tables and the viewer."""
+    rotors_on: bool
+    """False: the rollout switches the rotors off entirely (``Control.rotors_on``)."""
+
+    def set_target(self, target) -> None:
+        """The commanded (x*, y*, z*) per environment, (N, 3) [m]; called before :meth:`reset`."""
+
+    def reset(self, sim, state, control) -> None:
+        """Start a rollout from ``state`` on simulator ``sim``; may write the first ``control.u_target``."""
+
+    def compute(self, sim, state, t: int, control) -> None:
+        """Write ``control.u_target`` ((N,) vec4 in [0, 1]) for control step ``t`` from ``state``."""
+
+
+@runtime_checkable
+class ObservationConsumer(Protocol):
+    """A policy on the 37-d observation (``warphop.observation``): the deployment stack calls it
+    with the observation built from estimates instead of :meth:`ControllerProtocol.compute`."""
+
+    def compute_from_obs(self, obs) -> Any:
+        """Actions (N, 4) in [-1, 1] for observations (N, 37) float32 (a CPU torch tensor)."""
+
+
+@runtime_checkable
+class EstimateConsumer(Protocol):
+    """A controller on the estimate dict (``warphop.estimation.loop.ESTIMATE_KEYS``)."""
+
+    def compute_from_estimate(self, est: dict) -> Any:
+        """Commands ``u_target`` (N, 4) in [0, 1] for the estimate ``est``."""
+
+
+@runtime_checkable
+class DeclaresStateInputs(Protocol):
+    """A controller that reads only the listed ``State`` fields, so the deployment stack can hand
+    it a shadow state filled from estimates."""
+
+    state_inputs: tuple[str, ...]
+    """The ``State`` fields :meth:`ControllerProtocol.compute` reads (e.g. ``("body_p", "body_v")``)."""
+
+
+def _members(proto: type) -> list[str]:
+    """The member names of a protocol class, in definition order."""
+    names = list(getattr(proto, "__annotations__", {}))
+    names += [k for k, v in vars(proto).items() if callable(v) and not k.startswith("_")]
+    return names
+
+
+def _describe(proto: type, member: str) -> str:
+    """``compute(sim, state, t, control)`` for a method, the name for an attribute."""
+    fn = vars(proto).get(member)
+    if not callable(fn):
+        return member
+    params = [p for p in inspect.signature(fn).parameters if p != "self"]
+    return f"{member}({', '.join(params)})"
+
+
+def check_controller(obj, source: str = "controller"):
+    """``obj`` if it satisfies :class:`ControllerProtocol`; otherwise :class:`ControllerSpecError`
+    naming ``source`` (e.g. the spec that built it) and every missing member."""
+    missing = [m for m in _members(ControllerProtocol) if not hasattr(obj, m)
+               or (callable(vars(ControllerProtocol).get(m)) and not callable(getattr(obj, m)))]
+    if missing:
+        raise ControllerSpecError(f"{source}: {type(obj).__name__} is not a controller: missing "
+                                  f"{', '.join(_describe(ControllerProtocol, m) for m in missing)} "
+                                  "(warphop.controllers.ControllerProtocol)")
+    return obj
+
+
 class Controller:
-    """Base class: ``reset`` once per rollout, ``compute`` once per control step."""
+    """Convenience base satisfying :class:`ControllerProtocol`: ``set_target`` stores ``target``,
+    ``reset`` applies ``rotors_on``; subclasses implement ``compute`` (and extend ``reset``)."""
 
     name = "controller"
     rotors_on = True
@@ -129,10 +223,11 @@ CONTROLLER_FACTORIES: dict[str, str] = {
     "ppo": "warphop.rl.policy:ppo_controller_from_spec",
     "onnx": "warphop.rl.policy:onnx_controller_from_spec",
 }
-"""``--controller`` prefix -> ``module:function`` building that controller from the text after the colon."""
+"""``--controller`` prefix -> ``module:function`` building that controller from the text after the
+colon; what it returns must satisfy :class:`ControllerProtocol` (:func:`check_controller`)."""
 
 
-def parse_controller(spec: str) -> Controller:
+def parse_controller(spec: str) -> ControllerProtocol:
     """Build a controller from a ``--controller`` string (see module docstring)."""
     s = spec.strip()
     prefix, _, rest = s.partition(":")
@@ -140,7 +235,8 @@ def parse_controller(spec: str) -> Controller:
         import importlib
 
         module, _, func = CONTROLLER_FACTORIES[prefix].partition(":")
-        return getattr(importlib.import_module(module), func)(rest)
+        built = getattr(importlib.import_module(module), func)(rest)
+        return check_controller(built, f"--controller {spec!r} ({CONTROLLER_FACTORIES[prefix]})")
     if s == "off":
         return ConstantController(rotors_on=False, name="off")
     if s == "zero":

@@ -4,24 +4,27 @@
 reconstruction and the safety supervisor for N environments, advanced by the simulator's truth
 states at every control step (ticks of 5 ms in between: see :mod:`warphop.estimation.sensors`).
 
-:class:`EstimatedController` wraps any :class:`warphop.controllers.Controller` so it runs on
+:class:`EstimatedController` wraps any :class:`warphop.controllers.ControllerProtocol` so it runs on
 estimated state instead of simulator truth; ``run_rollout`` and ``warphop simulate --estimated``
 use it like any controller. The inner controller is driven through one of these protocols
-(docs/deployment.md, "Controller protocol"):
+(docs/deployment.md, "Controller protocol"; the ``typing.Protocol`` classes of
+:mod:`warphop.controllers`):
 
-* ``compute_from_obs(obs) -> actions``: the PPO/ONNX policy. ``obs`` is the (N, 37) observation of
-  paper §II-D built by :func:`warphop.observation.observe` from the ESKF estimates, as a float32
-  ``torch.Tensor`` on the CPU (numpy if torch is missing); it returns the actor actions a_t (N, 4) in
-  [-1, 1]. The wrapper keeps the five-action history and applies u = clip(0.5 a + 0.5, 0, 1).
-  Called every ``policy_dt`` (0.01 s: ONNX at 100 Hz).
-* ``compute_from_estimate(est) -> u_target``: the PID stack. ``est`` is the dict of
-  :meth:`EstimationStack.estimate` (from the PID estimator by default), it returns u_target
-  (N, 4) in [0, 1].
-* ``state_inputs``: a controller that reads only estimable fields of the ``State`` it is handed
-  (``body_p body_v body_q body_w leg_q leg_qd contact foot_p``) declares them in a ``state_inputs``
-  tuple (or is listed in :data:`STATE_INPUTS`: the scripted hopper and the PID controller); it
-  then runs unchanged on a *shadow* State filled from the estimate (motor fields copied from the
-  simulator: the vehicle knows the commands it sent).
+* ``compute_from_obs(obs) -> actions`` (:class:`~warphop.controllers.ObservationConsumer`): the
+  PPO/ONNX policy. ``obs`` is the (N, 37) observation of paper §II-D built by
+  :func:`warphop.observation.observe` from the ESKF estimates, as a float32 ``torch.Tensor`` on the
+  CPU (numpy if torch is missing); it returns the actor actions a_t (N, 4) in [-1, 1]. The wrapper
+  keeps the five-action history and applies u = clip(0.5 a + 0.5, 0, 1). Called every
+  ``policy_dt`` (0.01 s: ONNX at 100 Hz).
+* ``compute_from_estimate(est) -> u_target`` (:class:`~warphop.controllers.EstimateConsumer`): the
+  PID stack. ``est`` is the dict of :meth:`EstimationStack.estimate` (from the PID estimator by
+  default), it returns u_target (N, 4) in [0, 1].
+* ``state_inputs`` (:class:`~warphop.controllers.DeclaresStateInputs`): a controller that reads
+  only estimable fields of the ``State`` it is handed (``body_p body_v body_q body_w leg_q leg_qd
+  contact foot_p``) declares them in a ``state_inputs`` tuple (or is listed in
+  :data:`STATE_INPUTS`: the scripted hopper and the PID controller); it then runs unchanged on a
+  *shadow* State filled from the estimate (motor fields copied from the simulator: the vehicle
+  knows the commands it sent).
 * constant/off/zero controllers are open loop and run as they are.
 
 Anything else raises :class:`~warphop.controllers.ControllerSpecError` naming the controller.
@@ -34,7 +37,8 @@ import math
 import numpy as np
 import warp as wp
 
-from warphop.controllers import ConstantController, Controller, ControllerSpecError
+from warphop.controllers import (ConstantController, Controller, ControllerSpecError, EstimateConsumer,
+                                 ObservationConsumer, check_controller)
 from warphop.estimation.config import (EskfConfig, FaultConfig, ImuConfig, MocapConfig, PidEstimatorConfig,
                                        SafetyConfig, SpringConfig)
 from warphop.estimation.eskf import ErrorStateKF
@@ -244,6 +248,7 @@ class EstimatedController(Controller):
             from warphop.controllers import parse_controller
 
             inner = parse_controller(inner)
+        check_controller(inner, "EstimatedController(inner)")
         if mode not in ("estimated", "monitor"):
             raise ValueError(f"EstimatedController: mode must be 'estimated' or 'monitor', got {mode!r}")
         if estimator not in ("auto", "eskf", "pid"):
@@ -257,9 +262,9 @@ class EstimatedController(Controller):
         auto = "eskf"
         if fields is None and qual in STATE_INPUTS:
             fields, auto = STATE_INPUTS[qual]
-        if hasattr(inner, "compute_from_obs"):
+        if isinstance(inner, ObservationConsumer):
             self.protocol = "obs"
-        elif hasattr(inner, "compute_from_estimate"):
+        elif isinstance(inner, EstimateConsumer):
             self.protocol, auto = "estimate", "pid"
         elif fields is not None:
             bad = [f for f in fields if f not in ESTIMABLE_FIELDS]
