@@ -1,6 +1,6 @@
 # warphop: two commands do all the setup on a fresh machine.
 #   make demo   creates .venv, installs everything, runs the demo (plots in out/demo/)
-#   make test   creates .venv, installs everything, runs the test suite
+#   make test   creates .venv, installs everything, checks lint and formatting (ruff), runs the test suite
 #   make test-fast   the same without the tests marked slow (tests/conftest.py): under 2 minutes warm
 PY ?= python3
 VENV := .venv
@@ -43,12 +43,14 @@ chromium:
 
 test: $(STAMP) $(SWEEP_STAMP) chromium
 	$(BIN)/python -m ruff check .
+	$(BIN)/python -m ruff format --check .
 	$(BIN)/python -m pytest -q tests
 
 # the fast tier: every test but those marked slow (the list SLOW_TESTS in tests/conftest.py);
 # `make test` (what CI runs) stays the full suite
 test-fast: $(STAMP)
 	$(BIN)/python -m ruff check .
+	$(BIN)/python -m ruff format --check .
 	$(BIN)/python -m pytest -q -m "not slow" tests
 
 bench: $(STAMP)
