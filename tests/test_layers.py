@@ -1,5 +1,5 @@
 """Dependencies point one way: core -> feature packages -> CLI and experiments (docs/architecture.md,
-"Layers").
+"Layout").
 
 The core is the simulator and what every feature shares (CORE below); the feature packages build
 on it. Checked here: importing every core module in a fresh interpreter loads no feature package,
