@@ -28,6 +28,7 @@ from __future__ import annotations
 import copy
 import dataclasses
 import json
+import logging
 import math
 import pathlib
 import time
@@ -40,6 +41,8 @@ from warphop.rl.checkpoint import FORMAT, CheckpointError, load_checkpoint, save
 from warphop.rl.config import APGConfig
 
 __all__ = ["APGConfig", "APGTrainer", "APGError", "train_apg"]
+
+logger = logging.getLogger(__name__)
 
 
 class APGError(RuntimeError):
@@ -398,7 +401,7 @@ class APGTrainer:
         self.rng.bit_generator.state = json.loads(meta["reset_rng"])
 
 
-def train_apg(cfg: APGConfig, run_dir, resume: str | None = None, progress=print) -> dict:
+def train_apg(cfg: APGConfig, run_dir, resume: str | None = None, progress=logger.info) -> dict:
     """Train; write ``config.json``, tensorboard events, ``model_<it>.pt``, ``policy.pt`` and
     ``training_record.json`` (with the per-iteration history) into ``run_dir``. Returns the record."""
     cfg.validate()

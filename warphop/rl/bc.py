@@ -22,6 +22,7 @@ teacher does not, and the paper's reward is negative for a drifting hopper.
 from __future__ import annotations
 
 import dataclasses
+import logging
 
 import torch
 import warp as wp
@@ -30,6 +31,8 @@ from tensordict import TensorDict
 from warphop.env import EnvConfig, HopperEnv
 
 __all__ = ["BCConfig", "collect_teacher_data", "fit_actor"]
+
+logger = logging.getLogger(__name__)
 
 
 @dataclasses.dataclass
@@ -142,7 +145,7 @@ def fit_actor(actor, obs: torch.Tensor, act: torch.Tensor, cfg: BCConfig, seed: 
     return losses
 
 
-def behaviour_clone(actor, env_cfg: EnvConfig, cfg: BCConfig, seed: int = 0, log=print) -> dict:
+def behaviour_clone(actor, env_cfg: EnvConfig, cfg: BCConfig, seed: int = 0, log=logger.info) -> dict:
     """Teacher data, fit, then ``cfg.dagger_rounds`` DAgger rounds; returns statistics."""
     import time
 
