@@ -24,8 +24,8 @@ __all__ = ["Progress", "progress_line", "configure_logging"]
 
 _ROOT = logging.getLogger("warphop")
 
-_MIN_REDRAW_S = 0.2  # the own line redraws at most this often (and at every whole percent), so a
-# 10 000-step rollout costs no terminal time
+_MIN_REDRAW_S = 0.2  # the own line redraws when the percentage changes or this long after the last
+# draw, so a 10 000-step rollout redraws about a hundred times, not ten thousand
 
 _active: "Progress | None" = None  # the line being drawn, cleared before a log message is written
 
@@ -44,8 +44,8 @@ class Progress:
 
     ``update(k, info)`` sets the count and a short note shown after it (a loss, a metric);
     ``advance(info)`` adds one; the line ends (newline) when ``k`` reaches ``total`` or on
-    :meth:`close`. ``enabled=False`` makes every call a no-op. Use as a context
-    manager to end the line on an exception too.
+    :meth:`close`. ``enabled=False`` makes every call a no-op; ``use_tqdm=False`` draws the own
+    line even where tqdm is installed. Use as a context manager to end the line on an exception too.
     """
 
     def __init__(self, label: str, total: int, unit: str = "it", enabled: bool = True, use_tqdm: bool | None = None):
