@@ -24,14 +24,21 @@ import dataclasses
 import json
 import pathlib
 
-__all__ = ["TEST_OVERRIDES", "ABLATION_PROTOCOL", "train_and_evaluate", "evaluate_policy", "make_jobs", "clear_run",
-           "run_lock"]
+__all__ = ["TEST_OVERRIDES", "ABLATION_PROTOCOL", "train_and_evaluate", "evaluate_policy", "make_jobs", "clear_run", "run_lock"]
 
 ABLATION_PROTOCOL = {"init_pos": (0.0, 0.0, 1.0), "target": (0.0, 0.0, 1.0), "duration": 15.0}
 
-TEST_OVERRIDES = {"num_envs": 8, "num_steps_per_env": 8, "max_iterations": 1, "save_interval": 1,
-                  "select_best": False, "bc_episodes": 1, "bc_episode_s": 0.5, "bc_epochs": 1,
-                  "critic_warmup_iterations": 0}
+TEST_OVERRIDES = {
+    "num_envs": 8,
+    "num_steps_per_env": 8,
+    "max_iterations": 1,
+    "save_interval": 1,
+    "select_best": False,
+    "bc_episodes": 1,
+    "bc_episode_s": 0.5,
+    "bc_epochs": 1,
+    "critic_warmup_iterations": 0,
+}
 """--test: one PPO iteration on 8 environments after a token behaviour-cloning pass (seconds)."""
 
 
@@ -57,26 +64,43 @@ def evaluate_policy(policy: str, seed: int, duration: float = 15.0, t0: float = 
     dt = float(t[1] - t[0])
     w = (t > 0) & (t <= 2.5 + 1e-9)
     kf = metrics.fell(z, q)
-    return {"dz_steady_m": metrics.steady_excursion(t, z, t0, duration), "sustained": bool(ok), "reason": why,
-            "apex_count": int(len(ap)), "apex_median_m": float(np.median(ap)) if len(ap) else float("nan"),
-            "apex_error_median_m": float(np.median(np.abs(ap - zc))) if len(ap) else float("nan"),
-            "energy_est_0_2p5_j": float(a["power_est"][w, 0].sum() * dt),
-            "energy_plant_0_2p5_j": float(a["power_plant"][w, 0].sum() * dt),
-            "power_plant_mean_w": float(a["power_plant"][t >= t0, 0].mean()) if (t >= t0).any() else float("nan"),
-            "fell_at_s": None if kf is None else float(t[kf]),
-            "t": t[::2].astype(float).tolist(), "z": z[::2].astype(float).tolist()}
+    return {
+        "dz_steady_m": metrics.steady_excursion(t, z, t0, duration),
+        "sustained": bool(ok),
+        "reason": why,
+        "apex_count": int(len(ap)),
+        "apex_median_m": float(np.median(ap)) if len(ap) else float("nan"),
+        "apex_error_median_m": float(np.median(np.abs(ap - zc))) if len(ap) else float("nan"),
+        "energy_est_0_2p5_j": float(a["power_est"][w, 0].sum() * dt),
+        "energy_plant_0_2p5_j": float(a["power_plant"][w, 0].sum() * dt),
+        "power_plant_mean_w": float(a["power_plant"][t >= t0, 0].mean()) if (t >= t0).any() else float("nan"),
+        "fell_at_s": None if kf is None else float(t[kf]),
+        "t": t[::2].astype(float).tolist(),
+        "z": z[::2].astype(float).tolist(),
+    }
 
 
-def train_and_evaluate(variant: str, seed: int, run_dir: str, preset_name: str = "cpu", overrides: dict | None = None,
-                       eval_seed: int = 0, eval_duration: float = 15.0, threads: int = 1, retrain: bool = False,
-                       checkpoints=()) -> dict:
+def train_and_evaluate(
+    variant: str,
+    seed: int,
+    run_dir: str,
+    preset_name: str = "cpu",
+    overrides: dict | None = None,
+    eval_seed: int = 0,
+    eval_duration: float = 15.0,
+    threads: int = 1,
+    retrain: bool = False,
+    checkpoints=(),
+) -> dict:
     """Train (or reuse) one ablation run and evaluate its final policy (and the intermediate
     checkpoints ``model_<it>.pt`` of the iterations in ``checkpoints``, where saved: how the
     variant's reward moves the policy during training); returns a JSON-able dict."""
     run = pathlib.Path(run_dir)
     if not run.is_absolute():
-        raise ValueError(f"run_dir must be an absolute path (make_jobs resolves it), got {run_dir!r}: the job "
-                         "may run in a Ray worker, whose working directory is its own copy of experiments/")
+        raise ValueError(
+            f"run_dir must be an absolute path (make_jobs resolves it), got {run_dir!r}: the job "
+            "may run in a Ray worker, whose working directory is its own copy of experiments/"
+        )
     import time
 
     import torch
@@ -102,8 +126,7 @@ def train_and_evaluate(variant: str, seed: int, run_dir: str, preset_name: str =
             # rsl-rl prints the networks and per-iteration blocks: keep them in the run folder
             with open(run / "train.log", "w") as f, contextlib.redirect_stdout(f):
                 record = train(cfg, run, quiet=True)
-            marker.write_text(json.dumps({"job": job, "record": record, "train": dataclasses.asdict(cfg)}, indent=2,
-                                         default=str))
+            marker.write_text(json.dumps({"job": job, "record": record, "train": dataclasses.asdict(cfg)}, indent=2, default=str))
         else:
             record = json.loads(marker.read_text())["record"]
         train_s = time.perf_counter() - t0
@@ -113,15 +136,34 @@ def train_and_evaluate(variant: str, seed: int, run_dir: str, preset_name: str =
             ck = run / f"model_{int(it)}.pt"
             if ck.is_file():
                 e = evaluate_policy(str(ck), eval_seed, eval_duration)
-                drift.append({"iteration": int(it), **{k: e[k] for k in ("dz_steady_m", "sustained", "fell_at_s",
-                                                                         "apex_median_m", "power_plant_mean_w")}})
-    return {**job, "run_dir": str(run), "reused": bool(reused), "train_wall_s": train_s,
-            "training_record": {k: record.get(k) for k in ("iterations", "transitions", "wall_time_s", "selected")},
-            "eval": ev, "checkpoints": drift}
+                drift.append(
+                    {
+                        "iteration": int(it),
+                        **{k: e[k] for k in ("dz_steady_m", "sustained", "fell_at_s", "apex_median_m", "power_plant_mean_w")},
+                    }
+                )
+    return {
+        **job,
+        "run_dir": str(run),
+        "reused": bool(reused),
+        "train_wall_s": train_s,
+        "training_record": {k: record.get(k) for k in ("iterations", "transitions", "wall_time_s", "selected")},
+        "eval": ev,
+        "checkpoints": drift,
+    }
 
 
-RUN_OUTPUTS = ("model_*.pt", "policy.pt", "selection.json", "training_record.json", "sweep_job.json",
-               "config.json", "train.log", "history.jsonl", "events.out.tfevents.*")
+RUN_OUTPUTS = (
+    "model_*.pt",
+    "policy.pt",
+    "selection.json",
+    "training_record.json",
+    "sweep_job.json",
+    "config.json",
+    "train.log",
+    "history.jsonl",
+    "events.out.tfevents.*",
+)
 """What a training run writes into its folder (removed before a run is retrained; history.jsonl is
 appended to, so a retrained run would otherwise carry the old run's rows)."""
 
@@ -177,26 +219,60 @@ def _same_config(run: pathlib.Path, cfg) -> bool:
     return done == want
 
 
-def make_jobs(variants, seeds, runs_dir, preset_name: str, overrides: dict, eval_seed: int, eval_duration: float,
-              threads: int, retrain: bool, checkpoints=()) -> list[dict]:
+def make_jobs(
+    variants,
+    seeds,
+    runs_dir,
+    preset_name: str,
+    overrides: dict,
+    eval_seed: int,
+    eval_duration: float,
+    threads: int,
+    retrain: bool,
+    checkpoints=(),
+) -> list[dict]:
     runs = pathlib.Path(runs_dir).resolve()
-    return [{"variant": v, "seed": int(s), "run_dir": str(runs / f"{v}_s{s}"), "preset_name": preset_name,
-             "overrides": overrides, "eval_seed": eval_seed, "eval_duration": eval_duration, "threads": threads,
-             "retrain": retrain, "checkpoints": list(checkpoints)} for v in variants for s in seeds]
+    return [
+        {
+            "variant": v,
+            "seed": int(s),
+            "run_dir": str(runs / f"{v}_s{s}"),
+            "preset_name": preset_name,
+            "overrides": overrides,
+            "eval_seed": eval_seed,
+            "eval_duration": eval_duration,
+            "threads": threads,
+            "retrain": retrain,
+            "checkpoints": list(checkpoints),
+        }
+        for v in variants
+        for s in seeds
+    ]
 
 
 def add_sweep_options(ap, default_runs: str) -> None:
     ap.add_argument("--seeds", default=None, help="comma-separated training seeds (default 42,43,44,45,46; --test 42,43)")
-    ap.add_argument("--preset", default="cpu", choices=["cpu", "paper"],
-                    help="training preset (default cpu: BC warm start + short PPO; paper: Table II, GPU-sized)")
+    ap.add_argument(
+        "--preset",
+        default="cpu",
+        choices=["cpu", "paper"],
+        help="training preset (default cpu: BC warm start + short PPO; paper: Table II, GPU-sized)",
+    )
     ap.add_argument("--iterations", type=int, default=None, help="override the preset's PPO iterations")
-    ap.add_argument("--select-best", action="store_true",
-                    help="keep the preset's checkpoint selection (off by default: it picks by sustained hopping at "
-                         "1.0-1.5 m, which would select hopping checkpoints for every variant and blur the ablation)")
+    ap.add_argument(
+        "--select-best",
+        action="store_true",
+        help="keep the preset's checkpoint selection (off by default: it picks by sustained hopping at "
+        "1.0-1.5 m, which would select hopping checkpoints for every variant and blur the ablation)",
+    )
     ap.add_argument("--runs-dir", default=default_runs, help="training run folders (default %(default)s)")
     ap.add_argument("--retrain", action="store_true", help="train even where a finished run of the same job exists")
-    ap.add_argument("--backend", default="auto", choices=["auto", "ray", "sequential"],
-                    help="auto: Ray if installed, else sequential (default)")
+    ap.add_argument(
+        "--backend",
+        default="auto",
+        choices=["auto", "ray", "sequential"],
+        help="auto: Ray if installed, else sequential (default)",
+    )
     ap.add_argument("--address", default=None, help="Ray cluster address (ray://host:10001 or auto); implies Ray")
     ap.add_argument("--cpus-per-job", type=float, default=1.0, help="Ray CPUs per training job (default 1)")
 

@@ -45,20 +45,32 @@ def parser(name: str, doc: str) -> argparse.ArgumentParser:
     from warphop.progress import configure_logging
 
     configure_logging()
-    ap = argparse.ArgumentParser(prog=f"experiments/{name}.py", description=doc.strip().splitlines()[0],
-                                 formatter_class=argparse.RawDescriptionHelpFormatter,
-                                 epilog="\n".join(doc.strip().splitlines()[1:]))
+    ap = argparse.ArgumentParser(
+        prog=f"experiments/{name}.py",
+        description=doc.strip().splitlines()[0],
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog="\n".join(doc.strip().splitlines()[1:]),
+    )
     ap.add_argument("--test", action="store_true", help="tiny mode (seconds): structure and sanity, not the paper's scale")
-    ap.add_argument("--out-dir", default=f"out/experiments/{name}", help="where the figure and tables go "
-                                                                           "(default %(default)s)")
-    ap.add_argument("--policy", default=str(SHIPPED_POLICY),
-                    help="PPO checkpoint for the PPO stack (default %(default)s, the shipped policy)")
-    ap.add_argument("--pid-tuned", default=str(SHIPPED_PID_TUNED),
-                    help="gradient-tuned PID gains, used where the file exists (default %(default)s)")
+    ap.add_argument(
+        "--out-dir", default=f"out/experiments/{name}", help="where the figure and tables go " "(default %(default)s)"
+    )
+    ap.add_argument(
+        "--policy", default=str(SHIPPED_POLICY), help="PPO checkpoint for the PPO stack (default %(default)s, the shipped policy)"
+    )
+    ap.add_argument(
+        "--pid-tuned",
+        default=str(SHIPPED_PID_TUNED),
+        help="gradient-tuned PID gains, used where the file exists (default %(default)s)",
+    )
     ap.add_argument("--seed", type=int, default=0, help="seed of noise, starts and randomisation (default 0)")
-    ap.add_argument("--threads", type=int, default=1,
-                    help="torch threads for policy inference (default 1: faster than 2 for one small MLP "
-                         "per 10 ms step, and it leaves the other core to a concurrent job)")
+    ap.add_argument(
+        "--threads",
+        type=int,
+        default=1,
+        help="torch threads for policy inference (default 1: faster than 2 for one small MLP "
+        "per 10 ms step, and it leaves the other core to a concurrent job)",
+    )
     ap.add_argument("--json", action="store_true", help="print the result JSON on stdout")
     ap.add_argument("--no-progress", dest="progress", action="store_false", help="no progress display on stderr")
     return ap
@@ -110,8 +122,11 @@ def resolve_ppo(args) -> tuple[str | None, str, str | None]:
     if p.is_file():
         return f"ppo:{p}", "PPO", None
     if args.test:
-        return ("scripted", "PPO slot: scripted stand-in",
-                f"no policy at {rel(args.policy)}: the scripted hopper stands in (--test)")
+        return (
+            "scripted",
+            "PPO slot: scripted stand-in",
+            f"no policy at {rel(args.policy)}: the scripted hopper stands in (--test)",
+        )
     return None, "PPO", f"no policy at {rel(args.policy)}: PPO skipped (train one or pass --policy)"
 
 
@@ -178,8 +193,9 @@ def _clean(x):
     return x
 
 
-def comparison(quantity: str, paper, ours, unit: str = "", note: str = "", tol: float | None = None,
-               bound: str | None = None) -> dict:
+def comparison(
+    quantity: str, paper, ours, unit: str = "", note: str = "", tol: float | None = None, bound: str | None = None
+) -> dict:
     """One row of a result's ``comparisons``: a paper number beside ours.
 
     How ``warphop report`` judges it: by default the relative difference of the (first) values;
@@ -195,9 +211,19 @@ def comparison(quantity: str, paper, ours, unit: str = "", note: str = "", tol: 
     return row
 
 
-def write_result(out: pathlib.Path, name: str, script: str, argv, args, comparisons: list[dict], data: dict,
-                 config: dict, notes: list[str] | None = None, figures: list[str] | None = None,
-                 tables: list[str] | None = None) -> dict:
+def write_result(
+    out: pathlib.Path,
+    name: str,
+    script: str,
+    argv,
+    args,
+    comparisons: list[dict],
+    data: dict,
+    config: dict,
+    notes: list[str] | None = None,
+    figures: list[str] | None = None,
+    tables: list[str] | None = None,
+) -> dict:
     """Write ``<out>/<name>.json``: the comparisons with the paper, the data behind the figure, the
     configuration, the command and mode; returns the dict."""
     res = {
@@ -221,8 +247,12 @@ def write_result(out: pathlib.Path, name: str, script: str, argv, args, comparis
 def write_study(out: pathlib.Path, name: str, argv, args, payload: dict) -> dict:
     """Write ``<out>/<name>.json`` for a study that is not a result of the paper (no comparisons):
     the payload plus the name, the mode and the command; print it with ``--json``; return it."""
-    res = {"name": name, "mode": "test" if args.test else "full",
-           "command": command_line(name, sys.argv[1:] if argv is None else argv), **payload}
+    res = {
+        "name": name,
+        "mode": "test" if args.test else "full",
+        "command": command_line(name, sys.argv[1:] if argv is None else argv),
+        **payload,
+    }
     (out / f"{name}.json").write_text(json.dumps(res, indent=2))
     if getattr(args, "json", False):
         print(json.dumps(res, indent=2))
@@ -261,8 +291,15 @@ def mass_g():
     return a.body_mass + a.leg_mass, a.g
 
 
-def play_record(spec: str, target, init_pos=(0.0, 0.0, 1.0), duration: float = 15.0, seed: int = 0,
-                show_progress: bool = False, label: str = "") -> dict:
+def play_record(
+    spec: str,
+    target,
+    init_pos=(0.0, 0.0, 1.0),
+    duration: float = 15.0,
+    seed: int = 0,
+    show_progress: bool = False,
+    label: str = "",
+) -> dict:
     """Trajectory arrays (warphop.trajectory keys, plant power included) of one or more hoppers
     under the paper's play actuation. ``target``/``init_pos``: (3,) or (N, 3) [m]."""
     import numpy as np
@@ -274,8 +311,15 @@ def play_record(spec: str, target, init_pos=(0.0, 0.0, 1.0), duration: float = 1
     n = max(target.reshape(-1, 3).shape[0], init.reshape(-1, 3).shape[0])
     target = np.broadcast_to(target.reshape(-1, 3), (n, 3)).copy()
     init = np.broadcast_to(init.reshape(-1, 3), (n, 3)).copy()
-    arrays, _ = play(spec, seed=seed, duration=duration, num_envs=n, target=target, init_pos=init,
-                     progress=progress(show_progress, label or spec_label(spec)))
+    arrays, _ = play(
+        spec,
+        seed=seed,
+        duration=duration,
+        num_envs=n,
+        target=target,
+        init_pos=init,
+        progress=progress(show_progress, label or spec_label(spec)),
+    )
     return arrays
 
 

@@ -86,9 +86,11 @@ def shipped_note(res) -> str:
     sel = (rec.get("selected") or {}).get("checkpoint")
     teacher = (rec.get("behaviour_cloning") or {}).get("teacher")
     if sel == "model_0.pt" and teacher:
-        return (f" The shipped checkpoint is the behaviour-cloned warm start of a {rec.get('preset')}-preset run "
-                f"(its training record selected model_0 over the {rec.get('iterations')} PPO iterations' "
-                f"checkpoints; teacher: {teacher}).")
+        return (
+            f" The shipped checkpoint is the behaviour-cloned warm start of a {rec.get('preset')}-preset run "
+            f"(its training record selected model_0 over the {rec.get('iterations')} PPO iterations' "
+            f"checkpoints; teacher: {teacher})."
+        )
     return f" The shipped checkpoint is {sel} of a {rec.get('iterations')}-iteration {rec.get('preset')}-preset run."
 
 
@@ -99,5 +101,7 @@ def iterations(res) -> str:
     tr = sorted({x["training_record"].get("transitions") for x in runs if x.get("training_record")} - {None})
     if not its:
         return "iterations unknown"
-    return (f"{'/'.join(str(i) for i in its)} PPO iterations per run ({'/'.join(f'{t:,}' for t in tr)} "
-            "transitions after the behaviour-cloning warm start)")
+    return (
+        f"{'/'.join(str(i) for i in its)} PPO iterations per run ({'/'.join(f'{t:,}' for t in tr)} "
+        "transitions after the behaviour-cloning warm start)"
+    )

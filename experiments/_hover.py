@@ -40,8 +40,20 @@ class HoverPID(Controller):
 
     name = "pid-hover"
 
-    def __init__(self, kp_z=4.0, kd_z=3.0, ki_z=1.5, kp_xy=1.0, kd_xy=1.6, tilt_max=0.15, k_att=25.0, k_rate=8.0,
-                 k_yaw=4.0, k_yaw_rate=3.0, i_lim=3.0):
+    def __init__(
+        self,
+        kp_z=4.0,
+        kd_z=3.0,
+        ki_z=1.5,
+        kp_xy=1.0,
+        kd_xy=1.6,
+        tilt_max=0.15,
+        k_att=25.0,
+        k_rate=8.0,
+        k_yaw=4.0,
+        k_yaw_rate=3.0,
+        i_lim=3.0,
+    ):
         self.kp_z, self.kd_z, self.ki_z = kp_z, kd_z, ki_z
         self.kp_xy, self.kd_xy, self.tilt_max = kp_xy, kd_xy, tilt_max
         self.k_att, self.k_rate, self.k_yaw, self.k_yaw_rate = k_att, k_rate, k_yaw, k_yaw_rate
@@ -90,7 +102,7 @@ class HoverPID(Controller):
         tx = self.J[0] * (self.k_att * (roll_d - roll) - self.k_rate * w[:, 0])
         ty = self.J[1] * (self.k_att * (pitch_d - pitch) - self.k_rate * w[:, 1])
         tz = self.J[2] * (-self.k_yaw * yaw - self.k_yaw_rate * w[:, 2])
-        F = (T[:, None] / 4 + tx[:, None] * self.s_roll / (4 * self.L) + ty[:, None] * self.s_pitch / (4 * self.L))
+        F = T[:, None] / 4 + tx[:, None] * self.s_roll / (4 * self.L) + ty[:, None] * self.s_pitch / (4 * self.L)
         u = self._u_of(F)
         # yaw: d tau_z / d u_i = 2 K_tau u_i in the direction s_yaw_i
         du = tz[:, None] * self.s_yaw / (4 * 2 * self.k_tau * np.maximum(u, 0.2))
@@ -98,6 +110,10 @@ class HoverPID(Controller):
         return self.u
 
     def compute(self, sim, state, t, control) -> None:
-        u = self.command(state.body_p.numpy().astype(np.float64), state.body_v.numpy().astype(np.float64),
-                         state.body_q.numpy().astype(np.float64), state.body_w.numpy().astype(np.float64))
+        u = self.command(
+            state.body_p.numpy().astype(np.float64),
+            state.body_v.numpy().astype(np.float64),
+            state.body_q.numpy().astype(np.float64),
+            state.body_w.numpy().astype(np.float64),
+        )
         control.u_target.assign(u.astype(np.float32))

@@ -47,8 +47,9 @@ def ray_available() -> bool:
     return True
 
 
-def run_jobs(fn, jobs: list[dict], backend: str = "auto", address: str | None = None, cpus_per_job: float = 1.0,
-             progress=None) -> tuple[list, str]:
+def run_jobs(
+    fn, jobs: list[dict], backend: str = "auto", address: str | None = None, cpus_per_job: float = 1.0, progress=None
+) -> tuple[list, str]:
     """Run ``fn(**job)`` for every job; returns (results in job order, the backend used)."""
     if backend not in ("auto", "ray", "sequential"):
         raise ValueError(f"backend must be auto, ray or sequential, got {backend!r}")
@@ -65,8 +66,9 @@ def run_jobs(fn, jobs: list[dict], backend: str = "auto", address: str | None = 
     try:
         import ray
     except ImportError:
-        raise RuntimeError("Ray is not installed: pip install -e .[sweep] (or run without --address / "
-                           "with --backend sequential)") from None
+        raise RuntimeError(
+            "Ray is not installed: pip install -e .[sweep] (or run without --address / " "with --backend sequential)"
+        ) from None
     started = False
     if not ray.is_initialized():
         if address:

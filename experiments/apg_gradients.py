@@ -45,6 +45,7 @@ class _Timer:
                 return fn(*a, **kw)
             finally:
                 self.t += time.perf_counter() - t0
+
         return inner
 
 
@@ -57,11 +58,13 @@ def measure(num_envs: int, horizons, starts: int, seed: int) -> list[dict]:
 
     timer = _Timer()
     R.sim_step = timer.wrap(D.sim_step)  # the forward launches of the closed loop
-    D.WarpStep.backward = staticmethod(timer.wrap(D.WarpStep.backward.__func__ if hasattr(D.WarpStep.backward, "__func__")
-                                                  else D.WarpStep.backward))
+    D.WarpStep.backward = staticmethod(
+        timer.wrap(D.WarpStep.backward.__func__ if hasattr(D.WarpStep.backward, "__func__") else D.WarpStep.backward)
+    )
     rows = []
-    tr = APGTrainer(APGConfig(num_envs=num_envs, seed=seed, bootstrap=False, critic_warmup_iterations=0,
-                              gradient_modes="all"))  # the loss's true gradient, no projection
+    tr = APGTrainer(
+        APGConfig(num_envs=num_envs, seed=seed, bootstrap=False, critic_warmup_iterations=0, gradient_modes="all")
+    )  # the loss's true gradient, no projection
     params = list(tr.actor.mlp.parameters())
     gen = torch.Generator().manual_seed(seed)
     carries = []
@@ -73,7 +76,7 @@ def measure(num_envs: int, horizons, starts: int, seed: int) -> list[dict]:
                 carry, _ = tr.loop.step(tr._theta(), carry, None, tr.P)
         carries.append(carry.detached())
     direction = [torch.randn(p.shape, generator=gen) for p in params]
-    dn = torch.sqrt(sum((d ** 2).sum() for d in direction))
+    dn = torch.sqrt(sum((d**2).sum() for d in direction))
     direction = [d / dn for d in direction]
     for H in horizons:
         tr.cfg.horizon = H
@@ -96,10 +99,11 @@ def measure(num_envs: int, horizons, starts: int, seed: int) -> list[dict]:
             grads.append(torch.cat([x.flatten() for x in g]).double())
         G = torch.stack(grads)
         mean = G.mean(0)
-        spread = float(((G - mean) ** 2).sum(1).mean() / (mean ** 2).sum().clamp(min=1e-30))
+        spread = float(((G - mean) ** 2).sum(1).mean() / (mean**2).sum().clamp(min=1e-30))
         carry = carries[0]
-        analytic = float(sum((x * d).sum() for x, d in zip(torch.autograd.grad(tr.window(carry.detached(), None, None)[0],
-                                                                                params), direction)))
+        analytic = float(
+            sum((x * d).sum() for x, d in zip(torch.autograd.grad(tr.window(carry.detached(), None, None)[0], params), direction))
+        )
         fd = {}
         for eps in (1e-3, 1e-2):
             vals = []
@@ -112,13 +116,21 @@ def measure(num_envs: int, horizons, starts: int, seed: int) -> list[dict]:
                         p.add_(d, alpha=-sign * eps)
             fd[f"{eps:g}"] = (vals[0] - vals[1]) / (2 * eps) / analytic if analytic else float("nan")
         n = len(carries)
-        row = {"horizon": H, "grad_norm": float(G.norm(dim=1).mean()), "grad_norm_min": float(G.norm(dim=1).min()),
-               "grad_norm_max": float(G.norm(dim=1).max()), "rel_spread": spread, "fd_ratio": fd,
-               **{f"time_{k}_s": v / n for k, v in times.items()}}
+        row = {
+            "horizon": H,
+            "grad_norm": float(G.norm(dim=1).mean()),
+            "grad_norm_min": float(G.norm(dim=1).min()),
+            "grad_norm_max": float(G.norm(dim=1).max()),
+            "rel_spread": spread,
+            "fd_ratio": fd,
+            **{f"time_{k}_s": v / n for k, v in times.items()},
+        }
         row["gradient_over_forward"] = (row["time_forward_s"] + row["time_backward_s"]) / row["time_nograd_s"]
         rows.append(row)
-        C.log(f"H {H:3d}  |g| {row['grad_norm']:.3g}  spread {spread:.3g}  fd {fd}  gradient/forward "
-              f"{row['gradient_over_forward']:.2f}")
+        C.log(
+            f"H {H:3d}  |g| {row['grad_norm']:.3g}  spread {spread:.3g}  fd {fd}  gradient/forward "
+            f"{row['gradient_over_forward']:.2f}"
+        )
     return rows
 
 
@@ -126,9 +138,13 @@ def figure(rows, path) -> None:
     plt = C.pyplot()
     H = [r["horizon"] for r in rows]
     fig, axes = plt.subplots(1, 3, figsize=(13, 3.8))
-    axes[0].errorbar(H, [r["grad_norm"] for r in rows],
-                     yerr=[[r["grad_norm"] - r["grad_norm_min"] for r in rows],
-                           [r["grad_norm_max"] - r["grad_norm"] for r in rows]], marker="o", capsize=3)
+    axes[0].errorbar(
+        H,
+        [r["grad_norm"] for r in rows],
+        yerr=[[r["grad_norm"] - r["grad_norm_min"] for r in rows], [r["grad_norm_max"] - r["grad_norm"] for r in rows]],
+        marker="o",
+        capsize=3,
+    )
     axes[0].set_yscale("log")
     axes[0].set_ylabel("|dL/dtheta| (mean, min-max over starts)")
     axes[1].plot(H, [r["rel_spread"] for r in rows], "o-")
@@ -136,8 +152,9 @@ def figure(rows, path) -> None:
     axes[1].set_ylabel("relative spread over starts")
     for key, lab in (("nograd", "forward, no graph"), ("forward", "forward on graph"), ("backward", "backward")):
         axes[2].plot(H, [r[f"time_{key}_s"] * 1e3 for r in rows], "o-", label=lab)
-    axes[2].plot(H, [(r["time_warp_forward_s"] + r["time_warp_backward_s"]) * 1e3 for r in rows], "k:",
-                 label="of which Warp launches")
+    axes[2].plot(
+        H, [(r["time_warp_forward_s"] + r["time_warp_backward_s"]) * 1e3 for r in rows], "k:", label="of which Warp launches"
+    )
     axes[2].set_ylabel("time per window [ms]")
     axes[2].legend(fontsize=7)
     for ax in axes:
@@ -168,8 +185,9 @@ def main(argv=None) -> int:
         R.sim_step = saved[0]
         D.WarpStep.backward = saved[1]
     figure(rows, out / f"{NAME}.png")
-    C.write_study(out, NAME, argv, args, {"num_envs": num_envs, "starts": starts, "seed": seed,
-                                          "threads": args.threads, "rows": rows})
+    C.write_study(
+        out, NAME, argv, args, {"num_envs": num_envs, "starts": starts, "seed": seed, "threads": args.threads, "rows": rows}
+    )
     return 0
 
 

@@ -34,18 +34,29 @@ import _common as C
 
 NAME = "apg_levers"
 
-BASE = {"actor_step": "adam", "actor_lr": 1.0e-4, "bootstrap": True, "gradient_modes": "all",
-        "critic_warmup_iterations": 50, "horizon": 32, "action_step": 0.005}
+BASE = {
+    "actor_step": "adam",
+    "actor_lr": 1.0e-4,
+    "bootstrap": True,
+    "gradient_modes": "all",
+    "critic_warmup_iterations": 50,
+    "horizon": 32,
+    "action_step": 0.005,
+}
 ARMS = {
     "adam_lr1e-4": {},
     "adam_lr1e-5": {"actor_lr": 1.0e-5},
     "trust": {"actor_step": "trust", "action_step": 0.005},
     "trust_no_bootstrap": {"actor_step": "trust", "action_step": 0.005, "bootstrap": False},
     "trust_collective": {"actor_step": "trust", "action_step": 0.005, "gradient_modes": "collective"},
-    "trust_collective_h64": {"actor_step": "trust", "action_step": 0.005, "gradient_modes": "collective",
-                             "horizon": 64},
-    "trust_collective_h128_no_bootstrap": {"actor_step": "trust", "action_step": 0.003,
-                                           "gradient_modes": "collective", "horizon": 128, "bootstrap": False},
+    "trust_collective_h64": {"actor_step": "trust", "action_step": 0.005, "gradient_modes": "collective", "horizon": 64},
+    "trust_collective_h128_no_bootstrap": {
+        "actor_step": "trust",
+        "action_step": 0.003,
+        "gradient_modes": "collective",
+        "horizon": 128,
+        "bootstrap": False,
+    },
 }
 VAL_KEYS = ("val_power_W", "val_apex_rmse_m", "val_failed", "val_reward_per_s")
 
@@ -55,8 +66,7 @@ def run_arm(name: str, test: bool, seed: int, tmp: pathlib.Path, progress) -> di
 
     kw = {**BASE, **ARMS[name]}
     if test:
-        kw.update(num_envs=16, horizon=8, max_iterations=3, critic_warmup_iterations=1, eval_interval=1,
-                  eval_s=0.5)
+        kw.update(num_envs=16, horizon=8, max_iterations=3, critic_warmup_iterations=1, eval_interval=1, eval_s=0.5)
     else:
         kw.update(max_iterations=200, eval_interval=25)
     cfg = APGConfig(seed=seed, save_interval=10**6, select_best=False, **kw)
@@ -72,8 +82,7 @@ def figure(arms: list[dict], path) -> None:
         it = [r["iteration"] + 1 for r in rows]
         for ax, key in zip(axes, ("val_power_W", "val_apex_rmse_m", "val_failed")):
             ax.plot(it, [r[key] for r in rows], marker=".", label=a["arm"])
-    for ax, lab in zip(axes, ("validation cycle power [W] (plant)", "validation apex RMSE [m]",
-                              "validation fall fraction")):
+    for ax, lab in zip(axes, ("validation cycle power [W] (plant)", "validation apex RMSE [m]", "validation fall fraction")):
         ax.set_xlabel("window (actor update)")
         ax.set_ylabel(lab)
         ax.grid(alpha=0.3)

@@ -49,10 +49,17 @@ def curve(run: pathlib.Path, seed: int, duration: float) -> list[dict]:
         wall = float(h["wall_s"]) if "wall_s" in h else k * per_it
         _, m = evaluate(f"ppo:{ck}", heights=HEIGHTS, per_height=2, seed=seed + 1000, duration=duration)
         s = m["summary"]
-        rows.append({"checkpoint": ck.name, "iteration": k, "wall_s": wall,
-                     "sustained_fraction": s["sustained_fraction"], "apex_error_mean": s["apex_error_mean"],
-                     "cycle_power_mean": s.get("cycle_power_mean"),
-                     "thrust_ratio_mean": s.get("cycle_thrust_ratio_mean", s.get("thrust_ratio_mean"))})
+        rows.append(
+            {
+                "checkpoint": ck.name,
+                "iteration": k,
+                "wall_s": wall,
+                "sustained_fraction": s["sustained_fraction"],
+                "apex_error_mean": s["apex_error_mean"],
+                "cycle_power_mean": s.get("cycle_power_mean"),
+                "thrust_ratio_mean": s.get("cycle_thrust_ratio_mean", s.get("thrust_ratio_mean")),
+            }
+        )
     return rows
 
 
@@ -71,10 +78,10 @@ def train_both(out: pathlib.Path, test: bool, seed: int) -> tuple[pathlib.Path, 
     ppo_kw = dict(seed=seed, select_best=False)
     apg_kw = dict(seed=seed, select_best=False)
     if test:
-        ppo_kw.update(num_envs=64, num_steps_per_env=8, max_iterations=2, save_interval=1,
-                      critic_warmup_iterations=1)
-        apg_kw.update(num_envs=16, horizon=8, max_iterations=2, save_interval=1, critic_warmup_iterations=1,
-                      eval_interval=1, eval_s=0.5)
+        ppo_kw.update(num_envs=64, num_steps_per_env=8, max_iterations=2, save_interval=1, critic_warmup_iterations=1)
+        apg_kw.update(
+            num_envs=16, horizon=8, max_iterations=2, save_interval=1, critic_warmup_iterations=1, eval_interval=1, eval_s=0.5
+        )
     ppo_dir, apg_dir = out / "runs" / f"ppo_finetune_s{seed}", out / "runs" / f"apg_s{seed}"
     train(preset("finetune", **ppo_kw), ppo_dir, quiet=True)
     train_apg(APGConfig(**apg_kw), apg_dir, progress=None)
@@ -130,19 +137,57 @@ def main(argv=None) -> int:
     _, m = evaluate("pid", heights=HEIGHTS, per_height=2, seed=seed + 1000, duration=duration)
     ref["pid_W"] = m["summary"].get("cycle_power_mean")
     ref["pid_apex_error_m"] = m["summary"]["apex_error_mean"]
-    rows = [[label, r["checkpoint"], r["iteration"], r["wall_s"], r["sustained_fraction"], r["apex_error_mean"],
-             r["cycle_power_mean"], r["thrust_ratio_mean"]] for label, rs in curves.items() for r in rs]
-    C.write_csv(out / f"{NAME}.csv", ["run", "checkpoint", "iteration", "wall_s", "sustained_fraction",
-                                      "apex_error_mean", "cycle_power_mean", "thrust_ratio_mean"], rows)
+    rows = [
+        [
+            label,
+            r["checkpoint"],
+            r["iteration"],
+            r["wall_s"],
+            r["sustained_fraction"],
+            r["apex_error_mean"],
+            r["cycle_power_mean"],
+            r["thrust_ratio_mean"],
+        ]
+        for label, rs in curves.items()
+        for r in rs
+    ]
+    C.write_csv(
+        out / f"{NAME}.csv",
+        [
+            "run",
+            "checkpoint",
+            "iteration",
+            "wall_s",
+            "sustained_fraction",
+            "apex_error_mean",
+            "cycle_power_mean",
+            "thrust_ratio_mean",
+        ],
+        rows,
+    )
     figure(curves, ref, out / f"{NAME}.png")
     for label, r in table.items():
         if r:
-            C.log(f"{label:16s} at {wall / 60:.1f} min: {r['checkpoint']} sustained {r['sustained_fraction']:.0%}, "
-                  f"apex error {r['apex_error_mean']:.3f} m, {r['cycle_power_mean']:.2f} W")
-    C.write_study(out, NAME, argv, args, {"seed": seed, "heights": list(HEIGHTS), "duration_s": duration,
-                                          "runs": {"PPO (finetune)": str(ppo_dir), "APG": str(apg_dir)},
-                                          "equal_wall_s": wall, "at_equal_wall": table, "reference": ref,
-                                          "curves": curves})
+            C.log(
+                f"{label:16s} at {wall / 60:.1f} min: {r['checkpoint']} sustained {r['sustained_fraction']:.0%}, "
+                f"apex error {r['apex_error_mean']:.3f} m, {r['cycle_power_mean']:.2f} W"
+            )
+    C.write_study(
+        out,
+        NAME,
+        argv,
+        args,
+        {
+            "seed": seed,
+            "heights": list(HEIGHTS),
+            "duration_s": duration,
+            "runs": {"PPO (finetune)": str(ppo_dir), "APG": str(apg_dir)},
+            "equal_wall_s": wall,
+            "at_equal_wall": table,
+            "reference": ref,
+            "curves": curves,
+        },
+    )
     return 0
 
 

@@ -83,33 +83,73 @@ def run(controllers, estimators, duration: float, num_envs: int, seed: int, out_
             wall = time.perf_counter() - t0
             m = sim.asset.body_mass + sim.asset.leg_mass
             summ = metrics.summarize_batch(arrays, m, sim.asset.g)["summary"]
-            row = {"controller": spec, "state": "truth" if est == "truth" else "estimated",
-                   "estimator": None if est == "truth" else ctrl.source, "dt": sim.dt, "num_envs": num_envs,
-                   "duration_s": duration, "wall_s": round(wall, 2),
-                   "sustained_fraction": summ["sustained_fraction"], "apex_mean_m": summ.get("apex_mean"),
-                   "apex_error_mean_m": summ.get("apex_error_mean"), "power_mean_W": summ.get("power_mean"),
-                   "cycle_power_mean_W": summ.get("cycle_power_mean")}
+            row = {
+                "controller": spec,
+                "state": "truth" if est == "truth" else "estimated",
+                "estimator": None if est == "truth" else ctrl.source,
+                "dt": sim.dt,
+                "num_envs": num_envs,
+                "duration_s": duration,
+                "wall_s": round(wall, 2),
+                "sustained_fraction": summ["sustained_fraction"],
+                "apex_mean_m": summ.get("apex_mean"),
+                "apex_error_mean_m": summ.get("apex_error_mean"),
+                "power_mean_W": summ.get("power_mean"),
+                "cycle_power_mean_W": summ.get("cycle_power_mean"),
+            }
             if est != "truth":
                 s = ctrl.summary(arrays)
-                row.update({k: s[k] for k in ("pos_rms_m", "vel_rms_mps", "att_rms_deg", "omega_rms_radps",
-                                              "qs_rms_m", "qsd_rms_mps", "contact_agreement", "protocol")})
+                row.update(
+                    {
+                        k: s[k]
+                        for k in (
+                            "pos_rms_m",
+                            "vel_rms_mps",
+                            "att_rms_deg",
+                            "omega_rms_radps",
+                            "qs_rms_m",
+                            "qsd_rms_mps",
+                            "contact_agreement",
+                            "protocol",
+                        )
+                    }
+                )
                 row["safety_trips"] = int(ctrl.stack.safety.tripped.sum())
                 hist = ctrl.history()
                 T = len(hist["est_p"])
-                traces[(spec, row["estimator"])] = (arrays["t"][:T], arrays["p"][:T, 0, 2],
-                                                     1e3 * np.linalg.norm(hist["est_p"][:, 0] - arrays["p"][:T, 0], axis=-1))
+                traces[(spec, row["estimator"])] = (
+                    arrays["t"][:T],
+                    arrays["p"][:T, 0, 2],
+                    1e3 * np.linalg.norm(hist["est_p"][:, 0] - arrays["p"][:T, 0], axis=-1),
+                )
             else:
                 traces[(spec, "truth")] = (arrays["t"], arrays["p"][:, 0, 2], None)
             rows.append(row)
-            logger.info(f"{spec:10s} {row['state']:9s} {str(row['estimator'] or ''):5s} sustained "
-                        f"{row['sustained_fraction']:.2f}  apex {row['apex_mean_m']:.3f} m  err "
-                        f"{row['apex_error_mean_m']:.3f} m  power {row['power_mean_W']:.1f} W"
-                        + (f"  pos {1e3 * row['pos_rms_m']:.2f} mm RMS  att {row['att_rms_deg']:.3f} deg RMS  trips "
-                           f"{row['safety_trips']}" if est != "truth" else "") + f"  ({wall:.1f} s)")
+            logger.info(
+                f"{spec:10s} {row['state']:9s} {str(row['estimator'] or ''):5s} sustained "
+                f"{row['sustained_fraction']:.2f}  apex {row['apex_mean_m']:.3f} m  err "
+                f"{row['apex_error_mean_m']:.3f} m  power {row['power_mean_W']:.1f} W"
+                + (
+                    f"  pos {1e3 * row['pos_rms_m']:.2f} mm RMS  att {row['att_rms_deg']:.3f} deg RMS  trips "
+                    f"{row['safety_trips']}"
+                    if est != "truth"
+                    else ""
+                )
+                + f"  ({wall:.1f} s)"
+            )
     os.makedirs(out_dir, exist_ok=True)
-    res = {"protocol": {"init_pos": [0, 0, 1.0], "target": [0, 0, 1.3], "duration_s": duration,
-                        "num_envs": num_envs, "seed": seed, "metrics": "warphop.metrics.summarize_batch (t >= 2 s)"},
-           "rows": rows, "skipped": skipped}
+    res = {
+        "protocol": {
+            "init_pos": [0, 0, 1.0],
+            "target": [0, 0, 1.3],
+            "duration_s": duration,
+            "num_envs": num_envs,
+            "seed": seed,
+            "metrics": "warphop.metrics.summarize_batch (t >= 2 s)",
+        },
+        "rows": rows,
+        "skipped": skipped,
+    }
     with open(os.path.join(out_dir, "estimated_vs_truth.json"), "w") as f:
         json.dump(res, f, indent=2)
     _figure(traces, [c for c in controllers if c not in skipped], os.path.join(out_dir, "estimated_vs_truth.png"))
@@ -167,20 +207,25 @@ def explain(result: dict, verdicts=None) -> list[str]:
         dmax = {k: max(abs(r[k] - truth[k]) for r in est) for k in keys}
         pw = 100 * dmax["power_mean_W"] / truth["power_mean_W"]
         trips = sum(int(r.get("safety_trips") or 0) for r in est)
-        out.append(f"{ctl} on estimated state ({', '.join(str(r.get('estimator')) for r in est)}) against truth: the "
-                   f"sustained fraction changes by at most {dmax['sustained_fraction']:.3f}, the mean apex by "
-                   f"{dmax['apex_mean_m']:.3f} m, the apex error by {dmax['apex_error_mean_m']:.3f} m and the power "
-                   f"by {pw:.1f} %; {trips} safety trips.")
+        out.append(
+            f"{ctl} on estimated state ({', '.join(str(r.get('estimator')) for r in est)}) against truth: the "
+            f"sustained fraction changes by at most {dmax['sustained_fraction']:.3f}, the mean apex by "
+            f"{dmax['apex_mean_m']:.3f} m, the apex error by {dmax['apex_error_mean_m']:.3f} m and the power "
+            f"by {pw:.1f} %; {trips} safety trips."
+        )
     return out
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--controller", default=None,
-                    help="comma-separated --controller specs (default: scripted,pid,onnx; --test: scripted)")
-    ap.add_argument("--estimators", default="auto",
-                    help="comma-separated estimators for the estimated runs: auto (PID: its own; others: ESKF), "
-                         "eskf, pid (default auto)")
+    ap.add_argument(
+        "--controller", default=None, help="comma-separated --controller specs (default: scripted,pid,onnx; --test: scripted)"
+    )
+    ap.add_argument(
+        "--estimators",
+        default="auto",
+        help="comma-separated estimators for the estimated runs: auto (PID: its own; others: ESKF), " "eskf, pid (default auto)",
+    )
     ap.add_argument("--duration", type=float, default=None, help="seconds (default 15; --test 3)")
     ap.add_argument("--num-envs", type=int, default=None, help="environments (default 8; --test 1)")
     ap.add_argument("--seed", type=int, default=0)

@@ -26,16 +26,19 @@ def main(argv=None) -> int:
     import warphop  # noqa: F401
     from warphop.power.validate import run_validation
 
-    res = run_validation(args.out_dir, estimator=args.estimator, hop_seconds=6.0 if args.test else 35.1,
-                         heldout_samples=200 if args.test else 1082)
+    res = run_validation(
+        args.out_dir, estimator=args.estimator, hop_seconds=6.0 if args.test else 35.1, heldout_samples=200 if args.test else 1082
+    )
     if args.json:
         print(json.dumps(res["heldout"], indent=2))
     else:
         for k, v in res["heldout"].items():
             print(f"{k:14s} MAE {v['mae']:.2f} W  RMSE {v['rmse']:.2f} W  R2 {v['r2']:.3f}")
         h = res["hopping_1p3m"]
-        print(f"hopping: beta_oracle {h['beta_oracle']:.3f}, MAE quartic*beta {h['static_d4_beta']['mae']:.2f} W, "
-              f"history-aware {h['history_aware']['mae']:.2f} W; wrote {args.out_dir}")
+        print(
+            f"hopping: beta_oracle {h['beta_oracle']:.3f}, MAE quartic*beta {h['static_d4_beta']['mae']:.2f} W, "
+            f"history-aware {h['history_aware']['mae']:.2f} W; wrote {args.out_dir}"
+        )
     return 0
 
 

@@ -28,9 +28,12 @@ import _common as C
 import _explain as E
 
 NAME = "fig2_power_cycles"
-PAPER = {"PPO": {"power_w": (11.27, 0.78), "thrust_ratio": (0.287, 0.028), "cycles": 6},
-         "PID": {"power_w": (16.26, 0.30), "thrust_ratio": (0.572, 0.012), "cycles": 5},
-         "power_reduction_pct": 30.7, "thrust_reduction_pct": 49.8}
+PAPER = {
+    "PPO": {"power_w": (11.27, 0.78), "thrust_ratio": (0.287, 0.028), "cycles": 6},
+    "PID": {"power_w": (16.26, 0.30), "thrust_ratio": (0.572, 0.012), "cycles": 5},
+    "power_reduction_pct": 30.7,
+    "thrust_reduction_pct": 49.8,
+}
 HEIGHT = 1.2
 
 
@@ -49,13 +52,19 @@ def cycle_table(arrays: dict, n_cycles: int, t_start: float, mass: float, g: flo
     fr = metrics.thrust_ratio(arrays["thrust"][:, 0], mass, g)
     pc = metrics.cycle_means(P, b) if len(b) > 1 else np.zeros(0)
     fc = metrics.cycle_means(fr, b) if len(b) > 1 else np.zeros(0)
-    return {"boundaries_s": t[b].tolist(), "boundary_idx": b.tolist(), "cycle_power_w": pc.tolist(),
-            "cycle_thrust_ratio": fc.tolist(), "power_w": C.mean_sd(pc), "thrust_ratio": C.mean_sd(fc),
-            "cycles": int(len(pc)), "period_s": float(np.mean(np.diff(t[b]))) if len(b) > 1 else float("nan")}
+    return {
+        "boundaries_s": t[b].tolist(),
+        "boundary_idx": b.tolist(),
+        "cycle_power_w": pc.tolist(),
+        "cycle_thrust_ratio": fc.tolist(),
+        "power_w": C.mean_sd(pc),
+        "thrust_ratio": C.mean_sd(fc),
+        "cycles": int(len(pc)),
+        "period_s": float(np.mean(np.diff(t[b]))) if len(b) > 1 else float("nan"),
+    }
 
 
 def figure(records: dict, tables: dict, mass: float, g: float, path) -> None:
-
     from warphop import metrics
 
     plt = C.pyplot()
@@ -68,8 +77,11 @@ def figure(records: dict, tables: dict, mass: float, g: float, path) -> None:
         lo, hi = (b[0], b[-1]) if len(b) > 1 else (0, len(t) - 1)
         pad = int(0.3 / (t[1] - t[0]))
         sl = slice(max(lo - pad, 0), min(hi + pad, len(t) - 1) + 1)
-        series = [(a["p"][:, 0, 2], "z [m]"), (a["power_plant"][:, 0], "P_elec [W] (plant)"),
-                  (metrics.thrust_ratio(a["thrust"][:, 0], mass, g), "F_z / (m g)")]
+        series = [
+            (a["p"][:, 0, 2], "z [m]"),
+            (a["power_plant"][:, 0], "P_elec [W] (plant)"),
+            (metrics.thrust_ratio(a["thrust"][:, 0], mass, g), "F_z / (m g)"),
+        ]
         for r, (y, ylab) in enumerate(series):
             ax = axes[r, j]
             ax.plot(t[sl], y[sl], lw=0.9, color="C0" if lab.startswith("PPO") else "C1")
@@ -87,25 +99,42 @@ def figure(records: dict, tables: dict, mass: float, g: float, path) -> None:
                 ax.hlines(v, t[b[k]], t[b[k + 1]], color="k", lw=1.6)
             if r == 1:
                 m, s = tab["power_w"]
-                ax.text(0.02, 0.92, f"cycle mean {m:.2f} +- {s:.2f} W (n = {tab['cycles']})",
-                        transform=ax.transAxes, fontsize=8, va="top", bbox=dict(fc="w", ec="0.7"))
+                ax.text(
+                    0.02,
+                    0.92,
+                    f"cycle mean {m:.2f} +- {s:.2f} W (n = {tab['cycles']})",
+                    transform=ax.transAxes,
+                    fontsize=8,
+                    va="top",
+                    bbox=dict(fc="w", ec="0.7"),
+                )
             if r == 2:
                 m, s = tab["thrust_ratio"]
-                ax.text(0.02, 0.92, f"cycle mean {m:.3f} +- {s:.3f}", transform=ax.transAxes, fontsize=8,
-                        va="top", bbox=dict(fc="w", ec="0.7"))
+                ax.text(
+                    0.02,
+                    0.92,
+                    f"cycle mean {m:.3f} +- {s:.3f}",
+                    transform=ax.transAxes,
+                    fontsize=8,
+                    va="top",
+                    bbox=dict(fc="w", ec="0.7"),
+                )
             if j == 0:
                 ax.set_ylabel(ylab)
         axes[0, j].set_title(lab, pad=14)
         axes[0, j].axhline(HEIGHT, color="k", ls=":", lw=0.8)
         axes[-1, j].set_xlabel("t [s]")
-    fig.suptitle(f"Power and thrust over consecutive {HEIGHT} m cycles (B: lowest-point cycle boundaries; "
-                 "black bars: per-cycle means)", fontsize=10)
+    fig.suptitle(
+        f"Power and thrust over consecutive {HEIGHT} m cycles (B: lowest-point cycle boundaries; " "black bars: per-cycle means)",
+        fontsize=10,
+    )
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
 
 
 # ---- the report's sentences -------------------------------------------------------------------
+
 
 def _aerial_thrust():
     """(aerial collective u, pulse u, pulse s, 4 F(u) / (m g)) of the PID's defaults and the asset."""
@@ -128,22 +157,30 @@ def explain(r: dict, verdicts) -> list[str]:
     fp, fd = E.ours(r, "PPO F_z/(m g), mean"), E.ours(r, "PID F_z/(m g), mean")
     out = []
     if E.ok(pd_, fd):
-        out.append(f"The simulated PID draws {pd_:.2f} W at F_z/(m g) = {fd:.3f} (paper {E.paper(r, 'PID cycle power'):.2f} W "
-                   f"at {E.paper(r, 'PID F_z/(m g), mean'):.3f}): its cycle power {verdicts.phrase('PID cycle power')}, its "
-                   f"normalised thrust {verdicts.phrase('PID F_z/(m g), mean')}.")
+        out.append(
+            f"The simulated PID draws {pd_:.2f} W at F_z/(m g) = {fd:.3f} (paper {E.paper(r, 'PID cycle power'):.2f} W "
+            f"at {E.paper(r, 'PID F_z/(m g), mean'):.3f}): its cycle power {verdicts.phrase('PID cycle power')}, its "
+            f"normalised thrust {verdicts.phrase('PID F_z/(m g), mean')}."
+        )
         at = _aerial_thrust()
         if at:
             u, pu, ps, x = at
-            out.append(f"The PID's aerial collective u = {u:.2f} gives 4 F(u)/(m g) = {x:.3f} through the thrust map; "
-                       f"the cycle mean of {fd:.3f} also holds its {ps:.2f} s rebound pulse at u = {pu:.2f} and the "
-                       "stance.")
+            out.append(
+                f"The PID's aerial collective u = {u:.2f} gives 4 F(u)/(m g) = {x:.3f} through the thrust map; "
+                f"the cycle mean of {fd:.3f} also holds its {ps:.2f} s rebound pulse at u = {pu:.2f} and the "
+                "stance."
+            )
     if E.ok(pp, pd_, fp, fd):
         dp, df = 100 * (1 - pp / pd_), 100 * (1 - fp / fd)
-        line = (f"PPO draws {E.less(dp, 'cycle power')} and {E.less(df, 'normalised thrust')} than the PID (paper: "
-                f"{E.paper(r, 'PPO power reduction'):.1f} % and {E.paper(r, 'PPO F_z/(m g) reduction'):.1f} % less). ")
+        line = (
+            f"PPO draws {E.less(dp, 'cycle power')} and {E.less(df, 'normalised thrust')} than the PID (paper: "
+            f"{E.paper(r, 'PPO power reduction'):.1f} % and {E.paper(r, 'PPO F_z/(m g) reduction'):.1f} % less). "
+        )
         if dp > 0 and df > 0:
-            line += (f"The direction agrees with the paper; the power reduction {verdicts.phrase('PPO power reduction')}, "
-                     f"the thrust reduction {verdicts.phrase('PPO F_z/(m g) reduction')}.")
+            line += (
+                f"The direction agrees with the paper; the power reduction {verdicts.phrase('PPO power reduction')}, "
+                f"the thrust reduction {verdicts.phrase('PPO F_z/(m g) reduction')}."
+            )
         else:
             line += "The direction disagrees with the paper."
         out.append(line + f" The PPO policy is {E.policy_of(r)}." + E.shipped_note(r))
@@ -162,8 +199,10 @@ def main(argv=None) -> int:
     t_start = 1.0 if args.test else 2.0
     mass, g = C.mass_g()
     ppo, ppo_label, note = C.resolve_ppo(args)
-    stacks = [(ppo_label, ppo, 2 if args.test else PAPER["PPO"]["cycles"]),
-              ("PID", "pid", 2 if args.test else PAPER["PID"]["cycles"])]
+    stacks = [
+        (ppo_label, ppo, 2 if args.test else PAPER["PPO"]["cycles"]),
+        ("PID", "pid", 2 if args.test else PAPER["PID"]["cycles"]),
+    ]
     records, tables = {}, {}
     for lab, spec, n in stacks:
         if spec is None:
@@ -172,13 +211,23 @@ def main(argv=None) -> int:
         a = C.play_record(spec, (0.0, 0.0, HEIGHT), (0.0, 0.0, 1.0), duration, args.seed, args.progress, lab)
         records[lab] = a
         tables[lab] = cycle_table(a, n, t_start, mass, g)
-        save_trajectory(out / f"fig2_{'ppo' if lab.startswith('PPO') else 'pid'}.npz",
-                        {k: v for k, v in a.items() if k != "meta"},
-                        {"controller": C.spec_label(spec), "seed": args.seed, "protocol": "play",
-                         "target": [0, 0, HEIGHT], "init_pos": [0, 0, 1.0], "dt": float(a["t"][1] - a["t"][0])})
+        save_trajectory(
+            out / f"fig2_{'ppo' if lab.startswith('PPO') else 'pid'}.npz",
+            {k: v for k, v in a.items() if k != "meta"},
+            {
+                "controller": C.spec_label(spec),
+                "seed": args.seed,
+                "protocol": "play",
+                "target": [0, 0, HEIGHT],
+                "init_pos": [0, 0, 1.0],
+                "dt": float(a["t"][1] - a["t"][0]),
+            },
+        )
         tab = tables[lab]
-        C.log(f"{lab:8s} {tab['cycles']} cycles: {tab['power_w'][0]:.2f} +- {tab['power_w'][1]:.2f} W, "
-              f"F_z/(m g) {tab['thrust_ratio'][0]:.3f} +- {tab['thrust_ratio'][1]:.3f}, period {tab['period_s']:.3f} s")
+        C.log(
+            f"{lab:8s} {tab['cycles']} cycles: {tab['power_w'][0]:.2f} +- {tab['power_w'][1]:.2f} W, "
+            f"F_z/(m g) {tab['thrust_ratio'][0]:.3f} +- {tab['thrust_ratio'][1]:.3f}, period {tab['period_s']:.3f} s"
+        )
     figure(records, tables, mass, g, out / f"{NAME}.png")
     rows = []
     for lab, tab in tables.items():
@@ -191,23 +240,47 @@ def main(argv=None) -> int:
         if lab not in tables:
             continue
         tab = tables[lab]
-        comps.append(C.comparison(f"{key} cycle power, mean (SD)", list(PAPER[key]["power_w"]),
-                                  list(tab["power_w"]), "W", f"{tab['cycles']} cycles"))
-        comps.append(C.comparison(f"{key} F_z/(m g), mean (SD)", list(PAPER[key]["thrust_ratio"]),
-                                  list(tab["thrust_ratio"]), "", f"{tab['cycles']} cycles"))
+        comps.append(
+            C.comparison(
+                f"{key} cycle power, mean (SD)", list(PAPER[key]["power_w"]), list(tab["power_w"]), "W", f"{tab['cycles']} cycles"
+            )
+        )
+        comps.append(
+            C.comparison(
+                f"{key} F_z/(m g), mean (SD)",
+                list(PAPER[key]["thrust_ratio"]),
+                list(tab["thrust_ratio"]),
+                "",
+                f"{tab['cycles']} cycles",
+            )
+        )
     if ppo_label in tables and "PID" in tables:
         pp, pd_ = tables[ppo_label]["power_w"][0], tables["PID"]["power_w"][0]
         fp, fd = tables[ppo_label]["thrust_ratio"][0], tables["PID"]["thrust_ratio"][0]
-        comps.append(C.comparison("PPO power reduction vs PID", PAPER["power_reduction_pct"],
-                                  100.0 * (1 - pp / pd_), "%"))
-        comps.append(C.comparison("PPO F_z/(m g) reduction vs PID", PAPER["thrust_reduction_pct"],
-                                  100.0 * (1 - fp / fd), "%"))
-    C.write_result(out, NAME, NAME, argv, args, comps, {"stacks": tables},
-                   {"height_m": HEIGHT, "init_pos": [0, 0, 1.0], "duration_s": duration, "t_start_s": t_start,
-                    "seed": args.seed, "controllers": {lab: C.spec_label(C.spec_at(s, HEIGHT)) for lab, s, _ in stacks
-                                                       if s is not None},
-                    "actuation": C.play_actuation_label(), "power": "plant P = V I"},
-                   notes=[note], figures=[f"{NAME}.png"], tables=[f"{NAME}.json", "fig2_cycles.csv"])
+        comps.append(C.comparison("PPO power reduction vs PID", PAPER["power_reduction_pct"], 100.0 * (1 - pp / pd_), "%"))
+        comps.append(C.comparison("PPO F_z/(m g) reduction vs PID", PAPER["thrust_reduction_pct"], 100.0 * (1 - fp / fd), "%"))
+    C.write_result(
+        out,
+        NAME,
+        NAME,
+        argv,
+        args,
+        comps,
+        {"stacks": tables},
+        {
+            "height_m": HEIGHT,
+            "init_pos": [0, 0, 1.0],
+            "duration_s": duration,
+            "t_start_s": t_start,
+            "seed": args.seed,
+            "controllers": {lab: C.spec_label(C.spec_at(s, HEIGHT)) for lab, s, _ in stacks if s is not None},
+            "actuation": C.play_actuation_label(),
+            "power": "plant P = V I",
+        },
+        notes=[note],
+        figures=[f"{NAME}.png"],
+        tables=[f"{NAME}.json", "fig2_cycles.csv"],
+    )
     return 0
 
 

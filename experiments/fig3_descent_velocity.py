@@ -65,7 +65,7 @@ def descent_cycles(arrays: dict, n_cycles: int, t_start: float, g: float) -> dic
         if not len(off):
             break
         kend = ktd + int(off[0])
-        kmc = ktd + int(np.argmax(qs[ktd:kend + 1]))
+        kmc = ktd + int(np.argmax(qs[ktd : kend + 1]))
         # touchdown time and height: extrapolate the last airborne sample at its flight acceleration
         # (the foot moves with the body in flight); the first ground sample is already decelerated
         # by the spring. The velocity: the simulator's at the first contact substep (the step into
@@ -85,19 +85,33 @@ def descent_cycles(arrays: dict, n_cycles: int, t_start: float, g: float) -> dic
         curves.append(np.interp(tt, t, vz))
         # free fall from the apex to the height reached at each phase point (until touchdown)
         free.append(np.where(tt <= t_td, -np.sqrt(2 * g * np.maximum(za - np.interp(tt, t, z), 0.0)), np.nan))
-        rows.append({"t_apex_s": ta, "z_apex_m": za, "t_touchdown_s": float(t_td), "z_touchdown_m": float(z_td),
-                     "v_touchdown_mps": float(v_td), "v_min_mps": float(vz[ka:kmc + 1].min()),
-                     "t_max_compression_s": float(t_mc), "qs_max_m": float(qs[kmc]),
-                     "touchdown_phase": float((t_td - ta) / (t_mc - ta)),
-                     "ballistic_v_mps": -float(np.sqrt(2 * g * max(za - z_td, 0.0)))})
+        rows.append(
+            {
+                "t_apex_s": ta,
+                "z_apex_m": za,
+                "t_touchdown_s": float(t_td),
+                "z_touchdown_m": float(z_td),
+                "v_touchdown_mps": float(v_td),
+                "v_min_mps": float(vz[ka : kmc + 1].min()),
+                "t_max_compression_s": float(t_mc),
+                "qs_max_m": float(qs[kmc]),
+                "touchdown_phase": float((t_td - ta) / (t_mc - ta)),
+                "ballistic_v_mps": -float(np.sqrt(2 * g * max(za - z_td, 0.0))),
+            }
+        )
     curves = np.asarray(curves).reshape(-1, PHASE)
     free = np.asarray(free).reshape(-1, PHASE)
     with np.errstate(all="ignore"), warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)  # after touchdown the prediction is NaN in every cycle
         free_mean = np.nanmean(free, 0) if len(rows) else np.zeros(0)
-    out = {"cycles": rows, "n": len(rows), "phase": ph.tolist(), "v_mean": curves.mean(0).tolist() if len(rows) else [],
-           "v_sd": curves.std(0, ddof=1).tolist() if len(rows) > 1 else [0.0] * PHASE,
-           "ballistic_mean": free_mean.tolist()}
+    out = {
+        "cycles": rows,
+        "n": len(rows),
+        "phase": ph.tolist(),
+        "v_mean": curves.mean(0).tolist() if len(rows) else [],
+        "v_sd": curves.std(0, ddof=1).tolist() if len(rows) > 1 else [0.0] * PHASE,
+        "ballistic_mean": free_mean.tolist(),
+    }
     for k in ("v_touchdown_mps", "v_min_mps", "ballistic_v_mps", "touchdown_phase", "z_apex_m", "z_touchdown_m"):
         out[k] = C.mean_sd([r[k] for r in rows])
     out["touchdown_read"] = "first contact substep" if substep else "extrapolated from the last airborne sample"
@@ -117,8 +131,14 @@ def figure(tables: dict, path) -> None:
         col = "C0" if lab.startswith("PPO") else "C1"
         ax.plot(x, m, color=col, lw=1.6, label=f"{lab} (n = {tab['n']}), touchdown {tab['v_touchdown_mps'][0]:.2f} m/s")
         ax.fill_between(x, m - s, m + s, color=col, alpha=0.25, lw=0)
-        ax.plot(x, tab["ballistic_mean"], color=col, ls="--", lw=1.0,
-                label=f"{lab} ballistic from its apex ({tab['ballistic_v_mps'][0]:.2f} m/s at touchdown)")
+        ax.plot(
+            x,
+            tab["ballistic_mean"],
+            color=col,
+            ls="--",
+            lw=1.0,
+            label=f"{lab} ballistic from its apex ({tab['ballistic_v_mps'][0]:.2f} m/s at touchdown)",
+        )
         ax.axvline(100 * tab["touchdown_phase"][0], color=col, ls=":", lw=0.9)
     ax.axhline(PAPER["ballistic"], color="k", ls="-.", lw=0.8, label="paper: ballistic -4.20 m/s (0.90 m drop)")
     ax.set_xlabel("phase: apex (0 %) -> maximum compression (100 %)")
@@ -131,6 +151,7 @@ def figure(tables: dict, path) -> None:
 
 
 # ---- the report's sentences -------------------------------------------------------------------
+
 
 def _fig3_ballistic(r, lab):
     """The free-fall speed sqrt(2 g dh) from the stack's own apex to its touchdown [m/s] (negative),
@@ -151,24 +172,35 @@ def explain(r: dict, verdicts) -> list[str]:
     b_paper = (((r or {}).get("data") or {}).get("paper") or {}).get("ballistic", -4.20)
     for lab, v, b in (("PID", vd, bd), ("PPO", vp, bp)):
         if E.ok(v, b):
-            out.append(f"{lab} touches down at {v:.2f} m/s against a ballistic {b:.2f} m/s from its own apex (paper "
-                       f"{E.paper(r, lab + ' touchdown'):.1f} vs {b_paper:.1f} m/s): "
-                       + (f"its thrust in flight removes {abs(b) - abs(v):.2f} m/s of the fall; " if abs(v) < abs(b)
-                          else "it falls at least as fast as ballistic; ")
-                       + f"the touchdown row {verdicts.phrase(lab + ' touchdown')}.")
+            out.append(
+                f"{lab} touches down at {v:.2f} m/s against a ballistic {b:.2f} m/s from its own apex (paper "
+                f"{E.paper(r, lab + ' touchdown'):.1f} vs {b_paper:.1f} m/s): "
+                + (
+                    f"its thrust in flight removes {abs(b) - abs(v):.2f} m/s of the fall; "
+                    if abs(v) < abs(b)
+                    else "it falls at least as fast as ballistic; "
+                )
+                + f"the touchdown row {verdicts.phrase(lab + ' touchdown')}."
+            )
     if E.ok(vp, vd):
         dv = abs(vp) - abs(vd)
         pdv = abs(E.paper(r, "PPO touchdown")) - abs(E.paper(r, "PID touchdown"))
-        out.append(f"PPO reaches the ground {abs(dv):.2f} m/s {'faster' if dv >= 0 else 'slower'} than the PID (paper: "
-                   f"{pdv:.1f} m/s faster): the direction {'agrees' if dv > 0 else 'disagrees'}; the kinetic-energy "
-                   f"ratio {verdicts.phrase('touchdown kinetic-energy ratio')}.")
+        out.append(
+            f"PPO reaches the ground {abs(dv):.2f} m/s {'faster' if dv >= 0 else 'slower'} than the PID (paper: "
+            f"{pdv:.1f} m/s faster): the direction {'agrees' if dv > 0 else 'disagrees'}; the kinetic-energy "
+            f"ratio {verdicts.phrase('touchdown kinetic-energy ratio')}."
+        )
     reads = {tab.get("touchdown_read") for tab in ((r or {}).get("data") or {}).get("stacks", {}).values()}
-    where = ("the COM vertical velocity at the first physics substep in which the foot meets the ground"
-             if reads == {"first contact substep"} else
-             "read where the foot reaches the ground, extrapolated from the last airborne sample")
-    out.append(f"Touchdown velocities are {where}; the paper reads them from Vicon-differentiated velocity near "
-               "contact. The ballistic speeds are context, not rows: ours against the paper's would only restate "
-               "the apex heights.")
+    where = (
+        "the COM vertical velocity at the first physics substep in which the foot meets the ground"
+        if reads == {"first contact substep"}
+        else "read where the foot reaches the ground, extrapolated from the last airborne sample"
+    )
+    out.append(
+        f"Touchdown velocities are {where}; the paper reads them from Vicon-differentiated velocity near "
+        "contact. The ballistic speeds are context, not rows: ours against the paper's would only restate "
+        "the apex heights."
+    )
     return out
 
 
@@ -188,33 +220,61 @@ def main(argv=None) -> int:
     for lab, spec in ((ppo_label, ppo), ("PID", "pid")):
         if spec is None:
             continue
-        a = C.play_record(C.spec_at(spec, HEIGHT), (0.0, 0.0, HEIGHT), (0.0, 0.0, 1.0), duration, args.seed,
-                          args.progress, lab)
+        a = C.play_record(C.spec_at(spec, HEIGHT), (0.0, 0.0, HEIGHT), (0.0, 0.0, 1.0), duration, args.seed, args.progress, lab)
         tab = descent_cycles(a, n, t_start, g)
         tables[lab] = tab
-        C.log(f"{lab:8s} {tab['n']} cycles: touchdown v_z {tab['v_touchdown_mps'][0]:.2f} +- "
-              f"{tab['v_touchdown_mps'][1]:.2f} m/s, ballistic {tab['ballistic_v_mps'][0]:.2f} m/s, drop "
-              f"{tab['z_apex_m'][0] - tab['z_touchdown_m'][0]:.3f} m")
+        C.log(
+            f"{lab:8s} {tab['n']} cycles: touchdown v_z {tab['v_touchdown_mps'][0]:.2f} +- "
+            f"{tab['v_touchdown_mps'][1]:.2f} m/s, ballistic {tab['ballistic_v_mps'][0]:.2f} m/s, drop "
+            f"{tab['z_apex_m'][0] - tab['z_touchdown_m'][0]:.3f} m"
+        )
     figure(tables, out / f"{NAME}.png")
-    C.write_csv(out / "fig3_cycles.csv", ["stack", "cycle"] + list(next(iter(tables.values()))["cycles"][0])
-                if any(t["n"] for t in tables.values()) else ["stack", "cycle"],
-                [[lab, k + 1] + list(r.values()) for lab, tab in tables.items() for k, r in enumerate(tab["cycles"])])
+    C.write_csv(
+        out / "fig3_cycles.csv",
+        ["stack", "cycle"] + list(next(iter(tables.values()))["cycles"][0])
+        if any(t["n"] for t in tables.values())
+        else ["stack", "cycle"],
+        [[lab, k + 1] + list(r.values()) for lab, tab in tables.items() for k, r in enumerate(tab["cycles"])],
+    )
     comps = []
     for lab, key in ((ppo_label, "PPO"), ("PID", "PID")):
         if lab in tables:
             tab = tables[lab]
-            comps.append(C.comparison(f"{key} touchdown v_z", PAPER[key], list(tab["v_touchdown_mps"]), "m/s",
-                                      f"mean (SD), {tab['n']} cycles, at the {tab['touchdown_read']}", tol=0.3))
+            comps.append(
+                C.comparison(
+                    f"{key} touchdown v_z",
+                    PAPER[key],
+                    list(tab["v_touchdown_mps"]),
+                    "m/s",
+                    f"mean (SD), {tab['n']} cycles, at the {tab['touchdown_read']}",
+                    tol=0.3,
+                )
+            )
     if ppo_label in tables and "PID" in tables:
         r = (tables[ppo_label]["v_touchdown_mps"][0] / tables["PID"]["v_touchdown_mps"][0]) ** 2
         comps.append(C.comparison("touchdown kinetic-energy ratio PPO/PID", PAPER["energy_ratio"], r, ""))
-    C.write_result(out, NAME, NAME, argv, args, comps, {"stacks": tables, "paper": PAPER},
-                   {"height_m": HEIGHT, "init_pos": [0, 0, 1.0], "duration_s": duration, "t_start_s": t_start,
-                    "cycles": n, "seed": args.seed,
-                    "controllers": {lab: C.spec_label(C.spec_at(s, HEIGHT)) for lab, s in ((ppo_label, ppo),
-                                                                                            ("PID", "pid")) if s},
-                    "actuation": C.play_actuation_label()},
-                   notes=[note], figures=[f"{NAME}.png"], tables=[f"{NAME}.json", "fig3_cycles.csv"])
+    C.write_result(
+        out,
+        NAME,
+        NAME,
+        argv,
+        args,
+        comps,
+        {"stacks": tables, "paper": PAPER},
+        {
+            "height_m": HEIGHT,
+            "init_pos": [0, 0, 1.0],
+            "duration_s": duration,
+            "t_start_s": t_start,
+            "cycles": n,
+            "seed": args.seed,
+            "controllers": {lab: C.spec_label(C.spec_at(s, HEIGHT)) for lab, s in ((ppo_label, ppo), ("PID", "pid")) if s},
+            "actuation": C.play_actuation_label(),
+        },
+        notes=[note],
+        figures=[f"{NAME}.png"],
+        tables=[f"{NAME}.json", "fig3_cycles.csv"],
+    )
     return 0
 
 

@@ -46,9 +46,19 @@ def apex_stats(arrays: dict, heights, n_apex: int, t_start: float) -> list[dict]
         zs = np.asarray([a[1] for a in ap])
         fell = kf is not None
         m, s = C.mean_sd(zs)
-        rows.append({"height_m": h, "n": int(len(zs)), "apex_times_s": [a[0] for a in ap], "apexes_m": zs.tolist(),
-                     "mean_m": m, "sd_m": s, "signed_error_m": m - h, "fell": fell,
-                     "fell_at_s": None if kf is None else float(t[kf])})
+        rows.append(
+            {
+                "height_m": h,
+                "n": int(len(zs)),
+                "apex_times_s": [a[0] for a in ap],
+                "apexes_m": zs.tolist(),
+                "mean_m": m,
+                "sd_m": s,
+                "signed_error_m": m - h,
+                "fell": fell,
+                "fell_at_s": None if kf is None else float(t[kf]),
+            }
+        )
     return rows
 
 
@@ -57,8 +67,9 @@ def figure(results: dict, arrays: dict, path) -> None:
 
     plt = C.pyplot()
     labels = list(results)
-    fig, axes = plt.subplots(len(labels), len(HEIGHTS), figsize=(3.6 * len(HEIGHTS), 2.8 * len(labels)),
-                             squeeze=False, sharey=True)
+    fig, axes = plt.subplots(
+        len(labels), len(HEIGHTS), figsize=(3.6 * len(HEIGHTS), 2.8 * len(labels)), squeeze=False, sharey=True
+    )
     for r, lab in enumerate(labels):
         a = arrays[lab]
         t = a["t"]
@@ -71,8 +82,10 @@ def figure(results: dict, arrays: dict, path) -> None:
                 ax.axhline(m, color="r", lw=1.0)
                 ax.axhspan(m - s, m + s, color="r", alpha=0.15, lw=0)
             ax.axhline(row["height_m"], color="k", ls=":", lw=0.8)
-            ax.set_title(f"{lab}, command {row['height_m']:.1f} m: {row['mean_m']:.3f} +- {row['sd_m']:.3f} m "
-                         f"(n = {row['n']})", fontsize=8)
+            ax.set_title(
+                f"{lab}, command {row['height_m']:.1f} m: {row['mean_m']:.3f} +- {row['sd_m']:.3f} m " f"(n = {row['n']})",
+                fontsize=8,
+            )
             if j == 0:
                 ax.set_ylabel("z [m]")
             if r == len(labels) - 1:
@@ -87,6 +100,7 @@ def figure(results: dict, arrays: dict, path) -> None:
 
 # ---- the report's sentences -------------------------------------------------------------------
 
+
 def explain(r: dict, verdicts) -> list[str]:
     """The sentences REPORT.md prints under this result (``r``: its result file; ``verdicts``:
     the report's verdict rules, experiments/_explain.py)."""
@@ -98,16 +112,25 @@ def explain(r: dict, verdicts) -> list[str]:
         errs = ", ".join(f"{x['signed_error_m']:+.3f} m at {x['height_m']:.1f} m" for x in rows)
         within = [x for x in rows if E.ok(x["signed_error_m"]) and abs(x["signed_error_m"]) <= bound]
         worst = max(rows, key=lambda x: abs(x["signed_error_m"]) if E.ok(x["signed_error_m"]) else -1)
-        out.append(f"PPO's mean apex errors are {errs} (paper: every height within {bound:.3f} m); "
-                   f"{len(within)} of {len(rows)} heights are within {bound:.3f} m here"
-                   + ("." if len(within) == len(rows) else f", the worst at {worst['height_m']:.1f} m."))
+        out.append(
+            f"PPO's mean apex errors are {errs} (paper: every height within {bound:.3f} m); "
+            f"{len(within)} of {len(rows)} heights are within {bound:.3f} m here"
+            + ("." if len(within) == len(rows) else f", the worst at {worst['height_m']:.1f} m.")
+        )
     pe = E.ours(r, "PID max |mean apex error|")
     if E.ok(pe):
         fell = [f"{x['height_m']:.1f} m" for x in (r.get("data") or {}).get("stacks", {}).get("PID", []) if x.get("fell")]
-        out.append(f"For reference, the simulated PID's largest mean apex error is {pe:.3f} m"
-                   + (f"; it falls at {', '.join(fell)} (fewer than 20 apexes there)." if fell else "."))
-    ppo_fell = [f"{x['height_m']:.1f} m" for lab, rows in (r.get("data") or {}).get("stacks", {}).items()
-                if lab != "PID" for x in rows if x.get("fell")]
+        out.append(
+            f"For reference, the simulated PID's largest mean apex error is {pe:.3f} m"
+            + (f"; it falls at {', '.join(fell)} (fewer than 20 apexes there)." if fell else ".")
+        )
+    ppo_fell = [
+        f"{x['height_m']:.1f} m"
+        for lab, rows in (r.get("data") or {}).get("stacks", {}).items()
+        if lab != "PID"
+        for x in rows
+        if x.get("fell")
+    ]
     if ppo_fell:
         out.append(f"PPO falls during the 30 s record at {', '.join(ppo_fell)}: fewer than 20 apexes there.")
     return out
@@ -132,42 +155,91 @@ def main(argv=None) -> int:
     results, arrays = {}, {}
     for lab, spec in stacks:
         if spec.startswith("scripted"):  # the scripted stand-in takes its apex from the spec: one rollout per height
-            parts = [C.play_record(C.spec_at(spec, h), target[i], (0, 0, 1.0), duration, args.seed) for i, h in
-                     enumerate(HEIGHTS)]
-            a = {k: (np.concatenate([p[k] for p in parts], axis=1) if np.ndim(parts[0][k]) >= 2 else parts[0][k])
-                 for k in parts[0] if k != "meta"}
+            parts = [
+                C.play_record(C.spec_at(spec, h), target[i], (0, 0, 1.0), duration, args.seed) for i, h in enumerate(HEIGHTS)
+            ]
+            a = {
+                k: (np.concatenate([p[k] for p in parts], axis=1) if np.ndim(parts[0][k]) >= 2 else parts[0][k])
+                for k in parts[0]
+                if k != "meta"
+            }
         else:
             a = C.play_record(spec, target, (0.0, 0.0, 1.0), duration, args.seed, args.progress, lab)
         arrays[lab] = a
         results[lab] = apex_stats(a, HEIGHTS, n_apex, t_start)
         for r in results[lab]:
-            C.log(f"{lab:8s} {r['height_m']:.1f} m: {r['mean_m']:.3f} +- {r['sd_m']:.3f} m (n = {r['n']}), "
-                  f"error {r['signed_error_m']:+.3f} m")
+            C.log(
+                f"{lab:8s} {r['height_m']:.1f} m: {r['mean_m']:.3f} +- {r['sd_m']:.3f} m (n = {r['n']}), "
+                f"error {r['signed_error_m']:+.3f} m"
+            )
     figure(results, arrays, out / f"{NAME}.png")
-    C.write_csv(out / "fig4_apexes.csv", ["stack", "command_m", "k", "t_s", "apex_m"],
-                [[lab, r["height_m"], k + 1, ta, za] for lab, rs in results.items() for r in rs
-                 for k, (ta, za) in enumerate(zip(r["apex_times_s"], r["apexes_m"]))])
+    C.write_csv(
+        out / "fig4_apexes.csv",
+        ["stack", "command_m", "k", "t_s", "apex_m"],
+        [
+            [lab, r["height_m"], k + 1, ta, za]
+            for lab, rs in results.items()
+            for r in rs
+            for k, (ta, za) in enumerate(zip(r["apex_times_s"], r["apexes_m"]))
+        ],
+    )
     comps = []
     for lab, rs in results.items():
         if lab == "PID":
             continue
         for r in rs:
             pm, ps = PAPER[r["height_m"]]
-            comps.append(C.comparison(f"PPO apex at {r['height_m']:.1f} m, mean (SD)", [pm, ps],
-                                      [r["mean_m"], r["sd_m"]], "m", f"n = {r['n']}, signed error "
-                                      f"{r['signed_error_m']:+.3f} m (paper {pm - r['height_m']:+.3f})", tol=0.03))
-        comps.append(C.comparison("PPO max |mean apex error| over heights", PAPER_MAX_ERR,
-                                  float(np.nanmax([abs(r["signed_error_m"]) for r in rs])), "m",
-                                  "paper: every height within 0.055 m", bound="upper"))
+            comps.append(
+                C.comparison(
+                    f"PPO apex at {r['height_m']:.1f} m, mean (SD)",
+                    [pm, ps],
+                    [r["mean_m"], r["sd_m"]],
+                    "m",
+                    f"n = {r['n']}, signed error " f"{r['signed_error_m']:+.3f} m (paper {pm - r['height_m']:+.3f})",
+                    tol=0.03,
+                )
+            )
+        comps.append(
+            C.comparison(
+                "PPO max |mean apex error| over heights",
+                PAPER_MAX_ERR,
+                float(np.nanmax([abs(r["signed_error_m"]) for r in rs])),
+                "m",
+                "paper: every height within 0.055 m",
+                bound="upper",
+            )
+        )
     if "PID" in results:
-        comps.append(C.comparison("PID max |mean apex error| over heights (not in the paper)", None,
-                                  float(np.nanmax([abs(r["signed_error_m"]) for r in results["PID"]])), "m"))
-    C.write_result(out, NAME, NAME, argv, args, comps, {"stacks": results},
-                   {"heights_m": list(HEIGHTS), "init_pos": [0, 0, 1.0], "duration_s": duration, "t_start_s": t_start,
-                    "apexes_per_height": n_apex, "seed": args.seed,
-                    "controllers": {lab: C.spec_label(s) for lab, s in stacks},
-                    "actuation": C.play_actuation_label()},
-                   notes=[note], figures=[f"{NAME}.png"], tables=[f"{NAME}.json", "fig4_apexes.csv"])
+        comps.append(
+            C.comparison(
+                "PID max |mean apex error| over heights (not in the paper)",
+                None,
+                float(np.nanmax([abs(r["signed_error_m"]) for r in results["PID"]])),
+                "m",
+            )
+        )
+    C.write_result(
+        out,
+        NAME,
+        NAME,
+        argv,
+        args,
+        comps,
+        {"stacks": results},
+        {
+            "heights_m": list(HEIGHTS),
+            "init_pos": [0, 0, 1.0],
+            "duration_s": duration,
+            "t_start_s": t_start,
+            "apexes_per_height": n_apex,
+            "seed": args.seed,
+            "controllers": {lab: C.spec_label(s) for lab, s in stacks},
+            "actuation": C.play_actuation_label(),
+        },
+        notes=[note],
+        figures=[f"{NAME}.png"],
+        tables=[f"{NAME}.json", "fig4_apexes.csv"],
+    )
     return 0
 
 

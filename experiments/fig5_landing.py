@@ -54,26 +54,39 @@ def first_landing(arrays: dict, env: int, t_start: float):
     return float(t[k]), float(d[0]), float(d[1])
 
 
-def run_stack(spec: str, n: int, duration: float, seed: int, randomize: bool, t_start: float, show: bool,
-              label: str) -> dict:
+def run_stack(spec: str, n: int, duration: float, seed: int, randomize: bool, t_start: float, show: bool, label: str) -> dict:
     from warphop import metrics
     from warphop.rl.evaluate import evaluate
 
     out = {}
     for i, h in enumerate(HEIGHTS):
-        arrays, _ = evaluate(C.spec_at(spec, h), heights=(h,), per_height=n, seed=seed + 1000 * i, duration=duration,
-                             randomize=randomize, progress=C.progress(show, f"{label} {h:.1f} m"))
+        arrays, _ = evaluate(
+            C.spec_at(spec, h),
+            heights=(h,),
+            per_height=n,
+            seed=seed + 1000 * i,
+            duration=duration,
+            randomize=randomize,
+            progress=C.progress(show, f"{label} {h:.1f} m"),
+        )
         trials = []
         for e in range(n):
             fl = metrics.fell(arrays["p"][:, e, 2], arrays["q"][:, e])
             r = first_landing(arrays, e, t_start)
             if r is None:
-                trials.append({"env": e, "t_s": None, "dx_m": None, "dy_m": None, "error_m": None,
-                               "fell": fl is not None})
+                trials.append({"env": e, "t_s": None, "dx_m": None, "dy_m": None, "error_m": None, "fell": fl is not None})
                 continue
             t, dx, dy = r
-            trials.append({"env": e, "t_s": t, "dx_m": dx, "dy_m": dy, "error_m": (dx * dx + dy * dy) ** 0.5,
-                           "fell": fl is not None and arrays["t"][fl] <= t})
+            trials.append(
+                {
+                    "env": e,
+                    "t_s": t,
+                    "dx_m": dx,
+                    "dy_m": dy,
+                    "error_m": (dx * dx + dy * dy) ** 0.5,
+                    "fell": fl is not None and arrays["t"][fl] <= t,
+                }
+            )
         out[f"{h:.1f}"] = trials
     return out
 
@@ -83,11 +96,25 @@ def summary(trials: list[dict]) -> dict:
 
     e = np.asarray([t["error_m"] for t in trials if t["error_m"] is not None], np.float64)
     if not len(e):
-        return {"n": 0, "median_m": float("nan"), "q1_m": float("nan"), "q3_m": float("nan"), "max_m": float("nan"),
-                "frac_below_0.10": float("nan"), "missing": len(trials)}
-    return {"n": int(len(e)), "median_m": float(np.median(e)), "q1_m": float(np.percentile(e, 25)),
-            "q3_m": float(np.percentile(e, 75)), "max_m": float(e.max()), "mean_m": float(e.mean()),
-            "frac_below_0.10": float(np.mean(e <= 0.10)), "missing": len(trials) - int(len(e))}
+        return {
+            "n": 0,
+            "median_m": float("nan"),
+            "q1_m": float("nan"),
+            "q3_m": float("nan"),
+            "max_m": float("nan"),
+            "frac_below_0.10": float("nan"),
+            "missing": len(trials),
+        }
+    return {
+        "n": int(len(e)),
+        "median_m": float(np.median(e)),
+        "q1_m": float(np.percentile(e, 25)),
+        "q3_m": float(np.percentile(e, 75)),
+        "max_m": float(e.max()),
+        "mean_m": float(e.mean()),
+        "frac_below_0.10": float(np.mean(e <= 0.10)),
+        "missing": len(trials) - int(len(e)),
+    }
 
 
 def figures(res: dict, out) -> None:
@@ -148,6 +175,7 @@ def figures(res: dict, out) -> None:
 
 # ---- the report's sentences -------------------------------------------------------------------
 
+
 def explain(r: dict, verdicts) -> list[str]:
     """The sentences REPORT.md prints under this result (``r``: its result file; ``verdicts``:
     the report's verdict rules, experiments/_explain.py)."""
@@ -160,13 +188,16 @@ def explain(r: dict, verdicts) -> list[str]:
         paper_better = sum(E.first(a["paper"]) < E.first(b["paper"]) for a, b in zip(ppo, pid))
         lo = lambda cs: min(c["ours"] for c in cs)  # noqa: E731
         hi = lambda cs: max(c["ours"] for c in cs)  # noqa: E731
-        out.append(f"PPO's median landing error is below the PID's at {better} of {len(ppo)} heights (paper: "
-                   f"{paper_better} of {len(ppo)}); here PPO's medians are {lo(ppo):.3f}-{hi(ppo):.3f} m and the PID's "
-                   f"{lo(pid):.3f}-{hi(pid):.3f} m. "
-                   + ("The ordering agrees with the paper." if better == paper_better else
-                      "The ordering disagrees with the paper."))
-    out.append("Trial-to-trial spread comes from the training's actuation randomisation and observation noise, a "
-               "stand-in for the hardware's; both stacks see identical draws (paired boxes).")
+        out.append(
+            f"PPO's median landing error is below the PID's at {better} of {len(ppo)} heights (paper: "
+            f"{paper_better} of {len(ppo)}); here PPO's medians are {lo(ppo):.3f}-{hi(ppo):.3f} m and the PID's "
+            f"{lo(pid):.3f}-{hi(pid):.3f} m. "
+            + ("The ordering agrees with the paper." if better == paper_better else "The ordering disagrees with the paper.")
+        )
+    out.append(
+        "Trial-to-trial spread comes from the training's actuation randomisation and observation noise, a "
+        "stand-in for the hardware's; both stacks see identical draws (paired boxes)."
+    )
     return out
 
 
@@ -188,35 +219,80 @@ def main(argv=None) -> int:
         res[lab] = run_stack(spec, n, duration, args.seed, not args.nominal, t_start, args.progress, lab)
     summ = {lab: {h: summary(tr) for h, tr in r.items()} for lab, r in res.items()}
     for lab, s in summ.items():
-        C.log(f"{lab:8s} " + "  ".join(f"{h} m: median {v['median_m']:.3f} (max {v['max_m']:.3f}, n {v['n']})"
-                                       for h, v in s.items()))
+        C.log(
+            f"{lab:8s} "
+            + "  ".join(f"{h} m: median {v['median_m']:.3f} (max {v['max_m']:.3f}, n {v['n']})" for h, v in s.items())
+        )
     figures(res, out)
-    C.write_csv(out / "fig5_landings.csv", ["stack", "command_m", "trial", "t_s", "dx_m", "dy_m", "error_m", "fell"],
-                [[lab, h, t["env"], t["t_s"], t["dx_m"], t["dy_m"], t["error_m"], t["fell"]]
-                 for lab, r in res.items() for h, tr in r.items() for t in tr])
+    C.write_csv(
+        out / "fig5_landings.csv",
+        ["stack", "command_m", "trial", "t_s", "dx_m", "dy_m", "error_m", "fell"],
+        [
+            [lab, h, t["env"], t["t_s"], t["dx_m"], t["dy_m"], t["error_m"], t["fell"]]
+            for lab, r in res.items()
+            for h, tr in r.items()
+            for t in tr
+        ],
+    )
     comps = []
     for h in HEIGHTS:
         key = f"{h:.1f}"
         pid_p, ppo_p = PAPER_MEDIANS[h]
         if "PID" in summ:
-            comps.append(C.comparison(f"PID median landing error at {key} m", pid_p, summ["PID"][key]["median_m"], "m",
-                                      f"n = {summ['PID'][key]['n']}, max {summ['PID'][key]['max_m']:.3f} m",
-                                      tol=0.03))
+            comps.append(
+                C.comparison(
+                    f"PID median landing error at {key} m",
+                    pid_p,
+                    summ["PID"][key]["median_m"],
+                    "m",
+                    f"n = {summ['PID'][key]['n']}, max {summ['PID'][key]['max_m']:.3f} m",
+                    tol=0.03,
+                )
+            )
         if ppo_label in summ:
-            comps.append(C.comparison(f"PPO median landing error at {key} m", ppo_p, summ[ppo_label][key]["median_m"],
-                                      "m", f"n = {summ[ppo_label][key]['n']}, max {summ[ppo_label][key]['max_m']:.3f} m",
-                                      tol=0.03))
+            comps.append(
+                C.comparison(
+                    f"PPO median landing error at {key} m",
+                    ppo_p,
+                    summ[ppo_label][key]["median_m"],
+                    "m",
+                    f"n = {summ[ppo_label][key]['n']}, max {summ[ppo_label][key]['max_m']:.3f} m",
+                    tol=0.03,
+                )
+            )
     if "PID" in summ:
-        comps.append(C.comparison("PID largest landing error", 0.40,
-                                  max((v["max_m"] for v in summ["PID"].values()), default=float("nan")), "m",
-                                  "paper: 'errors up to 0.40 m'", tol=0.1))
-    C.write_result(out, NAME, NAME, argv, args, comps, {"summary": summ, "trials": res},
-                   {"heights_m": list(HEIGHTS), "trials_per_height": n, "duration_s": duration,
-                    "t_start_s": t_start, "seed": args.seed, "randomize_actuation": not args.nominal,
-                    "init": "rest at (0, 0, z0), z0 ~ U[0.8, 1.5] m (seeded, paired across stacks)",
-                    "controllers": {lab: C.spec_label(s) for lab, s in stacks}},
-                   notes=[note], figures=["fig5_landing.png", "fig6_landing_error.png"],
-                   tables=[f"{NAME}.json", "fig5_landings.csv"])
+        comps.append(
+            C.comparison(
+                "PID largest landing error",
+                0.40,
+                max((v["max_m"] for v in summ["PID"].values()), default=float("nan")),
+                "m",
+                "paper: 'errors up to 0.40 m'",
+                tol=0.1,
+            )
+        )
+    C.write_result(
+        out,
+        NAME,
+        NAME,
+        argv,
+        args,
+        comps,
+        {"summary": summ, "trials": res},
+        {
+            "heights_m": list(HEIGHTS),
+            "trials_per_height": n,
+            "duration_s": duration,
+            "t_start_s": t_start,
+            "seed": args.seed,
+            "randomize_actuation": not args.nominal,
+            "init": "rest at (0, 0, z0), z0 ~ U[0.8, 1.5] m (seeded, paired across stacks)",
+            "controllers": {lab: C.spec_label(s) for lab, s in stacks},
+        },
+        notes=[note],
+        figures=["fig5_landing.png", "fig6_landing_error.png"],
+        tables=[f"{NAME}.json", "fig5_landings.csv"],
+    )
     return 0
 
 

@@ -45,8 +45,13 @@ import _common as C
 import _explain as E
 
 NAME = "fig7_endurance"
-PAPER = {"ppo-hop": {"min": 18.16, "end_v": 2.24}, "pid-hop": {"min": 11.49, "end_v": 3.34},
-         "pid-hover": {"min": 3.58, "end_v": 3.45}, "ratio_ppo_pid": 1.58, "ratio_pidhop_hover": 5.07}
+PAPER = {
+    "ppo-hop": {"min": 18.16, "end_v": 2.24},
+    "pid-hop": {"min": 11.49, "end_v": 3.34},
+    "pid-hover": {"min": 3.58, "end_v": 3.45},
+    "ratio_ppo_pid": 1.58,
+    "ratio_pidhop_hover": 5.07,
+}
 CONDITIONS = ("ppo-hop", "pid-hop", "pid-hover")
 HOP_HEIGHT = 1.2
 HOVER_HEIGHT = 1.0
@@ -165,8 +170,13 @@ def endurance(condition: str, spec: str | None, soc0: float, max_s: float, seed:
     win = max(int(round(ENVELOPE_S / dt)), 1)
     m = n // win
     V = log["v"][: m * win].reshape(m, win)
-    env = {"window_s": ENVELOPE_S, "t_min": ((np.arange(m) + 1) * win * dt / 60.0).tolist(),
-           "v_upper": V.max(1).tolist(), "v_lower": V.min(1).tolist(), "v_mean": V.mean(1).tolist()}
+    env = {
+        "window_s": ENVELOPE_S,
+        "t_min": ((np.arange(m) + 1) * win * dt / 60.0).tolist(),
+        "v_upper": V.max(1).tolist(),
+        "v_lower": V.min(1).tolist(),
+        "v_mean": V.mean(1).tolist(),
+    }
     env["v_mid"] = [(a + b) / 2 for a, b in zip(env["v_upper"], env["v_lower"])]
     sec = max(int(round(1.0 / dt)), 1)
     k1 = n // sec
@@ -174,15 +184,24 @@ def endurance(condition: str, spec: str | None, soc0: float, max_s: float, seed:
     cut = np.nonzero(v1 < plant.spec.cutoff_voltage)[0]
     t_end = t_fail if t_fail is not None else n * dt
     k_end = max(int(round(t_end / dt)), 1)
-    last = log["v"][max(k_end - win, 0): k_end]  # the last envelope window before failure
-    return {"condition": condition, "controller": "pid-hover (experiments/_hover.py)" if hover else C.spec_label(
-        C.spec_at(spec, HOP_HEIGHT)), "command_z_m": z_cmd, "soc0": soc0, "failed": t_fail is not None,
-        "reason": reason, "endurance_min": t_end / 60.0,
+    last = log["v"][max(k_end - win, 0) : k_end]  # the last envelope window before failure
+    return {
+        "condition": condition,
+        "controller": "pid-hover (experiments/_hover.py)" if hover else C.spec_label(C.spec_at(spec, HOP_HEIGHT)),
+        "command_z_m": z_cmd,
+        "soc0": soc0,
+        "failed": t_fail is not None,
+        "reason": reason,
+        "endurance_min": t_end / 60.0,
         "end_voltage_v": float(0.5 * (last.max() + last.min())) if len(last) else None,
-        "cutoff_3v_min": float((cut[0] + 1) / 60.0) if len(cut) else None, "final_soc": float(log["soc"][-1]) if n else soc0,
+        "cutoff_3v_min": float((cut[0] + 1) / 60.0) if len(cut) else None,
+        "final_soc": float(log["soc"][-1]) if n else soc0,
         "mean_power_w": float(log["p"].mean()) if n else None,
-        "energy_wh": float(log["p"].sum() * dt / 3600.0), "thrust_derating_final": float(log["d"][-1]) if n else 1.0,
-        "simulated_s": n * dt, "envelope": env}
+        "energy_wh": float(log["p"].sum() * dt / 3600.0),
+        "thrust_derating_final": float(log["d"][-1]) if n else 1.0,
+        "simulated_s": n * dt,
+        "envelope": env,
+    }
 
 
 def figure(rows: dict, cutoff: float, path) -> None:
@@ -194,14 +213,18 @@ def figure(rows: dict, cutoff: float, path) -> None:
         if not e["t_min"]:
             continue
         ax.fill_between(e["t_min"], e["v_lower"], e["v_upper"], color=cols.get(c, "C3"), alpha=0.2, lw=0)
-        ax.plot(e["t_min"], e["v_mid"], color=cols.get(c, "C3"), lw=1.2,
-                label=f"{c}: {r['endurance_min']:.2f} min, end {r['end_voltage_v']:.2f} V ({r['reason'].split(' (')[0]})")
+        ax.plot(
+            e["t_min"],
+            e["v_mid"],
+            color=cols.get(c, "C3"),
+            lw=1.2,
+            label=f"{c}: {r['endurance_min']:.2f} min, end {r['end_voltage_v']:.2f} V ({r['reason'].split(' (')[0]})",
+        )
         ax.plot([r["endurance_min"]], [r["end_voltage_v"]], "x", color=cols.get(c, "C3"), ms=9, mew=2)
     ax.axhline(cutoff, color="k", ls="--", lw=0.8, label=f"{cutoff:.2f} V reference")
     ax.set_xlabel("time [min] (simulated)")
     ax.set_ylabel("battery terminal voltage [V]")
-    ax.set_title("Endurance from full charge to physical failure (band: 5 s voltage envelope; line: its midpoint)",
-                 fontsize=9)
+    ax.set_title("Endurance from full charge to physical failure (band: 5 s voltage envelope; line: its midpoint)", fontsize=9)
     ax.legend(fontsize=7, loc="lower left")
     fig.tight_layout()
     fig.savefig(path, dpi=120)
@@ -209,6 +232,7 @@ def figure(rows: dict, cutoff: float, path) -> None:
 
 
 # ---- the report's sentences -------------------------------------------------------------------
+
 
 def _ocv_range():
     """(min, max) of the plant's open-circuit voltage table [V], None without a plant spec."""
@@ -239,40 +263,51 @@ def explain(r: dict, verdicts) -> list[str]:
     for c, lab in (("pid-hover", "PID hovering"), ("pid-hop", "PID hopping"), ("ppo-hop", "PPO hopping")):
         if c in d:
             x = d[c]
-            out.append(f"{lab}: {x['endurance_min']:.2f} min, {x['reason']}, {x['mean_power_w']:.1f} W mean, "
-                       f"{x['energy_wh']:.2f} Wh delivered, final soc {x['final_soc']:.3f}.")
+            out.append(
+                f"{lab}: {x['endurance_min']:.2f} min, {x['reason']}, {x['mean_power_w']:.1f} W mean, "
+                f"{x['energy_wh']:.2f} Wh delivered, final soc {x['final_soc']:.3f}."
+            )
     if "ppo-hop" in d and "pid-hop" in d and not d["ppo-hop"]["reason"].startswith("battery"):
         e, pw = d["pid-hop"]["energy_wh"], d["ppo-hop"]["mean_power_w"]
         if E.ok(e, pw) and pw > 0:
-            out.append(f"PPO's run ended with soc {d['ppo-hop']['final_soc']:.3f} left, not by the battery (reason: "
-                       f"{d['ppo-hop']['reason']}): the {e:.2f} Wh the PID-hop run delivered would carry PPO's "
-                       f"{pw:.1f} W for {60 * e / pw:.1f} min.")
+            out.append(
+                f"PPO's run ended with soc {d['ppo-hop']['final_soc']:.3f} left, not by the battery (reason: "
+                f"{d['ppo-hop']['reason']}): the {e:.2f} Wh the PID-hop run delivered would carry PPO's "
+                f"{pw:.1f} W for {60 * e / pw:.1f} min."
+            )
     cap = (r.get("config") or {}).get("battery_wh")
     ph = E.paper(r, "pid-hop endurance")
     if E.ok(cap) and E.ok(ph):
         th = PAPER_PID_HOP_W * ph / 60
         if abs(cap - th) <= 0.02 * th:
             hover = _calibration().get("hover_u0.669", {}).get("power_w")
-            pred = [c["quantity"] for c in r.get("comparisons", [])
-                    if c["paper"] is not None and verdicts.kind(c) != "calibrated"]
-            calib = [c["quantity"] for c in r.get("comparisons", [])
-                     if c["paper"] is not None and verdicts.kind(c) == "calibrated"]
-            out.append(f"The battery's {cap:g} Wh is the paper's PID-hop cycle power times its endurance "
-                       f"({PAPER_PID_HOP_W} W x {ph:g} min = {th:.2f} Wh)"
-                       + (f", and the plant draws {hover:.1f} W at hover by calibration (docs/power.md)" if E.ok(hover)
-                          else "")
-                       + f", so the rows {E.and_(calib)} restate the calibration and read \"calibrated\"; the rows "
-                         f"that test the model are {E.and_(pred)}.")
+            pred = [
+                c["quantity"] for c in r.get("comparisons", []) if c["paper"] is not None and verdicts.kind(c) != "calibrated"
+            ]
+            calib = [
+                c["quantity"] for c in r.get("comparisons", []) if c["paper"] is not None and verdicts.kind(c) == "calibrated"
+            ]
+            out.append(
+                f"The battery's {cap:g} Wh is the paper's PID-hop cycle power times its endurance "
+                f"({PAPER_PID_HOP_W} W x {ph:g} min = {th:.2f} Wh)"
+                + (f", and the plant draws {hover:.1f} W at hover by calibration (docs/power.md)" if E.ok(hover) else "")
+                + f', so the rows {E.and_(calib)} restate the calibration and read "calibrated"; the rows '
+                f"that test the model are {E.and_(pred)}."
+            )
     x = d.get("pid-hop", {})
     if E.ok(cap, x.get("mean_power_w"), x.get("endurance_min")) and x["mean_power_w"] > 0:
-        out.append(f"The battery's {cap:g} Wh would carry the simulated PID's {x['mean_power_w']:.1f} W for "
-                   f"{60 * cap / x['mean_power_w']:.1f} min; its run ended after {x['endurance_min']:.2f} min at soc "
-                   f"{x['final_soc']:.3f} (reason: {x['reason']}).")
+        out.append(
+            f"The battery's {cap:g} Wh would carry the simulated PID's {x['mean_power_w']:.1f} W for "
+            f"{60 * cap / x['mean_power_w']:.1f} min; its run ended after {x['endurance_min']:.2f} min at soc "
+            f"{x['final_soc']:.3f} (reason: {x['reason']})."
+        )
     ocv = _ocv_range()
     if ocv:
-        out.append(f"The plant's open-circuit voltage table spans {ocv[0]:.2f}-{ocv[1]:.2f} V; a terminal voltage below "
-                   f"{ocv[0]:.2f} V is the internal-resistance sag under load. The paper's end voltages come from single "
-                   "hardware runs.")
+        out.append(
+            f"The plant's open-circuit voltage table spans {ocv[0]:.2f}-{ocv[1]:.2f} V; a terminal voltage below "
+            f"{ocv[0]:.2f} V is the internal-resistance sag under load. The paper's end voltages come from single "
+            "hardware runs."
+        )
     return out
 
 
@@ -281,8 +316,9 @@ def main(argv=None) -> int:
     ap = C.parser(NAME, __doc__)
     ap.add_argument("--conditions", default=",".join(CONDITIONS), help="comma-separated subset of %(default)s")
     ap.add_argument("--soc0", type=float, default=None, help="initial state of charge (default 1, --test 0.01)")
-    ap.add_argument("--max-min", type=float, default=None,
-                    help="simulated minutes at most per condition (default 40, --test 0.33)")
+    ap.add_argument(
+        "--max-min", type=float, default=None, help="simulated minutes at most per condition (default 40, --test 0.33)"
+    )
     args = ap.parse_args(argv)
     out = C.setup(args)
     from warphop.power.plant import load_plant_spec
@@ -299,8 +335,10 @@ def main(argv=None) -> int:
             continue
         r = endurance(c, spec, soc0, max_s, args.seed, args.progress)
         rows[c] = r
-        C.log(f"{c:9s} {r['endurance_min']:.2f} min ({r['reason']}), end {r['end_voltage_v']:.2f} V, "
-              f"mean {r['mean_power_w']:.1f} W, {r['energy_wh']:.2f} Wh, thrust derating {r['thrust_derating_final']:.3f}")
+        C.log(
+            f"{c:9s} {r['endurance_min']:.2f} min ({r['reason']}), end {r['end_voltage_v']:.2f} V, "
+            f"mean {r['mean_power_w']:.1f} W, {r['energy_wh']:.2f} Wh, thrust derating {r['thrust_derating_final']:.3f}"
+        )
     cutoff = load_plant_spec().cutoff_voltage
     figure(rows, cutoff, out / f"{NAME}.png")
     csv_rows = []
@@ -311,22 +349,59 @@ def main(argv=None) -> int:
     comps = []
     for c, r in rows.items():
         comps.append(C.comparison(f"{c} endurance", PAPER[c]["min"], r["endurance_min"], "min", r["reason"]))
-        comps.append(C.comparison(f"{c} end voltage", PAPER[c]["end_v"], r["end_voltage_v"], "V",
-                                  f"mean {r['mean_power_w']:.1f} W, final soc {r['final_soc']:.3f}", tol=0.15))
+        comps.append(
+            C.comparison(
+                f"{c} end voltage",
+                PAPER[c]["end_v"],
+                r["end_voltage_v"],
+                "V",
+                f"mean {r['mean_power_w']:.1f} W, final soc {r['final_soc']:.3f}",
+                tol=0.15,
+            )
+        )
     if "ppo-hop" in rows and "pid-hop" in rows:
-        comps.append(C.comparison("endurance ratio PPO hop / PID hop", PAPER["ratio_ppo_pid"],
-                                  rows["ppo-hop"]["endurance_min"] / rows["pid-hop"]["endurance_min"], ""))
+        comps.append(
+            C.comparison(
+                "endurance ratio PPO hop / PID hop",
+                PAPER["ratio_ppo_pid"],
+                rows["ppo-hop"]["endurance_min"] / rows["pid-hop"]["endurance_min"],
+                "",
+            )
+        )
     if "pid-hop" in rows and "pid-hover" in rows:
-        comps.append(C.comparison("endurance ratio PID hop / PID hover", PAPER["ratio_pidhop_hover"],
-                                  rows["pid-hop"]["endurance_min"] / rows["pid-hover"]["endurance_min"], ""))
-    C.write_result(out, NAME, NAME, argv, args, comps, {"conditions": rows},
-                   {"soc0": soc0, "max_simulated_s": max_s, "seed": args.seed, "hop_command_m": HOP_HEIGHT,
-                    "hover_command_m": HOVER_HEIGHT, "apex_tol_m": APEX_TOL, "hop_gap_s": HOP_GAP_S,
-                    "hover_band_s": HOVER_BAND_S, "derating": "eta_F = eta_tau = T_ss(0.669, 1) / T_ss(0.669, soc), "
-                                                              f"every {DERATE_EVERY_S} s",
-                    "battery_wh": load_plant_spec().battery_capacity_wh,
-                    "actuation": C.play_actuation_label(effectiveness=False)},
-                   notes=[note], figures=[f"{NAME}.png"], tables=[f"{NAME}.json", "fig7_voltage.csv"])
+        comps.append(
+            C.comparison(
+                "endurance ratio PID hop / PID hover",
+                PAPER["ratio_pidhop_hover"],
+                rows["pid-hop"]["endurance_min"] / rows["pid-hover"]["endurance_min"],
+                "",
+            )
+        )
+    C.write_result(
+        out,
+        NAME,
+        NAME,
+        argv,
+        args,
+        comps,
+        {"conditions": rows},
+        {
+            "soc0": soc0,
+            "max_simulated_s": max_s,
+            "seed": args.seed,
+            "hop_command_m": HOP_HEIGHT,
+            "hover_command_m": HOVER_HEIGHT,
+            "apex_tol_m": APEX_TOL,
+            "hop_gap_s": HOP_GAP_S,
+            "hover_band_s": HOVER_BAND_S,
+            "derating": "eta_F = eta_tau = T_ss(0.669, 1) / T_ss(0.669, soc), " f"every {DERATE_EVERY_S} s",
+            "battery_wh": load_plant_spec().battery_capacity_wh,
+            "actuation": C.play_actuation_label(effectiveness=False),
+        },
+        notes=[note],
+        figures=[f"{NAME}.png"],
+        tables=[f"{NAME}.json", "fig7_voltage.csv"],
+    )
     return 0
 
 

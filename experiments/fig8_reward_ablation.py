@@ -44,8 +44,12 @@ def figure(results: list[dict], seeds, path, show_seed: int) -> None:
     plt = C.pyplot()
     variants = list(dict.fromkeys(r["variant"] for r in results))
     drift = any(r.get("checkpoints") for r in results)
-    fig, axs = plt.subplots(3 if drift else 2, 1, figsize=(8.0, 9.2 if drift else 6.4),
-                            gridspec_kw={"height_ratios": [1.3, 1, 1] if drift else [1.3, 1]})
+    fig, axs = plt.subplots(
+        3 if drift else 2,
+        1,
+        figsize=(8.0, 9.2 if drift else 6.4),
+        gridspec_kw={"height_ratios": [1.3, 1, 1] if drift else [1.3, 1]},
+    )
     ax, bx = axs[0], axs[1]
     for i, v in enumerate(variants):
         r = next((r for r in results if r["variant"] == v and r["seed"] == show_seed), None)
@@ -75,14 +79,27 @@ def figure(results: list[dict], seeds, path, show_seed: int) -> None:
     bx.set_ylabel("Delta z_steady = P95 - P5 [m]")
     bx.set_yscale("symlog", linthresh=0.01)
     bx.set_ylim(bottom=0)
-    bx.set_title("Final policies per seed (labelled; x: fell during the 15 s); black: median; red dashed: paper median",
-                 fontsize=9)
+    bx.set_title(
+        "Final policies per seed (labelled; x: fell during the 15 s); black: median; red dashed: paper median", fontsize=9
+    )
     if drift:
         cx = axs[2]
         for i, v in enumerate(variants):
             its = sorted({c["iteration"] for r in results if r["variant"] == v for c in r.get("checkpoints", [])})
-            med = [float(np.nanmedian([c["dz_steady_m"] for r in results if r["variant"] == v
-                                       for c in r.get("checkpoints", []) if c["iteration"] == it])) for it in its]
+            med = [
+                float(
+                    np.nanmedian(
+                        [
+                            c["dz_steady_m"]
+                            for r in results
+                            if r["variant"] == v
+                            for c in r.get("checkpoints", [])
+                            if c["iteration"] == it
+                        ]
+                    )
+                )
+                for it in its
+            ]
             fin = [r for r in results if r["variant"] == v]
             if fin:
                 its = its + [fin[0]["training_record"]["iterations"]]
@@ -100,6 +117,7 @@ def figure(results: list[dict], seeds, path, show_seed: int) -> None:
 
 
 # ---- the report's sentences -------------------------------------------------------------------
+
 
 def _all_fell(data: dict) -> bool:
     falls, runs = data.get("falls", {}), data.get("runs", [])
@@ -124,50 +142,68 @@ def explain(r: dict, verdicts) -> list[str]:
     m = data.get("medians_m", {})
     if m:
         s = ", ".join(f"{k} {v:.3g} m" for k, v in m.items())
-        out.append(f"Median Delta z_steady: {s} (paper: full {E.paper(r, 'Full'):.3g}, no_energy {E.paper(r, 'No Energy'):.3g}, "
-                   f"no_efficiency {E.paper(r, 'No Efficiency'):.3g} m).")
+        out.append(
+            f"Median Delta z_steady: {s} (paper: full {E.paper(r, 'Full'):.3g}, no_energy {E.paper(r, 'No Energy'):.3g}, "
+            f"no_efficiency {E.paper(r, 'No Efficiency'):.3g} m)."
+        )
     vals = [v for v in m.values() if E.ok(v)]
     start = (data.get("medians_by_iteration_m", {}).get("full") or {}).get("0")
     spread = _seed_spread(data)
     if len(vals) == len(m) >= 2 and spread:
         between = max(vals) - min(vals)
         within = max(hi - lo for lo, hi in spread.values())
-        out.append(f"The variants' medians span {between:.3f} m; the seeds of one variant span up to {within:.3f} m. "
-                   + ("The variants do not differ beyond the spread over seeds, so these runs show no effect of the "
-                      "reward modules." if between <= within else
-                      "The variants differ by more than the spread over seeds."))
+        out.append(
+            f"The variants' medians span {between:.3f} m; the seeds of one variant span up to {within:.3f} m. "
+            + (
+                "The variants do not differ beyond the spread over seeds, so these runs show no effect of the " "reward modules."
+                if between <= within
+                else "The variants differ by more than the spread over seeds."
+            )
+        )
     if len(vals) == len(m) >= 2 and E.ok(start) and max(vals + [start]) <= 1.1 * min(vals + [start]):
-        out.append(f"Every variant's median is within 10 % of the behaviour-cloned start ({start:.3g} m at iteration 0): "
-                   f"the Full row, which {verdicts.phrase('Full median')}, measures the cloned PID's hop.")
+        out.append(
+            f"Every variant's median is within 10 % of the behaviour-cloned start ({start:.3g} m at iteration 0): "
+            f"the Full row, which {verdicts.phrase('Full median')}, measures the cloned PID's hop."
+        )
     falls, runs = data.get("falls", {}), data.get("runs", [])
     n = {v: sum(x["variant"] == v for x in runs) for v in falls} if falls and runs else {}
     if n:
-        out.append("Final policies that fall within the 15 s evaluation: "
-                   + ", ".join(f"{v} {k}/{n[v]}" for v, k in falls.items()) + "."
-                   + (" Every final policy falls, so these excursions measure crashes, not gaits." if _all_fell(data)
-                      else ""))
+        out.append(
+            "Final policies that fall within the 15 s evaluation: "
+            + ", ".join(f"{v} {k}/{n[v]}" for v, k in falls.items())
+            + "."
+            + (" Every final policy falls, so these excursions measure crashes, not gaits." if _all_fell(data) else "")
+        )
     by_it = data.get("medians_by_iteration_m", {})
     if any(by_it.values()):
         parts = []
         for v, d in by_it.items():
             if d:
                 fi = data.get("falls_by_iteration", {}).get(v, {})
-                parts.append(f"{v}: " + ", ".join(f"it {k}: {x:.3g} m" + (f" ({fi[k]} fell)" if k in fi else "")
-                                                  for k, x in d.items()))
-        out.append("Median Delta z_steady of the intermediate checkpoints (iteration 0 is the behaviour-cloned start): "
-                   + "; ".join(parts) + ".")
+                parts.append(
+                    f"{v}: " + ", ".join(f"it {k}: {x:.3g} m" + (f" ({fi[k]} fell)" if k in fi else "") for k, x in d.items())
+                )
+        out.append(
+            "Median Delta z_steady of the intermediate checkpoints (iteration 0 is the behaviour-cloned start): "
+            + "; ".join(parts)
+            + "."
+        )
         first = {}
         for v, fi in data.get("falls_by_iteration", {}).items():
             bad = [int(k) for k, c in fi.items() if c > n.get(v, 1) / 2] if n else []
             first[v] = min(bad) if bad else None
         if first and len(set(first.values())) == 1 and None not in first.values():
-            out.append(f"Most seeds of every variant crash from iteration {next(iter(first.values()))} on, under all "
-                       "three rewards alike.")
+            out.append(
+                f"Most seeds of every variant crash from iteration {next(iter(first.values()))} on, under all "
+                "three rewards alike."
+            )
     cfg = r.get("config", {})
-    out.append(f"Scale: preset `{cfg.get('preset')}` with overrides {json.dumps(cfg.get('overrides', {}))}, "
-               f"{E.iterations(r)}, seeds {cfg.get('seeds')}, backend {cfg.get('backend')}. Every variant starts from "
-               "the same behaviour-cloned PID hopper; the paper trains each variant from scratch (262 M transitions), "
-               "so these runs do not test the paper's contrast between the variants.")
+    out.append(
+        f"Scale: preset `{cfg.get('preset')}` with overrides {json.dumps(cfg.get('overrides', {}))}, "
+        f"{E.iterations(r)}, seeds {cfg.get('seeds')}, backend {cfg.get('backend')}. Every variant starts from "
+        "the same behaviour-cloned PID hopper; the paper trains each variant from scratch (262 M transitions), "
+        "so these runs do not test the paper's contrast between the variants."
+    )
     return out
 
 
@@ -176,11 +212,14 @@ def main(argv=None) -> int:
     ap = C.parser(NAME, __doc__)
     A.add_sweep_options(ap, "out/experiments/ablation_runs")
     ap.add_argument("--variants", default=",".join(VARIANTS), help="comma-separated (default %(default)s)")
-    ap.add_argument("--checkpoints", default=None,
-                    help="also evaluate these saved iterations (model_<it>.pt) to show how each reward moves the policy "
-                         "during training (default 0,10,20: the cpu preset saves every 5th of its 30; --test 0; "
-                         "'none' for the final "
-                         "policy only)")
+    ap.add_argument(
+        "--checkpoints",
+        default=None,
+        help="also evaluate these saved iterations (model_<it>.pt) to show how each reward moves the policy "
+        "during training (default 0,10,20: the cpu preset saves every 5th of its 30; --test 0; "
+        "'none' for the final "
+        "policy only)",
+    )
     args = ap.parse_args(argv)
     out = C.setup(args)
     import numpy as np
@@ -190,23 +229,38 @@ def main(argv=None) -> int:
     duration = 3.0 if args.test else A.ABLATION_PROTOCOL["duration"]
     ck = args.checkpoints or ("0" if args.test else "0,10,20")
     checkpoints = [] if ck == "none" else [int(x) for x in ck.split(",") if x.strip()]
-    jobs = A.make_jobs(variants, seeds, args.runs_dir, args.preset, overrides, args.seed, duration, args.threads,
-                       args.retrain, checkpoints)
+    jobs = A.make_jobs(
+        variants, seeds, args.runs_dir, args.preset, overrides, args.seed, duration, args.threads, args.retrain, checkpoints
+    )
     C.log(f"{len(jobs)} training jobs ({args.preset} preset{', test overrides' if args.test else ''}) -> {args.runs_dir}")
-    results, backend = run_jobs(A.train_and_evaluate, jobs, args.backend, args.address, args.cpus_per_job,
-                                C.progress(args.progress, "ablation jobs"))
+    results, backend = run_jobs(
+        A.train_and_evaluate, jobs, args.backend, args.address, args.cpus_per_job, C.progress(args.progress, "ablation jobs")
+    )
     for r in results:
         e = r["eval"]
         how = "reused" if r["reused"] else f"trained {r['train_wall_s']:.0f} s"
-        C.log(f"{LABELS.get(r['variant'], r['variant']):14s} seed {r['seed']}: dz_steady {e['dz_steady_m']:.4f} m, "
-              f"{'sustained' if e['sustained'] else e['reason']}, apex median {e['apex_median_m']:.3f} m ({how})")
+        C.log(
+            f"{LABELS.get(r['variant'], r['variant']):14s} seed {r['seed']}: dz_steady {e['dz_steady_m']:.4f} m, "
+            f"{'sustained' if e['sustained'] else e['reason']}, apex median {e['apex_median_m']:.3f} m ({how})"
+        )
     figure(results, seeds, out / f"{NAME}.png", seeds[0])
-    C.write_csv(out / "fig8_seeds.csv", ["variant", "seed", "dz_steady_m", "sustained", "apex_median_m",
-                                         "power_plant_mean_w", "reason"],
-                [[r["variant"], r["seed"], r["eval"]["dz_steady_m"], r["eval"]["sustained"], r["eval"]["apex_median_m"],
-                  r["eval"]["power_plant_mean_w"], r["eval"]["reason"]] for r in results])
-    medians = {v: float(np.nanmedian([r["eval"]["dz_steady_m"] for r in results if r["variant"] == v]))
-               for v in variants}
+    C.write_csv(
+        out / "fig8_seeds.csv",
+        ["variant", "seed", "dz_steady_m", "sustained", "apex_median_m", "power_plant_mean_w", "reason"],
+        [
+            [
+                r["variant"],
+                r["seed"],
+                r["eval"]["dz_steady_m"],
+                r["eval"]["sustained"],
+                r["eval"]["apex_median_m"],
+                r["eval"]["power_plant_mean_w"],
+                r["eval"]["reason"],
+            ]
+            for r in results
+        ],
+    )
+    medians = {v: float(np.nanmedian([r["eval"]["dz_steady_m"] for r in results if r["variant"] == v])) for v in variants}
     by_it, falls_it = {}, {}
     for v in variants:
         falls_it[v] = {}
@@ -214,24 +268,62 @@ def main(argv=None) -> int:
             for c in r.get("checkpoints", []) if r["variant"] == v else []:
                 falls_it[v][str(c["iteration"])] = falls_it[v].get(str(c["iteration"]), 0) + (c["fell_at_s"] is not None)
         its = sorted({c["iteration"] for r in results if r["variant"] == v for c in r.get("checkpoints", [])})
-        by_it[v] = {str(it): float(np.nanmedian([c["dz_steady_m"] for r in results if r["variant"] == v
-                                                for c in r.get("checkpoints", []) if c["iteration"] == it]))
-                    for it in its}
+        by_it[v] = {
+            str(it): float(
+                np.nanmedian(
+                    [
+                        c["dz_steady_m"]
+                        for r in results
+                        if r["variant"] == v
+                        for c in r.get("checkpoints", [])
+                        if c["iteration"] == it
+                    ]
+                )
+            )
+            for it in its
+        }
     # No Efficiency's 3.6 mm means "almost stationary": judge it within 1 cm, the others relatively
     falls = {v: sum(r["variant"] == v and r["eval"]["fell_at_s"] is not None for r in results) for v in variants}
-    comps = [C.comparison(f"{LABELS.get(v, v)} median Delta z_steady", PAPER_MEDIAN.get(v), medians[v], "m",
-                          f"{sum(r['variant'] == v for r in results)} seeds, {falls[v]} fell (their z after the fall "
-                          "enters the excursion)", tol=0.01 if v == "no_efficiency" else None)
-             for v in variants]
-    C.write_result(out, NAME, NAME, argv, args, comps,
-                   {"medians_m": medians, "falls": falls, "medians_by_iteration_m": by_it,
-                    "falls_by_iteration": falls_it, "runs": [{k: v for k, v in r.items() if k != "run_dir"} for r in results]},
-                   {"variants": variants, "seeds": seeds, "preset": args.preset, "overrides": overrides,
-                    "backend": backend, "eval_seed": args.seed, "eval_duration_s": duration,
-                    "checkpoints": checkpoints,
-                    "protocol": "start (0, 0, 1.0) m at rest, level; target (0, 0, 1.0) m; play actuation",
-                    "runs_dir": C.rel(args.runs_dir)},
-                   figures=[f"{NAME}.png"], tables=[f"{NAME}.json", "fig8_seeds.csv"])
+    comps = [
+        C.comparison(
+            f"{LABELS.get(v, v)} median Delta z_steady",
+            PAPER_MEDIAN.get(v),
+            medians[v],
+            "m",
+            f"{sum(r['variant'] == v for r in results)} seeds, {falls[v]} fell (their z after the fall " "enters the excursion)",
+            tol=0.01 if v == "no_efficiency" else None,
+        )
+        for v in variants
+    ]
+    C.write_result(
+        out,
+        NAME,
+        NAME,
+        argv,
+        args,
+        comps,
+        {
+            "medians_m": medians,
+            "falls": falls,
+            "medians_by_iteration_m": by_it,
+            "falls_by_iteration": falls_it,
+            "runs": [{k: v for k, v in r.items() if k != "run_dir"} for r in results],
+        },
+        {
+            "variants": variants,
+            "seeds": seeds,
+            "preset": args.preset,
+            "overrides": overrides,
+            "backend": backend,
+            "eval_seed": args.seed,
+            "eval_duration_s": duration,
+            "checkpoints": checkpoints,
+            "protocol": "start (0, 0, 1.0) m at rest, level; target (0, 0, 1.0) m; play actuation",
+            "runs_dir": C.rel(args.runs_dir),
+        },
+        figures=[f"{NAME}.png"],
+        tables=[f"{NAME}.json", "fig8_seeds.csv"],
+    )
     return 0
 
 

@@ -30,24 +30,30 @@ PAPER = {"power_reduction_pct": 30.7, "thrust_reduction_pct": 49.8}
 
 # ---- the report's sentences -------------------------------------------------------------------
 
+
 def explain(r: dict, verdicts) -> list[str]:
     """The sentences REPORT.md prints under this result (``r``: its result file; ``verdicts``:
     the report's verdict rules, experiments/_explain.py)."""
     out = []
     p = E.ours(r, "PPO cycle-power reduction")
     if E.ok(p):
-        out.append(f"Over 1.0-1.5 m, PPO's cycle power is {abs(p):.1f} % {'below' if p >= 0 else 'above'} the "
-                   f"hand-tuned PID's (paper, 1.2 m: {E.paper(r, 'PPO cycle-power reduction'):.1f} % below): the row "
-                   f"{verdicts.phrase('PPO cycle-power reduction')}.")
+        out.append(
+            f"Over 1.0-1.5 m, PPO's cycle power is {abs(p):.1f} % {'below' if p >= 0 else 'above'} the "
+            f"hand-tuned PID's (paper, 1.2 m: {E.paper(r, 'PPO cycle-power reduction'):.1f} % below): the row "
+            f"{verdicts.phrase('PPO cycle-power reduction')}."
+        )
     t = E.ours(r, "gradient-tuned PID cycle-power reduction")
     tuned, hand = E.row(r, "PID (gradient-tuned)"), E.row(r, "PID (hand-tuned)")
     if E.ok(t):
-        line = (f"The gradient-tuned PID (gains tuned through the differentiable simulator) draws {abs(t):.1f} % "
-                f"{'less' if t >= 0 else 'more'} cycle power than the hand-tuned one")
+        line = (
+            f"The gradient-tuned PID (gains tuned through the differentiable simulator) draws {abs(t):.1f} % "
+            f"{'less' if t >= 0 else 'more'} cycle power than the hand-tuned one"
+        )
         if tuned and hand and len(tuned["ours"]) == 3 and len(hand["ours"]) == 3 and E.ok(*tuned["ours"], *hand["ours"]):
             (st, _, et), (sh, _, eh) = tuned["ours"], hand["ours"]
-            line += (f", with a sustained fraction of {st:.2f} against {sh:.2f} and an apex error of {et:.3f} against "
-                     f"{eh:.3f} m")
+            line += (
+                f", with a sustained fraction of {st:.2f} against {sh:.2f} and an apex error of {et:.3f} against " f"{eh:.3f} m"
+            )
         out.append(line + ".")
     elif E.row(r, "gradient-tuned") is None:
         out.append("No gradient-tuned gains were present (assets/pid_tuned.json), so that row is missing.")
@@ -74,40 +80,102 @@ def main(argv=None) -> int:
     apg = f"ppo:{C.rel(apg_path)}" if apg_path.is_file() else None  # the shipped APG policy (docs/apg.md)
     specs = ([ppo] if ppo else []) + ([apg] if apg else []) + ["pid"] + ([tuned] if tuned else [])
     notes = [note, None if tuned else f"no gradient-tuned gains at {C.rel(args.pid_tuned)}: that row is missing"]
-    table = compare(specs=specs, heights=heights, per_height=per_height, seed=args.seed, duration=duration,
-                    randomize=args.randomize, out_dir=out, progress=C.progress(args.progress, "controllers"))
+    table = compare(
+        specs=specs,
+        heights=heights,
+        per_height=per_height,
+        seed=args.seed,
+        duration=duration,
+        randomize=args.randomize,
+        out_dir=out,
+        progress=C.progress(args.progress, "controllers"),
+    )
     rows = table["controllers"]
     for spec, r in rows.items():
-        C.log(f"{C.spec_label(spec):28s} sustained {r['sustained_fraction']:.2f}, cycle power {r['cycle_power_mean']:.2f} W, "
-              f"F_z/(m g) {r['cycle_thrust_ratio_mean']:.3f}, apex error {r['apex_error_mean']:.3f} m, landing "
-              f"{r['landing_error_mean']:.3f} m")
+        C.log(
+            f"{C.spec_label(spec):28s} sustained {r['sustained_fraction']:.2f}, cycle power {r['cycle_power_mean']:.2f} W, "
+            f"F_z/(m g) {r['cycle_thrust_ratio_mean']:.3f}, apex error {r['apex_error_mean']:.3f} m, landing "
+            f"{r['landing_error_mean']:.3f} m"
+        )
     comps = []
     if ppo and ppo in rows:
         pp, pd_ = rows[ppo], rows["pid"]
-        comps.append(C.comparison("PPO cycle-power reduction vs hand-tuned PID", PAPER["power_reduction_pct"],
-                                  100 * (1 - pp["cycle_power_mean"] / pd_["cycle_power_mean"]), "%",
-                                  f"{len(heights)} heights x {per_height} starts"))
-        comps.append(C.comparison("PPO F_z/(m g) reduction vs hand-tuned PID", PAPER["thrust_reduction_pct"],
-                                  100 * (1 - pp["cycle_thrust_ratio_mean"] / pd_["cycle_thrust_ratio_mean"]), "%"))
+        comps.append(
+            C.comparison(
+                "PPO cycle-power reduction vs hand-tuned PID",
+                PAPER["power_reduction_pct"],
+                100 * (1 - pp["cycle_power_mean"] / pd_["cycle_power_mean"]),
+                "%",
+                f"{len(heights)} heights x {per_height} starts",
+            )
+        )
+        comps.append(
+            C.comparison(
+                "PPO F_z/(m g) reduction vs hand-tuned PID",
+                PAPER["thrust_reduction_pct"],
+                100 * (1 - pp["cycle_thrust_ratio_mean"] / pd_["cycle_thrust_ratio_mean"]),
+                "%",
+            )
+        )
     if apg and apg in rows:
         ap_, pd_ = rows[apg], rows["pid"]
-        comps.append(C.comparison("APG cycle-power reduction vs hand-tuned PID (warphop, no paper number)", None,
-                                  100 * (1 - ap_["cycle_power_mean"] / pd_["cycle_power_mean"]), "%",
-                                  f"{len(heights)} heights x {per_height} starts"))
+        comps.append(
+            C.comparison(
+                "APG cycle-power reduction vs hand-tuned PID (warphop, no paper number)",
+                None,
+                100 * (1 - ap_["cycle_power_mean"] / pd_["cycle_power_mean"]),
+                "%",
+                f"{len(heights)} heights x {per_height} starts",
+            )
+        )
     if tuned and tuned in rows:
         tr, pd_ = rows[tuned], rows["pid"]
-        comps.append(C.comparison("gradient-tuned PID cycle-power reduction vs hand-tuned (warphop, no paper number)",
-                                  None, 100 * (1 - tr["cycle_power_mean"] / pd_["cycle_power_mean"]), "%"))
-        comps.append(C.comparison("gradient-tuned PID apex error vs hand-tuned (warphop)", None,
-                                  [tr["apex_error_mean"], pd_["apex_error_mean"]], "m", "tuned, hand-tuned"))
+        comps.append(
+            C.comparison(
+                "gradient-tuned PID cycle-power reduction vs hand-tuned (warphop, no paper number)",
+                None,
+                100 * (1 - tr["cycle_power_mean"] / pd_["cycle_power_mean"]),
+                "%",
+            )
+        )
+        comps.append(
+            C.comparison(
+                "gradient-tuned PID apex error vs hand-tuned (warphop)",
+                None,
+                [tr["apex_error_mean"], pd_["apex_error_mean"]],
+                "m",
+                "tuned, hand-tuned",
+            )
+        )
     for spec, r in rows.items():
-        comps.append(C.comparison(f"{r['label']}: sustained fraction / cycle power / apex error", None,
-                                  [r["sustained_fraction"], r["cycle_power_mean"], r["apex_error_mean"]], "- / W / m"))
-    C.write_result(out, NAME, NAME, argv, args, comps,
-                   {"controllers": {C.spec_label(k): v for k, v in rows.items()}},
-                   {"heights_m": list(heights), "per_height": per_height, "duration_s": duration, "seed": args.seed,
-                    "randomize": args.randomize, "controllers": [C.spec_label(s) for s in specs]},
-                   notes=notes, figures=["compare.png"], tables=[f"{NAME}.json", "compare.json", "compare.csv"])
+        comps.append(
+            C.comparison(
+                f"{r['label']}: sustained fraction / cycle power / apex error",
+                None,
+                [r["sustained_fraction"], r["cycle_power_mean"], r["apex_error_mean"]],
+                "- / W / m",
+            )
+        )
+    C.write_result(
+        out,
+        NAME,
+        NAME,
+        argv,
+        args,
+        comps,
+        {"controllers": {C.spec_label(k): v for k, v in rows.items()}},
+        {
+            "heights_m": list(heights),
+            "per_height": per_height,
+            "duration_s": duration,
+            "seed": args.seed,
+            "randomize": args.randomize,
+            "controllers": [C.spec_label(s) for s in specs],
+        },
+        notes=notes,
+        figures=["compare.png"],
+        tables=[f"{NAME}.json", "compare.json", "compare.csv"],
+    )
     return 0
 
 

@@ -29,8 +29,14 @@ import _common as C
 
 NAME = "ppo_levers"
 
-BASE = {"preset": "cpu", "init_actor": "assets/policy/pid_clone.pt", "bc_teacher": "", "max_iterations": 60,
-        "save_interval": 10, "critic_warmup_iterations": 10}
+BASE = {
+    "preset": "cpu",
+    "init_actor": "assets/policy/pid_clone.pt",
+    "bc_teacher": "",
+    "max_iterations": 60,
+    "save_interval": 10,
+    "critic_warmup_iterations": 10,
+}
 """What every arm shares (TrainConfig fields)."""
 
 ARMS: dict[str, dict] = {
@@ -38,53 +44,102 @@ ARMS: dict[str, dict] = {
     "privileged": {"privileged_critic": True},
     "colored": {"action_noise": "colored", "noise_beta": 1.0},
     "colored_std0.1": {"action_noise": "colored", "noise_beta": 1.0, "init_noise_std": 0.1},
-    "colored_std0.1_priv": {"action_noise": "colored", "noise_beta": 1.0, "init_noise_std": 0.1,
-                            "privileged_critic": True},
+    "colored_std0.1_priv": {"action_noise": "colored", "noise_beta": 1.0, "init_noise_std": 0.1, "privileged_critic": True},
     "white_std0.1": {"init_noise_std": 0.1},
     "modes": {"action_noise": "modes", "noise_beta": 1.0, "noise_collective_std": 0.1},
     "modes_priv": {"action_noise": "modes", "noise_beta": 1.0, "noise_collective_std": 0.1, "privileged_critic": True},
-    "modes_priv_fixed_std": {"action_noise": "modes", "noise_beta": 1.0, "noise_collective_std": 0.1,
-                             "privileged_critic": True, "learn_noise_std": False},
+    "modes_priv_fixed_std": {
+        "action_noise": "modes",
+        "noise_beta": 1.0,
+        "noise_collective_std": 0.1,
+        "privileged_critic": True,
+        "learn_noise_std": False,
+    },
     "priv_kl0.003": {"privileged_critic": True, "desired_kl": 0.003},
     "priv_kl0.003_g0.995": {"privileged_critic": True, "desired_kl": 0.003, "gamma": 0.995},
     "priv_kl0.003_fixed_std": {"privileged_critic": True, "desired_kl": 0.003, "learn_noise_std": False},
-    "modes0.05_priv_kl0.003": {"action_noise": "modes", "noise_beta": 1.0, "noise_collective_std": 0.05,
-                               "privileged_critic": True, "desired_kl": 0.003},
+    "modes0.05_priv_kl0.003": {
+        "action_noise": "modes",
+        "noise_beta": 1.0,
+        "noise_collective_std": 0.05,
+        "privileged_critic": True,
+        "desired_kl": 0.003,
+    },
     "priv_kl0.001": {"privileged_critic": True, "desired_kl": 0.001},
     "priv_batch4x": {"privileged_critic": True, "num_steps_per_env": 192},
-    "priv_kl0.003_e2mb2": {"privileged_critic": True, "desired_kl": 0.003, "num_learning_epochs": 2,
-                           "num_mini_batches": 2},
+    "priv_kl0.003_e2mb2": {"privileged_critic": True, "desired_kl": 0.003, "num_learning_epochs": 2, "num_mini_batches": 2},
     "modes_white": {"action_noise": "modes", "noise_beta": 0.0, "noise_collective_std": 0.1},
     "batch4x": {"num_steps_per_env": 192},
-    "coll0.2_priv_kl0.003": {"action_noise": "collective", "noise_beta": 0.0, "noise_collective_std": 0.2,
-                             "privileged_critic": True, "desired_kl": 0.003},
-    "coll0.2_priv_kl0.003_anchor": {"action_noise": "collective", "noise_beta": 0.0, "noise_collective_std": 0.2,
-                                    "privileged_critic": True, "desired_kl": 0.003, "anchor_epochs": 1},
+    "coll0.2_priv_kl0.003": {
+        "action_noise": "collective",
+        "noise_beta": 0.0,
+        "noise_collective_std": 0.2,
+        "privileged_critic": True,
+        "desired_kl": 0.003,
+    },
+    "coll0.2_priv_kl0.003_anchor": {
+        "action_noise": "collective",
+        "noise_beta": 0.0,
+        "noise_collective_std": 0.2,
+        "privileged_critic": True,
+        "desired_kl": 0.003,
+        "anchor_epochs": 1,
+    },
     "priv_kl0.003_anchor": {"privileged_critic": True, "desired_kl": 0.003, "anchor_epochs": 1},
     "priv_kl0.003_capg": {"privileged_critic": True, "desired_kl": 0.003, "clipped_likelihood": True},
-    "priv_kl0.003_capg_anchor": {"privileged_critic": True, "desired_kl": 0.003, "clipped_likelihood": True,
-                                 "anchor_epochs": 1},
+    "priv_kl0.003_capg_anchor": {"privileged_critic": True, "desired_kl": 0.003, "clipped_likelihood": True, "anchor_epochs": 1},
     "frozen_priv": {"privileged_critic": True, "critic_warmup_iterations": 60},
     "priv_kl0.003_lam1": {"privileged_critic": True, "desired_kl": 0.003, "lam": 1.0},
-    "coll0.2_priv_kl0.003_anchor_lam1": {"action_noise": "collective", "noise_beta": 0.0, "noise_collective_std": 0.2,
-                                         "privileged_critic": True, "desired_kl": 0.003, "anchor_epochs": 1,
-                                         "lam": 1.0},
+    "coll0.2_priv_kl0.003_anchor_lam1": {
+        "action_noise": "collective",
+        "noise_beta": 0.0,
+        "noise_collective_std": 0.2,
+        "privileged_critic": True,
+        "desired_kl": 0.003,
+        "anchor_epochs": 1,
+        "lam": 1.0,
+    },
     "priv_kl0.003_plainv": {"privileged_critic": True, "desired_kl": 0.003, "clipped_value_loss": False},
-    "coll0.2_priv_kl0.003_anchor_lam1_plainv": {"action_noise": "collective", "noise_beta": 0.0,
-                                                "noise_collective_std": 0.2, "privileged_critic": True,
-                                                "desired_kl": 0.003, "anchor_epochs": 1, "lam": 1.0,
-                                                "clipped_value_loss": False},
-    "priv_kl0.003_batch4x": {"privileged_critic": True, "desired_kl": 0.003, "num_steps_per_env": 192,
-                             "max_iterations": 40},
-    "coll0.2_priv_kl0.003_anchor_lam1_batch4x": {"action_noise": "collective", "noise_beta": 0.0,
-                                                 "noise_collective_std": 0.2, "privileged_critic": True,
-                                                 "desired_kl": 0.003, "anchor_epochs": 1, "lam": 1.0,
-                                                 "num_steps_per_env": 192, "max_iterations": 40},
-    "apg_coll0.2_priv_kl0.003_anchor_lam1": {"init_actor": "assets/policy/apg_hopper.pt", "action_noise": "collective",
-                                             "noise_beta": 0.0, "noise_collective_std": 0.2, "privileged_critic": True,
-                                             "desired_kl": 0.003, "anchor_epochs": 1, "lam": 1.0, "max_iterations": 40},
-    "pinkcoll0.1_priv_kl0.003": {"action_noise": "collective", "noise_beta": 1.0, "noise_collective_std": 0.1,
-                                 "privileged_critic": True, "desired_kl": 0.003},
+    "coll0.2_priv_kl0.003_anchor_lam1_plainv": {
+        "action_noise": "collective",
+        "noise_beta": 0.0,
+        "noise_collective_std": 0.2,
+        "privileged_critic": True,
+        "desired_kl": 0.003,
+        "anchor_epochs": 1,
+        "lam": 1.0,
+        "clipped_value_loss": False,
+    },
+    "priv_kl0.003_batch4x": {"privileged_critic": True, "desired_kl": 0.003, "num_steps_per_env": 192, "max_iterations": 40},
+    "coll0.2_priv_kl0.003_anchor_lam1_batch4x": {
+        "action_noise": "collective",
+        "noise_beta": 0.0,
+        "noise_collective_std": 0.2,
+        "privileged_critic": True,
+        "desired_kl": 0.003,
+        "anchor_epochs": 1,
+        "lam": 1.0,
+        "num_steps_per_env": 192,
+        "max_iterations": 40,
+    },
+    "apg_coll0.2_priv_kl0.003_anchor_lam1": {
+        "init_actor": "assets/policy/apg_hopper.pt",
+        "action_noise": "collective",
+        "noise_beta": 0.0,
+        "noise_collective_std": 0.2,
+        "privileged_critic": True,
+        "desired_kl": 0.003,
+        "anchor_epochs": 1,
+        "lam": 1.0,
+        "max_iterations": 40,
+    },
+    "pinkcoll0.1_priv_kl0.003": {
+        "action_noise": "collective",
+        "noise_beta": 1.0,
+        "noise_collective_std": 0.1,
+        "privileged_critic": True,
+        "desired_kl": 0.003,
+    },
 }
 """Lever -> TrainConfig overrides on top of ``BASE`` (the cpu preset's PPO settings)."""
 
@@ -143,22 +198,30 @@ def fixed_eval(run_dir, test: bool = False) -> list[dict]:
 
 
 def summarize(arm: str, seed: int, rec: dict) -> dict:
-    sel = (rec.get("selected") or {})
+    sel = rec.get("selected") or {}
     cands = {c["checkpoint"]: c for c in (rec.get("selection") or [])}
     hist = rec["history"]
     last = hist[-10:] if len(hist) >= 10 else hist
     mean = lambda k: sum(r[k] for r in last) / len(last)  # noqa: E731
-    return {"arm": arm, "seed": seed, "selected": sel.get("checkpoint"),
-            "sustained_fraction": sel.get("sustained_fraction"), "apex_error_m": sel.get("apex_error_mean"),
-            "cycle_power_W": sel.get("cycle_power_mean"),
-            "final_sustained_fraction": cands.get("policy.pt", {}).get("sustained_fraction"),
-            "final_cycle_power_W": cands.get("policy.pt", {}).get("cycle_power_mean"),
-            "reward_per_s_first": hist[0]["reward_per_s"], "reward_per_s_last10": mean("reward_per_s"),
-            "power_hat_W_last10": mean("power_hat_W"), "value_loss_last10": mean("loss/value"),
-            "kl_last10": mean("loss/kl"), "noise_std_last": hist[-1]["noise_std"],
-            "wall_time_s": rec.get("wall_time_total_s"),
-            "fixed_eval_reward_per_s": [[r["iteration"], round(r["reward_per_s"], 3)] for r in rec.get("fixed_eval", [])],
-            "fixed_eval_alive": [[r["iteration"], round(r["alive_fraction"], 3)] for r in rec.get("fixed_eval", [])]}
+    return {
+        "arm": arm,
+        "seed": seed,
+        "selected": sel.get("checkpoint"),
+        "sustained_fraction": sel.get("sustained_fraction"),
+        "apex_error_m": sel.get("apex_error_mean"),
+        "cycle_power_W": sel.get("cycle_power_mean"),
+        "final_sustained_fraction": cands.get("policy.pt", {}).get("sustained_fraction"),
+        "final_cycle_power_W": cands.get("policy.pt", {}).get("cycle_power_mean"),
+        "reward_per_s_first": hist[0]["reward_per_s"],
+        "reward_per_s_last10": mean("reward_per_s"),
+        "power_hat_W_last10": mean("power_hat_W"),
+        "value_loss_last10": mean("loss/value"),
+        "kl_last10": mean("loss/kl"),
+        "noise_std_last": hist[-1]["noise_std"],
+        "wall_time_s": rec.get("wall_time_total_s"),
+        "fixed_eval_reward_per_s": [[r["iteration"], round(r["reward_per_s"], 3)] for r in rec.get("fixed_eval", [])],
+        "fixed_eval_alive": [[r["iteration"], round(r["alive_fraction"], 3)] for r in rec.get("fixed_eval", [])],
+    }
 
 
 def figure(records: dict, path) -> None:
@@ -167,9 +230,14 @@ def figure(records: dict, path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    keys = [("reward_per_s", "reward per second"), ("power_hat_W", "P_hat of the rollouts [W]"),
-            ("loss/value", "value loss"), ("loss/kl", "KL after update"), ("time_out_fraction", "episodes to time-out"),
-            ("noise_std", "noise std")]
+    keys = [
+        ("reward_per_s", "reward per second"),
+        ("power_hat_W", "P_hat of the rollouts [W]"),
+        ("loss/value", "value loss"),
+        ("loss/kl", "KL after update"),
+        ("time_out_fraction", "episodes to time-out"),
+        ("noise_std", "noise std"),
+    ]
     from cycler import cycler
 
     plt.rcParams["axes.prop_cycle"] = cycler(color=plt.cm.tab20.colors)  # one colour per arm beyond ten
@@ -180,8 +248,10 @@ def figure(records: dict, path) -> None:
             ax.plot([r["iteration"] for r in h], [r.get(key) for r in h], label=f"{arm} s{seed}", lw=1)
         ax.set_title(label, fontsize=9)
         ax.set_xlabel("iteration")
-    for ax, (key, label) in zip(axes.flat[6:], [("cycle_power_mean", "checkpoint cycle power (plant) [W]"),
-                                                   ("sustained_fraction", "checkpoint sustained fraction")]):
+    for ax, (key, label) in zip(
+        axes.flat[6:],
+        [("cycle_power_mean", "checkpoint cycle power (plant) [W]"), ("sustained_fraction", "checkpoint sustained fraction")],
+    ):
         for (arm, seed), rec in records.items():
             cands = [c for c in (rec.get("selection") or []) if c["checkpoint"] != "policy.pt"]
             its = [int(c["checkpoint"].split("_")[1].split(".")[0]) for c in cands]
@@ -205,8 +275,9 @@ def main(argv=None) -> int:
     ap = C.parser(NAME, __doc__)
     ap.add_argument("--arms", nargs="+", default=list(ARMS), choices=list(ARMS), help="arms to run (default all)")
     ap.add_argument("--seeds", nargs="+", type=int, default=[42], help="training seeds (default 42)")
-    ap.add_argument("--finished-only", action="store_true",
-                    help="tabulate the finished runs of --arms x --seeds in --out-dir, train nothing")
+    ap.add_argument(
+        "--finished-only", action="store_true", help="tabulate the finished runs of --arms x --seeds in --out-dir, train nothing"
+    )
     args = ap.parse_args(argv)
     out = pathlib.Path(args.out_dir)
     out.mkdir(parents=True, exist_ok=True)

@@ -50,8 +50,7 @@ def score(actor, std: float, env_seed: int, num_envs: int, steps: int, noise_see
         life += float(alive.sum())
         alive &= ~done.bool()
     rate = (total / (life * env.dt)).tolist()
-    return {"reward_per_s": float(sum(rate)), "alive_fraction": float(alive.float().mean()),
-            "terms": dict(zip(TERM_NAMES, rate))}
+    return {"reward_per_s": float(sum(rate)), "alive_fraction": float(alive.float().mean()), "terms": dict(zip(TERM_NAMES, rate))}
 
 
 def main(argv=None) -> int:
@@ -102,18 +101,21 @@ def main(argv=None) -> int:
         seed_k = 10_000 + k
         b = score(before_actor, std, seed_k, args.eval_envs, steps, seed_k)
         a = score(after_actor, std, seed_k, args.eval_envs, steps, seed_k)
-        rows.append({"update": k, "before": b, "after": a, "delta": a["reward_per_s"] - b["reward_per_s"],
-                     "noise_std": std})
-        C.log(f"update {k}: {b['reward_per_s']:+.2f} -> {a['reward_per_s']:+.2f} per s "
-              f"(delta {rows[-1]['delta']:+.3f})")
+        rows.append({"update": k, "before": b, "after": a, "delta": a["reward_per_s"] - b["reward_per_s"], "noise_std": std})
+        C.log(f"update {k}: {b['reward_per_s']:+.2f} -> {a['reward_per_s']:+.2f} per s " f"(delta {rows[-1]['delta']:+.3f})")
     import numpy as np
 
     d = np.array([r["delta"] for r in rows])
-    summary = {"mean_delta": float(d.mean()), "std_delta": float(d.std(ddof=1)) if len(d) > 1 else float("nan"),
-               "positive_fraction": float((d > 0).mean()), "updates": len(d)}
+    summary = {
+        "mean_delta": float(d.mean()),
+        "std_delta": float(d.std(ddof=1)) if len(d) > 1 else float("nan"),
+        "positive_fraction": float((d > 0).mean()),
+        "updates": len(d),
+    }
     terms = list(rows[0]["before"]["terms"])
-    summary["mean_delta_by_term"] = {t: float(np.mean([r["after"]["terms"][t] - r["before"]["terms"][t]
-                                                        for r in rows])) for t in terms}
+    summary["mean_delta_by_term"] = {
+        t: float(np.mean([r["after"]["terms"][t] - r["before"]["terms"][t] for r in rows])) for t in terms
+    }
     import matplotlib
 
     matplotlib.use("Agg")
@@ -132,9 +134,22 @@ def main(argv=None) -> int:
     fig.tight_layout()
     fig.savefig(out / f"{NAME}.png", dpi=110)
     plt.close(fig)
-    C.write_study(out, NAME, argv, args, {"preset": "finetune", "gamma": cfg.gamma, "lam": cfg.lam,
-                                          "train_seed": cfg.seed, "eval_envs": args.eval_envs, "eval_s": args.eval_s,
-                                          "summary": summary, "rows": rows})
+    C.write_study(
+        out,
+        NAME,
+        argv,
+        args,
+        {
+            "preset": "finetune",
+            "gamma": cfg.gamma,
+            "lam": cfg.lam,
+            "train_seed": cfg.seed,
+            "eval_envs": args.eval_envs,
+            "eval_s": args.eval_s,
+            "summary": summary,
+            "rows": rows,
+        },
+    )
     return 0
 
 

@@ -71,8 +71,13 @@ def reward_rate(spec: str, num_envs: int, steps: int, seed: int) -> dict:
         power += float((env.power_hat * alive).sum())
         alive &= ~done.bool()
     rate = (total / (life * env.dt)).tolist()
-    return {"controller": spec, "alive_fraction": float(alive.float().mean()), "reward_per_s": float(sum(rate)),
-            "power_hat_W": power / life, "terms": dict(zip(TERM_NAMES, rate))}
+    return {
+        "controller": spec,
+        "alive_fraction": float(alive.float().mean()),
+        "reward_per_s": float(sum(rate)),
+        "power_hat_W": power / life,
+        "terms": dict(zip(TERM_NAMES, rate)),
+    }
 
 
 def figure(rows: list[dict], path) -> None:
@@ -95,8 +100,7 @@ def figure(rows: list[dict], path) -> None:
         neg += np.where(v < 0, v, 0)
     ax.plot(labels, [r["reward_per_s"] for r in rows], "k*", ms=12, label="total")
     for i, r in enumerate(rows):
-        ax.annotate(f"{r['reward_per_s']:+.1f}/s\n{r['power_hat_W']:.1f} W", (i, pos[i] + 0.5), ha="center",
-                    fontsize=8)
+        ax.annotate(f"{r['reward_per_s']:+.1f}/s\n{r['power_hat_W']:.1f} W", (i, pos[i] + 0.5), ha="center", fontsize=8)
     ax.set_ylabel("reward per second alive")
     ax.set_title("The paper's reward by term, per controller (training resets, difficulty 0)")
     ax.legend(fontsize=7, ncol=2, bbox_to_anchor=(1.01, 1), loc="upper left")
@@ -119,12 +123,16 @@ def main(argv=None) -> int:
         timing = pathlib.Path(tmp) / "timing.json"
         timing.write_text(json.dumps({"format": "warphop-pid-gains", "version": 1, "gains": EFFICIENT_TIMING}))
         stance = pathlib.Path(tmp) / "timing_stance.json"
-        stance.write_text(json.dumps({"format": "warphop-pid-gains", "version": 1,
-                                      "gains": {**EFFICIENT_TIMING, "stance_u": 0.5}}))
-        specs = [("PID (hand-tuned)", "pid", None),
-                 ("PID (pulse at touchdown)", f"pid:{timing}", EFFICIENT_TIMING),
-                 ("PID (touchdown, stance 0.5)", f"pid:{stance}", {**EFFICIENT_TIMING, "stance_u": 0.5}),
-                 ("PID clone", "ppo:assets/policy/pid_clone.pt", None), ("shipped PPO", f"ppo:{args.policy}", None)]
+        stance.write_text(
+            json.dumps({"format": "warphop-pid-gains", "version": 1, "gains": {**EFFICIENT_TIMING, "stance_u": 0.5}})
+        )
+        specs = [
+            ("PID (hand-tuned)", "pid", None),
+            ("PID (pulse at touchdown)", f"pid:{timing}", EFFICIENT_TIMING),
+            ("PID (touchdown, stance 0.5)", f"pid:{stance}", {**EFFICIENT_TIMING, "stance_u": 0.5}),
+            ("PID clone", "ppo:assets/policy/pid_clone.pt", None),
+            ("shipped PPO", f"ppo:{args.policy}", None),
+        ]
         if pathlib.Path(args.pid_tuned).is_file():
             specs.insert(1, ("PID (gradient-tuned)", f"pid:{args.pid_tuned}", None))
         rows = []
@@ -134,8 +142,7 @@ def main(argv=None) -> int:
             if gains is not None:  # the gains file was temporary: record its content instead
                 r["controller"], r["gains"] = "pid", gains
             rows.append(r)
-            C.log(f"{label:30s} {r['reward_per_s']:+7.2f}/s  P_hat {r['power_hat_W']:.2f} W  alive "
-                  f"{r['alive_fraction']:.0%}")
+            C.log(f"{label:30s} {r['reward_per_s']:+7.2f}/s  P_hat {r['power_hat_W']:.2f} W  alive " f"{r['alive_fraction']:.0%}")
     figure(rows, out / f"{NAME}.png")
     C.write_study(out, NAME, argv, args, {"num_envs": num_envs, "duration_s": steps / 100, "seed": seed, "rows": rows})
     return 0

@@ -14,8 +14,9 @@ def loss_height(body_p: wp.array(dtype=wp.vec3), weight: float, loss: wp.array(d
 
 
 @wp.kernel
-def loss_position(body_p: wp.array(dtype=wp.vec3), leg_q: wp.array(dtype=float), c: wp.vec3, c_leg: float,
-                  loss: wp.array(dtype=float)):
+def loss_position(
+    body_p: wp.array(dtype=wp.vec3), leg_q: wp.array(dtype=float), c: wp.vec3, c_leg: float, loss: wp.array(dtype=float)
+):
     """loss += sum_i (c . p_i + c_leg q_s,i): a linear functional of the final configuration, body
     COM positions ``body_p`` (N,) [m] and leg compressions ``leg_q`` (N,) [m]."""
     i = wp.tid()

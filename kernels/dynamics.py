@@ -313,8 +313,17 @@ class PredictTrace:
 
 @wp.func
 def predict_trace(
-    P: HopperParams, ke: float, kd: float, Fz: float, tau_rotor: wp.vec3, h: float,
-    q: wp.quat, w: wp.vec3, v: wp.vec3, qs: float, qsd: float,
+    P: HopperParams,
+    ke: float,
+    kd: float,
+    Fz: float,
+    tau_rotor: wp.vec3,
+    h: float,
+    q: wp.quat,
+    w: wp.vec3,
+    v: wp.vec3,
+    qs: float,
+    qsd: float,
 ):
     """Integrator steps 1-3 with their intermediates (see :func:`substep_predict`)."""
     t = PredictTrace()
@@ -367,8 +376,17 @@ def predict_trace(
 
 @wp.func
 def substep_predict(
-    P: HopperParams, ke: float, kd: float, Fz: float, tau_rotor: wp.vec3, h: float,
-    q: wp.quat, w: wp.vec3, v: wp.vec3, qs: float, qsd: float,
+    P: HopperParams,
+    ke: float,
+    kd: float,
+    Fz: float,
+    tau_rotor: wp.vec3,
+    h: float,
+    q: wp.quat,
+    w: wp.vec3,
+    v: wp.vec3,
+    qs: float,
+    qsd: float,
 ):
     """Integrator steps 1-3 of the module docstring: smooth accelerations and effective velocities.
 
@@ -393,9 +411,23 @@ def quat_to_matrix_vjp(q: wp.quat, G: wp.mat33):
 
 @wp.func_grad(substep_predict)
 def adj_substep_predict(
-    P: HopperParams, ke: float, kd: float, Fz: float, tau_rotor: wp.vec3, h: float,
-    q: wp.quat, w: wp.vec3, v: wp.vec3, qs: float, qsd: float,
-    adj_R: wp.mat33, adj_Ac_w: wp.vec3, adj_alc: wp.vec3, adj_qddc: float, adj_v_e: wp.vec3, adj_w_e: wp.vec3,
+    P: HopperParams,
+    ke: float,
+    kd: float,
+    Fz: float,
+    tau_rotor: wp.vec3,
+    h: float,
+    q: wp.quat,
+    w: wp.vec3,
+    v: wp.vec3,
+    qs: float,
+    qsd: float,
+    adj_R: wp.mat33,
+    adj_Ac_w: wp.vec3,
+    adj_alc: wp.vec3,
+    adj_qddc: float,
+    adj_v_e: wp.vec3,
+    adj_w_e: wp.vec3,
     adj_qsd_e: float,
 ):
     t = predict_trace(P, ke, kd, Fz, tau_rotor, h, q, w, v, qs, qsd)  # the forward, intermediates kept
@@ -505,8 +537,19 @@ def adj_substep_predict(
 
 @wp.func
 def substep_advance(
-    P: HopperParams, h: float, p: wp.vec3, q: wp.quat, qs: float, R: wp.mat33,
-    Ac_w: wp.vec3, alc: wp.vec3, qddc: float, v_e: wp.vec3, w_e: wp.vec3, qsd_e: float, Ls: float,
+    P: HopperParams,
+    h: float,
+    p: wp.vec3,
+    q: wp.quat,
+    qs: float,
+    R: wp.mat33,
+    Ac_w: wp.vec3,
+    alc: wp.vec3,
+    qddc: float,
+    v_e: wp.vec3,
+    w_e: wp.vec3,
+    qsd_e: float,
+    Ls: float,
 ):
     """Integrator step 5: new velocities, joint speed limit, positions. ``Ls`` is the stop impulse
     of this substep (> 0 lower, < 0 upper stop). Returns (p, v, q, w, q_s, qd_s)."""
@@ -532,9 +575,25 @@ def substep_advance(
 
 @wp.func_grad(substep_advance)
 def adj_substep_advance(
-    P: HopperParams, h: float, p: wp.vec3, q: wp.quat, qs: float, R: wp.mat33,
-    Ac_w: wp.vec3, alc: wp.vec3, qddc: float, v_e: wp.vec3, w_e: wp.vec3, qsd_e: float, Ls: float,
-    adj_p_new: wp.vec3, adj_v: wp.vec3, adj_q_new: wp.quat, adj_w: wp.vec3, adj_qs_new: float, adj_qsd: float,
+    P: HopperParams,
+    h: float,
+    p: wp.vec3,
+    q: wp.quat,
+    qs: float,
+    R: wp.mat33,
+    Ac_w: wp.vec3,
+    alc: wp.vec3,
+    qddc: float,
+    v_e: wp.vec3,
+    w_e: wp.vec3,
+    qsd_e: float,
+    Ls: float,
+    adj_p_new: wp.vec3,
+    adj_v: wp.vec3,
+    adj_q_new: wp.quat,
+    adj_w: wp.vec3,
+    adj_qs_new: float,
+    adj_qsd: float,
 ):
     bz = wp.vec3(R[0, 2], R[1, 2], R[2, 2])
     kick = 0.5 * qddc * h
@@ -592,8 +651,7 @@ def adj_substep_advance(
 
 
 @wp.func
-def foot_target(P: HopperParams, R: wp.mat33, p: wp.vec3, qs: float, v_e: wp.vec3, w_e: wp.vec3, qd: float,
-                inv_h: float):
+def foot_target(P: HopperParams, R: wp.mat33, p: wp.vec3, qs: float, v_e: wp.vec3, w_e: wp.vec3, qd: float, inv_h: float):
     """The foot's world velocity before the constraints and the speculative normal target: the
     foot reaches the ground within this substep when vf_z < target_n. Returns (vf, target_n)."""
     bz = wp.vec3(R[0, 2], R[1, 2], R[2, 2])  # body Z axis in world
@@ -606,16 +664,16 @@ def foot_target(P: HopperParams, R: wp.mat33, p: wp.vec3, qs: float, v_e: wp.vec
 
 
 @wp.func
-def foot_reaches_ground(P: HopperParams, R: wp.mat33, p: wp.vec3, qs: float, v_e: wp.vec3, w_e: wp.vec3, qd: float,
-                        inv_h: float):
+def foot_reaches_ground(P: HopperParams, R: wp.mat33, p: wp.vec3, qs: float, v_e: wp.vec3, w_e: wp.vec3, qd: float, inv_h: float):
     """Whether this substep needs the contact solve (a branch condition: no gradient)."""
     vf, target_n = foot_target(P, R, p, qs, v_e, w_e, qd, inv_h)
     return vf[2] < target_n
 
 
 @wp.func_grad(foot_reaches_ground)
-def adj_foot_reaches_ground(P: HopperParams, R: wp.mat33, p: wp.vec3, qs: float, v_e: wp.vec3, w_e: wp.vec3,
-                            qd: float, inv_h: float, adj_ret: bool):
+def adj_foot_reaches_ground(
+    P: HopperParams, R: wp.mat33, p: wp.vec3, qs: float, v_e: wp.vec3, w_e: wp.vec3, qd: float, inv_h: float, adj_ret: bool
+):
     # a boolean has no gradient; without this Warp would run the adjoint of the foot velocity in
     # every substep for nothing
     pass
@@ -634,8 +692,17 @@ def stops_airborne(P: HopperParams, R: wp.mat33, qs: float, qd: float, v_e: wp.v
 
 
 @wp.func_grad(stops_airborne)
-def adj_stops_airborne(P: HopperParams, R: wp.mat33, qs: float, qd: float, v_e: wp.vec3, inv_h: float,
-                       adj_qd_new: float, adj_v_e_new: wp.vec3, adj_Ls: float):
+def adj_stops_airborne(
+    P: HopperParams,
+    R: wp.mat33,
+    qs: float,
+    qd: float,
+    v_e: wp.vec3,
+    inv_h: float,
+    adj_qd_new: float,
+    adj_v_e_new: wp.vec3,
+    adj_Ls: float,
+):
     inv_mb = P.inv_body_mass
     w_stop = (P.body_mass + P.leg_mass) * inv_mb * P.inv_leg_mass
     m_stop = 1.0 / w_stop
@@ -714,8 +781,7 @@ def body_point_offset(nB: wp.vec3, c4: wp.vec4):
 
 
 @wp.func
-def body_point_delassus(P: HopperParams, b: MassBlocks, R: wp.mat33, nB: wp.vec3, c4: wp.vec4, p_z: float,
-                        inv_h: float):
+def body_point_delassus(P: HopperParams, b: MassBlocks, R: wp.mat33, nB: wp.vec3, c4: wp.vec4, p_z: float, inv_h: float):
     """One body point's world Delassus entries (W_xx, W_xy, W_yy, W_xz, W_yz, W_zz) [1/kg],
     W = R point_response R^T, and its speculative normal target [m/s]."""
     W = R * point_response(P, b, body_point_offset(nB, c4)) * wp.transpose(R)
@@ -724,8 +790,9 @@ def body_point_delassus(P: HopperParams, b: MassBlocks, R: wp.mat33, nB: wp.vec3
 
 
 @wp.func
-def body_point_impulse(P: HopperParams, b: MassBlocks, R: wp.mat33, nB: wp.vec3, c4: wp.vec4, imp: wp.vec3,
-                       v: wp.vec3, w: wp.vec3, qd: float):
+def body_point_impulse(
+    P: HopperParams, b: MassBlocks, R: wp.mat33, nB: wp.vec3, c4: wp.vec4, imp: wp.vec3, v: wp.vec3, w: wp.vec3, qd: float
+):
     """Apply the world impulse ``imp`` [N s] at a body point's contact to the generalized
     velocities (v world, w body, joint rate qd; the leg coordinate is free). Returns (v, w, qd)."""
     PB = wp.transpose(R) * imp
@@ -734,8 +801,19 @@ def body_point_impulse(P: HopperParams, b: MassBlocks, R: wp.mat33, nB: wp.vec3,
 
 
 @wp.func
-def body_point_pgs(P: HopperParams, b: MassBlocks, R: wp.mat33, nB: wp.vec3, c4: wp.vec4, Wr: vec6, target: float,
-                   lam: wp.vec3, v: wp.vec3, w: wp.vec3, qd: float):
+def body_point_pgs(
+    P: HopperParams,
+    b: MassBlocks,
+    R: wp.mat33,
+    nB: wp.vec3,
+    c4: wp.vec4,
+    Wr: vec6,
+    target: float,
+    lam: wp.vec3,
+    v: wp.vec3,
+    w: wp.vec3,
+    qd: float,
+):
     """One Gauss-Seidel projection of a body point: the normal impulse (world +Z, speculative,
     unilateral), then the sticking friction impulse (world X, Y) smoothly capped at
     mu lambda_n (:func:`saturate2`), both applied at once.
@@ -844,8 +922,7 @@ def make_step_kernel(substeps: int, pgs_iterations: int, body_points: int = 0):
         return v_e_in + R * dA, w_e_in + dal, qd, lam_n, Ls
 
     @wp.func(module="unique")
-    def body_reaches_ground(P: HopperParams, R: wp.mat33, p: wp.vec3, v_e: wp.vec3, w_e: wp.vec3, h: float,
-                            inv_h: float):
+    def body_reaches_ground(P: HopperParams, R: wp.mat33, p: wp.vec3, v_e: wp.vec3, w_e: wp.vec3, h: float, inv_h: float):
         """Whether a contact point of the main body reaches the ground within this substep (its
         velocity falls below :func:`speculative_target`); a branch condition, no gradient."""
         hit = False
@@ -860,8 +937,9 @@ def make_step_kernel(substeps: int, pgs_iterations: int, body_points: int = 0):
         return hit
 
     @wp.func_grad(body_reaches_ground)
-    def adj_body_reaches_ground(P: HopperParams, R: wp.mat33, p: wp.vec3, v_e: wp.vec3, w_e: wp.vec3, h: float,
-                                inv_h: float, adj_ret: bool):
+    def adj_body_reaches_ground(
+        P: HopperParams, R: wp.mat33, p: wp.vec3, v_e: wp.vec3, w_e: wp.vec3, h: float, inv_h: float, adj_ret: bool
+    ):
         pass
 
     @wp.func(module="unique")
@@ -1088,7 +1166,8 @@ def make_step_kernel(substeps: int, pgs_iterations: int, body_points: int = 0):
             # sets near_ground. Without body contact body_step returns this loop's numbers.
             if near_ground:
                 p, v, q, w, qs, qsd, lam_n, vz_contact = body_step(
-                    P, ke, kd, Fz, tau_rotor, h, inv_h, body_p[i], body_v[i], body_q[i], body_w[i], leg_q[i], leg_qd[i])
+                    P, ke, kd, Fz, tau_rotor, h, inv_h, body_p[i], body_v[i], body_q[i], body_w[i], leg_q[i], leg_qd[i]
+                )
 
         out_p[i] = p
         out_v[i] = v

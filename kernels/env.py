@@ -184,11 +184,24 @@ def _termination(P: RewardParams, x: RewardInputs):
 
 
 TERM_FUNCS = {
-    "survival": _survival, "xy_distance": _xy_distance, "z_distance": _z_distance, "yaw": _yaw,
-    "attitude": _attitude, "ang_vel": _ang_vel, "lazy": _lazy, "xy_error": _xy_error, "goal": _goal,
-    "lateral_vel": _lateral_vel, "action_rate": _action_rate, "energy_manifold": _energy_manifold,
-    "apex_anchor": _apex_anchor, "power": _power, "air_power": _air_power, "hover": _hover,
-    "progress": _progress, "termination": _termination,
+    "survival": _survival,
+    "xy_distance": _xy_distance,
+    "z_distance": _z_distance,
+    "yaw": _yaw,
+    "attitude": _attitude,
+    "ang_vel": _ang_vel,
+    "lazy": _lazy,
+    "xy_error": _xy_error,
+    "goal": _goal,
+    "lateral_vel": _lateral_vel,
+    "action_rate": _action_rate,
+    "energy_manifold": _energy_manifold,
+    "apex_anchor": _apex_anchor,
+    "power": _power,
+    "air_power": _air_power,
+    "hover": _hover,
+    "progress": _progress,
+    "termination": _termination,
 }
 """The Warp formula of each term of ``warphop.task.TERMS`` (its contribution to R_t)."""
 
@@ -307,8 +320,7 @@ def make_hop_reward(terms: tuple[str, ...] = TERM_NAMES):
         for j in range(4):
             da = action[i, j] - action_hist[i, 16 + j]
             rate += da * da
-        x = reward_inputs(P, body_p[i], body_v[i], body_q[i], body_w[i], contact[i], target[i], rate, power_hat[i],
-                          d_xy_prev[i])
+        x = reward_inputs(P, body_p[i], body_v[i], body_q[i], body_w[i], contact[i], target[i], rate, power_hat[i], d_xy_prev[i])
         terminated[i] = x.term > 0.5
         d_xy_prev[i] = x.d_xy
         for j in range(wp.static(n_terms)):
@@ -327,8 +339,7 @@ hop_reward = make_hop_reward()
 
 
 @wp.kernel
-def horizontal_distance(body_p: wp.array(dtype=wp.vec3), target: wp.array(dtype=wp.vec3),
-                        out: wp.array(dtype=float)):
+def horizontal_distance(body_p: wp.array(dtype=wp.vec3), target: wp.array(dtype=wp.vec3), out: wp.array(dtype=float)):
     """d_xy = ||p_xy - p*_xy|| [m] per environment (re-primes the progress term after a reset)."""
     i = wp.tid()
     d = body_p[i] - target[i]

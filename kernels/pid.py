@@ -452,8 +452,7 @@ def pid_trace(
     t.tilt_cmd = wp.vec2(-t.ty, t.tx) * t.land  # (roll, pitch) [deg]
 
     # ---- 5. cascaded attitude control: angle -> rate setpoint -> rate PID [counts]
-    sp = wp.vec3(G.att_gain * (t.tilt_cmd[0] - t.ang[0] * RAD2DEG), G.att_gain * (t.tilt_cmd[1] - t.ang[1] * RAD2DEG),
-                 0.0)
+    sp = wp.vec3(G.att_gain * (t.tilt_cmd[0] - t.ang[0] * RAD2DEG), G.att_gain * (t.tilt_cmd[1] - t.ang[1] * RAD2DEG), 0.0)
     t.err = sp - t.w_deg
     kp = wp.vec3(G.rate_kp, G.rate_kp, G.yaw_kp)
     ki = wp.vec3(G.rate_ki, G.rate_ki, G.yaw_ki)
@@ -464,12 +463,17 @@ def pid_trace(
     t.i_new = t.i_cl * (1.0 - t.w_stance)  # the integrators restart every flight
     out = wp.cw_mul(kp, t.err) + t.i_new - wp.cw_mul(kd, t.w_deg - m.w_prev) / dt
     t.mix = C.mix_roll * out[0] + C.mix_pitch * out[1] + C.mix_yaw * out[2]
-    t.corr_c = wp.vec4(wp.clamp(t.mix[0], -cl, cl), wp.clamp(t.mix[1], -cl, cl), wp.clamp(t.mix[2], -cl, cl),
-                       wp.clamp(t.mix[3], -cl, cl))
+    t.corr_c = wp.vec4(
+        wp.clamp(t.mix[0], -cl, cl), wp.clamp(t.mix[1], -cl, cl), wp.clamp(t.mix[2], -cl, cl), wp.clamp(t.mix[3], -cl, cl)
+    )
     t.corr = t.corr_c * (1.0 - t.w_stance)
     t.bb = t.base * C.pwm_max
-    pwm = wp.vec4(wp.clamp(t.bb + t.corr[0], 0.0, C.pwm_max), wp.clamp(t.bb + t.corr[1], 0.0, C.pwm_max),
-                  wp.clamp(t.bb + t.corr[2], 0.0, C.pwm_max), wp.clamp(t.bb + t.corr[3], 0.0, C.pwm_max))
+    pwm = wp.vec4(
+        wp.clamp(t.bb + t.corr[0], 0.0, C.pwm_max),
+        wp.clamp(t.bb + t.corr[1], 0.0, C.pwm_max),
+        wp.clamp(t.bb + t.corr[2], 0.0, C.pwm_max),
+        wp.clamp(t.bb + t.corr[3], 0.0, C.pwm_max),
+    )
     t.u = pwm / C.pwm_max
     return t
 

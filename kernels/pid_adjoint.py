@@ -108,8 +108,7 @@ def heading_vjp(q: wp.quat, a: wp.vec2):
     f = wp.vec2(1.0 - 2.0 * (y * y + z * z), 2.0 * (x * y + w * z))
     n = wp.sqrt(wp.dot(f, f) + 1.0e-12)
     af = a / n - f * (wp.dot(f, a) / (n * n * n))
-    return wp.quat(2.0 * y * af[1], -4.0 * y * af[0] + 2.0 * x * af[1], -4.0 * z * af[0] + 2.0 * w * af[1],
-                   2.0 * z * af[1])
+    return wp.quat(2.0 * y * af[1], -4.0 * y * af[0] + 2.0 * x * af[1], -4.0 * z * af[0] + 2.0 * w * af[1], 2.0 * z * af[1])
 
 
 @wp.func_grad(pid_update)

@@ -14,7 +14,6 @@ from __future__ import annotations
 import warp as wp
 
 
-
 @wp.struct
 class LossMemory:
     """Per-environment accumulators of one rollout."""
@@ -171,8 +170,14 @@ def loss_final(
 
 
 @wp.kernel
-def terminal_loss(body_p: wp.array(dtype=wp.vec3), body_v: wp.array(dtype=wp.vec3), c_p: wp.vec3, c_v: wp.vec3,
-                  loss_env: wp.array(dtype=float), loss: wp.array(dtype=float)):
+def terminal_loss(
+    body_p: wp.array(dtype=wp.vec3),
+    body_v: wp.array(dtype=wp.vec3),
+    c_p: wp.vec3,
+    c_v: wp.vec3,
+    loss_env: wp.array(dtype=float),
+    loss: wp.array(dtype=float),
+):
     """Adds c_p . p + c_v . v of the final state to each environment's loss (and the batch mean):
     a pose functional for gradient checks over segments without hops."""
     i = wp.tid()

@@ -203,8 +203,7 @@ def thrust_curve(P: PlantParams, W: wp.vec4):
 
 @wp.func
 def clip_duty(u: wp.vec4):
-    return wp.vec4(wp.clamp(u[0], 0.0, 1.0), wp.clamp(u[1], 0.0, 1.0), wp.clamp(u[2], 0.0, 1.0),
-                   wp.clamp(u[3], 0.0, 1.0))
+    return wp.vec4(wp.clamp(u[0], 0.0, 1.0), wp.clamp(u[1], 0.0, 1.0), wp.clamp(u[2], 0.0, 1.0), wp.clamp(u[3], 0.0, 1.0))
 
 
 @wp.func
@@ -221,8 +220,16 @@ def plant_substep(P: PlantParams, ocv_table: wp.array(dtype=float), D: wp.vec4, 
 
 
 @wp.func_grad(plant_substep)
-def adj_plant_substep(P: PlantParams, ocv_table: wp.array(dtype=float), D: wp.vec4, W: wp.vec4, soc: float, h: float,
-                      adj_W_new: wp.vec4, adj_soc_new: float):
+def adj_plant_substep(
+    P: PlantParams,
+    ocv_table: wp.array(dtype=float),
+    D: wp.vec4,
+    W: wp.vec4,
+    soc: float,
+    h: float,
+    adj_W_new: wp.vec4,
+    adj_soc_new: float,
+):
     ocv = ocv_lookup(soc, ocv_table)
     V, I, i = electrical(P, D, W, ocv)
     W_pre = W + h * rotor_rate(P, W, i)

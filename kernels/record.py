@@ -75,12 +75,23 @@ def pulse_command(
 
 
 @wp.kernel
-def record_hop(t: int, body_p: wp.array(dtype=wp.vec3), body_v: wp.array(dtype=wp.vec3),
-               motor_u: wp.array(dtype=wp.vec4), rotor_thrust: wp.array(dtype=wp.vec4),
-               contact: wp.array(dtype=float), power: wp.array(dtype=float), rotor_speed: wp.array(dtype=wp.vec4),
-               z: wp.array2d(dtype=float), vz: wp.array2d(dtype=float), u_real: wp.array2d(dtype=float),
-               fz: wp.array2d(dtype=float), c: wp.array2d(dtype=float), p_elec: wp.array2d(dtype=float),
-               w: wp.array2d(dtype=float)):
+def record_hop(
+    t: int,
+    body_p: wp.array(dtype=wp.vec3),
+    body_v: wp.array(dtype=wp.vec3),
+    motor_u: wp.array(dtype=wp.vec4),
+    rotor_thrust: wp.array(dtype=wp.vec4),
+    contact: wp.array(dtype=float),
+    power: wp.array(dtype=float),
+    rotor_speed: wp.array(dtype=wp.vec4),
+    z: wp.array2d(dtype=float),
+    vz: wp.array2d(dtype=float),
+    u_real: wp.array2d(dtype=float),
+    fz: wp.array2d(dtype=float),
+    c: wp.array2d(dtype=float),
+    p_elec: wp.array2d(dtype=float),
+    w: wp.array2d(dtype=float),
+):
     """Row t of a hop's recording (:class:`warphop.tuning.min_energy.OpenLoopRollout`; inputs of
     length N, outputs (T + 1, N)): COM z [m], v_z [m/s], the realized command (mean of 4), the
     thrust sum F_z [N], c_t, plant power [W], the plant's rotor speed (mean of 4) [rad/s]."""

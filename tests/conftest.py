@@ -17,8 +17,9 @@ def asset():
 
 
 def make_sim(num_envs=1, substeps=8, requires_grad=False, asset=None):
-    return warphop.Simulator(num_envs=num_envs, asset=asset,
-                             config=warphop.SimConfig(substeps=substeps, requires_grad=requires_grad))
+    return warphop.Simulator(
+        num_envs=num_envs, asset=asset, config=warphop.SimConfig(substeps=substeps, requires_grad=requires_grad)
+    )
 
 
 def rollout(sim, steps, controller=None, rotors_on=True, u=None, **reset):
@@ -113,8 +114,10 @@ SLOW_TESTS = (
 
 
 def _is_slow(nodeid: str) -> bool:
-    return any(fnmatch.fnmatchcase(nodeid, pat) or fnmatch.fnmatchcase(nodeid, pat + "[[]*")
-               or fnmatch.fnmatchcase(nodeid, pat + "::*") for pat in SLOW_TESTS)
+    return any(
+        fnmatch.fnmatchcase(nodeid, pat) or fnmatch.fnmatchcase(nodeid, pat + "[[]*") or fnmatch.fnmatchcase(nodeid, pat + "::*")
+        for pat in SLOW_TESTS
+    )
 
 
 def pytest_collection_modifyitems(config, items):

@@ -68,8 +68,12 @@ def test_env_draws_and_nominal_values_follow_the_asset(modified):
     assert 0.04 <= tau.min() and tau.max() <= 0.06 and tau.std() > 0.003
     assert 0.8 <= ef.min() and ef.max() <= 0.85 and 1.2 <= et.min() and et.max() <= 1.3
     # the checkpoint's env_cfg records the resolved numbers
-    assert (env.cfg.delay_range, env.cfg.nominal_delay, env.cfg.motor_tau_range, env.cfg.nominal_motor_tau) == \
-        ((1, 2), 1, (0.04, 0.06), 0.05)
+    assert (env.cfg.delay_range, env.cfg.nominal_delay, env.cfg.motor_tau_range, env.cfg.nominal_motor_tau) == (
+        (1, 2),
+        1,
+        (0.04, 0.06),
+        0.05,
+    )
     nominal = HopperEnv(EnvConfig(num_envs=4, seed=0, asset=modified, randomize=False))
     a = nominal.sim.actuation
     assert (a.motor_delay.numpy() == 1).all() and np.allclose(a.motor_tau.numpy(), 0.05)
@@ -100,8 +104,13 @@ def _capture_rollout(monkeypatch):
 
     def probe(sim, *a, **k):
         act = sim.actuation
-        seen.update(dt=sim.dt, delay=act.motor_delay.numpy().copy(), tau=act.motor_tau.numpy().copy(),
-                    eff_force=act.eff_force.numpy().copy(), eff_torque=act.eff_torque.numpy().copy())
+        seen.update(
+            dt=sim.dt,
+            delay=act.motor_delay.numpy().copy(),
+            tau=act.motor_tau.numpy().copy(),
+            eff_force=act.eff_force.numpy().copy(),
+            eff_torque=act.eff_torque.numpy().copy(),
+        )
         raise _Stop
 
     monkeypatch.setattr(E, "run_rollout", probe)
@@ -198,24 +207,55 @@ def test_checkpoint_sidecar_resolves_the_asset_and_keeps_explicit_values(tmp_pat
     assert t["trained_delay_range_steps"] == [1, 2] and t["trained_motor_tau_range_s"] == [0.04, 0.06]
 
 
-@pytest.mark.parametrize("old,new,attr,problem", [
-    ("float2 warphop:motorTimeConstantRange = (0.10, 0.14)", "float2 warphop:motorTimeConstantRange = (0.14, 0.10)",
-     "warphop:motorTimeConstantRange", "inverted"),
-    ("float2 warphop:motorTimeConstantRange = (0.10, 0.14)", "float2 warphop:motorTimeConstantRange = (0, 0.14)",
-     "warphop:motorTimeConstantRange", "positive"),
-    ("int2 warphop:motorDelayRange = (2, 4)", "int2 warphop:motorDelayRange = (4, 2)", "warphop:motorDelayRange",
-     "increasing"),
-    ("int2 warphop:motorDelayRange = (2, 4)", "int2 warphop:motorDelayRange = (-1, 4)", "warphop:motorDelayRange",
-     "non-negative"),
-    ("float2 warphop:thrustEffectivenessRange = (0.95, 1.05)", "float2 warphop:thrustEffectivenessRange = (1.05, 0.95)",
-     "warphop:thrustEffectivenessRange", "inverted"),
-    ("float2 warphop:torqueEffectivenessRange = (0.9, 1.1)", "float2 warphop:torqueEffectivenessRange = (-0.9, 1.1)",
-     "warphop:torqueEffectivenessRange", "positive"),
-    ("float warphop:motorTimeConstant = 0.125", "float warphop:motorTimeConstant = 0.2", "warphop:motorTimeConstant",
-     "outside"),
-    ("int warphop:motorDelaySteps = 3", "int warphop:motorDelaySteps = 5", "warphop:motorDelaySteps", "outside"),
-    ("    float2 warphop:torqueEffectivenessRange = (0.9, 1.1)\n", "", "warphop:torqueEffectivenessRange", "missing"),
-])
+@pytest.mark.parametrize(
+    "old,new,attr,problem",
+    [
+        (
+            "float2 warphop:motorTimeConstantRange = (0.10, 0.14)",
+            "float2 warphop:motorTimeConstantRange = (0.14, 0.10)",
+            "warphop:motorTimeConstantRange",
+            "inverted",
+        ),
+        (
+            "float2 warphop:motorTimeConstantRange = (0.10, 0.14)",
+            "float2 warphop:motorTimeConstantRange = (0, 0.14)",
+            "warphop:motorTimeConstantRange",
+            "positive",
+        ),
+        (
+            "int2 warphop:motorDelayRange = (2, 4)",
+            "int2 warphop:motorDelayRange = (4, 2)",
+            "warphop:motorDelayRange",
+            "increasing",
+        ),
+        (
+            "int2 warphop:motorDelayRange = (2, 4)",
+            "int2 warphop:motorDelayRange = (-1, 4)",
+            "warphop:motorDelayRange",
+            "non-negative",
+        ),
+        (
+            "float2 warphop:thrustEffectivenessRange = (0.95, 1.05)",
+            "float2 warphop:thrustEffectivenessRange = (1.05, 0.95)",
+            "warphop:thrustEffectivenessRange",
+            "inverted",
+        ),
+        (
+            "float2 warphop:torqueEffectivenessRange = (0.9, 1.1)",
+            "float2 warphop:torqueEffectivenessRange = (-0.9, 1.1)",
+            "warphop:torqueEffectivenessRange",
+            "positive",
+        ),
+        (
+            "float warphop:motorTimeConstant = 0.125",
+            "float warphop:motorTimeConstant = 0.2",
+            "warphop:motorTimeConstant",
+            "outside",
+        ),
+        ("int warphop:motorDelaySteps = 3", "int warphop:motorDelaySteps = 5", "warphop:motorDelaySteps", "outside"),
+        ("    float2 warphop:torqueEffectivenessRange = (0.9, 1.1)\n", "", "warphop:torqueEffectivenessRange", "missing"),
+    ],
+)
 def test_bad_actuation_attributes_are_refused_naming_file_prim_and_attribute(tmp_path, old, new, attr, problem):
     path = _write_asset(tmp_path, {old: new}, name="bad.usda")
     with pytest.raises(AssetError) as ei:

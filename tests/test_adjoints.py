@@ -60,13 +60,26 @@ def _assert_grads_match(got, ref, names):
 
 def _predict_kernel(fn):
     @wp.kernel(module="unique")
-    def k(P: dyn.HopperParams, h: float, ke: wp.array(dtype=float), kd: wp.array(dtype=float),
-          Fz: wp.array(dtype=float), tau: wp.array(dtype=wp.vec3), q: wp.array(dtype=wp.quat),
-          w: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), qs: wp.array(dtype=float),
-          qsd: wp.array(dtype=float),
-          oR: wp.array(dtype=wp.mat33), oA: wp.array(dtype=wp.vec3), oal: wp.array(dtype=wp.vec3),
-          oqdd: wp.array(dtype=float), ove: wp.array(dtype=wp.vec3), owe: wp.array(dtype=wp.vec3),
-          oqe: wp.array(dtype=float)):
+    def k(
+        P: dyn.HopperParams,
+        h: float,
+        ke: wp.array(dtype=float),
+        kd: wp.array(dtype=float),
+        Fz: wp.array(dtype=float),
+        tau: wp.array(dtype=wp.vec3),
+        q: wp.array(dtype=wp.quat),
+        w: wp.array(dtype=wp.vec3),
+        v: wp.array(dtype=wp.vec3),
+        qs: wp.array(dtype=float),
+        qsd: wp.array(dtype=float),
+        oR: wp.array(dtype=wp.mat33),
+        oA: wp.array(dtype=wp.vec3),
+        oal: wp.array(dtype=wp.vec3),
+        oqdd: wp.array(dtype=float),
+        ove: wp.array(dtype=wp.vec3),
+        owe: wp.array(dtype=wp.vec3),
+        oqe: wp.array(dtype=float),
+    ):
         i = wp.tid()
         R, A, al, qdd, ve, we, qe = fn(P, ke[i], kd[i], Fz[i], tau[i], h, q[i], w[i], v[i], qs[i], qsd[i])
         oR[i] = R
@@ -76,17 +89,33 @@ def _predict_kernel(fn):
         ove[i] = ve
         owe[i] = we
         oqe[i] = qe
+
     return k
 
 
 def _advance_kernel(fn):
     @wp.kernel(module="unique")
-    def k(P: dyn.HopperParams, h: float, p: wp.array(dtype=wp.vec3), q: wp.array(dtype=wp.quat),
-          qs: wp.array(dtype=float), R: wp.array(dtype=wp.mat33), A: wp.array(dtype=wp.vec3),
-          al: wp.array(dtype=wp.vec3), qdd: wp.array(dtype=float), ve: wp.array(dtype=wp.vec3),
-          we: wp.array(dtype=wp.vec3), qe: wp.array(dtype=float), Ls: wp.array(dtype=float),
-          op: wp.array(dtype=wp.vec3), ov: wp.array(dtype=wp.vec3), oq: wp.array(dtype=wp.quat),
-          ow: wp.array(dtype=wp.vec3), oqs: wp.array(dtype=float), oqsd: wp.array(dtype=float)):
+    def k(
+        P: dyn.HopperParams,
+        h: float,
+        p: wp.array(dtype=wp.vec3),
+        q: wp.array(dtype=wp.quat),
+        qs: wp.array(dtype=float),
+        R: wp.array(dtype=wp.mat33),
+        A: wp.array(dtype=wp.vec3),
+        al: wp.array(dtype=wp.vec3),
+        qdd: wp.array(dtype=float),
+        ve: wp.array(dtype=wp.vec3),
+        we: wp.array(dtype=wp.vec3),
+        qe: wp.array(dtype=float),
+        Ls: wp.array(dtype=float),
+        op: wp.array(dtype=wp.vec3),
+        ov: wp.array(dtype=wp.vec3),
+        oq: wp.array(dtype=wp.quat),
+        ow: wp.array(dtype=wp.vec3),
+        oqs: wp.array(dtype=float),
+        oqsd: wp.array(dtype=float),
+    ):
         i = wp.tid()
         a, b, c, d, e, f = fn(P, h, p[i], q[i], qs[i], R[i], A[i], al[i], qdd[i], ve[i], we[i], qe[i], Ls[i])
         op[i] = a
@@ -95,6 +124,7 @@ def _advance_kernel(fn):
         ow[i] = d
         oqs[i] = e
         oqsd[i] = f
+
     return k
 
 
@@ -115,10 +145,17 @@ def test_substep_predict_adjoint_matches_warps_autodiff(sim_params):
     ke = rng.uniform(0.2, 3.0, N) * a.joint_max_force / max(a.joint_upper - a.joint_lower, 1e-3)
     ke[::3] = a.spring_stiffness
     assert np.any(np.abs(ke * qs) > a.joint_max_force) and np.any(np.abs(ke * qs) < a.joint_max_force)
-    inputs = [(rng.uniform(0.5, 2, N) * ke, float), (np.abs(rng.normal(a.spring_damping, 1.0, N)), float),
-              (rng.uniform(0, 12, N), float), (rng.normal(0, 0.05, (N, 3)), wp.vec3),
-              (_unit_quats(rng, N), wp.quat), (rng.normal(0, 4, (N, 3)), wp.vec3),
-              (rng.normal(0, 2, (N, 3)), wp.vec3), (qs, float), (qsd, float)]
+    inputs = [
+        (rng.uniform(0.5, 2, N) * ke, float),
+        (np.abs(rng.normal(a.spring_damping, 1.0, N)), float),
+        (rng.uniform(0, 12, N), float),
+        (rng.normal(0, 0.05, (N, 3)), wp.vec3),
+        (_unit_quats(rng, N), wp.quat),
+        (rng.normal(0, 4, (N, 3)), wp.vec3),
+        (rng.normal(0, 2, (N, 3)), wp.vec3),
+        (qs, float),
+        (qsd, float),
+    ]
     inputs[0] = (ke, float)
     names = ["ke", "kd", "Fz", "tau", "q", "w", "v", "qs", "qsd"]
     specs = [wp.mat33, wp.vec3, wp.vec3, float, wp.vec3, wp.vec3, float]
@@ -147,10 +184,19 @@ def test_substep_advance_adjoint_matches_warps_autodiff(sim_params):
     qsd_e[1::4] = (a.joint_upper + 0.01 - qs[1::4]) / h  # position clamp at the upper stop
     qdd = rng.normal(0, 50, N)
     Ls = rng.choice([-1.0, 0.0, 1.0], N) * rng.uniform(0, 0.1, N)  # stops acting, either sign, or not
-    inputs = [(rng.normal(0, 1, (N, 3)), wp.vec3), (q, wp.quat), (qs, float), (R, wp.mat33),
-              (rng.normal(0, 10, (N, 3)), wp.vec3), (rng.normal(0, 20, (N, 3)), wp.vec3), (qdd, float),
-              (rng.normal(0, 2, (N, 3)), wp.vec3), (rng.normal(0, 5, (N, 3)), wp.vec3), (qsd_e, float),
-              (Ls, float)]
+    inputs = [
+        (rng.normal(0, 1, (N, 3)), wp.vec3),
+        (q, wp.quat),
+        (qs, float),
+        (R, wp.mat33),
+        (rng.normal(0, 10, (N, 3)), wp.vec3),
+        (rng.normal(0, 20, (N, 3)), wp.vec3),
+        (qdd, float),
+        (rng.normal(0, 2, (N, 3)), wp.vec3),
+        (rng.normal(0, 5, (N, 3)), wp.vec3),
+        (qsd_e, float),
+        (Ls, float),
+    ]
     names = ["p", "q", "qs", "R", "Ac_w", "alc", "qddc", "v_e", "w_e", "qsd_e", "Ls"]
     specs = [wp.vec3, wp.vec3, wp.quat, wp.vec3, float, float]
     shapes = [(N, 3), (N, 3), (N, 4), (N, 3), (N,), (N,)]
@@ -171,14 +217,23 @@ def test_substep_advance_adjoint_matches_warps_autodiff(sim_params):
 
 def _stops_kernel(fn):
     @wp.kernel(module="unique")
-    def k(P: dyn.HopperParams, inv_h: float, R: wp.array(dtype=wp.mat33), qs: wp.array(dtype=float),
-          qd: wp.array(dtype=float), ve: wp.array(dtype=wp.vec3),
-          oqd: wp.array(dtype=float), ove: wp.array(dtype=wp.vec3), oLs: wp.array(dtype=float)):
+    def k(
+        P: dyn.HopperParams,
+        inv_h: float,
+        R: wp.array(dtype=wp.mat33),
+        qs: wp.array(dtype=float),
+        qd: wp.array(dtype=float),
+        ve: wp.array(dtype=wp.vec3),
+        oqd: wp.array(dtype=float),
+        ove: wp.array(dtype=wp.vec3),
+        oLs: wp.array(dtype=float),
+    ):
         i = wp.tid()
         a, b, c = fn(P, R[i], qs[i], qd[i], ve[i], inv_h)
         oqd[i] = a
         ove[i] = b
         oLs[i] = c
+
     return k
 
 
@@ -195,8 +250,11 @@ def test_stops_airborne_adjoint_matches_warps_autodiff(sim_params):
     qd[::3] = (a.joint_lower - qs[::3]) / h - rng.uniform(0.1, 5.0, len(qd[::3]))
     qd[1::3] = (a.joint_upper - qs[1::3]) / h + rng.uniform(0.1, 5.0, len(qd[1::3]))
     inputs = [(R, wp.mat33), (qs, float), (qd, float), (rng.normal(0, 2, (N, 3)), wp.vec3)]
-    adj = [rng.normal(size=(N,)).astype(np.float32), rng.normal(size=(N, 3)).astype(np.float32),
-           rng.normal(size=(N,)).astype(np.float32)]
+    adj = [
+        rng.normal(size=(N,)).astype(np.float32),
+        rng.normal(size=(N, 3)).astype(np.float32),
+        rng.normal(size=(N,)).astype(np.float32),
+    ]
     res = []
     for fn in (dyn.stops_airborne, _twin(dyn.stops_airborne)):
         arrs = [_arr(x, t) for x, t in inputs]
@@ -215,31 +273,48 @@ def test_stops_airborne_adjoint_matches_warps_autodiff(sim_params):
 
 def _electrical_kernel(fn):
     @wp.kernel(module="unique")
-    def k(P: pk.PlantParams, D: wp.array(dtype=wp.vec4), W: wp.array(dtype=wp.vec4), ocv: wp.array(dtype=float),
-          oV: wp.array(dtype=float), oI: wp.array(dtype=float), oi: wp.array(dtype=wp.vec4)):
+    def k(
+        P: pk.PlantParams,
+        D: wp.array(dtype=wp.vec4),
+        W: wp.array(dtype=wp.vec4),
+        ocv: wp.array(dtype=float),
+        oV: wp.array(dtype=float),
+        oI: wp.array(dtype=float),
+        oi: wp.array(dtype=wp.vec4),
+    ):
         i = wp.tid()
         V, I, im = fn(P, D[i], W[i], ocv[i])
         oV[i] = V
         oI[i] = I
         oi[i] = im
+
     return k
 
 
 def _plant_substep_kernel(fn):
     @wp.kernel(module="unique")
-    def k(P: pk.PlantParams, table: wp.array(dtype=float), h: float, D: wp.array(dtype=wp.vec4),
-          W: wp.array(dtype=wp.vec4), soc: wp.array(dtype=float),
-          oW: wp.array(dtype=wp.vec4), osoc: wp.array(dtype=float)):
+    def k(
+        P: pk.PlantParams,
+        table: wp.array(dtype=float),
+        h: float,
+        D: wp.array(dtype=wp.vec4),
+        W: wp.array(dtype=wp.vec4),
+        soc: wp.array(dtype=float),
+        oW: wp.array(dtype=wp.vec4),
+        osoc: wp.array(dtype=float),
+    ):
         i = wp.tid()
         W2, s2 = fn(P, table, D[i], W[i], soc[i], h)
         oW[i] = W2
         osoc[i] = s2
+
     return k
 
 
 @pytest.fixture(scope="module")
 def plant():
     from warphop.power import PowerPlant
+
     return PowerPlant(None, 1, "cpu")
 
 
@@ -256,8 +331,11 @@ def test_electrical_adjoint_matches_warps_autodiff(plant):
     rng = np.random.default_rng(2)
     D, W = _plant_inputs(rng, plant)
     ocv = rng.uniform(3.5, 4.2, N)
-    adj = [rng.normal(size=(N,)).astype(np.float32), rng.normal(size=(N,)).astype(np.float32),
-           rng.normal(size=(N, 4)).astype(np.float32)]
+    adj = [
+        rng.normal(size=(N,)).astype(np.float32),
+        rng.normal(size=(N,)).astype(np.float32),
+        rng.normal(size=(N, 4)).astype(np.float32),
+    ]
     res = []
     for fn in (pk.electrical, _twin(pk.electrical)):
         arrs = [_arr(D, wp.vec4), _arr(W, wp.vec4), _arr(ocv, float)]
@@ -277,8 +355,7 @@ def test_plant_substep_adjoint_matches_warps_autodiff(plant):
     res = []
     for fn in (pk.plant_substep, _twin(pk.plant_substep)):
         arrs = [_arr(D, wp.vec4), _arr(W, wp.vec4), _arr(soc, float)]
-        res.append(_run(_plant_substep_kernel(fn), plant.params, arrs, [wp.vec4, float], adj,
-                        scalars=(plant.ocv_table, 1.0e-3)))
+        res.append(_run(_plant_substep_kernel(fn), plant.params, arrs, [wp.vec4, float], adj, scalars=(plant.ocv_table, 1.0e-3)))
     (g_hand, o_hand), (g_ref, o_ref) = res
     for a_, b_ in zip(o_hand, o_ref):
         np.testing.assert_array_equal(a_, b_)
@@ -293,15 +370,26 @@ def _pid_kernel(fn):
     from warphop.kernels import pid as kp
 
     @wp.kernel(module="unique")
-    def k(C: kp.PIDConsts, G: wp.array(dtype=kp.PIDGains), m: wp.array(dtype=kp.PIDMemory),
-          p: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), q: wp.array(dtype=wp.quat),
-          w: wp.array(dtype=wp.vec3), target: wp.array(dtype=wp.vec3), nz: wp.array(dtype=kp.PIDNoise),
-          ou: wp.array(dtype=wp.vec4), om: wp.array(dtype=kp.PIDMemory), od: wp.array(dtype=kp.PIDDebug)):
+    def k(
+        C: kp.PIDConsts,
+        G: wp.array(dtype=kp.PIDGains),
+        m: wp.array(dtype=kp.PIDMemory),
+        p: wp.array(dtype=wp.vec3),
+        v: wp.array(dtype=wp.vec3),
+        q: wp.array(dtype=wp.quat),
+        w: wp.array(dtype=wp.vec3),
+        target: wp.array(dtype=wp.vec3),
+        nz: wp.array(dtype=kp.PIDNoise),
+        ou: wp.array(dtype=wp.vec4),
+        om: wp.array(dtype=kp.PIDMemory),
+        od: wp.array(dtype=kp.PIDDebug),
+    ):
         i = wp.tid()
         u, m2, d = fn(G[i], C, m[i], p[i], v[i], q[i], w[i], target[i], nz[i])
         ou[i] = u
         om[i] = m2
         od[i] = d
+
     return k
 
 
@@ -327,10 +415,19 @@ def test_pid_update_adjoint_matches_warps_autodiff(sim_params, temperature):
     cfg = PIDConfig()
     gains = {k: getattr(cfg, k) * rng.uniform(0.8, 1.2, N) for k in GAIN_KEYS}
     masses = rng.dirichlet([1.0, 1.0, 1.0], N)
-    mem = dict(contact=rng.uniform(0, 1, N), air=masses[:, 0], stance=masses[:, 1], pulse=masses[:, 2],
-               t_pulse=rng.uniform(0, 0.2, N), hopped=rng.uniform(0, 1, N), pulse_s=rng.uniform(0.1, 0.2, N),
-               i_apex=rng.uniform(-0.05, 0.05, N), z_max=rng.uniform(0.3, 1.5, N),
-               i_term=rng.normal(0, 150, (N, 3)), w_prev=rng.normal(0, 60, (N, 3)))
+    mem = dict(
+        contact=rng.uniform(0, 1, N),
+        air=masses[:, 0],
+        stance=masses[:, 1],
+        pulse=masses[:, 2],
+        t_pulse=rng.uniform(0, 0.2, N),
+        hopped=rng.uniform(0, 1, N),
+        pulse_s=rng.uniform(0.1, 0.2, N),
+        i_apex=rng.uniform(-0.05, 0.05, N),
+        z_max=rng.uniform(0.3, 1.5, N),
+        i_term=rng.normal(0, 150, (N, 3)),
+        w_prev=rng.normal(0, 60, (N, 3)),
+    )
     p = np.c_[rng.normal(0, 0.3, (N, 2)), rng.uniform(0.3, 1.5, N)]
     p[::3, 2] = rng.uniform(0.27, 0.31, len(p[::3]))  # around the contact thresholds
     v = np.c_[rng.normal(0, 1.0, (N, 2)), rng.uniform(-4, 4, N)]
@@ -340,8 +437,13 @@ def test_pid_update_adjoint_matches_warps_autodiff(sim_params, temperature):
     q = np.c_[np.sin(half) * tilt / np.maximum(2 * half, 1e-9), np.cos(half)]
     w = rng.normal(0, 1.0, (N, 3))
     target = np.c_[rng.uniform(-0.3, 0.3, (N, 2)), rng.uniform(0.8, 1.5, N)]
-    noise = dict(vb=rng.normal(size=(N, 3)), w=rng.normal(size=(N, 3)), q=rng.normal(size=(N, 4)),
-                 dp=rng.normal(size=(N, 3)), z=rng.normal(size=N))
+    noise = dict(
+        vb=rng.normal(size=(N, 3)),
+        w=rng.normal(size=(N, 3)),
+        q=rng.normal(size=(N, 4)),
+        dp=rng.normal(size=(N, 3)),
+        z=rng.normal(size=N),
+    )
     adj_u = rng.normal(size=(N, 4)).astype(np.float32)
     adj_m = {k: rng.normal(size=np.shape(x)) for k, x in mem.items()}
     res = []

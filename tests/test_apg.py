@@ -11,8 +11,17 @@ from warphop.rl.apg import APGConfig, APGError, APGTrainer, train_apg
 
 
 def _small(**kw) -> APGConfig:
-    base = dict(num_envs=16, horizon=8, max_iterations=4, critic_warmup_iterations=0, eval_interval=2,
-                save_interval=2, select_best=False, seed=3, eval_s=0.5)
+    base = dict(
+        num_envs=16,
+        horizon=8,
+        max_iterations=4,
+        critic_warmup_iterations=0,
+        eval_interval=2,
+        save_interval=2,
+        select_best=False,
+        seed=3,
+        eval_s=0.5,
+    )
     base.update(kw)
     return APGConfig(**base)
 
@@ -38,7 +47,7 @@ def test_apg_loss_gradient_matches_central_finite_differences():
     grads = torch.autograd.grad(loss, params)
     gen = torch.Generator().manual_seed(2)
     direction = [torch.randn(p.shape, generator=gen) for p in params]
-    norm = torch.sqrt(sum((d ** 2).sum() for d in direction))
+    norm = torch.sqrt(sum((d**2).sum() for d in direction))
     direction = [d / norm for d in direction]
     analytic = float(sum((g * d).sum() for g, d in zip(grads, direction)))
     eps = 1e-3
@@ -51,6 +60,7 @@ def test_apg_loss_gradient_matches_central_finite_differences():
             for p, d in zip(params, direction):
                 p.add_(d, alpha=-sign * eps)
         return value
+
     fd = (loss_at(+1) - loss_at(-1)) / (2 * eps)
     assert abs(analytic) > 1e-4
     assert fd == pytest.approx(analytic, rel=0.05)
@@ -60,8 +70,7 @@ def test_apg_steps_lower_the_loss_on_a_fixed_batch():
     """Seeded APG actor steps on one fixed window (carry and noise held) lower its loss, for both
     the Adam and the trust-region step."""
     for step in ("adam", "trust"):
-        tr = APGTrainer(_small(bootstrap=False, actor_step=step, actor_lr=1e-4, action_step=0.01,
-                               gradient_modes="all"))
+        tr = APGTrainer(_small(bootstrap=False, actor_step=step, actor_lr=1e-4, action_step=0.01, gradient_modes="all"))
         carry = _hopping(tr)
         noise = torch.zeros(tr.cfg.horizon + 1, tr.cfg.num_envs, 37)
         first = None
@@ -135,6 +144,7 @@ def test_apg_non_finite_gradient_stops_the_run_naming_iteration_and_window(tmp_p
     def poisoned(self, carry, obs_noise, act_noise):
         loss, c, d = real(self, carry, obs_noise, act_noise)
         return (loss * float("nan") if self.iteration_k >= 3 else loss), c, d
+
     monkeypatch.setattr(APGTrainer, "window", poisoned)
     with pytest.raises(APGError, match=r"iteration 3 \(window of control steps 24\.\.31"):
         train_apg(cfg, tmp_path / "run", progress=None)
@@ -144,8 +154,17 @@ def test_apg_non_finite_gradient_stops_the_run_naming_iteration_and_window(tmp_p
     assert "iteration 3" in rec["error"] and len(rec["history"]) == 3
 
 
-@pytest.mark.parametrize("field,value", [("horizon", 0), ("gamma", 1.5), ("actor_step", "sgd"),
-                                         ("gradient_modes", "roll"), ("action_step", 0.0), ("variant", "no_energy")])
+@pytest.mark.parametrize(
+    "field,value",
+    [
+        ("horizon", 0),
+        ("gamma", 1.5),
+        ("actor_step", "sgd"),
+        ("gradient_modes", "roll"),
+        ("action_step", 0.0),
+        ("variant", "no_energy"),
+    ],
+)
 def test_apg_config_refuses_bad_values_naming_the_field(field, value):
     with pytest.raises(ValueError, match=f"APGConfig.{field}"):
         APGConfig(**{field: value}).validate()

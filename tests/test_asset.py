@@ -1,6 +1,5 @@
 """The USD asset carries every number of the paper's Table I, and bad assets fail loudly."""
 
-
 import numpy as np
 import pytest
 from pxr import Usd, UsdPhysics
@@ -70,8 +69,9 @@ def test_missing_mass(tmp_path):
 
 
 def test_negative_inertia(tmp_path):
-    p = _edited(tmp_path, lambda s: s.GetPrimAtPath("/Hopper/Leg").GetAttribute("physics:diagonalInertia")
-                .Set((1e-5, -1e-5, 1e-5)))
+    p = _edited(
+        tmp_path, lambda s: s.GetPrimAtPath("/Hopper/Leg").GetAttribute("physics:diagonalInertia").Set((1e-5, -1e-5, 1e-5))
+    )
     _expect(p, "/Hopper/Leg", "physics:diagonalInertia", "positive")
 
 
@@ -79,6 +79,7 @@ def test_inverted_joint_range(tmp_path):
     def edit(s):
         j = s.GetPrimAtPath("/Hopper/LegJoint")
         j.GetAttribute("physics:upperLimit").Set(-0.05)
+
     _expect(_edited(tmp_path, edit), "/Hopper/LegJoint", "physics:upperLimit", "inverted")
 
 
@@ -114,8 +115,9 @@ def test_changing_the_usd_changes_the_simulation(tmp_path):
     """k_s read from the USD drives the dynamics: a stiffer spring compresses less."""
     from conftest import make_sim, rollout
 
-    stiff = _edited(tmp_path, lambda s: s.GetPrimAtPath("/Hopper/LegJoint").GetAttribute(
-        "drive:linear:physics:stiffness").Set(1208.0))
+    stiff = _edited(
+        tmp_path, lambda s: s.GetPrimAtPath("/Hopper/LegJoint").GetAttribute("drive:linear:physics:stiffness").Set(1208.0)
+    )
     q_nom = rollout(make_sim(), 60, rotors_on=False, pos=(0, 0, 1.2))["leg_q"].max()
     q_stiff = rollout(make_sim(asset=stiff), 60, rotors_on=False, pos=(0, 0, 1.2))["leg_q"].max()
     # undamped energy balance 1/2 k q^2 - m g q = 1/2 m v^2 gives a ratio of 1.43 for doubled k;
@@ -128,8 +130,9 @@ def test_cli_bad_asset_exits_nonzero(tmp_path):
     import sys
 
     p = tmp_path / "bad.usda"
-    p.write_text("#usda 1.0\ndef Xform \"Hopper\" {\n")
-    r = subprocess.run([sys.executable, "-m", "warphop.cli", "simulate", "--asset", str(p), "--duration", "0.1"],
-                       capture_output=True, text=True)
+    p.write_text('#usda 1.0\ndef Xform "Hopper" {\n')
+    r = subprocess.run(
+        [sys.executable, "-m", "warphop.cli", "simulate", "--asset", str(p), "--duration", "0.1"], capture_output=True, text=True
+    )
     assert r.returncode == 2
     assert str(p) in r.stderr and "USD" in r.stderr

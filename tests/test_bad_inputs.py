@@ -18,14 +18,12 @@ def files(tmp_path_factory):
 
     clone = open(f"{ROOT}/assets/policy/pid_clone.pt", "rb").read()
     (d / "truncated.pt").write_bytes(clone[:5000])
-    (d / "negative_gain.json").write_text(json.dumps({"format": "warphop-pid-gains", "version": 1,
-                                                      "gains": {"pulse_u": -0.5}}))
-    (d / "unknown_gain.json").write_text(json.dumps({"format": "warphop-pid-gains", "version": 1,
-                                                     "gains": {"warp_factor": 1}}))
+    (d / "negative_gain.json").write_text(json.dumps({"format": "warphop-pid-gains", "version": 1, "gains": {"pulse_u": -0.5}}))
+    (d / "unknown_gain.json").write_text(json.dumps({"format": "warphop-pid-gains", "version": 1, "gains": {"warp_factor": 1}}))
     (d / "not.onnx").write_text("not onnx")
     (d / "unknown_term.json").write_text(json.dumps({"w_E": 12.0, "w_warp": 1.0}))
     (d / "nan_weight.json").write_text('{"w_E": NaN}')
-    (d / "bad.usda").write_text("#usda 1.0\ndef Xform \"nothing\" {}\n")
+    (d / "bad.usda").write_text('#usda 1.0\ndef Xform "nothing" {}\n')
     return d
 
 
@@ -37,19 +35,16 @@ def _cases(d, out):
         (["play", "--init-pos", "0", "0", "0.1", "--out", f"{out}/t.npz"], "--init-pos", f"{out}/t.npz"),
         (["play", "--init-pos", "0", "0", "nan"], "--init-pos", None),
         (["simulate", "--controller", f"ppo:{d}/garbage.pt", "--out", f"{out}/s.npz"], "garbage.pt", f"{out}/s.npz"),
-        (["simulate", "--controller", f"ppo:{d}/truncated.pt", "--out", f"{out}/s.npz"], "truncated.pt",
-         f"{out}/s.npz"),
+        (["simulate", "--controller", f"ppo:{d}/truncated.pt", "--out", f"{out}/s.npz"], "truncated.pt", f"{out}/s.npz"),
         (["simulate", "--controller", f"pid:{d}/negative_gain.json"], "pulse_u", None),
         (["simulate", "--controller", f"pid:{d}/unknown_gain.json"], "warp_factor", None),
         (["simulate", "--controller", f"onnx:{d}/not.onnx"], "not.onnx", None),
         (["simulate", "--controller", "constant:1.5"], "outside [0, 1]", None),
         (["simulate", "--duration", "nan"], "--duration", None),
         (["train", "--resume", f"{d}/garbage.pt", "--run-dir", f"{out}/r1", "--quiet"], "garbage.pt", f"{out}/r1"),
-        (["train", "--action-noise", "colored", "--noise-beta", "3", "--run-dir", f"{out}/r2"], "noise_beta",
-         f"{out}/r2"),
+        (["train", "--action-noise", "colored", "--noise-beta", "3", "--run-dir", f"{out}/r2"], "noise_beta", f"{out}/r2"),
         (["train", "--reward-weights", f"{d}/unknown_term.json", "--run-dir", f"{out}/r3"], "w_warp", f"{out}/r3"),
-        (["train", "--reward-weights", f"{d}/nan_weight.json", "--run-dir", f"{out}/r4"], "nan_weight.json",
-         f"{out}/r4"),
+        (["train", "--reward-weights", f"{d}/nan_weight.json", "--run-dir", f"{out}/r4"], "nan_weight.json", f"{out}/r4"),
         (["train", "--curriculum-max", "1.5", "--run-dir", f"{out}/r5"], "curriculum_max", f"{out}/r5"),
         (["train", "--preset", "gpu-cluster"], "--preset", None),
         (["evaluate", "--heights", "0.1"], "heights", None),
@@ -57,8 +52,7 @@ def _cases(d, out):
         (["compare", "--heights", "-1"], "--heights", None),
         (["export-onnx", f"{d}/garbage.pt", "--out", f"{out}/p.onnx"], "garbage.pt", f"{out}/p.onnx"),
         (["min-energy-hop", "--height", "0.2", "--out-dir", f"{out}/m"], "--height", f"{out}/m"),
-        (["pid-tune", "--init", f"{d}/negative_gain.json", "--iters", "1", "--out-dir", f"{out}/pt"], "pulse_u",
-         f"{out}/pt"),
+        (["pid-tune", "--init", f"{d}/negative_gain.json", "--iters", "1", "--out-dir", f"{out}/pt"], "pulse_u", f"{out}/pt"),
         (["simulate", "--asset", f"{d}/bad.usda", "--out", f"{out}/a.npz"], "bad.usda", f"{out}/a.npz"),
     ]
 

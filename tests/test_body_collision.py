@@ -34,11 +34,14 @@ TRANSIENT_PENETRATION = 2e-3  # the foot's bound at touchdown (docs/dynamics.md)
 
 def _rotation(q_wxyz: np.ndarray) -> np.ndarray:
     w, x, y, z = np.moveaxis(np.asarray(q_wxyz, np.float64), -1, 0)
-    return np.stack([
-        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
-        np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
-        np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1),
-    ], -2)
+    return np.stack(
+        [
+            np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
+            np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
+            np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1),
+        ],
+        -2,
+    )
 
 
 def point_heights(asset, body_p: np.ndarray, body_q_wxyz: np.ndarray) -> np.ndarray:
@@ -165,8 +168,15 @@ def test_pid_hopping_is_bit_for_bit_unchanged_while_the_body_stays_clear(asset):
     for on in (True, False):
         sim = Simulator(num_envs=4, asset=asset, config=SimConfig(body_collision=on))
         init = np.array([[0.0, 0.0, 1.0], [0.2, -0.1, 0.8], [0.0, 0.3, 1.3], [-0.2, 0.0, 0.9]])
-        out[on] = run_rollout(sim, PIDController(seed=3), duration=4.0, init_pos=init, target=(0.0, 0.0, 1.2),
-                              init_quat_wxyz=(0.998, 0.05, -0.03, 0.0), plant=False)
+        out[on] = run_rollout(
+            sim,
+            PIDController(seed=3),
+            duration=4.0,
+            init_pos=init,
+            target=(0.0, 0.0, 1.2),
+            init_quat_wxyz=(0.998, 0.05, -0.03, 0.0),
+            plant=False,
+        )
     tr = out[True]
     assert point_heights(asset, tr["p"], tr["q"]).min() > 0.05  # the body never came near the ground
     assert np.all((np.diff(tr["contact"], axis=0) > 0).sum(axis=0) >= 3)  # every hopper hopped, 3+ touchdowns
@@ -185,10 +195,18 @@ def _hop_gradients(body_collision: bool) -> dict:
     ro.set_commands(u)
     loss = ro.forward()
     ro.backward()
-    return {"loss": np.array(loss), "u": ro.u_seq.grad.numpy().copy(), "ke": sim.model.leg_ke.grad.numpy().copy(),
-            "kd": sim.model.leg_kd.grad.numpy().copy(), "p0": ro.states[0].body_p.grad.numpy().copy(),
-            "q0": ro.states[0].body_q.grad.numpy().copy(), "w0": ro.states[0].body_w.grad.numpy().copy(),
-            "contact": ro.trajectory("contact"), "p": ro.trajectory("body_p"), "q": ro.trajectory("body_q")}
+    return {
+        "loss": np.array(loss),
+        "u": ro.u_seq.grad.numpy().copy(),
+        "ke": sim.model.leg_ke.grad.numpy().copy(),
+        "kd": sim.model.leg_kd.grad.numpy().copy(),
+        "p0": ro.states[0].body_p.grad.numpy().copy(),
+        "q0": ro.states[0].body_q.grad.numpy().copy(),
+        "w0": ro.states[0].body_w.grad.numpy().copy(),
+        "contact": ro.trajectory("contact"),
+        "p": ro.trajectory("body_p"),
+        "q": ro.trajectory("body_q"),
+    }
 
 
 def test_gradient_of_a_hop_clear_of_the_ground_is_unchanged_by_body_collision(asset):
@@ -220,8 +238,13 @@ def test_gradient_with_the_body_sliding_on_the_ground_matches_finite_differences
     ro.set_commands(u)
 
     def fn(r):
-        wp.launch(loss_position, dim=1, inputs=[r.states[-1].body_p, r.states[-1].leg_q, wp.vec3(1.0, 1.0, 1.0), 0.0],
-                  outputs=[r.loss], device=r.sim.device)
+        wp.launch(
+            loss_position,
+            dim=1,
+            inputs=[r.states[-1].body_p, r.states[-1].leg_q, wp.vec3(1.0, 1.0, 1.0), 0.0],
+            outputs=[r.loss],
+            device=r.sim.device,
+        )
 
     ro.forward(fn)
     # one contact mode: the four top corners on the ground and sliding throughout
@@ -243,15 +266,18 @@ def test_gradient_with_the_body_sliding_on_the_ground_matches_finite_differences
         return (vals[0] - vals[1]) / (2 * eps)
 
     for idx in [(0, 0, 0), (2, 0, 1), (4, 0, 2), (6, 0, 3)]:
+
         def set_u(x, idx=idx):
             uu = u.copy()
             uu[idx] = x
             ro.set_commands(uu)
+
         ref = fd(set_u, u[idx], 0.03)
         assert g_u[idx] < -1e-5  # more thrust, more friction, a shorter slide
         assert abs(g_u[idx] - ref) < 2e-2 * abs(ref), (idx, g_u[idx], ref)
 
     def set_vx(x):
         ro.reset(**(reset | {"vel": (x, 0.6, 0.0)}))
+
     ref = fd(set_vx, 2.0, 0.05)
     assert abs(g_v[0] - ref) < 1e-2 * abs(ref), (g_v[0], ref)

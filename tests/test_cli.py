@@ -28,8 +28,7 @@ def test_simulate_passive_drop_touchdown_speed(tmp_path):
     """A drop from 1.2 m touches down at the free-fall speed, 4.21 m/s +- 0.5 %, read at the first contact
     substep."""
     out = tmp_path / "drop.npz"
-    r = _run("simulate", "--controller", "off", "--init-pos", "0", "0", "1.2", "--duration", "2",
-             "--out", str(out), "--json")
+    r = _run("simulate", "--controller", "off", "--init-pos", "0", "0", "1.2", "--duration", "2", "--out", str(out), "--json")
     assert r.returncode == 0, r.stderr
     summary = json.loads(r.stdout)
     td = summary["envs"][0]["touchdown_speeds"][0]
@@ -46,8 +45,21 @@ def test_simulate_passive_drop_touchdown_speed(tmp_path):
 
 def test_simulate_constant_per_motor(tmp_path):
     out = tmp_path / "c.npz"
-    r = _run("simulate", "--controller", "constant:0.7,0.6,0.7,0.6", "--init-pos", "0", "0", "1.0",
-             "--duration", "0.5", "--num-envs", "3", "--out", str(out))
+    r = _run(
+        "simulate",
+        "--controller",
+        "constant:0.7,0.6,0.7,0.6",
+        "--init-pos",
+        "0",
+        "0",
+        "1.0",
+        "--duration",
+        "0.5",
+        "--num-envs",
+        "3",
+        "--out",
+        str(out),
+    )
     assert r.returncode == 0, r.stderr
     a, _ = load_trajectory(out)
     assert a["u_target"].shape == (51, 3, 4)
@@ -56,15 +68,18 @@ def test_simulate_constant_per_motor(tmp_path):
     assert a["w"][-1, 0, 2] < 0
 
 
-@pytest.mark.parametrize("args, fragment", [
-    (["--controller", "constant:1.5"], "outside [0, 1]"),
-    (["--controller", "constant:0.1,0.2"], "1 or 4"),
-    (["--controller", "warp-drive"], "unknown controller"),
-    (["--controller", "scripted:9"], "outside (0.3, 3.0)"),
-    (["--duration", "nan"], "--duration"),
-    (["--num-envs", "0"], "--num-envs"),
-    (["--init-pos", "0", "0"], "--init-pos"),
-])
+@pytest.mark.parametrize(
+    "args, fragment",
+    [
+        (["--controller", "constant:1.5"], "outside [0, 1]"),
+        (["--controller", "constant:0.1,0.2"], "1 or 4"),
+        (["--controller", "warp-drive"], "unknown controller"),
+        (["--controller", "scripted:9"], "outside (0.3, 3.0)"),
+        (["--duration", "nan"], "--duration"),
+        (["--num-envs", "0"], "--num-envs"),
+        (["--init-pos", "0", "0"], "--init-pos"),
+    ],
+)
 def test_simulate_bad_flags(args, fragment):
     r = _run("simulate", *args)
     assert r.returncode == 2
@@ -98,8 +113,7 @@ def test_rollouts_record_plant_and_estimated_power(tmp_path):
 
 def test_scripted_hopper_keeps_hopping_near_its_apex():
     """``scripted:1.3`` hops repeatedly; every apex after the first lies within 0.25 m of 1.3 m."""
-    r = _run("simulate", "--controller", "scripted:1.3", "--duration", "10", "--num-envs", "2", "--json",
-             "--no-progress")
+    r = _run("simulate", "--controller", "scripted:1.3", "--duration", "10", "--num-envs", "2", "--json", "--no-progress")
     assert r.returncode == 0, r.stderr
     envs = json.loads(r.stdout)["envs"]
     ap = envs[0]["apex_heights"]
@@ -140,25 +154,31 @@ def _generated_commands():
     from warphop.tuning import min_energy_cli
     from warphop.viewer import cli as viewer_cli
 
-    return [("simulate", [cli.SimulateConfig], {}), ("bench", [cli.BenchConfig], {}), ("demo", [cli.DemoConfig], {}),
-            ("train", [TrainConfig, rl_cli.TrainRun, rl_cli.PPOTrain], rl_cli.TRAIN_FLAGS),
-            ("train --algo apg", [APGConfig, rl_cli.TrainRun], rl_cli.TRAIN_FLAGS),
-            ("play", [rl_cli.PlayConfig], {}), ("evaluate", [rl_cli.EvaluateConfig], {}),
-            ("compare", [rl_cli.CompareConfig], {}),
-            ("pid-tune", [pid_cli.TuneConfig, pid_cli.PidTuneRun], pid_cli.PID_TUNE_FLAGS),
-            ("reward-tune", [tuning_cli.RewardTuneConfig, tuning_cli.RewardTuneRun], tuning_cli.REWARD_TUNE_FLAGS),
-            ("view", [viewer_cli.ViewerConfig, viewer_cli.ViewRun], viewer_cli.VIEW_FLAGS),
-            ("min-energy-hop", [min_energy_cli.MinEnergyConfig, min_energy_cli.MinEnergyRun],
-             min_energy_cli.MIN_ENERGY_FLAGS)]
+    return [
+        ("simulate", [cli.SimulateConfig], {}),
+        ("bench", [cli.BenchConfig], {}),
+        ("demo", [cli.DemoConfig], {}),
+        ("train", [TrainConfig, rl_cli.TrainRun, rl_cli.PPOTrain], rl_cli.TRAIN_FLAGS),
+        ("train --algo apg", [APGConfig, rl_cli.TrainRun], rl_cli.TRAIN_FLAGS),
+        ("play", [rl_cli.PlayConfig], {}),
+        ("evaluate", [rl_cli.EvaluateConfig], {}),
+        ("compare", [rl_cli.CompareConfig], {}),
+        ("pid-tune", [pid_cli.TuneConfig, pid_cli.PidTuneRun], pid_cli.PID_TUNE_FLAGS),
+        ("reward-tune", [tuning_cli.RewardTuneConfig, tuning_cli.RewardTuneRun], tuning_cli.REWARD_TUNE_FLAGS),
+        ("view", [viewer_cli.ViewerConfig, viewer_cli.ViewRun], viewer_cli.VIEW_FLAGS),
+        ("min-energy-hop", [min_energy_cli.MinEnergyConfig, min_energy_cli.MinEnergyRun], min_energy_cli.MIN_ENERGY_FLAGS),
+    ]
 
 
 def test_help_text_is_the_dataclass_field_docstring():
     from warphop.pid.config import TuneConfig
     from warphop.rl.config import APGConfig, TrainConfig
 
-    for args, cls, field, flag in ((["train"], TrainConfig, "noise_beta", "--noise-beta"),
-                                   (["train", "--algo", "apg"], APGConfig, "anchor_weight", "--anchor-weight"),
-                                   (["pid-tune"], TuneConfig, "select_every", "--select-every")):
+    for args, cls, field, flag in (
+        (["train"], TrainConfig, "noise_beta", "--noise-beta"),
+        (["train", "--algo", "apg"], APGConfig, "anchor_weight", "--anchor-weight"),
+        (["pid-tune"], TuneConfig, "select_every", "--select-every"),
+    ):
         doc = _field_docstrings(cls)[field]
         text = _help(*args)
         assert f"{flag} " in text and doc in text, (args, doc)
@@ -202,13 +222,22 @@ def test_earlier_flag_spellings_parse_to_the_same_config():
     from warphop.viewer.cli import view_args
 
     pairs = [
-        (train_args, "--iters 7 --steps 5 --threads 1 --noise-std 0.1 --critic-warmup 3",
-         "--iterations 7 --num-steps-per-env 5 --torch-threads 1 --init-noise-std 0.1 --critic-warmup-iterations 3"),
-        (train_args, "--algo apg --iters 7 --threads 1 --noise-std 0.1 --critic-warmup 3 --no-bootstrap",
-         "--algo apg --max-iterations 7 --torch-threads 1 --action-noise-std 0.1 --critic-warmup-iterations 3"),
+        (
+            train_args,
+            "--iters 7 --steps 5 --threads 1 --noise-std 0.1 --critic-warmup 3",
+            "--iterations 7 --num-steps-per-env 5 --torch-threads 1 --init-noise-std 0.1 --critic-warmup-iterations 3",
+        ),
+        (
+            train_args,
+            "--algo apg --iters 7 --threads 1 --noise-std 0.1 --critic-warmup 3 --no-bootstrap",
+            "--algo apg --max-iterations 7 --torch-threads 1 --action-noise-std 0.1 --critic-warmup-iterations 3",
+        ),
         (pid_tune_args, "--iters 3 --fixed-batch --no-eval", "--iterations 3 --no-resample --no-evaluate"),
-        (reward_tune_args, "--iters 2 --burn-in 0.5 --spread 0.2 --horizon 0.1 --no-carry --threads 1",
-         "--iterations 2 --burn-in-s 0.5 --burn-in-spread-s 0.2 --horizon-s 0.1 --no-carry-policy --torch-threads 1"),
+        (
+            reward_tune_args,
+            "--iters 2 --burn-in 0.5 --spread 0.2 --horizon 0.1 --no-carry --threads 1",
+            "--iterations 2 --burn-in-s 0.5 --burn-in-spread-s 0.2 --horizon-s 0.1 --no-carry-policy --torch-threads 1",
+        ),
         (view_args, "--paused --port 8090", "--start-paused --port 8090"),
         (min_energy_hop_args, "--iters 5 --margin 0.2", "--iterations 5 --margin-s 0.2"),
     ]
@@ -223,38 +252,38 @@ def test_earlier_flag_spellings_parse_to_the_same_config():
 EARLIER_COMMAND_LINES = {
     # every flag these commands took before they were generated from their dataclasses
     "simulate": "--controller off --asset a.usda --init-pos 0 0 1 --target 0 0 1.2 --duration 1 --num-envs 2 "
-                "--backend newton --substeps 4 --estimated --seed 1 --device cpu --out o.npz --json --no-progress",
+    "--backend newton --substeps 4 --estimated --seed 1 --device cpu --out o.npz --json --no-progress",
     "bench": "--num-envs 8 16 --steps 3 --newton-steps 2 --substeps 8 --no-newton --device cpu --train --apg "
-             "--preset paper --iterations 2 --threads 1 --json",
+    "--preset paper --iterations 2 --threads 1 --json",
     "train": "--algo ppo --preset cpu --seed 1 --iterations 2 --num-envs 8 --steps 4 --variant no_energy "
-             "--curriculum-max 0.5 --action-noise colored --noise-beta 1 --noise-std 0.1 --privileged-critic "
-             "--no-privileged-critic --init-actor x.pt --device cpu --threads 1 --run-dir r --resume c.pt "
-             "--reward-weights w.json --evaluate --quiet --json",
+    "--curriculum-max 0.5 --action-noise colored --noise-beta 1 --noise-std 0.1 --privileged-critic "
+    "--no-privileged-critic --init-actor x.pt --device cpu --threads 1 --run-dir r --resume c.pt "
+    "--reward-weights w.json --evaluate --quiet --json",
     "train --algo apg": "--horizon 8 --actor-step adam --action-step 0.01 --gradient-modes all --attitude-gradient 0.5 "
-                        "--bootstrap --no-bootstrap --anchor-weight 1 --critic-warmup 2 --save-interval 3 --seed 1 "
-                        "--iterations 2 --num-envs 8 --device cpu --threads 1 --noise-std 0.1 --init-actor none "
-                        "--run-dir r --resume c.pt --evaluate --quiet --json",
+    "--bootstrap --no-bootstrap --anchor-weight 1 --critic-warmup 2 --save-interval 3 --seed 1 "
+    "--iterations 2 --num-envs 8 --device cpu --threads 1 --noise-std 0.1 --init-actor none "
+    "--run-dir r --resume c.pt --evaluate --quiet --json",
     "play": "--controller pid --seed 1 --duration 2 --out o.npz --plot p.png --json --no-progress --target 0 0 1.2 "
-            "--init-pos 0 0 1",
+    "--init-pos 0 0 1",
     "evaluate": "--controller pid --seed 1 --duration 2 --out o.npz --plot p.png --json --no-progress --heights 1.0 1.2 "
-                "--per-height 2 --randomize",
+    "--per-height 2 --randomize",
     "compare": "--controllers pid ppo --heights 1.0 1.2 --per-height 2 --seed 1 --duration 2 --randomize --out-dir o "
-               "--json --no-progress",
+    "--json --no-progress",
     "view": "--host 0.0.0.0 --port 8090 --controllers pid off --asset a.usda --init-pos 0 0 1 --target 0 0 1.2 "
-            "--trajectory t.npz --speed 2 --paused --seed 1 --device cpu --verbose --screenshot s.png --warmup 2",
+    "--trajectory t.npz --speed 2 --paused --seed 1 --device cpu --verbose --screenshot s.png --warmup 2",
     "pid-tune": "--iters 2 --num-envs 8 --horizon 1 --lr 0.01 --seed 1 --seeds 0 1 --w-energy 1 --w-apex 2 "
-                "--w-landing 3 --w-failure 4 --init g.json --fixed-batch --out-dir o --gains-out g.json --eval-envs 4 "
-                "--eval-duration 2 --select-every 0 --val-envs 4 --no-eval --bench --bench-repeats 2 --device cpu "
-                "--json --no-progress",
+    "--w-landing 3 --w-failure 4 --init g.json --fixed-batch --out-dir o --gains-out g.json --eval-envs 4 "
+    "--eval-duration 2 --select-every 0 --val-envs 4 --no-eval --bench --bench-repeats 2 --device cpu "
+    "--json --no-progress",
     "reward-tune": "--policy p.pt --iters 2 --num-envs 4 --horizon 0.1 --burn-in 0.1 --spread 0.1 --inner-step 0.01 "
-                   "--meta-lr 0.1 --max-ratio 2 --params w_E w_A --tune-sigmas --init w.json --no-carry "
-                   "--no-validation --select last --seed 1 --out-dir o --weights-out w.json --compare "
-                   "--eval-weights e.json --eval-seeds 42 43 --eval-iterations 2 --eval-per-height 1 "
-                   "--eval-duration 2 --eval-checkpoints --threads 1 --device cpu --json --no-progress",
+    "--meta-lr 0.1 --max-ratio 2 --params w_E w_A --tune-sigmas --init w.json --no-carry "
+    "--no-validation --select last --seed 1 --out-dir o --weights-out w.json --compare "
+    "--eval-weights e.json --eval-seeds 42 43 --eval-iterations 2 --eval-per-height 1 "
+    "--eval-duration 2 --eval-checkpoints --threads 1 --device cpu --json --no-progress",
     "min-energy-hop": "--height 1.0 --heights 1.0 1.2 --hops 1 --lead-in 0 --iters 3 --starts 2 --lr 0.1 "
-                      "--lr-final 0.5 --rho 100 --al-every 0 --apex-tol 0.02 --periodic-tol 0.03 --margin 0.2 "
-                      "--ref-trigger-z 0.33 --ref-u 0.8 --log-every 1 --seed 1 --asset a.usda --device cpu "
-                      "--out-dir o --json --no-progress",
+    "--lr-final 0.5 --rho 100 --al-every 0 --apex-tol 0.02 --periodic-tol 0.03 --margin 0.2 "
+    "--ref-trigger-z 0.33 --ref-u 0.8 --log-every 1 --seed 1 --asset a.usda --device cpu "
+    "--out-dir o --json --no-progress",
     "demo": "--out-dir o",
 }
 
@@ -269,15 +298,26 @@ def test_every_earlier_flag_still_parses(command):
     from warphop.tuning.min_energy_cli import min_energy_hop_args
     from warphop.viewer.cli import view_args
 
-    parsers = {"simulate": cli.SimulateConfig, "bench": cli.BenchConfig, "demo": cli.DemoConfig,
-               "play": rl_cli.PlayConfig, "evaluate": rl_cli.EvaluateConfig, "compare": rl_cli.CompareConfig}
+    parsers = {
+        "simulate": cli.SimulateConfig,
+        "bench": cli.BenchConfig,
+        "demo": cli.DemoConfig,
+        "play": rl_cli.PlayConfig,
+        "evaluate": rl_cli.EvaluateConfig,
+        "compare": rl_cli.CompareConfig,
+    }
     argv = EARLIER_COMMAND_LINES[command].split()
     if command in parsers:
         parsed = parse(parsers[command], argv, prog=f"warphop {command}")
     else:
-        fn = {"train": rl_cli.train_args, "train --algo apg": lambda a: rl_cli.train_args(["--algo", "apg", *a]),
-              "view": view_args, "pid-tune": pid_tune_args, "reward-tune": reward_tune_args,
-              "min-energy-hop": min_energy_hop_args}[command]
+        fn = {
+            "train": rl_cli.train_args,
+            "train --algo apg": lambda a: rl_cli.train_args(["--algo", "apg", *a]),
+            "view": view_args,
+            "pid-tune": pid_tune_args,
+            "reward-tune": reward_tune_args,
+            "min-energy-hop": min_energy_hop_args,
+        }[command]
         parsed = fn(argv)
     assert dataclasses.is_dataclass(parsed)
 

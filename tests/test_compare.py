@@ -26,8 +26,10 @@ def test_controllers_see_identical_starts_and_the_outputs_are_written(tmp_path):
     root = "docs/figures/experiments/"
     head = json.loads(open(root + "headline_compare/compare.json").read())["controllers"]
     fig2 = json.loads(open(root + "fig2_power_cycles/fig2_power_cycles.json").read())["data"]["stacks"]
-    ref = {"ppo": (next(r for k, r in head.items() if k.startswith("ppo") and "apg" not in k), fig2["PPO"]),
-           "pid": (head["pid"], fig2["PID"])}
+    ref = {
+        "ppo": (next(r for k, r in head.items() if k.startswith("ppo") and "apg" not in k), fig2["PPO"]),
+        "pid": (head["pid"], fig2["PID"]),
+    }
     table = compare(["ppo", "pid"], heights=(1.3,), per_height=2, seed=0, duration=6.0, out_dir=tmp_path)
     rows = table["controllers"]
     assert set(rows) == {"ppo", "pid"} and rows["ppo"]["label"] == "PPO"

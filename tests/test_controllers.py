@@ -10,11 +10,29 @@ import types
 import numpy as np
 import pytest
 
-from warphop.controllers import (CONTROLLER_FACTORIES, ControllerProtocol, ControllerSpecError, DeclaresStateInputs,
-                                 EstimateConsumer, ObservationConsumer, check_controller, parse_controller)
+from warphop.controllers import (
+    CONTROLLER_FACTORIES,
+    ControllerProtocol,
+    ControllerSpecError,
+    DeclaresStateInputs,
+    EstimateConsumer,
+    ObservationConsumer,
+    check_controller,
+    parse_controller,
+)
 
-SPECS = ["off", "zero", "constant:0.3", "constant:0.1,0.2,0.3,0.4", "scripted", "scripted:1.1", "pid",
-         "pid:assets/pid_tuned.json", "ppo", "onnx"]
+SPECS = [
+    "off",
+    "zero",
+    "constant:0.3",
+    "constant:0.1,0.2,0.3,0.4",
+    "scripted",
+    "scripted:1.1",
+    "pid",
+    "pid:assets/pid_tuned.json",
+    "ppo",
+    "onnx",
+]
 
 
 @pytest.mark.parametrize("spec", SPECS)
@@ -62,8 +80,11 @@ class _NoCompute:
 def test_check_controller_names_the_missing_members():
     with pytest.raises(ControllerSpecError, match=r"is not a controller: missing compute\(sim, state, t, control\)"):
         check_controller(_NoCompute(), "mine")
-    with pytest.raises(ControllerSpecError, match=r"mine: object is not a controller: missing name, rotors_on, "
-                                                  r"set_target\(target\), reset\(sim, state, control\), compute"):
+    with pytest.raises(
+        ControllerSpecError,
+        match=r"mine: object is not a controller: missing name, rotors_on, "
+        r"set_target\(target\), reset\(sim, state, control\), compute",
+    ):
         check_controller(object(), "mine")
     not_callable = _NoCompute()
     not_callable.compute = 3
@@ -77,14 +98,17 @@ def test_a_registered_factory_returning_no_controller_is_refused_naming_the_spec
     mod.half = lambda rest: _NoCompute()
     monkeypatch.setitem(sys.modules, mod.__name__, mod)
     monkeypatch.setitem(CONTROLLER_FACTORIES, "half", f"{mod.__name__}:half")
-    with pytest.raises(ControllerSpecError, match=r"--controller 'half:x' \(_warphop_test_factories:half\): "
-                                                  r"_NoCompute is not a controller: missing compute"):
+    with pytest.raises(
+        ControllerSpecError,
+        match=r"--controller 'half:x' \(_warphop_test_factories:half\): " r"_NoCompute is not a controller: missing compute",
+    ):
         parse_controller("half:x")
 
 
 def test_estimated_controller_refuses_an_inner_object_that_is_no_controller():
     from warphop.estimation import EstimatedController
 
-    with pytest.raises(ControllerSpecError, match=r"EstimatedController\(inner\): _NoCompute is not a controller: "
-                                                  r"missing compute"):
+    with pytest.raises(
+        ControllerSpecError, match=r"EstimatedController\(inner\): _NoCompute is not a controller: " r"missing compute"
+    ):
         EstimatedController(_NoCompute())

@@ -22,10 +22,13 @@ def mech_energy(a, asset, i=0):
     E = []
     for k in range(len(p)):
         qw, qx, qy, qz = q[k]
-        R = np.array([
-            [1 - 2 * (qy * qy + qz * qz), 2 * (qx * qy - qz * qw), 2 * (qx * qz + qy * qw)],
-            [2 * (qx * qy + qz * qw), 1 - 2 * (qx * qx + qz * qz), 2 * (qy * qz - qx * qw)],
-            [2 * (qx * qz - qy * qw), 2 * (qy * qz + qx * qw), 1 - 2 * (qx * qx + qy * qy)]])
+        R = np.array(
+            [
+                [1 - 2 * (qy * qy + qz * qz), 2 * (qx * qy - qz * qw), 2 * (qx * qz + qy * qw)],
+                [2 * (qx * qy + qz * qw), 1 - 2 * (qx * qx + qz * qz), 2 * (qy * qz - qx * qw)],
+                [2 * (qx * qz - qy * qw), 2 * (qy * qz + qx * qw), 1 - 2 * (qx * qx + qy * qy)],
+            ]
+        )
         r = np.array([0, 0, asset.leg_com[2] + qs[k]])
         vl = v[k] + R @ (np.cross(w[k], r) + np.array([0, 0, qsd[k]]))
         pl = p[k] + R @ r
@@ -48,12 +51,11 @@ def test_free_fall_touchdown_speed(z0, asset):
     from warphop.rollout import run_rollout
 
     sim = make_sim()
-    a = run_rollout(sim, ConstantController(rotors_on=False), np.sqrt(2 * z0 / G) + 0.1, init_pos=(0, 0, z0),
-                    plant=False)
+    a = run_rollout(sim, ConstantController(rotors_on=False), np.sqrt(2 * z0 / G) + 0.1, init_pos=(0, 0, z0), plant=False)
     vc = a["vz_contact"][:, 0]
     k = metrics.contact_touchdowns(vc)
     assert len(k) == 1 and k[0] == metrics.touchdowns(a["foot"][:, 0, 2])[0]  # the step the foot reaches the ground
-    assert np.all(np.isnan(vc[:k[0]])) and np.all(np.isfinite(vc[k[0]:k[0] + 5]))  # none in flight, each stance step
+    assert np.all(np.isnan(vc[: k[0]])) and np.all(np.isfinite(vc[k[0] : k[0] + 5]))  # none in flight, each stance step
     v_ff = np.sqrt(2 * G * (z0 - asset.foot_offset))
     h = sim.dt / sim.substeps
     assert v_ff - 1e-4 <= -vc[k[0]] <= v_ff + G * h + 1e-4, (-vc[k[0]], v_ff, G * h)
@@ -65,8 +67,7 @@ def test_free_fall_touchdown_speed(z0, asset):
 
 def test_flight_conserves_energy(asset):
     """Rotors off, thrown up and tumbling: mechanical energy constant within 0.1 % over 1 s."""
-    a = rollout(make_sim(), 100, rotors_on=False, pos=(0, 0, 3.0), vel=(0.5, -0.3, 4.0),
-                omega=(2.0, -1.5, 3.0))
+    a = rollout(make_sim(), 100, rotors_on=False, pos=(0, 0, 3.0), vel=(0.5, -0.3, 4.0), omega=(2.0, -1.5, 3.0))
     assert a["foot_p"][:, 0, 2].min() > 0.0  # stays airborne
     E = mech_energy(a, asset)
     assert np.max(np.abs(E - E[0])) < 1e-3 * abs(E[0])
@@ -79,7 +80,7 @@ def _pinned_stance_time(k, d, m, v_td, g=G):
     with q_eq = m g / k; returns its first return to q = 0 after t = 0 (bisection)."""
     w = np.sqrt(k / m)
     zeta = d / (2 * np.sqrt(k * m))
-    wd, s = w * np.sqrt(1 - zeta ** 2), zeta * w
+    wd, s = w * np.sqrt(1 - zeta**2), zeta * w
     q_eq = m * g / k
 
     def q(t):
@@ -122,10 +123,10 @@ def test_passive_rebound_matches_the_two_mass_impact_model(asset):
     frac = (ap[0][1] - asset.foot_offset) / (1.2 - asset.foot_offset)
     mb, ml, k, d = asset.body_mass, asset.leg_mass, asset.spring_stiffness, asset.spring_damping
     zeta = d / (2 * np.sqrt(k * mb))
-    e = np.exp(-zeta * np.pi / np.sqrt(1 - zeta ** 2))
+    e = np.exp(-zeta * np.pi / np.sqrt(1 - zeta**2))
     predicted = (mb * e / (mb + ml)) ** 2
     assert abs(frac - predicted) < 0.02, (frac, predicted)
-    assert abs(frac - e ** 2) > 0.04  # the leg's mass matters: a massless leg would not pass
+    assert abs(frac - e**2) > 0.04  # the leg's mass matters: a massless leg would not pass
 
 
 def _apex_for(substeps):
@@ -180,9 +181,14 @@ def test_wrench_signs_and_magnitude_per_motor(motor, asset):
     L, K = 0.0813, 5.4e-2
     c2, c1, c0 = asset.rotors[0].thrust_coeffs
     ur = a["motor_u"][1, 0]  # realized command during the first step
-    F = c2 * ur ** 2 + c1 * ur + c0
-    tau = np.array([L * (F[0] + F[3] - F[1] - F[2]), L * (F[0] + F[1] - F[2] - F[3]),
-                    -K * (ur[0] ** 2 + ur[2] ** 2 - ur[1] ** 2 - ur[3] ** 2)])
+    F = c2 * ur**2 + c1 * ur + c0
+    tau = np.array(
+        [
+            L * (F[0] + F[3] - F[1] - F[2]),
+            L * (F[0] + F[1] - F[2] - F[3]),
+            -K * (ur[0] ** 2 + ur[2] ** 2 - ur[1] ** 2 - ur[3] ** 2),
+        ]
+    )
     s = asset.leg_com[2]
     mb, ml = asset.body_mass, asset.leg_mass
     J = np.array(asset.body_inertia) + np.array(asset.leg_inertia) + np.array([1, 1, 0]) * mb * ml * s * s / (mb + ml)
@@ -233,8 +239,13 @@ def test_quaternion_stays_unit_and_no_nan():
     sim = make_sim(num_envs=n)
     q0 = np.concatenate([np.ones((n, 1)), rng.uniform(-0.2, 0.2, (n, 3))], axis=1)
     s0, s1 = sim.state(), sim.state()
-    sim.reset(s0, pos=np.c_[rng.uniform(-1, 1, (n, 2)), rng.uniform(0.4, 2.0, n)], vel=rng.normal(0, 1, (n, 3)),
-              quat_wxyz=q0, omega=rng.normal(0, 2, (n, 3)))
+    sim.reset(
+        s0,
+        pos=np.c_[rng.uniform(-1, 1, (n, 2)), rng.uniform(0.4, 2.0, n)],
+        vel=rng.normal(0, 1, (n, 3)),
+        quat_wxyz=q0,
+        omega=rng.normal(0, 2, (n, 3)),
+    )
     c = sim.control()
     worst = 0.0
     for t in range(400):
@@ -290,8 +301,9 @@ def test_same_seed_bit_identical_across_processes(tmp_path):
     for hs in ("1", "12345"):
         f = tmp_path / f"traj_{hs}.npy"
         env = dict(os.environ, PYTHONHASHSEED=hs)
-        r = subprocess.run([sys.executable, "-c", _DET_SCRIPT, str(f), "7"], capture_output=True, text=True,
-                           env=env, cwd=ROOT, check=True)
+        r = subprocess.run(
+            [sys.executable, "-c", _DET_SCRIPT, str(f), "7"], capture_output=True, text=True, env=env, cwd=ROOT, check=True
+        )
         names.append(r.stdout.strip().splitlines()[-1])
         outs.append(np.load(f))
     assert names[0] == names[1]

@@ -23,9 +23,13 @@ def quat_xyzw(axis, angle):
 
 def rotmat(q):  # x, y, z, w
     x, y, z, w = q
-    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-                     [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-                     [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
+    return np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+        ]
+    )
 
 
 @pytest.fixture(scope="module")
@@ -36,8 +40,13 @@ def env():
 def place(env, i, p, q, v, w, qs=0.0, qsd=0.0, contact=0.0):
     views = env._views[env._cur]
     ids = torch.tensor([i])
-    env.set_state(ids, torch.tensor(np.array([p]), dtype=torch.float32), torch.tensor(np.array([q])),
-                  torch.tensor(np.array([v]), dtype=torch.float32), torch.tensor(np.array([w]), dtype=torch.float32))
+    env.set_state(
+        ids,
+        torch.tensor(np.array([p]), dtype=torch.float32),
+        torch.tensor(np.array([q])),
+        torch.tensor(np.array([v]), dtype=torch.float32),
+        torch.tensor(np.array([w]), dtype=torch.float32),
+    )
     views["leg_q"][i], views["leg_qd"][i], views["contact"][i] = qs, qsd, contact
 
 
@@ -101,7 +110,7 @@ def test_each_reward_term_matches_hand_computed_values(env):
         "survival": dt * 5.0,
         "xy_distance": dt * 15 * math.exp(-d_xy / 0.5),
         "z_distance": dt * 2 * math.exp(-abs(tgt[2] - p[2]) / 0.4),
-        "yaw": dt * -7 * yaw ** 2,
+        "yaw": dt * -7 * yaw**2,
         "attitude": dt * -20 * tilt * (1 + 5 * min(max(1 - p[2], 0), 1)),
         "ang_vel": dt * -0.5 * (w @ w),
         "lazy": 0.0,
@@ -152,14 +161,14 @@ def test_hover_lazy_goal_and_termination_fire_on_their_thresholds(env):
 # (contact c_t, z [m], v_z [m/s]): every combination of the gates of eq. 18 ((1 - c_t), z > z_hov,
 # |v_z| < v_hov) and of the max(z, 0) of eq. 10, the COM below the ground included
 GATE_CASES = [
-    (1.0, 0.80, 0.10),    # in contact above z_hov and slow: the (1 - c) gate silences hover and air power
-    (0.0, 0.80, 0.10),    # airborne, above z_hov, slow: every efficiency term fires
-    (0.0, 0.80, -0.30),   # airborne above z_hov but |v_z| >= v_hov: no hover penalty
-    (0.0, 0.50, 0.10),    # airborne, slow, below z_hov: no hover penalty
-    (1.0, 0.56, -0.24),   # in contact just above z_hov and just under v_hov: still silenced
+    (1.0, 0.80, 0.10),  # in contact above z_hov and slow: the (1 - c) gate silences hover and air power
+    (0.0, 0.80, 0.10),  # airborne, above z_hov, slow: every efficiency term fires
+    (0.0, 0.80, -0.30),  # airborne above z_hov but |v_z| >= v_hov: no hover penalty
+    (0.0, 0.50, 0.10),  # airborne, slow, below z_hov: no hover penalty
+    (1.0, 0.56, -0.24),  # in contact just above z_hov and just under v_hov: still silenced
     (0.0, -0.02, -1.20),  # airborne with the COM below the ground: eq. 10 takes max(z, 0) = 0
     (1.0, -0.02, -1.20),  # the same in contact
-    (1.0, 0.03, 0.00),    # in contact at 3 cm: no clamp (z > 0), terminated (z < 0.05 m)
+    (1.0, 0.03, 0.00),  # in contact at 3 cm: no clamp (z > 0), terminated (z < 0.05 m)
 ]
 
 
@@ -258,6 +267,7 @@ def test_same_seed_same_rollout_bit_for_bit():
             o, r, d, _ = env.step(torch.randn(64, 4, generator=g) * 0.4)
             out.append(torch.cat([o["policy"], r[:, None]], 1))
         return torch.stack(out)
+
     a, b, c = run(7), run(7), run(8)
     assert torch.equal(a, b)
     assert not torch.equal(a, c)

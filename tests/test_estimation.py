@@ -10,9 +10,20 @@ import warp as wp
 
 import warphop
 from warphop.controllers import ControllerSpecError, ScriptedHopController, Controller
-from warphop.estimation import (EskfConfig, EstimatedController, ErrorStateKF, Imu, ImuConfig,
-                                LowPass, MocapConfig, MotionCapture, calibrate_biases, compression_from_pose,
-                                estimation_errors, interpolate_truth)
+from warphop.estimation import (
+    EskfConfig,
+    EstimatedController,
+    ErrorStateKF,
+    Imu,
+    ImuConfig,
+    LowPass,
+    MocapConfig,
+    MotionCapture,
+    calibrate_biases,
+    compression_from_pose,
+    estimation_errors,
+    interpolate_truth,
+)
 from warphop.estimation.so3 import quat_angle, quat_exp, quat_from_euler, quat_mul, quat_to_rot
 from warphop.rollout import run_rollout
 from warphop.trajectory import Recorder
@@ -125,7 +136,8 @@ def test_bad_config_names_the_field():
         ImuConfig(calibration_samples=0).validate()
     with pytest.raises(ValueError, match=r"ImuConfig.rate_hz"):
         EstimatedController("scripted", imu=ImuConfig(rate_hz=150.0), mocap=MocapConfig(rate_hz=150.0)).reset(
-            warphop.Simulator(), warphop.Simulator().state(), warphop.Simulator().control())
+            warphop.Simulator(), warphop.Simulator().state(), warphop.Simulator().control()
+        )
 
 
 # ---------------------------------------------------------------------------- ESKF vs truth
@@ -150,8 +162,14 @@ def test_eskf_attitude_through_tumbling_flight():
     """Free flight with body rates up to 6 rad/s and tilts past 90 deg: attitude < 1 deg RMS."""
     sim = warphop.Simulator(num_envs=3)
     ctrl = EstimatedController("constant:0.5", mode="monitor", seed=1)
-    arrays = _run(sim, ctrl, 80, pos=(0.0, 0.0, 3.0), omega=np.array([[2, -1.5, 3], [0, 0, 6], [-3, 2, 1.0]]),
-                  quat_wxyz=quat_from_euler(np.array([[0.3, 0, 0], [0, 0.2, 0], [0, 0, 1.0]])))
+    arrays = _run(
+        sim,
+        ctrl,
+        80,
+        pos=(0.0, 0.0, 3.0),
+        omega=np.array([[2, -1.5, 3], [0, 0, 6], [-3, 2, 1.0]]),
+        quat_wxyz=quat_from_euler(np.array([[0.3, 0, 0], [0, 0.2, 0], [0, 0, 1.0]])),
+    )
     tilt = np.degrees(np.arccos(np.clip(1 - 2 * (arrays["q"][..., 1] ** 2 + arrays["q"][..., 2] ** 2), -1, 1)))
     assert tilt.max() > 90
     e = estimation_errors(arrays, ctrl.history())
@@ -168,8 +186,11 @@ def _sensor_streams(arrays, n_ticks_per_step=2, seed=0):
     ticks = []
     for s in range(steps):
         prev = {"p": arrays["p"][s].astype(float), "v": arrays["v"][s].astype(float), "q": arrays["q"][s].astype(float)}
-        cur = {"p": arrays["p"][s + 1].astype(float), "v": arrays["v"][s + 1].astype(float),
-               "q": arrays["q"][s + 1].astype(float)}
+        cur = {
+            "p": arrays["p"][s + 1].astype(float),
+            "v": arrays["v"][s + 1].astype(float),
+            "q": arrays["q"][s + 1].astype(float),
+        }
         tt = interpolate_truth(prev, cur, dt, n_ticks_per_step, G)
         for j in range(n_ticks_per_step):
             g, a, _ = imu.sample(0.0, tt.omega_b[j], tt.f_b[j])
@@ -292,10 +313,10 @@ def test_pid_estimator_tracks_truth(hopping):
     T = len(hist["pid_p"])
     err = np.linalg.norm(hist["pid_p"] - arrays["p"][:T], axis=-1)
     att = np.degrees(quat_angle(hist["pid_q"], arrays["q"][:T]))
-    assert np.sqrt(np.mean(err ** 2)) < 0.005
-    assert np.sqrt(np.mean(att ** 2)) < 1.0
+    assert np.sqrt(np.mean(err**2)) < 0.005
+    assert np.sqrt(np.mean(att**2)) < 1.0
     vel = np.linalg.norm(hist["pid_v"] - arrays["v"][:T], axis=-1)
-    assert np.sqrt(np.mean(vel ** 2)) < 0.4
+    assert np.sqrt(np.mean(vel**2)) < 0.4
 
 
 # ---------------------------------------------------------------------------- closed loop
@@ -333,8 +354,7 @@ def test_observation_protocol_builds_o_t_from_estimates():
         np.testing.assert_allclose(o[:, 15], hist["est_qs"][k], atol=1e-6)
         R = quat_to_rot(hist["est_q"][k])
         np.testing.assert_allclose(o[:, 0:3], np.einsum("nji,nj->ni", R, hist["est_v"][k]), atol=1e-5)
-        np.testing.assert_allclose(o[:, 10:13], np.einsum("nji,nj->ni", R, np.array([0.5, 0, 1.3]) - hist["est_p"][k]),
-                                   atol=1e-5)
+        np.testing.assert_allclose(o[:, 10:13], np.einsum("nji,nj->ni", R, np.array([0.5, 0, 1.3]) - hist["est_p"][k]), atol=1e-5)
         past = [inner.actions[j] if j >= 0 else np.zeros((2, 4)) for j in range(k - 5, k)]
         np.testing.assert_allclose(o[:, 17:37], np.concatenate(past, axis=1), atol=1e-7)
         np.testing.assert_allclose(arrays["u_target"][k + 1], np.clip(0.5 * inner.actions[k] + 0.5, 0, 1), atol=1e-6)
@@ -384,8 +404,23 @@ def test_simulate_estimated_cli(tmp_path, capsys):
     from warphop.trajectory import load_trajectory
 
     out = tmp_path / "est.npz"
-    rc = main(["simulate", "--estimated", "--controller", "scripted", "--duration", "1.0", "--num-envs", "2",
-               "--seed", "4", "--out", str(out), "--json"])
+    rc = main(
+        [
+            "simulate",
+            "--estimated",
+            "--controller",
+            "scripted",
+            "--duration",
+            "1.0",
+            "--num-envs",
+            "2",
+            "--seed",
+            "4",
+            "--out",
+            str(out),
+            "--json",
+        ]
+    )
     assert rc == 0
     summary = json.loads(capsys.readouterr().out)
     est = summary["estimation"]
@@ -436,8 +471,9 @@ def test_policy_controller_runs_on_estimates_through_compute_from_obs():
     np.testing.assert_allclose(seen[5][:, 13].numpy(), hist["est_p"][5][:, 2], atol=1e-6)
     u = np.clip(0.5 * np.tanh(hist["est_p"][5][:, 2] - 1.0) + 0.5, 0, 1)
     np.testing.assert_allclose(arrays["u_target"][6, :, 0], u, atol=1e-5)
-    np.testing.assert_allclose(seen[6][:, 33:37].numpy(), np.tanh(seen[5][:, 13:14].numpy() - 1.0).repeat(4, 1),
-                               atol=1e-6)  # a_{t-1} in the history
+    np.testing.assert_allclose(
+        seen[6][:, 33:37].numpy(), np.tanh(seen[5][:, 13:14].numpy() - 1.0).repeat(4, 1), atol=1e-6
+    )  # a_{t-1} in the history
 
 
 def test_experiment_smoke(tmp_path):

@@ -111,7 +111,10 @@ def test_fig3_descent_velocity(runner):
     _check_common(res, out, "fig3_descent_velocity")
     shipped = _shipped("fig3_descent_velocity")
     assert [c["quantity"] for c in res["comparisons"]] == [
-        "PPO touchdown v_z", "PID touchdown v_z", "touchdown kinetic-energy ratio PPO/PID"]  # no identity rows
+        "PPO touchdown v_z",
+        "PID touchdown v_z",
+        "touchdown kinetic-energy ratio PPO/PID",
+    ]  # no identity rows
     g_h = 9.81 * 0.01 / 8  # one physics substep of gravity
     for lab, tab in res["data"]["stacks"].items():
         assert tab["n"] == 2 and len(tab["v_mean"]) == len(tab["phase"]) == 101
@@ -221,7 +224,8 @@ def test_fig8_reward_ablation(runner):
     _check_common(res, out, "fig8_reward_ablation")
     runs = res["data"]["runs"]
     assert sorted((r["variant"], r["seed"]) for r in runs) == sorted(
-        (v, s) for v in ("full", "no_energy", "no_efficiency") for s in (42, 43))
+        (v, s) for v in ("full", "no_energy", "no_efficiency") for s in (42, 43)
+    )
     for r in runs:
         assert _finite(r["eval"]["dz_steady_m"]) and r["eval"]["dz_steady_m"] >= 0
         assert r["overrides"]["max_iterations"] == 1 and r["overrides"]["num_envs"] == 8
@@ -245,8 +249,16 @@ def test_a_retrained_ablation_run_keeps_no_checkpoint_of_the_old_run(tmp_path):
         sys.path.remove(str(EXP))
     run = tmp_path / "full_s42"
     run.mkdir()
-    for name in ("model_0.pt", "model_50.pt", "policy.pt", "config.json", "sweep_job.json", "history.jsonl",
-                 "events.out.tfevents.1.vm.2.0", "notes.txt"):
+    for name in (
+        "model_0.pt",
+        "model_50.pt",
+        "policy.pt",
+        "config.json",
+        "sweep_job.json",
+        "history.jsonl",
+        "events.out.tfevents.1.vm.2.0",
+        "notes.txt",
+    ):
         (run / name).write_text("old")
     ablation.clear_run(run)
     assert sorted(f.name for f in run.iterdir()) == ["notes.txt"]
@@ -371,8 +383,7 @@ def test_fig8_on_a_two_worker_ray_cluster_matches_the_sequential_sweep(runner, t
     ray.init(num_cpus=2, runtime_env=sweep.runtime_env(), include_dashboard=False)
     try:
         assert ray.cluster_resources()["CPU"] == 2
-        assert fig8.main(["--test", "--out-dir", str(out), "--no-progress", "--runs-dir", str(runs),
-                          "--backend", "ray"]) == 0
+        assert fig8.main(["--test", "--out-dir", str(out), "--no-progress", "--runs-dir", str(runs), "--backend", "ray"]) == 0
     finally:
         ray.shutdown()
     res = json.loads((out / "fig8_reward_ablation.json").read_text())
@@ -462,6 +473,7 @@ def test_verdict():
 
 # ---- the sweep runner ---------------------------------------------------------------------------
 
+
 def _square(x, y=1):
     return x * x + y
 
@@ -504,6 +516,7 @@ def _fake_ray(calls):
 
         def wrap(fn):
             return types.SimpleNamespace(remote=lambda **kw: Ref(fn(**kw)))
+
         return wrap
 
     def wait(refs, num_returns=1):

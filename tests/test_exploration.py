@@ -11,8 +11,15 @@ import torch
 from warphop.rl.config import preset
 from warphop.rl.noise import ColoredGaussianDistribution, colored_noise, rollout_sampling
 
-TINY = dict(num_envs=16, num_steps_per_env=8, max_iterations=2, save_interval=1, bc_teacher="",
-            critic_warmup_iterations=0, select_best=False)
+TINY = dict(
+    num_envs=16,
+    num_steps_per_env=8,
+    max_iterations=2,
+    save_interval=1,
+    bc_teacher="",
+    critic_warmup_iterations=0,
+    select_best=False,
+)
 
 
 def spectrum_slope(x: torch.Tensor) -> float:
@@ -116,6 +123,7 @@ def test_privileged_group_has_the_declared_layout():
     def part(name):
         a, b, _ = lay[name]
         return priv[:, a:b]
+
     assert torch.allclose(part("target_rel_w"), v["body_p"] - env.target)
     assert torch.allclose(part("motor_u"), v["motor_u"])
     assert torch.allclose(part("pending").reshape(6, -1, 4), v["motor_hist"])
@@ -161,8 +169,7 @@ def test_bad_noise_settings_are_refused_naming_the_field(tmp_path, capsys):
         preset("cpu", action_noise="colored", noise_beta=2.5)
     with pytest.raises(ValueError, match="beta"):
         ColoredGaussianDistribution(4, beta=-0.1)
-    assert main(["train", "--action-noise", "colored", "--noise-beta", "3", "--run-dir", str(tmp_path / "r"),
-                 "--quiet"]) == 2
+    assert main(["train", "--action-noise", "colored", "--noise-beta", "3", "--run-dir", str(tmp_path / "r"), "--quiet"]) == 2
     assert "noise_beta" in capsys.readouterr().err
     assert not (tmp_path / "r").exists()
     with pytest.raises(SystemExit):
@@ -176,8 +183,15 @@ def test_mode_noise_is_colored_on_the_collective_white_on_attitude_with_the_righ
 
     torch.manual_seed(4)
     basis = torch.tensor(motor_modes(load_asset()))
-    d = ColoredGaussianDistribution(4, init_std=0.05, beta=1.0, seq_len=256, basis=basis.tolist(),
-                                    mode_betas=[1.0, 0.0, 0.0, 0.0], mode_stds=[0.2, 0.05, 0.05, 0.05])
+    d = ColoredGaussianDistribution(
+        4,
+        init_std=0.05,
+        beta=1.0,
+        seq_len=256,
+        basis=basis.tolist(),
+        mode_betas=[1.0, 0.0, 0.0, 0.0],
+        mode_stds=[0.2, 0.05, 0.05, 0.05],
+    )
     mu = torch.randn(300, 4) * 0.1
     d.rollout = True
     seq = []
@@ -206,8 +220,15 @@ def test_a_mode_noise_run_resumes_and_its_checkpoint_loads_as_a_plain_determinis
     from warphop.rl.policy import load_actor
     from warphop.rl.runner import train
 
-    cfg = preset("cpu", seed=3, action_noise="modes", noise_collective_std=0.2, privileged_critic=True,
-                 init_actor="assets/policy/pid_clone.pt", **{**TINY, "critic_warmup_iterations": 1})
+    cfg = preset(
+        "cpu",
+        seed=3,
+        action_noise="modes",
+        noise_collective_std=0.2,
+        privileged_critic=True,
+        init_actor="assets/policy/pid_clone.pt",
+        **{**TINY, "critic_warmup_iterations": 1},
+    )
     rec = train(cfg, tmp_path / "r", quiet=True)
     assert [h["iteration"] for h in rec["history"]] == [0, 1]
     assert {"reward_per_s", "loss/value", "loss/kl", "noise_std", "power_hat_W"} <= set(rec["history"][0])
@@ -224,9 +245,15 @@ def test_a_mode_noise_run_resumes_and_its_checkpoint_loads_as_a_plain_determinis
     std = load_checkpoint(tmp_path / "r" / "model_0.pt")["actor_state_dict"]["distribution.std_param"]
     assert torch.allclose(std, torch.tensor([0.2, 0.05, 0.05, 0.05]))
     # --resume continues the history where it stopped
-    cfg2 = preset("cpu", seed=3, action_noise="modes", noise_collective_std=0.2, privileged_critic=True,
-                  init_actor="assets/policy/pid_clone.pt",
-                  **{**TINY, "critic_warmup_iterations": 1, "max_iterations": 3})
+    cfg2 = preset(
+        "cpu",
+        seed=3,
+        action_noise="modes",
+        noise_collective_std=0.2,
+        privileged_critic=True,
+        init_actor="assets/policy/pid_clone.pt",
+        **{**TINY, "critic_warmup_iterations": 1, "max_iterations": 3},
+    )
     rec2 = train(cfg2, tmp_path / "r", resume=str(tmp_path / "r" / "policy.pt"), quiet=True)
     assert [h["iteration"] for h in rec2["history"]] == [0, 1, 2]
     # the clone's normaliser stays frozen across the resume, as in the run before it
@@ -239,11 +266,13 @@ def test_a_mode_noise_run_resumes_and_its_checkpoint_loads_as_a_plain_determinis
 def test_checkpoint_selection_by_power_keeps_tracking_and_sustain_first():
     from warphop.rl.runner import pick_checkpoint
 
-    rows = [{"checkpoint": "a", "sustained_fraction": 1.0, "apex_error_mean": 0.03, "cycle_power_mean": 13.0},
-            {"checkpoint": "b", "sustained_fraction": 1.0, "apex_error_mean": 0.05, "cycle_power_mean": 12.5},
-            {"checkpoint": "c", "sustained_fraction": 1.0, "apex_error_mean": 0.09, "cycle_power_mean": 11.0},
-            {"checkpoint": "d", "sustained_fraction": 0.5, "apex_error_mean": 0.02, "cycle_power_mean": 10.0},
-            {"checkpoint": "e", "sustained_fraction": 1.0, "apex_error_mean": float("nan"), "cycle_power_mean": 9.0}]
+    rows = [
+        {"checkpoint": "a", "sustained_fraction": 1.0, "apex_error_mean": 0.03, "cycle_power_mean": 13.0},
+        {"checkpoint": "b", "sustained_fraction": 1.0, "apex_error_mean": 0.05, "cycle_power_mean": 12.5},
+        {"checkpoint": "c", "sustained_fraction": 1.0, "apex_error_mean": 0.09, "cycle_power_mean": 11.0},
+        {"checkpoint": "d", "sustained_fraction": 0.5, "apex_error_mean": 0.02, "cycle_power_mean": 10.0},
+        {"checkpoint": "e", "sustained_fraction": 1.0, "apex_error_mean": float("nan"), "cycle_power_mean": 9.0},
+    ]
     assert pick_checkpoint(rows, "apex")["checkpoint"] == "a"
     assert pick_checkpoint(rows, "power", 0.06)["checkpoint"] == "b"  # c tracks too badly, d falls, e is NaN
     assert pick_checkpoint(rows, "power", 0.1)["checkpoint"] == "c"
@@ -258,8 +287,15 @@ def test_collective_noise_moves_only_the_collective_and_its_likelihood_ignores_t
 
     torch.manual_seed(5)
     basis = torch.tensor(motor_modes(load_asset()))
-    d = ColoredGaussianDistribution(4, init_std=0.05, beta=0.0, seq_len=256, basis=basis.tolist(),
-                                    mode_stds=[0.2, 0.05, 0.05, 0.05], active_modes=[True, False, False, False])
+    d = ColoredGaussianDistribution(
+        4,
+        init_std=0.05,
+        beta=0.0,
+        seq_len=256,
+        basis=basis.tolist(),
+        mode_stds=[0.2, 0.05, 0.05, 0.05],
+        active_modes=[True, False, False, False],
+    )
     mu = (torch.randn(300, 4) * 0.1).requires_grad_(True)
     for rollout in (True, False):  # the rollout's noise sequences and the update's plain draws
         d.rollout = rollout
@@ -277,8 +313,9 @@ def test_collective_noise_moves_only_the_collective_and_its_likelihood_ignores_t
     (g,) = torch.autograd.grad(lp.sum(), mu)
     assert float((g @ basis[1:].T).abs().max()) < 1e-5 and float((g @ basis[0]).abs().max()) > 1.0
     # KL and the logged std see the collective only: an attitude shift of the mean costs nothing
-    d2 = ColoredGaussianDistribution(4, init_std=0.05, basis=basis.tolist(), mode_stds=[0.2, 0.05, 0.05, 0.05],
-                                     active_modes=[True, False, False, False])
+    d2 = ColoredGaussianDistribution(
+        4, init_std=0.05, basis=basis.tolist(), mode_stds=[0.2, 0.05, 0.05, 0.05], active_modes=[True, False, False, False]
+    )
     d2.update(mu.detach() + 0.3 * basis[1])
     assert float(d.kl_divergence(tuple(p.detach() for p in d.params), d2.params).abs().max()) < 1e-9
     assert d.std.shape[-1] == 1 and abs(float(d.std.mean()) - 0.2) < 1e-6
@@ -291,8 +328,7 @@ def test_anchor_phase_returns_the_attitude_outputs_to_the_warm_start_and_leaves_
     from warphop.rl.runner import HopperRunner, init_actor_from, make_env_config
 
     torch.manual_seed(6)
-    cfg = preset("cpu", seed=6, init_actor="assets/policy/pid_clone.pt", anchor_epochs=20,
-                 anchor_learning_rate=1e-3, **TINY)
+    cfg = preset("cpu", seed=6, init_actor="assets/policy/pid_clone.pt", anchor_epochs=20, anchor_learning_rate=1e-3, **TINY)
     env = HopperEnv(make_env_config(cfg))
     runner = HopperRunner(env, cfg, None)
     alg = runner.alg
@@ -306,7 +342,7 @@ def test_anchor_phase_returns_the_attitude_outputs_to_the_warm_start_and_leaves_
     with torch.no_grad():  # an output shift of 0.1 on the collective and on each attitude mode
         alg.actor.mlp[-1].bias += 0.1 * alg.basis.sum(0)
     before = alg.mode_drift(td)
-    assert abs(before["drift_collective"] - 0.1) < 1e-5 and abs(before["drift_attitude"] - 0.1 * 3 ** 0.5) < 1e-5
+    assert abs(before["drift_collective"] - 0.1) < 1e-5 and abs(before["drift_attitude"] - 0.1 * 3**0.5) < 1e-5
     alg.anchor_phase(td)
     after = alg.mode_drift(td)
     assert after["drift_attitude"] < 0.2 * before["drift_attitude"]

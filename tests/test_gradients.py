@@ -27,9 +27,14 @@ def _rollout(num_envs, steps, reset, u):
 
 def _loss_fn(c=(0.3, -0.2, 1.0), c_leg=2.0):
     def fn(ro):
-        wp.launch(loss_position, dim=ro.sim.num_envs,
-                  inputs=[ro.states[-1].body_p, ro.states[-1].leg_q, wp.vec3(*c), float(c_leg)],
-                  outputs=[ro.loss], device=ro.sim.device)
+        wp.launch(
+            loss_position,
+            dim=ro.sim.num_envs,
+            inputs=[ro.states[-1].body_p, ro.states[-1].leg_q, wp.vec3(*c), float(c_leg)],
+            outputs=[ro.loss],
+            device=ro.sim.device,
+        )
+
     return fn
 
 
@@ -111,8 +116,7 @@ def test_gradient_through_a_whole_hop_matches_finite_differences():
     nominal ones. The differences are taken per environment in float64 from the final states."""
     K, N, d = 100, 4, 3
     u = np.full((K, N, 4), 0.25, np.float32)
-    reset = dict(pos=np.c_[np.zeros((N, 2)), np.linspace(0.9, 1.35, N)], vel=(0.2, -0.1, 0.0),
-                 quat_wxyz=(1.0, 0.02, -0.01, 0.0))
+    reset = dict(pos=np.c_[np.zeros((N, 2)), np.linspace(0.9, 1.35, N)], vel=(0.2, -0.1, 0.0), quat_wxyz=(1.0, 0.02, -0.01, 0.0))
     sim, ro = _rollout(N, K, reset, u)
     c, c_leg = np.array([0.3, -0.2, 1.0]), 2.0
     fn = _loss_fn(tuple(c), c_leg)
@@ -137,19 +141,19 @@ def test_gradient_through_a_whole_hop_matches_finite_differences():
     td = [int(np.nonzero(ground[:, e])[0][0]) for e in range(N)]
     lo = [int(np.nonzero(ground[:, e])[0][-1]) for e in range(N)]
     assert all(0 < a < b < K - 30 for a, b in zip(td, lo))  # one stance each, then flight
-    assert not any(ground[b + 1:, e].any() for e, b in enumerate(lo))
+    assert not any(ground[b + 1 :, e].any() for e, b in enumerate(lo))
 
     def direction(kind):  # commands act d = 3 steps after they are set (the motor delay)
         D = np.zeros((K, N, 4))
         for e in range(N):
             if kind == "before touchdown":
-                D[td[e] - d - 15:td[e] - d, e] = 1.0
+                D[td[e] - d - 15 : td[e] - d, e] = 1.0
             elif kind == "stance collective":
-                D[td[e] - d:lo[e] - d, e] = 1.0
+                D[td[e] - d : lo[e] - d, e] = 1.0
             elif kind == "stance roll":
-                D[td[e] - d:lo[e] - d, e] = (1.0, -1.0, -1.0, 1.0)
+                D[td[e] - d : lo[e] - d, e] = (1.0, -1.0, -1.0, 1.0)
             else:
-                D[lo[e]:lo[e] + 20, e] = (1.0, 0.5, -0.3, 0.2)
+                D[lo[e] : lo[e] + 20, e] = (1.0, 0.5, -0.3, 0.2)
         return D
 
     def central(perturb, eps):
@@ -170,8 +174,7 @@ def test_gradient_through_a_whole_hop_matches_finite_differences():
         D = direction(kind)
         fd = central(lambda x: ro.set_commands((u + x * D).astype(np.float32)), 2e-3)
         check(kind, (g_u * D).sum(axis=(0, 2)), fd, 0.05)
-    for name, arr, g, eps, rel in (("k_s", sim.model.leg_ke, g_k, 1.0, 0.05),
-                                   ("d_s", sim.model.leg_kd, g_d, 0.02, 0.02)):
+    for name, arr, g, eps, rel in (("k_s", sim.model.leg_ke, g_k, 1.0, 0.05), ("d_s", sim.model.leg_kd, g_d, 0.02, 0.02)):
         base = arr.numpy().copy()
         check(name, g, central(lambda x: arr.assign(base + x), eps), rel)
 
@@ -188,8 +191,13 @@ def test_apex_gradient_wrt_pulse_matches_fd():
     assert 5 < k_apex < K  # apex inside the window
 
     def apex_loss(r):
-        wp.launch(loss_position, dim=1, inputs=[r.states[k_apex].body_p, r.states[k_apex].leg_q,
-                                                wp.vec3(0.0, 0.0, 1.0), 0.0], outputs=[r.loss])
+        wp.launch(
+            loss_position,
+            dim=1,
+            inputs=[r.states[k_apex].body_p, r.states[k_apex].leg_q, wp.vec3(0.0, 0.0, 1.0), 0.0],
+            outputs=[r.loss],
+        )
+
     ro.forward(apex_loss)
     ro.backward()
     g = ro.u_seq.grad.numpy().reshape(K, 1, 4)[:15, 0].sum()

@@ -20,15 +20,48 @@ import sys
 from conftest import ROOT
 
 CORE = (
-    "warphop", "warphop._warp_setup", "warphop.asset", "warphop.actuation", "warphop.sim", "warphop.observation",
-    "warphop.trajectory", "warphop.metrics", "warphop.controllers", "warphop.rollout", "warphop.diff",
-    "warphop.optim", "warphop.newton_backend", "warphop.bench", "warphop.task", "warphop.progress",
-    "warphop.kernels", "warphop.kernels.dynamics", "warphop.kernels.record", "warphop.kernels.observation",
-    "warphop.kernels.env", "warphop.kernels.plant", "warphop.kernels.pid", "warphop.kernels.pid_adjoint",
-    "warphop.kernels.pid_loss", "warphop.kernels.diff_loss", "warphop.kernels.newton_coupling",
+    "warphop",
+    "warphop._warp_setup",
+    "warphop.asset",
+    "warphop.actuation",
+    "warphop.sim",
+    "warphop.observation",
+    "warphop.trajectory",
+    "warphop.metrics",
+    "warphop.controllers",
+    "warphop.rollout",
+    "warphop.diff",
+    "warphop.optim",
+    "warphop.newton_backend",
+    "warphop.bench",
+    "warphop.task",
+    "warphop.progress",
+    "warphop.kernels",
+    "warphop.kernels.dynamics",
+    "warphop.kernels.record",
+    "warphop.kernels.observation",
+    "warphop.kernels.env",
+    "warphop.kernels.plant",
+    "warphop.kernels.pid",
+    "warphop.kernels.pid_adjoint",
+    "warphop.kernels.pid_loss",
+    "warphop.kernels.diff_loss",
+    "warphop.kernels.newton_coupling",
 )
-FEATURES = ("warphop.power", "warphop.estimation", "warphop.rl", "warphop.pid", "warphop.tuning", "warphop.viewer",
-            "warphop.env", "warphop.compare", "warphop.demo", "warphop.report", "warphop.cli", "warphop._cli_common")
+FEATURES = (
+    "warphop.power",
+    "warphop.estimation",
+    "warphop.rl",
+    "warphop.pid",
+    "warphop.tuning",
+    "warphop.viewer",
+    "warphop.env",
+    "warphop.compare",
+    "warphop.demo",
+    "warphop.report",
+    "warphop.cli",
+    "warphop._cli_common",
+)
 """Feature packages and the modules that compose them (the env, compare, demo, report, the CLI)."""
 
 
@@ -49,8 +82,14 @@ def test_importing_the_core_loads_no_feature_package():
         "        pulled[mod] = new\n"
         "print(json.dumps(pulled))\n"
     )
-    r = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, cwd=ROOT, timeout=300,
-                       env=os.environ | {"OMP_NUM_THREADS": "1"})
+    r = subprocess.run(
+        [sys.executable, "-c", script],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        timeout=300,
+        env=os.environ | {"OMP_NUM_THREADS": "1"},
+    )
     assert r.returncode == 0, r.stderr[-3000:]
     pulled = json.loads(r.stdout.strip().splitlines()[-1])
     assert pulled == {}, f"core modules that load feature packages: {pulled}"

@@ -9,8 +9,16 @@ import pytest
 import torch
 
 from warphop.cli import main as cli_main
-from warphop.tuning.min_energy import (MinEnergyConfig, OpenLoopRollout, PulseController, SequenceController,
-                                       flight_apexes, hop_objective, optimize_height, verify_sequence)
+from warphop.tuning.min_energy import (
+    MinEnergyConfig,
+    OpenLoopRollout,
+    PulseController,
+    SequenceController,
+    flight_apexes,
+    hop_objective,
+    optimize_height,
+    verify_sequence,
+)
 
 TINY = dict(height=0.7, hops=1, lead_in=1, iters=12, starts=2, lr=0.05, log_every=100)
 
@@ -120,12 +128,29 @@ def test_replayed_pulse_reproduces_the_closed_loop_pulse():
 
 
 def test_cli_writes_json_and_png_and_is_seeded(tmp_path, capsys):
-    args = ["min-energy-hop", "--height", "0.7", "--hops", "1", "--lead-in", "1", "--iters", "3", "--starts", "2",
-            "--seed", "5", "--json"]
+    args = [
+        "min-energy-hop",
+        "--height",
+        "0.7",
+        "--hops",
+        "1",
+        "--lead-in",
+        "1",
+        "--iters",
+        "3",
+        "--starts",
+        "2",
+        "--seed",
+        "5",
+        "--json",
+    ]
     assert cli_main(args + ["--out-dir", str(tmp_path / "a")]) == 0
     first = json.loads(capsys.readouterr().out)
-    assert sorted(p.name for p in (tmp_path / "a").iterdir()) == ["min_energy.json", "min_energy_0p70.png",
-                                                                  "min_energy_history.csv"]
+    assert sorted(p.name for p in (tmp_path / "a").iterdir()) == [
+        "min_energy.json",
+        "min_energy_0p70.png",
+        "min_energy_history.csv",
+    ]
     saved = json.loads((tmp_path / "a" / "min_energy.json").read_text())
     assert saved["command"].startswith("warphop min-energy-hop")
     assert saved["results"][0]["u_target"] == first["results"][0]["u_target"]
@@ -136,22 +161,32 @@ def test_cli_writes_json_and_png_and_is_seeded(tmp_path, capsys):
     second = json.loads(capsys.readouterr().out)
     r1, r2 = first["results"][0], second["results"][0]
     assert r1["u_target"] == r2["u_target"] and r1["energy_per_hop_J"] == r2["energy_per_hop_J"]
-    assert set(r1) >= {"energy_per_hop_J", "cycle_power_W", "apexes_m", "hop_period_s", "thrust_ratio_mean",
-                       "apex_error_max_m", "feasible"}
+    assert set(r1) >= {
+        "energy_per_hop_J",
+        "cycle_power_W",
+        "apexes_m",
+        "hop_period_s",
+        "thrust_ratio_mean",
+        "apex_error_max_m",
+        "feasible",
+    }
 
 
-@pytest.mark.parametrize("argv, flag", [
-    (["--height", "0.2"], "--height"),
-    (["--height", "3.5"], "--height"),
-    (["--heights", "1.0", "0.1"], "--heights"),
-    (["--lead-in", "-1"], "--lead-in"),
-    (["--al-every", "-2"], "--al-every"),
-    (["--ref-u", "1.5"], "--ref-u"),
-    (["--iterations", "0"], "--iterations"),
-    (["--starts", "0"], "--starts"),
-    (["--hops", "-1"], "--hops"),
-    (["--height", "nan"], "--height"),
-])
+@pytest.mark.parametrize(
+    "argv, flag",
+    [
+        (["--height", "0.2"], "--height"),
+        (["--height", "3.5"], "--height"),
+        (["--heights", "1.0", "0.1"], "--heights"),
+        (["--lead-in", "-1"], "--lead-in"),
+        (["--al-every", "-2"], "--al-every"),
+        (["--ref-u", "1.5"], "--ref-u"),
+        (["--iterations", "0"], "--iterations"),
+        (["--starts", "0"], "--starts"),
+        (["--hops", "-1"], "--hops"),
+        (["--height", "nan"], "--height"),
+    ],
+)
 def test_bad_input_is_refused_naming_the_flag(tmp_path, capsys, argv, flag):
     out = tmp_path / "never"
     assert cli_main(["min-energy-hop", *argv, "--out-dir", str(out)]) == 2

@@ -118,8 +118,7 @@ def hop_metrics(L, asset, dt):
     y0, y1, y2 = z[i - 1], z[i], z[i + 1]
     den = y0 - 2.0 * y1 + y2
     apex = y1 - 0.125 * (y0 - y2) ** 2 / den if den < 0 else y1
-    return {"v_td": v_td, "t_td": t_td, "stance": t_lo - t_td, "apex": apex, "t_apex": dt * i,
-            "qs_max_sampled": float(qs.max())}
+    return {"v_td": v_td, "t_td": t_td, "stance": t_lo - t_td, "apex": apex, "t_apex": dt * i, "qs_max_sampled": float(qs.max())}
 
 
 def _report(name, mf, mn):
@@ -210,8 +209,7 @@ def test_thrust_pulse_matches(asset, fused, newton_sim):
     c2, c1, c0 = asset.rotors[0].thrust_coeffs
     for L in (Lf, Ln):
         np.testing.assert_allclose(L["motor_u"], np.repeat(u[:, None], 4, 1), atol=1e-5)
-        np.testing.assert_allclose(L["rotor_thrust"][1:], np.repeat((c2 * u * u + c1 * u + c0)[1:, None], 4, 1),
-                                   atol=1e-5)
+        np.testing.assert_allclose(L["rotor_thrust"][1:], np.repeat((c2 * u * u + c1 * u + c0)[1:, None], 4, 1), atol=1e-5)
 
 
 def test_rigid_body_response_to_the_rotor_wrench_in_flight(asset, fused, newton_sim):
@@ -235,8 +233,14 @@ def test_rigid_body_response_to_the_rotor_wrench_in_flight(asset, fused, newton_
     J = np.array(asset.body_inertia) + np.array(asset.leg_inertia) + np.array([1, 1, 0]) * mb * ml * s * s / (mb + ml)
     for lab, Lr in (("fused", Lf), ("newton", Ln)):
         F, ur = Lr["rotor_thrust"][1:].astype(np.float64), Lr["motor_u"][1:].astype(np.float64)  # held over step k
-        tau = np.stack([L * (F[:, 0] + F[:, 3] - F[:, 1] - F[:, 2]), L * (F[:, 0] + F[:, 1] - F[:, 2] - F[:, 3]),
-                        -K * (ur[:, 0] ** 2 + ur[:, 2] ** 2 - ur[:, 1] ** 2 - ur[:, 3] ** 2)], 1)
+        tau = np.stack(
+            [
+                L * (F[:, 0] + F[:, 3] - F[:, 1] - F[:, 2]),
+                L * (F[:, 0] + F[:, 1] - F[:, 2] - F[:, 3]),
+                -K * (ur[:, 0] ** 2 + ur[:, 2] ** 2 - ur[:, 1] ** 2 - ur[:, 3] ** 2),
+            ],
+            1,
+        )
         w_ref = (tau / J).sum(0) * dt  # rates stay below 0.1 rad/s: the gyroscopic term is ~0.1 % of tau
         vz_ref = (F.sum(1) / (mb + ml) - asset.g).sum() * dt  # level within 0.01 rad: thrust along +Z
         print(f"\n{lab}: body_w {Lr['body_w'][-1]}  Euler {w_ref}  v_z {Lr['body_v'][-1, 2]:.5f}  Newton {vz_ref:.5f}")

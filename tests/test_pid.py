@@ -63,8 +63,19 @@ def test_200hz_simulator_matches_100hz_physics(asset):
 
 def _mem(phase="air", **kw):
     """Controller memory in one phase ("air", "stance" or "pulse"), hopping already."""
-    m = dict(contact=0.0, air=0.0, stance=0.0, pulse=0.0, t_pulse=0.0, hopped=1.0, pulse_s=PAPER.pulse_s,
-             i_apex=0.0, z_max=1.2, i_term=(0.0, 0.0, 0.0), w_prev=(0.0, 0.0, 0.0))
+    m = dict(
+        contact=0.0,
+        air=0.0,
+        stance=0.0,
+        pulse=0.0,
+        t_pulse=0.0,
+        hopped=1.0,
+        pulse_s=PAPER.pulse_s,
+        i_apex=0.0,
+        z_max=1.2,
+        i_term=(0.0, 0.0, 0.0),
+        w_prev=(0.0, 0.0, 0.0),
+    )
     m[phase] = 1.0
     m.update(kw)
     return m
@@ -93,21 +104,37 @@ def _step(cases, config=PAPER, asset=None):
     dbg = wp.zeros(n, dtype=PIDDebug)
     hist = wp.zeros((n, 1), dtype=wp.vec4)
     delay = wp.zeros(n, dtype=wp.int32)  # d = 0: the driver's PWM is this step's command
-    wp.launch(pid_step, dim=n, inputs=[C, G, mem_in, arr("p", (0, 0, 1.0), wp.vec3), arr("v", (0, 0, 0), wp.vec3), q,
-                                       arr("w", (0, 0, 0), wp.vec3), arr("target", (0, 0, 1.2), wp.vec3),
-                                       wp.zeros(n, dtype=PIDNoise), hist, delay],
-              outputs=[mem_out, u, pwm, dbg])
+    wp.launch(
+        pid_step,
+        dim=n,
+        inputs=[
+            C,
+            G,
+            mem_in,
+            arr("p", (0, 0, 1.0), wp.vec3),
+            arr("v", (0, 0, 0), wp.vec3),
+            q,
+            arr("w", (0, 0, 0), wp.vec3),
+            arr("target", (0, 0, 1.2), wp.vec3),
+            wp.zeros(n, dtype=PIDNoise),
+            hist,
+            delay,
+        ],
+        outputs=[mem_out, u, pwm, dbg],
+    )
     np.testing.assert_array_equal(pwm.numpy(), u.numpy())
     return mem_out.numpy(), u.numpy(), dbg.numpy()
 
 
 def test_contact_hysteresis_and_stance_arming():
-    m, u, d = _step([
-        dict(p=(0, 0, 0.293), v=(0, 0, -3.0)),                                  # above 0.291: still airborne
-        dict(p=(0, 0, 0.290), v=(0, 0, -3.0)),                                  # below 0.291: touchdown
-        dict(mem=_mem("stance", contact=1.0), p=(0, 0, 0.293), v=(0, 0, -1.0)),  # in the band: stays in contact
-        dict(mem=_mem(contact=1.0), p=(0, 0, 0.296), v=(0, 0, 2.0)),            # above 0.295: contact ends
-    ])
+    m, u, d = _step(
+        [
+            dict(p=(0, 0, 0.293), v=(0, 0, -3.0)),  # above 0.291: still airborne
+            dict(p=(0, 0, 0.290), v=(0, 0, -3.0)),  # below 0.291: touchdown
+            dict(mem=_mem("stance", contact=1.0), p=(0, 0, 0.293), v=(0, 0, -1.0)),  # in the band: stays in contact
+            dict(mem=_mem(contact=1.0), p=(0, 0, 0.296), v=(0, 0, 2.0)),  # above 0.295: contact ends
+        ]
+    )
     assert m["contact"].tolist() == [0.0, 1.0, 1.0, 0.0]
     assert m["stance"].tolist() == [0.0, 1.0, 1.0, 0.0]
     np.testing.assert_allclose(u[0], [PAPER.aerial_u] * 4, rtol=1e-6)  # level, at rest: baseline only
@@ -118,13 +145,15 @@ def test_contact_hysteresis_and_stance_arming():
 
 def test_rebound_pulse_timing_and_aerial_baseline():
     T = PAPER.pulse_s
-    m, u, d = _step([
-        dict(mem=_mem("stance", contact=1.0), p=(0, 0, 0.25), v=(0, 0, -0.01)),   # still compressing
-        dict(mem=_mem("stance", contact=1.0), p=(0, 0, 0.25), v=(0, 0, 0.01)),    # rebound: pulse starts
-        dict(mem=_mem("pulse", t_pulse=T - 2 * DT), p=(0, 0, 0.6), v=(0, 0, 2.0)),           # last pulse step
-        dict(mem=_mem("pulse", t_pulse=T - DT), p=(0, 0, 0.6), v=(0, 0, 2.0)),               # pulse over: aerial
-        dict(mem=_mem("pulse", t_pulse=0.02), p=(0, 0, 0.289), v=(0, 0, 1.0)),               # height noise in the pulse
-    ])
+    m, u, d = _step(
+        [
+            dict(mem=_mem("stance", contact=1.0), p=(0, 0, 0.25), v=(0, 0, -0.01)),  # still compressing
+            dict(mem=_mem("stance", contact=1.0), p=(0, 0, 0.25), v=(0, 0, 0.01)),  # rebound: pulse starts
+            dict(mem=_mem("pulse", t_pulse=T - 2 * DT), p=(0, 0, 0.6), v=(0, 0, 2.0)),  # last pulse step
+            dict(mem=_mem("pulse", t_pulse=T - DT), p=(0, 0, 0.6), v=(0, 0, 2.0)),  # pulse over: aerial
+            dict(mem=_mem("pulse", t_pulse=0.02), p=(0, 0, 0.289), v=(0, 0, 1.0)),  # height noise in the pulse
+        ]
+    )
     np.testing.assert_array_equal(u[0], [0.0] * 4)
     assert m["stance"][1] == 0.0 and m["t_pulse"][1] == 0.0 and m["hopped"][1] == 1.0
     np.testing.assert_allclose(u[1], [PAPER.pulse_u] * 4, rtol=1e-6)
@@ -137,12 +166,15 @@ def test_rebound_pulse_timing_and_aerial_baseline():
 
 
 def test_pulse_adapts_to_the_last_apex_at_touchdown():
-    cases = [dict(mem=_mem(z_max=z, hopped=h), p=(0, 0, 0.290), v=(0, 0, -3.0), target=(0, 0, 1.2))
-             for z, h in ((1.0, 1.0), (1.3, 1.0), (1.0, 0.0), (3.0, 1.0))]
+    cases = [
+        dict(mem=_mem(z_max=z, hopped=h), p=(0, 0, 0.290), v=(0, 0, -3.0), target=(0, 0, 1.2))
+        for z, h in ((1.0, 1.0), (1.3, 1.0), (1.0, 0.0), (3.0, 1.0))
+    ]
     m, _, _ = _step(cases)
     k, ki = PAPER.apex_kp, PAPER.apex_ki
-    np.testing.assert_allclose(m["pulse_s"][:3], [0.15 + k * 0.2 + ki * 0.2, 0.15 - k * 0.1 - ki * 0.1,
-                                                 0.15 + k * 0.2], rtol=1e-5)
+    np.testing.assert_allclose(
+        m["pulse_s"][:3], [0.15 + k * 0.2 + ki * 0.2, 0.15 - k * 0.1 - ki * 0.1, 0.15 + k * 0.2], rtol=1e-5
+    )
     np.testing.assert_allclose(m["i_apex"][:3], [ki * 0.2, -ki * 0.1, 0.0], atol=1e-7)
     assert m["pulse_s"][3] == pytest.approx(PAPER.pulse_min_s)  # clipped
     np.testing.assert_allclose(m["z_max"], 0.290, rtol=1e-6)  # the apex tracker restarts
@@ -162,8 +194,15 @@ def _ttc_case(ttc, vz_sign=-1.0, target=(0, 0, 1.2), vxy=(0.0, 0.0)):
 
 def test_landing_window_and_final_phase():
     tgt = (0.5, 0.0, 1.2)
-    m, u, d = _step([_ttc_case(0.60, target=tgt), _ttc_case(0.50, target=tgt), _ttc_case(0.10, target=tgt),
-                     _ttc_case(0.05, target=tgt), _ttc_case(0.5, vz_sign=+1, target=tgt)])
+    m, u, d = _step(
+        [
+            _ttc_case(0.60, target=tgt),
+            _ttc_case(0.50, target=tgt),
+            _ttc_case(0.10, target=tgt),
+            _ttc_case(0.05, target=tgt),
+            _ttc_case(0.5, vz_sign=+1, target=tgt),
+        ]
+    )
     np.testing.assert_allclose(d["ttc"][:4], [0.60, 0.50, 0.10, 0.05], atol=2e-3)
     assert d["landing"].tolist() == [0.0, 1.0, 1.0, 0.0, 0.0]
     assert np.all(d["tilt_cmd"][[0, 3, 4]] == 0.0)
@@ -174,10 +213,10 @@ def test_landing_window_and_final_phase():
 def test_landing_feedback_limits():
     L = PAPER
     cases = [
-        _ttc_case(0.3, target=(5.0, 0.0, 1.2)),                   # far: speed limit
+        _ttc_case(0.3, target=(5.0, 0.0, 1.2)),  # far: speed limit
         _ttc_case(0.3, target=(0.0, 5.0, 1.2), vxy=(0.0, -3.0)),  # far and moving away: tilt limit, roll
-        _ttc_case(0.3, target=(0.04, 0.0, 1.2)),                   # inside the deadband
-        _ttc_case(0.3, target=(0.15, 0.0, 1.2)),                   # deadband shrinks the error
+        _ttc_case(0.3, target=(0.04, 0.0, 1.2)),  # inside the deadband
+        _ttc_case(0.3, target=(0.15, 0.0, 1.2)),  # deadband shrinks the error
     ]
     m, u, d = _step(cases)
     vc, tc = d["v_cmd"], d["tilt_cmd"]
@@ -191,10 +230,10 @@ def test_landing_feedback_limits():
 
 def test_pwm_correction_and_clipping():
     cases = [
-        dict(mem=_mem("pulse", t_pulse=0.0), p=(0, 0, 0.6), v=(0, 0, 2.0), w=(5.0, 0, 0)),   # pulse, large roll rate
-        dict(p=(0, 0, 1.0), v=(0, 0, 0.5), w=(0, -5.0, 0)),                          # aerial, large pitch rate
+        dict(mem=_mem("pulse", t_pulse=0.0), p=(0, 0, 0.6), v=(0, 0, 2.0), w=(5.0, 0, 0)),  # pulse, large roll rate
+        dict(p=(0, 0, 1.0), v=(0, 0, 0.5), w=(0, -5.0, 0)),  # aerial, large pitch rate
         dict(mem=_mem("stance", contact=1.0), p=(0, 0, 0.25), v=(0, 0, -1), w=(5.0, 5.0, 5.0)),  # stance
-        dict(p=(0, 0, 1.0), v=(0, 0, 0.5), w=(0, 0, 0.01)),                          # small yaw rate
+        dict(p=(0, 0, 1.0), v=(0, 0, 0.5), w=(0, 0, 0.01)),  # small yaw rate
     ]
     m, u, d = _step(cases)
     L = PAPER.corr_limit
@@ -245,8 +284,15 @@ def _pid_sim(n, asset):
 def test_attitude_loop_recovers_from_a_tilt(asset):
     sim = _pid_sim(1, asset)
     a = math.radians(10.0) / 2
-    arrays = run_rollout(sim, PIDController(obs_noise_std=0.0), 1.5, init_pos=(0, 0, 30.0), init_vel=(0, 0, 10.0),
-                         init_quat_wxyz=(math.cos(a), math.sin(a), 0, 0), plant=False)
+    arrays = run_rollout(
+        sim,
+        PIDController(obs_noise_std=0.0),
+        1.5,
+        init_pos=(0, 0, 30.0),
+        init_vel=(0, 0, 10.0),
+        init_quat_wxyz=(math.cos(a), math.sin(a), 0, 0),
+        plant=False,
+    )
     q = arrays["q"][:, 0]
     roll = np.degrees(np.arctan2(2 * (q[:, 0] * q[:, 1] + q[:, 2] * q[:, 3]), 1 - 2 * (q[:, 1] ** 2 + q[:, 2] ** 2)))
     assert roll[0] == pytest.approx(10.0, rel=1e-3)
@@ -295,12 +341,32 @@ def test_gain_struct_matches_config():
 
     assert set(GAIN_KEYS) == set(PIDGains.vars.keys())
     assert (PAPER.contact_on_z, PAPER.contact_off_z, PAPER.pulse_u, PAPER.pulse_s, PAPER.aerial_u) == (
-        0.291, 0.295, 0.90, 0.15, 0.15)
+        0.291,
+        0.295,
+        0.90,
+        0.15,
+        0.15,
+    )
     assert (PAPER.rate_kp, PAPER.rate_ki, PAPER.rate_kd, PAPER.yaw_kp, PAPER.yaw_ki, PAPER.yaw_kd) == (
-        1.8, 0.5, 0.05, 3.0, 0.5, 0.05)
-    assert (PAPER.landing_kp, PAPER.landing_kv, PAPER.deadband_m, PAPER.speed_limit, PAPER.tilt_per_speed,
-            PAPER.att_gain, PAPER.corr_limit, PAPER.landing_ttc, PAPER.final_ttc, PAPER.tilt_limit_deg) == (
-        1.2, 0.65, 0.05, 0.6, 5.0, 5.0, 200.0, 0.55, 0.06, 7.0)
+        1.8,
+        0.5,
+        0.05,
+        3.0,
+        0.5,
+        0.05,
+    )
+    assert (
+        PAPER.landing_kp,
+        PAPER.landing_kv,
+        PAPER.deadband_m,
+        PAPER.speed_limit,
+        PAPER.tilt_per_speed,
+        PAPER.att_gain,
+        PAPER.corr_limit,
+        PAPER.landing_ttc,
+        PAPER.final_ttc,
+        PAPER.tilt_limit_deg,
+    ) == (1.2, 0.65, 0.05, 0.6, 5.0, 5.0, 200.0, 0.55, 0.06, 7.0)
 
 
 def test_gains_file_round_trip_and_errors(tmp_path):
@@ -309,12 +375,14 @@ def test_gains_file_round_trip_and_errors(tmp_path):
     save_gains(path, cfg, meta={"by": "test"})
     assert load_gains(path) == cfg
     doc = json.loads(path.read_text())
-    for bad, match in ((dict(doc, gains={**doc["gains"], "bogus": 1.0}), "gains.bogus"),
-                       (dict(doc, gains={**doc["gains"], "pulse_u": float("nan")}), "gains.pulse_u"),
-                       (dict(doc, gains={**doc["gains"], "pulse_u": "high"}), "gains.pulse_u"),
-                       (dict(doc, gains={**doc["gains"], "aerial_u": 1.5}), "aerial_u"),
-                       (dict(doc, gains={**doc["gains"], "contact_on_z": 0.3}), "contact_on_z"),
-                       ({"gains": {}}, "format")):
+    for bad, match in (
+        (dict(doc, gains={**doc["gains"], "bogus": 1.0}), "gains.bogus"),
+        (dict(doc, gains={**doc["gains"], "pulse_u": float("nan")}), "gains.pulse_u"),
+        (dict(doc, gains={**doc["gains"], "pulse_u": "high"}), "gains.pulse_u"),
+        (dict(doc, gains={**doc["gains"], "aerial_u": 1.5}), "aerial_u"),
+        (dict(doc, gains={**doc["gains"], "contact_on_z": 0.3}), "contact_on_z"),
+        ({"gains": {}}, "format"),
+    ):
         path.write_text(json.dumps(bad))
         with pytest.raises(ValueError, match=match) as e:
             load_gains(path)
@@ -330,8 +398,27 @@ def test_cli_simulate_pid_at_200hz(tmp_path, capsys):
     gains = tmp_path / "g.json"
     save_gains(gains, PAPER)
     out = tmp_path / "t.npz"
-    assert cli_main(["simulate", "--controller", f"pid:{gains}", "--duration", "0.5", "--target", "0", "0", "1.2",
-                     "--out", str(out), "--json", "--seed", "2"]) == 0
+    assert (
+        cli_main(
+            [
+                "simulate",
+                "--controller",
+                f"pid:{gains}",
+                "--duration",
+                "0.5",
+                "--target",
+                "0",
+                "0",
+                "1.2",
+                "--out",
+                str(out),
+                "--json",
+                "--seed",
+                "2",
+            ]
+        )
+        == 0
+    )
     summary = json.loads(capsys.readouterr().out)
     assert summary["meta"]["dt"] == 0.005 and summary["meta"]["substeps"] == 4
     assert summary["meta"]["controller"] == f"pid:{gains}"
@@ -354,20 +441,52 @@ from warphop.pid.diff import PIDClosedLoop, LossConfig, make_pid_simulator  # no
 # part of the phase logic; the relaxed controller at temperature 0.5.
 SEGMENTS = {
     # descent with a horizontal offset through the 0.55 s landing window: attitude and landing gains
-    "descent": (0.56, dict(init_pos=(0.3, -0.2, 2.0), target=(0.0, 0.0, 1.25), init_quat_wxyz=(0.999, 0.03, -0.02, 0.01),
-                           init_omega=(0.2, -0.1, 0.1)), None, {}, (5.0, -3.0, 10.0),
-                ("aerial_u", "landing_ttc", "landing_kp", "landing_kv", "att_gain", "rate_kp", "rate_kd")),
+    "descent": (
+        0.56,
+        dict(
+            init_pos=(0.3, -0.2, 2.0),
+            target=(0.0, 0.0, 1.25),
+            init_quat_wxyz=(0.999, 0.03, -0.02, 0.01),
+            init_omega=(0.2, -0.1, 0.1),
+        ),
+        None,
+        {},
+        (5.0, -3.0, 10.0),
+        ("aerial_u", "landing_ttc", "landing_kp", "landing_kv", "att_gain", "rate_kp", "rate_kd"),
+    ),
     # touchdown detection, stance and the rebound trigger within one stance, the leg already
     # compressed so the simulator's contact set does not change (motor delay 0 so the commands act
     # within the 45 ms). The stance collective is not checked: at 0 it sits on the PWM clip's kink.
-    "stance": (0.045, dict(init_pos=(0.02, 0.0, 0.2935), init_vel=(0.0, 0.0, -2.5), target=(0.0, 0.0, 1.2),
-                           init_leg=(0.0015, 2.5), init_memory=dict(z_max=1.17)), 0, dict(pulse_s=0.01),
-               (5.0, -3.0, 200.0), ("contact_on_z", "rebound_vz", "pulse_u")),
+    "stance": (
+        0.045,
+        dict(
+            init_pos=(0.02, 0.0, 0.2935),
+            init_vel=(0.0, 0.0, -2.5),
+            target=(0.0, 0.0, 1.2),
+            init_leg=(0.0015, 2.5),
+            init_memory=dict(z_max=1.17),
+        ),
+        0,
+        dict(pulse_s=0.01),
+        (5.0, -3.0, 200.0),
+        ("contact_on_z", "rebound_vz", "pulse_u"),
+    ),
     # the end of a rebound pulse in flight
-    "pulse": (0.2, dict(init_pos=(0.05, 0.0, 0.5), init_vel=(0.1, 0.0, 2.0), target=(0.0, 0.0, 1.2),
-                        init_quat_wxyz=(1, 0.01, -0.01, 0.0), init_omega=(0.1, 0.2, 0.0),
-                        init_memory=dict(air=0.0, pulse=1.0, t_pulse=0.1)), None, {}, (5.0, -3.0, 10.0),
-              ("pulse_u", "pulse_s", "aerial_u", "rate_kp", "rate_kd")),
+    "pulse": (
+        0.2,
+        dict(
+            init_pos=(0.05, 0.0, 0.5),
+            init_vel=(0.1, 0.0, 2.0),
+            target=(0.0, 0.0, 1.2),
+            init_quat_wxyz=(1, 0.01, -0.01, 0.0),
+            init_omega=(0.1, 0.2, 0.0),
+            init_memory=dict(air=0.0, pulse=1.0, t_pulse=0.1),
+        ),
+        None,
+        {},
+        (5.0, -3.0, 10.0),
+        ("pulse_u", "pulse_s", "aerial_u", "rate_kp", "rate_kd"),
+    ),
 }
 EPS_SCALE = {"stance_u": 1.0, "rebound_vz": 1.0}
 """Finite-difference step scale of gains whose paper value is 0 (else the value itself)."""
@@ -387,13 +506,23 @@ def _fd_check(name, rel=0.01, tol=0.08):
         sim.model.set_motor_delay(delay)
     # no failure constant in the loss (a segment completes no hop): the energy term (zero without
     # a hop cycle) and the pose functional remain, so the finite differences stay clean
-    cl = PIDClosedLoop(sim, int(round(horizon / sim.dt)), loss=LossConfig(w_failure=0.0),
-                    relax=RelaxConfig(temperature=0.5), obs_noise_std=0.0, requires_grad=True)
+    cl = PIDClosedLoop(
+        sim,
+        int(round(horizon / sim.dt)),
+        loss=LossConfig(w_failure=0.0),
+        relax=RelaxConfig(temperature=0.5),
+        obs_noise_std=0.0,
+        requires_grad=True,
+    )
     cl.set_batch(**batch)
 
     def pose(ro, st):  # a functional of the final pose and velocity
-        wp.launch(terminal_loss, dim=ro.n, inputs=[st.body_p, st.body_v, wp.vec3(30.0, -20.0, 5.0), wp.vec3(*c_v)],
-                  outputs=[ro.loss_env, ro.loss])
+        wp.launch(
+            terminal_loss,
+            dim=ro.n,
+            inputs=[st.body_p, st.body_v, wp.vec3(30.0, -20.0, 5.0), wp.vec3(*c_v)],
+            outputs=[ro.loss_env, ro.loss],
+        )
 
     cl.set_gains(cfgs)
     cl.forward(tape=False, extra_loss=pose)
@@ -437,8 +566,9 @@ def test_relaxed_controller_tends_to_the_exact_one():
     rng = np.random.default_rng(3)
     sim = make_pid_simulator(n)
     cl = PIDClosedLoop(sim, 400, relax=RelaxConfig(), obs_noise_std=0.0, requires_grad=True)
-    cl.set_batch(np.c_[rng.uniform(-0.1, 0.1, (n, 2)), rng.uniform(0.9, 1.3, n)], np.c_[np.zeros((n, 2)),
-                                                                                         rng.uniform(1.1, 1.4, n)])
+    cl.set_batch(
+        np.c_[rng.uniform(-0.1, 0.1, (n, 2)), rng.uniform(0.9, 1.3, n)], np.c_[np.zeros((n, 2)), rng.uniform(1.1, 1.4, n)]
+    )
     cl.set_temperature(0.0)
     exact = cl.forward(tape=False)
     gaps = []

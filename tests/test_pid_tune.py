@@ -32,17 +32,21 @@ def test_selection_keeps_the_least_energy_among_gains_that_track_the_apex_as_wel
     chosen candidate tracks the apex and survives no worse than the initial gains, and no such
     candidate uses less energy per hop; a candidate that saves energy by hopping lower is refused."""
     init = PIDConfig()
-    cands = [(0, init),
-             (1, PIDConfig(pulse_u=0.75)),   # weaker pulse: less energy, apexes fall short
-             (2, PIDConfig(aerial_u=0.13)),
-             (3, PIDConfig(pulse_u=0.95))]   # stronger pulse: more energy
+    cands = [
+        (0, init),
+        (1, PIDConfig(pulse_u=0.75)),  # weaker pulse: less energy, apexes fall short
+        (2, PIDConfig(aerial_u=0.13)),
+        (3, PIDConfig(pulse_u=0.95)),
+    ]  # stronger pulse: more energy
     cfg = TuneConfig(val_envs=16, eval_duration=4.0, val_seed=123)
     chosen, sel = select_gains(cands, init, cfg)
-    ev = evaluate({"init": init} | {f"c{k}": c for k, c in cands},
-                  TuneConfig(eval_envs=16, eval_duration=4.0, eval_seed=123))["controllers"]
+    ev = evaluate({"init": init} | {f"c{k}": c for k, c in cands}, TuneConfig(eval_envs=16, eval_duration=4.0, eval_seed=123))[
+        "controllers"
+    ]
     ref = ev["init"]
-    feasible = [k for k, _ in cands if ev[f"c{k}"]["apex_mae_m"] <= ref["apex_mae_m"]
-                and ev[f"c{k}"]["fail_rate"] <= ref["fail_rate"]]
+    feasible = [
+        k for k, _ in cands if ev[f"c{k}"]["apex_mae_m"] <= ref["apex_mae_m"] and ev[f"c{k}"]["fail_rate"] <= ref["fail_rate"]
+    ]
     assert 1 not in feasible  # the low pulse is refused, though it is the cheapest
     assert ev["c1"]["energy_per_hop_J"] < min(ev[f"c{k}"]["energy_per_hop_J"] for k in feasible)
     best = min(feasible, key=lambda k: ev[f"c{k}"]["energy_per_hop_J"])
@@ -53,9 +57,31 @@ def test_selection_keeps_the_least_energy_among_gains_that_track_the_apex_as_wel
 def test_cli_writes_curve_and_gains_that_load(tmp_path, capsys):
     out = tmp_path / "run"
     gains = tmp_path / "g.json"
-    assert cli_main(["pid-tune", "--iters", "2", "--num-envs", "8", "--horizon", "1.5", "--eval-envs", "4",
-                     "--eval-duration", "2", "--val-envs", "4", "--out-dir", str(out), "--gains-out", str(gains),
-                     "--json"]) == 0
+    assert (
+        cli_main(
+            [
+                "pid-tune",
+                "--iters",
+                "2",
+                "--num-envs",
+                "8",
+                "--horizon",
+                "1.5",
+                "--eval-envs",
+                "4",
+                "--eval-duration",
+                "2",
+                "--val-envs",
+                "4",
+                "--out-dir",
+                str(out),
+                "--gains-out",
+                str(gains),
+                "--json",
+            ]
+        )
+        == 0
+    )
     summary = json.loads(capsys.readouterr().out)
     for f in ("loss_curve.png", "loss_curve.csv", "loss_curve.json", "evaluation.json", "selection.json"):
         assert (out / f).stat().st_size > 0, f
@@ -73,9 +99,34 @@ def test_cli_writes_curve_and_gains_that_load(tmp_path, capsys):
 
 def test_several_seeds_keep_the_run_with_the_least_validation_energy(tmp_path, capsys):
     out = tmp_path / "run"
-    assert cli_main(["pid-tune", "--iters", "3", "--num-envs", "8", "--horizon", "2", "--eval-envs", "4",
-                     "--eval-duration", "3", "--val-envs", "8", "--seeds", "0", "1", "--out-dir", str(out),
-                     "--no-eval", "--no-progress", "--json"]) == 0
+    assert (
+        cli_main(
+            [
+                "pid-tune",
+                "--iters",
+                "3",
+                "--num-envs",
+                "8",
+                "--horizon",
+                "2",
+                "--eval-envs",
+                "4",
+                "--eval-duration",
+                "3",
+                "--val-envs",
+                "8",
+                "--seeds",
+                "0",
+                "1",
+                "--out-dir",
+                str(out),
+                "--no-eval",
+                "--no-progress",
+                "--json",
+            ]
+        )
+        == 0
+    )
     summary = json.loads(capsys.readouterr().out)
     rows = summary["seeds"]
     assert [r["seed"] for r in rows] == [0, 1] and sum(r["chosen"] for r in rows) == 1
@@ -98,8 +149,10 @@ def test_several_seeds_keep_the_run_with_the_least_validation_energy(tmp_path, c
 
 
 def test_bad_input_is_a_clear_error(tmp_path, capsys):
-    assert cli_main(["pid-tune", "--init", str(tmp_path / "nope.json"), "--iters", "1", "--no-eval",
-                     "--out-dir", str(tmp_path)]) == 2
+    assert (
+        cli_main(["pid-tune", "--init", str(tmp_path / "nope.json"), "--iters", "1", "--no-eval", "--out-dir", str(tmp_path)])
+        == 2
+    )
     assert "nope.json" in capsys.readouterr().err
     with pytest.raises(ValueError, match="tuned_keys"):
         TuneConfig(tuned_keys=("pulse_u", "warp_drive")).validate()

@@ -3,8 +3,17 @@
 import numpy as np
 import pytest
 
-from warphop.power.bench import (COLUMNS, NODES, BenchLogError, bench_schedule, eulerian_circuit, load_log,
-                                 load_record, resample, run_bench)
+from warphop.power.bench import (
+    COLUMNS,
+    NODES,
+    BenchLogError,
+    bench_schedule,
+    eulerian_circuit,
+    load_log,
+    load_record,
+    resample,
+    run_bench,
+)
 
 
 def test_circuit_covers_all_36_ordered_transitions_once():
@@ -19,7 +28,7 @@ def test_schedule_perturbations_within_bounds():
     seg = 30  # 0.3 s at 10 ms
     assert len(pwm) == len(seq) * 5 * seg
     for h, node in enumerate(seq):
-        block = pwm[h * 5 * seg:(h + 1) * 5 * seg]
+        block = pwm[h * 5 * seg : (h + 1) * 5 * seg]
         assert np.all(block >= 0) and np.all(np.abs(block - node) <= 50 + 1e-9)
         common = block.mean(axis=1)
         if node > 50:  # unclipped: the common part is within +-30 (+ per-motor mean within +-20)
@@ -89,15 +98,18 @@ def test_real_bench_log_loads(tmp_path):
     assert rec.u[1, 2] == pytest.approx(0.51)
 
 
-@pytest.mark.parametrize("case,match", [
-    ("missing", r"missing column.*pwm3"),
-    ("nonmono", r"row 4, column 'time'.*increase"),
-    ("nan", r"row 3, column 'voltage'.*not finite"),
-    ("millivolts", r"column 'voltage'.*outside.*wrong units"),
-    ("milliamps", r"column 'current'.*outside.*wrong units"),
-    ("fraction", None),
-    ("text", r"column 'pwm1'.*not a number"),
-])
+@pytest.mark.parametrize(
+    "case,match",
+    [
+        ("missing", r"missing column.*pwm3"),
+        ("nonmono", r"row 4, column 'time'.*increase"),
+        ("nan", r"row 3, column 'voltage'.*not finite"),
+        ("millivolts", r"column 'voltage'.*outside.*wrong units"),
+        ("milliamps", r"column 'current'.*outside.*wrong units"),
+        ("fraction", None),
+        ("text", r"column 'pwm1'.*not a number"),
+    ],
+)
 def test_malformed_logs_fail_clearly(tmp_path, case, match):
     hdr, rows = list(COLUMNS), [list(r) for r in GOOD]
     if case == "missing":

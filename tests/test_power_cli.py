@@ -32,8 +32,7 @@ def test_validate_json_table(tmp_path):
 
 def test_train_tiny_and_bad_data(tmp_path):
     out = tmp_path / "e.pt"
-    r = run("train", "--epochs", "2", "--hold", "0.3", "--out", str(out), "--work-dir", str(tmp_path),
-            "--no-proxy", "--json")
+    r = run("train", "--epochs", "2", "--hold", "0.3", "--out", str(out), "--work-dir", str(tmp_path), "--no-proxy", "--json")
     assert r.returncode == 0, r.stderr
     rec = json.loads(r.stdout)
     assert rec["epochs"] == 2 and rec["n_val"] > 0 and os.path.isfile(tmp_path / "e.json")

@@ -9,9 +9,17 @@ import pytest
 import torch
 
 from warphop.power.baselines import beta_oracle, fit_static, metrics
-from warphop.power.estimator import (BatchedPowerEstimator, EstimatorFileError, PowerMLP, TrainConfig,
-                                     load_estimator, predict, save_estimator,
-                                     temporal_split, train_estimator)
+from warphop.power.estimator import (
+    BatchedPowerEstimator,
+    EstimatorFileError,
+    PowerMLP,
+    TrainConfig,
+    load_estimator,
+    predict,
+    save_estimator,
+    temporal_split,
+    train_estimator,
+)
 from warphop.power.features import NUM_FEATURES, features
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -45,7 +53,7 @@ def test_temporal_split_has_no_leakage():
     assert np.array_equal(np.concatenate([tr, va]), np.arange(1000))
     rng = np.random.default_rng(0)
     u = rng.uniform(0, 0.8, (400, 4))
-    p = 30 * (u ** 2).sum(1) + rng.normal(0, 0.3, 400)
+    p = 30 * (u**2).sum(1) + rng.normal(0, 0.3, 400)
     p2 = p.copy()
     p2[340:] += 1000.0  # corrupt only the validation labels (last 15% = 60 samples)
     # one thread: MKL's multi-threaded sgemm may split its work differently from call to call
@@ -65,7 +73,7 @@ def test_temporal_split_has_no_leakage():
 def test_training_picks_lowest_validation_checkpoint_and_is_seeded():
     rng = np.random.default_rng(1)
     u = rng.uniform(0, 0.8, (600, 4))
-    p = 30 * (u ** 2).sum(1)
+    p = 30 * (u**2).sum(1)
     before = torch.get_num_threads()
     cfg = TrainConfig(epochs=6, seed=3, threads=1 if before > 1 else 2)
     m, h = train_estimator(u, p, cfg)
@@ -150,7 +158,7 @@ def test_shipped_estimator_beats_every_static_baseline_on_heldout_mae(heldout_co
 def test_static_fit_and_beta_oracle():
     rng = np.random.default_rng(4)
     u = rng.uniform(0, 1, (500, 4))
-    p = 2 + 10 * u.sum(1) + 20 * (u ** 2).sum(1)
+    p = 2 + 10 * u.sum(1) + 20 * (u**2).sum(1)
     m = fit_static(u, p, 2)
     np.testing.assert_allclose(m.coeffs, [2, 10, 20], atol=1e-3)
     assert beta_oracle(m(u), 1.35 * p) == pytest.approx(1.35, rel=1e-3)

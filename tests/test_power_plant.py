@@ -1,6 +1,5 @@
 """Electrical plant: calibration targets (docs/power.md), loader errors, kernel consistency, gradients."""
 
-
 import numpy as np
 import pytest
 import warp as wp
@@ -11,11 +10,11 @@ from warphop.power.plant import PowerPlant, load_plant_spec, run_pwm_series, ste
 
 
 def F(u):
-    return -0.237 * u ** 2 + 0.813 * u + 0.0113
+    return -0.237 * u**2 + 0.813 * u + 0.0113
 
 
 def Finv(T):
-    return (0.813 - np.sqrt(0.813 ** 2 - 4 * 0.237 * (T - 0.0113))) / (2 * 0.237)
+    return (0.813 - np.sqrt(0.813**2 - 4 * 0.237 * (T - 0.0113))) / (2 * 0.237)
 
 
 @pytest.fixture(scope="module")

@@ -13,8 +13,7 @@ import torch
 
 from warphop.env import EnvConfig, HopperEnv
 from warphop.power.estimator import EstimatorFileError, default_estimator_path, load_estimator
-from warphop.power.proxy import (PROXY_SIGNAL, compute_k, estimate_terminal, proxy_sequences, record_path,
-                                 recorded_k, write_k)
+from warphop.power.proxy import PROXY_SIGNAL, compute_k, estimate_terminal, proxy_sequences, record_path, recorded_k, write_k
 
 
 def test_recorded_k_is_what_the_command_computes_bit_for_bit():
@@ -48,8 +47,10 @@ def test_proxy_and_estimator_mean_power_agree_on_fresh_commands():
 def test_env_power_arms_read_the_same_delayed_command():
     """Full (estimator) and Power Proxy envs on the same actions: both read u_target[t - d] (zero
     before the first command arrives), so changing only the delay (2 vs 4 steps) shifts both alike."""
-    envs = {v: HopperEnv(EnvConfig(num_envs=2, seed=4, variant=v, randomize=False, obs_noise_std=0.0))
-            for v in ("full", "power_proxy")}
+    envs = {
+        v: HopperEnv(EnvConfig(num_envs=2, seed=4, variant=v, randomize=False, obs_noise_std=0.0))
+        for v in ("full", "power_proxy")
+    }
     for e in envs.values():
         e.auto_reset = False
         e._act["delay"][:] = torch.tensor([2, 4], dtype=torch.int32)

@@ -106,20 +106,25 @@ def test_table4_apex_error_is_judged_by_its_stated_tolerance():
 def test_the_report_prints_each_rows_tolerance_and_verdict(tmp_path):
     """A constructed Fig. 8 result: the calibrated rows read "calibrated" at any value, a row beyond its
     tolerance does not agree, and the summary carries the tolerance column."""
-    res = {"experiment": "fig7_endurance", "mode": "test", "command": "python experiments/fig7_endurance.py --test",
-           "config": {"battery_wh": 3.1},
-           "comparisons": [
-               {"quantity": "pid-hop endurance", "paper": 11.49, "ours": 99.0, "unit": "min", "note": ""},
-               {"quantity": "pid-hover endurance", "paper": 3.58, "ours": 0.5, "unit": "min", "note": ""},
-               {"quantity": "ppo-hop end voltage", "paper": 2.24, "ours": 2.60, "unit": "V", "note": "", "tol": 1.0},
-               {"quantity": "ppo-hop endurance", "paper": 18.16, "ours": 18.2, "unit": "min", "note": ""}],
-           "data": {"conditions": {}}}
+    res = {
+        "experiment": "fig7_endurance",
+        "mode": "test",
+        "command": "python experiments/fig7_endurance.py --test",
+        "config": {"battery_wh": 3.1},
+        "comparisons": [
+            {"quantity": "pid-hop endurance", "paper": 11.49, "ours": 99.0, "unit": "min", "note": ""},
+            {"quantity": "pid-hover endurance", "paper": 3.58, "ours": 0.5, "unit": "min", "note": ""},
+            {"quantity": "ppo-hop end voltage", "paper": 2.24, "ours": 2.60, "unit": "V", "note": "", "tol": 1.0},
+            {"quantity": "ppo-hop endurance", "paper": 18.16, "ours": 18.2, "unit": "min", "note": ""},
+        ],
+        "data": {"conditions": {}},
+    }
     (tmp_path / "fig7_endurance").mkdir()
     (tmp_path / "fig7_endurance" / "fig7_endurance.json").write_text(json.dumps(res))
     out = tmp_path / "R.md"
     report.write_report(tmp_path, out, pathlib.Path(ROOT), names=["fig7_endurance"])
     text = out.read_text()
-    summary = text[text.index("## Summary"):text.index("## Verdict rules")]
+    summary = text[text.index("## Summary") : text.index("## Verdict rules")]
     assert "| result | quantity | paper | ours | tolerance | verdict |" in summary
     assert "| Fig. 8 | pid-hop endurance | 11.49 min | 99.00 min | calibrated | calibrated |" in summary
     assert "| Fig. 8 | pid-hover endurance | 3.580 min | 0.500 min | calibrated | calibrated |" in summary
@@ -130,6 +135,7 @@ def test_the_report_prints_each_rows_tolerance_and_verdict(tmp_path):
 
 
 # ---- REPORT.md at HEAD ------------------------------------------------------------------------
+
 
 def _git(*args) -> subprocess.CompletedProcess:
     return subprocess.run(["git", *args], cwd=ROOT, capture_output=True, text=True, timeout=60)
@@ -143,21 +149,29 @@ def test_report_md_is_not_older_than_the_policy_and_the_experiments():
     assert m, "REPORT.md does not name the commit it was generated at ('at commit <hash>' in its second paragraph)"
     recorded = m.group(1)
     if shutil.which("git") is None or _git("rev-parse", "--is-inside-work-tree").stdout.strip() != "true":
-        pytest.skip("no git history (not a git checkout, or no git): REPORT.md's freshness against the newest commit "
-                    "touching assets/policy/ or experiments/ cannot be checked; run the suite in a clone")
+        pytest.skip(
+            "no git history (not a git checkout, or no git): REPORT.md's freshness against the newest commit "
+            "touching assets/policy/ or experiments/ cannot be checked; run the suite in a clone"
+        )
     if _git("rev-parse", "--is-shallow-repository").stdout.strip() == "true":
-        pytest.skip("shallow clone: REPORT.md's commit and the newest commit touching assets/policy/ or experiments/ "
-                    "cannot be compared without the full history (in CI: check out with fetch-depth 0)")
+        pytest.skip(
+            "shallow clone: REPORT.md's commit and the newest commit touching assets/policy/ or experiments/ "
+            "cannot be compared without the full history (in CI: check out with fetch-depth 0)"
+        )
     newest = _git("log", "-1", "--format=%H", "--", "assets/policy", "experiments").stdout.strip()
     assert newest, "git log finds no commit touching assets/policy/ or experiments/"
     assert _git("cat-file", "-e", f"{recorded}^{{commit}}").returncode == 0, (
         f"REPORT.md names commit {recorded}, which this checkout's history does not contain: regenerate it "
-        "with `warphop report --from-existing` and commit it")
+        "with `warphop report --from-existing` and commit it"
+    )
     if _git("merge-base", "--is-ancestor", newest, recorded).returncode != 0:
         subject = _git("log", "-1", "--format=%h %s", newest).stdout.strip()
-        pytest.fail(f"REPORT.md was generated at {recorded[:12]}, before commit {subject[:120]} changed "
-                    "assets/policy/ or experiments/: regenerate it with `warphop report --from-existing` (or "
-                    "`warphop report` to rerun the experiments) and commit it")
+        pytest.fail(
+            f"REPORT.md was generated at {recorded[:12]}, before commit {subject[:120]} changed "
+            "assets/policy/ or experiments/: regenerate it with `warphop report --from-existing` (or "
+            "`warphop report` to rerun the experiments) and commit it"
+        )
     header = text.split("\n\n")[1]
-    assert "uncommitted changes" not in header, (
-        f"REPORT.md was generated from a working tree with uncommitted inputs: {header[:300]}")
+    assert (
+        "uncommitted changes" not in header
+    ), f"REPORT.md was generated from a working tree with uncommitted inputs: {header[:300]}"

@@ -15,8 +15,15 @@ import warp as wp
 
 import warphop
 from warphop.tuning import differentiable as D
-from warphop.tuning.reward import (PAPER_WEIGHTS, RewardTuneConfig, RewardTuner, RewardWeightsError,
-                                   load_reward_weights, save_reward_weights, select_best)
+from warphop.tuning.reward import (
+    PAPER_WEIGHTS,
+    RewardTuneConfig,
+    RewardTuner,
+    RewardWeightsError,
+    load_reward_weights,
+    save_reward_weights,
+    select_best,
+)
 
 
 def _tiny_checkpoint(path, hidden=(8,), seed=0, scale=0.3):
@@ -28,15 +35,31 @@ def _tiny_checkpoint(path, hidden=(8,), seed=0, scale=0.3):
 
     torch.manual_seed(seed)
     obs = TensorDict({"policy": torch.zeros(1, 37)}, batch_size=[1])
-    actor = MLPModel(obs, {"actor": ["policy"]}, "actor", 4, hidden_dims=list(hidden), activation="elu",
-                     obs_normalization=True, distribution_cfg={"class_name": "GaussianDistribution", "init_std": 0.1})
+    actor = MLPModel(
+        obs,
+        {"actor": ["policy"]},
+        "actor",
+        4,
+        hidden_dims=list(hidden),
+        activation="elu",
+        obs_normalization=True,
+        distribution_cfg={"class_name": "GaussianDistribution", "init_std": 0.1},
+    )
     with torch.no_grad():
         for p in actor.mlp.parameters():
             p.mul_(scale)
         actor.mlp[-1].bias.fill_(0.2)  # u ~ 0.6: close to hover thrust, away from the clip
-    save_checkpoint(path, {"actor_state_dict": actor.state_dict(), "warphop": {
-        "format": FORMAT, "train_cfg": {"actor_hidden": list(hidden), "obs_normalization": True,
-                                        "init_noise_std": 0.1}, "env_cfg": {}}})
+    save_checkpoint(
+        path,
+        {
+            "actor_state_dict": actor.state_dict(),
+            "warphop": {
+                "format": FORMAT,
+                "train_cfg": {"actor_hidden": list(hidden), "obs_normalization": True, "init_noise_std": 0.1},
+                "env_cfg": {},
+            },
+        },
+    )
     return path
 
 
@@ -51,8 +74,10 @@ def _tuner(policy, **kw):
     actor, _ = load_actor(policy)
     for q in actor.parameters():
         q.requires_grad_(False)
-    cfg = RewardTuneConfig(policy=str(policy), **{"num_envs": 4, "horizon_s": 0.1, "burn_in_s": 0.0,
-                                                  "burn_in_spread_s": 0.0, "obs_noise_std": 0.0, **kw})
+    cfg = RewardTuneConfig(
+        policy=str(policy),
+        **{"num_envs": 4, "horizon_s": 0.1, "burn_in_s": 0.0, "burn_in_spread_s": 0.0, "obs_noise_std": 0.0, **kw},
+    )
     return RewardTuner(cfg, actor)
 
 
@@ -68,6 +93,7 @@ def _flight_start(tuner, z=(1.6, 1.8, 2.0, 2.2), vz=(0.3, -0.2, 0.1, -0.4)):
 
 
 # -- torch mirrors ------------------------------------------------------------------------------
+
 
 def test_torch_reward_and_observation_match_the_env_kernels():
     from warphop.env import EnvConfig, HopperEnv
@@ -122,8 +148,9 @@ def test_torch_reward_matches_the_env_kernel_at_every_gate():
     prev, dxy_prev = env.action_hist[:, -4:].clone(), env.d_xy_prev.clone()
     env.compute_reward(env.state)
     st = {k: t for k, t in v.items()}
-    terms, term, dxy = D.reward_terms(D.reward_params(env._params), st, st["contact"], env.target, env.action, prev,
-                                      env.power_hat, dxy_prev)
+    terms, term, dxy = D.reward_terms(
+        D.reward_params(env._params), st, st["contact"], env.target, env.action, prev, env.power_hat, dxy_prev
+    )
     np.testing.assert_allclose(terms.numpy(), env.terms.numpy(), rtol=1e-5, atol=1e-6)
     assert torch.equal(term, env.terminated)
     np.testing.assert_allclose(dxy.numpy(), env.d_xy_prev.numpy(), atol=1e-6)
@@ -152,6 +179,7 @@ def test_power_features_match_the_batched_estimator():
 
 
 # -- the bridge and the gradients --------------------------------------------------------------
+
 
 def test_bridge_step_matches_simulator_and_its_gradient_matches_finite_differences():
     sim = warphop.Simulator(3)
@@ -211,7 +239,7 @@ def test_per_parameter_policy_gradients_match_finite_differences(tiny_policy):
     plus = psi_at({k: v + eps * u[k] for k, v in tu.theta.items()})[0]
     minus = psi_at({k: v - eps * u[k] for k, v in tu.theta.items()})[0]
     fd = (plus - minus) / (2 * eps)
-    ad = (G.double() @ uf.double())
+    ad = G.double() @ uf.double()
     assert torch.all(fd.abs() > 1e-4)  # every parameter's return does depend on the policy
     np.testing.assert_allclose(ad.numpy(), fd.numpy(), rtol=0.03)
 
@@ -232,25 +260,37 @@ def test_meta_gradient_matches_a_finite_difference_of_the_lookahead_objective(ti
     for j, name in enumerate(tu.names):
         e = np.zeros(len(tu.names))
         e[j] = h
-        fd = (tu.lookahead_objective(carry, noise, tu.logphi + e) -
-              tu.lookahead_objective(carry, noise, tu.logphi - e)) / (2 * h)
+        fd = (tu.lookahead_objective(carry, noise, tu.logphi + e) - tu.lookahead_objective(carry, noise, tu.logphi - e)) / (2 * h)
         assert np.sign(fd) == np.sign(m[j]) and abs(m[j] - fd) < 0.05 * abs(fd) + 1e-5, (name, m[j], fd)
     assert min(abs(x) for x in m) > 3e-4  # every weight moves the objective through the look-ahead
 
 
 # -- weights files and the CLI -----------------------------------------------------------------
 
+
 def test_weights_file_round_trip_and_clear_errors(tmp_path):
     p = save_reward_weights(tmp_path / "w.json", {"w_E": 10.0, "lambda_P": 0.1}, command="x")
     assert load_reward_weights(p) == {"w_E": 10.0, "lambda_P": 0.1}
     (tmp_path / "flat.json").write_text(json.dumps({"lambda_air": 0.5}))
     assert load_reward_weights(tmp_path / "flat.json") == {"lambda_air": 0.5}
-    cases = {"missing.json": None, "bad.json": "{not json", "key.json": json.dumps({"w_E": 1.0, "w_foo": 2.0}),
-             "neg.json": json.dumps({"w_E": -1.0}), "fmt.json": json.dumps({"format": "other/1", "weights": {}}),
-             "str.json": json.dumps({"w_A": "8"}), "list.json": json.dumps([1, 2])}
-    expect = {"missing.json": "no such", "bad.json": "not valid JSON", "key.json": "unknown reward parameter 'w_foo'",
-              "neg.json": "w_E must be a finite number > 0", "fmt.json": "format must be",
-              "str.json": "w_A must be", "list.json": "expected an object"}
+    cases = {
+        "missing.json": None,
+        "bad.json": "{not json",
+        "key.json": json.dumps({"w_E": 1.0, "w_foo": 2.0}),
+        "neg.json": json.dumps({"w_E": -1.0}),
+        "fmt.json": json.dumps({"format": "other/1", "weights": {}}),
+        "str.json": json.dumps({"w_A": "8"}),
+        "list.json": json.dumps([1, 2]),
+    }
+    expect = {
+        "missing.json": "no such",
+        "bad.json": "not valid JSON",
+        "key.json": "unknown reward parameter 'w_foo'",
+        "neg.json": "w_E must be a finite number > 0",
+        "fmt.json": "format must be",
+        "str.json": "w_A must be",
+        "list.json": "expected an object",
+    }
     for name, text in cases.items():
         if text is not None:
             (tmp_path / name).write_text(text)
@@ -261,8 +301,7 @@ def test_weights_file_round_trip_and_clear_errors(tmp_path):
 
 def test_select_best_takes_the_smoothed_validation_minimum():
     objs = [5.0, 4.0, 1.0, 5.0, 5.0, 2.9, 2.8, 2.9, 5.0]  # a lone dip at 2 vs a sustained low at 5-7
-    rows = [{"iteration": i, "ok": True, "values": {"w_E": float(i)}, "validation": {"objective": o}}
-            for i, o in enumerate(objs)]
+    rows = [{"iteration": i, "ok": True, "values": {"w_E": float(i)}, "validation": {"objective": o}} for i, o in enumerate(objs)]
     best = select_best(rows)
     assert best["iteration"] == 6 and best["values"] == {"w_E": 6.0}
     assert best["objective"] == pytest.approx((2.9 + 2.8 + 2.9) / 3) and best["objective_raw"] == 2.8
@@ -273,9 +312,30 @@ def test_cli_tiny_run_writes_history_plot_and_loadable_weights(tiny_policy, tmp_
     from warphop.cli import main
 
     out = tmp_path / "rt"
-    rc = main(["reward-tune", "--policy", str(tiny_policy), "--iters", "2", "--num-envs", "4", "--horizon", "0.05",
-               "--burn-in", "0.05", "--spread", "0.05", "--out-dir", str(out), "--json", "--threads", "1",
-               "--select", "last"])
+    rc = main(
+        [
+            "reward-tune",
+            "--policy",
+            str(tiny_policy),
+            "--iters",
+            "2",
+            "--num-envs",
+            "4",
+            "--horizon",
+            "0.05",
+            "--burn-in",
+            "0.05",
+            "--spread",
+            "0.05",
+            "--out-dir",
+            str(out),
+            "--json",
+            "--threads",
+            "1",
+            "--select",
+            "last",
+        ]
+    )
     assert rc == 0
     summary = json.loads(capsys.readouterr().out)
     for f in ("history.json", "history.csv", "reward_tune.png", "reward_weights_tuned.json"):
@@ -308,10 +368,27 @@ def test_compare_ppo_trains_both_arms_from_one_warm_start_with_the_given_weights
     from warphop.tuning.reward import compare_ppo
 
     # the first update trains only the critic (as the cpu preset does): model_0 is the shared warm start
-    tiny = dict(num_envs=16, num_steps_per_env=8, save_interval=1, bc_teacher="", critic_warmup_iterations=1,
-                num_learning_epochs=1, num_mini_batches=1, torch_threads=1)
-    res = compare_ppo({"w_E": 9.0, "lambda_P": 0.2}, tmp_path, seeds=(3,), iterations=2, eval_per_height=1,
-                      eval_duration=0.5, heights=(1.3,), train_overrides=tiny, progress=False)
+    tiny = dict(
+        num_envs=16,
+        num_steps_per_env=8,
+        save_interval=1,
+        bc_teacher="",
+        critic_warmup_iterations=1,
+        num_learning_epochs=1,
+        num_mini_batches=1,
+        torch_threads=1,
+    )
+    res = compare_ppo(
+        {"w_E": 9.0, "lambda_P": 0.2},
+        tmp_path,
+        seeds=(3,),
+        iterations=2,
+        eval_per_height=1,
+        eval_duration=0.5,
+        heights=(1.3,),
+        train_overrides=tiny,
+        progress=False,
+    )
     arms = {r["arm"]: r for r in res["runs"]}
     assert set(arms) == {"paper", "tuned", "warm_start"} and arms["warm_start"]["same_for_both_arms"]
     assert arms["tuned"]["weights"] == {"w_E": 9.0, "lambda_P": 0.2}

@@ -13,30 +13,38 @@ import pytest
 
 import warphop
 from warphop.estimation import EstimatedController, FaultConfig, MocapConfig, SafetyConfig, SafetySupervisor, sample_health
-from warphop.estimation.safety import (COMMAND, H_BOUNDS, H_INNOVATION, H_MOCAP_AGE, H_NONFINITE, IMU_AGE, RADIO,
-                                       UNHEALTHY)
+from warphop.estimation.safety import COMMAND, H_BOUNDS, H_INNOVATION, H_MOCAP_AGE, H_NONFINITE, IMU_AGE, RADIO, UNHEALTHY
 from warphop.rollout import run_rollout
 
 LEVEL = np.array([[1.0, 0.0, 0.0, 0.0]])
 
 
 def _healthy_inputs():
-    return dict(p=np.array([[0.0, 0.0, 1.0]]), v=np.zeros((1, 3)), q_wxyz=LEVEL, finite=np.array([True]),
-                rejected=np.array([False]), mocap_age_s=np.array([0.01]))
+    return dict(
+        p=np.array([[0.0, 0.0, 1.0]]),
+        v=np.zeros((1, 3)),
+        q_wxyz=LEVEL,
+        finite=np.array([True]),
+        rejected=np.array([False]),
+        mocap_age_s=np.array([0.01]),
+    )
 
 
-@pytest.mark.parametrize("change, bit", [
-    ({}, 0),
-    ({"p": np.array([[np.nan, 0.0, 1.0]])}, H_NONFINITE),
-    ({"finite": np.array([False])}, H_NONFINITE),
-    ({"p": np.array([[6.0, 0.0, 1.0]])}, H_BOUNDS),
-    ({"p": np.array([[0.0, 0.0, -0.2]])}, H_BOUNDS),
-    ({"v": np.array([[0.0, 0.0, -11.0]])}, H_BOUNDS),
-    ({"q_wxyz": np.array([[math.cos(0.6), math.sin(0.6), 0.0, 0.0]])}, H_BOUNDS),  # 68.8 deg tilt
-    ({"rejected": np.array([True])}, H_INNOVATION),
-    ({"mocap_age_s": np.array([0.030])}, H_MOCAP_AGE),
-    ({"mocap_age_s": np.array([0.025])}, 0),  # at the bound is still healthy
-])
+@pytest.mark.parametrize(
+    "change, bit",
+    [
+        ({}, 0),
+        ({"p": np.array([[np.nan, 0.0, 1.0]])}, H_NONFINITE),
+        ({"finite": np.array([False])}, H_NONFINITE),
+        ({"p": np.array([[6.0, 0.0, 1.0]])}, H_BOUNDS),
+        ({"p": np.array([[0.0, 0.0, -0.2]])}, H_BOUNDS),
+        ({"v": np.array([[0.0, 0.0, -11.0]])}, H_BOUNDS),
+        ({"q_wxyz": np.array([[math.cos(0.6), math.sin(0.6), 0.0, 0.0]])}, H_BOUNDS),  # 68.8 deg tilt
+        ({"rejected": np.array([True])}, H_INNOVATION),
+        ({"mocap_age_s": np.array([0.030])}, H_MOCAP_AGE),
+        ({"mocap_age_s": np.array([0.025])}, 0),  # at the bound is still healthy
+    ],
+)
 def test_sample_health_bits(change, bit):
     args = _healthy_inputs()
     args.update(change)
@@ -94,8 +102,7 @@ def test_unlatched_supervisor_recovers():
 # ---------------------------------------------------------------------------- fault injection in the loop
 def _run_fault(faults: FaultConfig, duration=0.3, num_envs=2, log_ticks=False):
     sim = warphop.Simulator(num_envs=num_envs)
-    ctrl = EstimatedController("scripted", seed=5, faults=faults, mocap=MocapConfig(dropout_prob=0.0),
-                               log_ticks=log_ticks)
+    ctrl = EstimatedController("scripted", seed=5, faults=faults, mocap=MocapConfig(dropout_prob=0.0), log_ticks=log_ticks)
     arrays = run_rollout(sim, ctrl, duration, init_pos=(0.0, 0.0, 1.0), plant=False)
     return ctrl, arrays
 
@@ -103,18 +110,21 @@ def _run_fault(faults: FaultConfig, duration=0.3, num_envs=2, log_ticks=False):
 T0 = 0.0975
 
 
-@pytest.mark.parametrize("fault, just_inside, just_outside, reason, trip_at", [
-    # 6 captures lost: ticks 0.125, 0.130, 0.135 see a pose older than 25 ms -> 3 unhealthy samples
-    ("mocap_outage", 0.025, 0.030, UNHEALTHY, 0.135),
-    # 3 displaced captures fail the innovation gate on arrival at 0.110, 0.115, 0.120
-    ("mocap_outlier", 0.010, 0.015, UNHEALTHY, 0.120),
-    # the last sample before the stall is at 0.095; at 0.150 it is 55 ms old
-    ("imu_stall", 0.050, 0.055, IMU_AGE, 0.150),
-    # packets at 0.10, 0.11, 0.12 lost: at tick 0.125 the last one (0.09) is 35 ms old
-    ("radio_outage", 0.020, 0.030, RADIO, 0.125),
-    # a NaN command at 0.10 reaches the vehicle
-    ("command_fault", 0.0, 0.005, COMMAND, 0.100),
-])
+@pytest.mark.parametrize(
+    "fault, just_inside, just_outside, reason, trip_at",
+    [
+        # 6 captures lost: ticks 0.125, 0.130, 0.135 see a pose older than 25 ms -> 3 unhealthy samples
+        ("mocap_outage", 0.025, 0.030, UNHEALTHY, 0.135),
+        # 3 displaced captures fail the innovation gate on arrival at 0.110, 0.115, 0.120
+        ("mocap_outlier", 0.010, 0.015, UNHEALTHY, 0.120),
+        # the last sample before the stall is at 0.095; at 0.150 it is 55 ms old
+        ("imu_stall", 0.050, 0.055, IMU_AGE, 0.150),
+        # packets at 0.10, 0.11, 0.12 lost: at tick 0.125 the last one (0.09) is 35 ms old
+        ("radio_outage", 0.020, 0.030, RADIO, 0.125),
+        # a NaN command at 0.10 reaches the vehicle
+        ("command_fault", 0.0, 0.005, COMMAND, 0.100),
+    ],
+)
 def test_fault_trips_when_and_only_when_it_should(fault, just_inside, just_outside, reason, trip_at):
     """A fault just within the rule's bound never zeroes the PWM; just beyond it, it trips that
     rule at the expected tick, only in the faulted environment, and the PWM is zero from then on."""
@@ -126,8 +136,8 @@ def test_fault_trips_when_and_only_when_it_should(fault, just_inside, just_outsi
     assert s.reason[1] == reason, s.reason_names()
     assert s.trip_time[1] == pytest.approx(trip_at, abs=1e-6)
     k = int(np.ceil(trip_at / 0.01 - 1e-6))  # first control step at or after the trip
-    assert np.all(arrays["u_target"][k + 1:, 1] == 0.0)  # sample k + 1 holds step k's command
-    assert np.any(arrays["u_target"][k + 1:, 0] > 0.0)  # the healthy environment flies on
+    assert np.all(arrays["u_target"][k + 1 :, 1] == 0.0)  # sample k + 1 holds step k's command
+    assert np.any(arrays["u_target"][k + 1 :, 0] > 0.0)  # the healthy environment flies on
 
 
 def test_random_packet_loss_trips_exactly_when_a_packet_is_too_old():
@@ -146,4 +156,3 @@ def test_random_packet_loss_trips_exactly_when_a_packet_is_too_old():
         else:
             assert len(first_trip) == 0
     assert 0 < s.tripped.sum() < 16  # 0.2^3 per packet: some of 16 environments in 1 s, not all
-

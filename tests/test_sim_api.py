@@ -62,8 +62,12 @@ def test_effectiveness_scales_thrust():
 
 
 def test_bench_json_has_the_issue_keys():
-    r = subprocess.run([sys.executable, "-m", "warphop.cli", "bench", "--json", "--num-envs", "8", "16",
-                        "--steps", "3", "--no-newton"], capture_output=True, text=True, cwd=ROOT)
+    r = subprocess.run(
+        [sys.executable, "-m", "warphop.cli", "bench", "--json", "--num-envs", "8", "16", "--steps", "3", "--no-newton"],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+    )
     assert r.returncode == 0, r.stderr
     res = json.loads(r.stdout)
     assert set(res["fused_steps_per_s"]) == {"8", "16"}

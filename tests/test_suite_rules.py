@@ -7,8 +7,10 @@ def test_a_skip_fails_in_ci_and_stays_a_skip_elsewhere(pytester, monkeypatch):
     import pathlib
 
     pytester.makeconftest(pathlib.Path(__file__).with_name("conftest.py").read_text())
-    pytester.makepyfile("import pytest\n\ndef test_needs_widget():\n    pytest.skip('no widget installed')\n\n"
-                        "@pytest.mark.skipif(True, reason='file not shipped')\ndef test_needs_file():\n    pass\n")
+    pytester.makepyfile(
+        "import pytest\n\ndef test_needs_widget():\n    pytest.skip('no widget installed')\n\n"
+        "@pytest.mark.skipif(True, reason='file not shipped')\ndef test_needs_file():\n    pass\n"
+    )
     monkeypatch.setenv("CI", "true")
     r = pytester.runpytest_inprocess("-p", "no:cacheprovider")
     r.assert_outcomes(failed=1, errors=1)  # a skip in setup (skipif) fails as an error

@@ -38,8 +38,7 @@ def _gate_env(task):
     zs, cs, vzs = (-0.1, 0.03, 0.2, 0.45, 0.6, 1.2), (0.0, 1.0), (0.0, 0.2, -0.3, 1.5)
     combos = list(itertools.product(zs, cs, vzs, (0.0, 0.8), (0.1, 0.6)))
     n = len(combos)
-    env = HopperEnv(EnvConfig(num_envs=n, obs_noise_std=0.0, seed=5, curriculum_steps=0, variant="power_proxy"),
-                    task=task)
+    env = HopperEnv(EnvConfig(num_envs=n, obs_noise_std=0.0, seed=5, curriculum_steps=0, variant="power_proxy"), task=task)
     v = env._views[env._cur]
     g = torch.Generator().manual_seed(3)
     for i, (z, c, vz, tilt, xy) in enumerate(combos):
@@ -64,8 +63,9 @@ def _env_and_mirror(task):
     env.compute_reward(env.state)
     st = {k: t for k, t in v.items()}
     P = env.task.param_dict(env.dt, env.asset.g)
-    mirror, term, _ = D.reward_terms(P, st, st["contact"], env.target, env.action, prev, env.power_hat, dxy_prev,
-                                     terms=env.task.terms)
+    mirror, term, _ = D.reward_terms(
+        P, st, st["contact"], env.target, env.action, prev, env.power_hat, dxy_prev, terms=env.task.terms
+    )
     assert torch.equal(term, env.terminated)
     return env, env.terms.clone(), mirror, st
 
@@ -130,8 +130,7 @@ def test_env_step_and_closed_loop_step_agree_term_by_term_on_the_same_inputs():
     n, steps = 6, 60
     env = HopperEnv(EnvConfig(num_envs=n, obs_noise_std=0.0, seed=1, randomize=False, curriculum_steps=0))
     env.auto_reset = False
-    loop = ClosedLoop(RewardTuneConfig(num_envs=n, randomize=False, obs_noise_std=0.0, hover_z=0.0, hover_v=0.0),
-                      _zero_actor())
+    loop = ClosedLoop(RewardTuneConfig(num_envs=n, randomize=False, obs_noise_std=0.0, hover_z=0.0, hover_v=0.0), _zero_actor())
     carry = loop.reset(0)
     # the closed loop's start (drop heights, targets) into the env
     ids = torch.arange(n)
@@ -184,8 +183,9 @@ def test_pid_loss_and_metrics_measure_the_same_energy_per_hop():
     pos = lambda k: wp.array(np.array([[0.0, 0.0, z[k]]], np.float32), dtype=wp.vec3)  # noqa: E731
     wp.launch(loss_reset, dim=1, inputs=[pos(0), arr(contact[:1])], outputs=[m0])
     for k in range(1, T):
-        wp.launch(loss_track, dim=1, inputs=[dt, W, m0, pos(k), quat, arr(contact[k:k + 1]), arr(power[k:k + 1]), tgt],
-                  outputs=[m1])
+        wp.launch(
+            loss_track, dim=1, inputs=[dt, W, m0, pos(k), quat, arr(contact[k : k + 1]), arr(power[k : k + 1]), tgt], outputs=[m1]
+        )
         m0, m1 = m1, m0
     loss_env, terms, loss = wp.zeros(1, dtype=float), wp.zeros(1, dtype=wp.vec4), wp.zeros(1, dtype=float)
     wp.launch(loss_final, dim=1, inputs=[W, m0, tgt], outputs=[loss_env, terms, loss])

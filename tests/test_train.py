@@ -14,8 +14,15 @@ from warphop.rl.checkpoint import CheckpointError, load_checkpoint
 from warphop.rl.config import preset
 from warphop.rl.runner import train
 
-TINY = dict(num_envs=32, num_steps_per_env=8, max_iterations=2, save_interval=1, bc_teacher="",
-            critic_warmup_iterations=0, select_best=False)
+TINY = dict(
+    num_envs=32,
+    num_steps_per_env=8,
+    max_iterations=2,
+    save_interval=1,
+    bc_teacher="",
+    critic_warmup_iterations=0,
+    select_best=False,
+)
 
 
 @pytest.fixture(scope="module")
@@ -135,8 +142,16 @@ def test_ppo_storage_holds_the_observation_each_action_was_sampled_from():
     from warphop.env import HopperEnv
     from warphop.rl.runner import HopperRunner, make_env_config
 
-    cfg = preset("cpu", seed=5, num_envs=8, num_steps_per_env=6, max_iterations=1, bc_teacher="",
-                 critic_warmup_iterations=0, select_best=False)
+    cfg = preset(
+        "cpu",
+        seed=5,
+        num_envs=8,
+        num_steps_per_env=6,
+        max_iterations=1,
+        bc_teacher="",
+        critic_warmup_iterations=0,
+        select_best=False,
+    )
     env = HopperEnv(make_env_config(cfg))
     runner = HopperRunner(env, cfg, None)
     alg = runner.alg
@@ -174,10 +189,39 @@ def test_a_tiny_training_run_raises_the_reward():
     from warphop.env import HopperEnv
     from warphop.rl.runner import HopperRunner, make_env_config
 
-    cfg = preset("cpu", seed=1, num_envs=64, num_steps_per_env=50, max_iterations=10, bc_teacher="",
-                 critic_warmup_iterations=0, select_best=False, init_noise_std=0.4, learning_rate=3e-4)
-    zero = {k: 0.0 for k in ("w_surv", "w_dxy", "w_dz", "w_yaw", "w_att", "w_omega", "w_lazy", "w_xy_err",
-                             "w_goal", "w_lat", "w_rate", "w_progress", "w_term", "w_E", "w_A", "lambda_hov")}
+    cfg = preset(
+        "cpu",
+        seed=1,
+        num_envs=64,
+        num_steps_per_env=50,
+        max_iterations=10,
+        bc_teacher="",
+        critic_warmup_iterations=0,
+        select_best=False,
+        init_noise_std=0.4,
+        learning_rate=3e-4,
+    )
+    zero = {
+        k: 0.0
+        for k in (
+            "w_surv",
+            "w_dxy",
+            "w_dz",
+            "w_yaw",
+            "w_att",
+            "w_omega",
+            "w_lazy",
+            "w_xy_err",
+            "w_goal",
+            "w_lat",
+            "w_rate",
+            "w_progress",
+            "w_term",
+            "w_E",
+            "w_A",
+            "lambda_hov",
+        )
+    }
     torch.manual_seed(cfg.seed)
     env = HopperEnv(make_env_config(cfg, **zero))
     rewards, commands = [], []
@@ -188,6 +232,7 @@ def test_a_tiny_training_run_raises_the_reward():
         rewards.append(out[1].mean().item())
         commands.append(env._u_target.mean().item())
         return out
+
     env.step = recording_step
     HopperRunner(env, cfg, None).learn(cfg.max_iterations)
     r = np.asarray(rewards).reshape(cfg.max_iterations, -1).mean(1)
@@ -242,8 +287,10 @@ def test_behaviour_cloning_imitates_the_teacher_and_freezes_the_normaliser():
 
     def mse():
         from tensordict import TensorDict
+
         with torch.no_grad():
             return torch.mean((actor(TensorDict({"policy": test_o}, batch_size=[len(test_o)])) - test_a) ** 2).item()
+
     before = mse()
     fit_actor(actor, obs, act, bc, seed=0)
     after = mse()
@@ -252,6 +299,7 @@ def test_behaviour_cloning_imitates_the_teacher_and_freezes_the_normaliser():
     n0 = actor.obs_normalizer.count.item()
     actor.train()
     from tensordict import TensorDict
+
     actor.update_normalization(TensorDict({"policy": obs[:64] + 5.0}, batch_size=[64]))
     assert actor.obs_normalizer.count.item() == n0
 

@@ -66,8 +66,14 @@ def test_cycle_tracker_matches_the_batch_definition():
 
 def test_live_hopper_reset_applies_randomisation_and_spring(asset):
     h = LiveHopper("scripted:1.3", asset)
-    s = RunSettings(spring_stiffness=500.0, spring_damping=1.5, randomize_delay=True, randomize_tau=True,
-                    randomize_effectiveness=True, target=(0.1, 0.0, 1.2))
+    s = RunSettings(
+        spring_stiffness=500.0,
+        spring_damping=1.5,
+        randomize_delay=True,
+        randomize_tau=True,
+        randomize_effectiveness=True,
+        target=(0.1, 0.0, 1.2),
+    )
     draw = draw_randomisation(s, asset, np.random.default_rng(3))
     h.reset(s, draw)
     assert h.sim.model.leg_ke.numpy()[0] == pytest.approx(500.0)
@@ -160,11 +166,17 @@ def test_view_command_line_rejects_bad_controllers():
 
     from conftest import ROOT
 
-    r = subprocess.run([sys.executable, "-m", "warphop.cli", "view", "--controllers", "scripted:1.3", "warp-drive"],
-                       capture_output=True, text=True, cwd=ROOT, timeout=120)
+    r = subprocess.run(
+        [sys.executable, "-m", "warphop.cli", "view", "--controllers", "scripted:1.3", "warp-drive"],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        timeout=120,
+    )
     assert r.returncode == 2 and "unknown controller" in r.stderr
-    r = subprocess.run([sys.executable, "-m", "warphop.cli", "view", "--help"], capture_output=True, text=True,
-                       cwd=ROOT, timeout=120)
+    r = subprocess.run(
+        [sys.executable, "-m", "warphop.cli", "view", "--help"], capture_output=True, text=True, cwd=ROOT, timeout=120
+    )
     assert r.returncode == 0 and "--host" in r.stdout and "127.0.0.1" in r.stdout
 
 
@@ -193,8 +205,11 @@ def _project(camera, point, width, height):
 
 def _input(page, label: str):
     """The input in the GUI row labelled ``label`` (viser's text inputs do not link label and input)."""
-    return page.locator("label", has_text=label).first.locator(
-        "xpath=ancestor::div[contains(@class, 'mantine-Flex-root')][1]//input").first
+    return (
+        page.locator("label", has_text=label)
+        .first.locator("xpath=ancestor::div[contains(@class, 'mantine-Flex-root')][1]//input")
+        .first
+    )
 
 
 def _png(path):
@@ -220,8 +235,7 @@ def test_viewer_in_headless_chromium(chromium, tmp_path):
     from warphop.viewer.browser import dismiss_notifications, open_page, scene_box, wait_for_viewer
 
     # no shadows and fewer updates: a software-rendered browser on a shared 2-core machine
-    viewer = Viewer(ViewerConfig(port=0, controllers=["scripted:1.3", "off"], shadows=False,
-                                 render_hz=15.0, plot_hz=2.0)).start()
+    viewer = Viewer(ViewerConfig(port=0, controllers=["scripted:1.3", "off"], shadows=False, render_hz=15.0, plot_hz=2.0)).start()
     try:
         W, H = 1024, 640
         with open_page(viewer.url, size=(W, H), executable=chromium) as page:
@@ -259,7 +273,7 @@ def test_viewer_in_headless_chromium(chromium, tmp_path):
             u, v = u + box["x"], v + box["y"]
             assert 0 <= u < W and 0 <= v < H, (u, v, body)
             r = 40  # the body's frame, arms and propellers span about this many pixels around the COM
-            win = diff[max(0, int(v) - r):int(v) + r, max(0, int(u) - r):int(u) + r]
+            win = diff[max(0, int(v) - r) : int(v) + r, max(0, int(u) - r) : int(u) + r]
             assert win.sum() > 150, f"few robot pixels near its projection ({u:.0f}, {v:.0f}): {win.sum()}"
             # and not just noise: the robot's pixels are darker than the empty scene there
             assert a[diff].mean() < b[diff].mean()
@@ -279,8 +293,10 @@ def test_viewer_in_headless_chromium(chromium, tmp_path):
             box = _input(page, "Apex height [m]")
             box.fill("1.6")
             box.press("Enter")
-            _wait(lambda: all(h["controller_target"][2] == pytest.approx(1.6)
-                              for h in viewer.state_summary()["hoppers"]), what="the new target")
+            _wait(
+                lambda: all(h["controller_target"][2] == pytest.approx(1.6) for h in viewer.state_summary()["hoppers"]),
+                what="the new target",
+            )
             assert viewer.hoppers[0].controller.target_apex == pytest.approx(1.6)
 
             # a reconnect changes nothing: same pause, target, time, reset count
@@ -329,8 +345,7 @@ def test_playback_in_the_viewer(tmp_path, asset):
     from warphop.viewer.app import Viewer, ViewerConfig
 
     sim = warphop.Simulator(num_envs=3, asset=asset)
-    save_trajectory(tmp_path / "r.npz", run_rollout(sim, parse_controller("scripted:1.3"), 1.0),
-                    {"controller": "scripted:1.3"})
+    save_trajectory(tmp_path / "r.npz", run_rollout(sim, parse_controller("scripted:1.3"), 1.0), {"controller": "scripted:1.3"})
     viewer = Viewer(ViewerConfig(port=0, controllers=["off"])).start()
     try:
         viewer.load_trajectory(str(tmp_path / "r.npz"))
@@ -339,8 +354,7 @@ def test_playback_in_the_viewer(tmp_path, asset):
         viewer.seek(0.5)
         time.sleep(0.2)
         k = viewer.playback.index_at(0.5)
-        np.testing.assert_allclose(viewer.playback_nodes[1].body.position, viewer.playback.arrays["p"][k, 1],
-                                   atol=1e-6)
+        np.testing.assert_allclose(viewer.playback_nodes[1].body.position, viewer.playback.arrays["p"][k, 1], atol=1e-6)
         with pytest.raises(ValueError):
             viewer.set_target(z=float("nan"))
         with pytest.raises(ValueError):

@@ -18,8 +18,20 @@ import re
 import sys
 from typing import Any, Callable, Iterable, Sequence
 
-__all__ = ["Flag", "parse", "option_names", "flag", "check_finite", "check_at_least", "preparse",
-           "report_errors", "run_argparse", "finite_float", "positive_int", "progress_printer"]
+__all__ = [
+    "Flag",
+    "parse",
+    "option_names",
+    "flag",
+    "check_finite",
+    "check_at_least",
+    "preparse",
+    "report_errors",
+    "run_argparse",
+    "finite_float",
+    "positive_int",
+    "progress_printer",
+]
 
 
 # ------------------------------------------------------------------------------------------------
@@ -70,8 +82,7 @@ def _registry(flags: FlagTable):
     @registry.struct_rule
     def warphop_dataclass(info):
         cls = info.type
-        if not (isinstance(cls, type) and dataclasses.is_dataclass(cls) and cls.__module__.startswith("warphop")) \
-                or cls in busy:
+        if not (isinstance(cls, type) and dataclasses.is_dataclass(cls) and cls.__module__.startswith("warphop")) or cls in busy:
             return None
         busy.add(cls)
         try:  # tyro's own dataclass rule (defaults, docstrings), then the flags of this table
@@ -95,8 +106,16 @@ def _registry(flags: FlagTable):
     return registry
 
 
-def parse(cls: type, argv: Sequence[str], *, prog: str, description: str | None = None, default: Any = None,
-          flags: FlagTable | None = None, renames: dict[str, str] | None = None):
+def parse(
+    cls: type,
+    argv: Sequence[str],
+    *,
+    prog: str,
+    description: str | None = None,
+    default: Any = None,
+    flags: FlagTable | None = None,
+    renames: dict[str, str] | None = None,
+):
     """``tyro.cli`` over the dataclass ``cls`` (fields that are dataclasses become option groups,
     without prefixes): help from the field docstrings, defaults from ``default`` or the dataclass.
 
@@ -107,8 +126,15 @@ def parse(cls: type, argv: Sequence[str], *, prog: str, description: str | None 
 
     args = [_rename(a, renames or {}) for a in argv]
     kw = {} if default is None else {"default": default}
-    return tyro.cli(cls, prog=prog, description=description, args=args, registry=_registry(flags or {}),
-                    config=(tyro.conf.OmitArgPrefixes,), **kw)
+    return tyro.cli(
+        cls,
+        prog=prog,
+        description=description,
+        args=args,
+        registry=_registry(flags or {}),
+        config=(tyro.conf.OmitArgPrefixes,),
+        **kw,
+    )
 
 
 def _rename(arg: str, renames: dict[str, str]) -> str:
@@ -145,8 +171,9 @@ def _type_hints(cls: type) -> dict:
         return {}
 
 
-def preparse(argv: Sequence[str], option: str, choices: Iterable[str] | None = None, default: str | None = None,
-             prog: str = "warphop") -> str | None:
+def preparse(
+    argv: Sequence[str], option: str, choices: Iterable[str] | None = None, default: str | None = None, prog: str = "warphop"
+) -> str | None:
     """The value of one option read ahead of the full parse (``--preset``, ``--algo``: they
     choose the dataclass or its defaults); the error of a bad value names the option."""
     p = argparse.ArgumentParser(prog=prog, add_help=False)
@@ -164,7 +191,7 @@ def check_finite(cfg, *fields: str, positive: bool = False, flags: dict[str, Fla
     (``positive``: and > 0); ValueError naming the flag otherwise."""
     for name in fields:
         v = getattr(cfg, name)
-        for x in (v if isinstance(v, (tuple, list)) else () if v is None else (v,)):
+        for x in v if isinstance(v, (tuple, list)) else () if v is None else (v,):
             if not math.isfinite(x):
                 raise ValueError(f"{flag(name, flags)}: {x!r} must be finite")
             if positive and x <= 0:
@@ -175,7 +202,7 @@ def check_at_least(cfg, minimum: int, *fields: str, flags: dict[str, Flag] | Non
     """Every value of the named integer fields (or None) is >= ``minimum``; ValueError naming the flag."""
     for name in fields:
         v = getattr(cfg, name)
-        for x in (v if isinstance(v, (tuple, list)) else () if v is None else (v,)):
+        for x in v if isinstance(v, (tuple, list)) else () if v is None else (v,):
             if x < minimum:
                 raise ValueError(f"{flag(name, flags)}: must be >= {minimum}, got {x}")
 
@@ -208,6 +235,7 @@ def run_argparse(name: str, add_subcommands: Callable, argv: Sequence[str], desc
 
 def finite_float(name: str, positive: bool = False):
     """argparse type: a finite float (``positive``: > 0); the error names the flag."""
+
     def conv(s):
         try:
             x = float(s)
@@ -218,11 +246,13 @@ def finite_float(name: str, positive: bool = False):
         if positive and x <= 0:
             raise argparse.ArgumentTypeError(f"{name}: must be > 0, got {x}")
         return x
+
     return conv
 
 
 def positive_int(name: str):
     """argparse type: an integer >= 1; the error names the flag."""
+
     def conv(s):
         try:
             x = int(s)
@@ -231,6 +261,7 @@ def positive_int(name: str):
         if x < 1:
             raise argparse.ArgumentTypeError(f"{name}: must be >= 1, got {x}")
         return x
+
     return conv
 
 

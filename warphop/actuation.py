@@ -76,8 +76,9 @@ class ActuationDistribution:
     def __post_init__(self):
         lo, hi = self.delay_range
         if int(lo) != lo or int(hi) != hi or lo < 0 or lo > hi:
-            raise ValueError(f"delay_range must be (low, high) integers with 0 <= low <= high, got {self.delay_range} "
-                             f"({self.source})")
+            raise ValueError(
+                f"delay_range must be (low, high) integers with 0 <= low <= high, got {self.delay_range} " f"({self.source})"
+            )
         if int(self.nominal_delay) != self.nominal_delay or self.nominal_delay < 0:
             raise ValueError(f"nominal_delay must be a non-negative integer, got {self.nominal_delay} ({self.source})")
         for name in ("motor_tau_range", "eff_force_range", "eff_torque_range"):
@@ -95,12 +96,15 @@ class ActuationDistribution:
     @classmethod
     def from_asset(cls, asset) -> "ActuationDistribution":
         """The distribution a :class:`~warphop.asset.HopperAsset` carries (``asset.actuation``)."""
-        return cls(delay_range=tuple(asset.motor_delay_range), nominal_delay=asset.motor_delay_steps,
-                   motor_tau_range=tuple(_decimal32(c) for c in asset.motor_time_constant_range),
-                   nominal_motor_tau=_decimal32(asset.motor_time_constant),
-                   eff_force_range=tuple(_decimal32(c) for c in asset.thrust_effectiveness_range),
-                   eff_torque_range=tuple(_decimal32(c) for c in asset.torque_effectiveness_range),
-                   source=f"{asset.path}: prim {getattr(asset, 'actuation_prim', '/Hopper')}")
+        return cls(
+            delay_range=tuple(asset.motor_delay_range),
+            nominal_delay=asset.motor_delay_steps,
+            motor_tau_range=tuple(_decimal32(c) for c in asset.motor_time_constant_range),
+            nominal_motor_tau=_decimal32(asset.motor_time_constant),
+            eff_force_range=tuple(_decimal32(c) for c in asset.thrust_effectiveness_range),
+            eff_torque_range=tuple(_decimal32(c) for c in asset.torque_effectiveness_range),
+            source=f"{asset.path}: prim {getattr(asset, 'actuation_prim', '/Hopper')}",
+        )
 
     def replace(self, **overrides) -> "ActuationDistribution":
         """A copy with the non-None ``overrides`` (field name -> value); None keeps the asset's value."""
@@ -121,8 +125,9 @@ class ActuationDistribution:
     def describe_nominal(self, effectiveness: bool = True) -> str:
         """One line for records and plots: ``delay 3, tau_m 0.125 s, unit effectiveness`` (delay in
         asset control steps) for the shipped asset."""
-        return (f"delay {self.nominal_delay}, tau_m {self.nominal_motor_tau:g} s"
-                + (", unit effectiveness" if effectiveness else ""))
+        return f"delay {self.nominal_delay}, tau_m {self.nominal_motor_tau:g} s" + (
+            ", unit effectiveness" if effectiveness else ""
+        )
 
     # -- numpy draws (evaluation, reward tuning, viewer) -----------------------------------------
     def sample(self, rng: np.random.Generator, n: int) -> ActuationDraw:
@@ -136,8 +141,12 @@ class ActuationDistribution:
 
     def nominal(self, n: int) -> ActuationDraw:
         """The nominal actuation of ``n`` environments (unit effectiveness)."""
-        return ActuationDraw(np.full(n, self.nominal_delay, np.int64), np.full(n, self.nominal_motor_tau, np.float32),
-                             np.ones(n, np.float32), np.ones((n, 3), np.float32))
+        return ActuationDraw(
+            np.full(n, self.nominal_delay, np.int64),
+            np.full(n, self.nominal_motor_tau, np.float32),
+            np.ones(n, np.float32),
+            np.ones((n, 3), np.float32),
+        )
 
     def draw(self, randomize: bool, rng: np.random.Generator, n: int) -> ActuationDraw:
         """:meth:`sample` when ``randomize`` (consuming ``rng``), else :meth:`nominal`."""
@@ -153,15 +162,19 @@ class ActuationDistribution:
 
         lo, hi = self.delay_range
         d = torch.randint(lo, hi + 1, (n,), generator=gen, device=device)
-        return ActuationDraw(d, uniform(*self.motor_tau_range), uniform(*self.eff_force_range),
-                             uniform(*self.eff_torque_range, (3,)))
+        return ActuationDraw(
+            d, uniform(*self.motor_tau_range), uniform(*self.eff_force_range), uniform(*self.eff_torque_range, (3,))
+        )
 
     def nominal_torch(self, n: int, device) -> ActuationDraw:
         import torch
 
-        return ActuationDraw(torch.full((n,), self.nominal_delay, device=device),
-                             torch.full((n,), self.nominal_motor_tau, device=device),
-                             torch.ones(n, device=device), torch.ones(n, 3, device=device))
+        return ActuationDraw(
+            torch.full((n,), self.nominal_delay, device=device),
+            torch.full((n,), self.nominal_motor_tau, device=device),
+            torch.ones(n, device=device),
+            torch.ones(n, 3, device=device),
+        )
 
     # -- applying a numpy draw to a simulator's per-environment arrays --------------------------
     @staticmethod

@@ -22,8 +22,16 @@ import math
 import os
 from importlib import resources
 
-__all__ = ["AssetError", "AttributeReader", "HopperAsset", "RotorSpec", "default_asset_path", "load_asset", "open_stage",
-           "body_collision_points"]
+__all__ = [
+    "AssetError",
+    "AttributeReader",
+    "HopperAsset",
+    "RotorSpec",
+    "default_asset_path",
+    "load_asset",
+    "open_stage",
+    "body_collision_points",
+]
 
 
 class AssetError(ValueError):
@@ -419,10 +427,7 @@ def load_asset(path: str | os.PathLike | None = None) -> HopperAsset:
         )
 
     foot_mat = material(foot)
-    grounds = [
-        p for p in stage.Traverse()
-        if p.HasAPI(UsdPhysics.CollisionAPI) and p.IsA(UsdGeom.Plane)
-    ]
+    grounds = [p for p in stage.Traverse() if p.HasAPI(UsdPhysics.CollisionAPI) and p.IsA(UsdGeom.Plane)]
     if not grounds:
         raise AssetError(path, None, "PhysicsCollisionAPI", "no ground: expected a collision Plane")
     ground_mat = material(grounds[0])
@@ -447,8 +452,11 @@ def load_asset(path: str | os.PathLike | None = None) -> HopperAsset:
     if body_cols:
         mats = [material(stage.GetPrimAtPath(c)) for c in body_cols]
         if any(m != mats[0] for m in mats[1:]):
-            r.fail(stage.GetPrimAtPath(body_cols[1]), "material:binding:physics",
-                   "every body collision prim must bind the same physics material")
+            r.fail(
+                stage.GetPrimAtPath(body_cols[1]),
+                "material:binding:physics",
+                "every body collision prim must bind the same physics material",
+            )
         body_mu_s = 0.5 * (mats[0][0] + ground_mat[0])
         body_mu_d = 0.5 * (mats[0][1] + ground_mat[1])
         body_rest = 0.5 * (mats[0][2] + ground_mat[2])
@@ -478,16 +486,22 @@ def load_asset(path: str | os.PathLike | None = None) -> HopperAsset:
         c2, c1, c0 = s.thrust_coeffs
         # the map must be monotone increasing on [0, 1] for the command to mean anything
         if c1 <= 0 or c1 + 2 * c2 <= 0:
-            r.fail(stage.GetPrimAtPath(s.prim), "warphop:thrustCoeffs",
-                   f"thrust map must increase on u in [0, 1], got {s.thrust_coeffs}")
+            r.fail(
+                stage.GetPrimAtPath(s.prim),
+                "warphop:thrustCoeffs",
+                f"thrust map must increase on u in [0, 1], got {s.thrust_coeffs}",
+            )
 
     # ---- motor chain and actuation distribution (paper §II-C) on the articulation root
     root = body.GetParent()
     tau = r.num(root, "warphop:motorTimeConstant", positive=True)
     tau_rng = _range(r, root, "warphop:motorTimeConstantRange", positive=True)
     if not tau_rng[0] <= tau <= tau_rng[1]:
-        r.fail(root, "warphop:motorTimeConstant",
-               f"nominal {tau:g} s lies outside warphop:motorTimeConstantRange ({tau_rng[0]:g}, {tau_rng[1]:g})")
+        r.fail(
+            root,
+            "warphop:motorTimeConstant",
+            f"nominal {tau:g} s lies outside warphop:motorTimeConstantRange ({tau_rng[0]:g}, {tau_rng[1]:g})",
+        )
     delay = r.attr(root, "warphop:motorDelaySteps")
     if not (isinstance(delay, int) and delay >= 0):
         r.fail(root, "warphop:motorDelaySteps", f"must be a non-negative integer, got {delay!r}")
@@ -499,15 +513,20 @@ def load_asset(path: str | os.PathLike | None = None) -> HopperAsset:
     if len(delay_rng) != 2 or delay_rng[0] < 0 or delay_rng[0] > delay_rng[1]:
         r.fail(root, "warphop:motorDelayRange", f"must be an increasing pair of non-negative ints, got {delay_rng}")
     if not delay_rng[0] <= delay <= delay_rng[1]:
-        r.fail(root, "warphop:motorDelaySteps",
-               f"nominal {delay} steps lies outside warphop:motorDelayRange {delay_rng}")
+        r.fail(root, "warphop:motorDelaySteps", f"nominal {delay} steps lies outside warphop:motorDelayRange {delay_rng}")
     eff_f = _range(r, root, "warphop:thrustEffectivenessRange", positive=True)
     eff_t = _range(r, root, "warphop:torqueEffectivenessRange", positive=True)
     dt = r.num(root, "warphop:controlDt", positive=True)
 
-    known = {"warphop:motorTimeConstant", "warphop:motorTimeConstantRange", "warphop:motorDelaySteps",
-             "warphop:motorDelayRange", "warphop:controlDt", "warphop:thrustEffectivenessRange",
-             "warphop:torqueEffectivenessRange"}
+    known = {
+        "warphop:motorTimeConstant",
+        "warphop:motorTimeConstantRange",
+        "warphop:motorDelaySteps",
+        "warphop:motorDelayRange",
+        "warphop:controlDt",
+        "warphop:thrustEffectivenessRange",
+        "warphop:torqueEffectivenessRange",
+    }
     extra = {}
     for a in root.GetAttributes():
         n = a.GetName()

@@ -47,8 +47,9 @@ def bench_fused(num_envs: int, steps: int = 200, substeps: int = 8, device: str 
 
     def one(t):
         nonlocal s0, s1
-        wp.launch(pulse_command, dim=num_envs, inputs=[t, phase, 60, 12, 0.9, 0.15], outputs=[control.u_target],
-                  device=sim.device)
+        wp.launch(
+            pulse_command, dim=num_envs, inputs=[t, phase, 60, 12, 0.9, 0.15], outputs=[control.u_target], device=sim.device
+        )
         sim.step(s0, s1, control)
         s0, s1 = s1, s0
 
@@ -120,12 +121,17 @@ def bench_backward(num_envs: int = 1024, steps: int = 100, substeps: int = 8, de
     return {"forward_s": f, "backward_s": b, "backward_over_forward": b / f, "num_envs": num_envs, "steps": steps}
 
 
-def run_bench(sizes=(1024, 4096), steps: int = 200, substeps: int = 8, newton: bool = True,
-              newton_steps: int = 20, device: str = "cpu") -> dict:
+def run_bench(
+    sizes=(1024, 4096), steps: int = 200, substeps: int = 8, newton: bool = True, newton_steps: int = 20, device: str = "cpu"
+) -> dict:
     """Everything ``warphop bench`` reports, as one dict (the ``--json`` output)."""
     out = {
-        "machine": {"platform": platform.platform(), "processor": platform.processor() or platform.machine(),
-                    "device": str(wp.get_device(device)), "warp": wp.config.version},
+        "machine": {
+            "platform": platform.platform(),
+            "processor": platform.processor() or platform.machine(),
+            "device": str(wp.get_device(device)),
+            "warp": wp.config.version,
+        },
         "substeps": substeps,
         "workload": "drops from 0.8-1.5 m with open-loop thrust pulses (0.9 for 12/60 steps, else 0.15)",
         "fused_steps_per_s": {},
@@ -152,7 +158,8 @@ def run_bench(sizes=(1024, 4096), steps: int = 200, substeps: int = 8, newton: b
                     # Newton's explicit penalty contact needs ~0.1 ms substeps; at ours it may diverge
                     out.setdefault(key.replace("steps_per_s", "finite"), {})[str(n)] = bool(r.get("finite", True))
             out["fused_over_featherstone"] = {
-                str(n): out["fused_steps_per_s"][str(n)] / out["newton_steps_per_s"][str(n)] for n in sizes}
+                str(n): out["fused_steps_per_s"][str(n)] / out["newton_steps_per_s"][str(n)] for n in sizes
+            }
     ph = bench_phases(num_envs=max(sizes), substeps=substeps, device=device)
     out["fused_ns_per_substep"] = ph
     out["fused_gflops"] = {k: FLOPS_PER_SUBSTEP[k] / v for k, v in ph.items()}
@@ -174,10 +181,14 @@ def format_bench(res: dict) -> str:
     if "newton_error" in res:
         lines.append(res["newton_error"])
     ph = res["fused_ns_per_substep"]
-    lines.append(f"ns per substep: airborne {ph['airborne']:.1f} ({res['fused_gflops']['airborne']:.2f} GFLOP/s), "
-                 f"contact {ph['contact']:.1f} ({res['fused_gflops']['contact']:.2f} GFLOP/s)")
-    lines.append(f"backward / forward (taped rollout, N={res['backward']['num_envs']}, "
-                 f"{res['backward']['steps']} steps): {res['backward_over_forward']:.2f}")
+    lines.append(
+        f"ns per substep: airborne {ph['airborne']:.1f} ({res['fused_gflops']['airborne']:.2f} GFLOP/s), "
+        f"contact {ph['contact']:.1f} ({res['fused_gflops']['contact']:.2f} GFLOP/s)"
+    )
+    lines.append(
+        f"backward / forward (taped rollout, N={res['backward']['num_envs']}, "
+        f"{res['backward']['steps']} steps): {res['backward_over_forward']:.2f}"
+    )
     return "\n".join(lines)
 
 

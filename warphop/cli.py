@@ -40,34 +40,54 @@ class Command:
 COMMANDS: dict[str, Command] = {
     "simulate": Command("warphop.cli:simulate_main", "simulate hoppers under a controller and save the trajectory"),
     "bench": Command("warphop.cli:bench_main", "control steps/s of the fused kernels vs Newton, same USD, same process"),
-    "train": Command("warphop.rl.cli:train_main", "train the hopping policy: PPO with rsl-rl-lib (presets paper, cpu, "
-                                                  "finetune) or analytic policy gradients (--algo apg)"),
-    "play": Command("warphop.rl.cli:play_main", "the paper's play protocol: target (0,0,1.3), start (0,0,1.0), delay 3, "
-                                                "tau 0.125"),
+    "train": Command(
+        "warphop.rl.cli:train_main",
+        "train the hopping policy: PPO with rsl-rl-lib (presets paper, cpu, "
+        "finetune) or analytic policy gradients (--algo apg)",
+    ),
+    "play": Command(
+        "warphop.rl.cli:play_main", "the paper's play protocol: target (0,0,1.3), start (0,0,1.0), delay 3, " "tau 0.125"
+    ),
     "evaluate": Command("warphop.rl.cli:evaluate_main", "sustained hopping, apex error per height, power, landing"),
     "compare": Command("warphop.rl.cli:compare_main", "PPO vs hand-tuned vs gradient-tuned PID on identical seeded starts"),
-    "export-onnx": Command("warphop.rl.cli:add_export_subcommand", "write the actor as ONNX plus a JSON sidecar",
-                           argparse=True),
-    "view": Command("warphop.viewer.cli:view_main", "interactive browser viewer: live hoppers side by side, plots, "
-                                                    "trajectory playback"),
-    "pid-tune": Command("warphop.pid.cli:pid_tune_main", "tune the PID gains with Adam through differentiable "
-                                                         "closed-loop rollouts"),
-    "reward-tune": Command("warphop.tuning.cli:reward_tune_main", "tune the Energy-Manifold and Efficiency weights by "
-                                                                  "meta-gradients through differentiable rollouts"),
-    "min-energy-hop": Command("warphop.tuning.min_energy_cli:min_energy_hop_main", "least plant energy per hop of a "
-                              "periodic vertical hop (open-loop command optimised through wp.Tape)"),
-    "power": Command("warphop.power.cli:add_power_subcommands", "electrical plant bench, history-aware power "
-                     "estimator, Fig. 10, Power Proxy", argparse=True),
-    "report": Command("warphop.report:add_subcommands", "run the paper-result experiments (or read their outputs) "
-                      "and write REPORT.md", argparse=True),
+    "export-onnx": Command("warphop.rl.cli:add_export_subcommand", "write the actor as ONNX plus a JSON sidecar", argparse=True),
+    "view": Command(
+        "warphop.viewer.cli:view_main", "interactive browser viewer: live hoppers side by side, plots, " "trajectory playback"
+    ),
+    "pid-tune": Command(
+        "warphop.pid.cli:pid_tune_main", "tune the PID gains with Adam through differentiable " "closed-loop rollouts"
+    ),
+    "reward-tune": Command(
+        "warphop.tuning.cli:reward_tune_main",
+        "tune the Energy-Manifold and Efficiency weights by " "meta-gradients through differentiable rollouts",
+    ),
+    "min-energy-hop": Command(
+        "warphop.tuning.min_energy_cli:min_energy_hop_main",
+        "least plant energy per hop of a " "periodic vertical hop (open-loop command optimised through wp.Tape)",
+    ),
+    "power": Command(
+        "warphop.power.cli:add_power_subcommands",
+        "electrical plant bench, history-aware power " "estimator, Fig. 10, Power Proxy",
+        argparse=True,
+    ),
+    "report": Command(
+        "warphop.report:add_subcommands",
+        "run the paper-result experiments (or read their outputs) " "and write REPORT.md",
+        argparse=True,
+    ),
     "demo": Command("warphop.cli:demo_main", "what `make demo` runs"),
 }
 
 
 def usage() -> str:
     width = max(len(n) for n in COMMANDS) + 2
-    lines = ["usage: warphop [-h] COMMAND [OPTIONS]", "", DESCRIPTION, "",
-             "commands (warphop COMMAND --help: its options, their defaults and help):"]
+    lines = [
+        "usage: warphop [-h] COMMAND [OPTIONS]",
+        "",
+        DESCRIPTION,
+        "",
+        "commands (warphop COMMAND --help: its options, their defaults and help):",
+    ]
     lines += [f"  {name:{width}s}{cmd.help}" for name, cmd in COMMANDS.items()]
     return "\n".join(lines)
 
@@ -82,8 +102,10 @@ def main(argv=None) -> int:
     name, rest = argv[0], argv[1:]
     cmd = COMMANDS.get(name)
     if cmd is None:
-        print(f"{usage().splitlines()[0]}\nwarphop: error: unknown command {name!r}; choose from "
-              f"{', '.join(COMMANDS)}", file=sys.stderr)
+        print(
+            f"{usage().splitlines()[0]}\nwarphop: error: unknown command {name!r}; choose from " f"{', '.join(COMMANDS)}",
+            file=sys.stderr,
+        )
         raise SystemExit(2)
     from warphop.progress import configure_logging
 
@@ -160,13 +182,15 @@ def summarize(arrays: dict, g: float) -> dict:
         td = metrics.touchdown_speeds(vz, fz, accel=-g, vz_contact=vc)
         st = metrics.stance_intervals(arrays["t"], arrays["qs"][:, i], fz)
         ap = metrics.apexes(arrays["t"], arrays["p"][:, i, 2], arrays["contact"][:, i])
-        out["envs"].append({
-            "touchdown_speeds": [float(x) for x in td],
-            "stance_durations": [b - a for a, b in st],
-            "apex_heights": [h for _, h in ap],
-            "final_z": float(arrays["p"][-1, i, 2]),
-            "max_penetration": float(max(0.0, -fz.min())),
-        })
+        out["envs"].append(
+            {
+                "touchdown_speeds": [float(x) for x in td],
+                "stance_durations": [b - a for a, b in st],
+                "apex_heights": [h for _, h in ap],
+                "final_z": float(arrays["p"][-1, i, 2]),
+                "max_penetration": float(max(0.0, -fz.min())),
+            }
+        )
     return out
 
 
@@ -183,16 +207,21 @@ def cmd_simulate(args: SimulateConfig) -> int:
     if args.backend == "fused":
         # a controller may declare its own rate (the PID runs at 200 Hz); the substep length stays
         kw = {"substeps": args.substeps} if args.substeps else {}
-        sim = warphop.Simulator(num_envs=args.num_envs, asset=asset,
-                                config=warphop.SimConfig(control_dt=getattr(controller, "control_dt", None), **kw),
-                                device=args.device)
+        sim = warphop.Simulator(
+            num_envs=args.num_envs,
+            asset=asset,
+            config=warphop.SimConfig(control_dt=getattr(controller, "control_dt", None), **kw),
+            device=args.device,
+        )
         substeps = sim.substeps
     else:
         from warphop.newton_backend import NewtonSimulator
 
         if getattr(controller, "control_dt", None) is not None:
-            raise ValueError(f"--backend newton steps at the asset's control rate; controller {controller.name!r} "
-                             f"needs control_dt = {controller.control_dt} s (use --backend fused)")
+            raise ValueError(
+                f"--backend newton steps at the asset's control rate; controller {controller.name!r} "
+                f"needs control_dt = {controller.control_dt} s (use --backend fused)"
+            )
 
         kw = {"substeps": args.substeps} if args.substeps else {}
         sim = NewtonSimulator(num_envs=args.num_envs, asset=asset, device=args.device, **kw)
@@ -201,14 +230,29 @@ def cmd_simulate(args: SimulateConfig) -> int:
         from warphop.estimation import EstimatedController
 
         controller = EstimatedController(controller, seed=args.seed)
-    arrays = run_rollout(sim, controller, args.duration, init_pos=args.init_pos, target=args.target,
-                         progress=progress_printer(not args.json and args.progress, "simulate"))
+    arrays = run_rollout(
+        sim,
+        controller,
+        args.duration,
+        init_pos=args.init_pos,
+        target=args.target,
+        progress=progress_printer(not args.json and args.progress, "simulate"),
+    )
     if args.estimated:
         arrays.update(controller.history(len(arrays["t"])))  # est_* beside truth (last sample NaN)
-    meta = {"asset": args.asset or "assets/usd/hopper.usda",
-            "dt": sim.dt, "substeps": substeps, "seed": args.seed, "controller": controller.name,
-            "backend": args.backend, "num_envs": args.num_envs, "device": args.device,
-            "init_pos": list(args.init_pos), "target": list(args.target), "estimated": bool(args.estimated)}
+    meta = {
+        "asset": args.asset or "assets/usd/hopper.usda",
+        "dt": sim.dt,
+        "substeps": substeps,
+        "seed": args.seed,
+        "controller": controller.name,
+        "backend": args.backend,
+        "num_envs": args.num_envs,
+        "device": args.device,
+        "init_pos": list(args.init_pos),
+        "target": list(args.target),
+        "estimated": bool(args.estimated),
+    }
     if args.out:
         save_trajectory(args.out, arrays, meta)
     summary = summarize(arrays, asset.g)
@@ -227,10 +271,14 @@ def cmd_simulate(args: SimulateConfig) -> int:
         print(f"  env 0: touchdown speeds [m/s] {td}; apexes [m] {ap}; final z {e['final_z']:.3f} m")
         if args.estimated:
             es = summary["estimation"]
-            trips = ", ".join(f"env {x['env']} {x['reason']} at {x['trip_time']:.3f} s" for x in es["safety"]
-                              if x["tripped"]) or "none"
-            print(f"  {es['estimator']} estimate: position {1e3 * es['pos_rms_m']:.2f} mm RMS, attitude "
-                  f"{es['att_rms_deg']:.3f} deg RMS; safety trips: {trips}")
+            trips = (
+                ", ".join(f"env {x['env']} {x['reason']} at {x['trip_time']:.3f} s" for x in es["safety"] if x["tripped"])
+                or "none"
+            )
+            print(
+                f"  {es['estimator']} estimate: position {1e3 * es['pos_rms_m']:.2f} mm RMS, attitude "
+                f"{es['att_rms_deg']:.3f} deg RMS; safety trips: {trips}"
+            )
         if args.out:
             print(f"  wrote {args.out}")
     return 0
@@ -290,9 +338,11 @@ def cmd_bench(args: BenchConfig) -> int:
         if args.json:
             print(json.dumps(r, indent=2))
         else:
-            print(f"APG window ({r['num_envs']} hoppers x {r['horizon']} steps, {r['torch_threads']} threads): "
-                  f"forward {1e3 * r['forward_s']:.0f} ms, gradient (forward on the graph + backward) "
-                  f"{1e3 * r['gradient_s']:.0f} ms = {r['gradient_over_forward']:.2f}x the forward")
+            print(
+                f"APG window ({r['num_envs']} hoppers x {r['horizon']} steps, {r['torch_threads']} threads): "
+                f"forward {1e3 * r['forward_s']:.0f} ms, gradient (forward on the graph + backward) "
+                f"{1e3 * r['gradient_s']:.0f} ms = {r['gradient_over_forward']:.2f}x the forward"
+            )
         return 0
     if args.train:
         from warphop.rl.bench import bench_training
@@ -301,15 +351,23 @@ def cmd_bench(args: BenchConfig) -> int:
         if args.json:
             print(json.dumps(r, indent=2))
         else:
-            print(f"training ({r['preset']}, {r['num_envs']} envs x {r['num_steps_per_env']} steps, "
-                  f"{r['torch_threads']} threads): {r['train_samples_per_s']:.0f} samples/s end to end vs "
-                  f"{r['bare_actor_critic_samples_per_s']:.0f} bare actor-critic = {100 * r['ratio']:.1f}%")
+            print(
+                f"training ({r['preset']}, {r['num_envs']} envs x {r['num_steps_per_env']} steps, "
+                f"{r['torch_threads']} threads): {r['train_samples_per_s']:.0f} samples/s end to end vs "
+                f"{r['bare_actor_critic_samples_per_s']:.0f} bare actor-critic = {100 * r['ratio']:.1f}%"
+            )
         return 0
 
     from warphop.bench import format_bench, run_bench
 
-    res = run_bench(sizes=tuple(args.num_envs), steps=args.steps, substeps=args.substeps,
-                    newton=args.newton, newton_steps=args.newton_steps, device=args.device)
+    res = run_bench(
+        sizes=tuple(args.num_envs),
+        steps=args.steps,
+        substeps=args.substeps,
+        newton=args.newton,
+        newton_steps=args.newton_steps,
+        device=args.device,
+    )
     print(json.dumps(res, indent=2) if args.json else format_bench(res))
     return 0
 

@@ -17,8 +17,16 @@ __all__ = ["default_lineup", "compare", "plot_compare", "model_limit", "LIMIT_FI
 LIMIT_FILE = pathlib.Path("docs/figures/min_energy/min_energy.json")
 """Where ``warphop min-energy-hop --out-dir docs/figures/min_energy`` writes the model's limit."""
 
-METRICS = ("sustained_fraction", "cycle_power_mean", "cycle_thrust_ratio_mean", "apex_error_mean", "apex_mean",
-           "landing_error_mean", "touchdown_speed_mean", "dz_steady")
+METRICS = (
+    "sustained_fraction",
+    "cycle_power_mean",
+    "cycle_thrust_ratio_mean",
+    "apex_error_mean",
+    "apex_mean",
+    "landing_error_mean",
+    "touchdown_speed_mean",
+    "dz_steady",
+)
 
 
 APG_POLICY = pathlib.Path("policy") / "apg_hopper.pt"
@@ -50,13 +58,21 @@ def model_limit(path=LIMIT_FILE) -> dict | None:
         return None
     try:
         d = json.loads(p.read_text())
-        rows = {f"{float(r['target_m']):.2f}": {"energy_per_hop_J": float(r["energy_per_hop_J"]),
-                                               "cycle_power_W": float(r["cycle_power_W"])}
-                for r in d["results"] if r["feasible"]}
+        rows = {
+            f"{float(r['target_m']):.2f}": {
+                "energy_per_hop_J": float(r["energy_per_hop_J"]),
+                "cycle_power_W": float(r["cycle_power_W"]),
+            }
+            for r in d["results"]
+            if r["feasible"]
+        }
     except (ValueError, KeyError, TypeError) as exc:
         raise ValueError(f"{p}: not a warphop min-energy-hop result ({type(exc).__name__}: {exc})") from None
-    return {"source": str(p), "per_target": rows,
-            "cycle_power_mean_W": sum(r["cycle_power_W"] for r in rows.values()) / len(rows) if rows else None}
+    return {
+        "source": str(p),
+        "per_target": rows,
+        "cycle_power_mean_W": sum(r["cycle_power_W"] for r in rows.values()) / len(rows) if rows else None,
+    }
 
 
 def _label(spec: str) -> str:
@@ -77,16 +93,23 @@ def _label(spec: str) -> str:
     return spec
 
 
-def compare(specs=None, heights=(1.0, 1.2, 1.3, 1.4, 1.5), per_height: int = 4, seed: int = 0,
-            duration: float = 15.0, randomize: bool = False, out_dir=None, progress=None) -> dict:
+def compare(
+    specs=None,
+    heights=(1.0, 1.2, 1.3, 1.4, 1.5),
+    per_height: int = 4,
+    seed: int = 0,
+    duration: float = 15.0,
+    randomize: bool = False,
+    out_dir=None,
+    progress=None,
+) -> dict:
     """Evaluate each controller spec on the same seeded starts; returns (and writes) the table."""
     from warphop.rl.evaluate import evaluate
 
     specs = list(specs or default_lineup())
     rows = {}
     for i, spec in enumerate(specs):
-        _, m = evaluate(spec, heights=heights, per_height=per_height, seed=seed, duration=duration,
-                        randomize=randomize)
+        _, m = evaluate(spec, heights=heights, per_height=per_height, seed=seed, duration=duration, randomize=randomize)
         s = m["summary"]
         row = {k: s.get(k, float("nan")) for k in METRICS}
         row["per_target"] = s["per_target"]
@@ -94,8 +117,15 @@ def compare(specs=None, heights=(1.0, 1.2, 1.3, 1.4, 1.5), per_height: int = 4, 
         rows[spec] = row
         if progress:
             progress(i + 1, len(specs))
-    table = {"seed": seed, "heights": list(heights), "per_height": per_height, "duration_s": duration,
-             "randomize": randomize, "controllers": rows, "model_limit": model_limit()}
+    table = {
+        "seed": seed,
+        "heights": list(heights),
+        "per_height": per_height,
+        "duration_s": duration,
+        "randomize": randomize,
+        "controllers": rows,
+        "model_limit": model_limit(),
+    }
     if out_dir is not None:
         out = pathlib.Path(out_dir)
         out.mkdir(parents=True, exist_ok=True)
@@ -118,31 +148,35 @@ def plot_compare(table: dict, path) -> None:
     rows = table["controllers"]
     labels = [r["label"] for r in rows.values()]
     fig, ax = plt.subplots(1, 5, figsize=(17, 3.6))
-    for a, (key, name) in zip(ax[:2], (("cycle_power_mean", "cycle power [W] (plant)"),
-                                       ("cycle_thrust_ratio_mean", "F_z / (m g)"))):
-        a.bar(labels, [r[key] for r in rows.values()], color=["C0", "C1", "C2", "C3"][:len(rows)])
+    for a, (key, name) in zip(
+        ax[:2], (("cycle_power_mean", "cycle power [W] (plant)"), ("cycle_thrust_ratio_mean", "F_z / (m g)"))
+    ):
+        a.bar(labels, [r[key] for r in rows.values()], color=["C0", "C1", "C2", "C3"][: len(rows)])
         a.set_title(name)
         a.tick_params(axis="x", rotation=20)
     limit = table.get("model_limit") or {}
     if limit.get("cycle_power_mean_W"):
         hs = "/".join(sorted(limit["per_target"]))
-        ax[0].axhline(limit["cycle_power_mean_W"], color="k", ls="--", lw=1,
-                      label=f"model limit (open loop, {hs} m)")
+        ax[0].axhline(limit["cycle_power_mean_W"], color="k", ls="--", lw=1, label=f"model limit (open loop, {hs} m)")
         ax[0].legend(fontsize=7, loc="lower right")
     for i, r in enumerate(rows.values()):
         hs = sorted(r["per_target"])
-        ax[2].plot([float(h) for h in hs], [r["per_target"][h]["apex_error_mean"] for h in hs], "o-",
-                   label=r["label"], color=f"C{i}")
+        ax[2].plot(
+            [float(h) for h in hs], [r["per_target"][h]["apex_error_mean"] for h in hs], "o-", label=r["label"], color=f"C{i}"
+        )
     ax[2].set_xlabel("commanded apex [m]")
     ax[2].set_title("apex error [m]")
     ax[2].legend(fontsize=7)
-    for a, (key, name) in zip(ax[3:], (("landing_error_mean", "landing error [m]"),
-                                       ("touchdown_speed_mean", "touchdown speed [m/s]"))):
-        a.bar(labels, [r[key] for r in rows.values()], color=["C0", "C1", "C2", "C3"][:len(rows)])
+    for a, (key, name) in zip(
+        ax[3:], (("landing_error_mean", "landing error [m]"), ("touchdown_speed_mean", "touchdown speed [m/s]"))
+    ):
+        a.bar(labels, [r[key] for r in rows.values()], color=["C0", "C1", "C2", "C3"][: len(rows)])
         a.set_title(name)
         a.tick_params(axis="x", rotation=20)
-    fig.suptitle(f"paired starts, seed {table['seed']}, {table['per_height']} per height, "
-                 f"{table['duration_s']:g} s" + (", randomised actuation" if table["randomize"] else ""))
+    fig.suptitle(
+        f"paired starts, seed {table['seed']}, {table['per_height']} per height, "
+        f"{table['duration_s']:g} s" + (", randomised actuation" if table["randomize"] else "")
+    )
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)

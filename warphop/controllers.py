@@ -44,9 +44,19 @@ from typing import Any, Protocol, runtime_checkable
 import numpy as np
 import warp as wp
 
-__all__ = ["ControllerProtocol", "ObservationConsumer", "EstimateConsumer", "DeclaresStateInputs", "Controller",
-           "ConstantController", "ScriptedHopController", "parse_controller", "check_controller",
-           "ControllerSpecError", "CONTROLLER_FACTORIES"]
+__all__ = [
+    "ControllerProtocol",
+    "ObservationConsumer",
+    "EstimateConsumer",
+    "DeclaresStateInputs",
+    "Controller",
+    "ConstantController",
+    "ScriptedHopController",
+    "parse_controller",
+    "check_controller",
+    "ControllerSpecError",
+    "CONTROLLER_FACTORIES",
+]
 
 
 class ControllerSpecError(ValueError):
@@ -117,12 +127,17 @@ def _describe(proto: type, member: str) -> str:
 def check_controller(obj, source: str = "controller"):
     """``obj`` if it satisfies :class:`ControllerProtocol`; otherwise :class:`ControllerSpecError`
     naming ``source`` (e.g. the spec that built it) and every missing member."""
-    missing = [m for m in _members(ControllerProtocol) if not hasattr(obj, m)
-               or (callable(vars(ControllerProtocol).get(m)) and not callable(getattr(obj, m)))]
+    missing = [
+        m
+        for m in _members(ControllerProtocol)
+        if not hasattr(obj, m) or (callable(vars(ControllerProtocol).get(m)) and not callable(getattr(obj, m)))
+    ]
     if missing:
-        raise ControllerSpecError(f"{source}: {type(obj).__name__} is not a controller: missing "
-                                  f"{', '.join(_describe(ControllerProtocol, m) for m in missing)} "
-                                  "(warphop.controllers.ControllerProtocol)")
+        raise ControllerSpecError(
+            f"{source}: {type(obj).__name__} is not a controller: missing "
+            f"{', '.join(_describe(ControllerProtocol, m) for m in missing)} "
+            "(warphop.controllers.ControllerProtocol)"
+        )
     return obj
 
 
@@ -242,7 +257,7 @@ def parse_controller(spec: str) -> ControllerProtocol:
     if s == "zero":
         return ConstantController(name="zero")
     if s.startswith("constant:"):
-        parts = s[len("constant:"):].split(",")
+        parts = s[len("constant:") :].split(",")
         if len(parts) not in (1, 4):
             raise ControllerSpecError(f"--controller {spec!r}: constant takes 1 or 4 comma-separated values, got {len(parts)}")
         try:
@@ -266,4 +281,5 @@ def parse_controller(spec: str) -> ControllerProtocol:
         return ScriptedHopController(z)
     raise ControllerSpecError(
         f"--controller {spec!r}: unknown controller; expected off, zero, constant:U, constant:U1,U2,U3,U4 "
-        "scripted[:APEX], pid[:GAINS], ppo:PATH or onnx:PATH")
+        "scripted[:APEX], pid[:GAINS], ppo:PATH or onnx:PATH"
+    )

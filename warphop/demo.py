@@ -45,9 +45,12 @@ def run_demo(out_dir: str = "out/demo", duration: float = 15.0, per_height: int 
         ax[0].plot(t, arrays["p"][:, 0, 2], lw=1, label=lab, color=f"C{i}")
         ax[1].plot(t, arrays["power_plant"][:, 0], lw=0.8, color=f"C{i}")
         ax[2].plot(t, thrust_ratio(arrays["thrust"][:, 0], mg / asset.g, asset.g), lw=0.8, color=f"C{i}")
-        print(f"play {_label(spec)}: {'sustained' if e['sustained'] else e['reason']}, apex {e['apex_mean']:.3f} m "
-              f"(error {e['apex_error_mean']:.3f}), cycle power {e.get('cycle_power_mean', float('nan')):.2f} W, "
-              f"F_z/mg {e.get('cycle_thrust_ratio_mean', float('nan')):.3f}", flush=True)
+        print(
+            f"play {_label(spec)}: {'sustained' if e['sustained'] else e['reason']}, apex {e['apex_mean']:.3f} m "
+            f"(error {e['apex_error_mean']:.3f}), cycle power {e.get('cycle_power_mean', float('nan')):.2f} W, "
+            f"F_z/mg {e.get('cycle_thrust_ratio_mean', float('nan')):.3f}",
+            flush=True,
+        )
     ax[0].axhline(1.3, color="k", ls=":", lw=0.8)
     ax[0].set_ylabel("COM height [m]")
     ax[0].legend(fontsize=8, loc="lower right")
@@ -58,14 +61,15 @@ def run_demo(out_dir: str = "out/demo", duration: float = 15.0, per_height: int 
     fig.tight_layout()
     fig.savefig(os.path.join(out_dir, "demo.png"), dpi=120)
     plt.close(fig)
-    table = compare(lineup, heights=(1.0, 1.3, 1.5), per_height=per_height, seed=0, duration=duration,
-                    out_dir=out_dir)
+    table = compare(lineup, heights=(1.0, 1.3, 1.5), per_height=per_height, seed=0, duration=duration, out_dir=out_dir)
     summary["compare"] = table
     with open(os.path.join(out_dir, "demo.json"), "w") as f:
         json.dump(summary, f, indent=2, default=float)
     for r in table["controllers"].values():
-        print(f"compare {r['label']:22s} sustained {r['sustained_fraction']:.0%}, cycle power "
-              f"{r['cycle_power_mean']:.2f} W, F_z/mg {r['cycle_thrust_ratio_mean']:.3f}, apex error "
-              f"{r['apex_error_mean']:.3f} m, landing error {r['landing_error_mean']:.3f} m")
+        print(
+            f"compare {r['label']:22s} sustained {r['sustained_fraction']:.0%}, cycle power "
+            f"{r['cycle_power_mean']:.2f} W, F_z/mg {r['cycle_thrust_ratio_mean']:.3f}, apex error "
+            f"{r['apex_error_mean']:.3f} m, landing error {r['landing_error_mean']:.3f} m"
+        )
     print(f"wrote {out_dir}/demo.png, compare.png, compare.json")
     return summary

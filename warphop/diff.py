@@ -59,8 +59,13 @@ class DiffRollout:
             for t in range(self.steps):
                 self.sim.step(self.states[t], self.states[t + 1], self.controls[t])
             if loss_fn is None:
-                wp.launch(loss_height, dim=self.sim.num_envs, inputs=[self.states[-1].body_p, 1.0],
-                          outputs=[self.loss], device=self.sim.device)
+                wp.launch(
+                    loss_height,
+                    dim=self.sim.num_envs,
+                    inputs=[self.states[-1].body_p, 1.0],
+                    outputs=[self.loss],
+                    device=self.sim.device,
+                )
             else:
                 loss_fn(self)
         return float(self.loss.numpy()[0])

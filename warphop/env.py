@@ -40,8 +40,15 @@ from warphop.observation import HISTORY, OBS_DIM, observe, privileged_layout
 from warphop.sim import SimConfig, Simulator
 from warphop.task import CONFIG_PARAMS, PARAMS, RESET, TASK, TERM_NAMES, Task, control_step
 
-__all__ = ["EnvConfig", "HopperEnv", "VARIANTS", "ACTUATION_FIELDS", "make_reward_params", "curriculum_difficulty",
-           "resolve_actuation"]
+__all__ = [
+    "EnvConfig",
+    "HopperEnv",
+    "VARIANTS",
+    "ACTUATION_FIELDS",
+    "make_reward_params",
+    "curriculum_difficulty",
+    "resolve_actuation",
+]
 
 VARIANTS = ("full", "no_energy", "no_efficiency", "power_proxy")
 """The paper's ablations (§II-J): Full, No Energy (w_E = w_A = 0), No Efficiency
@@ -183,25 +190,26 @@ class EnvConfig:
             vals = v if isinstance(v, tuple) else (v,)
             if any(isinstance(x, float) and not math.isfinite(x) for x in vals):
                 raise ValueError(f"EnvConfig.{f.name} must be finite, got {v}")
-        for name in ("target_z_range", "init_z_range", "delay_range", "motor_tau_range", "eff_force_range",
-                     "eff_torque_range"):
+        for name in ("target_z_range", "init_z_range", "delay_range", "motor_tau_range", "eff_force_range", "eff_torque_range"):
             if getattr(self, name) is None:
                 continue
             lo, hi = getattr(self, name)
             if lo > hi:
                 raise ValueError(f"EnvConfig.{name} must be (low, high) with low <= high, got {(lo, hi)}")
         if not 0.0 <= self.curriculum_start <= self.curriculum_end <= 1.0:
-            raise ValueError("EnvConfig needs 0 <= curriculum_start <= curriculum_end <= 1, got "
-                             f"{self.curriculum_start}, {self.curriculum_end}")
+            raise ValueError(
+                "EnvConfig needs 0 <= curriculum_start <= curriculum_end <= 1, got "
+                f"{self.curriculum_start}, {self.curriculum_end}"
+            )
         if not 0.0 <= self.curriculum_max <= 1.0:
             raise ValueError(f"EnvConfig.curriculum_max must be in [0, 1], got {self.curriculum_max}")
         if self.episode_s <= 0 or self.obs_noise_std < 0:
-            raise ValueError(f"EnvConfig.episode_s must be > 0 and obs_noise_std >= 0, got {self.episode_s}, "
-                             f"{self.obs_noise_std}")
+            raise ValueError(
+                f"EnvConfig.episode_s must be > 0 and obs_noise_std >= 0, got {self.episode_s}, " f"{self.obs_noise_std}"
+            )
 
 
-ACTUATION_FIELDS = ("delay_range", "nominal_delay", "motor_tau_range", "nominal_motor_tau", "eff_force_range",
-                    "eff_torque_range")
+ACTUATION_FIELDS = ("delay_range", "nominal_delay", "motor_tau_range", "nominal_motor_tau", "eff_force_range", "eff_torque_range")
 """EnvConfig fields that override the asset's actuation distribution (None = the asset's)."""
 
 
@@ -280,8 +288,10 @@ class HopperEnv(VecEnv):
         dev = self.device
         lo, hi = cfg.delay_range
         if lo < 0 or hi > self.sim.actuation.max_delay or cfg.nominal_delay > self.sim.actuation.max_delay:
-            raise ValueError(f"EnvConfig.delay_range {cfg.delay_range} / nominal_delay {cfg.nominal_delay} outside "
-                             f"the asset's warphop:motorDelayRange [0, {self.sim.actuation.max_delay}]")
+            raise ValueError(
+                f"EnvConfig.delay_range {cfg.delay_range} / nominal_delay {cfg.nominal_delay} outside "
+                f"the asset's warphop:motorDelayRange [0, {self.sim.actuation.max_delay}]"
+            )
         self.max_episode_length = int(round(cfg.episode_s / self.dt))
         self.episode_length_buf = torch.zeros(n, dtype=torch.long, device=dev)
         self.common_step_counter = 0
@@ -296,8 +306,12 @@ class HopperEnv(VecEnv):
         self.control = self.sim.control()
         self._u_target = wp.to_torch(self.control.u_target)  # (N, 4)
         act = self.sim.actuation
-        self._act = {"tau": wp.to_torch(act.motor_tau), "delay": wp.to_torch(act.motor_delay),
-                     "eta_f": wp.to_torch(act.eff_force), "eta_t": wp.to_torch(act.eff_torque)}
+        self._act = {
+            "tau": wp.to_torch(act.motor_tau),
+            "delay": wp.to_torch(act.motor_delay),
+            "eta_f": wp.to_torch(act.eff_force),
+            "eta_t": wp.to_torch(act.eff_torque),
+        }
 
         # env buffers (torch, shared with Warp without copies)
         self.target = torch.zeros(n, 3, device=dev)
@@ -314,10 +328,20 @@ class HopperEnv(VecEnv):
         self._pwm = wp.zeros(n, dtype=wp.vec4, device=self.sim.device)
         self.power_input = wp.to_torch(self._pwm).view(n, 4)
         """(N, 4) the delayed command u_target[t-d] both power arms read at the last step (a view)."""
-        self._wp = {k: wp.from_torch(getattr(self, k), dtype=dt) for k, dt in (
-            ("target", wp.vec3), ("action_hist", wp.float32), ("action", wp.float32), ("power_hat", wp.float32),
-            ("d_xy_prev", wp.float32), ("terms", wp.float32), ("reward", wp.float32), ("terminated", wp.bool),
-            ("obs", wp.float32))}
+        self._wp = {
+            k: wp.from_torch(getattr(self, k), dtype=dt)
+            for k, dt in (
+                ("target", wp.vec3),
+                ("action_hist", wp.float32),
+                ("action", wp.float32),
+                ("power_hat", wp.float32),
+                ("d_xy_prev", wp.float32),
+                ("terms", wp.float32),
+                ("reward", wp.float32),
+                ("terminated", wp.bool),
+                ("obs", wp.float32),
+            )
+        }
         self._params = self.task.reward_params(self.dt, self.asset.g)
         self._hop_reward = make_hop_reward(self.task.terms)
         self.privileged_layout = privileged_layout(self.sim.model.history_len)
@@ -343,8 +367,9 @@ class HopperEnv(VecEnv):
         if self.difficulty_override is not None:
             return float(self.difficulty_override)
         c = self.cfg
-        return c.curriculum_max * curriculum_difficulty(self.common_step_counter, c.curriculum_steps,
-                                                        c.curriculum_start, c.curriculum_end)
+        return c.curriculum_max * curriculum_difficulty(
+            self.common_step_counter, c.curriculum_steps, c.curriculum_start, c.curriculum_end
+        )
 
     def get_observations(self) -> TensorDict:
         """o_t as a fresh tensor. A copy, not a view of the env's buffer: rsl-rl's ``PPO.act``
@@ -358,11 +383,28 @@ class HopperEnv(VecEnv):
         v, a, g = self._views[self._cur], self._act, self.asset.g
         z, vz = v["body_p"][:, 2], v["body_v"][:, 2]
         eps = g * z.clamp(min=0.0) + 0.5 * vz * vz - g * self.target[:, 2]
-        return torch.cat([v["body_p"] - self.target, v["body_v"], v["body_q"], v["body_w"],
-                          v["leg_q"][:, None], v["leg_qd"][:, None], v["contact"][:, None], eps[:, None],
-                          self.target[:, 2:3], v["motor_u"], v["motor_hist"].reshape(self.num_envs, -1),
-                          v["rotor_thrust"], a["tau"][:, None], a["delay"].float()[:, None], a["eta_f"][:, None],
-                          a["eta_t"], self.power_hat[:, None]], 1)
+        return torch.cat(
+            [
+                v["body_p"] - self.target,
+                v["body_v"],
+                v["body_q"],
+                v["body_w"],
+                v["leg_q"][:, None],
+                v["leg_qd"][:, None],
+                v["contact"][:, None],
+                eps[:, None],
+                self.target[:, 2:3],
+                v["motor_u"],
+                v["motor_hist"].reshape(self.num_envs, -1),
+                v["rotor_thrust"],
+                a["tau"][:, None],
+                a["delay"].float()[:, None],
+                a["eta_f"][:, None],
+                a["eta_t"],
+                self.power_hat[:, None],
+            ],
+            1,
+        )
 
     def reset(self) -> TensorDict:
         """Reset every environment (new targets, starts and randomisation); returns o_0."""
@@ -385,14 +427,16 @@ class HopperEnv(VecEnv):
         self.episode_sums += self.terms
         time_outs = self.episode_length_buf >= self.max_episode_length
         dones = self.terminated | time_outs
-        self.rollout_stats.add(self.terms, self.power_hat, s_out, self.terminated, time_outs & ~self.terminated,
-                               self.asset.total_mass * self.asset.g)
+        self.rollout_stats.add(
+            self.terms, self.power_hat, s_out, self.terminated, time_outs & ~self.terminated, self.asset.total_mass * self.asset.g
+        )
         extras: dict = {"time_outs": time_outs.clone(), "log": {}}
         rewards = self.reward.clone()
         if not torch.isfinite(rewards).all():
             bad = torch.nonzero(~torch.isfinite(rewards)).flatten()[:8].tolist()
-            raise FloatingPointError(f"non-finite reward in environments {bad} (state diverged); "
-                                     f"terms {self.terms[bad[0]].tolist()}")
+            raise FloatingPointError(
+                f"non-finite reward in environments {bad} (state diverged); " f"terms {self.terms[bad[0]].tolist()}"
+            )
         ids = torch.nonzero(dones).flatten()
         if ids.numel() > 0 and self.auto_reset:
             self._log_episodes(ids, extras["log"], time_outs)
@@ -407,10 +451,25 @@ class HopperEnv(VecEnv):
         ``self.action`` (a_t), ``self.action_hist`` (a_{t-5..t-1}), ``self.power_hat`` and
         ``self.d_xy_prev`` (updated in place)."""
         w = self._wp
-        wp.launch(self._hop_reward, dim=self.num_envs,
-                  inputs=[self._params, state.body_p, state.body_v, state.body_q, state.body_w, state.contact,
-                          w["target"], w["action"], w["action_hist"], w["power_hat"], w["d_xy_prev"]],
-                  outputs=[w["terms"], w["reward"], w["terminated"]], device=self.sim.device)
+        wp.launch(
+            self._hop_reward,
+            dim=self.num_envs,
+            inputs=[
+                self._params,
+                state.body_p,
+                state.body_v,
+                state.body_q,
+                state.body_w,
+                state.contact,
+                w["target"],
+                w["action"],
+                w["action_hist"],
+                w["power_hat"],
+                w["d_xy_prev"],
+            ],
+            outputs=[w["terms"], w["reward"], w["terminated"]],
+            device=self.sim.device,
+        )
 
     def _check_actions(self, actions: torch.Tensor) -> torch.Tensor:
         if actions.shape != (self.num_envs, 4):
@@ -419,15 +478,29 @@ class HopperEnv(VecEnv):
         ok = torch.isfinite(a).all(1)
         if not bool(ok.all()):
             bad = torch.nonzero(~ok).flatten()
-            raise ValueError(f"non-finite actions (NaN or inf) in {bad.numel()} environment(s): "
-                             f"{bad[:10].tolist()}{' ...' if bad.numel() > 10 else ''}; first: {a[bad[0]].tolist()}")
+            raise ValueError(
+                f"non-finite actions (NaN or inf) in {bad.numel()} environment(s): "
+                f"{bad[:10].tolist()}{' ...' if bad.numel() > 10 else ''}; first: {a[bad[0]].tolist()}"
+            )
         return a
 
     def _observe(self) -> None:
         s = self.state
         self._noise_seed += 1
-        observe(s.body_p, s.body_v, s.body_q, s.body_w, s.leg_q, s.leg_qd, s.contact, self._wp["target"],
-                self._wp["action_hist"], self._wp["obs"], self.cfg.obs_noise_std, self._noise_seed & 0x7FFFFFFF)
+        observe(
+            s.body_p,
+            s.body_v,
+            s.body_q,
+            s.body_w,
+            s.leg_q,
+            s.leg_qd,
+            s.contact,
+            self._wp["target"],
+            self._wp["action_hist"],
+            self._wp["obs"],
+            self.cfg.obs_noise_std,
+            self._noise_seed & 0x7FFFFFFF,
+        )
         if not torch.isfinite(self.obs).all():
             bad = torch.nonzero(~torch.isfinite(self.obs).all(1)).flatten()[:8].tolist()
             raise FloatingPointError(f"non-finite observation in environments {bad}")
@@ -489,14 +562,24 @@ class HopperEnv(VecEnv):
         self.episode_sums[ids] = 0.0
         if self.estimator is not None:
             self.estimator.reset(ids, 0.0)
-        wp.launch(horizontal_distance, dim=self.num_envs, inputs=[self.state.body_p, self._wp["target"]],
-                  outputs=[self._wp["d_xy_prev"]], device=self.sim.device)
+        wp.launch(
+            horizontal_distance,
+            dim=self.num_envs,
+            inputs=[self.state.body_p, self._wp["target"]],
+            outputs=[self._wp["d_xy_prev"]],
+            device=self.sim.device,
+        )
 
     def set_targets(self, target) -> None:
         """Overwrite every environment's target (N, 3) or (3,) [m] (play, evaluation)."""
         self.target[:] = torch.as_tensor(target, dtype=torch.float32, device=self.device)
-        wp.launch(horizontal_distance, dim=self.num_envs, inputs=[self.state.body_p, self._wp["target"]],
-                  outputs=[self._wp["d_xy_prev"]], device=self.sim.device)
+        wp.launch(
+            horizontal_distance,
+            dim=self.num_envs,
+            inputs=[self.state.body_p, self._wp["target"]],
+            outputs=[self._wp["d_xy_prev"]],
+            device=self.sim.device,
+        )
 
 
 class _BatchedStages:
@@ -509,8 +592,13 @@ class _BatchedStages:
     def delayed_command(self, u_target):
         e = self.env
         e._u_target.copy_(u_target)
-        wp.launch(delayed_command, dim=e.num_envs, inputs=[e.state.motor_hist, e.sim.actuation.motor_delay,
-                                                           e.control.u_target], outputs=[e._pwm], device=e.sim.device)
+        wp.launch(
+            delayed_command,
+            dim=e.num_envs,
+            inputs=[e.state.motor_hist, e.sim.actuation.motor_delay, e.control.u_target],
+            outputs=[e._pwm],
+            device=e.sim.device,
+        )
         return e.power_input
 
     def estimate_power(self, pwm):
@@ -573,10 +661,16 @@ class RolloutStats:
         rate = (self.terms / (n * dt)).tolist()
         out = {f"reward_per_s/{k}": r for k, r in zip(self.term_names, rate)}
         ended = float(self.falls + self.time_outs)
-        out.update({"reward_per_s": float(sum(rate)), "power_hat_W": float(self.power / n),
-                    "thrust_ratio": float(self.thrust / n), "stance_fraction": float(self.contact / n),
-                    "falls_per_s": float(self.falls / (n * dt)),
-                    "time_out_fraction": float(self.time_outs) / ended if ended else float("nan")})
+        out.update(
+            {
+                "reward_per_s": float(sum(rate)),
+                "power_hat_W": float(self.power / n),
+                "thrust_ratio": float(self.thrust / n),
+                "stance_fraction": float(self.contact / n),
+                "falls_per_s": float(self.falls / (n * dt)),
+                "time_out_fraction": float(self.time_outs) / ended if ended else float("nan"),
+            }
+        )
         self.clear()
         return out
 
@@ -586,5 +680,6 @@ def _quat_from_euler_xyzw(roll: torch.Tensor, pitch: torch.Tensor, yaw: torch.Te
     cr, sr = torch.cos(roll / 2), torch.sin(roll / 2)
     cp, sp = torch.cos(pitch / 2), torch.sin(pitch / 2)
     cy, sy = torch.cos(yaw / 2), torch.sin(yaw / 2)
-    return torch.stack([sr * cp * cy - cr * sp * sy, cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy,
-                        cr * cp * cy + sr * sp * sy], 1)
+    return torch.stack(
+        [sr * cp * cy - cr * sp * sy, cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy, cr * cp * cy + sr * sp * sy], 1
+    )

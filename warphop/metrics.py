@@ -14,9 +14,23 @@ import numpy as np
 from warphop.task import TERMINATION, cycle_energy
 
 __all__ = [
-    "ground_contacts", "touchdowns", "contact_touchdowns", "touchdown_speeds", "stance_intervals", "apexes", "fell",
-    "cycle_boundaries", "cycle_means", "energy_per_hop", "thrust_ratio", "landing_errors", "steady_excursion",
-    "SustainedCriterion", "sustained_hopping", "hop_summary", "summarize_batch",
+    "ground_contacts",
+    "touchdowns",
+    "contact_touchdowns",
+    "touchdown_speeds",
+    "stance_intervals",
+    "apexes",
+    "fell",
+    "cycle_boundaries",
+    "cycle_means",
+    "energy_per_hop",
+    "thrust_ratio",
+    "landing_errors",
+    "steady_excursion",
+    "SustainedCriterion",
+    "sustained_hopping",
+    "hop_summary",
+    "summarize_batch",
 ]
 
 
@@ -38,8 +52,13 @@ def contact_touchdowns(vz_contact: np.ndarray) -> np.ndarray:
     return np.nonzero(~f[:-1] & f[1:])[0] + 1
 
 
-def touchdown_speeds(v_z: np.ndarray, foot_z: np.ndarray, accel: float | np.ndarray = -9.81,
-                     tol: float = 1e-4, vz_contact: np.ndarray | None = None) -> np.ndarray:
+def touchdown_speeds(
+    v_z: np.ndarray,
+    foot_z: np.ndarray,
+    accel: float | np.ndarray = -9.81,
+    tol: float = 1e-4,
+    vz_contact: np.ndarray | None = None,
+) -> np.ndarray:
     """Vertical speed at each touchdown [m/s] (positive numbers).
 
     With ``vz_contact`` (the record's COM vertical velocity at the first foot-contact substep of
@@ -112,7 +131,7 @@ def apexes(t: np.ndarray, z: np.ndarray, contact: np.ndarray) -> list[tuple[floa
         while j + 1 < n and not c[j + 1]:
             j += 1
         if seen_contact:
-            m = k + int(np.argmax(z[k:j + 1]))
+            m = k + int(np.argmax(z[k : j + 1]))
             closed = j + 1 < n
             if closed or (m < j):
                 if 0 < m < n - 1:
@@ -127,8 +146,9 @@ def apexes(t: np.ndarray, z: np.ndarray, contact: np.ndarray) -> list[tuple[floa
     return out
 
 
-def fell(z: np.ndarray, quat_wxyz: np.ndarray, z_min: float = TERMINATION.z_min,
-         tilt_max: float = TERMINATION.tilt_max) -> int | None:
+def fell(
+    z: np.ndarray, quat_wxyz: np.ndarray, z_min: float = TERMINATION.z_min, tilt_max: float = TERMINATION.tilt_max
+) -> int | None:
     """First sample index where the task's termination rule fires (``warphop.task.TERMINATION``:
     z < 0.05 m or q_x^2 + q_y^2 > 0.5, paper Table III), or None."""
     q = np.asarray(quat_wxyz)
@@ -149,7 +169,7 @@ def cycle_boundaries(z: np.ndarray, contact: np.ndarray) -> np.ndarray:
     for s in starts:
         later = ends[ends > s]
         if len(later):
-            out.append(s + int(np.argmin(z[s:later[0]])))
+            out.append(s + int(np.argmin(z[s : later[0]])))
     return np.asarray(out, dtype=np.int64)
 
 
@@ -207,8 +227,7 @@ class SustainedCriterion:
     """Every counted apex within this distance of the commanded height [m]."""
 
 
-def sustained_hopping(t, z, contact, quat_wxyz, target_z: float,
-                      crit: SustainedCriterion | None = None) -> tuple[bool, str]:
+def sustained_hopping(t, z, contact, quat_wxyz, target_z: float, crit: SustainedCriterion | None = None) -> tuple[bool, str]:
     """(passed, reason): the whole record without a fall, with repeated apexes (no gap longer than
     ``max_gap`` from ``t_start`` to the end) each within ``apex_tol`` of ``target_z``."""
     crit = crit or SustainedCriterion()
@@ -244,7 +263,9 @@ def hop_summary(arrays: dict, env: int, mass: float, g: float, crit: SustainedCr
     b = cycle_boundaries(z, c)
     b = b[t[b] >= crit.t_start] if len(b) else b
     out = {
-        "sustained": ok, "reason": why, "target_z": float(tgt[2]),
+        "sustained": ok,
+        "reason": why,
+        "target_z": float(tgt[2]),
         "apex_count": int(len(ap)),
         "apex_mean": float(ap.mean()) if len(ap) else float("nan"),
         "apex_std": float(ap.std()) if len(ap) else float("nan"),
@@ -260,8 +281,9 @@ def hop_summary(arrays: dict, env: int, mass: float, g: float, crit: SustainedCr
         out["cycle_power_mean"] = float(cyc.mean()) if len(cyc) else float(P[t >= crit.t_start].mean())
         out["power_mean"] = float(P[t >= crit.t_start].mean())
         out["energy_per_hop"] = cycle_energy(P, b, float(t[1] - t[0]))[0] if len(t) > 1 else float("nan")
-    out["cycle_thrust_ratio_mean"] = (float(cycle_means(thrust_ratio(arrays["thrust"][:, env], mass, g), b).mean())
-                                      if len(b) > 1 else float("nan"))
+    out["cycle_thrust_ratio_mean"] = (
+        float(cycle_means(thrust_ratio(arrays["thrust"][:, env], mass, g), b).mean()) if len(b) > 1 else float("nan")
+    )
     le = landing_errors(p, c, tgt)
     out["landing_error_mean"] = float(le.mean()) if len(le) else float("nan")
     out["landings"] = int(len(le))
@@ -291,8 +313,13 @@ def summarize_batch(arrays: dict, mass: float, g: float, crit: SustainedCriterio
     by_h: dict = {}
     for r in per:
         by_h.setdefault(f"{r['target_z']:.2f}", []).append(r)
-    agg["per_target"] = {h: {"n": len(rs), "sustained_fraction": float(np.mean([r["sustained"] for r in rs])),
-                             "apex_mean": _nanmean([r["apex_mean"] for r in rs]),
-                             "apex_error_mean": _nanmean([r["apex_error_mean"] for r in rs])}
-                         for h, rs in sorted(by_h.items())}
+    agg["per_target"] = {
+        h: {
+            "n": len(rs),
+            "sustained_fraction": float(np.mean([r["sustained"] for r in rs])),
+            "apex_mean": _nanmean([r["apex_mean"] for r in rs]),
+            "apex_error_mean": _nanmean([r["apex_error_mean"] for r in rs]),
+        }
+        for h, rs in sorted(by_h.items())
+    }
     return {"summary": agg, "envs": per}

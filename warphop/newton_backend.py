@@ -225,8 +225,9 @@ class NewtonSimulator:
         for s in range(robot.shape_count):
             robot.shape_material_ke[s] = cfg.contact_ke
             # the pair's kd is the mean of the shape's and the ground's (contact_kd)
-            robot.shape_material_kd[s] = (cfg.contact_kd if robot.shape_body[s] == 1
-                                          else 2.0 * cfg.body_contact_kd - cfg.contact_kd)
+            robot.shape_material_kd[s] = (
+                cfg.contact_kd if robot.shape_body[s] == 1 else 2.0 * cfg.body_contact_kd - cfg.contact_kd
+            )
             robot.shape_material_kf[s] = cfg.contact_kf
         for j in range(robot.joint_dof_count):
             robot.joint_limit_ke[j] = cfg.limit_ke if robot.joint_limit_ke[j] > 0 else 0.0
@@ -241,8 +242,9 @@ class NewtonSimulator:
         ground.add_usd(asset.path, ignore_paths=[self._robot_path()])
         planes = [s for s in range(ground.shape_count) if ground.shape_body[s] == -1]
         if len(planes) != 1:
-            raise RuntimeError(f"{asset.path}: expected the USD ground plane to import as one static shape, "
-                               f"got {ground.shape_count} shapes")
+            raise RuntimeError(
+                f"{asset.path}: expected the USD ground plane to import as one static shape, " f"got {ground.shape_count} shapes"
+            )
         g = planes[0]
         ground.shape_material_ke[g] = cfg.contact_ke
         ground.shape_material_kd[g] = cfg.contact_kd
@@ -261,8 +263,10 @@ class NewtonSimulator:
             self.solver = newton.solvers.SolverFeatherstone(self.model, angular_damping=cfg.angular_damping)
         else:
             self.solver = newton.solvers.SolverSemiImplicit(
-                self.model, angular_damping=cfg.angular_damping,
-                joint_attach_ke=cfg.joint_attach_ke, joint_attach_kd=cfg.joint_attach_kd,
+                self.model,
+                angular_damping=cfg.angular_damping,
+                joint_attach_ke=cfg.joint_attach_ke,
+                joint_attach_kd=cfg.joint_attach_kd,
             )
         self.pipeline = newton.CollisionPipeline(self.model)
         self.contacts = self.pipeline.contacts()
@@ -290,8 +294,7 @@ class NewtonSimulator:
         from pxr import Usd, UsdGeom, UsdPhysics
 
         stage = Usd.Stage.Open(self.asset.path)
-        planes = [str(p.GetPath()) for p in stage.Traverse()
-                  if p.HasAPI(UsdPhysics.CollisionAPI) and p.IsA(UsdGeom.Plane)]
+        planes = [str(p.GetPath()) for p in stage.Traverse() if p.HasAPI(UsdPhysics.CollisionAPI) and p.IsA(UsdGeom.Plane)]
         if not planes:
             raise RuntimeError(f"{self.asset.path}: no collision Plane (ground) in the USD")
         return planes
@@ -302,8 +305,7 @@ class NewtonSimulator:
         bm = res["path_body_map"]
         problems = []
         if a.body_prim not in bm or a.leg_prim not in bm:
-            raise RuntimeError(f"{a.path}: Newton's add_usd did not import {a.body_prim} and {a.leg_prim} "
-                               f"(got {sorted(bm)})")
+            raise RuntimeError(f"{a.path}: Newton's add_usd did not import {a.body_prim} and {a.leg_prim} " f"(got {sorted(bm)})")
         if bm[a.body_prim] != 0 or bm[a.leg_prim] != 1 or robot.body_count != 2:
             raise RuntimeError(f"{a.path}: expected bodies (body, leg) = (0, 1), got {bm}")
 
@@ -324,8 +326,7 @@ class NewtonSimulator:
         else:
             k = 6  # the prismatic dof after the 6 free dofs
             close("joint axis", list(robot.joint_axis[k]), (0.0, 0.0, 1.0))
-            close("joint limits", (robot.joint_limit_lower[k], robot.joint_limit_upper[k]),
-                  (a.joint_lower, a.joint_upper))
+            close("joint limits", (robot.joint_limit_lower[k], robot.joint_limit_upper[k]), (a.joint_lower, a.joint_upper))
             close("spring k_s", robot.joint_target_ke[k], a.spring_stiffness)
             close("spring d_s", robot.joint_target_kd[k], a.spring_damping)
         body_pts = []
@@ -335,9 +336,13 @@ class NewtonSimulator:
             tf = robot.shape_transform[s]
             c = np.asarray(tf.p, np.float64)
             x, y, z, w = (float(v) for v in tf.q)
-            rot = np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-                            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-                            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
+            rot = np.array(
+                [
+                    [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+                    [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+                    [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+                ]
+            )
             sc = np.asarray(robot.shape_scale[s], np.float64)
             if int(robot.shape_type[s]) == int(newton.GeoType.BOX):
                 for corner in np.array(np.meshgrid([-1, 1], [-1, 1], [-1, 1], indexing="ij")).reshape(3, -1).T:
@@ -351,8 +356,12 @@ class NewtonSimulator:
             if len(body_pts) != len(a.body_collision_points):
                 problems.append(f"body contact points: newton {len(body_pts)} vs warphop {len(a.body_collision_points)}")
             else:
-                close("body contact points", sorted(np.round(body_pts, 9).tolist()),
-                      sorted(np.round(np.asarray(a.body_collision_points, np.float64), 9).tolist()), 1e-6)
+                close(
+                    "body contact points",
+                    sorted(np.round(body_pts, 9).tolist()),
+                    sorted(np.round(np.asarray(a.body_collision_points, np.float64), 9).tolist()),
+                    1e-6,
+                )
         feet = [s for s in range(robot.shape_count) if robot.shape_body[s] == 1]
         if len(feet) != 1:
             problems.append(f"expected one collision shape on the leg, got {len(feet)}")
@@ -390,11 +399,18 @@ class NewtonSimulator:
         d = self.device
         ns = state.sim_state
         wp.launch(
-            newton_coupling.reset_free_joints, dim=n,
-            inputs=[wp.array(pos, dtype=wp.vec3, device=d), wp.array(vel, dtype=wp.vec3, device=d),
-                    wp.array(q, dtype=wp.quat, device=d), wp.array(om, dtype=wp.vec3, device=d),
-                    self.coords_per_env, self.dofs_per_env],
-            outputs=[ns.joint_q, ns.joint_qd], device=d,
+            newton_coupling.reset_free_joints,
+            dim=n,
+            inputs=[
+                wp.array(pos, dtype=wp.vec3, device=d),
+                wp.array(vel, dtype=wp.vec3, device=d),
+                wp.array(q, dtype=wp.quat, device=d),
+                wp.array(om, dtype=wp.vec3, device=d),
+                self.coords_per_env,
+                self.dofs_per_env,
+            ],
+            outputs=[ns.joint_q, ns.joint_qd],
+            device=d,
         )
         newton.eval_fk(self.model, ns.joint_q, ns.joint_qd, ns)
         ns.clear_forces()
@@ -409,16 +425,33 @@ class NewtonSimulator:
         a = self.asset
         ns = state.sim_state
         wp.launch(
-            newton_coupling.read_state, dim=self.num_envs,
-            inputs=[ns.body_q, ns.body_qd, self.model.body_com, self.bodies_per_env, -a.foot_offset,
-                    wp.vec3(*a.foot_center), a.foot_radius, a.contact_threshold],
-            outputs=[state.body_p, state.body_v, state.body_q, state.body_w, state.leg_q, state.leg_qd,
-                     state.foot_p, state.contact, state.ground],
+            newton_coupling.read_state,
+            dim=self.num_envs,
+            inputs=[
+                ns.body_q,
+                ns.body_qd,
+                self.model.body_com,
+                self.bodies_per_env,
+                -a.foot_offset,
+                wp.vec3(*a.foot_center),
+                a.foot_radius,
+                a.contact_threshold,
+            ],
+            outputs=[
+                state.body_p,
+                state.body_v,
+                state.body_q,
+                state.body_w,
+                state.leg_q,
+                state.leg_qd,
+                state.foot_p,
+                state.contact,
+                state.ground,
+            ],
             device=self.device,
         )
 
-    def step(self, state_in: NewtonState, state_out: NewtonState, control: Control,
-             dt: float | None = None) -> None:
+    def step(self, state_in: NewtonState, state_out: NewtonState, control: Control, dt: float | None = None) -> None:
         """Advance one control step (``asset.control_dt``) with ``substeps`` Newton steps."""
         if dt is not None and not math.isclose(dt, self.dt, rel_tol=1e-9):
             raise ValueError(f"dt is fixed by the asset's warphop:controlDt = {self.dt} s, got {dt}")
@@ -426,9 +459,19 @@ class NewtonSimulator:
             raise ValueError("step needs distinct state_in and state_out")
         d = self.device
         wp.launch(
-            newton_coupling.motor_chain_wrench, dim=self.num_envs,
-            inputs=[self._params, control.u_target, 1.0 if control.rotors_on else 0.0, self.motor_tau,
-                    self.motor_delay, self.eff_force, self.eff_torque, state_in.motor_u, state_in.motor_hist],
+            newton_coupling.motor_chain_wrench,
+            dim=self.num_envs,
+            inputs=[
+                self._params,
+                control.u_target,
+                1.0 if control.rotors_on else 0.0,
+                self.motor_tau,
+                self.motor_delay,
+                self.eff_force,
+                self.eff_torque,
+                state_in.motor_u,
+                state_in.motor_hist,
+            ],
             outputs=[state_out.motor_u, state_out.motor_hist, state_out.rotor_thrust, self._wrench],
             device=d,
         )
@@ -439,8 +482,13 @@ class NewtonSimulator:
             dst = state_out.sim_state if k == S - 1 else self._scratch[k % 2]
             if per_substep or k == 0:
                 self.pipeline.collide(src, self.contacts)
-            wp.launch(newton_coupling.apply_rotor_wrench, dim=self.num_envs,
-                      inputs=[self._wrench, src.body_q, self.bodies_per_env], outputs=[src.body_f], device=d)
+            wp.launch(
+                newton_coupling.apply_rotor_wrench,
+                dim=self.num_envs,
+                inputs=[self._wrench, src.body_q, self.bodies_per_env],
+                outputs=[src.body_f],
+                device=d,
+            )
             self.solver.step(src, dst, self._newton_control, self.contacts, self.sim_dt)
             src = dst
         # the output state carries no stale applied force
@@ -452,8 +500,14 @@ class NewtonSimulator:
 # benchmark
 
 
-def bench_newton(num_envs: int, control_steps: int, substeps: int, solver: str = "featherstone",
-                 device: str | None = "cpu", config: NewtonConfig | None = None) -> dict:
+def bench_newton(
+    num_envs: int,
+    control_steps: int,
+    substeps: int,
+    solver: str = "featherstone",
+    device: str | None = "cpu",
+    config: NewtonConfig | None = None,
+) -> dict:
     """Throughput of the Newton backend on a hopping-like workload.
 
     Environments are dropped from COM heights spread evenly over 0.8-1.5 m with the rotors on at a

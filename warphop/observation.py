@@ -47,15 +47,19 @@ def privileged_layout(history_len: int) -> dict[str, tuple[int, int, str]]:
     return out
 
 
-def observe(body_p, body_v, body_q, body_w, leg_q, leg_qd, contact, target, action_hist, out,
-            noise_std: float = 0.0, seed: int = 0) -> wp.array:
+def observe(
+    body_p, body_v, body_q, body_w, leg_q, leg_qd, contact, target, action_hist, out, noise_std: float = 0.0, seed: int = 0
+) -> wp.array:
     """Fill ``out`` (N, 37) float32; see :func:`warphop.kernels.observation.compose_observation`.
 
     ``action_hist`` is a (N, 20) float32 Warp array (or a torch tensor viewed with
     ``wp.from_torch``). Returns ``out``.
     """
-    wp.launch(compose_observation, dim=out.shape[0],
-              inputs=[body_p, body_v, body_q, body_w, leg_q, leg_qd, contact, target, action_hist,
-                      float(noise_std), int(seed)],
-              outputs=[out], device=out.device)
+    wp.launch(
+        compose_observation,
+        dim=out.shape[0],
+        inputs=[body_p, body_v, body_q, body_w, leg_q, leg_qd, contact, target, action_hist, float(noise_std), int(seed)],
+        outputs=[out],
+        device=out.device,
+    )
     return out

@@ -20,6 +20,6 @@ class Adam:
         self.k += 1
         self.m = self.b1 * self.m + (1 - self.b1) * grad
         self.v = self.b2 * self.v + (1 - self.b2) * grad * grad
-        mh = self.m / (1 - self.b1 ** self.k)
-        vh = self.v / (1 - self.b2 ** self.k)
+        mh = self.m / (1 - self.b1**self.k)
+        vh = self.v / (1 - self.b2**self.k)
         return -self.lr * mh / (np.sqrt(vh) + self.eps)

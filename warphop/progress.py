@@ -61,8 +61,15 @@ class Progress:
         self._bar = None
         tqdm = _tqdm() if use_tqdm is not False else None
         if self.enabled and tqdm is not None:
-            self._bar = tqdm(total=self.total, desc=label, unit=f" {unit}", file=sys.stderr, leave=True,
-                             dynamic_ncols=True, mininterval=_MIN_REDRAW_S)
+            self._bar = tqdm(
+                total=self.total,
+                desc=label,
+                unit=f" {unit}",
+                file=sys.stderr,
+                leave=True,
+                dynamic_ncols=True,
+                mininterval=_MIN_REDRAW_S,
+            )
 
     def __enter__(self) -> "Progress":
         return self

@@ -31,8 +31,17 @@ import subprocess
 import sys
 import time
 
-__all__ = ["EXPERIMENTS", "RULES", "Rule", "add_subcommands", "find_root", "rule_for", "run_experiments",
-           "write_report", "verdict"]
+__all__ = [
+    "EXPERIMENTS",
+    "RULES",
+    "Rule",
+    "add_subcommands",
+    "find_root",
+    "rule_for",
+    "run_experiments",
+    "write_report",
+    "verdict",
+]
 
 logger = logging.getLogger(__name__)
 
@@ -49,20 +58,38 @@ def find_root() -> pathlib.Path:
 # (name = script = result folder, paper reference, title, figures, sweep?); a name's number is one
 # below the paper's figure number (docs/paper_map.md)
 EXPERIMENTS = [
-    ("fig2_power_cycles", "Fig. 3", "Electrical power and thrust over consecutive 1.2 m cycles",
-     ["fig2_power_cycles.png"], False),
-    ("fig3_descent_velocity", "Fig. 4", "Descent velocity from apex to maximum compression",
-     ["fig3_descent_velocity.png"], False),
+    (
+        "fig2_power_cycles",
+        "Fig. 3",
+        "Electrical power and thrust over consecutive 1.2 m cycles",
+        ["fig2_power_cycles.png"],
+        False,
+    ),
+    (
+        "fig3_descent_velocity",
+        "Fig. 4",
+        "Descent velocity from apex to maximum compression",
+        ["fig3_descent_velocity.png"],
+        False,
+    ),
     ("fig4_apex_tracking", "Fig. 5", "Commanded apex-height tracking", ["fig4_apex_tracking.png"], False),
-    ("fig5_landing", "Figs. 6, 7", "Target-centred landing accuracy", ["fig5_landing.png", "fig6_landing_error.png"],
-     False),
+    ("fig5_landing", "Figs. 6, 7", "Target-centred landing accuracy", ["fig5_landing.png", "fig6_landing_error.png"], False),
     ("fig7_endurance", "Fig. 8", "Endurance from full battery to physical failure", ["fig7_endurance.png"], False),
-    ("fig8_reward_ablation", "Fig. 9", "Reward-module ablation (Full, No Energy, No Efficiency), seeds 42-46",
-     ["fig8_reward_ablation.png"], True),
-    ("table4_power_proxy", "Table IV", "Estimator-level ablation: Power Proxy, seeds 42-46",
-     ["table4_power_proxy.png"], True),
-    ("fig9_estimator", "Fig. 10", "Power-estimator validation", ["fig9a_hopping.png", "fig9b_threshold.png",
-                                                                 "fig9c_heldout.png"], False),
+    (
+        "fig8_reward_ablation",
+        "Fig. 9",
+        "Reward-module ablation (Full, No Energy, No Efficiency), seeds 42-46",
+        ["fig8_reward_ablation.png"],
+        True,
+    ),
+    ("table4_power_proxy", "Table IV", "Estimator-level ablation: Power Proxy, seeds 42-46", ["table4_power_proxy.png"], True),
+    (
+        "fig9_estimator",
+        "Fig. 10",
+        "Power-estimator validation",
+        ["fig9a_hopping.png", "fig9b_threshold.png", "fig9c_heldout.png"],
+        False,
+    ),
     ("headline_compare", "(warphop)", "PPO vs hand-tuned vs gradient-tuned PID", ["compare.png"], False),
 ]
 NAMES = [e[0] for e in EXPERIMENTS]
@@ -74,8 +101,7 @@ def _first(x):
     return x
 
 
-def verdict(paper, ours, tol: float | None = None, bound: str | None = None, rel: float = 0.10,
-            calibrated: bool = False) -> str:
+def verdict(paper, ours, tol: float | None = None, bound: str | None = None, rel: float = 0.10, calibrated: bool = False) -> str:
     """Verdict of one comparison row from the (first) values.
 
     ``calibrated``: "calibrated" whatever the values (the simulated value restates a calibration
@@ -141,47 +167,104 @@ class Rule:
         return "equal"
 
 
-_REL = Rule("rel", 0.10, "default: no finer scale for this quantity (the paper gives single values or a "
-                         "cycle-to-cycle SD; agrees within 10 %, close within 30 %)")
-_APEX = Rule("abs", 0.025, "0.025 m: the SD of the paper's apexes at one commanded height (0.021-0.028 m, "
-                           "Fig. 5); a smaller difference lies inside the scatter of a single apex")
+_REL = Rule(
+    "rel",
+    0.10,
+    "default: no finer scale for this quantity (the paper gives single values or a "
+    "cycle-to-cycle SD; agrees within 10 %, close within 30 %)",
+)
+_APEX = Rule(
+    "abs",
+    0.025,
+    "0.025 m: the SD of the paper's apexes at one commanded height (0.021-0.028 m, "
+    "Fig. 5); a smaller difference lies inside the scatter of a single apex",
+)
 PAPER_PID_HOP_W = 16.26  # the paper's PID cycle power at 1.2 m (Fig. 3), which sized the battery
-_CAP = ("the battery capacity, 3.1 Wh, is the paper's PID-hop cycle power times its endurance "
-        "(16.26 W x 11.49 min = 3.11 Wh, Fig. 3 and Fig. 8)")
-_HOVER = ("the plant is calibrated to draw 50 W at hover (u = 0.669) and, with the 3.1 Wh battery, to drain "
-          "in a few minutes of PID hover (paper 3.58 min; docs/power.md)")
+_CAP = (
+    "the battery capacity, 3.1 Wh, is the paper's PID-hop cycle power times its endurance "
+    "(16.26 W x 11.49 min = 3.11 Wh, Fig. 3 and Fig. 8)"
+)
+_HOVER = (
+    "the plant is calibrated to draw 50 W at hover (u = 0.669) and, with the 3.1 Wh battery, to drain "
+    "in a few minutes of PID hover (paper 3.58 min; docs/power.md)"
+)
 
 # (experiment, quantity prefix, rule): the first rule whose prefix starts the row's quantity applies.
 # Every row of the shipped results is covered (tests/test_report.py); a row no rule names falls back
 # to the tolerance its experiment wrote (``tol``/``bound``), else to the 10 % default.
 RULES: list[tuple[str, str, Rule]] = [
     ("fig2_power_cycles", "", _REL),
-    ("fig3_descent_velocity", "PPO touchdown v_z", Rule("abs", 0.3, "0.3 m/s: g x 30 ms, the change of v_z over "
-     "three 10 ms samples at touchdown, where the simulation (COM velocity at the first contact substep) and "
-     "the paper (Vicon-differentiated velocity near contact) read it differently")),
+    (
+        "fig3_descent_velocity",
+        "PPO touchdown v_z",
+        Rule(
+            "abs",
+            0.3,
+            "0.3 m/s: g x 30 ms, the change of v_z over "
+            "three 10 ms samples at touchdown, where the simulation (COM velocity at the first contact substep) and "
+            "the paper (Vicon-differentiated velocity near contact) read it differently",
+        ),
+    ),
     ("fig3_descent_velocity", "PID touchdown v_z", Rule("abs", 0.3, "as PPO touchdown v_z")),
     ("fig3_descent_velocity", "touchdown kinetic-energy ratio", _REL),
     ("fig4_apex_tracking", "PPO apex at ", _APEX),
-    ("fig4_apex_tracking", "PPO max |mean apex error|", Rule("upper", None, "the paper's number is a bound "
-     "(every height within 0.055 m): agrees at or below it, close up to 1.3 times it")),
-    ("fig5_landing", "PID median landing error", Rule("abs", 0.03, "a choice: 0.03 m; the paper's medians "
-     "(Fig. 7) span 0.05-0.25 m over heights and controllers and come without an uncertainty")),
+    (
+        "fig4_apex_tracking",
+        "PPO max |mean apex error|",
+        Rule(
+            "upper",
+            None,
+            "the paper's number is a bound " "(every height within 0.055 m): agrees at or below it, close up to 1.3 times it",
+        ),
+    ),
+    (
+        "fig5_landing",
+        "PID median landing error",
+        Rule(
+            "abs",
+            0.03,
+            "a choice: 0.03 m; the paper's medians "
+            "(Fig. 7) span 0.05-0.25 m over heights and controllers and come without an uncertainty",
+        ),
+    ),
     ("fig5_landing", "PPO median landing error", Rule("abs", 0.03, "as PID median landing error")),
-    ("fig5_landing", "PID largest landing error", Rule("abs", 0.1, "a choice: the paper's 'errors up to 0.40 m' "
-     "is a rounded phrase")),
-    ("fig7_endurance", "pid-hop endurance", Rule("calibrated", None, _CAP + ": with the paper's PID power the "
-     "simulated endurance would equal the paper's by construction, so the row restates Fig. 3's PID power")),
+    (
+        "fig5_landing",
+        "PID largest landing error",
+        Rule("abs", 0.1, "a choice: the paper's 'errors up to 0.40 m' " "is a rounded phrase"),
+    ),
+    (
+        "fig7_endurance",
+        "pid-hop endurance",
+        Rule(
+            "calibrated",
+            None,
+            _CAP + ": with the paper's PID power the "
+            "simulated endurance would equal the paper's by construction, so the row restates Fig. 3's PID power",
+        ),
+    ),
     ("fig7_endurance", "pid-hover endurance", Rule("calibrated", None, _HOVER)),
     ("fig7_endurance", "ppo-hop endurance", _REL),
-    ("fig7_endurance", "ppo-hop end voltage", Rule("abs", 0.15, "a choice: 0.15 V; the paper's end voltages "
-     "come from single hardware runs ended by a fall")),
+    (
+        "fig7_endurance",
+        "ppo-hop end voltage",
+        Rule("abs", 0.15, "a choice: 0.15 V; the paper's end voltages " "come from single hardware runs ended by a fall"),
+    ),
     ("fig7_endurance", "pid-hop end voltage", Rule("abs", 0.15, "as ppo-hop end voltage")),
     ("fig7_endurance", "pid-hover end voltage", Rule("abs", 0.15, "as ppo-hop end voltage")),
     ("fig7_endurance", "endurance ratio", _REL),
     ("fig8_reward_ablation", "Full median", _REL),
     ("fig8_reward_ablation", "No Energy median", _REL),
-    ("fig8_reward_ablation", "No Efficiency median", Rule("abs", 0.01, "0.01 m: the paper's 0.00356 m is a "
-     "hover, where a relative tolerance means nothing; 0.01 m still separates a hover from a hop")),
+    (
+        "fig8_reward_ablation",
+        "No Efficiency median",
+        Rule(
+            "abs",
+            0.01,
+            "0.01 m: the paper's 0.00356 m is a "
+            "hover, where a relative tolerance means nothing; 0.01 m still separates a hover from a hop",
+        ),
+    ),
     ("table4_power_proxy", "Full: sustained", Rule("equal", None, "counts of seeds: agree only when equal")),
     ("table4_power_proxy", "Power Proxy: sustained", Rule("equal", None, "counts of seeds: agree only when equal")),
     ("table4_power_proxy", "Full: mean seed-level median apex", _APEX),
@@ -242,8 +325,17 @@ def _fmt(x, unit: str = "") -> str:
     return str(x)
 
 
-def run_experiments(names, root: pathlib.Path, results_dir: pathlib.Path, test: bool, policy: str | None,
-                    address: str | None, runs_dir: str | None, extra: dict | None = None, progress: bool = True) -> dict:
+def run_experiments(
+    names,
+    root: pathlib.Path,
+    results_dir: pathlib.Path,
+    test: bool,
+    policy: str | None,
+    address: str | None,
+    runs_dir: str | None,
+    extra: dict | None = None,
+    progress: bool = True,
+) -> dict:
     """Run each experiment script as its own process (the command in the report is the one that ran);
     returns {name: (returncode, wall seconds)}."""
     status = {}
@@ -310,12 +402,18 @@ class Verdicts:
         if v == "calibrated":
             return "is calibrated (no prediction)"
         if rule.kind == "upper":
-            return {"agrees": "is within the paper's bound", "close": "exceeds the paper's bound by at most 30 %",
-                    "differs": "exceeds the paper's bound by more than 30 %"}.get(v, v)
+            return {
+                "agrees": "is within the paper's bound",
+                "close": "exceeds the paper's bound by at most 30 %",
+                "differs": "exceeds the paper's bound by more than 30 %",
+            }.get(v, v)
         if rule.kind == "equal":
             return {"agrees": "equals the paper's", "differs": "differs from the paper's"}.get(v, v)
-        return {"agrees": f"agrees within {tol}", "close": f"is close (outside {tol}, within three times it)",
-                "differs": f"differs (by more than three times {tol})"}.get(v, v)
+        return {
+            "agrees": f"agrees within {tol}",
+            "close": f"is close (outside {tol}, within three times it)",
+            "differs": f"differs (by more than three times {tol})",
+        }.get(v, v)
 
 
 def explain(root: pathlib.Path, name: str, result: dict) -> list[str]:
@@ -340,25 +438,35 @@ def _deployment_section(root: pathlib.Path, rel) -> list[str]:
     if not p.is_file():
         return []
     d = json.loads(p.read_text())
-    lines = ["## Deployment in simulation (paper §II-M): controllers on truth vs on estimated state", "",
-             "Command: `python experiments/estimated_vs_truth.py --controller scripted,pid,onnx --estimators auto,eskf "
-             f"--out-dir docs/figures/deployment` (docs/deployment.md, §7; its committed output `{rel(p)}`). "
-             f"Protocol: {json.dumps(d.get('protocol', {}))}.", "",
-             "| controller | state | estimator | sustained | apex mean [m] | apex error [m] | power [W] | "
-             "position RMS [mm] | attitude RMS [deg] | safety trips |",
-             "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+    lines = [
+        "## Deployment in simulation (paper §II-M): controllers on truth vs on estimated state",
+        "",
+        "Command: `python experiments/estimated_vs_truth.py --controller scripted,pid,onnx --estimators auto,eskf "
+        f"--out-dir docs/figures/deployment` (docs/deployment.md, §7; its committed output `{rel(p)}`). "
+        f"Protocol: {json.dumps(d.get('protocol', {}))}.",
+        "",
+        "| controller | state | estimator | sustained | apex mean [m] | apex error [m] | power [W] | "
+        "position RMS [mm] | attitude RMS [deg] | safety trips |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+    ]
     for r in d.get("rows", []):
         pos = r.get("pos_rms_m")
-        lines.append(f"| {r['controller']} | {r['state']} | {r.get('estimator') or '-'} | {_fmt(r['sustained_fraction'])} | "
-                     f"{_fmt(r.get('apex_mean_m'))} | {_fmt(r.get('apex_error_mean_m'))} | {_fmt(r.get('power_mean_W'))} | "
-                     f"{_fmt(None if pos is None else 1e3 * pos)} | {_fmt(r.get('att_rms_deg'))} | "
-                     f"{r.get('safety_trips', '-')} |")
+        lines.append(
+            f"| {r['controller']} | {r['state']} | {r.get('estimator') or '-'} | {_fmt(r['sustained_fraction'])} | "
+            f"{_fmt(r.get('apex_mean_m'))} | {_fmt(r.get('apex_error_mean_m'))} | {_fmt(r.get('power_mean_W'))} | "
+            f"{_fmt(None if pos is None else 1e3 * pos)} | {_fmt(r.get('att_rms_deg'))} | "
+            f"{r.get('safety_trips', '-')} |"
+        )
     lines.append("")
     for k, v in d.get("skipped", {}).items():
         lines.append(f"* Skipped {k}: {v}")
     lines += [f"* {x}" for x in explain(root, "estimated_vs_truth", d)]
-    lines += ["* The paper gives no numbers for this (it describes the deployment stack), so these rows have no "
-              "verdict.", "", f"![]({rel(p.with_suffix('.png'))})", ""]
+    lines += [
+        "* The paper gives no numbers for this (it describes the deployment stack), so these rows have no " "verdict.",
+        "",
+        f"![]({rel(p.with_suffix('.png'))})",
+        "",
+    ]
     return lines
 
 
@@ -369,20 +477,30 @@ def _calibration_lines(root: pathlib.Path) -> list[str]:
     c = json.loads(p.read_text())
     e = c.get("endurance", {})
     h = c.get("hover_u0.669", {})
-    return [f"Plant calibration (docs/figures/power/calibration.json, `warphop power calibrate`): hover at u = 0.669 "
-            f"draws {_fmt(h.get('power_w'))} W; the plant alone reaches the 3.0 V reference after "
-            f"{_fmt(e.get('thrust_holding_min'))} min of thrust-holding hover ({_fmt(e.get('fixed_u_min'))} min at fixed "
-            "duty); paper PID hover 3.58 min.", ""]
+    return [
+        f"Plant calibration (docs/figures/power/calibration.json, `warphop power calibrate`): hover at u = 0.669 "
+        f"draws {_fmt(h.get('power_w'))} W; the plant alone reaches the 3.0 V reference after "
+        f"{_fmt(e.get('thrust_holding_min'))} min of thrust-holding hover ({_fmt(e.get('fixed_u_min'))} min at fixed "
+        "duty); paper PID hover 3.58 min.",
+        "",
+    ]
 
 
 def _git_state(root: pathlib.Path, inputs) -> tuple[str, list[str]]:
     """(full commit hash of HEAD, or "?" outside a git checkout; those of ``inputs``, paths relative to
     ``root`` that the report read or ran, with uncommitted changes)."""
     try:
-        sha = subprocess.run(["git", "rev-parse", "HEAD"], cwd=str(root), capture_output=True, text=True,
-                             timeout=10).stdout.strip() or "?"
-        st = subprocess.run(["git", "status", "--porcelain", "--", *inputs], cwd=str(root),
-                            capture_output=True, text=True, timeout=30).stdout if sha != "?" else ""
+        sha = (
+            subprocess.run(["git", "rev-parse", "HEAD"], cwd=str(root), capture_output=True, text=True, timeout=10).stdout.strip()
+            or "?"
+        )
+        st = (
+            subprocess.run(
+                ["git", "status", "--porcelain", "--", *inputs], cwd=str(root), capture_output=True, text=True, timeout=30
+            ).stdout
+            if sha != "?"
+            else ""
+        )
     except Exception:  # no git
         return "?", []
     return sha, sorted({ln[3:].strip() for ln in st.splitlines() if ln.strip()})
@@ -413,10 +531,16 @@ def _rules_section(loaded: dict) -> list[str]:
             groups.setdefault(key, []).append(c["quantity"])
     if not groups:
         return []
-    L = ["## Verdict rules", "", "Tolerances are those of `warphop/report.py` (`RULES`), one per row.", "",
-         "| result | rows | tolerance | basis |", "| --- | --- | --- | --- |"]
+    L = [
+        "## Verdict rules",
+        "",
+        "Tolerances are those of `warphop/report.py` (`RULES`), one per row.",
+        "",
+        "| result | rows | tolerance | basis |",
+        "| --- | --- | --- | --- |",
+    ]
     per_ref: dict = {}
-    for (ref, _, _) in groups:
+    for ref, _, _ in groups:
         per_ref[ref] = per_ref.get(ref, 0) + 1
     for (ref, tol, basis), qs in groups.items():
         rows = "every row" if per_ref[ref] == 1 else "; ".join(qs)
@@ -424,8 +548,14 @@ def _rules_section(loaded: dict) -> list[str]:
     return L + [""]
 
 
-def write_report(results_dir: pathlib.Path, out_path: pathlib.Path, root: pathlib.Path, names=None,
-                 status: dict | None = None, command: str = "warphop report") -> dict:
+def write_report(
+    results_dir: pathlib.Path,
+    out_path: pathlib.Path,
+    root: pathlib.Path,
+    names=None,
+    status: dict | None = None,
+    command: str = "warphop report",
+) -> dict:
     """Write REPORT.md from the results in ``results_dir``; returns {name: result or None}."""
     out_path = pathlib.Path(out_path)
     base = out_path.resolve().parent
@@ -440,19 +570,26 @@ def write_report(results_dir: pathlib.Path, out_path: pathlib.Path, root: pathli
     loaded = {n: _load(results_dir, n) for n in names}
     sha, dirty = _git_state(root, _inputs(root, results_dir, names, status is not None))
     modes = sorted({r["mode"] for r in loaded.values() if r})
-    L = ["# warphop: the paper's results reproduced in simulation", "",
-         f"Generated by `{command}` on {datetime.date.today().isoformat()} at commit {sha}"
-         + (f" with uncommitted changes in {', '.join(dirty)}" if dirty else "")
-         + f"; results from `{rel(results_dir)}` (mode: {', '.join(modes) or 'none'}).", "",
-         "Everything here is simulation: the paper's hardware (INA260, Vicon, the real battery) is replaced by the "
-         "simulator, the electrical plant model (docs/power.md) and the deployment models (docs/deployment.md). "
-         "Each section gives the paper's number, ours, the command that produced ours, the row's tolerance and "
-         "verdict, and sentences computed from the same numbers. A row agrees when the difference is within its "
-         "tolerance and is close within three times it (a bound: at or below it, close up to 1.3 times it). A row "
-         "reads \"calibrated\" when the simulated value is fixed by a calibration target taken from the paper: it "
-         "restates the calibration and is no prediction. \"Verdict rules\" below gives each tolerance's basis.",
-         "", "## Summary", "", "| result | quantity | paper | ours | tolerance | verdict |",
-         "| --- | --- | --- | --- | --- | --- |"]
+    L = [
+        "# warphop: the paper's results reproduced in simulation",
+        "",
+        f"Generated by `{command}` on {datetime.date.today().isoformat()} at commit {sha}"
+        + (f" with uncommitted changes in {', '.join(dirty)}" if dirty else "")
+        + f"; results from `{rel(results_dir)}` (mode: {', '.join(modes) or 'none'}).",
+        "",
+        "Everything here is simulation: the paper's hardware (INA260, Vicon, the real battery) is replaced by the "
+        "simulator, the electrical plant model (docs/power.md) and the deployment models (docs/deployment.md). "
+        "Each section gives the paper's number, ours, the command that produced ours, the row's tolerance and "
+        "verdict, and sentences computed from the same numbers. A row agrees when the difference is within its "
+        "tolerance and is close within three times it (a bound: at or below it, close up to 1.3 times it). A row "
+        'reads "calibrated" when the simulated value is fixed by a calibration target taken from the paper: it '
+        'restates the calibration and is no prediction. "Verdict rules" below gives each tolerance\'s basis.',
+        "",
+        "## Summary",
+        "",
+        "| result | quantity | paper | ours | tolerance | verdict |",
+        "| --- | --- | --- | --- | --- | --- |",
+    ]
     meta = {e[0]: e for e in EXPERIMENTS}
     for n in names:
         r = loaded[n]
@@ -464,9 +601,11 @@ def write_report(results_dir: pathlib.Path, out_path: pathlib.Path, root: pathli
             if c["paper"] is None:
                 continue
             rule = _rule(n, c)
-            L.append(f"| {ref} | {_cell(c['quantity'])} | {_fmt(c['paper'], c['unit'])} {c['unit']} | "
-                     f"{_fmt(c['ours'], c['unit'])} {c['unit']} | {_cell(rule.text(c['unit']))} | "
-                     f"{rule.judge(c['paper'], c['ours'])} |")
+            L.append(
+                f"| {ref} | {_cell(c['quantity'])} | {_fmt(c['paper'], c['unit'])} {c['unit']} | "
+                f"{_fmt(c['ours'], c['unit'])} {c['unit']} | {_cell(rule.text(c['unit']))} | "
+                f"{rule.judge(c['paper'], c['ours'])} |"
+            )
     L.append("")
     L += _rules_section(loaded)
     for n in names:
@@ -475,18 +614,20 @@ def write_report(results_dir: pathlib.Path, out_path: pathlib.Path, root: pathli
         L += [f"## {ref}: {title}", ""]
         if r is None:
             st = (status or {}).get(n)
-            L += [f"Not available{f' (exit {st[0]})' if st else ''}: run `python experiments/{n}.py` "
-                  "(see docs/experiments.md).", ""]
+            L += [
+                f"Not available{f' (exit {st[0]})' if st else ''}: run `python experiments/{n}.py` " "(see docs/experiments.md).",
+                "",
+            ]
             continue
         wall = (status or {}).get(n)
-        L += [f"Command: `{r['command']}`" + (f" ({wall[1]:.0f} s wall)" if wall else "") + f"; mode **{r['mode']}**.",
-              ""]
-        L += ["| quantity | paper | ours | unit | tolerance | verdict | note |",
-              "| --- | --- | --- | --- | --- | --- | --- |"]
+        L += [f"Command: `{r['command']}`" + (f" ({wall[1]:.0f} s wall)" if wall else "") + f"; mode **{r['mode']}**.", ""]
+        L += ["| quantity | paper | ours | unit | tolerance | verdict | note |", "| --- | --- | --- | --- | --- | --- | --- |"]
         for c in r["comparisons"]:
             tol = _rule(n, c).text(c["unit"]) if c["paper"] is not None else "-"
-            L.append(f"| {_cell(c['quantity'])} | {_fmt(c['paper'], c['unit'])} | {_fmt(c['ours'], c['unit'])} | "
-                     f"{c['unit']} | {_cell(tol)} | {_verdict(n, c)} | {_cell(c.get('note') or '')} |")
+            L.append(
+                f"| {_cell(c['quantity'])} | {_fmt(c['paper'], c['unit'])} | {_fmt(c['ours'], c['unit'])} | "
+                f"{c['unit']} | {_cell(tol)} | {_verdict(n, c)} | {_cell(c.get('note') or '')} |"
+            )
         L.append("")
         for line in explain(root, n, r):
             L.append(f"* {line}")
@@ -502,11 +643,19 @@ def write_report(results_dir: pathlib.Path, out_path: pathlib.Path, root: pathli
                 L.append(f"![{f}]({rel(p)})")
         L.append("")
     L += _deployment_section(root, rel)
-    L += ["## How to reproduce", "",
-          "```bash", "warphop report                      # every experiment at full scale (the ablations train 15-20 "
-          "policies: hours on 2 CPU cores)", "warphop report --from-existing      # rewrite this file from the results",
-          "python experiments/<name>.py --test   # any one experiment in seconds", "```", "",
-          "Scripts, options, scale and the Ray sweeps: docs/experiments.md.", ""]
+    L += [
+        "## How to reproduce",
+        "",
+        "```bash",
+        "warphop report                      # every experiment at full scale (the ablations train 15-20 "
+        "policies: hours on 2 CPU cores)",
+        "warphop report --from-existing      # rewrite this file from the results",
+        "python experiments/<name>.py --test   # any one experiment in seconds",
+        "```",
+        "",
+        "Scripts, options, scale and the Ray sweeps: docs/experiments.md.",
+        "",
+    ]
     out_path.parent.mkdir(parents=True, exist_ok=True)
     out_path.write_text("\n".join(L))
     return loaded
@@ -524,22 +673,25 @@ def cmd_report(args) -> int:
         raise ValueError(f"--only: unknown experiment(s) {bad}; choose from {NAMES}")
     status = None
     if not args.from_existing:
-        status = run_experiments(names, root, results, args.test, args.policy, args.address, args.runs_dir,
-                                 progress=args.progress)
+        status = run_experiments(
+            names, root, results, args.test, args.policy, args.address, args.runs_dir, progress=args.progress
+        )
     cmdline = "warphop report " + " ".join(a for a in getattr(args, "argv", [])[1:])
     loaded = write_report(results, out, root, names if args.only else None, status, cmdline.strip())
     missing = [n for n, r in loaded.items() if r is None]
-    print(f"wrote {out} ({len(loaded) - len(missing)} results" + (f"; missing: {', '.join(missing)}" if missing else "")
-          + ")")
+    print(f"wrote {out} ({len(loaded) - len(missing)} results" + (f"; missing: {', '.join(missing)}" if missing else "") + ")")
     failed = [n for n, (rc, _) in (status or {}).items() if rc != 0]
     return 1 if failed else 0
 
 
 def add_subcommands(sub) -> None:
-    p = sub.add_parser("report", help="run the paper-result experiments (or read their outputs) and write REPORT.md",
-                       description="Run every paper-result script in experiments/ (or read their outputs) and "
-                                   "write REPORT.md: every paper number beside ours, with the command that produced it "
-                                   "(docs/experiments.md).")
+    p = sub.add_parser(
+        "report",
+        help="run the paper-result experiments (or read their outputs) and write REPORT.md",
+        description="Run every paper-result script in experiments/ (or read their outputs) and "
+        "write REPORT.md: every paper number beside ours, with the command that produced it "
+        "(docs/experiments.md).",
+    )
     p.add_argument("--from-existing", action="store_true", help="do not run anything; read the results in --results-dir")
     p.add_argument("--test", action="store_true", help="run every experiment in its tiny --test mode")
     p.add_argument("--results-dir", default=None, help="experiment outputs (default docs/figures/experiments)")

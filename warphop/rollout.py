@@ -37,9 +37,18 @@ class CoupledModel(Protocol):
         """The model's recordings, each (steps + 1, N, ...), added to the trajectory's arrays."""
 
 
-def run_rollout(sim, controller, duration: float, init_pos=(0.0, 0.0, 1.0), target=(0.0, 0.0, 1.3),
-                init_vel=(0.0, 0.0, 0.0), init_quat_wxyz=(1.0, 0.0, 0.0, 0.0), u0: float = 0.0,
-                progress=None, plant: CoupledModel | None = None) -> dict[str, np.ndarray]:
+def run_rollout(
+    sim,
+    controller,
+    duration: float,
+    init_pos=(0.0, 0.0, 1.0),
+    target=(0.0, 0.0, 1.3),
+    init_vel=(0.0, 0.0, 0.0),
+    init_quat_wxyz=(1.0, 0.0, 0.0, 0.0),
+    u0: float = 0.0,
+    progress=None,
+    plant: CoupledModel | None = None,
+) -> dict[str, np.ndarray]:
     """Simulate ``duration`` seconds from one initial condition (broadcast over environments).
 
     Works with any simulator that has the ``Simulator`` API (fused kernels or the Newton backend).
@@ -51,8 +60,10 @@ def run_rollout(sim, controller, duration: float, init_pos=(0.0, 0.0, 1.0), targ
     if not np.isfinite(duration) or duration <= 0:
         raise ValueError(f"duration must be a positive number of seconds, got {duration}")
     if plant is True:
-        raise TypeError("plant must be a CoupledModel (e.g. warphop.power.rollout.PlantCoupling()) or None; "
-                        "warphop.power.rollout.run_rollout runs the electrical plant by default")
+        raise TypeError(
+            "plant must be a CoupledModel (e.g. warphop.power.rollout.PlantCoupling()) or None; "
+            "warphop.power.rollout.run_rollout runs the electrical plant by default"
+        )
     coupled = plant or None
     steps = int(round(duration / sim.dt))
     s0, s1 = sim.state(), sim.state()
@@ -60,8 +71,7 @@ def run_rollout(sim, controller, duration: float, init_pos=(0.0, 0.0, 1.0), targ
     control = sim.control()
     controller.set_target(np.broadcast_to(np.asarray(target, np.float32), (sim.num_envs, 3)).copy())
     controller.reset(sim, s0, control)
-    tgt = wp.array(np.broadcast_to(np.asarray(target, np.float32), (sim.num_envs, 3)).copy(), dtype=wp.vec3,
-                   device=sim.device)
+    tgt = wp.array(np.broadcast_to(np.asarray(target, np.float32), (sim.num_envs, 3)).copy(), dtype=wp.vec3, device=sim.device)
     rec = Recorder(steps, sim.num_envs, sim.dt, device=sim.device)
     rec.record(0, s0, control.u_target, tgt)
     if coupled is not None:

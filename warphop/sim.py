@@ -23,9 +23,21 @@ import warp as wp
 from warphop.asset import HopperAsset, load_asset
 from warphop.kernels.dynamics import BODY_POINTS_MAX, BodyPoints, HopperParams, make_step_kernel
 
-__all__ = ["SimConfig", "resolve_control_dt", "body_point_count", "Actuation", "Model", "State", "Control", "Simulator",
-           "STATE_FIELDS", "STEP_FIELDS", "allocate_state", "Backend",
-           "initial_conditions"]
+__all__ = [
+    "SimConfig",
+    "resolve_control_dt",
+    "body_point_count",
+    "Actuation",
+    "Model",
+    "State",
+    "Control",
+    "Simulator",
+    "STATE_FIELDS",
+    "STEP_FIELDS",
+    "allocate_state",
+    "Backend",
+    "initial_conditions",
+]
 
 
 @dataclasses.dataclass
@@ -70,8 +82,10 @@ def resolve_control_dt(asset: HopperAsset, config: SimConfig) -> tuple[float, in
     x = config.substeps * dt / asset.control_dt
     sub = int(round(x))
     if sub < 1 or abs(x - sub) > 1e-6:
-        raise ValueError(f"SimConfig.control_dt = {dt} s with substeps = {config.substeps} per {asset.control_dt} s "
-                         f"asset step gives {x:g} substeps per control step; it must be a whole number >= 1")
+        raise ValueError(
+            f"SimConfig.control_dt = {dt} s with substeps = {config.substeps} per {asset.control_dt} s "
+            f"asset step gives {x:g} substeps per control step; it must be a whole number >= 1"
+        )
     return dt, sub
 
 
@@ -110,10 +124,12 @@ def make_params(asset: HopperAsset, config: SimConfig) -> HopperParams:
     P.friction_reg = config.friction_reg
     pts = np.asarray(asset.body_collision_points, np.float64).reshape(-1, 4)
     if len(pts) > BODY_POINTS_MAX:
-        raise ValueError(f"{asset.path}: the main body has {len(pts)} collision points (box corners and "
-                         f"spheres); the kernels take at most {BODY_POINTS_MAX}")
+        raise ValueError(
+            f"{asset.path}: the main body has {len(pts)} collision points (box corners and "
+            f"spheres); the kernels take at most {BODY_POINTS_MAX}"
+        )
     rows = np.zeros((BODY_POINTS_MAX, 4), np.float32)
-    rows[:len(pts)] = pts
+    rows[: len(pts)] = pts
     P.body_points = BodyPoints(*rows.ravel().tolist())
     P.body_reach = float(np.max(np.linalg.norm(pts[:, :3], axis=1) + pts[:, 3])) if len(pts) else 0.0
     P.body_friction = asset.body_friction_dynamic
@@ -140,8 +156,7 @@ class Actuation:
     so at the asset's rate nothing changes.
     """
 
-    def __init__(self, asset: HopperAsset, num_envs: int, device=None, requires_grad: bool = False,
-                 dt: float | None = None):
+    def __init__(self, asset: HopperAsset, num_envs: int, device=None, requires_grad: bool = False, dt: float | None = None):
         if num_envs < 1:
             raise ValueError(f"num_envs must be >= 1, got {num_envs}")
         self.num_envs = int(num_envs)
@@ -150,10 +165,8 @@ class Actuation:
         self.dt = self.asset_dt if dt is None else float(dt)
         self.max_delay = self.delay_steps(asset.motor_delay_range[1])
         n, d, rg = self.num_envs, self.device, requires_grad
-        self.motor_tau = wp.array(np.full(n, asset.motor_time_constant, np.float32), dtype=float, device=d,
-                                  requires_grad=rg)
-        self.motor_delay = wp.array(np.full(n, self.delay_steps(asset.motor_delay_steps), np.int32),
-                                    dtype=wp.int32, device=d)
+        self.motor_tau = wp.array(np.full(n, asset.motor_time_constant, np.float32), dtype=float, device=d, requires_grad=rg)
+        self.motor_delay = wp.array(np.full(n, self.delay_steps(asset.motor_delay_steps), np.int32), dtype=wp.int32, device=d)
         self.eff_force = wp.array(np.ones(n, np.float32), dtype=float, device=d, requires_grad=rg)
         self.eff_torque = wp.array(np.ones((n, 3), np.float32), dtype=wp.vec3, device=d, requires_grad=rg)
 
@@ -168,8 +181,10 @@ class Actuation:
         convert paper delays (10 ms steps) with :meth:`delay_steps` first when ``dt`` differs."""
         arr = np.broadcast_to(np.asarray(delay, dtype=np.int64), (self.num_envs,))
         if arr.min() < 0 or arr.max() > self.max_delay:
-            raise ValueError(f"motor delay must lie in [0, {self.max_delay}] steps (asset warphop:motorDelayRange), "
-                             f"got {arr.min()}..{arr.max()}")
+            raise ValueError(
+                f"motor delay must lie in [0, {self.max_delay}] steps (asset warphop:motorDelayRange), "
+                f"got {arr.min()}..{arr.max()}"
+            )
         self.motor_delay.assign(arr.astype(np.int32))
 
     @property
@@ -221,9 +236,18 @@ def initial_conditions(num_envs: int, pos, vel, quat_wxyz, omega, u0):
 
 
 STATE_FIELDS: dict[str, type] = {
-    "body_p": wp.vec3, "body_v": wp.vec3, "body_q": wp.quat, "body_w": wp.vec3, "leg_q": wp.float32,
-    "leg_qd": wp.float32, "motor_u": wp.vec4, "motor_hist": wp.vec4, "rotor_thrust": wp.vec4, "foot_p": wp.vec3,
-    "contact": wp.float32, "ground": wp.float32,
+    "body_p": wp.vec3,
+    "body_v": wp.vec3,
+    "body_q": wp.quat,
+    "body_w": wp.vec3,
+    "leg_q": wp.float32,
+    "leg_qd": wp.float32,
+    "motor_u": wp.vec4,
+    "motor_hist": wp.vec4,
+    "rotor_thrust": wp.vec4,
+    "foot_p": wp.vec3,
+    "contact": wp.float32,
+    "ground": wp.float32,
 }
 """The state arrays of N hoppers and their Warp dtypes, one table for every backend (:class:`State`,
 ``warphop.newton_backend.NewtonState``) and the differentiable bridge (``warphop.tuning.differentiable``).
@@ -238,8 +262,9 @@ def allocate_state(obj, num_envs: int, history_len: int, device, requires_grad: 
     for f, dtype in STATE_FIELDS.items():
         shape = (num_envs, history_len) if f == "motor_hist" else num_envs
         setattr(obj, f, wp.zeros(shape, dtype=dtype, device=device, requires_grad=requires_grad))
-    obj.body_q = wp.array(np.tile(np.array([0, 0, 0, 1], np.float32), (num_envs, 1)), dtype=wp.quat, device=device,
-                          requires_grad=requires_grad)
+    obj.body_q = wp.array(
+        np.tile(np.array([0, 0, 0, 1], np.float32), (num_envs, 1)), dtype=wp.quat, device=device, requires_grad=requires_grad
+    )
 
 
 class State:
@@ -292,8 +317,9 @@ class Backend(Protocol):
     def control(self) -> "Control":
         """A fresh control (``u_target``, ``rotors_on``)."""
 
-    def reset(self, state, pos=(0.0, 0.0, 1.0), vel=(0.0, 0.0, 0.0), quat_wxyz=(1.0, 0.0, 0.0, 0.0),
-              omega=(0.0, 0.0, 0.0), u0=0.0) -> None:
+    def reset(
+        self, state, pos=(0.0, 0.0, 1.0), vel=(0.0, 0.0, 0.0), quat_wxyz=(1.0, 0.0, 0.0, 0.0), omega=(0.0, 0.0, 0.0), u0=0.0
+    ) -> None:
         """Place every environment at rest-leg initial conditions."""
 
     def step(self, state_in, state_out, control, dt=None) -> None:
@@ -340,8 +366,9 @@ class Simulator:
     ):
         self.config = config or SimConfig()
         if self.config.substeps < 1 or self.config.pgs_iterations < 1:
-            raise ValueError(f"substeps and pgs_iterations must be >= 1, got {self.config.substeps}, "
-                             f"{self.config.pgs_iterations}")
+            raise ValueError(
+                f"substeps and pgs_iterations must be >= 1, got {self.config.substeps}, " f"{self.config.pgs_iterations}"
+            )
         if not isinstance(asset, HopperAsset):
             asset = load_asset(asset)
         self.asset = asset
@@ -351,8 +378,7 @@ class Simulator:
         self.dt = self.model.dt
         self.substeps = self.model.substeps  # kernel substeps per control step (scaled with control_dt)
         self.actuation: Actuation = self.model  # the per-env actuation arrays (same name on the Newton backend)
-        self._kernel = make_step_kernel(self.substeps, self.config.pgs_iterations,
-                                        body_point_count(self.asset, self.config))
+        self._kernel = make_step_kernel(self.substeps, self.config.pgs_iterations, body_point_count(self.asset, self.config))
 
     # -- allocation ------------------------------------------------------------------------
     def state(self, requires_grad: bool | None = None) -> State:
@@ -400,8 +426,10 @@ class Simulator:
     def step(self, state_in: State, state_out: State, control: Control, dt: float | None = None) -> None:
         """Advance one control step from ``state_in`` into ``state_out`` (distinct objects)."""
         if dt is not None and not math.isclose(dt, self.dt, rel_tol=1e-9):
-            raise ValueError(f"dt is fixed at construction (SimConfig.control_dt, default the asset's "
-                             f"warphop:controlDt) = {self.dt} s, got {dt}")
+            raise ValueError(
+                f"dt is fixed at construction (SimConfig.control_dt, default the asset's "
+                f"warphop:controlDt) = {self.dt} s, got {dt}"
+            )
         if state_in is state_out:
             raise ValueError("step needs distinct state_in and state_out (double buffering keeps it differentiable)")
         m = self.model
@@ -414,15 +442,38 @@ class Simulator:
             self._kernel,
             dim=self.num_envs,
             inputs=[
-                m.params, m.leg_ke, m.leg_kd, m.motor_tau, m.motor_delay, m.eff_force, m.eff_torque,
-                state_in.body_p, state_in.body_v, state_in.body_q, state_in.body_w,
-                state_in.leg_q, state_in.leg_qd, state_in.motor_u, state_in.motor_hist,
-                control.u_target, 1.0 if control.rotors_on else 0.0,
+                m.params,
+                m.leg_ke,
+                m.leg_kd,
+                m.motor_tau,
+                m.motor_delay,
+                m.eff_force,
+                m.eff_torque,
+                state_in.body_p,
+                state_in.body_v,
+                state_in.body_q,
+                state_in.body_w,
+                state_in.leg_q,
+                state_in.leg_qd,
+                state_in.motor_u,
+                state_in.motor_hist,
+                control.u_target,
+                1.0 if control.rotors_on else 0.0,
             ],
             outputs=[
-                state_out.body_p, state_out.body_v, state_out.body_q, state_out.body_w,
-                state_out.leg_q, state_out.leg_qd, state_out.motor_u, state_out.motor_hist,
-                state_out.rotor_thrust, state_out.foot_p, state_out.contact, state_out.ground, contact_vz,
+                state_out.body_p,
+                state_out.body_v,
+                state_out.body_q,
+                state_out.body_w,
+                state_out.leg_q,
+                state_out.leg_qd,
+                state_out.motor_u,
+                state_out.motor_hist,
+                state_out.rotor_thrust,
+                state_out.foot_p,
+                state_out.contact,
+                state_out.ground,
+                contact_vz,
             ],
             device=self.device,
         )

@@ -35,9 +35,28 @@ import math
 from types import MappingProxyType
 from typing import Protocol
 
-__all__ = ["RewardTerm", "TERMS", "TERM_NAMES", "PARAMS", "CONFIG_PARAMS", "Task", "TASK", "Termination",
-           "TERMINATION", "OBS_LAYOUT", "Reset", "RESET", "is_apex", "cycle_energy", "hop_period",
-           "STEP_STAGES", "StepStages", "StepResult", "command_from_action", "control_step"]
+__all__ = [
+    "RewardTerm",
+    "TERMS",
+    "TERM_NAMES",
+    "PARAMS",
+    "CONFIG_PARAMS",
+    "Task",
+    "TASK",
+    "Termination",
+    "TERMINATION",
+    "OBS_LAYOUT",
+    "Reset",
+    "RESET",
+    "is_apex",
+    "cycle_energy",
+    "hop_period",
+    "STEP_STAGES",
+    "StepStages",
+    "StepResult",
+    "command_from_action",
+    "control_step",
+]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -78,27 +97,55 @@ TERMS: tuple[RewardTerm, ...] = (
 
 TERM_NAMES: tuple[str, ...] = tuple(t.name for t in TERMS)
 
-PARAMS = MappingProxyType({
-    # baseline weights, eq. 20-21 (signs included)
-    "w_surv": 5.0, "w_dxy": 15.0, "w_dz": 2.0, "w_yaw": -7.0, "w_att": -20.0, "w_omega": -0.5, "w_lazy": -10.0,
-    "w_xy_err": -1.5, "w_goal": 8.0, "w_lat": -10.0, "w_rate": -0.5, "w_progress": 20.0, "w_term": -10.0,
-    # Table III scales and thresholds
-    "dxy_scale": 0.5, "dz_scale": 0.4, "lazy_z": 0.30, "goal_radius": 0.35, "xy_err_cap": 1.0,
-    "term_z": 0.05, "term_tilt": 0.5,
-    # Energy-Manifold Shaping, eq. 10-14
-    "w_E": 12.0, "sigma_E": 2.0, "w_A": 8.0, "sigma_z": 0.18, "sigma_v": 0.35,
-    # Efficiency Shaping, eq. 18 (lambda_* enter with a minus sign)
-    "lambda_P": 0.08, "lambda_air": 0.6, "lambda_hov": 12.0, "z_hov": 0.55, "v_hov": 0.25,
-})
+PARAMS = MappingProxyType(
+    {
+        # baseline weights, eq. 20-21 (signs included)
+        "w_surv": 5.0,
+        "w_dxy": 15.0,
+        "w_dz": 2.0,
+        "w_yaw": -7.0,
+        "w_att": -20.0,
+        "w_omega": -0.5,
+        "w_lazy": -10.0,
+        "w_xy_err": -1.5,
+        "w_goal": 8.0,
+        "w_lat": -10.0,
+        "w_rate": -0.5,
+        "w_progress": 20.0,
+        "w_term": -10.0,
+        # Table III scales and thresholds
+        "dxy_scale": 0.5,
+        "dz_scale": 0.4,
+        "lazy_z": 0.30,
+        "goal_radius": 0.35,
+        "xy_err_cap": 1.0,
+        "term_z": 0.05,
+        "term_tilt": 0.5,
+        # Energy-Manifold Shaping, eq. 10-14
+        "w_E": 12.0,
+        "sigma_E": 2.0,
+        "w_A": 8.0,
+        "sigma_z": 0.18,
+        "sigma_v": 0.35,
+        # Efficiency Shaping, eq. 18 (lambda_* enter with a minus sign)
+        "lambda_P": 0.08,
+        "lambda_air": 0.6,
+        "lambda_hov": 12.0,
+        "z_hov": 0.55,
+        "v_hov": 0.25,
+    }
+)
 """Every number of the reward and the terminations (``kernels/env.py::RewardParams`` fields but
 dt and g), the paper's values."""
 
-CONFIG_PARAMS: tuple[str, ...] = tuple(k for k in PARAMS if k not in (
-    "dxy_scale", "dz_scale", "lazy_z", "goal_radius", "xy_err_cap"))
+CONFIG_PARAMS: tuple[str, ...] = tuple(
+    k for k in PARAMS if k not in ("dxy_scale", "dz_scale", "lazy_z", "goal_radius", "xy_err_cap")
+)
 """The :data:`PARAMS` that ``EnvConfig`` exposes as fields (its defaults are these values)."""
 
-VARIANT_ZEROS = MappingProxyType({"full": (), "power_proxy": (), "no_energy": ("w_E", "w_A"),
-                                  "no_efficiency": ("lambda_P", "lambda_air", "lambda_hov")})
+VARIANT_ZEROS = MappingProxyType(
+    {"full": (), "power_proxy": (), "no_energy": ("w_E", "w_A"), "no_efficiency": ("lambda_P", "lambda_air", "lambda_hov")}
+)
 """The weights each ablation of §II-J sets to 0 (Power Proxy changes P_hat, not a weight)."""
 
 
@@ -273,6 +320,7 @@ def control_step(stages: StepStages, action) -> StepResult:
 
 # -- hop events (§III-B, §III-C) ----------------------------------------------------------------
 
+
 def is_apex(vz_prev, vz, contact):
     """An apex during a step: airborne, v_z turns from positive to non-positive (numpy or torch)."""
     return (vz_prev > 0) & (vz <= 0) & (contact < 0.5)
@@ -296,7 +344,7 @@ def cycle_energy(power, boundaries, dt: float) -> tuple[float, int]:
     if len(b) < 2:
         return float("nan"), 0
     P = np.asarray(power, np.float64)
-    return float(P[b[0] + 1:b[-1] + 1].sum() * dt / (len(b) - 1)), int(len(b) - 1)
+    return float(P[b[0] + 1 : b[-1] + 1].sum() * dt / (len(b) - 1)), int(len(b) - 1)
 
 
 def hop_period(z_target, foot_offset: float, g: float, floor: float = 0.01):

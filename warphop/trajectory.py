@@ -43,8 +43,19 @@ from warphop.kernels.record import record_step
 __all__ = ["Recorder", "TrajectoryError", "save_trajectory", "load_trajectory", "REQUIRED_KEYS"]
 
 REQUIRED_KEYS = {
-    "t": 1, "p": 3, "v": 3, "q": 3, "w": 3, "qs": 2, "qsd": 2, "contact": 2, "foot": 3,
-    "u_target": 3, "u": 3, "thrust": 3, "target": 3,
+    "t": 1,
+    "p": 3,
+    "v": 3,
+    "q": 3,
+    "w": 3,
+    "qs": 2,
+    "qsd": 2,
+    "contact": 2,
+    "foot": 3,
+    "u_target": 3,
+    "u": 3,
+    "thrust": 3,
+    "target": 3,
 }
 _LAST_DIM = {"p": 3, "v": 3, "q": 4, "w": 3, "foot": 3, "u_target": 4, "u": 4, "thrust": 4, "target": 3}
 
@@ -56,9 +67,21 @@ class TrajectoryError(ValueError):
 class Recorder:
     """Preallocated device buffers for ``num_steps + 1`` samples of N environments."""
 
-    _KEYS = (("p", wp.vec3), ("v", wp.vec3), ("q", wp.vec4), ("w", wp.vec3), ("qs", float), ("qsd", float),
-             ("contact", float), ("foot", wp.vec3), ("u", wp.vec4), ("thrust", wp.vec4), ("u_target", wp.vec4),
-             ("target", wp.vec3), ("vz_contact", float))
+    _KEYS = (
+        ("p", wp.vec3),
+        ("v", wp.vec3),
+        ("q", wp.vec4),
+        ("w", wp.vec3),
+        ("qs", float),
+        ("qsd", float),
+        ("contact", float),
+        ("foot", wp.vec3),
+        ("u", wp.vec4),
+        ("thrust", wp.vec4),
+        ("u_target", wp.vec4),
+        ("target", wp.vec3),
+        ("vz_contact", float),
+    )
 
     def __init__(self, num_steps: int, num_envs: int, dt: float, device=None):
         self.T = int(num_steps) + 1
@@ -75,10 +98,24 @@ class Recorder:
         b = self.buffers
         vz_contact = getattr(state, "contact_vz", None)
         wp.launch(
-            record_step, dim=state.body_p.shape[0],
-            inputs=[t, state.body_p, state.body_v, state.body_q, state.body_w, state.leg_q, state.leg_qd,
-                    state.contact, state.foot_p, state.motor_u, state.rotor_thrust, u_target, target,
-                    self._no_contact_vz if vz_contact is None else vz_contact],
+            record_step,
+            dim=state.body_p.shape[0],
+            inputs=[
+                t,
+                state.body_p,
+                state.body_v,
+                state.body_q,
+                state.body_w,
+                state.leg_q,
+                state.leg_qd,
+                state.contact,
+                state.foot_p,
+                state.motor_u,
+                state.rotor_thrust,
+                u_target,
+                target,
+                self._no_contact_vz if vz_contact is None else vz_contact,
+            ],
             outputs=[b[k] for k, _ in self._KEYS],
             device=self.device,
         )

@@ -11,8 +11,7 @@ from __future__ import annotations
 import dataclasses
 import math
 
-__all__ = ["MocapConfig", "ImuConfig", "EskfConfig", "PidEstimatorConfig", "SafetyConfig", "FaultConfig",
-           "SpringConfig"]
+__all__ = ["MocapConfig", "ImuConfig", "EskfConfig", "PidEstimatorConfig", "SafetyConfig", "FaultConfig", "SpringConfig"]
 
 _DEG = math.pi / 180.0
 
@@ -100,10 +99,21 @@ class ImuConfig:
 
     def validate(self) -> None:
         _positive(self, "rate_hz", "gyro_range", "accel_range")
-        _nonneg(self, "gyro_noise_density", "accel_noise_density", "gyro_bias_std", "accel_bias_std",
-                "gyro_bias_walk", "accel_bias_walk")
-        _check(self, "calibration_samples", isinstance(self.calibration_samples, int) and self.calibration_samples >= 1,
-               "must be an integer >= 1")
+        _nonneg(
+            self,
+            "gyro_noise_density",
+            "accel_noise_density",
+            "gyro_bias_std",
+            "accel_bias_std",
+            "gyro_bias_walk",
+            "accel_bias_walk",
+        )
+        _check(
+            self,
+            "calibration_samples",
+            isinstance(self.calibration_samples, int) and self.calibration_samples >= 1,
+            "must be an integer >= 1",
+        )
 
 
 @dataclasses.dataclass
@@ -149,9 +159,20 @@ class EskfConfig:
     mocap latency plus jitter)."""
 
     def validate(self) -> None:
-        _positive(self, "gyro_noise_density", "accel_noise_density", "mocap_pos_std", "mocap_att_std",
-                  "init_pos_std", "init_vel_std", "init_att_std", "init_gyro_bias_std", "init_accel_bias_std",
-                  "innovation_gate", "buffer_s")
+        _positive(
+            self,
+            "gyro_noise_density",
+            "accel_noise_density",
+            "mocap_pos_std",
+            "mocap_att_std",
+            "init_pos_std",
+            "init_vel_std",
+            "init_att_std",
+            "init_gyro_bias_std",
+            "init_accel_bias_std",
+            "innovation_gate",
+            "buffer_s",
+        )
         _nonneg(self, "gyro_bias_walk", "accel_bias_walk", "saturated_accel_std")
 
 
@@ -225,11 +246,19 @@ class SafetyConfig:
     """Once tripped, keep the PWM at zero for the rest of the run (choice: a kill switch)."""
 
     def validate(self) -> None:
-        _check(self, "unhealthy_samples", isinstance(self.unhealthy_samples, int) and self.unhealthy_samples >= 1,
-               "must be an integer >= 1")
+        _check(
+            self,
+            "unhealthy_samples",
+            isinstance(self.unhealthy_samples, int) and self.unhealthy_samples >= 1,
+            "must be an integer >= 1",
+        )
         _positive(self, "max_imu_age_s", "max_mocap_age_s", "max_radio_age_s", "max_speed", "max_tilt")
-        _check(self, "pos_bounds", len(self.pos_bounds) == 3 and all(b > 0 for b in self.pos_bounds),
-               "must be three positive numbers")
+        _check(
+            self,
+            "pos_bounds",
+            len(self.pos_bounds) == 3 and all(b > 0 for b in self.pos_bounds),
+            "must be three positive numbers",
+        )
 
 
 @dataclasses.dataclass
@@ -269,12 +298,22 @@ class FaultConfig:
             if f.name.endswith("_start_s"):
                 v = getattr(self, f.name)
                 _check(self, f.name, isinstance(v, (int, float)) and not math.isnan(v), "must be a number (inf = off)")
-        _nonneg(self, "mocap_outage_duration_s", "mocap_outlier_duration_s", "imu_stall_duration_s",
-                "radio_outage_duration_s", "command_fault_duration_s")
+        _nonneg(
+            self,
+            "mocap_outage_duration_s",
+            "mocap_outlier_duration_s",
+            "imu_stall_duration_s",
+            "radio_outage_duration_s",
+            "command_fault_duration_s",
+        )
         _prob(self, "radio_loss_prob")
         if self.envs is not None:
-            _check(self, "envs", all(isinstance(i, int) and i >= 0 for i in self.envs),
-                   "must be None or non-negative environment indices")
+            _check(
+                self,
+                "envs",
+                all(isinstance(i, int) and i >= 0 for i in self.envs),
+                "must be None or non-negative environment indices",
+            )
 
     def window(self, name: str, t: float) -> bool:
         """True if fault ``name`` (e.g. ``"imu_stall"``) is active at time ``t`` [s]."""

@@ -67,11 +67,11 @@ class ErrorStateKF:
         h = self.h
         c = config
         self.Qd = np.zeros(15)
-        self.Qd[3:6] = c.accel_noise_density ** 2 * h
-        self.Qd[6:9] = c.gyro_noise_density ** 2 * h
-        self.Qd[9:12] = c.gyro_bias_walk ** 2 * h
-        self.Qd[12:15] = c.accel_bias_walk ** 2 * h
-        self.R = np.diag([c.mocap_pos_std ** 2] * 3 + [c.mocap_att_std ** 2] * 3)
+        self.Qd[3:6] = c.accel_noise_density**2 * h
+        self.Qd[6:9] = c.gyro_noise_density**2 * h
+        self.Qd[9:12] = c.gyro_bias_walk**2 * h
+        self.Qd[12:15] = c.accel_bias_walk**2 * h
+        self.R = np.diag([c.mocap_pos_std**2] * 3 + [c.mocap_att_std**2] * 3)
         self._diag = np.arange(15)
         F0 = np.eye(15)
         F0[0:3, 3:6] = np.eye(3) * h
@@ -108,21 +108,32 @@ class ErrorStateKF:
         """Start at ``tick`` from pose (N, 3), (N, 4) (w, x, y, z), optional velocity and biases."""
         n = self.n
         z3 = np.zeros((n, 3))
-        x = np.concatenate([np.broadcast_to(p, (n, 3)), z3 if v is None else np.broadcast_to(v, (n, 3)),
-                            np.broadcast_to(q, (n, 4)),
-                            z3 if gyro_bias is None else np.broadcast_to(gyro_bias, (n, 3)),
-                            z3 if accel_bias is None else np.broadcast_to(accel_bias, (n, 3))], axis=1)
+        x = np.concatenate(
+            [
+                np.broadcast_to(p, (n, 3)),
+                z3 if v is None else np.broadcast_to(v, (n, 3)),
+                np.broadcast_to(q, (n, 4)),
+                z3 if gyro_bias is None else np.broadcast_to(gyro_bias, (n, 3)),
+                z3 if accel_bias is None else np.broadcast_to(accel_bias, (n, 3)),
+            ],
+            axis=1,
+        )
         c = self.cfg
-        sd = np.array([c.init_pos_std] * 3 + [c.init_vel_std] * 3 + [c.init_att_std] * 3
-                      + [c.init_gyro_bias_std] * 3 + [c.init_accel_bias_std] * 3)
+        sd = np.array(
+            [c.init_pos_std] * 3
+            + [c.init_vel_std] * 3
+            + [c.init_att_std] * 3
+            + [c.init_gyro_bias_std] * 3
+            + [c.init_accel_bias_std] * 3
+        )
         self.x = x.astype(np.float64).copy()
-        self.P = np.broadcast_to(np.diag(sd ** 2), (n, 15, 15)).copy()
+        self.P = np.broadcast_to(np.diag(sd**2), (n, 15, 15)).copy()
         self.tick = int(tick)
         self.buf_tick[:] = -1
         self.buf_m[:] = False
         self.last_gyro = np.zeros((n, 3))
         self._store_prior(self.tick, self.x, self.P, np.zeros((n, 6)), np.zeros(n, bool))
-        self.newest_stamp = np.full(n, -(10 ** 9), np.int64)
+        self.newest_stamp = np.full(n, -(10**9), np.int64)
         self.last_nis = np.zeros(n)
 
     # -- propagation ----------------------------------------------------------------------
@@ -226,8 +237,7 @@ class ErrorStateKF:
         k0 = None
         for smp in samples:
             if smp.stamp > self.tick:
-                raise ValueError(f"ErrorStateKF.fuse: pose stamped at tick {smp.stamp} is in the future "
-                                 f"(now {self.tick})")
+                raise ValueError(f"ErrorStateKF.fuse: pose stamped at tick {smp.stamp} is in the future " f"(now {self.tick})")
             s = self._slot(smp.stamp)
             if smp.stamp < self.tick - self.B + 1 or self.buf_tick[s] != smp.stamp:
                 stale |= smp.mask

@@ -37,20 +37,39 @@ import math
 import numpy as np
 import warp as wp
 
-from warphop.controllers import (ConstantController, Controller, ControllerSpecError, EstimateConsumer,
-                                 ObservationConsumer, check_controller)
-from warphop.estimation.config import (EskfConfig, FaultConfig, ImuConfig, MocapConfig, PidEstimatorConfig,
-                                       SafetyConfig, SpringConfig)
+from warphop.controllers import (
+    ConstantController,
+    Controller,
+    ControllerSpecError,
+    EstimateConsumer,
+    ObservationConsumer,
+    check_controller,
+)
+from warphop.estimation.config import (
+    EskfConfig,
+    FaultConfig,
+    ImuConfig,
+    MocapConfig,
+    PidEstimatorConfig,
+    SafetyConfig,
+    SpringConfig,
+)
 from warphop.estimation.eskf import ErrorStateKF
 from warphop.estimation.pid_estimator import PidEstimator
 from warphop.estimation.safety import SafetySupervisor, sample_health
 from warphop.estimation.sensors import Imu, MotionCapture, calibrate_biases, interpolate_truth
-from warphop.estimation.so3 import (euler_from_quat, quat_angle, quat_exp, quat_mul, quat_to_rot, wxyz_to_xyzw,
-                                   xyzw_to_wxyz)
+from warphop.estimation.so3 import euler_from_quat, quat_angle, quat_exp, quat_mul, quat_to_rot, wxyz_to_xyzw, xyzw_to_wxyz
 from warphop.estimation.spring import SpringEstimator
 
-__all__ = ["EstimationStack", "EstimatedController", "read_truth", "estimation_errors", "ESTIMATE_KEYS",
-           "STATE_INPUTS", "ESTIMABLE_FIELDS"]
+__all__ = [
+    "EstimationStack",
+    "EstimatedController",
+    "read_truth",
+    "estimation_errors",
+    "ESTIMATE_KEYS",
+    "STATE_INPUTS",
+    "ESTIMABLE_FIELDS",
+]
 
 ESTIMABLE_FIELDS = ("body_p", "body_v", "body_q", "body_w", "leg_q", "leg_qd", "contact", "foot_p")
 """State fields the shadow State fills from the estimate."""
@@ -85,10 +104,14 @@ ESTIMATE_KEYS = {
 
 def read_truth(state) -> dict:
     """Host float64 copies of a simulator State: p, v (world), q (w, x, y, z), w (body), qs, qsd."""
-    return {"p": state.body_p.numpy().astype(np.float64), "v": state.body_v.numpy().astype(np.float64),
-            "q": xyzw_to_wxyz(state.body_q.numpy().astype(np.float64)),
-            "w": state.body_w.numpy().astype(np.float64),
-            "qs": state.leg_q.numpy().astype(np.float64), "qsd": state.leg_qd.numpy().astype(np.float64)}
+    return {
+        "p": state.body_p.numpy().astype(np.float64),
+        "v": state.body_v.numpy().astype(np.float64),
+        "q": xyzw_to_wxyz(state.body_q.numpy().astype(np.float64)),
+        "w": state.body_w.numpy().astype(np.float64),
+        "qs": state.leg_q.numpy().astype(np.float64),
+        "qsd": state.leg_qd.numpy().astype(np.float64),
+    }
 
 
 class EstimationStack:
@@ -99,28 +122,43 @@ class EstimationStack:
     limit. All noise comes from ``numpy.random.default_rng(seed)``.
     """
 
-    def __init__(self, num_envs: int, sim_dt: float, asset, mocap: MocapConfig | None = None,
-                 imu: ImuConfig | None = None, eskf: EskfConfig | None = None, spring: SpringConfig | None = None,
-                 pid_estimator: PidEstimatorConfig | None = None, safety: SafetyConfig | None = None,
-                 faults: FaultConfig | None = None, seed: int = 0, log_ticks: bool = False):
+    def __init__(
+        self,
+        num_envs: int,
+        sim_dt: float,
+        asset,
+        mocap: MocapConfig | None = None,
+        imu: ImuConfig | None = None,
+        eskf: EskfConfig | None = None,
+        spring: SpringConfig | None = None,
+        pid_estimator: PidEstimatorConfig | None = None,
+        safety: SafetyConfig | None = None,
+        faults: FaultConfig | None = None,
+        seed: int = 0,
+        log_ticks: bool = False,
+    ):
         self.mocap_cfg, self.imu_cfg = mocap or MocapConfig(), imu or ImuConfig()
         self.eskf_cfg, self.spring_cfg = eskf or EskfConfig(), spring or SpringConfig()
         self.pid_cfg, self.safety_cfg = pid_estimator or PidEstimatorConfig(), safety or SafetyConfig()
         self.faults = faults or FaultConfig()
-        for c in (self.mocap_cfg, self.imu_cfg, self.eskf_cfg, self.spring_cfg, self.pid_cfg, self.safety_cfg,
-                  self.faults):
+        for c in (self.mocap_cfg, self.imu_cfg, self.eskf_cfg, self.spring_cfg, self.pid_cfg, self.safety_cfg, self.faults):
             c.validate()
         if not math.isclose(self.mocap_cfg.rate_hz, self.imu_cfg.rate_hz):
-            raise ValueError(f"MocapConfig.rate_hz = {self.mocap_cfg.rate_hz} must equal ImuConfig.rate_hz = "
-                             f"{self.imu_cfg.rate_hz} (captures are stamped on IMU ticks)")
+            raise ValueError(
+                f"MocapConfig.rate_hz = {self.mocap_cfg.rate_hz} must equal ImuConfig.rate_hz = "
+                f"{self.imu_cfg.rate_hz} (captures are stamped on IMU ticks)"
+            )
         m = self.imu_cfg.rate_hz * sim_dt
         if m < 1 - 1e-9 or abs(m - round(m)) > 1e-6:
-            raise ValueError(f"ImuConfig.rate_hz = {self.imu_cfg.rate_hz}: the sensor rate must be an integer "
-                             f"multiple of the simulator rate {1 / sim_dt:g} Hz")
+            raise ValueError(
+                f"ImuConfig.rate_hz = {self.imu_cfg.rate_hz}: the sensor rate must be an integer "
+                f"multiple of the simulator rate {1 / sim_dt:g} Hz"
+            )
         lat = self.mocap_cfg.latency_s + self.mocap_cfg.latency_jitter_s
         if lat >= self.eskf_cfg.buffer_s:
-            raise ValueError(f"EskfConfig.buffer_s = {self.eskf_cfg.buffer_s} must exceed the motion-capture "
-                             f"latency + jitter = {lat} s")
+            raise ValueError(
+                f"EskfConfig.buffer_s = {self.eskf_cfg.buffer_s} must exceed the motion-capture " f"latency + jitter = {lat} s"
+            )
         self.n, self.sim_dt, self.m = int(num_envs), float(sim_dt), int(round(m))
         self.h = self.sim_dt / self.m
         self.asset = asset
@@ -153,9 +191,12 @@ class EstimationStack:
         gyro0, _ = self.imu._read(truth0["w"], np.zeros((n, 3)))
         self.eskf.last_gyro = gyro0
         self.pid.omega = gyro0 - self.cal_gyro_bias
-        self.spring = {s: SpringEstimator(n, self.foot_offset, self.q_max, self.contact_height,
-                                          self.spring_cfg.rate_filter_hz, self.spring_cfg.rate_source)
-                       for s in ("eskf", "pid")}
+        self.spring = {
+            s: SpringEstimator(
+                n, self.foot_offset, self.q_max, self.contact_height, self.spring_cfg.rate_filter_hz, self.spring_cfg.rate_source
+            )
+            for s in ("eskf", "pid")
+        }
         self.safety = SafetySupervisor(self.safety_cfg, n)
         self.mocap_p = p0.copy()
         self.tick = 0
@@ -164,8 +205,9 @@ class EstimationStack:
         self.last_health = np.zeros(n, np.int64)
         self.tick_log: list[dict] = []
         self.mocap.capture(0, 0.0, truth0["p"], truth0["q"])
-        self._spring_out = {s: self.spring[s].update(p0[:, 2], q0, self.sim_dt, np.zeros(n), gyro0 - self.cal_gyro_bias)
-                            for s in self.spring}
+        self._spring_out = {
+            s: self.spring[s].update(p0[:, 2], q0, self.sim_dt, np.zeros(n), gyro0 - self.cal_gyro_bias) for s in self.spring
+        }
 
     @property
     def time(self) -> float:
@@ -196,12 +238,22 @@ class EstimationStack:
             self.safety.tick(t, health, imu_age, radio_age)
             self.last_health = health
             if self.log_ticks:
-                self.tick_log.append({"t": t, "health": health.copy(), "imu_age": imu_age.copy(),
-                                      "mocap_age": mocap_age.copy(), "radio_age": radio_age.copy(),
-                                      "tripped": self.safety.tripped.copy(), "reason": self.safety.reason.copy()})
+                self.tick_log.append(
+                    {
+                        "t": t,
+                        "health": health.copy(),
+                        "imu_age": imu_age.copy(),
+                        "mocap_age": mocap_age.copy(),
+                        "radio_age": radio_age.copy(),
+                        "tripped": self.safety.tripped.copy(),
+                        "reason": self.safety.reason.copy(),
+                    }
+                )
         e, pe = self.eskf, self.pid
-        self._spring_out = {"eskf": self.spring["eskf"].update(e.p[:, 2], e.q, self.sim_dt, e.v[:, 2], e.body_rate()),
-                            "pid": self.spring["pid"].update(pe.p[:, 2], pe.q, self.sim_dt, pe.v[:, 2], pe.omega)}
+        self._spring_out = {
+            "eskf": self.spring["eskf"].update(e.p[:, 2], e.q, self.sim_dt, e.v[:, 2], e.body_rate()),
+            "pid": self.spring["pid"].update(pe.p[:, 2], pe.q, self.sim_dt, pe.v[:, 2], pe.omega),
+        }
 
     def radio_receive(self, t: float, received) -> None:
         """Record that a command packet reached the environments in ``received`` (N,) at ``t`` [s]."""
@@ -218,9 +270,21 @@ class EstimationStack:
         else:
             raise ValueError(f"estimate source must be 'eskf' or 'pid', got {source!r}")
         qs, qd, c = self._spring_out[source]
-        return {"t": self.time, "p": p, "v": v, "q_wxyz": q, "euler": euler_from_quat(q), "omega_b": w,
-                "z": p[:, 2].copy(), "vz": v[:, 2].copy(), "q_s": qs, "qd_s": qd, "contact": c,
-                "mocap_p": self.mocap_p.copy(), "source": source}
+        return {
+            "t": self.time,
+            "p": p,
+            "v": v,
+            "q_wxyz": q,
+            "euler": euler_from_quat(q),
+            "omega_b": w,
+            "z": p[:, 2].copy(),
+            "vz": v[:, 2].copy(),
+            "q_s": qs,
+            "qd_s": qd,
+            "contact": c,
+            "mocap_p": self.mocap_p.copy(),
+            "source": source,
+        }
 
 
 class EstimatedController(Controller):
@@ -238,12 +302,24 @@ class EstimatedController(Controller):
     record (``stack.tick_log``: health bits, IMU / capture / radio ages, trip state).
     """
 
-    def __init__(self, inner, *, mocap: MocapConfig | None = None, imu: ImuConfig | None = None,
-                 eskf: EskfConfig | None = None, spring: SpringConfig | None = None,
-                 pid_estimator: PidEstimatorConfig | None = None, safety: SafetyConfig | None = None,
-                 faults: FaultConfig | None = None, seed: int = 0, estimator: str = "auto",
-                 policy_dt: float | None = None, mode: str = "estimated", log_ticks: bool = False,
-                 keep_obs_noise: bool = False):
+    def __init__(
+        self,
+        inner,
+        *,
+        mocap: MocapConfig | None = None,
+        imu: ImuConfig | None = None,
+        eskf: EskfConfig | None = None,
+        spring: SpringConfig | None = None,
+        pid_estimator: PidEstimatorConfig | None = None,
+        safety: SafetyConfig | None = None,
+        faults: FaultConfig | None = None,
+        seed: int = 0,
+        estimator: str = "auto",
+        policy_dt: float | None = None,
+        mode: str = "estimated",
+        log_ticks: bool = False,
+        keep_obs_noise: bool = False,
+    ):
         if isinstance(inner, str):
             from warphop.controllers import parse_controller
 
@@ -269,8 +345,10 @@ class EstimatedController(Controller):
         elif fields is not None:
             bad = [f for f in fields if f not in ESTIMABLE_FIELDS]
             if bad:
-                raise ControllerSpecError(f"controller {inner.name!r} reads State fields {bad} that the deployment "
-                                          f"stack does not estimate (estimable: {', '.join(ESTIMABLE_FIELDS)})")
+                raise ControllerSpecError(
+                    f"controller {inner.name!r} reads State fields {bad} that the deployment "
+                    f"stack does not estimate (estimable: {', '.join(ESTIMABLE_FIELDS)})"
+                )
             self.protocol = "state"
         elif isinstance(inner, ConstantController):
             self.protocol = "open_loop"
@@ -280,13 +358,15 @@ class EstimatedController(Controller):
             raise ControllerSpecError(
                 f"controller {getattr(inner, 'name', type(inner).__name__)!r} cannot run on estimated state: it has "
                 "neither compute_from_obs(obs) nor compute_from_estimate(est) nor state_inputs "
-                "(see docs/deployment.md, 'Controller protocol')")
+                "(see docs/deployment.md, 'Controller protocol')"
+            )
         if estimator == "auto":
             estimator = auto
         self.source = estimator
         self.policy_dt = policy_dt
-        self.configs = dict(mocap=mocap, imu=imu, eskf=eskf, spring=spring, pid_estimator=pid_estimator,
-                            safety=safety, faults=faults)
+        self.configs = dict(
+            mocap=mocap, imu=imu, eskf=eskf, spring=spring, pid_estimator=pid_estimator, safety=safety, faults=faults
+        )
         self.seed, self.log_ticks = seed, log_ticks
         self.rotors_on = inner.rotors_on
         self.name = f"estimated({inner.name})" if mode == "estimated" else f"monitor({inner.name})"
@@ -326,9 +406,19 @@ class EstimatedController(Controller):
             from warphop.observation import OBS_DIM
 
             d = sim.device
-            self._wp = {k: wp.zeros(n, dtype=dt_, device=d) for k, dt_ in
-                        (("p", wp.vec3), ("v", wp.vec3), ("q", wp.quat), ("w", wp.vec3), ("qs", float),
-                         ("qsd", float), ("c", float), ("target", wp.vec3))}
+            self._wp = {
+                k: wp.zeros(n, dtype=dt_, device=d)
+                for k, dt_ in (
+                    ("p", wp.vec3),
+                    ("v", wp.vec3),
+                    ("q", wp.quat),
+                    ("w", wp.vec3),
+                    ("qs", float),
+                    ("qsd", float),
+                    ("c", float),
+                    ("target", wp.vec3),
+                )
+            }
             self._wp["hist"] = wp.zeros((n, 20), dtype=float, device=d)
             self._wp["obs"] = wp.zeros((n, OBS_DIM), dtype=float, device=d)
         self.log: list[dict] = []
@@ -419,12 +509,27 @@ class EstimatedController(Controller):
     def _log(self, est, truth, u) -> None:
         st = self.stack
         s = st.safety
-        self.log.append({"p": est["p"], "v": est["v"], "q": est["q_wxyz"], "w": est["omega_b"], "qs": est["q_s"],
-                         "qsd": est["qd_s"], "contact": est["contact"], "tripped": s.tripped.copy(),
-                         "reason": s.reason.copy(), "u_cmd": np.asarray(u, np.float64).copy(),
-                         "health": st.last_health.copy(),
-                         "eskf_p": st.eskf.p.copy(), "eskf_v": st.eskf.v.copy(), "eskf_q": st.eskf.q.copy(),
-                         "pid_p": st.pid.p.copy(), "pid_v": st.pid.v.copy(), "pid_q": st.pid.q})
+        self.log.append(
+            {
+                "p": est["p"],
+                "v": est["v"],
+                "q": est["q_wxyz"],
+                "w": est["omega_b"],
+                "qs": est["q_s"],
+                "qsd": est["qd_s"],
+                "contact": est["contact"],
+                "tripped": s.tripped.copy(),
+                "reason": s.reason.copy(),
+                "u_cmd": np.asarray(u, np.float64).copy(),
+                "health": st.last_health.copy(),
+                "eskf_p": st.eskf.p.copy(),
+                "eskf_v": st.eskf.v.copy(),
+                "eskf_q": st.eskf.q.copy(),
+                "pid_p": st.pid.p.copy(),
+                "pid_v": st.pid.v.copy(),
+                "pid_q": st.pid.q,
+            }
+        )
 
     # ------------------------------------------------------------------------------------
     def history(self, length: int | None = None) -> dict[str, np.ndarray]:
@@ -444,8 +549,9 @@ class EstimatedController(Controller):
                 if a.dtype.kind == "f":
                     pad[:] = np.nan
                 a = np.concatenate([a, pad])
-            name = {"tripped": "safety_tripped", "reason": "safety_reason", "u_cmd": "est_u_cmd",
-                    "health": "est_health"}.get(k, k if k.startswith(("eskf_", "pid_")) else "est_" + k)
+            name = {"tripped": "safety_tripped", "reason": "safety_reason", "u_cmd": "est_u_cmd", "health": "est_health"}.get(
+                k, k if k.startswith(("eskf_", "pid_")) else "est_" + k
+            )
             out[name] = a
         return out
 
@@ -454,9 +560,15 @@ class EstimatedController(Controller):
         h = self.history()
         err = estimation_errors(arrays, h)
         s = self.stack.safety
-        err["safety"] = [{"env": i, "tripped": bool(s.tripped[i]), "reason": r,
-                          "trip_time": None if math.isnan(s.trip_time[i]) else float(s.trip_time[i])}
-                         for i, r in zip(range(min(s.n, 8)), s.reason_names())]
+        err["safety"] = [
+            {
+                "env": i,
+                "tripped": bool(s.tripped[i]),
+                "reason": r,
+                "trip_time": None if math.isnan(s.trip_time[i]) else float(s.trip_time[i]),
+            }
+            for i, r in zip(range(min(s.n, 8)), s.reason_names())
+        ]
         err["estimator"], err["protocol"] = self.source, self.protocol
         return err
 

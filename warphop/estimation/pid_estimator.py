@@ -80,8 +80,8 @@ class PidEstimator:
         h = self.h
         self.F = np.array([[1.0, h], [0.0, 1.0]])
         self.Bu = np.array([0.5 * h * h, h])
-        self.Q = config.accel_noise_std ** 2 * np.outer(self.Bu, self.Bu)
-        self.r = config.pos_meas_std ** 2
+        self.Q = config.accel_noise_std**2 * np.outer(self.Bu, self.Bu)
+        self.r = config.pos_meas_std**2
 
     def reset(self, p, euler, v=None) -> None:
         """Start at position (N, 3) [m], Euler angles (N, 3) [rad], velocity (default 0)."""
@@ -108,9 +108,10 @@ class PidEstimator:
         r, p = self.euler[:, 0], self.euler[:, 1]
         cp = np.where(np.abs(np.cos(p)) < 1e-3, 1e-3, np.cos(p))
         sr, cr, tp = np.sin(r), np.cos(r), np.tan(p)
-        rates = np.stack([w[:, 0] + sr * tp * w[:, 1] + cr * tp * w[:, 2],
-                          cr * w[:, 1] - sr * w[:, 2],
-                          (sr * w[:, 1] + cr * w[:, 2]) / cp], axis=1)
+        rates = np.stack(
+            [w[:, 0] + sr * tp * w[:, 1] + cr * tp * w[:, 2], cr * w[:, 1] - sr * w[:, 2], (sr * w[:, 1] + cr * w[:, 2]) / cp],
+            axis=1,
+        )
         self.euler = _wrap(self.euler + rates * self.h)
         # position-velocity filters: predict with world acceleration
         R = quat_to_rot(quat_from_euler(self.euler))

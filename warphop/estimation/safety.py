@@ -20,8 +20,19 @@ import numpy as np
 
 from warphop.estimation.config import SafetyConfig
 
-__all__ = ["SafetySupervisor", "sample_health", "UNHEALTHY", "IMU_AGE", "RADIO", "COMMAND", "REASONS",
-           "H_NONFINITE", "H_BOUNDS", "H_INNOVATION", "H_MOCAP_AGE"]
+__all__ = [
+    "SafetySupervisor",
+    "sample_health",
+    "UNHEALTHY",
+    "IMU_AGE",
+    "RADIO",
+    "COMMAND",
+    "REASONS",
+    "H_NONFINITE",
+    "H_BOUNDS",
+    "H_INNOVATION",
+    "H_MOCAP_AGE",
+]
 
 UNHEALTHY, IMU_AGE, RADIO, COMMAND = 1, 2, 4, 8
 REASONS = {UNHEALTHY: "unhealthy", IMU_AGE: "imu_age", RADIO: "radio", COMMAND: "command"}

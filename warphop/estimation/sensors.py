@@ -81,8 +81,7 @@ class MotionCapture:
     filter at ``tick`` as a list of :class:`MocapSample` (one per distinct capture stamp).
     """
 
-    def __init__(self, config: MocapConfig, num_envs: int, rng: np.random.Generator,
-                 faults: FaultConfig | None = None):
+    def __init__(self, config: MocapConfig, num_envs: int, rng: np.random.Generator, faults: FaultConfig | None = None):
         config.validate()
         self.cfg, self.n, self.rng = config, num_envs, rng
         self.faults = faults or FaultConfig()
@@ -119,8 +118,7 @@ class Imu:
     """MPU6050-like IMU in the body frame: white noise, turn-on bias, bias random walk, saturation,
     stall faults. Biases are drawn at construction (one draw per run and environment)."""
 
-    def __init__(self, config: ImuConfig, num_envs: int, rng: np.random.Generator,
-                 faults: FaultConfig | None = None):
+    def __init__(self, config: ImuConfig, num_envs: int, rng: np.random.Generator, faults: FaultConfig | None = None):
         config.validate()
         self.cfg, self.n, self.rng = config, num_envs, rng
         self.faults = faults or FaultConfig()

@@ -9,8 +9,19 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["quat_mul", "quat_conj", "quat_exp", "quat_log", "quat_to_rot", "skew", "quat_from_euler",
-           "euler_from_quat", "xyzw_to_wxyz", "wxyz_to_xyzw", "quat_angle"]
+__all__ = [
+    "quat_mul",
+    "quat_conj",
+    "quat_exp",
+    "quat_log",
+    "quat_to_rot",
+    "skew",
+    "quat_from_euler",
+    "euler_from_quat",
+    "xyzw_to_wxyz",
+    "wxyz_to_xyzw",
+    "quat_angle",
+]
 
 
 def quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -82,8 +93,9 @@ def quat_from_euler(e: np.ndarray) -> np.ndarray:
     """ZYX Euler angles (roll, pitch, yaw) [rad] (..., 3) -> quaternion (..., 4): R = Rz Ry Rx."""
     r, p, y = np.moveaxis(np.asarray(e, np.float64) * 0.5, -1, 0)
     cr, sr, cp, sp, cy, sy = np.cos(r), np.sin(r), np.cos(p), np.sin(p), np.cos(y), np.sin(y)
-    return np.stack([cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy,
-                     cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy], -1)
+    return np.stack(
+        [cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy, cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy], -1
+    )
 
 
 def euler_from_quat(q: np.ndarray) -> np.ndarray:

@@ -37,8 +37,15 @@ class SpringEstimator:
     the rate (0 = none).
     """
 
-    def __init__(self, num_envs: int, foot_offset: float, q_max: float, contact_height: float,
-                 rate_filter_hz: float = 0.0, rate_source: str = "difference"):
+    def __init__(
+        self,
+        num_envs: int,
+        foot_offset: float,
+        q_max: float,
+        contact_height: float,
+        rate_filter_hz: float = 0.0,
+        rate_source: str = "difference",
+    ):
         if rate_source not in ("difference", "velocity"):
             raise ValueError(f"SpringEstimator: rate_source must be 'difference' or 'velocity', got {rate_source!r}")
         self.n, self.f, self.q_max, self.zc = num_envs, float(foot_offset), float(q_max), float(contact_height)
@@ -63,7 +70,7 @@ class SpringEstimator:
             drzz = r20 * omega_b[:, 1] - r21 * omega_b[:, 0]  # z-component of R (omega x e3)
             inside = (qs > 0.0) & (qs < self.q_max)
             safe = np.where(rzz > 0.1, rzz, 1.0)
-            raw = np.where(inside, -(np.asarray(vz) * safe - np.asarray(z) * drzz) / safe ** 2, 0.0)
+            raw = np.where(inside, -(np.asarray(vz) * safe - np.asarray(z) * drzz) / safe**2, 0.0)
         elif self.prev is not None:
             raw = (qs - self.prev) / dt
         if raw is not None:

@@ -49,23 +49,34 @@ class PidTune:
     run: PidTuneRun
 
 
-PID_TUNE_FLAGS = {TuneConfig: {"iters": Flag(name="iterations", aliases=("--iters",))},
-                  PidTuneRun: {"evaluate": Flag(aliases=("--eval",))}}
+PID_TUNE_FLAGS = {
+    TuneConfig: {"iters": Flag(name="iterations", aliases=("--iters",))},
+    PidTuneRun: {"evaluate": Flag(aliases=("--eval",))},
+}
 """Where a pid-tune flag's spelling differs from its field."""
 PID_TUNE_RENAMES = {"--fixed-batch": "--no-resample"}
 """Earlier spellings whose sense is inverted (one fixed batch = no resampling)."""
 
-_DESCRIPTION = ("Adam on the PID gains over a batch of randomised starts and targets; the loss is plant electrical "
-                "energy per hop + apex-height error + landing error + a failure penalty, computed on relaxed "
-                "(smooth) rollouts on wp.Tape. Writes the tuned gains (--controller pid:FILE loads them), the loss "
-                "curve (PNG, CSV, JSON) and an evaluation of hand-tuned vs tuned gains on the exact controller over "
-                "held-out seeds.")
+_DESCRIPTION = (
+    "Adam on the PID gains over a batch of randomised starts and targets; the loss is plant electrical "
+    "energy per hop + apex-height error + landing error + a failure penalty, computed on relaxed "
+    "(smooth) rollouts on wp.Tape. Writes the tuned gains (--controller pid:FILE loads them), the loss "
+    "curve (PNG, CSV, JSON) and an evaluation of hand-tuned vs tuned gains on the exact controller over "
+    "held-out seeds."
+)
 
 
 def pid_tune_args(argv) -> PidTune:
     """The parsed ``warphop pid-tune`` command line."""
-    return parse(PidTune, argv, prog="warphop pid-tune", description=_DESCRIPTION, flags=PID_TUNE_FLAGS,
-                 renames=PID_TUNE_RENAMES, default=PidTune(TuneConfig(), PidTuneRun()))
+    return parse(
+        PidTune,
+        argv,
+        prog="warphop pid-tune",
+        description=_DESCRIPTION,
+        flags=PID_TUNE_FLAGS,
+        renames=PID_TUNE_RENAMES,
+        default=PidTune(TuneConfig(), PidTuneRun()),
+    )
 
 
 def pid_tune_main(argv) -> int:

@@ -19,8 +19,7 @@ import os
 
 from warphop.task import RESET
 
-__all__ = ["PIDConfig", "RelaxConfig", "TuneConfig", "TUNED_KEYS", "GAIN_KEYS", "FILE_FORMAT", "load_gains",
-           "save_gains"]
+__all__ = ["PIDConfig", "RelaxConfig", "TuneConfig", "TUNED_KEYS", "GAIN_KEYS", "FILE_FORMAT", "load_gains", "save_gains"]
 
 FILE_FORMAT = "warphop-pid-gains"
 
@@ -106,19 +105,30 @@ class PIDConfig:
         for k in ("stance_u", "pulse_u", "aerial_u"):
             if getattr(self, k) > 1.0:
                 raise ValueError(f"{where}: gain {k!r} is a normalized command in [0, 1], got {getattr(self, k)}")
-        for k in ("pulse_s", "pulse_min_s", "pulse_max_s", "landing_ttc", "tilt_limit_deg", "speed_limit",
-                  "corr_limit", "touchdown_z", "contact_on_z"):
+        for k in (
+            "pulse_s",
+            "pulse_min_s",
+            "pulse_max_s",
+            "landing_ttc",
+            "tilt_limit_deg",
+            "speed_limit",
+            "corr_limit",
+            "touchdown_z",
+            "contact_on_z",
+        ):
             if getattr(self, k) <= 0:
                 raise ValueError(f"{where}: gain {k!r} must be > 0, got {getattr(self, k)}")
         if self.contact_on_z >= self.contact_off_z:
-            raise ValueError(f"{where}: 'contact_on_z' ({self.contact_on_z}) must lie below 'contact_off_z' "
-                             f"({self.contact_off_z}) for the hysteresis")
+            raise ValueError(
+                f"{where}: 'contact_on_z' ({self.contact_on_z}) must lie below 'contact_off_z' "
+                f"({self.contact_off_z}) for the hysteresis"
+            )
         if self.pulse_min_s > self.pulse_max_s:
-            raise ValueError(f"{where}: 'pulse_min_s' ({self.pulse_min_s}) must not exceed 'pulse_max_s' "
-                             f"({self.pulse_max_s})")
+            raise ValueError(
+                f"{where}: 'pulse_min_s' ({self.pulse_min_s}) must not exceed 'pulse_max_s' " f"({self.pulse_max_s})"
+            )
         if self.final_ttc >= self.landing_ttc:
-            raise ValueError(f"{where}: 'final_ttc' ({self.final_ttc}) must lie below 'landing_ttc' "
-                             f"({self.landing_ttc})")
+            raise ValueError(f"{where}: 'final_ttc' ({self.final_ttc}) must lie below 'landing_ttc' " f"({self.landing_ttc})")
         return self
 
     def replace(self, **kw) -> "PIDConfig":
@@ -203,9 +213,26 @@ def load_gains(path: str | os.PathLike, base: PIDConfig | None = None) -> PIDCon
 # settings of `warphop pid-tune` (warphop.pid.tune); here so that its --help needs no Warp
 
 TUNED_KEYS: tuple[str, ...] = (
-    "pulse_u", "pulse_s", "aerial_u", "rebound_vz", "apex_kp", "apex_ki",
-    "landing_kp", "landing_kv", "tilt_per_speed", "landing_ttc", "deadband_m", "speed_limit", "tilt_limit_deg",
-    "att_gain", "rate_kp", "rate_ki", "rate_kd", "yaw_kp", "yaw_ki", "yaw_kd",
+    "pulse_u",
+    "pulse_s",
+    "aerial_u",
+    "rebound_vz",
+    "apex_kp",
+    "apex_ki",
+    "landing_kp",
+    "landing_kv",
+    "tilt_per_speed",
+    "landing_ttc",
+    "deadband_m",
+    "speed_limit",
+    "tilt_limit_deg",
+    "att_gain",
+    "rate_kp",
+    "rate_ki",
+    "rate_kd",
+    "yaw_kp",
+    "yaw_ki",
+    "yaw_kd",
 )
 """Gains Adam moves by default: collective, pulse timing and height law, landing feedback, attitude
 loops. Fixed: the contact thresholds and touchdown height (geometry), the final-phase time, the
@@ -280,8 +307,7 @@ class TuneConfig:
         """The tuning loss weights (:class:`warphop.pid.diff.LossConfig`; that module imports Warp)."""
         from warphop.pid.diff import LossConfig
 
-        return LossConfig(w_energy=self.w_energy, w_apex=self.w_apex, w_landing=self.w_landing,
-                          w_failure=self.w_failure)
+        return LossConfig(w_energy=self.w_energy, w_apex=self.w_apex, w_landing=self.w_landing, w_failure=self.w_failure)
 
     def validate(self) -> "TuneConfig":
         for k in ("iters", "num_envs", "eval_envs", "val_envs"):

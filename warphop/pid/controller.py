@@ -35,8 +35,9 @@ def mixer_signs(asset) -> tuple[tuple[float, ...], tuple[float, ...], tuple[floa
     return roll, pitch, yaw
 
 
-def make_consts(asset, dt: float, noise_std: float = 0.01, relax: RelaxConfig | None = None,
-                pwm_max: float = PWM_MAX) -> PIDConsts:
+def make_consts(
+    asset, dt: float, noise_std: float = 0.01, relax: RelaxConfig | None = None, pwm_max: float = PWM_MAX
+) -> PIDConsts:
     """The controller's non-tuned constants; ``relax`` None gives the exact controller."""
     if not np.isfinite(noise_std) or noise_std < 0:
         raise ValueError(f"PID observation noise std must be >= 0, got {noise_std}")
@@ -88,8 +89,7 @@ class PIDController(Controller):
 
     control_dt = CONTROL_DT
 
-    def __init__(self, config: PIDConfig | None = None, obs_noise_std: float = 0.01, seed: int = 0,
-                 name: str = "pid"):
+    def __init__(self, config: PIDConfig | None = None, obs_noise_std: float = 0.01, seed: int = 0, name: str = "pid"):
         self.config = (config or PIDConfig()).validate()
         self.obs_noise_std = float(obs_noise_std)
         self.seed = int(seed)
@@ -108,19 +108,40 @@ class PIDController(Controller):
         tgt = self.target if self.target is not None else np.tile(np.array([0.0, 0.0, 1.2], np.float32), (n, 1))
         tgt = np.broadcast_to(np.asarray(tgt, np.float32), (n, 3))
         self.target_dev = wp.array(np.ascontiguousarray(tgt), dtype=wp.vec3, device=d)
-        wp.launch(pid_reset, dim=n, inputs=[self.gains, state.body_p, state.body_v, state.body_w, self.target_dev],
-                  outputs=[self.mem[0]], device=d)
+        wp.launch(
+            pid_reset,
+            dim=n,
+            inputs=[self.gains, state.body_p, state.body_v, state.body_w, self.target_dev],
+            outputs=[self.mem[0]],
+            device=d,
+        )
         control.u_target.zero_()
 
     def compute(self, sim, state, t, control) -> None:
         m_in, m_out = self.mem
         if self.obs_noise_std > 0:
-            wp.launch(pid_noise, dim=(1, sim.num_envs), inputs=[noise_seed(self.seed), int(t)], outputs=[self.noise],
-                      device=sim.device)
-        wp.launch(pid_step, dim=sim.num_envs,
-                  inputs=[self.consts, self.gains, m_in, state.body_p, state.body_v, state.body_q, state.body_w,
-                          self.target_dev, self.noise[0], state.motor_hist, sim.actuation.motor_delay],
-                  outputs=[m_out, control.u_target, self.pwm, self.debug], device=sim.device)
+            wp.launch(
+                pid_noise, dim=(1, sim.num_envs), inputs=[noise_seed(self.seed), int(t)], outputs=[self.noise], device=sim.device
+            )
+        wp.launch(
+            pid_step,
+            dim=sim.num_envs,
+            inputs=[
+                self.consts,
+                self.gains,
+                m_in,
+                state.body_p,
+                state.body_v,
+                state.body_q,
+                state.body_w,
+                self.target_dev,
+                self.noise[0],
+                state.motor_hist,
+                sim.actuation.motor_delay,
+            ],
+            outputs=[m_out, control.u_target, self.pwm, self.debug],
+            device=sim.device,
+        )
         self.mem = [m_out, m_in]
 
     def memory(self) -> np.ndarray:

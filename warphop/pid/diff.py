@@ -58,8 +58,9 @@ class LossConfig:
         return self
 
 
-def make_pid_simulator(num_envs: int, asset=None, device="cpu", requires_grad: bool = False,
-                       control_dt: float = 0.005) -> Simulator:
+def make_pid_simulator(
+    num_envs: int, asset=None, device="cpu", requires_grad: bool = False, control_dt: float = 0.005
+) -> Simulator:
     """A fused simulator at the PID's 200 Hz (substep 1.25 ms, as at 100 Hz)."""
     return Simulator(num_envs, asset, SimConfig(control_dt=control_dt, requires_grad=requires_grad), device=device)
 
@@ -76,8 +77,16 @@ class PIDClosedLoop:
         requires_grad: keep one state per step and allow :meth:`backward`.
     """
 
-    def __init__(self, sim: Simulator, steps: int, loss: LossConfig | None = None, relax: RelaxConfig | None = None,
-                 obs_noise_std: float = 0.01, seed: int = 0, requires_grad: bool = False):
+    def __init__(
+        self,
+        sim: Simulator,
+        steps: int,
+        loss: LossConfig | None = None,
+        relax: RelaxConfig | None = None,
+        obs_noise_std: float = 0.01,
+        seed: int = 0,
+        requires_grad: bool = False,
+    ):
         from warphop.power import PowerPlant
 
         if steps < 1:
@@ -147,8 +156,16 @@ class PIDClosedLoop:
         """One :class:`PIDConfig` for all environments or one per environment."""
         self.gains = gains_array(configs, self.n, self.device, requires_grad=self.requires_grad)
 
-    def set_batch(self, init_pos, target, init_vel=(0.0, 0.0, 0.0), init_quat_wxyz=(1.0, 0.0, 0.0, 0.0),
-                  init_omega=(0.0, 0.0, 0.0), init_memory: dict | None = None, init_leg=None) -> None:
+    def set_batch(
+        self,
+        init_pos,
+        target,
+        init_vel=(0.0, 0.0, 0.0),
+        init_quat_wxyz=(1.0, 0.0, 0.0, 0.0),
+        init_omega=(0.0, 0.0, 0.0),
+        init_memory: dict | None = None,
+        init_leg=None,
+    ) -> None:
         """Initial conditions and commanded targets (broadcast over environments).
 
         ``init_memory`` overrides fields of the controller's initial memory (``PIDMemory`` field ->
@@ -172,15 +189,17 @@ class PIDClosedLoop:
                 arr.assign(np.ascontiguousarray(np.broadcast_to(np.asarray(x, np.float32), (self.n,))))
         self.plant.reset(self.pstates[0], soc=1.0)
         if self.obs_noise_std > 0:
-            wp.launch(pid_noise, dim=(self.steps, self.n), inputs=[noise_seed(self.seed), 0], outputs=[self.noise],
-                      device=self.device)
+            wp.launch(
+                pid_noise, dim=(self.steps, self.n), inputs=[noise_seed(self.seed), 0], outputs=[self.noise], device=self.device
+            )
 
     def _reset_memory(self) -> None:
         """Initial controller and loss memory (launches: on the tape, so gains that set the initial
         memory get their gradient)."""
         s0, d, n = self.states[0], self.device, self.n
-        wp.launch(pid_reset, dim=n, inputs=[self.gains, s0.body_p, s0.body_v, s0.body_w, self.target],
-                  outputs=[self.mem[0]], device=d)
+        wp.launch(
+            pid_reset, dim=n, inputs=[self.gains, s0.body_p, s0.body_v, s0.body_w, self.target], outputs=[self.mem[0]], device=d
+        )
         if self._init_memory:
             host = self.mem[0].numpy()
             for k, v in self._init_memory.items():
@@ -196,19 +215,42 @@ class PIDClosedLoop:
             a, b = (t, t + 1) if self.requires_grad else (t % K, (t + 1) % K)
             k = t if self.requires_grad else 0
             s_in, s_out = self.states[a], self.states[b]
-            wp.launch(pid_step, dim=n,
-                      inputs=[self.C, self.gains, self.mem[a], s_in.body_p, s_in.body_v, s_in.body_q, s_in.body_w,
-                              self.target, self.noise_rows[t], s_in.motor_hist, sim.model.motor_delay],
-                      outputs=[self.mem[b], self.u_rows[k], self.pwm_rows[k], self.debug], device=d)
+            wp.launch(
+                pid_step,
+                dim=n,
+                inputs=[
+                    self.C,
+                    self.gains,
+                    self.mem[a],
+                    s_in.body_p,
+                    s_in.body_v,
+                    s_in.body_q,
+                    s_in.body_w,
+                    self.target,
+                    self.noise_rows[t],
+                    s_in.motor_hist,
+                    sim.model.motor_delay,
+                ],
+                outputs=[self.mem[b], self.u_rows[k], self.pwm_rows[k], self.debug],
+                device=d,
+            )
             sim.step(s_in, s_out, self.controls[k])
             self.plant.step(self.pstates[a], self.pstates[b], self.pwm_rows[k], dt)
-            wp.launch(loss_track, dim=n,
-                      inputs=[dt, self.W, self.lmem[a], s_out.body_p, s_out.body_q, s_out.contact,
-                              self.pstates[b].power, self.target],
-                      outputs=[self.lmem[b]], device=d)
+            wp.launch(
+                loss_track,
+                dim=n,
+                inputs=[dt, self.W, self.lmem[a], s_out.body_p, s_out.body_q, s_out.contact, self.pstates[b].power, self.target],
+                outputs=[self.lmem[b]],
+                device=d,
+            )
         last = self.steps if self.requires_grad else self.steps % K
-        wp.launch(loss_final, dim=n, inputs=[self.W, self.lmem[last], self.target],
-                  outputs=[self.loss_env, self.terms, self.loss], device=d)
+        wp.launch(
+            loss_final,
+            dim=n,
+            inputs=[self.W, self.lmem[last], self.target],
+            outputs=[self.loss_env, self.terms, self.loss],
+            device=d,
+        )
         self._last = last
         if extra_loss is not None:
             extra_loss(self, self.states[last])
@@ -243,8 +285,13 @@ class PIDClosedLoop:
             raise RuntimeError("call forward(tape=True) before backward()")
         self.arena.zero()
         self.gains.grad.zero_()
-        for a in (self.sim.model.leg_ke, self.sim.model.leg_kd, self.sim.model.motor_tau, self.sim.model.eff_force,
-                  self.sim.model.eff_torque):
+        for a in (
+            self.sim.model.leg_ke,
+            self.sim.model.leg_kd,
+            self.sim.model.motor_tau,
+            self.sim.model.eff_force,
+            self.sim.model.eff_torque,
+        ):
             if a.grad is not None:
                 a.grad.zero_()
         self.tape.backward(loss=self.loss)

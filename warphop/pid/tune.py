@@ -31,13 +31,16 @@ from warphop.pid.config import TUNED_KEYS, PIDConfig, RelaxConfig, TuneConfig, l
 from warphop.pid.diff import PIDClosedLoop, make_pid_simulator
 from warphop.progress import progress_line
 
-__all__ = ["TuneConfig", "TUNED_KEYS", "sample_batch", "tune", "select_gains", "pick_seed", "evaluate", "bench",
-           "run_cli"]
+__all__ = ["TuneConfig", "TUNED_KEYS", "sample_batch", "tune", "select_gains", "pick_seed", "evaluate", "bench", "run_cli"]
 
 logger = logging.getLogger(__name__)
 
-BOUNDS: dict[str, tuple[float, float]] = {"pulse_u": (0.3, 1.0), "aerial_u": (0.0, 0.6), "pulse_s": (0.03, 0.4),
-                                          "rebound_vz": (-0.5, 1.5)}
+BOUNDS: dict[str, tuple[float, float]] = {
+    "pulse_u": (0.3, 1.0),
+    "aerial_u": (0.0, 0.6),
+    "pulse_s": (0.03, 0.4),
+    "rebound_vz": (-0.5, 1.5),
+}
 """Absolute bounds of gains with a physical range; every other tuned gain stays in [g0 / 8, 8 g0]."""
 
 LINEAR: dict[str, float] = {"rebound_vz": 0.5}
@@ -56,10 +59,17 @@ def sample_batch(n: int, cfg: TuneConfig, rng: np.random.Generator) -> dict:
     pos = np.stack([r * np.cos(a), r * np.sin(a), rng.uniform(*cfg.init_z, n)], 1)
     roll, pitch = rng.uniform(-cfg.init_tilt, cfg.init_tilt, (2, n))
     yaw = rng.uniform(-np.pi, np.pi, n)
-    cr, sr, cp, sp, cy, sy = (np.cos(roll / 2), np.sin(roll / 2), np.cos(pitch / 2), np.sin(pitch / 2),
-                              np.cos(yaw / 2), np.sin(yaw / 2))
-    quat = np.stack([cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy, cr * sp * cy + sr * cp * sy,
-                     cr * cp * sy - sr * sp * cy], 1)  # ZYX (w, x, y, z)
+    cr, sr, cp, sp, cy, sy = (
+        np.cos(roll / 2),
+        np.sin(roll / 2),
+        np.cos(pitch / 2),
+        np.sin(pitch / 2),
+        np.cos(yaw / 2),
+        np.sin(yaw / 2),
+    )
+    quat = np.stack(
+        [cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy, cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy], 1
+    )  # ZYX (w, x, y, z)
     return dict(init_pos=pos, target=np.stack([np.zeros(n), np.zeros(n), tz], 1), init_quat_wxyz=quat)
 
 
@@ -115,8 +125,6 @@ class LogGains:
         return g
 
 
-
-
 # ------------------------------------------------------------------------------------------------
 # training
 
@@ -132,8 +140,7 @@ def _summary(res: dict) -> dict:
     }
 
 
-def tune(cfg: TuneConfig, init: PIDConfig | None = None, device="cpu", progress=None,
-         select_progress=None) -> dict:
+def tune(cfg: TuneConfig, init: PIDConfig | None = None, device="cpu", progress=None, select_progress=None) -> dict:
     """Run the optimisation; returns the tuned config, the per-iteration history and timings.
 
     ``progress(k, n, row)`` after each iteration; ``select_progress(j, n, name)`` after each
@@ -143,8 +150,14 @@ def tune(cfg: TuneConfig, init: PIDConfig | None = None, device="cpu", progress=
     sim = make_pid_simulator(cfg.num_envs, device=device)
     steps = int(round(cfg.horizon / sim.dt))
     t_build = time.perf_counter()
-    cl = PIDClosedLoop(sim, steps, loss=cfg.loss_config(), relax=RelaxConfig(temperature=cfg.temperature_start),
-                    obs_noise_std=cfg.obs_noise_std, requires_grad=True)
+    cl = PIDClosedLoop(
+        sim,
+        steps,
+        loss=cfg.loss_config(),
+        relax=RelaxConfig(temperature=cfg.temperature_start),
+        obs_noise_std=cfg.obs_noise_std,
+        requires_grad=True,
+    )
     build_s = time.perf_counter() - t_build
     params = LogGains(base, cfg.tuned_keys)
     opt = Adam(len(params.keys), cfg.lr, cfg.beta1, cfg.beta2)
@@ -157,7 +170,7 @@ def tune(cfg: TuneConfig, init: PIDConfig | None = None, device="cpu", progress=
         temp = cfg.temperature_start * (cfg.temperature_end / cfg.temperature_start) ** frac
         rng = _train_rng(cfg, k)
         cl.set_batch(**sample_batch(cfg.num_envs, cfg, rng))
-        cl.set_seed(int(rng.integers(0, 2 ** 31 - 1)))
+        cl.set_seed(int(rng.integers(0, 2**31 - 1)))
         gcfg = params.config()
         if cfg.select_every and k % cfg.select_every == 0:
             candidates.append((k, gcfg))
@@ -187,10 +200,16 @@ def tune(cfg: TuneConfig, init: PIDConfig | None = None, device="cpu", progress=
         gt = params.grad_theta_log(G.sum(0) * (len(ok) / max(len(G), 1)) if len(G) else np.zeros(len(params.keys)))
         params.theta = np.clip(params.theta + opt.step(gt), params.lo_t, params.hi_t)
         relaxed = _summary(res)
-        row = {"iter": k, "temperature": temp, "loss_relaxed": relaxed["loss"], "loss_exact": exact["loss"],
-               **{f"exact_{a}": b for a, b in exact.items() if a != "loss"},
-               "grad_norm": float(np.linalg.norm(gt)), "grad_s": time.perf_counter() - ti,
-               "wall_s": time.perf_counter() - t0}
+        row = {
+            "iter": k,
+            "temperature": temp,
+            "loss_relaxed": relaxed["loss"],
+            "loss_exact": exact["loss"],
+            **{f"exact_{a}": b for a, b in exact.items() if a != "loss"},
+            "grad_norm": float(np.linalg.norm(gt)),
+            "grad_s": time.perf_counter() - ti,
+            "wall_s": time.perf_counter() - t0,
+        }
         history.append(row)
         if progress is not None:
             progress(k + 1, cfg.iters, row)
@@ -199,10 +218,18 @@ def tune(cfg: TuneConfig, init: PIDConfig | None = None, device="cpu", progress=
     if cfg.select_every:
         candidates.append((cfg.iters, final))
         chosen, selection = select_gains(candidates, base, cfg, device=device, progress=select_progress)
-    return {"config": chosen, "final_config": final, "selection": selection,
-            "best_exact": {"iter": best[2], "loss": best[0]}, "history": history,
-            "wall_s": time.perf_counter() - t0, "build_s": build_s, "steps": steps, "dt": sim.dt,
-            "theta": dict(zip(params.keys, params.theta.tolist()))}
+    return {
+        "config": chosen,
+        "final_config": final,
+        "selection": selection,
+        "best_exact": {"iter": best[2], "loss": best[0]},
+        "history": history,
+        "wall_s": time.perf_counter() - t0,
+        "build_s": build_s,
+        "steps": steps,
+        "dt": sim.dt,
+        "theta": dict(zip(params.keys, params.theta.tolist())),
+    }
 
 
 def pick_seed(runs: list[tuple[int, dict]]) -> tuple[int, dict, list[dict]]:
@@ -213,12 +240,20 @@ def pick_seed(runs: list[tuple[int, dict]]) -> tuple[int, dict, list[dict]]:
     for sd, r in runs:
         sel = r["selection"]
         if sel is None:
-            rows.append({"seed": sd, "chosen_iter": None, "constraint_met": None, "val_energy_per_hop_J": None,
-                         "val_apex_mae_m": None})
+            rows.append(
+                {"seed": sd, "chosen_iter": None, "constraint_met": None, "val_energy_per_hop_J": None, "val_apex_mae_m": None}
+            )
             continue
         c = next(c for c in sel["candidates"] if c["iter"] == sel["chosen_iter"])
-        rows.append({"seed": sd, "chosen_iter": sel["chosen_iter"], "constraint_met": sel["constraint_met"],
-                     "val_energy_per_hop_J": c["energy_per_hop_J"], "val_apex_mae_m": c["apex_mae_m"]})
+        rows.append(
+            {
+                "seed": sd,
+                "chosen_iter": sel["chosen_iter"],
+                "constraint_met": sel["constraint_met"],
+                "val_energy_per_hop_J": c["energy_per_hop_J"],
+                "val_apex_mae_m": c["apex_mae_m"],
+            }
+        )
     ok = [i for i, r in enumerate(rows) if r["constraint_met"]]
     best = min(ok, key=lambda i: rows[i]["val_energy_per_hop_J"]) if ok else 0
     for i, r in enumerate(rows):
@@ -226,8 +261,9 @@ def pick_seed(runs: list[tuple[int, dict]]) -> tuple[int, dict, list[dict]]:
     return runs[best][0], runs[best][1], rows
 
 
-def select_gains(candidates: list[tuple[int, PIDConfig]], init: PIDConfig, cfg: TuneConfig,
-                 device="cpu", progress=None) -> tuple[PIDConfig, dict]:
+def select_gains(
+    candidates: list[tuple[int, PIDConfig]], init: PIDConfig, cfg: TuneConfig, device="cpu", progress=None
+) -> tuple[PIDConfig, dict]:
     """Pick from ``(iteration, gains)`` candidates on a validation batch (seed ``cfg.val_seed``,
     ``cfg.val_envs`` rollouts of ``cfg.eval_duration`` s, exact controller): the least plant energy
     per hop among candidates whose apex MAE and failure rate are no worse than ``init``'s; the last
@@ -239,17 +275,26 @@ def select_gains(candidates: list[tuple[int, PIDConfig]], init: PIDConfig, cfg: 
     rows = []
     for k, _c in candidates:
         m = ev[f"iter_{k}"]
-        ok = (m["apex_mae_m"] <= ref["apex_mae_m"] and m["fail_rate"] <= ref["fail_rate"]
-              and math.isfinite(m["energy_per_hop_J"]))
-        rows.append({"iter": k, "feasible": bool(ok), **{a: m[a] for a in
-                     ("energy_per_hop_J", "apex_mae_m", "landing_mean_m", "fail_rate")}})
+        ok = m["apex_mae_m"] <= ref["apex_mae_m"] and m["fail_rate"] <= ref["fail_rate"] and math.isfinite(m["energy_per_hop_J"])
+        rows.append(
+            {
+                "iter": k,
+                "feasible": bool(ok),
+                **{a: m[a] for a in ("energy_per_hop_J", "apex_mae_m", "landing_mean_m", "fail_rate")},
+            }
+        )
     feasible = [r for r in rows if r["feasible"]]
     pick = min(feasible, key=lambda r: r["energy_per_hop_J"]) if feasible else rows[-1]
     chosen = dict(candidates)[pick["iter"]]
-    return chosen, {"val_seed": cfg.val_seed, "val_envs": cfg.val_envs, "duration_s": cfg.eval_duration,
-                    "chosen_iter": pick["iter"], "constraint_met": bool(feasible),
-                    "init": {a: ref[a] for a in ("energy_per_hop_J", "apex_mae_m", "landing_mean_m", "fail_rate")},
-                    "candidates": rows}
+    return chosen, {
+        "val_seed": cfg.val_seed,
+        "val_envs": cfg.val_envs,
+        "duration_s": cfg.eval_duration,
+        "chosen_iter": pick["iter"],
+        "constraint_met": bool(feasible),
+        "init": {a: ref[a] for a in ("energy_per_hop_J", "apex_mae_m", "landing_mean_m", "fail_rate")},
+        "candidates": rows,
+    }
 
 
 # ------------------------------------------------------------------------------------------------
@@ -262,13 +307,26 @@ def evaluate(configs: dict[str, PIDConfig], cfg: TuneConfig, device="cpu", progr
     n = cfg.eval_envs
     rng = np.random.default_rng([int(cfg.eval_seed), 11])
     batch = sample_batch(n, cfg, rng)
-    noise_seed = int(rng.integers(0, 2 ** 31 - 1))
+    noise_seed = int(rng.integers(0, 2**31 - 1))
     sim = make_pid_simulator(n, device=device)
-    cl = PIDClosedLoop(sim, int(round(cfg.eval_duration / sim.dt)), loss=cfg.loss_config(), relax=None,
-                    obs_noise_std=cfg.obs_noise_std, seed=noise_seed, requires_grad=False)
+    cl = PIDClosedLoop(
+        sim,
+        int(round(cfg.eval_duration / sim.dt)),
+        loss=cfg.loss_config(),
+        relax=None,
+        obs_noise_std=cfg.obs_noise_std,
+        seed=noise_seed,
+        requires_grad=False,
+    )
     cl.set_batch(**batch)
-    out = {"eval_seed": cfg.eval_seed, "num_envs": n, "duration_s": cfg.eval_duration,
-           "target_z": cfg.target_z, "init_z": cfg.init_z, "controllers": {}}
+    out = {
+        "eval_seed": cfg.eval_seed,
+        "num_envs": n,
+        "duration_s": cfg.eval_duration,
+        "target_z": cfg.target_z,
+        "init_z": cfg.init_z,
+        "controllers": {},
+    }
     for j, (name, c) in enumerate(configs.items()):
         cl.set_gains(c)
         cl.forward(tape=False)
@@ -322,8 +380,14 @@ def bench(num_envs: int = 256, horizon: float = 3.0, repeats: int = 3, device="c
     sim = make_pid_simulator(num_envs, device=device)
     steps = int(round(horizon / sim.dt))
     t0 = time.perf_counter()
-    cl = PIDClosedLoop(sim, steps, loss=cfg.loss_config(), relax=RelaxConfig(temperature=0.5),
-                    obs_noise_std=cfg.obs_noise_std, requires_grad=True)
+    cl = PIDClosedLoop(
+        sim,
+        steps,
+        loss=cfg.loss_config(),
+        relax=RelaxConfig(temperature=0.5),
+        obs_noise_std=cfg.obs_noise_std,
+        requires_grad=True,
+    )
     alloc_s = time.perf_counter() - t0
     cl.set_batch(**sample_batch(num_envs, cfg, np.random.default_rng(seed)))
     fwd_exact, fwd_relaxed, grad, bwd = [], [], [], []
@@ -348,12 +412,20 @@ def bench(num_envs: int = 256, horizon: float = 3.0, repeats: int = 3, device="c
     med = lambda x: float(np.median(x))  # noqa: E731
     packed = _packed_kernel_times(cl, repeats)
     return {
-        "num_envs": num_envs, "horizon_s": horizon, "control_steps": steps, "repeats": repeats,
-        "device": str(cl.device), "machine": _machine(),
-        "cpu_count": os.cpu_count(), "load_average_1min": load, "warp": wp.__version__,
+        "num_envs": num_envs,
+        "horizon_s": horizon,
+        "control_steps": steps,
+        "repeats": repeats,
+        "device": str(cl.device),
+        "machine": _machine(),
+        "cpu_count": os.cpu_count(),
+        "load_average_1min": load,
+        "warp": wp.__version__,
         "alloc_s": alloc_s,
-        "forward_exact_s": med(fwd_exact), "forward_relaxed_s": med(fwd_relaxed),
-        "gradient_s": med(grad), "backward_s": med(bwd),
+        "forward_exact_s": med(fwd_exact),
+        "forward_relaxed_s": med(fwd_relaxed),
+        "gradient_s": med(grad),
+        "backward_s": med(bwd),
         "gradient_over_forward_exact": med(grad) / med(fwd_exact),
         "gradient_over_forward_relaxed": med(grad) / med(fwd_relaxed),
         "runs": {"forward_exact_s": fwd_exact, "forward_relaxed_s": fwd_relaxed, "gradient_s": grad},
@@ -375,9 +447,19 @@ def _packed_kernel_times(cl, repeats: int) -> dict:
     fwd, adj = [], []
     for k, dim, _mb, ins, outs, dev, *_ in tape.launches:
         fwd.append(wp.launch(k, dim, inputs=ins, outputs=outs, device=dev, record_cmd=True))
-        adj.append(wp.launch(k, dim, inputs=ins, outputs=outs, adj_inputs=[tape.get_adjoint(a) for a in ins],
-                             adj_outputs=[tape.get_adjoint(a) for a in outs], adjoint=True, device=dev,
-                             record_cmd=True))
+        adj.append(
+            wp.launch(
+                k,
+                dim,
+                inputs=ins,
+                outputs=outs,
+                adj_inputs=[tape.get_adjoint(a) for a in ins],
+                adj_outputs=[tape.get_adjoint(a) for a in outs],
+                adjoint=True,
+                device=dev,
+                record_cmd=True,
+            )
+        )
     runs = []
     for _ in range(repeats):
         per_f, per_a = {}, {}
@@ -398,12 +480,20 @@ def _packed_kernel_times(cl, repeats: int) -> dict:
     got = cl.gains_grad()
     same = all(np.array_equal(got[k], ref[k]) for k in got.dtype.names)
     keys = list(runs[0][0])
-    per = {k: {"forward_s": float(np.median([r[0][k] for r in runs])),
-               "adjoint_s": float(np.median([r[1][k] for r in runs]))} for k in keys}
+    per = {
+        k: {"forward_s": float(np.median([r[0][k] for r in runs])), "adjoint_s": float(np.median([r[1][k] for r in runs]))}
+        for k in keys
+    }
     f = float(np.median([sum(r[0].values()) for r in runs]))
     a = float(np.median([sum(r[1].values()) for r in runs]))
-    return {"forward_s": f, "adjoint_s": a, "adjoint_over_forward": a / f, "gradient_over_forward": (f + a) / f,
-            "per_kernel": per, "gradient_matches_tape": bool(same)}
+    return {
+        "forward_s": f,
+        "adjoint_s": a,
+        "adjoint_over_forward": a / f,
+        "gradient_over_forward": (f + a) / f,
+        "per_kernel": per,
+        "gradient_matches_tape": bool(same),
+    }
 
 
 # ------------------------------------------------------------------------------------------------
@@ -443,13 +533,30 @@ def _plot(history: list[dict], path: str, selection: dict | None = None) -> None
         ok = [r for r in c if r["feasible"]]
         bad = [r for r in c if not r["feasible"]]
         a = ax[2]
-        a.scatter([100 * r["apex_mae_m"] for r in bad], [r["energy_per_hop_J"] for r in bad], s=12, color="0.6",
-                  label="candidate, apex or failures worse")
-        a.scatter([100 * r["apex_mae_m"] for r in ok], [r["energy_per_hop_J"] for r in ok], s=12, color="C0",
-                  label="candidate meeting the constraint")
+        a.scatter(
+            [100 * r["apex_mae_m"] for r in bad],
+            [r["energy_per_hop_J"] for r in bad],
+            s=12,
+            color="0.6",
+            label="candidate, apex or failures worse",
+        )
+        a.scatter(
+            [100 * r["apex_mae_m"] for r in ok],
+            [r["energy_per_hop_J"] for r in ok],
+            s=12,
+            color="C0",
+            label="candidate meeting the constraint",
+        )
         pick = next(r for r in c if r["iter"] == selection["chosen_iter"])
-        a.scatter([100 * pick["apex_mae_m"]], [pick["energy_per_hop_J"]], marker="*", s=160, color="C3",
-                  label=f"chosen (iteration {pick['iter']})", zorder=3)
+        a.scatter(
+            [100 * pick["apex_mae_m"]],
+            [pick["energy_per_hop_J"]],
+            marker="*",
+            s=160,
+            color="C3",
+            label=f"chosen (iteration {pick['iter']})",
+            zorder=3,
+        )
         a.axvline(100 * ref["apex_mae_m"], color="k", lw=0.8, ls="--", label="initial gains")
         a.axhline(ref["energy_per_hop_J"], color="k", lw=0.8, ls="--")
         a.set_xlabel("apex error, mean absolute [cm]")
@@ -482,18 +589,21 @@ def run_cli(cfg: TuneConfig, args, argv=None) -> int:
     import warp as wp
 
     if args.bench:
-        r = bench(num_envs=cfg.num_envs, horizon=cfg.horizon, repeats=args.bench_repeats, device=args.device,
-                  seed=cfg.seed)
+        r = bench(num_envs=cfg.num_envs, horizon=cfg.horizon, repeats=args.bench_repeats, device=args.device, seed=cfg.seed)
         if args.json:
             print(json.dumps(r, indent=2))
         else:
-            print(f"pid-tune bench, {r['num_envs']} rollouts x {r['horizon_s']:g} s ({r['control_steps']} steps) "
-                  f"on {r['device']} ({r['machine']}):")
+            print(
+                f"pid-tune bench, {r['num_envs']} rollouts x {r['horizon_s']:g} s ({r['control_steps']} steps) "
+                f"on {r['device']} ({r['machine']}):"
+            )
             print(f"  forward, exact controller   {r['forward_exact_s']:.3f} s")
             print(f"  forward, relaxed controller {r['forward_relaxed_s']:.3f} s")
-            print(f"  one gradient (taped forward + backward) {r['gradient_s']:.3f} s = "
-                  f"{r['gradient_over_forward_exact']:.2f}x the exact forward, "
-                  f"{r['gradient_over_forward_relaxed']:.2f}x the relaxed forward")
+            print(
+                f"  one gradient (taped forward + backward) {r['gradient_s']:.3f} s = "
+                f"{r['gradient_over_forward_exact']:.2f}x the exact forward, "
+                f"{r['gradient_over_forward_relaxed']:.2f}x the relaxed forward"
+            )
         return 0
     cfg.validate()
     init = load_gains(args.init) if args.init else PIDConfig()
@@ -506,10 +616,14 @@ def run_cli(cfg: TuneConfig, args, argv=None) -> int:
 
     def prog(k, n, row):
         if bar:
-            bar(k, n, f"T={row['temperature']:.3f}  loss relaxed {row['loss_relaxed']:.3f} "
+            bar(
+                k,
+                n,
+                f"T={row['temperature']:.3f}  loss relaxed {row['loss_relaxed']:.3f} "
                 f"exact {row['loss_exact']:.3f}  (E/hop {row['exact_energy_per_hop_J']:.2f} J, apex "
                 f"{100 * row['exact_apex_rmse_m']:.1f} cm, landing {100 * row['exact_landing_rmse_m']:.1f} cm, "
-                f"fail {100 * row['exact_fail_rate']:.0f}%)  {row['grad_s']:.1f} s/grad")
+                f"fail {100 * row['exact_fail_rate']:.0f}%)  {row['grad_s']:.1f} s/grad",
+            )
 
     def sel_prog(j, n, name):
         if sel_bar:
@@ -518,8 +632,10 @@ def run_cli(cfg: TuneConfig, args, argv=None) -> int:
     wp.init()
     seeds = list(args.seeds) if args.seeds else [cfg.seed]
     if len(seeds) > 1 and not cfg.select_every:
-        print("warphop pid-tune: error: --seeds needs the validation selection (--select-every >= 1) to compare "
-              "the runs", file=sys.stderr)
+        print(
+            "warphop pid-tune: error: --seeds needs the validation selection (--select-every >= 1) to compare " "the runs",
+            file=sys.stderr,
+        )
         return 2
     runs = []
     for sd in seeds:
@@ -533,26 +649,46 @@ def run_cli(cfg: TuneConfig, args, argv=None) -> int:
     png = os.path.join(args.out_dir, "loss_curve.png")
     _plot(res["history"], png, res["selection"])
     command = "warphop " + " ".join(argv or ["pid-tune"])
-    meta = {"made_by": command, "iterations": cfg.iters, "num_envs": cfg.num_envs, "horizon_s": cfg.horizon,
-            "seed": cfg.seed, "wall_s": round(res["wall_s"], 1), "tuned_keys": list(cfg.tuned_keys),
-            "loss_weights": dataclasses.asdict(cfg.loss_config()), "init": args.init or "paper gains",
-            "selection": None if res["selection"] is None else
-            {k: v for k, v in res["selection"].items() if k != "candidates"}, "seeds": per_seed}
-    summary = {"gains_file": gains_out, "loss_curve": {"png": png, "csv": csv_path, "json": json_path},
-               "wall_s": res["wall_s"], "iterations": cfg.iters, "num_envs": cfg.num_envs, "horizon_s": cfg.horizon,
-               "first": res["history"][0], "last": res["history"][-1],
-               "selection": res["selection"], "seeds": per_seed,
-               "gains": {k: getattr(tuned, k) for k in cfg.tuned_keys},
-               "gains_initial": {k: getattr(init, k) for k in cfg.tuned_keys}}
+    meta = {
+        "made_by": command,
+        "iterations": cfg.iters,
+        "num_envs": cfg.num_envs,
+        "horizon_s": cfg.horizon,
+        "seed": cfg.seed,
+        "wall_s": round(res["wall_s"], 1),
+        "tuned_keys": list(cfg.tuned_keys),
+        "loss_weights": dataclasses.asdict(cfg.loss_config()),
+        "init": args.init or "paper gains",
+        "selection": None if res["selection"] is None else {k: v for k, v in res["selection"].items() if k != "candidates"},
+        "seeds": per_seed,
+    }
+    summary = {
+        "gains_file": gains_out,
+        "loss_curve": {"png": png, "csv": csv_path, "json": json_path},
+        "wall_s": res["wall_s"],
+        "iterations": cfg.iters,
+        "num_envs": cfg.num_envs,
+        "horizon_s": cfg.horizon,
+        "first": res["history"][0],
+        "last": res["history"][-1],
+        "selection": res["selection"],
+        "seeds": per_seed,
+        "gains": {k: getattr(tuned, k) for k in cfg.tuned_keys},
+        "gains_initial": {k: getattr(init, k) for k in cfg.tuned_keys},
+    }
     if args.evaluate:
         if show:
-            logger.info(f"evaluating hand-tuned vs gradient-tuned on {cfg.eval_envs} held-out rollouts x "
-                        f"{cfg.eval_duration:g} s (exact controller)...")
+            logger.info(
+                f"evaluating hand-tuned vs gradient-tuned on {cfg.eval_envs} held-out rollouts x "
+                f"{cfg.eval_duration:g} s (exact controller)..."
+            )
         ev = evaluate({"hand": init, "tuned": tuned}, cfg, device=args.device)
         summary["evaluation"] = ev
         meta["evaluation"] = {k: ev[k] for k in ("eval_seed", "num_envs", "duration_s")} | {
-            "energy_per_hop_change": ev.get("energy_per_hop_change"), "apex_mae_change_m": ev.get("apex_mae_change_m"),
-            "controllers": ev["controllers"]}
+            "energy_per_hop_change": ev.get("energy_per_hop_change"),
+            "apex_mae_change_m": ev.get("apex_mae_change_m"),
+            "controllers": ev["controllers"],
+        }
         with open(os.path.join(args.out_dir, "evaluation.json"), "w") as f:
             json.dump(ev, f, indent=2)
     if res["selection"] is not None:
@@ -565,18 +701,26 @@ def run_cli(cfg: TuneConfig, args, argv=None) -> int:
         print(f"tuned gains -> {gains_out} (load with --controller pid:{gains_out})")
         sel = res["selection"]
         if sel is not None:
-            what = ("the initial gains (no candidate that tracks the apex as well, at no more failures, uses "
-                    "less energy per hop)"
-                    if sel["chosen_iter"] == 0 else f"iteration {sel['chosen_iter']}")
-            print(f"selection on {sel['val_envs']} validation rollouts (seed {sel['val_seed']}): {what}"
-                  + (f"; training seed {cfg.seed} of {[r['seed'] for r in per_seed]}" if len(per_seed) > 1 else ""))
+            what = (
+                "the initial gains (no candidate that tracks the apex as well, at no more failures, uses " "less energy per hop)"
+                if sel["chosen_iter"] == 0
+                else f"iteration {sel['chosen_iter']}"
+            )
+            print(
+                f"selection on {sel['val_envs']} validation rollouts (seed {sel['val_seed']}): {what}"
+                + (f"; training seed {cfg.seed} of {[r['seed'] for r in per_seed]}" if len(per_seed) > 1 else "")
+            )
         print(f"loss curve -> {png}, {csv_path}")
         if "evaluation" in summary:
             ev = summary["evaluation"]
             for name, c in ev["controllers"].items():
-                print(f"  {name:5s}: energy/hop {c['energy_per_hop_J']:.2f} J, apex MAE {100 * c['apex_mae_m']:.1f} cm, "
-                      f"landing {100 * c['landing_mean_m']:.1f} cm, fail {100 * c['fail_rate']:.0f}%, "
-                      f"mean power {c['mean_power_W']:.2f} W")
-            print(f"  energy per hop {100 * ev['energy_per_hop_change']:+.1f}%, apex MAE "
-                  f"{100 * ev['apex_mae_change_m']:+.1f} cm (tuned vs hand)")
+                print(
+                    f"  {name:5s}: energy/hop {c['energy_per_hop_J']:.2f} J, apex MAE {100 * c['apex_mae_m']:.1f} cm, "
+                    f"landing {100 * c['landing_mean_m']:.1f} cm, fail {100 * c['fail_rate']:.0f}%, "
+                    f"mean power {c['mean_power_W']:.2f} W"
+                )
+            print(
+                f"  energy per hop {100 * ev['energy_per_hop_change']:+.1f}%, apex MAE "
+                f"{100 * ev['apex_mae_change_m']:+.1f} cm (tuned vs hand)"
+            )
     return 0

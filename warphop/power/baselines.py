@@ -33,7 +33,7 @@ class StaticPoly:
 
     def design(self, u):
         u = np.asarray(u, np.float64)
-        return np.stack([np.ones(len(u))] + [np.sum(u ** k, axis=1) for k in range(1, self.degree + 1)], axis=1)
+        return np.stack([np.ones(len(u))] + [np.sum(u**k, axis=1) for k in range(1, self.degree + 1)], axis=1)
 
     def __call__(self, u) -> np.ndarray:
         return self.design(u) @ self.coeffs
@@ -63,8 +63,12 @@ def metrics(pred, meas) -> dict:
     pred, meas = np.asarray(pred, np.float64), np.asarray(meas, np.float64)
     e = pred - meas
     ss = np.sum((meas - meas.mean()) ** 2)
-    return {"mae": float(np.mean(np.abs(e))), "rmse": float(np.sqrt(np.mean(e * e))),
-            "r2": float(1.0 - np.sum(e * e) / ss) if ss > 0 else float("nan"), "n": int(len(e))}
+    return {
+        "mae": float(np.mean(np.abs(e))),
+        "rmse": float(np.sqrt(np.mean(e * e))),
+        "r2": float(1.0 - np.sum(e * e) / ss) if ss > 0 else float("nan"),
+        "n": int(len(e)),
+    }
 
 
 def beta_oracle(pred, meas) -> float:
@@ -81,6 +85,5 @@ def threshold_mae(pred, meas, thresholds) -> list[dict]:
     out = []
     for th in thresholds:
         m = meas >= th
-        out.append({"p_th": float(th), "n": int(m.sum()),
-                    "mae": float(np.mean(np.abs(pred[m] - meas[m]))) if m.any() else None})
+        out.append({"p_th": float(th), "n": int(m.sum()), "mae": float(np.mean(np.abs(pred[m] - meas[m]))) if m.any() else None})
     return out

@@ -31,8 +31,19 @@ import os
 
 import numpy as np
 
-__all__ = ["BenchLogError", "Record", "COLUMNS", "bench_schedule", "log_plant", "write_log", "load_log",
-           "resample", "run_bench", "load_record", "NODES"]
+__all__ = [
+    "BenchLogError",
+    "Record",
+    "COLUMNS",
+    "bench_schedule",
+    "log_plant",
+    "write_log",
+    "load_log",
+    "resample",
+    "run_bench",
+    "load_record",
+    "NODES",
+]
 
 COLUMNS = ("time", "pwm1", "pwm2", "pwm3", "pwm4", "voltage", "current")
 NODES = (0, 100, 200, 400, 600, 800)
@@ -72,8 +83,7 @@ class Record:
         return len(self.t)
 
     def slice(self, a, b) -> "Record":
-        return Record(self.t[a:b], self.u[a:b], self.voltage[a:b], self.current[a:b], self.power[a:b],
-                      self.source)
+        return Record(self.t[a:b], self.u[a:b], self.voltage[a:b], self.current[a:b], self.power[a:b], self.source)
 
 
 # --------------------------------------------------------------------------------------------
@@ -96,8 +106,15 @@ def eulerian_circuit(nodes, rng) -> list:
     return [nodes[i] for i in path]
 
 
-def bench_schedule(seed: int, nodes=NODES, hold_s: float = 1.5, common: float = 30.0, per_motor: float = 20.0,
-                   segment_s: float = 0.3, dt: float = PLANT_DT):
+def bench_schedule(
+    seed: int,
+    nodes=NODES,
+    hold_s: float = 1.5,
+    common: float = 30.0,
+    per_motor: float = 20.0,
+    segment_s: float = 0.3,
+    dt: float = PLANT_DT,
+):
     """PWM counts (T, 4) at the plant step ``dt`` for the bench protocol, and the node sequence."""
     rng = np.random.default_rng(seed)
     seq = eulerian_circuit(list(nodes), rng)
@@ -112,8 +129,16 @@ def bench_schedule(seed: int, nodes=NODES, hold_s: float = 1.5, common: float = 
     return np.concatenate(blocks).astype(np.float64), seq
 
 
-def log_plant(pwm: np.ndarray, plant: dict, dt: float, rng, log_dt: float = RESAMPLE_DT, jitter: float = 0.1,
-              v_noise: float = 0.002, i_noise: float = 0.010) -> dict:
+def log_plant(
+    pwm: np.ndarray,
+    plant: dict,
+    dt: float,
+    rng,
+    log_dt: float = RESAMPLE_DT,
+    jitter: float = 0.1,
+    v_noise: float = 0.002,
+    i_noise: float = 0.010,
+) -> dict:
     """Sample a plant run like the bench logger: latest command/reading at jittered ~50 Hz times.
 
     ``pwm`` (T, 4) counts held during step k; ``plant`` the :func:`run_pwm_series` output (values at
@@ -127,7 +152,7 @@ def log_plant(pwm: np.ndarray, plant: dict, dt: float, rng, log_dt: float = RESA
         times.append(t)
         t += log_dt * float(np.clip(1.0 + jitter * rng.standard_normal(), 0.6, 1.5))
     times = np.asarray(times)
-    k_read = np.floor(times / dt + 1e-9).astype(int) - 1      # last completed step
+    k_read = np.floor(times / dt + 1e-9).astype(int) - 1  # last completed step
     k_cmd = np.minimum(np.floor(times / dt + 1e-9).astype(int), T - 1)  # command being applied
     v = np.where(k_read >= 0, plant["voltage"][np.maximum(k_read, 0)], plant["voltage"][0])
     i = np.where(k_read >= 0, plant["current"][np.maximum(k_read, 0)], plant["current"][0])
@@ -146,8 +171,17 @@ def write_log(path: str, log: dict, comment: str | None = None) -> None:
         w.writerow(COLUMNS)
         for k in range(len(log["time"])):
             p = log["pwm"][k]
-            w.writerow([f"{log['time'][k]:.4f}", int(p[0]), int(p[1]), int(p[2]), int(p[3]),
-                        f"{log['voltage'][k]:.5f}", f"{log['current'][k]:.5f}"])
+            w.writerow(
+                [
+                    f"{log['time'][k]:.4f}",
+                    int(p[0]),
+                    int(p[1]),
+                    int(p[2]),
+                    int(p[3]),
+                    f"{log['voltage'][k]:.5f}",
+                    f"{log['current'][k]:.5f}",
+                ]
+            )
 
 
 def load_log(path: str) -> dict:
@@ -167,8 +201,7 @@ def load_log(path: str) -> dict:
     header = [h.strip().lower() for h in next(reader)]
     missing = [c for c in COLUMNS if c not in header]
     if missing:
-        raise BenchLogError(path, f"missing column(s) {missing}; the schema is {list(COLUMNS)}", row=1,
-                            column=missing[0])
+        raise BenchLogError(path, f"missing column(s) {missing}; the schema is {list(COLUMNS)}", row=1, column=missing[0])
     idx = {c: header.index(c) for c in COLUMNS}
     rows = list(reader)
     if len(rows) < 2:
@@ -179,23 +212,22 @@ def load_log(path: str) -> dict:
             try:
                 data[r, j] = float(row[idx[c]])
             except (ValueError, IndexError):
-                raise BenchLogError(path, f"not a number: {row[idx[c]] if idx[c] < len(row) else '<missing>'!r}",
-                                    row=r + 2, column=c) from None
+                raise BenchLogError(
+                    path, f"not a number: {row[idx[c]] if idx[c] < len(row) else '<missing>'!r}", row=r + 2, column=c
+                ) from None
             if not np.isfinite(data[r, j]):
                 raise BenchLogError(path, f"{row[idx[c]]!r} is not finite (NaN/inf)", row=r + 2, column=c)
     t = data[:, 0]
     bad = np.nonzero(np.diff(t) <= 0)[0]
     if len(bad):
-        raise BenchLogError(path, f"time must increase strictly: {t[bad[0]]} then {t[bad[0] + 1]}", row=bad[0] + 3,
-                            column="time")
+        raise BenchLogError(path, f"time must increase strictly: {t[bad[0]]} then {t[bad[0] + 1]}", row=bad[0] + 3, column="time")
     for j, c in enumerate(COLUMNS[1:], start=1):
         lo, hi = _RANGES["pwm" if c.startswith("pwm") else c]
         col = data[:, j]
         out = np.nonzero((col < lo) | (col > hi))[0]
         if len(out):
             unit = {"voltage": "V", "current": "A"}.get(c, "counts")
-            raise BenchLogError(path, f"value {col[out[0]]} outside [{lo}, {hi}] {unit} (wrong units?)",
-                                row=out[0] + 2, column=c)
+            raise BenchLogError(path, f"value {col[out[0]]} outside [{lo}, {hi}] {unit} (wrong units?)", row=out[0] + 2, column=c)
     return {"time": t, "pwm": data[:, 1:5], "voltage": data[:, 5], "current": data[:, 6]}
 
 
@@ -229,14 +261,30 @@ def run_bench(out: str, seed: int = 0, asset=None, hold_s: float = 1.5) -> dict:
     """The bench protocol on the plant; writes the CSV log ``out`` and returns a summary."""
     pwm, seq = bench_schedule(seed, hold_s=hold_s)
     log, plant = simulate_log(pwm, PLANT_DT, seed, asset=asset)
-    write_log(out, log, comment=(f"warphop power bench (simulated plant), seed {seed}\n"
-                                 f"node circuit: {' '.join(str(s) for s in seq)}\nschema: {','.join(COLUMNS)}"))
+    write_log(
+        out,
+        log,
+        comment=(
+            f"warphop power bench (simulated plant), seed {seed}\n"
+            f"node circuit: {' '.join(str(s) for s in seq)}\nschema: {','.join(COLUMNS)}"
+        ),
+    )
     dtl = np.diff(log["time"])
     p = log["voltage"] * log["current"]
-    return {"out": out, "seed": seed, "samples": len(log["time"]), "duration_s": float(log["time"][-1]),
-            "transitions": len(seq) - 1, "holds": len(seq), "log_interval_ms": {
-                "mean": float(1e3 * dtl.mean()), "std": float(1e3 * dtl.std()), "min": float(1e3 * dtl.min()),
-                "max": float(1e3 * dtl.max())},
-            "power_w": {"mean": float(p.mean()), "max": float(p.max()), "min": float(p.min())},
-            "soc_end": float(plant["soc"][-1]), "voltage_min": float(log["voltage"].min())}
-
+    return {
+        "out": out,
+        "seed": seed,
+        "samples": len(log["time"]),
+        "duration_s": float(log["time"][-1]),
+        "transitions": len(seq) - 1,
+        "holds": len(seq),
+        "log_interval_ms": {
+            "mean": float(1e3 * dtl.mean()),
+            "std": float(1e3 * dtl.std()),
+            "min": float(1e3 * dtl.min()),
+            "max": float(1e3 * dtl.max()),
+        },
+        "power_w": {"mean": float(p.mean()), "max": float(p.max()), "min": float(p.min())},
+        "soc_end": float(plant["soc"][-1]),
+        "voltage_min": float(log["voltage"].min()),
+    }

@@ -22,11 +22,11 @@ __all__ = ["run_calibration", "thrust_map", "spin_up_tau", "hover_endurance"]
 
 
 def thrust_map(u):
-    return -0.237 * u ** 2 + 0.813 * u + 0.0113
+    return -0.237 * u**2 + 0.813 * u + 0.0113
 
 
 def _thrust_inv(T):
-    return (0.813 - np.sqrt(0.813 ** 2 - 4 * 0.237 * (T - 0.0113))) / (2 * 0.237)
+    return (0.813 - np.sqrt(0.813**2 - 4 * 0.237 * (T - 0.0113))) / (2 * 0.237)
 
 
 def spin_up_tau(spec, u_from=0.0, u_to=0.669, dt=0.01) -> float:
@@ -65,8 +65,7 @@ def hover_endurance(spec, mass=0.183, g=9.81, dt=0.01, max_min=10.0) -> dict:
         if float(p0.voltage.numpy()[0]) < spec.cutoff_voltage:
             t_cut = (k + 1) * dt / 60
             break
-    return {"fixed_u_min": fixed, "thrust_holding_min": t_cut, "thrust_holding_saturates_min": held,
-            "thrust_holding_final_u": u}
+    return {"fixed_u_min": fixed, "thrust_holding_min": t_cut, "thrust_holding_saturates_min": held, "thrust_holding_final_u": u}
 
 
 def run_calibration(out_dir: str = "out/power_calibration", asset=None, plots: bool = True) -> dict:
@@ -84,18 +83,30 @@ def run_calibration(out_dir: str = "out/power_calibration", asset=None, plots: b
     settled = tr["current"][240]
     res = {
         "thrust_map_max_rel_err_u_0.2_1": float(np.max(np.abs(rel))),
-        "thrust_map_rel_err_at": {f"{x:.1f}": float(steady_state(spec, np.array([x]))["thrust"][0] / thrust_map(x) - 1)
-                                  for x in (0.2, 0.4, 0.6, 0.8, 1.0)},
-        "spin_up_tau_s": {"0_to_0.669": spin_up_tau(spec, 0.0, 0.669), "0.6_to_0.7": spin_up_tau(spec, 0.6, 0.7),
-                          "0.2_to_0.8": spin_up_tau(spec, 0.2, 0.8)},
-        "hover_u0.669": {"power_w": float(hover["power"][0]), "battery_current_a": float(hover["current"][0]),
-                         "voltage_v": float(hover["voltage"][0]), "motor_current_a": float(hover["motor_current"][0]),
-                         "rotor_speed_rpm": float(hover["rotor_speed"][0] * 60 / (2 * np.pi)),
-                         "thrust_total_n": float(4 * hover["thrust"][0])},
-        "step_0.2_to_0.8": {"peak_current_a": float(tr["current"][100:250].max()), "settled_current_a": float(settled),
-                            "overshoot_ratio": float(tr["current"][100:250].max() / settled),
-                            "peak_power_w": float(tr["power"][100:250].max()),
-                            "static_map_power_w": float(np.interp(0.8, u, ss["power"]))},
+        "thrust_map_rel_err_at": {
+            f"{x:.1f}": float(steady_state(spec, np.array([x]))["thrust"][0] / thrust_map(x) - 1)
+            for x in (0.2, 0.4, 0.6, 0.8, 1.0)
+        },
+        "spin_up_tau_s": {
+            "0_to_0.669": spin_up_tau(spec, 0.0, 0.669),
+            "0.6_to_0.7": spin_up_tau(spec, 0.6, 0.7),
+            "0.2_to_0.8": spin_up_tau(spec, 0.2, 0.8),
+        },
+        "hover_u0.669": {
+            "power_w": float(hover["power"][0]),
+            "battery_current_a": float(hover["current"][0]),
+            "voltage_v": float(hover["voltage"][0]),
+            "motor_current_a": float(hover["motor_current"][0]),
+            "rotor_speed_rpm": float(hover["rotor_speed"][0] * 60 / (2 * np.pi)),
+            "thrust_total_n": float(4 * hover["thrust"][0]),
+        },
+        "step_0.2_to_0.8": {
+            "peak_current_a": float(tr["current"][100:250].max()),
+            "settled_current_a": float(settled),
+            "overshoot_ratio": float(tr["current"][100:250].max() / settled),
+            "peak_power_w": float(tr["power"][100:250].max()),
+            "static_map_power_w": float(np.interp(0.8, u, ss["power"])),
+        },
         "step_0.8_to_0.4": {"min_power_w": float(tr["power"][250:].min()), "settled_power_w": float(tr["power"][-1])},
         "endurance": hover_endurance(spec),
         "soc": spec.calibration_soc,

@@ -25,8 +25,19 @@ from torch import nn
 
 from warphop.power.features import MEAN_LONG, NUM_FEATURES, S_GAIN, features
 
-__all__ = ["PowerMLP", "EstimatorFileError", "TrainConfig", "temporal_split", "train_estimator", "save_estimator",
-           "load_estimator", "predict", "BatchedPowerEstimator", "FORMAT", "default_estimator_path"]
+__all__ = [
+    "PowerMLP",
+    "EstimatorFileError",
+    "TrainConfig",
+    "temporal_split",
+    "train_estimator",
+    "save_estimator",
+    "load_estimator",
+    "predict",
+    "BatchedPowerEstimator",
+    "FORMAT",
+    "default_estimator_path",
+]
 
 FORMAT = "warphop.power_estimator/1"
 ARCH = (NUM_FEATURES, 128, 128, 64, 32, 1)
@@ -125,7 +136,7 @@ def _train(u, power, cfg: TrainConfig, log):
         perm = torch.randperm(len(Xtr), generator=gen)
         tot = 0.0
         for b in range(0, len(perm), cfg.batch_size):
-            idx = perm[b:b + cfg.batch_size]
+            idx = perm[b : b + cfg.batch_size]
             opt.zero_grad()
             loss = lossf(model.normalised(Xtr[idx]), Ytr[idx])
             loss.backward()
@@ -145,20 +156,35 @@ def _train(u, power, cfg: TrainConfig, log):
     for q in model.parameters():
         q.requires_grad_(False)
     ps = float(model.p_scale)
-    hist.update({
-        "best_epoch": best[1] + 1, "best_val_loss": best[0], "best_val_mse_w2": best[0] * ps * ps,
-        "wall_time_s": time.perf_counter() - t0, "n_train": int(len(tr)), "n_val": int(len(va)),
-        "train_range": [int(tr[0]), int(tr[-1])], "val_range": [int(va[0]), int(va[-1])], "p_scale_w": ps,
-    })
+    hist.update(
+        {
+            "best_epoch": best[1] + 1,
+            "best_val_loss": best[0],
+            "best_val_mse_w2": best[0] * ps * ps,
+            "wall_time_s": time.perf_counter() - t0,
+            "n_train": int(len(tr)),
+            "n_val": int(len(va)),
+            "train_range": [int(tr[0]), int(tr[-1])],
+            "val_range": [int(va[0]), int(va[-1])],
+            "p_scale_w": ps,
+        }
+    )
     return model, hist
 
 
 def save_estimator(path: str, model: PowerMLP, info: dict | None = None) -> None:
     """State dict + normalisation + format tag; loads with ``torch.load(path, weights_only=True)``."""
     os.makedirs(os.path.dirname(os.path.abspath(path)) or ".", exist_ok=True)
-    torch.save({"format": FORMAT, "arch": list(ARCH), "time_base_s": TIME_BASE,
-                "state_dict": {k: v.detach().cpu().clone() for k, v in model.state_dict().items()},
-                "info": dict(info or {})}, path)
+    torch.save(
+        {
+            "format": FORMAT,
+            "arch": list(ARCH),
+            "time_base_s": TIME_BASE,
+            "state_dict": {k: v.detach().cpu().clone() for k, v in model.state_dict().items()},
+            "info": dict(info or {}),
+        },
+        path,
+    )
 
 
 def load_estimator(path: str | None = None) -> PowerMLP:
@@ -176,8 +202,10 @@ def load_estimator(path: str | None = None) -> PowerMLP:
         msg = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
         raise EstimatorFileError(f"{path}: not a readable torch checkpoint (corrupt or foreign file: {msg[:200]})") from None
     if not isinstance(ck, dict) or ck.get("format") != FORMAT:
-        raise EstimatorFileError(f"{path}: not a warphop power estimator (expected format {FORMAT!r}, got "
-                                 f"{ck.get('format') if isinstance(ck, dict) else type(ck).__name__!r})")
+        raise EstimatorFileError(
+            f"{path}: not a warphop power estimator (expected format {FORMAT!r}, got "
+            f"{ck.get('format') if isinstance(ck, dict) else type(ck).__name__!r})"
+        )
     if list(ck.get("arch", [])) != list(ARCH):
         raise EstimatorFileError(f"{path}: architecture {ck.get('arch')} is not {list(ARCH)}")
     model = PowerMLP()
@@ -241,8 +269,11 @@ class BatchedPowerEstimator:
 
     def reset(self, env_ids=None, u0=0.0) -> None:
         """Fill the history of ``env_ids`` (all when None; tensor of indices or bool mask) with ``u0``."""
-        u0 = torch.as_tensor(u0, dtype=torch.float32, device=self.device).expand(4) if np.ndim(u0) == 0 else \
-            torch.as_tensor(u0, dtype=torch.float32, device=self.device)
+        u0 = (
+            torch.as_tensor(u0, dtype=torch.float32, device=self.device).expand(4)
+            if np.ndim(u0) == 0
+            else torch.as_tensor(u0, dtype=torch.float32, device=self.device)
+        )
         if env_ids is None:
             self.buf[:] = u0
             self.s.zero_()
@@ -252,9 +283,9 @@ class BatchedPowerEstimator:
             self.s[ids] = 0.0
 
     def features(self) -> torch.Tensor:
-        cols = (self.ptr - self._lags) % self.L               # (25,) newest first
-        h = self.buf[:, cols]                                 # (N, 25, 4)
-        hist = h[:, :10].flip(1).reshape(self.N, 40)          # oldest first
+        cols = (self.ptr - self._lags) % self.L  # (25,) newest first
+        h = self.buf[:, cols]  # (N, 25, 4)
+        hist = h[:, :10].flip(1).reshape(self.N, 40)  # oldest first
         return torch.cat([hist, h[:, :15].mean(1), h.mean(1), self.s[:, None]], dim=1)
 
     @torch.no_grad()

@@ -18,8 +18,7 @@ import warp as wp
 from warphop.asset import AssetError, AttributeReader, open_stage
 from warphop.kernels.plant import PlantParams, delayed_command, make_plant_series_kernel, make_plant_step_kernel
 
-__all__ = ["PlantSpec", "PlantState", "PowerPlant", "load_plant_spec", "run_pwm_series", "steady_state",
-           "OCV_GRID"]
+__all__ = ["PlantSpec", "PlantState", "PowerPlant", "load_plant_spec", "run_pwm_series", "steady_state", "OCV_GRID"]
 
 OCV_GRID = 101
 """Points of the uniform soc grid the kernel interpolates on (knots at multiples of 0.01 are exact)."""
@@ -172,7 +171,6 @@ class PlantState:
         return {f: getattr(self, f).numpy().copy() for f in self.FIELDS}
 
 
-
 class PowerPlant:
     """The electrical plant of N hoppers, stepped by one Warp kernel launch.
 
@@ -235,10 +233,18 @@ class PowerPlant:
         if state_in is state_out:
             raise ValueError("step needs distinct state_in and state_out (double buffering keeps it differentiable)")
         wp.launch(
-            self._kernel, dim=self.num_envs,
+            self._kernel,
+            dim=self.num_envs,
             inputs=[self.params, self.ocv_table, u_cmd, float(dt), state_in.rotor_speed, state_in.soc],
-            outputs=[state_out.rotor_speed, state_out.soc, state_out.voltage, state_out.current, state_out.power,
-                     state_out.thrust, state_out.motor_current],
+            outputs=[
+                state_out.rotor_speed,
+                state_out.soc,
+                state_out.voltage,
+                state_out.current,
+                state_out.power,
+                state_out.thrust,
+                state_out.motor_current,
+            ],
             device=self.device,
         )
 
@@ -251,14 +257,19 @@ class PowerPlant:
         """
         if out is None:
             out = wp.zeros(self.num_envs, dtype=wp.vec4, device=self.device)
-        wp.launch(delayed_command, dim=self.num_envs,
-                  inputs=[sim_state_in.motor_hist, actuation.motor_delay, sim_control.u_target], outputs=[out],
-                  device=self.device)
+        wp.launch(
+            delayed_command,
+            dim=self.num_envs,
+            inputs=[sim_state_in.motor_hist, actuation.motor_delay, sim_control.u_target],
+            outputs=[out],
+            device=self.device,
+        )
         return out
 
 
-def run_pwm_series(u, dt: float, spec: PlantSpec | str | None = None, soc0=1.0, w0=None, substeps: int = 10,
-                   device="cpu") -> dict[str, np.ndarray]:
+def run_pwm_series(
+    u, dt: float, spec: PlantSpec | str | None = None, soc0=1.0, w0=None, substeps: int = 10, device="cpu"
+) -> dict[str, np.ndarray]:
     """Run the plant on duty time series (numpy in, numpy out), one kernel launch.
 
     Args:
@@ -282,16 +293,32 @@ def run_pwm_series(u, dt: float, spec: PlantSpec | str | None = None, soc0=1.0, 
     d = wp.get_device(device)
     soc0 = np.broadcast_to(np.asarray(soc0, np.float32), (N,)).copy()
     w0 = np.zeros((N, 4), np.float32) if w0 is None else np.broadcast_to(np.asarray(w0, np.float32), (N, 4)).copy()
-    outs = {k: wp.zeros((N, T), dtype=dt_, device=d) for k, dt_ in (
-        ("rotor_speed", wp.vec4), ("soc", float), ("voltage", float), ("current", float), ("power", float),
-        ("thrust", wp.vec4), ("motor_current", wp.vec4))}
-    wp.launch(make_plant_series_kernel(int(substeps)), dim=N,
-              inputs=[spec.params(), wp.array(spec.ocv_table(), dtype=float, device=d),
-                      wp.array(u, dtype=wp.vec4, device=d), float(dt), wp.array(w0, dtype=wp.vec4, device=d),
-                      wp.array(soc0, dtype=float, device=d)],
-              outputs=[outs[k] for k in ("rotor_speed", "soc", "voltage", "current", "power", "thrust",
-                                         "motor_current")],
-              device=d)
+    outs = {
+        k: wp.zeros((N, T), dtype=dt_, device=d)
+        for k, dt_ in (
+            ("rotor_speed", wp.vec4),
+            ("soc", float),
+            ("voltage", float),
+            ("current", float),
+            ("power", float),
+            ("thrust", wp.vec4),
+            ("motor_current", wp.vec4),
+        )
+    }
+    wp.launch(
+        make_plant_series_kernel(int(substeps)),
+        dim=N,
+        inputs=[
+            spec.params(),
+            wp.array(spec.ocv_table(), dtype=float, device=d),
+            wp.array(u, dtype=wp.vec4, device=d),
+            float(dt),
+            wp.array(w0, dtype=wp.vec4, device=d),
+            wp.array(soc0, dtype=float, device=d),
+        ],
+        outputs=[outs[k] for k in ("rotor_speed", "soc", "voltage", "current", "power", "thrust", "motor_current")],
+        device=d,
+    )
     res = {k: v.numpy().astype(np.float64) for k, v in outs.items()}
     res["t"] = (np.arange(T) + 1) * float(dt)
     if single:
@@ -314,5 +341,4 @@ def steady_state(spec: PlantSpec, u, soc=None, iters: int = 200) -> dict[str, np
         i = np.maximum(0.0, (u * V - ke * w) / R)
         Ib = spec.quiescent_current + 4 * u * i
         V = ocv - spec.battery_internal_resistance * Ib
-    return {"rotor_speed": w, "motor_current": i, "voltage": V, "current": Ib, "power": V * Ib,
-            "thrust": spec.thrust(w)}
+    return {"rotor_speed": w, "motor_current": i, "voltage": V, "current": Ib, "power": V * Ib, "thrust": spec.thrust(w)}

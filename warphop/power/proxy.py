@@ -28,16 +28,23 @@ import torch
 
 from warphop.power.estimator import BatchedPowerEstimator, EstimatorFileError, default_estimator_path, load_estimator
 
-__all__ = ["proxy_sequences", "estimate_terminal", "compute_k", "record_path", "recorded_k", "write_k", "PROXY_SEED",
-           "PROXY_SIGNAL"]
+__all__ = [
+    "proxy_sequences",
+    "estimate_terminal",
+    "compute_k",
+    "record_path",
+    "recorded_k",
+    "write_k",
+    "PROXY_SEED",
+    "PROXY_SIGNAL",
+]
 
 PROXY_SEED = 20260718
 PROXY_SIGNAL = "delayed target command u_target[t-d]"
 """The signal both the proxy and the estimator read (stored in the record with k)."""
 
 
-def proxy_sequences(n: int = 4096, steps: int = 250, seed: int = PROXY_SEED, delay: int | None = None,
-                    asset=None) -> np.ndarray:
+def proxy_sequences(n: int = 4096, steps: int = 250, seed: int = PROXY_SEED, delay: int | None = None, asset=None) -> np.ndarray:
     """ESC commands u_target[t-d] (steps + 1, n, 4), float32; sample 0 is the initial u = 0.
 
     ``delay`` [control steps]: None = the asset's nominal ``warphop:motorDelaySteps``
@@ -47,7 +54,7 @@ def proxy_sequences(n: int = 4096, steps: int = 250, seed: int = PROXY_SEED, del
     rng = np.random.default_rng(seed)
     target = rng.uniform(0.0, 1.0, size=(n, 4)).astype(np.float32)
     u = np.zeros((steps + 1, n, 4), np.float32)
-    u[1 + int(delay):] = target  # target issued at control step 0, seen by the ESC d steps later
+    u[1 + int(delay) :] = target  # target issued at control step 0, seen by the ESC d steps later
     return u
 
 
@@ -79,9 +86,19 @@ def compute_k(estimator=None, n: int = 4096, steps: int = 250, seed: int = PROXY
     p = estimate_terminal(model, u, dt=a.control_dt)  # terminal sample only (paper)
     s2 = (u[-1].astype(np.float64) ** 2).sum(axis=1)
     k = float(p.mean() / s2.mean())
-    return {"k_w": k, "n": n, "steps": steps, "seed": seed, "signal": PROXY_SIGNAL, "delay_steps": int(delay),
-            "asset": os.path.basename(a.path), "fit": "ratio of means mean(P_hat) / mean(sum u^2), terminal sample",
-            "mean_p_hat_w": float(p.mean()), "mean_sum_u2": float(s2.mean()), "k_hex": float.hex(k)}
+    return {
+        "k_w": k,
+        "n": n,
+        "steps": steps,
+        "seed": seed,
+        "signal": PROXY_SIGNAL,
+        "delay_steps": int(delay),
+        "asset": os.path.basename(a.path),
+        "fit": "ratio of means mean(P_hat) / mean(sum u^2), terminal sample",
+        "mean_p_hat_w": float(p.mean()),
+        "mean_sum_u2": float(s2.mean()),
+        "k_hex": float.hex(k),
+    }
 
 
 def record_path(estimator: str | None = None) -> str:
@@ -102,17 +119,20 @@ def recorded_k(estimator: str | None = None) -> float:
         with open(path) as f:
             rec = json.load(f)
     except FileNotFoundError:
-        raise EstimatorFileError(f"{path}: no estimator record, so no Power Proxy k ({fix} or set "
-                                 "EnvConfig.proxy_k)") from None
+        raise EstimatorFileError(
+            f"{path}: no estimator record, so no Power Proxy k ({fix} or set " "EnvConfig.proxy_k)"
+        ) from None
     except (OSError, ValueError) as exc:
         raise EstimatorFileError(f"{path}: unreadable estimator record ({exc})") from None
     entry = rec.get("power_proxy") if isinstance(rec, dict) else None
     if not isinstance(entry, dict) or "k_w" not in entry:
         raise EstimatorFileError(f"{path}: record has no 'power_proxy' k ({fix})")
     if entry.get("signal") != PROXY_SIGNAL:
-        raise EstimatorFileError(f"{path}: the recorded Power Proxy k was fitted on "
-                                 f"{entry.get('signal', 'an unnamed signal')!r}, not the {PROXY_SIGNAL} the env "
-                                 f"feeds ({fix})")
+        raise EstimatorFileError(
+            f"{path}: the recorded Power Proxy k was fitted on "
+            f"{entry.get('signal', 'an unnamed signal')!r}, not the {PROXY_SIGNAL} the env "
+            f"feeds ({fix})"
+        )
     k = float(entry["k_w"])
     if not (np.isfinite(k) and k > 0):
         raise EstimatorFileError(f"{path}: 'power_proxy' k_w must be a positive number, got {entry['k_w']!r}")

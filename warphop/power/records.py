@@ -35,10 +35,15 @@ def hopping_pwm(duration: float = 35.1, target_apex: float = 1.3, init_z: float 
     steps = len(a["t"]) - 1
     ut = a["u_target"][1:, 0, 0].astype(np.float64)  # sample k + 1 holds the command of step k
     d = int(sim.asset.motor_delay_steps)
-    pwm_motor = np.concatenate([np.zeros(d), ut[:len(ut) - d]])  # u_target[t - d] reaches the driver
+    pwm_motor = np.concatenate([np.zeros(d), ut[: len(ut) - d]])  # u_target[t - d] reaches the driver
     pwm = np.repeat(np.round(1000 * pwm_motor)[:, None], 4, axis=1)
-    return pwm, {"t": np.arange(steps) * sim.dt, "z": a["p"][:-1, 0, 2].astype(np.float64),
-                 "contact": a["contact"][:-1, 0].astype(np.float64), "apexes": ctrl.apexes[0], "u_target": ut}
+    return pwm, {
+        "t": np.arange(steps) * sim.dt,
+        "z": a["p"][:-1, 0, 2].astype(np.float64),
+        "contact": a["contact"][:-1, 0].astype(np.float64),
+        "apexes": ctrl.apexes[0],
+        "u_target": ut,
+    }
 
 
 def _log_and_load(pwm_100hz, seed, path, comment, asset=None, plant_dt=PLANT_DT, src_dt=0.01):
@@ -52,16 +57,21 @@ def _log_and_load(pwm_100hz, seed, path, comment, asset=None, plant_dt=PLANT_DT,
 def hopping_record(path: str, seed: int = 1, duration: float = 35.1, target_apex: float = 1.3, asset=None):
     """Write the hopping record's bench-schema CSV to ``path``; returns (Record, info)."""
     pwm, sim = hopping_pwm(duration, target_apex, asset=asset)
-    rec = _log_and_load(pwm, seed, path, f"warphop scripted hopping record, target apex {target_apex} m, seed {seed}",
-                        asset)
+    rec = _log_and_load(pwm, seed, path, f"warphop scripted hopping record, target apex {target_apex} m, seed {seed}", asset)
     ap = np.array([h for t, h in sim["apexes"] if t > 3.0])
-    info = {"samples": len(rec), "duration_s": float(rec.t[-1]), "apex_mean_m": float(ap.mean()) if len(ap) else None,
-            "apex_std_m": float(ap.std()) if len(ap) else None, "hops": int(len(sim["apexes"]))}
+    info = {
+        "samples": len(rec),
+        "duration_s": float(rec.t[-1]),
+        "apex_mean_m": float(ap.mean()) if len(ap) else None,
+        "apex_std_m": float(ap.std()) if len(ap) else None,
+        "hops": int(len(sim["apexes"])),
+    }
     return rec, info, sim
 
 
-def heldout_pwm(seed: int, n_samples: int = 1082, lo=0.0, hi=850.0, hold=(0.2, 1.5), common=30.0, per_motor=20.0,
-                segment_s=0.3, dt=0.01):
+def heldout_pwm(
+    seed: int, n_samples: int = 1082, lo=0.0, hi=850.0, hold=(0.2, 1.5), common=30.0, per_motor=20.0, segment_s=0.3, dt=0.01
+):
     rng = np.random.default_rng([int(seed), 7])
     T = int(np.ceil(n_samples * RESAMPLE_DT / dt)) + 10
     out, seg = [], int(round(segment_s / dt))

@@ -58,10 +58,12 @@ class PlantCoupling:
         self._record(t + 1)
 
     def arrays(self) -> dict[str, np.ndarray]:
-        return {"power_plant": self._buf["power"].numpy().reshape(self._shape),
-                "battery_voltage": self._buf["voltage"].numpy().reshape(self._shape),
-                "soc": self._buf["soc"].numpy().reshape(self._shape),
-                "power_est": self._est.cpu().numpy()}
+        return {
+            "power_plant": self._buf["power"].numpy().reshape(self._shape),
+            "battery_voltage": self._buf["voltage"].numpy().reshape(self._shape),
+            "soc": self._buf["soc"].numpy().reshape(self._shape),
+            "power_est": self._est.cpu().numpy(),
+        }
 
 
 def run_rollout(sim, controller, duration: float, plant: bool = True, soc0: float = 1.0, **kwargs) -> dict[str, np.ndarray]:

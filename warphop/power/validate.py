@@ -29,8 +29,15 @@ def fit_record(path: str, seed: int, hold_s: float = 1.5, asset=None):
     return load_record(path)
 
 
-def run_validation(out_dir: str = "out/power_validation", estimator: str | None = None, fit_csv: str | None = None,
-                   hop_seconds: float = 35.1, heldout_samples: int = 1082, plots: bool = True, model=None) -> dict:
+def run_validation(
+    out_dir: str = "out/power_validation",
+    estimator: str | None = None,
+    fit_csv: str | None = None,
+    hop_seconds: float = 35.1,
+    heldout_samples: int = 1082,
+    plots: bool = True,
+    model=None,
+) -> dict:
     os.makedirs(out_dir, exist_ok=True)
     model = model if model is not None else load_estimator(estimator)
     info = getattr(model, "info", {}) or {}
@@ -61,14 +68,21 @@ def run_validation(out_dir: str = "out/power_validation", estimator: str | None 
             "beta_oracle": beta,
             "history_aware": metrics(p_ha, hop.power),
             "static_d4_beta": metrics(p_qb, hop.power),
-            "above_40w": {"n": int((hop.power >= 40).sum()),
-                          "history_aware_mae": threshold_mae(p_ha, hop.power, [40.0])[0]["mae"],
-                          "static_d4_beta_mae": threshold_mae(p_qb, hop.power, [40.0])[0]["mae"]},
-            "threshold_mae": {"history_aware": threshold_mae(p_ha, hop.power, ths),
-                              "static_d4_beta": threshold_mae(p_qb, hop.power, ths)},
+            "above_40w": {
+                "n": int((hop.power >= 40).sum()),
+                "history_aware_mae": threshold_mae(p_ha, hop.power, [40.0])[0]["mae"],
+                "static_d4_beta_mae": threshold_mae(p_qb, hop.power, [40.0])[0]["mae"],
+            },
+            "threshold_mae": {
+                "history_aware": threshold_mae(p_ha, hop.power, ths),
+                "static_d4_beta": threshold_mae(p_qb, hop.power, ths),
+            },
         },
-        "records": {"fit": {"samples": len(fit), "source": os.path.basename(fit_csv)},
-                    "heldout": {"samples": len(held)}, "hopping": {"samples": len(hop)}},
+        "records": {
+            "fit": {"samples": len(fit), "source": os.path.basename(fit_csv)},
+            "heldout": {"samples": len(held)},
+            "hopping": {"samples": len(hop)},
+        },
         "static_coeffs": {f"static_d{d}": m.coeffs.tolist() for d, m in statics.items()},
         "units": "watts",
     }
@@ -100,14 +114,15 @@ def _plots(out_dir, hop, p_ha, p_qb, beta, res, held):
 
     tm = res["hopping_1p3m"]["threshold_mae"]
     fig, ax = plt.subplots(figsize=(6, 3.6))
-    for key, lab, col in (("history_aware", "history-aware", "tab:blue"),
-                          ("static_d4_beta", "static quartic x beta", "tab:orange")):
+    for key, lab, col in (
+        ("history_aware", "history-aware", "tab:blue"),
+        ("static_d4_beta", "static quartic x beta", "tab:orange"),
+    ):
         xs = [r["p_th"] for r in tm[key] if r["mae"] is not None]
         ys = [r["mae"] for r in tm[key] if r["mae"] is not None]
         ax.plot(xs, ys, "o-", color=col, label=lab, ms=3)
     ax2 = ax.twinx()
-    ax2.bar([r["p_th"] for r in tm["history_aware"]], [r["n"] for r in tm["history_aware"]], width=3, alpha=0.15,
-            color="gray")
+    ax2.bar([r["p_th"] for r in tm["history_aware"]], [r["n"] for r in tm["history_aware"]], width=3, alpha=0.15, color="gray")
     ax2.set_ylabel("samples >= P_th")
     ax.set_xlabel("threshold $P_{th}$ [W]")
     ax.set_ylabel("MAE [W]")

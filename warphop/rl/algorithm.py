@@ -27,14 +27,22 @@ class WarmStartPPO(PPO):
     from the checkpoint's iteration), so a resumed run does not freeze the actor again.
     """
 
-    def __init__(self, *args, frozen_actor_updates: int = 0, mode_basis: list[list[float]] | None = None,
-                 anchor_epochs: int = 0, anchor_learning_rate: float = 1.0e-4, **kwargs):
+    def __init__(
+        self,
+        *args,
+        frozen_actor_updates: int = 0,
+        mode_basis: list[list[float]] | None = None,
+        anchor_epochs: int = 0,
+        anchor_learning_rate: float = 1.0e-4,
+        **kwargs,
+    ):
         super().__init__(*args, **kwargs)
         if frozen_actor_updates < 0:
             raise ValueError(f"frozen_actor_updates must be >= 0, got {frozen_actor_updates}")
         if anchor_epochs < 0 or anchor_learning_rate <= 0:
-            raise ValueError(f"anchor_epochs must be >= 0 and anchor_learning_rate > 0, got {anchor_epochs}, "
-                             f"{anchor_learning_rate}")
+            raise ValueError(
+                f"anchor_epochs must be >= 0 and anchor_learning_rate > 0, got {anchor_epochs}, " f"{anchor_learning_rate}"
+            )
         if anchor_epochs and mode_basis is None:
             raise ValueError("anchor_epochs > 0 needs the motor-mode basis (mode_basis)")
         self.frozen_actor_updates = int(frozen_actor_updates)
@@ -94,8 +102,10 @@ class WarmStartPPO(PPO):
         (logged as ``Loss/drift_collective`` and ``Loss/drift_attitude``, in action units)."""
         with torch.inference_mode():
             z = self._mode_delta(obs)
-        return {"drift_collective": float(z[:, 0].pow(2).mean().sqrt()),
-                "drift_attitude": float(z[:, 1:].pow(2).sum(-1).mean().sqrt())}
+        return {
+            "drift_collective": float(z[:, 0].pow(2).mean().sqrt()),
+            "drift_attitude": float(z[:, 1:].pow(2).sum(-1).mean().sqrt()),
+        }
 
     def anchor_phase(self, obs) -> float:
         """After PPO's epochs: ``anchor_epochs`` passes of Adam over the rollout's observations that
@@ -115,7 +125,7 @@ class WarmStartPPO(PPO):
         for _ in range(self.anchor_epochs):
             total, perm = 0.0, torch.randperm(n, device=self.device)
             for i in range(0, n, size):
-                idx = perm[i:i + size]
+                idx = perm[i : i + size]
                 loss = (self.actor(obs[idx]) @ self.basis.T - target[idx]).pow(2).sum(-1).mean()
                 self._anchor_optimizer.zero_grad()
                 loss.backward()

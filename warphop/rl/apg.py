@@ -112,9 +112,16 @@ class APGTrainer:
         self.cfg = cfg.validate()
         torch.manual_seed(cfg.seed)
         obs = TensorDict({"policy": torch.zeros(1, OBS_DIM)}, batch_size=[1])
-        self.model = MLPModel(obs, {"actor": ["policy"]}, "actor", 4, hidden_dims=list(cfg.actor_hidden),
-                              activation="elu", obs_normalization=True,
-                              distribution_cfg={"class_name": "GaussianDistribution", "init_std": cfg.init_noise_std})
+        self.model = MLPModel(
+            obs,
+            {"actor": ["policy"]},
+            "actor",
+            4,
+            hidden_dims=list(cfg.actor_hidden),
+            activation="elu",
+            obs_normalization=True,
+            distribution_cfg={"class_name": "GaussianDistribution", "init_std": cfg.init_noise_std},
+        )
         self.fit_normaliser = not cfg.init_actor
         if cfg.init_actor:
             d = load_checkpoint(_resolve_asset_path(cfg.init_actor))
@@ -123,13 +130,21 @@ class APGTrainer:
             try:
                 self.model.load_state_dict(state)
             except RuntimeError as exc:
-                raise CheckpointError(f"{cfg.init_actor}: its actor does not match actor_hidden "
-                                      f"{cfg.actor_hidden} ({str(exc).splitlines()[0]})") from None
+                raise CheckpointError(
+                    f"{cfg.init_actor}: its actor does not match actor_hidden " f"{cfg.actor_hidden} ({str(exc).splitlines()[0]})"
+                ) from None
         self.model.eval()  # the normaliser learns only in the from-scratch fit below
         self.actor = _Actor(self.model)
         tune_cfg = lambda n, rand: RewardTuneConfig(  # noqa: E731
-            num_envs=n, target_z_range=cfg.target_z_range, init_z_range=cfg.init_z_range, randomize=rand,
-            obs_noise_std=cfg.obs_noise_std, device=cfg.device, hover_z=cfg.hover_z, hover_v=cfg.hover_v)
+            num_envs=n,
+            target_z_range=cfg.target_z_range,
+            init_z_range=cfg.init_z_range,
+            randomize=rand,
+            obs_noise_std=cfg.obs_noise_std,
+            device=cfg.device,
+            hover_z=cfg.hover_z,
+            hover_v=cfg.hover_v,
+        )
         self.loop = ClosedLoop(tune_cfg(cfg.num_envs, cfg.randomize), self.actor)
         self.dev = self.loop.dev
         self.dt = self.loop.dt
@@ -189,8 +204,9 @@ class APGTrainer:
         carry = self.carry
         with torch.no_grad():
             for t in range(steps):
-                carry, o = self.loop.step(self._theta(), carry, self._noise((self.cfg.num_envs, 37), self.cfg.obs_noise_std),
-                                          self.P)
+                carry, o = self.loop.step(
+                    self._theta(), carry, self._noise((self.cfg.num_envs, 37), self.cfg.obs_noise_std), self.P
+                )
                 norm.train()
                 norm.update(o.obs)
                 norm.eval()
@@ -207,8 +223,9 @@ class APGTrainer:
 
         def f(p):
             return torch.func.functional_call(self.actor, {**p, **buffers}, (obs,))
+
         _, jd = torch.func.jvp(f, ({k: params[k].detach() for k in names},), (d,))
-        r = float(torch.sqrt((jd ** 2).mean()))
+        r = float(torch.sqrt((jd**2).mean()))
         if r > 0:
             with torch.no_grad():
                 for k in names:
@@ -238,8 +255,13 @@ class APGTrainer:
         disc = 1.0
         for t in range(H):
             feats.append(self._critic_input(carry).detach())
-            carry, o = self.loop.step(theta, carry, None if obs_noise is None else obs_noise[t], self.P,
-                                      action_noise=None if act_noise is None else act_noise[t])
+            carry, o = self.loop.step(
+                theta,
+                carry,
+                None if obs_noise is None else obs_noise[t],
+                self.P,
+                action_noise=None if act_noise is None else act_noise[t],
+            )
             m = alive.to(o.terms.dtype)
             r = o.terms.sum(1)
             ret = ret + disc * m * r
@@ -262,10 +284,18 @@ class APGTrainer:
             proj, self.actor.project = self.actor.project, None  # the anchor's gradient is not projected
             diff = (self.actor(o_all) - self.anchor(o_all)) @ self.differential.T
             self.actor.project = proj
-            anchor = (diff ** 2).sum(1).mean()
+            anchor = (diff**2).sum(1).mean()
             loss = loss + cfg.anchor_weight * anchor
-        data = {"rewards": rewards, "masks": masks, "terms_done": terms_done, "feats": feats, "seen": seen,
-                "f_end": f_end.detach(), "term_sum": term_sum, "anchor": anchor}
+        data = {
+            "rewards": rewards,
+            "masks": masks,
+            "terms_done": terms_done,
+            "feats": feats,
+            "seen": seen,
+            "f_end": f_end.detach(),
+            "term_sum": term_sum,
+            "anchor": anchor,
+        }
         return loss, carry, data
 
     def iteration(self) -> dict:
@@ -284,9 +314,11 @@ class APGTrainer:
         grads = [q.grad for q in self.actor.mlp.parameters() if q.grad is not None]
         gnorm = float(torch.sqrt(sum((g.double() ** 2).sum() for g in grads)))
         if not math.isfinite(gnorm):
-            raise APGError(f"non-finite actor gradient at iteration {self.iteration_k} (window of control steps "
-                           f"{self.env_steps}..{self.env_steps + H - 1} per environment); the last checkpoint is "
-                           "kept, resume from it with a smaller actor_lr or horizon")
+            raise APGError(
+                f"non-finite actor gradient at iteration {self.iteration_k} (window of control steps "
+                f"{self.env_steps}..{self.env_steps + H - 1} per environment); the last checkpoint is "
+                "kept, resume from it with a smaller actor_lr or horizon"
+            )
         step_rms = 0.0
         if self.iteration_k >= cfg.critic_warmup_iterations:
             if cfg.actor_step == "trust":
@@ -330,12 +362,22 @@ class APGTrainer:
         t3 = time.perf_counter()
         steps = float(torch.stack(masks).sum())
         rate = (term_sum / max(steps, 1.0) / self.dt).tolist()
-        rec = {"iteration": self.iteration_k, "loss": float(loss.detach()), "grad_norm": gnorm, "value_loss": vloss,
-               "value_mean": float(y.mean()), "reward_per_s": float(sum(rate)),
-               **{f"reward_per_s/{k}": r for k, r in zip(self.loop.task.terms, rate)},
-               "falls": int(sum(int(d.sum()) for d in terms_done)), "restarts": restarts,
-               "jvp_rms": step_rms, "anchor": float(anchor.detach()), "time_forward_s": t1 - t0,
-               "time_backward_s": t2 - t1, "time_critic_s": t3 - t2}
+        rec = {
+            "iteration": self.iteration_k,
+            "loss": float(loss.detach()),
+            "grad_norm": gnorm,
+            "value_loss": vloss,
+            "value_mean": float(y.mean()),
+            "reward_per_s": float(sum(rate)),
+            **{f"reward_per_s/{k}": r for k, r in zip(self.loop.task.terms, rate)},
+            "falls": int(sum(int(d.sum()) for d in terms_done)),
+            "restarts": restarts,
+            "jvp_rms": step_rms,
+            "anchor": float(anchor.detach()),
+            "time_forward_s": t1 - t0,
+            "time_backward_s": t2 - t1,
+            "time_critic_s": t3 - t2,
+        }
         self.iteration_k += 1
         return rec
 
@@ -348,8 +390,14 @@ class APGTrainer:
 
         if self._val is None:
             c = self.cfg
-            vcfg = RewardTuneConfig(num_envs=24, target_z_range=c.target_z_range, init_z_range=c.init_z_range,
-                                    randomize=False, obs_noise_std=c.obs_noise_std, device=c.device)
+            vcfg = RewardTuneConfig(
+                num_envs=24,
+                target_z_range=c.target_z_range,
+                init_z_range=c.init_z_range,
+                randomize=False,
+                obs_noise_std=c.obs_noise_std,
+                device=c.device,
+            )
             loop = ClosedLoop(vcfg, self.actor)
             self._val = (loop, int(round(c.eval_s / loop.dt)))
         loop, steps = self._val
@@ -359,26 +407,50 @@ class APGTrainer:
         with torch.no_grad():
             _, st = loop.rollout(self._theta(), carry, steps, loop.noise(12345, steps), smooth=False)
         p = st.parts
-        return {"val_power_W": p["power_mean"], "val_apex_rmse_m": p["apex_rmse"], "val_failed": p["failed"],
-                "val_reward_per_s": float(st.J) / (steps * loop.dt)}
+        return {
+            "val_power_W": p["power_mean"],
+            "val_apex_rmse_m": p["apex_rmse"],
+            "val_failed": p["failed"],
+            "val_reward_per_s": float(st.J) / (steps * loop.dt),
+        }
 
     # -- checkpoints ------------------------------------------------------------------------------
     def save(self, path, extra: dict | None = None) -> None:
         from warphop.env import EnvConfig
 
         c = self.cfg
-        env_cfg = EnvConfig(num_envs=c.num_envs, seed=c.seed, device=c.device, obs_noise_std=c.obs_noise_std,
-                            target_z_range=c.target_z_range, init_z_range=c.init_z_range, randomize=c.randomize,
-                            curriculum_max=0.0)
-        d = {"actor_state_dict": self.model.state_dict(), "critic_state_dict": self.critic.state_dict(),
-             "optimizer_state_dict": {"actor": self.actor_opt.state_dict(), "critic": self.critic_opt.state_dict(),
-                                      "target_critic": self.target_critic.state_dict()},
-             "iter": self.iteration_k, "infos": extra,
-             "warphop": {"format": FORMAT, "algo": "apg", "train_cfg": dataclasses.asdict(c),
-                         "env_cfg": dataclasses.asdict(env_cfg), "next_iteration": self.iteration_k,
-                         "env_steps": self.env_steps, "torch_rng": torch.get_rng_state(),
-                         "noise_rng": self.gen.get_state(),
-                         "reset_rng": json.dumps(self.rng.bit_generator.state)}}
+        env_cfg = EnvConfig(
+            num_envs=c.num_envs,
+            seed=c.seed,
+            device=c.device,
+            obs_noise_std=c.obs_noise_std,
+            target_z_range=c.target_z_range,
+            init_z_range=c.init_z_range,
+            randomize=c.randomize,
+            curriculum_max=0.0,
+        )
+        d = {
+            "actor_state_dict": self.model.state_dict(),
+            "critic_state_dict": self.critic.state_dict(),
+            "optimizer_state_dict": {
+                "actor": self.actor_opt.state_dict(),
+                "critic": self.critic_opt.state_dict(),
+                "target_critic": self.target_critic.state_dict(),
+            },
+            "iter": self.iteration_k,
+            "infos": extra,
+            "warphop": {
+                "format": FORMAT,
+                "algo": "apg",
+                "train_cfg": dataclasses.asdict(c),
+                "env_cfg": dataclasses.asdict(env_cfg),
+                "next_iteration": self.iteration_k,
+                "env_steps": self.env_steps,
+                "torch_rng": torch.get_rng_state(),
+                "noise_rng": self.gen.get_state(),
+                "reset_rng": json.dumps(self.rng.bit_generator.state),
+            },
+        }
         save_checkpoint(path, d)
 
     def load(self, path) -> None:
@@ -386,8 +458,9 @@ class APGTrainer:
         d = load_checkpoint(path)
         meta = d["warphop"]
         if meta.get("algo") != "apg":
-            raise CheckpointError(f"{path}: not an APG checkpoint (algo {meta.get('algo', 'ppo')!r}); "
-                                  "resume it with --algo ppo")
+            raise CheckpointError(
+                f"{path}: not an APG checkpoint (algo {meta.get('algo', 'ppo')!r}); " "resume it with --algo ppo"
+            )
         self.model.load_state_dict(d["actor_state_dict"])
         self.critic.load_state_dict(d["critic_state_dict"])
         opt = d["optimizer_state_dict"]
@@ -459,11 +532,13 @@ def _train(cfg: APGConfig, run_dir: pathlib.Path, resume, progress) -> dict:
                 trainer.save(run_dir / f"model_{k + 1}.pt")
                 _write_record(run_dir, cfg, history, resume, t_start, None)
             if progress and ((k + 1) % cfg.eval_interval == 0 or k == start):
-                progress(f"apg {k + 1}/{cfg.max_iterations}  reward/s {rec['reward_per_s']:+.2f}  |g| "
-                         f"{rec['grad_norm']:.3g}  value loss {rec['value_loss']:.3g}  val power "
-                         f"{rec.get('val_power_W', float('nan')):.2f} W  apex rmse "
-                         f"{rec.get('val_apex_rmse_m', float('nan')):.3f} m  fell {rec.get('val_failed', 0):.0%}  "
-                         f"{rec['wall_s']:.0f} s")
+                progress(
+                    f"apg {k + 1}/{cfg.max_iterations}  reward/s {rec['reward_per_s']:+.2f}  |g| "
+                    f"{rec['grad_norm']:.3g}  value loss {rec['value_loss']:.3g}  val power "
+                    f"{rec.get('val_power_W', float('nan')):.2f} W  apex rmse "
+                    f"{rec.get('val_apex_rmse_m', float('nan')):.3f} m  fell {rec.get('val_failed', 0):.0%}  "
+                    f"{rec['wall_s']:.0f} s"
+                )
     except APGError as exc:
         error = str(exc)
         _write_record(run_dir, cfg, history, resume, t_start, error)
@@ -482,13 +557,21 @@ def _train(cfg: APGConfig, run_dir: pathlib.Path, resume, progress) -> dict:
 
 
 def _write_record(run_dir, cfg, history, resume, t_start, error, selection=None) -> dict:
-    record = {"algo": "apg", "preset": cfg.preset, "seed": cfg.seed, "iterations": cfg.max_iterations,
-              "resumed_from": str(resume) if resume else None,
-              "wall_time_s": history[-1]["wall_s"] if history else 0.0,
-              "wall_time_total_s": time.perf_counter() - t_start,
-              "transitions": history[-1]["transitions"] if history else 0, "checkpoint": "policy.pt",
-              "torch_threads": torch.get_num_threads(), "error": error,
-              "selected": selection["best"] if selection else None,
-              "selection": selection["candidates"] if selection else None, "history": history}
+    record = {
+        "algo": "apg",
+        "preset": cfg.preset,
+        "seed": cfg.seed,
+        "iterations": cfg.max_iterations,
+        "resumed_from": str(resume) if resume else None,
+        "wall_time_s": history[-1]["wall_s"] if history else 0.0,
+        "wall_time_total_s": time.perf_counter() - t_start,
+        "transitions": history[-1]["transitions"] if history else 0,
+        "checkpoint": "policy.pt",
+        "torch_threads": torch.get_num_threads(),
+        "error": error,
+        "selected": selection["best"] if selection else None,
+        "selection": selection["candidates"] if selection else None,
+        "history": history,
+    }
     (pathlib.Path(run_dir) / "training_record.json").write_text(json.dumps(record, indent=2, default=float))
     return record

@@ -69,8 +69,9 @@ class _Ctl:
         self.rotors_on = True
 
 
-def collect_teacher_data(env_cfg: EnvConfig, cfg: BCConfig, seed: int = 0,
-                         student=None) -> tuple[torch.Tensor, torch.Tensor, dict]:
+def collect_teacher_data(
+    env_cfg: EnvConfig, cfg: BCConfig, seed: int = 0, student=None
+) -> tuple[torch.Tensor, torch.Tensor, dict]:
     """(observations (M, 37), teacher actions (M, 4), stats) from the teacher acting in the env, or,
     with ``student`` (a module mapping (N, 37) -> (N, 4)), from the student acting and the teacher
     labelling (DAgger)."""
@@ -106,13 +107,20 @@ def collect_teacher_data(env_cfg: EnvConfig, cfg: BCConfig, seed: int = 0,
             _, _, dones, _ = env.step(noisy)
             alive &= ~dones.bool()
         survived.append(alive.float().mean().item())
-    stats = {"samples": int(sum(len(x) for x in obs_all)), "teacher": cfg.teacher,
-             "survival_per_block": survived}
+    stats = {"samples": int(sum(len(x) for x in obs_all)), "teacher": cfg.teacher, "survival_per_block": survived}
     return torch.cat(obs_all), torch.cat(act_all), stats
 
 
-def fit_actor(actor, obs: torch.Tensor, act: torch.Tensor, cfg: BCConfig, seed: int = 0, progress=None,
-              epochs: int | None = None, update_normaliser: bool = True) -> list[float]:
+def fit_actor(
+    actor,
+    obs: torch.Tensor,
+    act: torch.Tensor,
+    cfg: BCConfig,
+    seed: int = 0,
+    progress=None,
+    epochs: int | None = None,
+    update_normaliser: bool = True,
+) -> list[float]:
     """Fit an rsl-rl ``MLPModel`` actor's mean (and its observation normaliser) to (obs, act) by MSE.
 
     Returns the per-epoch mean loss.
@@ -123,7 +131,7 @@ def fit_actor(actor, obs: torch.Tensor, act: torch.Tensor, cfg: BCConfig, seed: 
     n = len(obs)
     actor.train()  # the normaliser only learns in train mode
     for k in range(0, n if update_normaliser else 0, 8192):  # normaliser statistics over the data first
-        actor.update_normalization(TensorDict({"policy": obs[k:k + 8192]}, batch_size=[min(8192, n - k)]))
+        actor.update_normalization(TensorDict({"policy": obs[k : k + 8192]}, batch_size=[min(8192, n - k)]))
     opt = torch.optim.Adam(actor.mlp.parameters(), lr=cfg.learning_rate)
     g = torch.Generator().manual_seed(seed)
     losses = []
@@ -131,7 +139,7 @@ def fit_actor(actor, obs: torch.Tensor, act: torch.Tensor, cfg: BCConfig, seed: 
         perm = torch.randperm(n, generator=g)
         tot = 0.0
         for k in range(0, n, cfg.batch_size):
-            idx = perm[k:k + cfg.batch_size]
+            idx = perm[k : k + cfg.batch_size]
             o = TensorDict({"policy": obs[idx]}, batch_size=[len(idx)])
             pred = actor.mlp(actor.get_latent(o))
             loss = torch.mean((pred - act[idx]) ** 2)
@@ -153,8 +161,10 @@ def behaviour_clone(actor, env_cfg: EnvConfig, cfg: BCConfig, seed: int = 0, log
     obs, act, st = collect_teacher_data(env_cfg, cfg, seed)
     stats = {"teacher": cfg.teacher, "rounds": [{"samples": st["samples"], "alive": st["survival_per_block"]}]}
     losses = fit_actor(actor, obs, act, cfg, seed)
-    log(f"behaviour cloning {cfg.teacher}: {st['samples']} teacher samples, teacher alive at the end of the "
-        f"blocks {st['survival_per_block']}, loss {losses[0]:.4f} -> {losses[-1]:.4f}")
+    log(
+        f"behaviour cloning {cfg.teacher}: {st['samples']} teacher samples, teacher alive at the end of the "
+        f"blocks {st['survival_per_block']}, loss {losses[0]:.4f} -> {losses[-1]:.4f}"
+    )
     student = actor.as_jit().eval()
     for r in range(cfg.dagger_rounds):
         student = actor.as_jit().eval()
@@ -162,7 +172,9 @@ def behaviour_clone(actor, env_cfg: EnvConfig, cfg: BCConfig, seed: int = 0, log
         obs, act = torch.cat([obs, o2]), torch.cat([act, a2])
         losses = fit_actor(actor, obs, act, cfg, seed + r + 1, epochs=cfg.dagger_epochs, update_normaliser=False)
         stats["rounds"].append({"samples": st["samples"], "alive": st["survival_per_block"]})
-        log(f"DAgger round {r + 1}: student alive at the end of the blocks {st['survival_per_block']}, "
-            f"{len(obs)} samples, loss {losses[-1]:.4f}")
+        log(
+            f"DAgger round {r + 1}: student alive at the end of the blocks {st['survival_per_block']}, "
+            f"{len(obs)} samples, loss {losses[-1]:.4f}"
+        )
     stats.update({"samples": int(len(obs)), "loss_last": losses[-1], "wall_s": time.perf_counter() - t0})
     return stats

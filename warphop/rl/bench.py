@@ -43,8 +43,7 @@ class _BareEnv:
         self._dones = torch.zeros(num_envs, dtype=torch.long)
 
     def get_observations(self):
-        return TensorDict({"policy": self.pool[self.k % 16], "privileged": self.priv[self.k % 16]},
-                          batch_size=[self.num_envs])
+        return TensorDict({"policy": self.pool[self.k % 16], "privileged": self.priv[self.k % 16]}, batch_size=[self.num_envs])
 
     def step(self, actions):
         self.k += 1
@@ -59,12 +58,17 @@ def _time_learn(runner, iterations: int) -> float:
     return time.perf_counter() - t0
 
 
-def bench_training(preset_name: str = "cpu", iterations: int = 5, num_envs: int | None = None,
-                   steps: int | None = None, threads: int = 0, repeats: int = 4) -> dict:
+def bench_training(
+    preset_name: str = "cpu",
+    iterations: int = 5,
+    num_envs: int | None = None,
+    steps: int | None = None,
+    threads: int = 0,
+    repeats: int = 4,
+) -> dict:
     """Samples/s of training with the env and with the bare stand-in, and their ratio."""
     over = {k: v for k, v in {"num_envs": num_envs, "num_steps_per_env": steps}.items() if v}
-    cfg = preset(preset_name, max_iterations=iterations + 1, bc_teacher="", critic_warmup_iterations=0,
-                 select_best=False, **over)
+    cfg = preset(preset_name, max_iterations=iterations + 1, bc_teacher="", critic_warmup_iterations=0, select_best=False, **over)
     if threads:
         torch.set_num_threads(threads)
     torch.manual_seed(0)
@@ -85,10 +89,18 @@ def bench_training(preset_name: str = "cpu", iterations: int = 5, num_envs: int 
     for _ in range(cfg.num_steps_per_env):
         env.step(a)
     env_s = time.perf_counter() - t0
-    return {"preset": cfg.preset, "num_envs": cfg.num_envs, "num_steps_per_env": cfg.num_steps_per_env,
-            "iterations": iterations, "repeats": repeats, "torch_threads": torch.get_num_threads(),
-            "train_samples_per_s": samples / full, "bare_actor_critic_samples_per_s": samples / bare,
-            "ratio": bare / full, "env_steps_per_s": cfg.num_envs * cfg.num_steps_per_env / env_s}
+    return {
+        "preset": cfg.preset,
+        "num_envs": cfg.num_envs,
+        "num_steps_per_env": cfg.num_steps_per_env,
+        "iterations": iterations,
+        "repeats": repeats,
+        "torch_threads": torch.get_num_threads(),
+        "train_samples_per_s": samples / full,
+        "bare_actor_critic_samples_per_s": samples / bare,
+        "ratio": bare / full,
+        "env_steps_per_s": cfg.num_envs * cfg.num_steps_per_env / env_s,
+    }
 
 
 def bench_apg_window(num_envs: int = 256, horizon: int = 32, repeats: int = 5, threads: int = 0) -> dict:
@@ -123,5 +135,11 @@ def bench_apg_window(num_envs: int = 256, horizon: int = 32, repeats: int = 5, t
             fwd.append(t1 - t0)
             grad.append(t2 - t1)
     f, g = statistics.median(fwd), statistics.median(grad)
-    return {"num_envs": num_envs, "horizon": horizon, "torch_threads": torch.get_num_threads(), "forward_s": f,
-            "gradient_s": g, "gradient_over_forward": g / f}
+    return {
+        "num_envs": num_envs,
+        "horizon": horizon,
+        "torch_threads": torch.get_num_threads(),
+        "forward_s": f,
+        "gradient_s": g,
+        "gradient_over_forward": g / f,
+    }

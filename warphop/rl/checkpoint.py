@@ -40,8 +40,9 @@ def load_checkpoint(path, map_location="cpu") -> dict:
     try:
         d = torch.load(p, map_location=map_location, weights_only=True)
     except Exception as exc:  # torch raises many types for a bad file (pickle, zip, unpickler)
-        raise CheckpointError(f"{p}: not a loadable torch checkpoint ({type(exc).__name__}: "
-                              f"{str(exc).splitlines()[0][:200]})") from None
+        raise CheckpointError(
+            f"{p}: not a loadable torch checkpoint ({type(exc).__name__}: " f"{str(exc).splitlines()[0][:200]})"
+        ) from None
     if not isinstance(d, dict) or "actor_state_dict" not in d:
         raise CheckpointError(f"{p}: not an rsl-rl/warphop PPO checkpoint (no 'actor_state_dict')")
     meta = d.get("warphop")

@@ -13,13 +13,25 @@ import pathlib
 import time
 from typing import Literal
 
-from warphop._cli_common import (Flag, check_at_least, check_finite, option_names, parse, preparse,
-                                 progress_printer, report_errors)
+from warphop._cli_common import Flag, check_at_least, check_finite, option_names, parse, preparse, progress_printer, report_errors
 from warphop.progress import configure_logging
 from warphop.rl.config import PRESETS, APGConfig, TrainConfig
 
-__all__ = ["train_args", "train_main", "play_main", "evaluate_main", "compare_main", "add_export_subcommand", "TrainRun",
-           "PPOTrain", "APGTrain", "PlayConfig", "EvaluateConfig", "CompareConfig", "DEFAULT_PRESET"]
+__all__ = [
+    "train_args",
+    "train_main",
+    "play_main",
+    "evaluate_main",
+    "compare_main",
+    "add_export_subcommand",
+    "TrainRun",
+    "PPOTrain",
+    "APGTrain",
+    "PlayConfig",
+    "EvaluateConfig",
+    "CompareConfig",
+    "DEFAULT_PRESET",
+]
 
 logger = logging.getLogger(__name__)
 
@@ -77,20 +89,26 @@ _SHARED_TRAIN_FLAGS = {
     "critic_warmup_iterations": Flag(aliases=("--critic-warmup",)),
 }
 TRAIN_FLAGS = {
-    TrainConfig: {**_SHARED_TRAIN_FLAGS, "num_steps_per_env": Flag(aliases=("--steps",)),
-                  "init_noise_std": Flag(aliases=("--noise-std",))},
-    APGConfig: {**_SHARED_TRAIN_FLAGS, "action_noise_std": Flag(aliases=("--noise-std",)),
-                "preset": Flag(hidden=True)},
+    TrainConfig: {
+        **_SHARED_TRAIN_FLAGS,
+        "num_steps_per_env": Flag(aliases=("--steps",)),
+        "init_noise_std": Flag(aliases=("--noise-std",)),
+    },
+    APGConfig: {**_SHARED_TRAIN_FLAGS, "action_noise_std": Flag(aliases=("--noise-std",)), "preset": Flag(hidden=True)},
 }
 """Where a training flag's spelling differs from its field (the flags every earlier release took)."""
 
-_TRAIN_HELP = ("Train the hopping policy. PPO (default): every TrainConfig field is an option; --preset picks the "
-               "defaults (paper: Table II exactly, 4096 envs x 256 steps x 250 it; cpu: behaviour cloning of the PID "
-               "then PPO, sized for two cores; finetune: PPO from the shipped PID clone, docs/ppo.md), explicit "
-               "options override them. --algo apg: analytic policy gradients (see --algo apg --help).")
-_APG_HELP = ("Train the hopping policy by short-horizon analytic policy gradients through the differentiable closed "
-             "loop (SHAC-style, docs/apg.md): every APGConfig field is an option; the defaults are the recipe of the "
-             "shipped assets/policy/apg_hopper.pt.")
+_TRAIN_HELP = (
+    "Train the hopping policy. PPO (default): every TrainConfig field is an option; --preset picks the "
+    "defaults (paper: Table II exactly, 4096 envs x 256 steps x 250 it; cpu: behaviour cloning of the PID "
+    "then PPO, sized for two cores; finetune: PPO from the shipped PID clone, docs/ppo.md), explicit "
+    "options override them. --algo apg: analytic policy gradients (see --algo apg --help)."
+)
+_APG_HELP = (
+    "Train the hopping policy by short-horizon analytic policy gradients through the differentiable closed "
+    "loop (SHAC-style, docs/apg.md): every APGConfig field is an option; the defaults are the recipe of the "
+    "shipped assets/policy/apg_hopper.pt."
+)
 
 
 def train_args(argv) -> PPOTrain | APGTrain:
@@ -102,8 +120,14 @@ def train_args(argv) -> PPOTrain | APGTrain:
         for a in argv:
             if a.partition("=")[0] in ppo_only:
                 raise SystemExit(f"warphop train: {a.partition('=')[0]} is a PPO option; --algo apg does not take it")
-        return parse(APGTrain, argv, prog="warphop train --algo apg", description=_APG_HELP, flags=TRAIN_FLAGS,
-                     default=APGTrain(APGConfig(), TrainRun(algo="apg")))
+        return parse(
+            APGTrain,
+            argv,
+            prog="warphop train --algo apg",
+            description=_APG_HELP,
+            flags=TRAIN_FLAGS,
+            default=APGTrain(APGConfig(), TrainRun(algo="apg")),
+        )
     name = preparse(argv, "--preset", choices=PRESETS, default=DEFAULT_PRESET, prog="warphop train")
     default = PPOTrain(TrainConfig(preset=name, **PRESETS[name]), TrainRun())
     return parse(PPOTrain, argv, prog="warphop train", description=_TRAIN_HELP, flags=TRAIN_FLAGS, default=default)
@@ -136,8 +160,11 @@ def _train_ppo(cmd: PPOTrain) -> int:
         _, metrics = play(f"ppo:{run_dir / 'policy.pt'}", seed=cfg.seed)
         record["play"] = metrics["envs"][0]
         (run_dir / "training_record.json").write_text(json.dumps(record, indent=2))
-    print(json.dumps(record, indent=2) if run.json else f"trained {record['iterations']} iterations in "
-          f"{record['wall_time_s']:.0f} s -> {run_dir / 'policy.pt'}")
+    print(
+        json.dumps(record, indent=2)
+        if run.json
+        else f"trained {record['iterations']} iterations in " f"{record['wall_time_s']:.0f} s -> {run_dir / 'policy.pt'}"
+    )
     return 0
 
 
@@ -152,8 +179,7 @@ def _train_apg(cmd: APGTrain) -> int:
     except ValueError as exc:
         raise SystemExit(f"warphop train --algo apg: {exc}") from None
     run_dir = pathlib.Path(run.run_dir or f"runs/apg_seed{cfg.seed}_{time.strftime('%Y%m%d-%H%M%S')}")
-    record = train_apg(cfg, run_dir, resume=run.resume, progress=None if run.quiet else
-                       logger.info)
+    record = train_apg(cfg, run_dir, resume=run.resume, progress=None if run.quiet else logger.info)
     record["run_dir"] = str(run_dir)
     if run.evaluate:
         from warphop.rl.evaluate import play
@@ -161,8 +187,11 @@ def _train_apg(cmd: APGTrain) -> int:
         _, metrics = play(f"ppo:{run_dir / 'policy.pt'}", seed=cfg.seed)
         record["play"] = metrics["envs"][0]
         (run_dir / "training_record.json").write_text(json.dumps(record, indent=2, default=float))
-    print(json.dumps(record, indent=2, default=float) if run.json else f"trained {record['iterations']} APG "
-          f"iterations in {record['wall_time_s']:.0f} s -> {run_dir / 'policy.pt'}")
+    print(
+        json.dumps(record, indent=2, default=float)
+        if run.json
+        else f"trained {record['iterations']} APG " f"iterations in {record['wall_time_s']:.0f} s -> {run_dir / 'policy.pt'}"
+    )
     return 0
 
 
@@ -281,17 +310,20 @@ def _write_outputs(args, arrays, metrics, label):
         print(json.dumps(metrics, indent=2, default=float))
     else:
         s = metrics["summary"]
-        print(f"{label}: sustained {s['sustained_fraction']:.0%} of {s['num_envs']}, apex {s['apex_mean']:.3f} m, "
-              f"apex error {s['apex_error_mean']:.3f} m, cycle power {s.get('cycle_power_mean', float('nan')):.2f} W, "
-              f"F_z/mg {s['thrust_ratio_mean']:.3f}")
+        print(
+            f"{label}: sustained {s['sustained_fraction']:.0%} of {s['num_envs']}, apex {s['apex_mean']:.3f} m, "
+            f"apex error {s['apex_error_mean']:.3f} m, cycle power {s.get('cycle_power_mean', float('nan')):.2f} W, "
+            f"F_z/mg {s['thrust_ratio_mean']:.3f}"
+        )
 
 
 def cmd_play(args: PlayConfig) -> int:
     from warphop.rl.evaluate import play
 
     prog = progress_printer(args.progress and not args.json, "play")
-    arrays, metrics = play(args.controller, seed=args.seed, duration=args.duration, target=args.target,
-                           init_pos=args.init_pos, progress=prog)
+    arrays, metrics = play(
+        args.controller, seed=args.seed, duration=args.duration, target=args.target, init_pos=args.init_pos, progress=prog
+    )
     _write_outputs(args, arrays, metrics, f"play {args.controller}")
     return 0
 
@@ -300,8 +332,15 @@ def cmd_evaluate(args: EvaluateConfig) -> int:
     from warphop.rl.evaluate import evaluate
 
     prog = progress_printer(args.progress and not args.json, "evaluate")
-    arrays, metrics = evaluate(args.controller, heights=args.heights, per_height=args.per_height, seed=args.seed,
-                               duration=args.duration, randomize=args.randomize, progress=prog)
+    arrays, metrics = evaluate(
+        args.controller,
+        heights=args.heights,
+        per_height=args.per_height,
+        seed=args.seed,
+        duration=args.duration,
+        randomize=args.randomize,
+        progress=prog,
+    )
     _write_outputs(args, arrays, metrics, f"evaluate {args.controller}")
     return 0
 
@@ -318,15 +357,25 @@ def cmd_compare(args: CompareConfig) -> int:
     from warphop.compare import compare
 
     prog = progress_printer(args.progress and not args.json, "compare")
-    table = compare(args.controllers, heights=args.heights, per_height=args.per_height, seed=args.seed,
-                    duration=args.duration, randomize=args.randomize, out_dir=args.out_dir, progress=prog)
+    table = compare(
+        args.controllers,
+        heights=args.heights,
+        per_height=args.per_height,
+        seed=args.seed,
+        duration=args.duration,
+        randomize=args.randomize,
+        out_dir=args.out_dir,
+        progress=prog,
+    )
     if args.json:
         print(json.dumps(table, indent=2, default=float))
     else:
         for spec, r in table["controllers"].items():
-            print(f"{r['label']:22s} sustained {r['sustained_fraction']:.0%}  cycle power {r['cycle_power_mean']:.2f} W  "
-                  f"F_z/mg {r['cycle_thrust_ratio_mean']:.3f}  apex error {r['apex_error_mean']:.3f} m  "
-                  f"landing {r['landing_error_mean']:.3f} m  touchdown {r['touchdown_speed_mean']:.2f} m/s")
+            print(
+                f"{r['label']:22s} sustained {r['sustained_fraction']:.0%}  cycle power {r['cycle_power_mean']:.2f} W  "
+                f"F_z/mg {r['cycle_thrust_ratio_mean']:.3f}  apex error {r['apex_error_mean']:.3f} m  "
+                f"landing {r['landing_error_mean']:.3f} m  touchdown {r['touchdown_speed_mean']:.2f} m/s"
+            )
         limit = table.get("model_limit")
         if limit:
             per = ", ".join(f"{v['cycle_power_W']:.2f} W at {h} m" for h, v in sorted(limit["per_target"].items()))
@@ -352,4 +401,3 @@ def _export_defaults(args) -> int:
     args.checkpoint = args.checkpoint or str(default_policy_path())
     args.out = args.out or str(pathlib.Path(args.checkpoint).with_suffix(".onnx"))
     return cmd_export(args)
-

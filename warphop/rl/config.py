@@ -141,8 +141,14 @@ class TrainConfig:
             v = getattr(self, f.name)
             if isinstance(v, float) and not math.isfinite(v):
                 raise ValueError(f"TrainConfig.{f.name} must be finite, got {v}")
-        for name in ("num_envs", "num_steps_per_env", "max_iterations", "num_learning_epochs", "num_mini_batches",
-                     "save_interval"):
+        for name in (
+            "num_envs",
+            "num_steps_per_env",
+            "max_iterations",
+            "num_learning_epochs",
+            "num_mini_batches",
+            "save_interval",
+        ):
             if getattr(self, name) < 1:
                 raise ValueError(f"TrainConfig.{name} must be >= 1, got {getattr(self, name)}")
         if not 0.0 <= self.curriculum_max <= 1.0:
@@ -168,11 +174,14 @@ class TrainConfig:
         if self.clipped_likelihood and self.action_noise != "white":
             raise ValueError(f"TrainConfig.clipped_likelihood needs action_noise = 'white', got {self.action_noise!r}")
         if self.anchor_epochs < 0 or self.anchor_learning_rate <= 0:
-            raise ValueError(f"TrainConfig.anchor_epochs must be >= 0 and anchor_learning_rate > 0, got "
-                             f"{self.anchor_epochs}, {self.anchor_learning_rate}")
+            raise ValueError(
+                f"TrainConfig.anchor_epochs must be >= 0 and anchor_learning_rate > 0, got "
+                f"{self.anchor_epochs}, {self.anchor_learning_rate}"
+            )
         if self.init_noise_std <= 0 or self.learning_rate <= 0:
-            raise ValueError(f"TrainConfig.init_noise_std and learning_rate must be > 0, got {self.init_noise_std}, "
-                             f"{self.learning_rate}")
+            raise ValueError(
+                f"TrainConfig.init_noise_std and learning_rate must be > 0, got {self.init_noise_std}, " f"{self.learning_rate}"
+            )
 
     def _distribution_cfg(self, modes: list[list[float]] | None) -> dict:
         base = {"init_std": self.init_noise_std, "std_type": "scalar", "learn_std": self.learn_noise_std}
@@ -180,14 +189,23 @@ class TrainConfig:
             if self.clipped_likelihood:
                 return {"class_name": "warphop.rl.noise:ClippedGaussianDistribution", **base}
             return {"class_name": "GaussianDistribution", **base}
-        cfg = {"class_name": "warphop.rl.noise:ColoredGaussianDistribution", **base, "beta": self.noise_beta,
-               "seq_len": self.noise_seq_len}
+        cfg = {
+            "class_name": "warphop.rl.noise:ColoredGaussianDistribution",
+            **base,
+            "beta": self.noise_beta,
+            "seq_len": self.noise_seq_len,
+        }
         if self.action_noise in ("modes", "collective"):
             if modes is None:
-                raise ValueError(f"TrainConfig.action_noise = {self.action_noise!r} needs the asset's motor modes "
-                                 "(to_rsl_rl(modes=warphop.rl.noise.motor_modes(asset)))")
-            cfg.update(basis=modes, mode_betas=[self.noise_beta, 0.0, 0.0, 0.0],
-                       mode_stds=[self.noise_collective_std] + [self.init_noise_std] * 3)
+                raise ValueError(
+                    f"TrainConfig.action_noise = {self.action_noise!r} needs the asset's motor modes "
+                    "(to_rsl_rl(modes=warphop.rl.noise.motor_modes(asset)))"
+                )
+            cfg.update(
+                basis=modes,
+                mode_betas=[self.noise_beta, 0.0, 0.0, 0.0],
+                mode_stds=[self.noise_collective_std] + [self.init_noise_std] * 3,
+            )
             if self.action_noise == "collective":
                 cfg["active_modes"] = [True, False, False, False]
         return cfg
@@ -200,8 +218,7 @@ class TrainConfig:
         return {
             "num_steps_per_env": self.num_steps_per_env,
             "save_interval": self.save_interval,
-            "obs_groups": {"actor": ["policy"],
-                           "critic": ["policy", "privileged"] if self.privileged_critic else ["policy"]},
+            "obs_groups": {"actor": ["policy"], "critic": ["policy", "privileged"] if self.privileged_critic else ["policy"]},
             "logger": "tensorboard",
             "check_for_nan": True,
             "algorithm": {
@@ -244,26 +261,62 @@ PRESETS: dict[str, dict] = {
     "paper": {},
     # two CPU cores: fewer environments and shorter rollouts, same networks and PPO constants
     # (docs/ppo.md, "Why the `cpu` preset warm-starts" and "Levers, one at a time")
-    "cpu": {"num_envs": 1024, "num_steps_per_env": 48, "max_iterations": 30, "bc_teacher": "pid",
-            "bc_dagger_rounds": 0, "critic_warmup_iterations": 10, "init_noise_std": 0.05,
-            "entropy_coef": 0.0, "learning_rate": 1.0e-4, "curriculum_max": 0.0, "save_interval": 5,
-            "select_best": True},
+    "cpu": {
+        "num_envs": 1024,
+        "num_steps_per_env": 48,
+        "max_iterations": 30,
+        "bc_teacher": "pid",
+        "bc_dagger_rounds": 0,
+        "critic_warmup_iterations": 10,
+        "init_noise_std": 0.05,
+        "entropy_coef": 0.0,
+        "learning_rate": 1.0e-4,
+        "curriculum_max": 0.0,
+        "save_interval": 5,
+        "select_best": True,
+    },
     # PPO fine-tuning of the shipped PID clone with the levers that measured best one at a time
     # (docs/ppo.md, "Levers, one at a time"): privileged critic, KL target 0.003, selection by power
-    "finetune": {"num_envs": 1024, "num_steps_per_env": 48, "max_iterations": 300,
-                 "init_actor": "assets/policy/pid_clone.pt", "critic_warmup_iterations": 10,
-                 "init_noise_std": 0.05, "entropy_coef": 0.0, "learning_rate": 1.0e-4, "desired_kl": 0.003,
-                 "privileged_critic": True, "curriculum_max": 0.0, "save_interval": 10, "select_best": True,
-                 "select_by": "power"},
+    "finetune": {
+        "num_envs": 1024,
+        "num_steps_per_env": 48,
+        "max_iterations": 300,
+        "init_actor": "assets/policy/pid_clone.pt",
+        "critic_warmup_iterations": 10,
+        "init_noise_std": 0.05,
+        "entropy_coef": 0.0,
+        "learning_rate": 1.0e-4,
+        "desired_kl": 0.003,
+        "privileged_critic": True,
+        "curriculum_max": 0.0,
+        "save_interval": 10,
+        "select_best": True,
+        "select_by": "power",
+    },
     # PPO on the collective mode only, the attitude outputs anchored to the clone, Monte Carlo
     # advantages (lambda 1) and four times the finetune batch: the first recipe whose checkpoints
     # keep the fixed-set reward while the power falls (docs/ppo.md, "A fixed evaluation set")
-    "collective": {"num_envs": 1024, "num_steps_per_env": 192, "max_iterations": 80,
-                   "init_actor": "assets/policy/pid_clone.pt", "critic_warmup_iterations": 10,
-                   "init_noise_std": 0.05, "entropy_coef": 0.0, "learning_rate": 1.0e-4, "desired_kl": 0.003,
-                   "privileged_critic": True, "action_noise": "collective", "noise_beta": 0.0,
-                   "noise_collective_std": 0.2, "anchor_epochs": 1, "lam": 1.0, "curriculum_max": 0.0,
-                   "save_interval": 10, "select_best": True, "select_by": "power"},
+    "collective": {
+        "num_envs": 1024,
+        "num_steps_per_env": 192,
+        "max_iterations": 80,
+        "init_actor": "assets/policy/pid_clone.pt",
+        "critic_warmup_iterations": 10,
+        "init_noise_std": 0.05,
+        "entropy_coef": 0.0,
+        "learning_rate": 1.0e-4,
+        "desired_kl": 0.003,
+        "privileged_critic": True,
+        "action_noise": "collective",
+        "noise_beta": 0.0,
+        "noise_collective_std": 0.2,
+        "anchor_epochs": 1,
+        "lam": 1.0,
+        "curriculum_max": 0.0,
+        "save_interval": 10,
+        "select_best": True,
+        "select_by": "power",
+    },
 }
 
 
@@ -397,8 +450,15 @@ class APGConfig:
                 raise ValueError(f"APGConfig.{f.name} must be finite, got {v}")
         if self.critic_warmup_iterations < 0:
             raise ValueError(f"APGConfig.critic_warmup_iterations must be >= 0, got {self.critic_warmup_iterations}")
-        for name in ("num_envs", "horizon", "max_iterations", "critic_iterations", "critic_mini_batches",
-                     "eval_interval", "save_interval"):
+        for name in (
+            "num_envs",
+            "horizon",
+            "max_iterations",
+            "critic_iterations",
+            "critic_mini_batches",
+            "eval_interval",
+            "save_interval",
+        ):
             if getattr(self, name) < 1:
                 raise ValueError(f"APGConfig.{name} must be >= 1, got {getattr(self, name)}")
         for name in ("gamma", "lam", "target_alpha"):

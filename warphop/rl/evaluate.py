@@ -54,9 +54,17 @@ MAX_TARGET_Z = 3.0
 """Highest commanded apex accepted by ``play`` [m] (the asset and the controllers are built for 1-1.5 m)."""
 
 
-def play(spec: str = "ppo", seed: int = 0, duration: float = PLAY_PROTOCOL["duration"], num_envs: int = 1,
-         target=PLAY_PROTOCOL["target"], init_pos=PLAY_PROTOCOL["init_pos"], asset=None, progress=None,
-         device="cpu") -> tuple[dict, dict]:
+def play(
+    spec: str = "ppo",
+    seed: int = 0,
+    duration: float = PLAY_PROTOCOL["duration"],
+    num_envs: int = 1,
+    target=PLAY_PROTOCOL["target"],
+    init_pos=PLAY_PROTOCOL["init_pos"],
+    asset=None,
+    progress=None,
+    device="cpu",
+) -> tuple[dict, dict]:
     """(trajectory arrays, metrics) of the play protocol.
 
     Raises ValueError naming ``--target`` / ``--init-pos`` for a commanded apex at or below the
@@ -67,11 +75,15 @@ def play(spec: str = "ppo", seed: int = 0, duration: float = PLAY_PROTOCOL["dura
     z0 = float(np.asarray(init_pos, np.float64).reshape(-1, 3)[:, 2].min())
     bad = tz[(tz <= asset.foot_offset) | (tz > MAX_TARGET_Z)]
     if bad.size:
-        raise ValueError(f"--target: the commanded apex z must lie in ({asset.foot_offset:.3f}, {MAX_TARGET_Z:g}] m "
-                         f"(above the touchdown height, the foot below the COM), got {float(bad[0])}")
+        raise ValueError(
+            f"--target: the commanded apex z must lie in ({asset.foot_offset:.3f}, {MAX_TARGET_Z:g}] m "
+            f"(above the touchdown height, the foot below the COM), got {float(bad[0])}"
+        )
     if z0 < asset.foot_offset:
-        raise ValueError(f"--init-pos: the start height z must be >= {asset.foot_offset:.3f} m (the foot would start "
-                         f"below the ground), got {z0}")
+        raise ValueError(
+            f"--init-pos: the start height z must be >= {asset.foot_offset:.3f} m (the foot would start "
+            f"below the ground), got {z0}"
+        )
     ctrl = make_controller(spec, seed)
     sim = _sim_for(ctrl, num_envs, asset, device)
     play_actuation(sim)
@@ -80,9 +92,19 @@ def play(spec: str = "ppo", seed: int = 0, duration: float = PLAY_PROTOCOL["dura
     return arrays, summarize_batch(arrays, asset.body_mass + asset.leg_mass, asset.g)
 
 
-def evaluate(spec: str = "ppo", heights=(1.0, 1.1, 1.2, 1.3, 1.4, 1.5), per_height: int = 4, seed: int = 0,
-             duration: float = 15.0, init_z_range=(0.8, 1.5), randomize: bool = False, asset=None,
-             crit: SustainedCriterion | None = None, progress=None, device="cpu") -> tuple[dict, dict]:
+def evaluate(
+    spec: str = "ppo",
+    heights=(1.0, 1.1, 1.2, 1.3, 1.4, 1.5),
+    per_height: int = 4,
+    seed: int = 0,
+    duration: float = 15.0,
+    init_z_range=(0.8, 1.5),
+    randomize: bool = False,
+    asset=None,
+    crit: SustainedCriterion | None = None,
+    progress=None,
+    device="cpu",
+) -> tuple[dict, dict]:
     """(trajectory arrays, metrics) over ``per_height`` seeded starts at each commanded height.
 
     Starts: COM at (0, 0, z0), z0 uniform in ``init_z_range`` (seeded), level and at rest.

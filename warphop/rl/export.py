@@ -34,12 +34,13 @@ def sidecar(meta: dict, checkpoint: pathlib.Path) -> dict:
     act = resolved_actuation(env)
     return {
         "format": "warphop-onnx-1",
-        "inputs": {"obs": [None, OBS_DIM]}, "outputs": {"actions": [None, 4]},
+        "inputs": {"obs": [None, OBS_DIM]},
+        "outputs": {"actions": [None, 4]},
         "observation": {
             "dim": OBS_DIM,
             "layout": {k: {"slice": [a, b], "meaning": m} for k, (a, b, m) in OBS_LAYOUT.items()},
             "frames": "lin_vel_b, ang_vel_b and target_rel_b in the body frame (R^T of world vectors); "
-                      "z world height of the COM; world is Z up, metres",
+            "z world height of the COM; world is Z up, metres",
             "quaternion_order": "wxyz (scalar first), body to world",
             "normalisation": "inside the model (empirical mean/std learned in training)",
             "training_noise_std": env["obs_noise_std"],
@@ -49,14 +50,20 @@ def sidecar(meta: dict, checkpoint: pathlib.Path) -> dict:
             "scaling": "u_target = clip(0.5 * a + 0.5, 0, 1); PWM = 1000 * u_target (paper eq. 5)",
             "motor_order": "M1..M4 of the asset (warphop:motorIndex)",
         },
-        "timing": {"control_dt_s": 0.01, "assumed_delay_steps": act["nominal_delay"],
-                   "assumed_motor_tau_s": act["nominal_motor_tau"],
-                   "trained_delay_range_steps": list(act["delay_range"]),
-                   "trained_motor_tau_range_s": list(act["motor_tau_range"])},
-        "source": {"checkpoint": checkpoint.name,
-                   "sha256": hashlib.sha256(checkpoint.read_bytes()).hexdigest(),
-                   "preset": meta["train_cfg"]["preset"], "seed": meta["train_cfg"]["seed"],
-                   "variant": meta["train_cfg"]["variant"]},
+        "timing": {
+            "control_dt_s": 0.01,
+            "assumed_delay_steps": act["nominal_delay"],
+            "assumed_motor_tau_s": act["nominal_motor_tau"],
+            "trained_delay_range_steps": list(act["delay_range"]),
+            "trained_motor_tau_range_s": list(act["motor_tau_range"]),
+        },
+        "source": {
+            "checkpoint": checkpoint.name,
+            "sha256": hashlib.sha256(checkpoint.read_bytes()).hexdigest(),
+            "preset": meta["train_cfg"]["preset"],
+            "seed": meta["train_cfg"]["seed"],
+            "variant": meta["train_cfg"]["variant"],
+        },
     }
 
 
@@ -67,9 +74,17 @@ def export_onnx(checkpoint, out) -> pathlib.Path:
     model = actor.as_onnx(verbose=False).to("cpu").eval()
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = out.with_name(out.name + ".tmp")
-    torch.onnx.export(model, model.get_dummy_inputs(), str(tmp), export_params=True, opset_version=18,
-                      input_names=model.input_names, output_names=model.output_names,
-                      dynamic_axes={"obs": {0: "batch"}, "actions": {0: "batch"}}, dynamo=False)
+    torch.onnx.export(
+        model,
+        model.get_dummy_inputs(),
+        str(tmp),
+        export_params=True,
+        opset_version=18,
+        input_names=model.input_names,
+        output_names=model.output_names,
+        dynamic_axes={"obs": {0: "batch"}, "actions": {0: "batch"}},
+        dynamo=False,
+    )
     tmp.replace(out)
     out.with_suffix(".json").write_text(json.dumps(sidecar(meta, checkpoint), indent=2))
     return out

@@ -32,8 +32,16 @@ import torch
 from rsl_rl.models import MLPModel
 from rsl_rl.modules.distribution import GaussianDistribution
 
-__all__ = ["BETA_RANGE", "DISTRIBUTIONS", "colored_noise", "motor_modes", "ClippedGaussianDistribution",
-           "ColoredGaussianDistribution", "NoiseStateMLPModel", "rollout_sampling"]
+__all__ = [
+    "BETA_RANGE",
+    "DISTRIBUTIONS",
+    "colored_noise",
+    "motor_modes",
+    "ClippedGaussianDistribution",
+    "ColoredGaussianDistribution",
+    "NoiseStateMLPModel",
+    "rollout_sampling",
+]
 
 BETA_RANGE = (0.0, 2.0)
 """Allowed spectral exponents: 0 is white noise, 1 pink, 2 red (Brownian)."""
@@ -44,8 +52,9 @@ coloured noise on the collective and white noise on the roll, pitch and yaw mode
 collective only (roll, pitch and yaw follow the policy mean, and the likelihood is the collective's)."""
 
 
-def colored_noise(shape: tuple[int, ...], beta: float, length: int, generator: torch.Generator | None = None,
-                  device=None) -> torch.Tensor:
+def colored_noise(
+    shape: tuple[int, ...], beta: float, length: int, generator: torch.Generator | None = None, device=None
+) -> torch.Tensor:
     """Unit-variance Gaussian sequences with power spectrum ~ 1 / f^beta, shape (*shape, length).
 
     Frequency-domain synthesis (Timmer and Koenig 1995): complex Gaussian coefficients scaled by
@@ -86,8 +95,14 @@ def motor_modes(asset) -> list[list[float]]:
     import numpy as np
 
     rot = sorted(asset.rotors, key=lambda r: r.index)
-    raw = np.array([[1.0] * len(rot), [np.sign(r.position[1]) for r in rot], [np.sign(r.position[0]) for r in rot],
-                    [float(r.spin) for r in rot]])
+    raw = np.array(
+        [
+            [1.0] * len(rot),
+            [np.sign(r.position[1]) for r in rot],
+            [np.sign(r.position[0]) for r in rot],
+            [float(r.spin) for r in rot],
+        ]
+    )
     q, _ = np.linalg.qr(raw.T)
     basis = q.T * np.sign(np.sum(q.T * raw, axis=1, keepdims=True))  # keep each row's orientation
     return basis.tolist()
@@ -115,10 +130,20 @@ class ColoredGaussianDistribution(GaussianDistribution):
             its surrogate gradient and its KL-adaptive step see only the active modes. None = all.
     """
 
-    def __init__(self, output_dim: int, init_std: float = 1.0, std_range: tuple[float, float] = (1e-6, 1e6),
-                 std_type: str = "scalar", learn_std: bool = True, beta: float = 1.0, seq_len: int = 1500,
-                 basis: list[list[float]] | None = None, mode_betas: list[float] | None = None,
-                 mode_stds: list[float] | None = None, active_modes: list[bool] | None = None) -> None:
+    def __init__(
+        self,
+        output_dim: int,
+        init_std: float = 1.0,
+        std_range: tuple[float, float] = (1e-6, 1e6),
+        std_type: str = "scalar",
+        learn_std: bool = True,
+        beta: float = 1.0,
+        seq_len: int = 1500,
+        basis: list[list[float]] | None = None,
+        mode_betas: list[float] | None = None,
+        mode_stds: list[float] | None = None,
+        active_modes: list[bool] | None = None,
+    ) -> None:
         super().__init__(output_dim, init_std=init_std, std_range=std_range, std_type=std_type, learn_std=learn_std)
         betas = [float(beta)] * output_dim if mode_betas is None else [float(b) for b in mode_betas]
         if len(betas) != output_dim:

@@ -16,7 +16,7 @@ def plot_heights(arrays: dict, path, title: str = "", max_envs: int = 8) -> None
     fig, ax = plt.subplots(figsize=(9, 3.6))
     n = min(arrays["p"].shape[1], max_envs)
     for i in range(n):
-        line, = ax.plot(t, arrays["p"][:, i, 2], lw=1)
+        (line,) = ax.plot(t, arrays["p"][:, i, 2], lw=1)
         ax.axhline(float(arrays["target"][0, i, 2]), color=line.get_color(), ls=":", lw=0.8)
     ax.set_xlabel("t [s]")
     ax.set_ylabel("COM height z [m]")

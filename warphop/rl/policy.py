@@ -19,8 +19,7 @@ from warphop.controllers import Controller, ControllerSpecError
 from warphop.observation import HISTORY, OBS_DIM, observe
 from warphop.rl.checkpoint import CheckpointError, load_checkpoint
 
-__all__ = ["load_actor", "PolicyController", "ppo_controller_from_spec", "onnx_controller_from_spec",
-           "default_policy_path"]
+__all__ = ["load_actor", "PolicyController", "ppo_controller_from_spec", "onnx_controller_from_spec", "default_policy_path"]
 
 
 def default_policy_path() -> pathlib.Path:
@@ -44,14 +43,22 @@ def load_actor_model(path, device="cpu"):
     meta = d["warphop"]
     tc = meta["train_cfg"]
     obs = TensorDict({"policy": torch.zeros(1, OBS_DIM)}, batch_size=[1])
-    actor = MLPModel(obs, {"actor": ["policy"]}, "actor", 4, hidden_dims=list(tc["actor_hidden"]), activation="elu",
-                     obs_normalization=bool(tc["obs_normalization"]),
-                     distribution_cfg={"class_name": "GaussianDistribution", "init_std": tc["init_noise_std"]})
+    actor = MLPModel(
+        obs,
+        {"actor": ["policy"]},
+        "actor",
+        4,
+        hidden_dims=list(tc["actor_hidden"]),
+        activation="elu",
+        obs_normalization=bool(tc["obs_normalization"]),
+        distribution_cfg={"class_name": "GaussianDistribution", "init_std": tc["init_noise_std"]},
+    )
     try:
         actor.load_state_dict(d["actor_state_dict"])
     except RuntimeError as exc:
-        raise CheckpointError(f"{path}: actor weights do not match the recorded architecture "
-                              f"{tc['actor_hidden']} ({str(exc).splitlines()[0]})") from None
+        raise CheckpointError(
+            f"{path}: actor weights do not match the recorded architecture " f"{tc['actor_hidden']} ({str(exc).splitlines()[0]})"
+        ) from None
     actor.eval()
     return actor, meta
 
@@ -88,8 +95,20 @@ class PolicyController(Controller):
     def compute(self, sim, state, t, control) -> None:
         hist = self._hist_wp if self._hist_wp is not None else wp.from_torch(self.hist.to(wp.device_to_torch(sim.device)))
         self._step += 1
-        observe(state.body_p, state.body_v, state.body_q, state.body_w, state.leg_q, state.leg_qd, state.contact,
-                self._target, hist, self.obs, self.obs_noise_std, (self.seed * 1_000_003 + self._step) & 0x7FFFFFFF)
+        observe(
+            state.body_p,
+            state.body_v,
+            state.body_q,
+            state.body_w,
+            state.leg_q,
+            state.leg_qd,
+            state.contact,
+            self._target,
+            hist,
+            self.obs,
+            self.obs_noise_std,
+            (self.seed * 1_000_003 + self._step) & 0x7FFFFFFF,
+        )
         obs = wp.to_torch(self.obs).cpu()
         self.last_obs = obs
         a = self.compute_from_obs(obs)
@@ -112,8 +131,7 @@ def ppo_controller_from_spec(spec: str, obs_noise_std: float = 0.01, seed: int =
         actor, _ = load_actor(p)
     except CheckpointError as exc:
         raise ControllerSpecError(f"--controller ppo:{spec}: {exc}") from None
-    return PolicyController(lambda o: actor(torch.as_tensor(o, dtype=torch.float32)), f"ppo:{p.name}",
-                            obs_noise_std, seed)
+    return PolicyController(lambda o: actor(torch.as_tensor(o, dtype=torch.float32)), f"ppo:{p.name}", obs_noise_std, seed)
 
 
 def onnx_controller_from_spec(spec: str, obs_noise_std: float = 0.01, seed: int = 0) -> PolicyController:
@@ -129,8 +147,9 @@ def onnx_controller_from_spec(spec: str, obs_noise_std: float = 0.01, seed: int 
         raise ControllerSpecError(f"--controller onnx:{spec}: {p}: not a loadable ONNX model ({exc})") from None
     inp = sess.get_inputs()[0]
     if list(inp.shape)[-1] != OBS_DIM:
-        raise ControllerSpecError(f"--controller onnx:{spec}: {p}: input {inp.name} has shape {inp.shape}, "
-                                  f"expected (N, {OBS_DIM})")
+        raise ControllerSpecError(
+            f"--controller onnx:{spec}: {p}: input {inp.name} has shape {inp.shape}, " f"expected (N, {OBS_DIM})"
+        )
     sidecar = p.with_suffix(".json")
     if sidecar.is_file():
         layout = json.loads(sidecar.read_text()).get("observation", {})
@@ -140,4 +159,5 @@ def onnx_controller_from_spec(spec: str, obs_noise_std: float = 0.01, seed: int 
     def fn(o):
         x = np.ascontiguousarray(np.asarray(o, np.float32))
         return torch.from_numpy(sess.run(None, {inp.name: x})[0])
+
     return PolicyController(fn, f"onnx:{p.name}", obs_noise_std, seed)

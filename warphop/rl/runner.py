@@ -26,8 +26,14 @@ logger = logging.getLogger(__name__)
 def make_env_config(cfg: TrainConfig, **overrides) -> EnvConfig:
     """The env config of a training run: the paper's env, sized and seeded by ``cfg``, with the
     curriculum spanning the run's env steps."""
-    env = EnvConfig(num_envs=cfg.num_envs, variant=cfg.variant, seed=cfg.seed, device=cfg.device,
-                    curriculum_steps=cfg.max_iterations * cfg.num_steps_per_env, curriculum_max=cfg.curriculum_max)
+    env = EnvConfig(
+        num_envs=cfg.num_envs,
+        variant=cfg.variant,
+        seed=cfg.seed,
+        device=cfg.device,
+        curriculum_steps=cfg.max_iterations * cfg.num_steps_per_env,
+        curriculum_max=cfg.curriculum_max,
+    )
     for k, v in overrides.items():
         setattr(env, k, v)
     return env
@@ -78,8 +84,7 @@ class HopperRunner(OnPolicyRunner):
         return d["infos"]
 
 
-def train(cfg: TrainConfig, run_dir, resume: str | None = None, env_overrides: dict | None = None,
-          quiet: bool = False) -> dict:
+def train(cfg: TrainConfig, run_dir, resume: str | None = None, env_overrides: dict | None = None, quiet: bool = False) -> dict:
     """Train a policy; returns the run record (also written to ``run_dir/training_record.json``).
 
     ``run_dir`` receives ``config.json`` (the resolved train and env configs), tensorboard events,
@@ -105,8 +110,9 @@ def train(cfg: TrainConfig, run_dir, resume: str | None = None, env_overrides: d
 def _train(cfg: TrainConfig, run_dir: pathlib.Path, resume, env_overrides, quiet) -> dict:
     env_cfg = make_env_config(cfg, **(env_overrides or {}))
     env = HopperEnv(env_cfg)
-    (run_dir / "config.json").write_text(json.dumps({"train": dataclasses.asdict(cfg),
-                                                     "env": dataclasses.asdict(env.cfg)}, indent=2))
+    (run_dir / "config.json").write_text(
+        json.dumps({"train": dataclasses.asdict(cfg), "env": dataclasses.asdict(env.cfg)}, indent=2)
+    )
     t_start = time.perf_counter()
     runner = HopperRunner(env, cfg, str(run_dir))
     history: list[dict] = []
@@ -122,8 +128,7 @@ def _train(cfg: TrainConfig, run_dir: pathlib.Path, resume, env_overrides, quiet
                 rows = json.loads(previous.read_text()).get("history") or []
             except (json.JSONDecodeError, AttributeError):
                 rows = []
-            history.extend(r for r in rows if isinstance(r, dict) and r.get("iteration", 1e9)
-                           < runner.current_learning_iteration)
+            history.extend(r for r in rows if isinstance(r, dict) and r.get("iteration", 1e9) < runner.current_learning_iteration)
         if cfg.bc_teacher or cfg.init_actor:  # the warm-started actor's normaliser stays frozen
             freeze_normaliser(runner.alg.get_policy())
     elif cfg.bc_teacher:
@@ -138,21 +143,32 @@ def _train(cfg: TrainConfig, run_dir: pathlib.Path, resume, env_overrides, quiet
     wall = time.perf_counter() - t0
     final = run_dir / "policy.pt"
     runner.save(str(final))
-    selection = (select_best(run_dir, seed=cfg.seed, by=cfg.select_by, apex_error=cfg.select_apex_error)
-                 if cfg.select_best else None)
-    record = {"preset": cfg.preset, "seed": cfg.seed, "variant": cfg.variant, "iterations": cfg.max_iterations,
-              "resumed_from": str(resume) if resume else None, "wall_time_s": wall,
-              "wall_time_total_s": time.perf_counter() - t_start,
-              "transitions": remaining * cfg.num_envs * cfg.num_steps_per_env, "checkpoint": final.name,
-              "torch_threads": torch.get_num_threads(), "behaviour_cloning": bc_stats,
-              "selected": selection["best"] if selection else None,
-              "selection": selection["candidates"] if selection else None, "history": history}
+    selection = (
+        select_best(run_dir, seed=cfg.seed, by=cfg.select_by, apex_error=cfg.select_apex_error) if cfg.select_best else None
+    )
+    record = {
+        "preset": cfg.preset,
+        "seed": cfg.seed,
+        "variant": cfg.variant,
+        "iterations": cfg.max_iterations,
+        "resumed_from": str(resume) if resume else None,
+        "wall_time_s": wall,
+        "wall_time_total_s": time.perf_counter() - t_start,
+        "transitions": remaining * cfg.num_envs * cfg.num_steps_per_env,
+        "checkpoint": final.name,
+        "torch_threads": torch.get_num_threads(),
+        "behaviour_cloning": bc_stats,
+        "selected": selection["best"] if selection else None,
+        "selection": selection["candidates"] if selection else None,
+        "history": history,
+    }
     (run_dir / "training_record.json").write_text(json.dumps(record, indent=2))
     return record
 
 
-def select_best(run_dir, seed: int = 0, heights=(1.0, 1.3, 1.5), duration: float = 10.0, by: str = "apex",
-                apex_error: float = 0.06) -> dict:
+def select_best(
+    run_dir, seed: int = 0, heights=(1.0, 1.3, 1.5), duration: float = 10.0, by: str = "apex", apex_error: float = 0.06
+) -> dict:
     """Evaluate every ``model_*.pt`` and ``policy.pt`` of a run (exact play-protocol actuation, two
     seeded starts per height) and copy the best to ``policy.pt``. Best (``by="apex"``): most
     sustained environments, then the smallest mean apex error; (``by="power"``): most sustained,
@@ -167,17 +183,28 @@ def select_best(run_dir, seed: int = 0, heights=(1.0, 1.3, 1.5), duration: float
     for ck in sorted(run_dir.glob("model_*.pt"), key=lambda p: int(p.stem.split("_")[1])) + [run_dir / "policy.pt"]:
         _, m = evaluate(f"ppo:{ck}", heights=heights, per_height=2, seed=seed + 1000, duration=duration)
         s = m["summary"]
-        rows.append({"checkpoint": ck.name, "sustained_fraction": s["sustained_fraction"],
-                     "apex_error_mean": s["apex_error_mean"], "cycle_power_mean": s.get("cycle_power_mean")})
-        logger.info(f"selection: {ck.name} sustained {s['sustained_fraction']:.0%}, apex error "
-                    f"{s['apex_error_mean']:.3f} m")
+        rows.append(
+            {
+                "checkpoint": ck.name,
+                "sustained_fraction": s["sustained_fraction"],
+                "apex_error_mean": s["apex_error_mean"],
+                "cycle_power_mean": s.get("cycle_power_mean"),
+            }
+        )
+        logger.info(f"selection: {ck.name} sustained {s['sustained_fraction']:.0%}, apex error " f"{s['apex_error_mean']:.3f} m")
 
     best = pick_checkpoint(rows, by, apex_error)
     if best["checkpoint"] != "policy.pt":
         shutil.copyfile(run_dir / best["checkpoint"], run_dir / "policy.pt.tmp")
         (run_dir / "policy.pt.tmp").replace(run_dir / "policy.pt")
-    out = {"best": best, "candidates": rows, "heights": list(heights), "duration_s": duration, "by": by,
-           "apex_error_bound": apex_error}
+    out = {
+        "best": best,
+        "candidates": rows,
+        "heights": list(heights),
+        "duration_s": duration,
+        "by": by,
+        "apex_error_bound": apex_error,
+    }
     (run_dir / "selection.json").write_text(json.dumps(out, indent=2))
     return out
 
@@ -185,6 +212,7 @@ def select_best(run_dir, seed: int = 0, heights=(1.0, 1.3, 1.5), duration: float
 def pick_checkpoint(rows: list[dict], by: str = "apex", apex_error: float = 0.06) -> dict:
     """The best of ``rows`` (each with ``sustained_fraction``, ``apex_error_mean``,
     ``cycle_power_mean``) by the rule of :func:`select_best`; NaN errors or powers rank last."""
+
     def err(r):
         e = r["apex_error_mean"]
         return e if e == e else 1e9
@@ -192,6 +220,7 @@ def pick_checkpoint(rows: list[dict], by: str = "apex", apex_error: float = 0.06
     def power(r):
         p = r.get("cycle_power_mean")
         return p if p is not None and p == p else 1e9
+
     if by == "power" and any(err(r) <= apex_error for r in rows):
         ok = [r for r in rows if err(r) <= apex_error]
         top = max(r["sustained_fraction"] for r in ok)
@@ -203,8 +232,14 @@ def warm_start(runner: HopperRunner, cfg: TrainConfig, env_cfg: EnvConfig, quiet
     """Behaviour-clone ``cfg.bc_teacher`` (plus DAgger) into the runner's actor (warphop/rl/bc.py)."""
     from warphop.rl.bc import BCConfig, behaviour_clone
 
-    bc = BCConfig(teacher=cfg.bc_teacher, num_envs=min(cfg.num_envs, 512), episodes=cfg.bc_episodes,
-                  episode_s=cfg.bc_episode_s, epochs=cfg.bc_epochs, dagger_rounds=cfg.bc_dagger_rounds)
+    bc = BCConfig(
+        teacher=cfg.bc_teacher,
+        num_envs=min(cfg.num_envs, 512),
+        episodes=cfg.bc_episodes,
+        episode_s=cfg.bc_episode_s,
+        epochs=cfg.bc_epochs,
+        dagger_rounds=cfg.bc_dagger_rounds,
+    )
     actor = runner.alg.get_policy()
     stats = behaviour_clone(actor, env_cfg, bc, seed=cfg.seed, log=logger.info)
     freeze_normaliser(actor)
@@ -226,8 +261,9 @@ def init_actor_from(actor, path) -> None:
     try:
         actor.load_state_dict(state)
     except RuntimeError as exc:
-        raise CheckpointError(f"{path}: its actor does not match this run's actor architecture "
-                              f"({str(exc).splitlines()[0]})") from None
+        raise CheckpointError(
+            f"{path}: its actor does not match this run's actor architecture " f"({str(exc).splitlines()[0]})"
+        ) from None
     freeze_normaliser(actor)
 
 
@@ -250,6 +286,7 @@ def _history_log(log, runner: HopperRunner, history: list):
     and append one row per iteration (with the losses, KL, learning rate and noise std) to
     ``history``, which becomes the run record's ``history`` (and a line of ``history.jsonl`` in the
     run folder, written as the run goes)."""
+
     def wrapper(*args, it, loss_dict=None, learning_rate=None, action_std=None, **kw):
         log(*args, it=it, loss_dict=loss_dict, learning_rate=learning_rate, action_std=action_std, **kw)
         env: HopperEnv = runner.env
@@ -268,6 +305,7 @@ def _history_log(log, runner: HopperRunner, history: list):
         if log_dir is not None:  # one JSON line per iteration, readable while a long run goes on
             with open(pathlib.Path(log_dir) / "history.jsonl", "a") as f:
                 f.write(json.dumps(row) + "\n")
+
     return wrapper
 
 
@@ -282,4 +320,5 @@ def _quiet_log(log):
         with contextlib.redirect_stdout(io.StringIO()):
             log(*args, it=it, start_it=start_it, total_it=total_it, **kw)
         line(it + 1, total_it)
+
     return wrapper

@@ -60,27 +60,39 @@ class RewardTune:
     run: RewardTuneRun
 
 
-REWARD_TUNE_FLAGS = {RewardTuneConfig: {"iterations": Flag(aliases=("--iters",)),
-                                        "burn_in_s": Flag(aliases=("--burn-in",)),
-                                        "burn_in_spread_s": Flag(aliases=("--spread",)),
-                                        "horizon_s": Flag(aliases=("--horizon",)),
-                                        "carry_policy": Flag(aliases=("--carry",)),
-                                        "torch_threads": Flag(aliases=("--threads",)),
-                                        "init": Flag(hidden=True)}}
+REWARD_TUNE_FLAGS = {
+    RewardTuneConfig: {
+        "iterations": Flag(aliases=("--iters",)),
+        "burn_in_s": Flag(aliases=("--burn-in",)),
+        "burn_in_spread_s": Flag(aliases=("--spread",)),
+        "horizon_s": Flag(aliases=("--horizon",)),
+        "carry_policy": Flag(aliases=("--carry",)),
+        "torch_threads": Flag(aliases=("--threads",)),
+        "init": Flag(hidden=True),
+    }
+}
 """Where a reward-tune flag's spelling differs from its field (``init`` comes from --init FILE)."""
 
-_DESCRIPTION = ("Meta-gradient tuning of w_E, w_A, lambda_P, lambda_air, lambda_hov (and optionally the sigmas): an "
-                "analytic-policy-gradient look-ahead step of the warm-start policy on the weighted reward, then the "
-                "gradient of the true objective (plant energy per hop + apex error + failure) after that step, all "
-                "through the differentiable simulator (docs/reward_tuning.md). Writes the weight trajectory and "
-                "objective (JSON, CSV, PNG) and the tuned weights (JSON) to --out-dir; --compare then trains PPO with "
-                "paper and tuned weights on the same seeds and evaluates both.")
+_DESCRIPTION = (
+    "Meta-gradient tuning of w_E, w_A, lambda_P, lambda_air, lambda_hov (and optionally the sigmas): an "
+    "analytic-policy-gradient look-ahead step of the warm-start policy on the weighted reward, then the "
+    "gradient of the true objective (plant energy per hop + apex error + failure) after that step, all "
+    "through the differentiable simulator (docs/reward_tuning.md). Writes the weight trajectory and "
+    "objective (JSON, CSV, PNG) and the tuned weights (JSON) to --out-dir; --compare then trains PPO with "
+    "paper and tuned weights on the same seeds and evaluates both."
+)
 
 
 def reward_tune_args(argv) -> RewardTune:
     """The parsed ``warphop reward-tune`` command line."""
-    return parse(RewardTune, argv, prog="warphop reward-tune", description=_DESCRIPTION, flags=REWARD_TUNE_FLAGS,
-                 default=RewardTune(RewardTuneConfig(), RewardTuneRun()))
+    return parse(
+        RewardTune,
+        argv,
+        prog="warphop reward-tune",
+        description=_DESCRIPTION,
+        flags=REWARD_TUNE_FLAGS,
+        default=RewardTune(RewardTuneConfig(), RewardTuneRun()),
+    )
 
 
 def reward_tune_main(argv) -> int:
@@ -123,20 +135,34 @@ def cmd_reward_tune(cmd: RewardTune) -> int:
         if args.weights_out:  # the same file, provenance included
             pathlib.Path(args.weights_out).parent.mkdir(parents=True, exist_ok=True)
             shutil.copyfile(pathlib.Path(args.out_dir) / "reward_weights_tuned.json", args.weights_out)
-        summary = {"out_dir": args.out_dir, "tuned": tuned, "initial": {k: res["initial"][k] for k in cfg.params},
-                   "wall_s": res["wall_s"], "iterations": len(res["iterations"]),
-                   "objective_first": _val(res["iterations"][0]), "objective_last": _val(res["iterations"][-1])}
+        summary = {
+            "out_dir": args.out_dir,
+            "tuned": tuned,
+            "initial": {k: res["initial"][k] for k in cfg.params},
+            "wall_s": res["wall_s"],
+            "iterations": len(res["iterations"]),
+            "objective_first": _val(res["iterations"][0]),
+            "objective_last": _val(res["iterations"][-1]),
+        }
         eval_weights = tuned if args.compare else None
     if eval_weights is not None:
         from warphop.tuning.reward import compare_ppo
 
-        cmp = compare_ppo(eval_weights, args.out_dir, seeds=args.eval_seeds, iterations=args.eval_iterations,
-                          eval_per_height=args.eval_per_height, eval_duration=args.eval_duration,
-                          train_overrides={"torch_threads": cfg.torch_threads} if cfg.torch_threads else None,
-                          progress=args.progress and not args.json, eval_checkpoints=args.eval_checkpoints)
+        cmp = compare_ppo(
+            eval_weights,
+            args.out_dir,
+            seeds=args.eval_seeds,
+            iterations=args.eval_iterations,
+            eval_per_height=args.eval_per_height,
+            eval_duration=args.eval_duration,
+            train_overrides={"torch_threads": cfg.torch_threads} if cfg.torch_threads else None,
+            progress=args.progress and not args.json,
+            eval_checkpoints=args.eval_checkpoints,
+        )
         summary["comparison"] = cmp["mean"]
-        summary["comparison_runs"] = [{k: r[k] for k in ("arm", "seed", "sustained_fraction", "apex_error_mean",
-                                                         "cycle_power_mean")} for r in cmp["runs"]]
+        summary["comparison_runs"] = [
+            {k: r[k] for k in ("arm", "seed", "sustained_fraction", "apex_error_mean", "cycle_power_mean")} for r in cmp["runs"]
+        ]
     if args.json:
         print(json.dumps(summary, indent=2, default=float))
     else:
@@ -144,8 +170,10 @@ def cmd_reward_tune(cmd: RewardTune) -> int:
             pairs = ", ".join(f"{k} {summary['initial'][k]:g} -> {v:.4g}" for k, v in summary["tuned"].items())
             print(f"tuned: {pairs}  ({args.out_dir}/reward_weights_tuned.json)")
         for arm, m in summary.get("comparison", {}).items():
-            print(f"PPO {arm}: sustained {m['sustained_fraction']:.0%}, apex error {m['apex_error_mean']:.3f} m, "
-                  f"cycle power {m['cycle_power_mean']:.2f} W")
+            print(
+                f"PPO {arm}: sustained {m['sustained_fraction']:.0%}, apex error {m['apex_error_mean']:.3f} m, "
+                f"cycle power {m['cycle_power_mean']:.2f} W"
+            )
     return 0
 
 

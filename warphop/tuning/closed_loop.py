@@ -18,8 +18,7 @@ import numpy as np
 import torch
 
 from warphop.task import control_step, hop_period, is_apex
-from warphop.tuning.differentiable import (SIM_FIELDS, PowerFeatures, Smoothing, observation, plant_step,
-                                           reward_terms, sim_step)
+from warphop.tuning.differentiable import SIM_FIELDS, PowerFeatures, Smoothing, observation, plant_step, reward_terms, sim_step
 
 __all__ = ["Carry", "StepOut", "WindowStats", "ClosedLoop"]
 
@@ -46,10 +45,16 @@ class Carry:
     """Not terminated so far (N,) bool."""
 
     def detached(self) -> "Carry":
-        return Carry({k: v.detach() for k, v in self.state.items()}, self.contact.detach(), self.rotor_speed.detach(),
-                     self.soc.detach(), PowerFeatures(self.power.hist.detach(), self.power.s.detach(),
-                                                      self.power.stride),
-                     self.action_hist.detach(), self.d_xy.detach(), self.alive.clone())
+        return Carry(
+            {k: v.detach() for k, v in self.state.items()},
+            self.contact.detach(),
+            self.rotor_speed.detach(),
+            self.soc.detach(),
+            PowerFeatures(self.power.hist.detach(), self.power.s.detach(), self.power.stride),
+            self.action_hist.detach(),
+            self.d_xy.detach(),
+            self.alive.clone(),
+        )
 
 
 @dataclasses.dataclass
@@ -124,8 +129,7 @@ class ClosedLoop:
         rng = np.random.default_rng(seed)
         tz = rng.uniform(*c.target_z_range, n)
         z0 = rng.uniform(*c.init_z_range, n)
-        self.target = torch.as_tensor(np.stack([np.zeros(n), np.zeros(n), tz], 1), dtype=torch.float32,
-                                      device=self.dev)
+        self.target = torch.as_tensor(np.stack([np.zeros(n), np.zeros(n), tz], 1), dtype=torch.float32, device=self.dev)
         # actuation of paper §II-C from the asset's distribution (training draws, or nominal)
         draw = self.asset.actuation.draw(c.randomize, rng, n)
         d = self.sim.actuation.delay_steps(draw.delay)
@@ -136,9 +140,16 @@ class ClosedLoop:
         state = {f: _torch(getattr(s, f)).clone() for f in SIM_FIELDS}
         L = PowerFeatures.length(self.stride)
         z = lambda *shape: torch.zeros(*shape, device=self.dev)  # noqa: E731
-        return Carry(state, z(n), z(n, 4), torch.ones(n, device=self.dev), PowerFeatures(z(n, L, 4), z(n), self.stride),
-                     z(n, 20), torch.sqrt((self.target[:, :2] ** 2).sum(1)), torch.ones(n, dtype=torch.bool,
-                                                                                      device=self.dev))
+        return Carry(
+            state,
+            z(n),
+            z(n, 4),
+            torch.ones(n, device=self.dev),
+            PowerFeatures(z(n, L, 4), z(n), self.stride),
+            z(n, 20),
+            torch.sqrt((self.target[:, :2] ** 2).sum(1)),
+            torch.ones(n, dtype=torch.bool, device=self.dev),
+        )
 
     def reset_envs(self, carry: Carry, ids: torch.Tensor, rng: np.random.Generator) -> Carry:
         """A new episode for environments ``ids`` (1-d long tensor): new target and drop height, new
@@ -168,9 +179,16 @@ class ClosedLoop:
         rows = lambda t, v=0.0: t.detach().clone().index_fill_(0, ids, v)  # noqa: E731
         alive = carry.alive.clone()
         alive[ids] = True
-        return Carry(st, rows(carry.contact), rows(carry.rotor_speed), rows(carry.soc, 1.0),
-                     PowerFeatures(rows(carry.power.hist), rows(carry.power.s), carry.power.stride),
-                     rows(carry.action_hist), rows(carry.d_xy), alive)
+        return Carry(
+            st,
+            rows(carry.contact),
+            rows(carry.rotor_speed),
+            rows(carry.soc, 1.0),
+            PowerFeatures(rows(carry.power.hist), rows(carry.power.s), carry.power.stride),
+            rows(carry.action_hist),
+            rows(carry.d_xy),
+            alive,
+        )
 
     def noise(self, seed: int, steps: int) -> torch.Tensor:
         """Observation noise (steps, N, 37), seeded."""
@@ -190,8 +208,15 @@ class ClosedLoop:
             self.base[k] = float(v)
 
     # -- one control step --------------------------------------------------------------------
-    def step(self, theta: dict, carry: Carry, noise_t: torch.Tensor, P: dict, smooth: bool = True,
-             action_noise: torch.Tensor | None = None) -> tuple[Carry, StepOut]:
+    def step(
+        self,
+        theta: dict,
+        carry: Carry,
+        noise_t: torch.Tensor,
+        P: dict,
+        smooth: bool = True,
+        action_noise: torch.Tensor | None = None,
+    ) -> tuple[Carry, StepOut]:
         """One closed-loop control step from ``carry`` (on torch's graph unless under ``no_grad``):
         o_t, a_t = clip(actor(o_t) (+ ``action_noise``), -1, 1), the ESC command u_target[t-d] into
         the estimator's history, the simulator step and every reward term of the env. The plant and
@@ -202,14 +227,32 @@ class ClosedLoop:
         mean = torch.func.functional_call(self.actor, theta, (obs,))
         stages = _TapedStages(self, carry, P, smooth)
         r = control_step(stages, mean if action_noise is None else mean + action_noise)
-        new = Carry(stages.state, stages.contact, carry.rotor_speed, carry.soc, stages.power,
-                    torch.cat([hist[:, 4:], r.action], 1), stages.d_xy, carry.alive)
+        new = Carry(
+            stages.state,
+            stages.contact,
+            carry.rotor_speed,
+            carry.soc,
+            stages.power,
+            torch.cat([hist[:, 4:], r.action], 1),
+            stages.d_xy,
+            carry.alive,
+        )
         return new, StepOut(obs, r.action, r.pwm, r.terms, r.terminated, st["body_v"][:, 2])
 
     # -- rollout ----------------------------------------------------------------------------
-    def rollout(self, theta: dict, carry: Carry, steps: int, noise: torch.Tensor, logphi=None, names=(),
-                plant: bool = True, smooth: bool = True, record: list | None = None,
-                hold: torch.Tensor | None = None) -> tuple[Carry, WindowStats]:
+    def rollout(
+        self,
+        theta: dict,
+        carry: Carry,
+        steps: int,
+        noise: torch.Tensor,
+        logphi=None,
+        names=(),
+        plant: bool = True,
+        smooth: bool = True,
+        record: list | None = None,
+        hold: torch.Tensor | None = None,
+    ) -> tuple[Carry, WindowStats]:
         """``steps`` closed-loop control steps from ``carry``; on torch's graph unless called
         under ``torch.no_grad()``. Environments that terminate stop contributing (their later
         steps are masked; the terminating step still earns its reward, as in the env).
@@ -248,8 +291,7 @@ class ClosedLoop:
                 q = st["body_q"]
                 p_z = torch.sigmoid((self.base["term_z"] - z) / self.cfg.fail_scale_z)
                 p_t = torch.sigmoid((q[:, 0] ** 2 + q[:, 1] ** 2 - self.base["term_tilt"]) / self.cfg.fail_scale_tilt)
-                log_survive = log_survive + (torch.log1p(-p_z.clamp(max=1 - 1e-6)) +
-                                             torch.log1p(-p_t.clamp(max=1 - 1e-6))) * m
+                log_survive = log_survive + (torch.log1p(-p_z.clamp(max=1 - 1e-6)) + torch.log1p(-p_t.clamp(max=1 - 1e-6))) * m
             alive = alive & ~term
             if hold is not None:
                 keep = t < hold
@@ -259,8 +301,11 @@ class ClosedLoop:
                 w_r = torch.where(k1, carry.rotor_speed, w_r)
                 hist = torch.where(k1, carry.action_hist, cur.action_hist)
                 dxy, alive = torch.where(keep, carry.d_xy, cur.d_xy), torch.where(keep, carry.alive, alive)
-                pf = PowerFeatures(torch.where(keep[:, None, None], carry.power.hist, cur.power.hist),
-                                   torch.where(keep, carry.power.s, cur.power.s), cur.power.stride)
+                pf = PowerFeatures(
+                    torch.where(keep[:, None, None], carry.power.hist, cur.power.hist),
+                    torch.where(keep, carry.power.s, cur.power.s),
+                    cur.power.stride,
+                )
                 cur = Carry(st, c, w_r, soc, pf, hist, dxy, alive)
         new = Carry(cur.state, cur.contact, w_r, soc, cur.power, cur.action_hist, cur.d_xy, alive)
         parts = {"returns": (terms_sum.sum(0) / n).tolist(), "failed": float((~alive).float().mean())}
@@ -275,9 +320,14 @@ class ClosedLoop:
             apex_mse = apex_sq.sum() / apex_n.sum().clamp(min=1.0)
             fail = (1.0 - torch.exp(log_survive)).mean()
             O = cfg.w_energy * e_hop + cfg.w_apex * apex_mse + cfg.w_fail * fail
-            parts.update(energy_per_hop=float(e_hop.detach()), apex_rmse=float(torch.sqrt(apex_mse.detach())),
-                         apexes=float(apex_n.sum()), fail_soft=float(fail.detach()),
-                         power_mean=float(p_mean.detach().mean()), objective=float(O.detach()))
+            parts.update(
+                energy_per_hop=float(e_hop.detach()),
+                apex_rmse=float(torch.sqrt(apex_mse.detach())),
+                apexes=float(apex_n.sum()),
+                fail_soft=float(fail.detach()),
+                power_mean=float(p_mean.detach().mean()),
+                objective=float(O.detach()),
+            )
         return new, WindowStats(J, O, parts)
 
 
@@ -304,9 +354,19 @@ class _TapedStages:
 
     def reward(self, state, action, power_hat):
         loop, c = self.loop, self.carry
-        terms, term, self.d_xy = reward_terms(self.P, state, self.contact, loop.target, action, c.action_hist[:, -4:],
-                                              power_hat, c.d_xy, loop.smooth if self.smooth else None,
-                                              loop.contact_threshold, loop.task.terms)
+        terms, term, self.d_xy = reward_terms(
+            self.P,
+            state,
+            self.contact,
+            loop.target,
+            action,
+            c.action_hist[:, -4:],
+            power_hat,
+            c.d_xy,
+            loop.smooth if self.smooth else None,
+            loop.contact_threshold,
+            loop.task.terms,
+        )
         return terms, term
 
 

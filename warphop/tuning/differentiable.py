@@ -32,8 +32,19 @@ import warp as wp
 from warphop.power.features import HIST, MEAN_LONG, MEAN_SHORT, S_GAIN
 from warphop.sim import STATE_FIELDS, STEP_FIELDS
 
-__all__ = ["WarpStep", "sim_step", "plant_step", "observation", "reward_terms", "reward_params", "PowerFeatures",
-           "Smoothing", "quat_rotate_inv", "SIM_FIELDS", "TORCH_TERMS"]
+__all__ = [
+    "WarpStep",
+    "sim_step",
+    "plant_step",
+    "observation",
+    "reward_terms",
+    "reward_params",
+    "PowerFeatures",
+    "Smoothing",
+    "quat_rotate_inv",
+    "SIM_FIELDS",
+    "TORCH_TERMS",
+]
 
 SIM_FIELDS = STEP_FIELDS
 """State fields a control step reads and writes (the differentiable ones; ``warphop.sim.STEP_FIELDS``)."""
@@ -103,9 +114,20 @@ class _SimLaunch:
     def __init__(self, sim, n: int, hist_len: int):
         self.sim = sim
         self.in_dtypes = [_SIM_DTYPES[f] for f in SIM_FIELDS] + [wp.vec4]  # + u_target
-        shapes = {"body_p": (n, 3), "body_v": (n, 3), "body_q": (n, 4), "body_w": (n, 3), "leg_q": (n,),
-                  "leg_qd": (n,), "motor_u": (n, 4), "motor_hist": (n, hist_len, 4), "rotor_thrust": (n, 4),
-                  "foot_p": (n, 3), "contact": (n,), "ground": (n,)}
+        shapes = {
+            "body_p": (n, 3),
+            "body_v": (n, 3),
+            "body_q": (n, 4),
+            "body_w": (n, 3),
+            "leg_q": (n,),
+            "leg_qd": (n,),
+            "motor_u": (n, 4),
+            "motor_hist": (n, hist_len, 4),
+            "rotor_thrust": (n, 4),
+            "foot_p": (n, 3),
+            "contact": (n,),
+            "ground": (n,),
+        }
         out_fields = SIM_FIELDS + _SIM_OUT_EXTRA
         self.out_fields = out_fields
         self.out_specs = [(shapes[f], _SIM_DTYPES[f], f not in ("contact", "ground")) for f in out_fields]
@@ -147,8 +169,9 @@ class _PlantLaunch:
     def run(self, ins, outs):
         u, w, soc = ins
         s_in = SimpleNamespace(rotor_speed=w, soc=soc)
-        s_out = SimpleNamespace(**dict(zip(("rotor_speed", "soc", "voltage", "current", "power", "thrust",
-                                            "motor_current"), outs)))
+        s_out = SimpleNamespace(
+            **dict(zip(("rotor_speed", "soc", "voltage", "current", "power", "thrust", "motor_current"), outs))
+        )
         self.plant.step(s_in, s_out, u, self.dt)
 
 
@@ -165,6 +188,7 @@ def plant_step(plant, rotor_speed: torch.Tensor, soc: torch.Tensor, duty: torch.
 
 # -- torch mirrors of the env's kernels ---------------------------------------------------------
 
+
 def quat_rotate_inv(q: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
     """R(q)^T v for quaternions (N, 4) in Warp's (x, y, z, w) order and vectors (N, 3)."""
     u, w = -q[:, :3], q[:, 3:4]
@@ -172,14 +196,27 @@ def quat_rotate_inv(q: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
     return v + w * t + torch.cross(u, t, dim=1)
 
 
-def observation(state: dict, contact: torch.Tensor, target: torch.Tensor, action_hist: torch.Tensor,
-                noise: torch.Tensor | None = None) -> torch.Tensor:
+def observation(
+    state: dict, contact: torch.Tensor, target: torch.Tensor, action_hist: torch.Tensor, noise: torch.Tensor | None = None
+) -> torch.Tensor:
     """o_t (N, 37) of paper §II-D, as ``compose_observation``: [R^T v, w_B, q (w, x, y, z),
     R^T (p* - p), z, c, q_s, qd_s, a_{t-5..t-1}] (+ ``noise`` (N, 37), drawn by the caller)."""
     q = state["body_q"]
-    o = torch.cat([quat_rotate_inv(q, state["body_v"]), state["body_w"], q[:, 3:4], q[:, :3],
-                   quat_rotate_inv(q, target - state["body_p"]), state["body_p"][:, 2:3], contact[:, None],
-                   state["leg_q"][:, None], state["leg_qd"][:, None], action_hist], dim=1)
+    o = torch.cat(
+        [
+            quat_rotate_inv(q, state["body_v"]),
+            state["body_w"],
+            q[:, 3:4],
+            q[:, :3],
+            quat_rotate_inv(q, target - state["body_p"]),
+            state["body_p"][:, 2:3],
+            contact[:, None],
+            state["leg_q"][:, None],
+            state["leg_qd"][:, None],
+            action_hist,
+        ],
+        dim=1,
+    )
     return o if noise is None else o + noise
 
 
@@ -243,9 +280,19 @@ TORCH_TERMS = {
 }
 
 
-def reward_terms(P: dict, state: dict, contact: torch.Tensor, target: torch.Tensor, action: torch.Tensor,
-                 prev_action: torch.Tensor, power_hat: torch.Tensor, d_xy_prev: torch.Tensor,
-                 smooth: Smoothing | None = None, contact_threshold: float = 0.002, terms=None):
+def reward_terms(
+    P: dict,
+    state: dict,
+    contact: torch.Tensor,
+    target: torch.Tensor,
+    action: torch.Tensor,
+    prev_action: torch.Tensor,
+    power_hat: torch.Tensor,
+    d_xy_prev: torch.Tensor,
+    smooth: Smoothing | None = None,
+    contact_threshold: float = 0.002,
+    terms=None,
+):
     """Every reward term's contribution (eq. 20-21) for the transition into ``state``.
 
     ``P``: the reward kernel's parameters by ``RewardParams`` field name (``Task.param_dict``;
@@ -267,7 +314,7 @@ def reward_terms(P: dict, state: dict, contact: torch.Tensor, target: torch.Tens
     z, vz = p[:, 2], v[:, 2]
     x = SimpleNamespace(dt=P["dt"], z=z, vz=vz, v=v, w=w, tz=target[:, 2], ph=power_hat)
     x.tilt = q[:, 0] ** 2 + q[:, 1] ** 2
-    term = ((z < P["term_z"]) | (x.tilt > P["term_tilt"]))
+    term = (z < P["term_z"]) | (x.tilt > P["term_tilt"])
     x.termf = term.to(z.dtype)
     dxy = p[:, :2] - target[:, :2]
     x.d_xy = torch.sqrt((dxy * dxy).sum(1) + 1e-12)
@@ -317,5 +364,4 @@ class PowerFeatures:
     def features(self) -> torch.Tensor:
         h = self.hist[:, self.cols]  # (N, 25, 4) newest first
         n = h.shape[0]
-        return torch.cat([h[:, :HIST].flip(1).reshape(n, 4 * HIST), h[:, :MEAN_SHORT].mean(1), h.mean(1),
-                          self.s[:, None]], 1)
+        return torch.cat([h[:, :HIST].flip(1).reshape(n, 4 * HIST), h[:, :MEAN_SHORT].mean(1), h.mean(1), self.s[:, None]], 1)

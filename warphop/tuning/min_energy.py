@@ -57,9 +57,20 @@ from warphop.controllers import Controller
 from warphop.kernels.record import record_hop
 from warphop.tuning.min_energy_config import MAX_APEX, MinEnergyConfig
 
-__all__ = ["MinEnergyConfig", "OpenLoopRollout", "PulseController", "SequenceController", "hop_objective",
-           "flight_apexes", "calibrate_pulses", "verify_sequence", "optimize_height", "run_min_energy",
-           "write_outputs", "MAX_APEX"]
+__all__ = [
+    "MinEnergyConfig",
+    "OpenLoopRollout",
+    "PulseController",
+    "SequenceController",
+    "hop_objective",
+    "flight_apexes",
+    "calibrate_pulses",
+    "verify_sequence",
+    "optimize_height",
+    "run_min_energy",
+    "write_outputs",
+    "MAX_APEX",
+]
 
 HISTORY_STRIDE = 5
 """Iterations between the rows of ``min_energy_history.csv`` (the JSON keeps every start's best)."""
@@ -80,8 +91,12 @@ def nominal_actuation(sim) -> dict:
     from warphop.rl.evaluate import play_actuation
 
     dist = play_actuation(sim)
-    return {"delay_steps": int(sim.actuation.delay_steps(dist.nominal_delay)), "motor_tau_s": dist.nominal_motor_tau,
-            "eff_force": 1.0, "control_dt_s": float(sim.dt)}
+    return {
+        "delay_steps": int(sim.actuation.delay_steps(dist.nominal_delay)),
+        "motor_tau_s": dist.nominal_motor_tau,
+        "eff_force": 1.0,
+        "control_dt_s": float(sim.dt),
+    }
 
 
 class OpenLoopRollout:
@@ -129,9 +144,13 @@ class OpenLoopRollout:
 
     def _record(self, t: int) -> None:
         s, p, r = self.states[t], self.pstates[t], self.rec
-        wp.launch(record_hop, dim=self.n,
-                  inputs=[t, s.body_p, s.body_v, s.motor_u, s.rotor_thrust, s.contact, p.power, p.rotor_speed],
-                  outputs=[r[k] for k in REC_KEYS], device=self.device)
+        wp.launch(
+            record_hop,
+            dim=self.n,
+            inputs=[t, s.body_p, s.body_v, s.motor_u, s.rotor_thrust, s.contact, p.power, p.rotor_speed],
+            outputs=[r[k] for k in REC_KEYS],
+            device=self.device,
+        )
 
     def forward(self, u, tape: bool = True) -> dict[str, torch.Tensor]:
         from warphop.kernels.plant import delayed_command
@@ -147,9 +166,13 @@ class OpenLoopRollout:
         m = self.sim.model
         with self.tape if tape else contextlib.nullcontext():
             for t in range(self.steps):
-                wp.launch(delayed_command, dim=self.n,
-                          inputs=[self.states[t].motor_hist, m.motor_delay, self.u_rows[t]],
-                          outputs=[self.pwm_rows[t]], device=self.device)
+                wp.launch(
+                    delayed_command,
+                    dim=self.n,
+                    inputs=[self.states[t].motor_hist, m.motor_delay, self.u_rows[t]],
+                    outputs=[self.pwm_rows[t]],
+                    device=self.device,
+                )
                 self.sim.step(self.states[t], self.states[t + 1], self.controls[t])
                 self.plant.step(self.pstates[t], self.pstates[t + 1], self.pwm_rows[t], self.dt)
                 self._record(t + 1)
@@ -163,8 +186,7 @@ class OpenLoopRollout:
         for a in (m.leg_ke, m.leg_kd, m.motor_tau, m.eff_force, m.eff_torque):
             if a.grad is not None:
                 a.grad.zero_()
-        g = {self.rec[k]: wp.from_torch(v.detach().to(torch.float32).contiguous()) for k, v in grads.items()
-             if v is not None}
+        g = {self.rec[k]: wp.from_torch(v.detach().to(torch.float32).contiguous()) for k, v in grads.items() if v is not None}
         self.tape.backward(grads=g)
         return torch.from_numpy(self.u.grad.numpy().sum(axis=2).astype(np.float32))
 
@@ -190,14 +212,22 @@ def flight_apexes(contact: np.ndarray, z: np.ndarray) -> list[tuple[int, bool]]:
         j = k
         while j + 1 < n and not c[j + 1]:
             j += 1
-        m = k + int(np.argmax(z[k:j + 1]))
+        m = k + int(np.argmax(z[k : j + 1]))
         out.append((m, j == n - 1 and m == j))
         k = j + 1
     return out
 
 
-def hop_objective(rec: dict, z_target: float, lead_in: int, hops: int, dt: float, w_ref: float,
-                  lam: torch.Tensor | None = None, rho: float = 0.0) -> dict:
+def hop_objective(
+    rec: dict,
+    z_target: float,
+    lead_in: int,
+    hops: int,
+    dt: float,
+    w_ref: float,
+    lam: torch.Tensor | None = None,
+    rho: float = 0.0,
+) -> dict:
     """Augmented Lagrangian of the periodic hop, per environment, from a recording (torch, differentiable
     in the recorded values; the event indices are fixed by the contact flags).
 
@@ -231,16 +261,23 @@ def hop_objective(rec: dict, z_target: float, lead_in: int, hops: int, dt: float
     energy = cum[aK, cols] - cum[aL, cols]
     e_hop = energy / hops
     duration = (aK - aL).to(P.dtype) * dt
-    res = torch.cat([apex[:, 1:] - z_target,
-                     (u[aK, cols] - u[aL, cols])[:, None],
-                     ((w[aK, cols] - w[aL, cols]) / w_ref)[:, None]], 1)
+    res = torch.cat(
+        [apex[:, 1:] - z_target, (u[aK, cols] - u[aL, cols])[:, None], ((w[aK, cols] - w[aL, cols]) / w_ref)[:, None]], 1
+    )
     loss = e_hop.clone()
     if lam is not None:
         loss = loss + (lam * res).sum(1)
     if rho > 0:
         loss = loss + 0.5 * rho * (res * res).sum(1)
-    return {"loss": loss, "energy_per_hop": e_hop, "power": energy / torch.clamp(duration, min=dt),
-            "residuals": res, "apex": apex, "apex_index": idx, "valid": valid}
+    return {
+        "loss": loss,
+        "energy_per_hop": e_hop,
+        "power": energy / torch.clamp(duration, min=dt),
+        "residuals": res,
+        "apex": apex,
+        "apex_index": idx,
+        "valid": valid,
+    }
 
 
 def feasible(obj: dict, lead_in: int, hops: int, apex_tol: float, periodic_tol: float) -> np.ndarray:
@@ -248,7 +285,7 @@ def feasible(obj: dict, lead_in: int, hops: int, apex_tol: float, periodic_tol: 
     ``periodic_tol``."""
     r = obj["residuals"].detach().numpy()
     K = lead_in + hops
-    return (obj["valid"] & (np.abs(r[:, :K]).max(1) <= apex_tol) & (np.abs(r[:, K:]).max(1) <= periodic_tol))
+    return obj["valid"] & (np.abs(r[:, :K]).max(1) <= apex_tol) & (np.abs(r[:, K:]).max(1) <= periodic_tol)
 
 
 # ------------------------------------------------------------------------------------------------
@@ -327,8 +364,9 @@ def _apexes_after(arrays: dict, env: int) -> list[tuple[float, float]]:
     return apexes(arrays["t"], arrays["p"][:, env, 2], arrays["contact"][:, env])
 
 
-def calibrate_pulses(z_target: float, trigger_z, u, steps: int, asset=None, device="cpu",
-                     bisections: int = 16, max_duration: float = 0.5) -> tuple[np.ndarray, np.ndarray, dict]:
+def calibrate_pulses(
+    z_target: float, trigger_z, u, steps: int, asset=None, device="cpu", bisections: int = 16, max_duration: float = 0.5
+) -> tuple[np.ndarray, np.ndarray, dict]:
     """Bisect each environment's pulse length so its first apex reaches ``z_target``; then record
     the pulse controller's commands over ``steps`` control steps from rest at the apex.
 
@@ -349,13 +387,11 @@ def calibrate_pulses(z_target: float, trigger_z, u, steps: int, asset=None, devi
         low = first < z_target
         lo, hi = np.where(low, mid, lo), np.where(low, hi, mid)
     dur = 0.5 * (lo + hi)
-    arr = run_rollout(sim, PulseController(trigger_z, u, dur), steps * sim.dt, init_pos=(0.0, 0.0, z_target),
-                      plant=False)
+    arr = run_rollout(sim, PulseController(trigger_z, u, dur), steps * sim.dt, init_pos=(0.0, 0.0, z_target), plant=False)
     return dur, arr["u_target"][1:, :, 0].astype(np.float32), arr
 
 
-def verify_sequence(u: np.ndarray, z_target: float, lead_in: int, hops: int, asset=None,
-                    device="cpu") -> tuple[dict, dict]:
+def verify_sequence(u: np.ndarray, z_target: float, lead_in: int, hops: int, asset=None, device="cpu") -> tuple[dict, dict]:
     """Re-run the collective sequences ``u`` (T,) or (T, N) open loop from rest at the apex, with the
     standard recorder and plant (``run_rollout``), and measure each environment's hop with
     ``warphop.metrics``.
@@ -401,39 +437,46 @@ def verify_sequence(u: np.ndarray, z_target: float, lead_in: int, hops: int, ass
             tL, tK = ap[lead_in][0], ap[K][0]
             kL, kK = int(round(tL / dt)), int(round(tK / dt))
             P = arr["power_plant"][:, i].astype(np.float64)
-            E = float(P[kL + 1:kK + 1].sum() * dt)
-            errs = [abs(h - z_target) for _, h in ap[1:K + 1]]
-            fz = metrics.thrust_ratio(arr["thrust"][kL + 1:kK + 1, i], a.total_mass, a.g)
+            E = float(P[kL + 1 : kK + 1].sum() * dt)
+            errs = [abs(h - z_target) for _, h in ap[1 : K + 1]]
+            fz = metrics.thrust_ratio(arr["thrust"][kL + 1 : kK + 1, i], a.total_mass, a.g)
             b = metrics.cycle_boundaries(z, c)
             b = b[(b >= kL) & (b <= kK)]
             low = metrics.cycle_means(P, b) if len(b) > 1 else np.zeros(0)
             # the plant's own rotor thrust (a diagnostic: the simulator's thrust is the lag + thrust map)
-            pwm = np.concatenate([np.zeros(delay, np.float32), U[:len(U) - delay, i]])
+            pwm = np.concatenate([np.zeros(delay, np.float32), U[: len(U) - delay, i]])
             plant_thrust = run_pwm_series(np.repeat(pwm[:, None], 4, axis=1), dt, sim.asset.path)["thrust"].sum(1)
             k_ap = [int(round(ap[j][0] / dt)) for j in range(lead_in, K + 1)]
             # per hop, by the duty at the driver during each step: energy, simulator thrust impulse, time
-            duty, Pw = pwm[kL:kK], P[kL + 1:kK + 1]
-            Fw = arr["thrust"][kL + 1:kK + 1, i].sum(1).astype(np.float64)
-            classes = {"full": duty >= DUTY_FULL, "partial": (duty > DUTY_OFF) & (duty < DUTY_FULL),
-                       "off": duty <= DUTY_OFF}
-            split = {name: {"energy_J": float(Pw[m].sum() * dt / hops), "impulse_Ns": float(Fw[m].sum() * dt / hops),
-                            "time_s": float(m.sum() * dt / hops)} for name, m in classes.items()}
-            s.update({
-                "energy_each_hop_J": [float(P[k0 + 1:k1 + 1].sum() * dt) for k0, k1 in zip(k_ap[:-1], k_ap[1:])],
-                "apex_error_max_m": float(max(errs)),
-                "apex_error_mean_m": float(np.mean(errs)),
-                "energy_per_hop_J": E / hops,
-                "cycle_power_W": E / (kK - kL) / dt,
-                "hop_period_s": (tK - tL) / hops,
-                "thrust_ratio_mean": float(fz.mean()),
-                "cycle_power_lowest_point_W": float(low.mean()) if len(low) else float("nan"),
-                "lowest_point_cycles": int(len(low)),
-                "periodic_u": float(arr["u"][kK, i].mean() - arr["u"][kL, i].mean()),
-                "plant_thrust_impulse_ratio": float(plant_thrust[kL:kK].sum() / arr["thrust"][kL + 1:kK + 1, i].sum()),
-                "by_duty": split,
-                "window_s": [float(tL), float(tK)],
-                "command": _command_summary(arr, i, U[:, i], ap, lead_in, K),
-            })
+            duty, Pw = pwm[kL:kK], P[kL + 1 : kK + 1]
+            Fw = arr["thrust"][kL + 1 : kK + 1, i].sum(1).astype(np.float64)
+            classes = {"full": duty >= DUTY_FULL, "partial": (duty > DUTY_OFF) & (duty < DUTY_FULL), "off": duty <= DUTY_OFF}
+            split = {
+                name: {
+                    "energy_J": float(Pw[m].sum() * dt / hops),
+                    "impulse_Ns": float(Fw[m].sum() * dt / hops),
+                    "time_s": float(m.sum() * dt / hops),
+                }
+                for name, m in classes.items()
+            }
+            s.update(
+                {
+                    "energy_each_hop_J": [float(P[k0 + 1 : k1 + 1].sum() * dt) for k0, k1 in zip(k_ap[:-1], k_ap[1:])],
+                    "apex_error_max_m": float(max(errs)),
+                    "apex_error_mean_m": float(np.mean(errs)),
+                    "energy_per_hop_J": E / hops,
+                    "cycle_power_W": E / (kK - kL) / dt,
+                    "hop_period_s": (tK - tL) / hops,
+                    "thrust_ratio_mean": float(fz.mean()),
+                    "cycle_power_lowest_point_W": float(low.mean()) if len(low) else float("nan"),
+                    "lowest_point_cycles": int(len(low)),
+                    "periodic_u": float(arr["u"][kK, i].mean() - arr["u"][kL, i].mean()),
+                    "plant_thrust_impulse_ratio": float(plant_thrust[kL:kK].sum() / arr["thrust"][kL + 1 : kK + 1, i].sum()),
+                    "by_duty": split,
+                    "window_s": [float(tL), float(tK)],
+                    "command": _command_summary(arr, i, U[:, i], ap, lead_in, K),
+                }
+            )
         out.append(s)
     return (out[0] if single else out), arr
 
@@ -450,8 +493,7 @@ def _command_summary(arr, i, u, ap, lead_in, K) -> list[dict]:
         peak = float(seg.max()) if len(seg) else 0.0
         on = np.nonzero(seg > 0.5 * peak)[0] if peak > 0 else np.zeros(0, int)
         td = np.nonzero(c[k0:k1])[0]
-        rec = {"peak_u": peak, "time_above_half_peak_s": float(len(on) * dt),
-               "impulse_u_s": float(seg.sum() * dt)}
+        rec = {"peak_u": peak, "time_above_half_peak_s": float(len(on) * dt), "impulse_u_s": float(seg.sum() * dt)}
         if len(on) and len(td):
             k_on = k0 + int(on[0])
             rec["onset_minus_touchdown_s"] = float(t[k_on] - t[k0 + int(td[0])])
@@ -508,7 +550,8 @@ def optimize_height(cfg: MinEnergyConfig, z_target: float, progress=None) -> dic
     theta = torch.tensor(_logit(u0, cfg.u_floor), dtype=torch.float32, requires_grad=True)
     opt = torch.optim.Adam([theta], lr=cfg.lr)
     sched = torch.optim.lr_scheduler.LambdaLR(
-        opt, lambda k: cfg.lr_final + (1.0 - cfg.lr_final) * 0.5 * (1.0 + math.cos(math.pi * k / max(cfg.iters, 1))))
+        opt, lambda k: cfg.lr_final + (1.0 - cfg.lr_final) * 0.5 * (1.0 + math.cos(math.pi * k / max(cfg.iters, 1)))
+    )
     lam = torch.zeros(S, K + 2)
     best = [None] * S  # (energy per hop, iteration, u) of each start's cheapest feasible iterate
     history = []
@@ -524,15 +567,23 @@ def optimize_height(cfg: MinEnergyConfig, z_target: float, progress=None) -> dic
             if best[i] is None or e[i] < best[i][0]:
                 best[i] = (float(e[i]), it, u_np[:, i].copy())
         r = obj["residuals"].detach().numpy()
-        history.append({"iter": it, "loss": obj["loss"].detach().numpy().astype(float).tolist(),
-                        "energy_per_hop": e.tolist(), "feasible": feas.tolist(),
-                        "apex_error_max": np.abs(r[:, :K]).max(1).astype(float).tolist()})
+        history.append(
+            {
+                "iter": it,
+                "loss": obj["loss"].detach().numpy().astype(float).tolist(),
+                "energy_per_hop": e.tolist(),
+                "feasible": feas.tolist(),
+                "apex_error_max": np.abs(r[:, :K]).max(1).astype(float).tolist(),
+            }
+        )
         if progress is not None and (it % cfg.log_every == 0 or it == cfg.iters):
             bf = [b[0] for b in best if b is not None]
-            progress(f"min-energy-hop {z_target:.2f} m: iter {it}/{cfg.iters}  loss {obj['loss'].mean().item():.3f}  "
-                     f"E/hop [J] {' '.join(f'{x:.2f}' for x in e)}  "
-                     f"max |apex err| {100 * np.abs(r[:, :K]).max():.1f} cm  "
-                     + (f"best feasible {min(bf):.3f} J" if bf else "best feasible: none yet"))
+            progress(
+                f"min-energy-hop {z_target:.2f} m: iter {it}/{cfg.iters}  loss {obj['loss'].mean().item():.3f}  "
+                f"E/hop [J] {' '.join(f'{x:.2f}' for x in e)}  "
+                f"max |apex err| {100 * np.abs(r[:, :K]).max():.1f} cm  "
+                + (f"best feasible {min(bf):.3f} J" if bf else "best feasible: none yet")
+            )
         if it == cfg.iters:
             break
         obj["loss"].sum().backward()
@@ -548,26 +599,48 @@ def optimize_height(cfg: MinEnergyConfig, z_target: float, progress=None) -> dic
     ver, _ = verify_sequence(chosen, z_target, L, H, cfg.asset, cfg.device)
     ref_seq = u0[:, 0].copy()
     ref, _ = verify_sequence(ref_seq, z_target, L, H, cfg.asset, cfg.device)
-    tol_ok = [v["feasible_hops"] and v["apex_error_max_m"] <= cfg.apex_tol and abs(v["periodic_u"]) <= cfg.periodic_tol
-              for v in ver]
+    tol_ok = [
+        v["feasible_hops"] and v["apex_error_max_m"] <= cfg.apex_tol and abs(v["periodic_u"]) <= cfg.periodic_tol for v in ver
+    ]
     cand = [i for i in range(S) if best[i] is not None and tol_ok[i]]
     if cand:
         k = min(cand, key=lambda i: ver[i]["energy_per_hop_J"])
     else:  # no feasible iterate: report the least infeasible final iterate
         k = min(range(S), key=lambda i: ver[i].get("apex_error_max_m", np.inf))
     res = dict(ver[k])
-    res.update({
-        "feasible": bool(k in cand), "start": int(k), "iteration": best[k][1] if best[k] is not None else cfg.iters,
-        "steps": int(T), "dt_s": dt, "u_target": [round(float(x), 5) for x in chosen[:, k]],
-        "reference_pulse": dict(ref, trigger_z_m=float(trig[0]), u=float(amp[0]), duration_s=float(dur[0]),
-                                u_target=[round(float(x), 5) for x in ref_seq]),
-        "starts": [{"trigger_z_m": float(trig[i]), "u": float(amp[i]), "duration_s": float(dur[i]),
+    res.update(
+        {
+            "feasible": bool(k in cand),
+            "start": int(k),
+            "iteration": best[k][1] if best[k] is not None else cfg.iters,
+            "steps": int(T),
+            "dt_s": dt,
+            "u_target": [round(float(x), 5) for x in chosen[:, k]],
+            "reference_pulse": dict(
+                ref,
+                trigger_z_m=float(trig[0]),
+                u=float(amp[0]),
+                duration_s=float(dur[0]),
+                u_target=[round(float(x), 5) for x in ref_seq],
+            ),
+            "starts": [
+                {
+                    "trigger_z_m": float(trig[i]),
+                    "u": float(amp[i]),
+                    "duration_s": float(dur[i]),
                     "best_iteration": best[i][1] if best[i] is not None else None,
                     "optimizer_energy_per_hop_J": best[i][0] if best[i] is not None else None,
-                    "verified": {kk: ver[i].get(kk) for kk in ("feasible_hops", "energy_per_hop_J", "cycle_power_W",
-                                                               "apex_error_max_m")}} for i in range(S)],
-        "history": history, "actuation": roll.actuation, "wall_s": time.perf_counter() - t_start,
-    })
+                    "verified": {
+                        kk: ver[i].get(kk) for kk in ("feasible_hops", "energy_per_hop_J", "cycle_power_W", "apex_error_max_m")
+                    },
+                }
+                for i in range(S)
+            ],
+            "history": history,
+            "actuation": roll.actuation,
+            "wall_s": time.perf_counter() - t_start,
+        }
+    )
     return res
 
 
@@ -589,11 +662,20 @@ def run_min_energy(cfg: MinEnergyConfig, progress=None) -> dict:
     if ok:
         e = min(ok, key=lambda r: r["energy_per_hop_J"])
         p = min(ok, key=lambda r: r["cycle_power_W"])
-        minimum = {"energy_per_hop_J": e["energy_per_hop_J"], "at_height_m": e["target_m"],
-                   "cycle_power_W": p["cycle_power_W"], "cycle_power_at_height_m": p["target_m"]}
+        minimum = {
+            "energy_per_hop_J": e["energy_per_hop_J"],
+            "at_height_m": e["target_m"],
+            "cycle_power_W": p["cycle_power_W"],
+            "cycle_power_at_height_m": p["target_m"],
+        }
     conf = {f.name: getattr(cfg, f.name) for f in dataclasses.fields(cfg)}
-    return {"config": conf, "results": results, "minimum": minimum, "wall_s": time.perf_counter() - t0,
-            "machine": {"cpus": os.cpu_count(), "arch": platform.machine(), "device": cfg.device}}
+    return {
+        "config": conf,
+        "results": results,
+        "minimum": minimum,
+        "wall_s": time.perf_counter() - t0,
+        "machine": {"cpus": os.cpu_count(), "arch": platform.machine(), "device": cfg.device},
+    }
 
 
 # ------------------------------------------------------------------------------------------------
@@ -630,8 +712,9 @@ def write_outputs(summary: dict, out_dir, command: str | None = None) -> list[st
                     rows.append(f"{r['target_m']:g},{h['iter']},{i},{lo:.5f},{e:.5f},{int(f)},{a:.5f}")
         (out / "min_energy_history.tmp.csv").write_text("\n".join(rows) + "\n")
         tmp.append((out / "min_energy_history.tmp.csv", out / "min_energy_history.csv"))
-        data = dict(summary, command=command,
-                    results=[{k: v for k, v in r.items() if k != "history"} for r in summary["results"]])
+        data = dict(
+            summary, command=command, results=[{k: v for k, v in r.items() if k != "history"} for r in summary["results"]]
+        )
         (out / "min_energy.tmp.json").write_text(json.dumps(data, indent=1, default=_json_default))
         tmp.append((out / "min_energy.tmp.json", out / "min_energy.json"))
     except BaseException:
@@ -682,8 +765,9 @@ def plot_result(r: dict, path, conf: dict) -> None:
     ax[1].set_ylabel("command")
     ax[1].set_ylim(-0.02, 1.05)
     ax[1].legend(loc="upper right", fontsize=7, ncol=2)
-    ax[2].plot(t, ref_arr["power_plant"][:, 0], color="0.6", ls="--",
-               label=f"reference {rp.get('cycle_power_W', float('nan')):.2f} W")
+    ax[2].plot(
+        t, ref_arr["power_plant"][:, 0], color="0.6", ls="--", label=f"reference {rp.get('cycle_power_W', float('nan')):.2f} W"
+    )
     ax[2].plot(t, arr["power_plant"][:, 0], color="C3", label=f"optimised {r.get('cycle_power_W', float('nan')):.2f} W")
     ax[2].set_ylabel("plant power [W]")
     ax[2].set_xlabel("t [s] (shaded: measured window)")
@@ -699,10 +783,12 @@ def plot_result(r: dict, path, conf: dict) -> None:
     ax[3].set_xlabel("Adam iteration (bold: feasible iterates)")
     ax[3].set_ylabel("energy per hop [J]")
     ax[3].legend(fontsize=7, ncol=4)
-    fig.suptitle(f"min-energy hop at z* = {r['target_m']:.2f} m: {r.get('energy_per_hop_J', float('nan')):.2f} J/hop, "
-                 f"{r.get('cycle_power_W', float('nan')):.2f} W "
-                 f"(reference pulse {rp.get('energy_per_hop_J', float('nan')):.2f} J)",
-                 fontsize=10)
+    fig.suptitle(
+        f"min-energy hop at z* = {r['target_m']:.2f} m: {r.get('energy_per_hop_J', float('nan')):.2f} J/hop, "
+        f"{r.get('cycle_power_W', float('nan')):.2f} W "
+        f"(reference pulse {rp.get('energy_per_hop_J', float('nan')):.2f} J)",
+        fontsize=10,
+    )
     fig.tight_layout()
     fig.savefig(path, dpi=110, format="png")
     plt.close(fig)

@@ -14,8 +14,7 @@ import shlex
 from warphop._cli_common import Flag, parse, report_errors
 from warphop.tuning.min_energy_config import MinEnergyConfig
 
-__all__ = ["MinEnergyRun", "MinEnergyHop", "MIN_ENERGY_FLAGS", "min_energy_hop_args", "min_energy_hop_main",
-           "cmd_min_energy_hop"]
+__all__ = ["MinEnergyRun", "MinEnergyHop", "MIN_ENERGY_FLAGS", "min_energy_hop_args", "min_energy_hop_main", "cmd_min_energy_hop"]
 
 logger = logging.getLogger(__name__)
 
@@ -41,23 +40,35 @@ class MinEnergyHop:
     run: MinEnergyRun
 
 
-MIN_ENERGY_FLAGS = {MinEnergyConfig: {"iters": Flag(name="iterations", aliases=("--iters",)),
-                                      "margin_s": Flag(name="margin", aliases=("--margin-s",))}}
+MIN_ENERGY_FLAGS = {
+    MinEnergyConfig: {
+        "iters": Flag(name="iterations", aliases=("--iters",)),
+        "margin_s": Flag(name="margin", aliases=("--margin-s",)),
+    }
+}
 """Where a flag's spelling differs from its field (MinEnergyConfig.FLAGS names them in its errors)."""
 
-_DESCRIPTION = ("Optimise an open-loop collective motor-command sequence (one value per control step, all four "
-                "motors equal) over lead-in + measured hop cycles from rest at the commanded apex, with Adam "
-                "through the differentiable simulator and electrical plant. Every apex must be at the "
-                "commanded height and the motor state must repeat (augmented Lagrangian). The "
-                "actuation is the play protocol's nominal one, with no noise. The best feasible sequence "
-                "is re-run forward and measured: plant energy per hop, cycle-averaged plant power, "
-                "apexes, period, F_z/(m g).")
+_DESCRIPTION = (
+    "Optimise an open-loop collective motor-command sequence (one value per control step, all four "
+    "motors equal) over lead-in + measured hop cycles from rest at the commanded apex, with Adam "
+    "through the differentiable simulator and electrical plant. Every apex must be at the "
+    "commanded height and the motor state must repeat (augmented Lagrangian). The "
+    "actuation is the play protocol's nominal one, with no noise. The best feasible sequence "
+    "is re-run forward and measured: plant energy per hop, cycle-averaged plant power, "
+    "apexes, period, F_z/(m g)."
+)
 
 
 def min_energy_hop_args(argv) -> MinEnergyHop:
     """The parsed ``warphop min-energy-hop`` command line."""
-    return parse(MinEnergyHop, argv, prog="warphop min-energy-hop", description=_DESCRIPTION, flags=MIN_ENERGY_FLAGS,
-                 default=MinEnergyHop(MinEnergyConfig(), MinEnergyRun()))
+    return parse(
+        MinEnergyHop,
+        argv,
+        prog="warphop min-energy-hop",
+        description=_DESCRIPTION,
+        flags=MIN_ENERGY_FLAGS,
+        default=MinEnergyHop(MinEnergyConfig(), MinEnergyRun()),
+    )
 
 
 def min_energy_hop_main(argv) -> int:
@@ -85,16 +96,20 @@ def cmd_min_energy_hop(cmd: MinEnergyHop, argv=None) -> int:
         for r in summary["results"]:
             ref = r["reference_pulse"]
             nan = float("nan")
-            print(f"z* {r['target_m']:.2f} m: {r.get('energy_per_hop_J', nan):.3f} J/hop, "
-                  f"cycle power {r.get('cycle_power_W', nan):.3f} W, "
-                  f"max |apex error| {100 * r.get('apex_error_max_m', nan):.2f} cm, "
-                  f"period {r.get('hop_period_s', nan):.3f} s, F_z/(m g) {r.get('thrust_ratio_mean', nan):.3f}, "
-                  f"{'feasible' if r['feasible'] else 'NOT feasible'}; reference pulse "
-                  f"{ref.get('energy_per_hop_J', nan):.3f} J/hop, {ref.get('cycle_power_W', nan):.3f} W")
+            print(
+                f"z* {r['target_m']:.2f} m: {r.get('energy_per_hop_J', nan):.3f} J/hop, "
+                f"cycle power {r.get('cycle_power_W', nan):.3f} W, "
+                f"max |apex error| {100 * r.get('apex_error_max_m', nan):.2f} cm, "
+                f"period {r.get('hop_period_s', nan):.3f} s, F_z/(m g) {r.get('thrust_ratio_mean', nan):.3f}, "
+                f"{'feasible' if r['feasible'] else 'NOT feasible'}; reference pulse "
+                f"{ref.get('energy_per_hop_J', nan):.3f} J/hop, {ref.get('cycle_power_W', nan):.3f} W"
+            )
         m = summary["minimum"]
         if m and len(summary["results"]) > 1:
-            print(f"minimum: {m['energy_per_hop_J']:.3f} J/hop at {m['at_height_m']:.2f} m; "
-                  f"{m['cycle_power_W']:.3f} W at {m['cycle_power_at_height_m']:.2f} m")
+            print(
+                f"minimum: {m['energy_per_hop_J']:.3f} J/hop at {m['at_height_m']:.2f} m; "
+                f"{m['cycle_power_W']:.3f} W at {m['cycle_power_at_height_m']:.2f} m"
+            )
         for p in summary.get("written", []):
             print(f"wrote {p}")
     return 0

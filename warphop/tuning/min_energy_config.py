@@ -67,11 +67,24 @@ class MinEnergyConfig:
     asset: str | None = None
     """USD file of the robot (None: the shipped asset)."""
 
-    FLAGS = {"height": "--height", "heights": "--heights", "hops": "--hops", "lead_in": "--lead-in",
-             "iters": "--iterations", "starts": "--starts", "lr": "--lr", "lr_final": "--lr-final", "rho": "--rho",
-             "al_every": "--al-every",
-             "apex_tol": "--apex-tol", "periodic_tol": "--periodic-tol", "margin_s": "--margin",
-             "ref_trigger_z": "--ref-trigger-z", "ref_u": "--ref-u", "log_every": "--log-every"}
+    FLAGS = {
+        "height": "--height",
+        "heights": "--heights",
+        "hops": "--hops",
+        "lead_in": "--lead-in",
+        "iters": "--iterations",
+        "starts": "--starts",
+        "lr": "--lr",
+        "lr_final": "--lr-final",
+        "rho": "--rho",
+        "al_every": "--al-every",
+        "apex_tol": "--apex-tol",
+        "periodic_tol": "--periodic-tol",
+        "margin_s": "--margin",
+        "ref_trigger_z": "--ref-trigger-z",
+        "ref_u": "--ref-u",
+        "log_every": "--log-every",
+    }
 
     def targets(self) -> list[float]:
         return [float(h) for h in (self.heights if self.heights else [self.height])]
@@ -88,8 +101,12 @@ class MinEnergyConfig:
             bad("heights", list(self.heights), "give at least one commanded apex")
         for h in self.targets():
             if not math.isfinite(h) or h <= foot_offset or h > MAX_APEX:
-                bad(name, h, f"the commanded apex must lie above the touchdown height {foot_offset:.3f} m "
-                             f"(the foot below the COM; lower is no hop) and at most {MAX_APEX:g} m")
+                bad(
+                    name,
+                    h,
+                    f"the commanded apex must lie above the touchdown height {foot_offset:.3f} m "
+                    f"(the foot below the COM; lower is no hop) and at most {MAX_APEX:g} m",
+                )
         for f in ("hops", "iters", "starts", "log_every"):
             if int(getattr(self, f)) < 1:
                 bad(f, getattr(self, f), "must be >= 1")
@@ -101,8 +118,11 @@ class MinEnergyConfig:
             if not math.isfinite(x) or x <= 0:
                 bad(f, x, "must be a finite number > 0")
         if not foot_offset < self.ref_trigger_z < min(self.targets()):
-            bad("ref_trigger_z", self.ref_trigger_z,
-                f"must lie between the touchdown height {foot_offset:.3f} m and the commanded apex")
+            bad(
+                "ref_trigger_z",
+                self.ref_trigger_z,
+                f"must lie between the touchdown height {foot_offset:.3f} m and the commanded apex",
+            )
         if not 0 < self.lr_final <= 1:
             bad("lr_final", self.lr_final, "must lie in (0, 1]")
         if not 0 < self.ref_u <= 1:

@@ -44,18 +44,38 @@ import torch
 
 from warphop.optim import Adam
 from warphop.tuning.closed_loop import Carry, ClosedLoop, StepOut, WindowStats  # noqa: F401  (re-exported)
-from warphop.tuning.reward_config import (PAPER_WEIGHTS, TUNABLE, WEIGHTS_FORMAT, RewardTuneConfig,
-                                          RewardWeightsError, load_reward_weights, save_reward_weights)
+from warphop.tuning.reward_config import (
+    PAPER_WEIGHTS,
+    TUNABLE,
+    WEIGHTS_FORMAT,
+    RewardTuneConfig,
+    RewardWeightsError,
+    load_reward_weights,
+    save_reward_weights,
+)
 
-__all__ = ["RewardTuneConfig", "TUNABLE", "PAPER_WEIGHTS", "WEIGHTS_FORMAT", "RewardWeightsError",
-           "load_reward_weights", "save_reward_weights", "ClosedLoop", "Carry", "RewardTuner", "tune",
-           "compare_ppo", "plot_history"]
+__all__ = [
+    "RewardTuneConfig",
+    "TUNABLE",
+    "PAPER_WEIGHTS",
+    "WEIGHTS_FORMAT",
+    "RewardWeightsError",
+    "load_reward_weights",
+    "save_reward_weights",
+    "ClosedLoop",
+    "Carry",
+    "RewardTuner",
+    "tune",
+    "compare_ppo",
+    "plot_history",
+]
 
 logger = logging.getLogger(__name__)
 
 # the differentiable closed loop lives in warphop/tuning/closed_loop.py
 
 # -- the tuner ----------------------------------------------------------------------------------
+
 
 def _flat(gs) -> torch.Tensor:
     return torch.cat([g.reshape(-1) for g in gs])
@@ -101,15 +121,16 @@ class RewardTuner:
             g = torch.Generator(device="cpu").manual_seed(int(seed) + 13)
             hold = torch.randint(0, spread + 1, (self.cfg.num_envs,), generator=g).to(self.loop.dev)
             with torch.no_grad():
-                carry, _ = self.loop.rollout(self.theta if theta is None else theta, carry, steps,
-                                             self.loop.noise(seed + 7, steps), plant=True, hold=hold)
+                carry, _ = self.loop.rollout(
+                    self.theta if theta is None else theta, carry, steps, self.loop.noise(seed + 7, steps), plant=True, hold=hold
+                )
         return carry.detached()
 
     def _unflat(self, vec: torch.Tensor) -> dict:
         out, off = {}, 0
         for k in self.keys:
             nk = self.theta[k].numel()
-            out[k] = vec[off:off + nk].reshape(self.theta[k].shape)
+            out[k] = vec[off : off + nk].reshape(self.theta[k].shape)
             off += nk
         return out
 
@@ -144,8 +165,7 @@ class RewardTuner:
                 gj = torch.autograd.grad(psi[j], params, retain_graph=j + 1 < len(self.names), allow_unused=True)
                 rows.append(_flat([torch.zeros_like(q) if g is None else g for g, q in zip(gj, params)]))
             G = torch.stack(rows)
-        return {"J": float(st.J.detach()), "stats": st, "psi": psi.detach(), "d": d, "G": G,
-                "obs": torch.cat(obs_rec)}
+        return {"J": float(st.J.detach()), "stats": st, "psi": psi.detach(), "d": d, "G": G, "obs": torch.cat(obs_rec)}
 
     def lookahead(self, theta: dict, d: torch.Tensor, obs: torch.Tensor):
         """theta' = theta + delta d / r, r = RMS of J_a d over ``obs`` (the action-space step).
@@ -187,8 +207,7 @@ class RewardTuner:
         d, G, inner = res["d"], res["G"], res["stats"]
         t1 = time.perf_counter()
         if not torch.isfinite(d).all() or not torch.isfinite(G).all() or float(d.norm()) == 0.0:
-            return {"ok": False, "reason": f"non-finite or zero inner gradient (|d| = {float(d.norm())})",
-                    "inner": inner.parts}
+            return {"ok": False, "reason": f"non-finite or zero inner gradient (|d| = {float(d.norm())})", "inner": inner.parts}
         try:
             theta2, r, Jd = self.lookahead(theta, d, res["obs"])
         except FloatingPointError as exc:
@@ -202,12 +221,24 @@ class RewardTuner:
         dMg = torch.stack([(Jd * self._action_jvp(res["obs"], G[j], theta)).mean() for j in range(len(self.names))])
         scale = cfg.inner_step / r
         meta = scale * (G @ v - (v @ d) * dMg / (r * r))
-        return {"ok": True, "meta_grad": meta.detach().cpu().double().numpy(), "theta_next": theta2,
-                "inner": inner.parts, "outer": outer.parts, "J_inner": res["J"], "J_outer": float(outer.J.detach()),
-                "O_inner": float(inner.O.detach()), "O_outer": O2, "grad_norm": float(d.norm()),
-                "action_rate": r, "param_step": scale * float(d.norm()), "outer_grad_norm": float(v.norm()),
-                "psi": res["psi"].cpu().double().numpy().tolist(), "time_inner_s": t1 - t0,
-                "time_outer_s": t2 - t1}
+        return {
+            "ok": True,
+            "meta_grad": meta.detach().cpu().double().numpy(),
+            "theta_next": theta2,
+            "inner": inner.parts,
+            "outer": outer.parts,
+            "J_inner": res["J"],
+            "J_outer": float(outer.J.detach()),
+            "O_inner": float(inner.O.detach()),
+            "O_outer": O2,
+            "grad_norm": float(d.norm()),
+            "action_rate": r,
+            "param_step": scale * float(d.norm()),
+            "outer_grad_norm": float(v.norm()),
+            "psi": res["psi"].cpu().double().numpy().tolist(),
+            "time_inner_s": t1 - t0,
+            "time_outer_s": t2 - t1,
+        }
 
     def validate_policy(self) -> dict:
         """O of the current policy on a fixed batch (seed ``seed * 1000 + 999``, no graph): the
@@ -215,8 +246,9 @@ class RewardTuner:
         seed = self.cfg.seed * 1000 + 999
         carry = self.start(seed)
         with torch.no_grad():
-            _, st = self.loop.rollout(self.theta, carry, self.steps, self.loop.noise(seed, self.steps),
-                                      self._logphi(grad=False), self.names, plant=True)
+            _, st = self.loop.rollout(
+                self.theta, carry, self.steps, self.loop.noise(seed, self.steps), self._logphi(grad=False), self.names, plant=True
+            )
         return st.parts
 
     def iteration(self) -> dict:
@@ -234,9 +266,25 @@ class RewardTuner:
             self.logphi = np.clip(x, self.log0 - lim, self.log0 + lim)
             if cfg.carry_policy:
                 self.theta = {k: v.detach().clone() for k, v in res["theta_next"].items()}
-            rec.update({k: res[k] for k in ("O_inner", "O_outer", "J_inner", "J_outer", "grad_norm", "action_rate",
-                                            "param_step", "outer_grad_norm", "inner", "outer", "time_inner_s",
-                                            "time_outer_s")})
+            rec.update(
+                {
+                    k: res[k]
+                    for k in (
+                        "O_inner",
+                        "O_outer",
+                        "J_inner",
+                        "J_outer",
+                        "grad_norm",
+                        "action_rate",
+                        "param_step",
+                        "outer_grad_norm",
+                        "inner",
+                        "outer",
+                        "time_inner_s",
+                        "time_outer_s",
+                    )
+                }
+            )
             rec["meta_grad"] = dict(zip(self.names, g.tolist()))
         else:
             rec["reason"] = res["reason"]
@@ -277,19 +325,39 @@ def tune(cfg: RewardTuneConfig, out_dir, progress=True, command: str | None = No
             _print_progress(rec, k, cfg.iterations, tuner.names, time.perf_counter() - t0)
     best = select_best(rows)
     final = best["values"] if cfg.select == "best" and best else tuner.values()
-    summary = {"config": _jsonable(dataclasses.asdict(cfg)), "policy": str(policy_path), "initial":
-               cfg.initial_values(), "tuned": final, "last": tuner.values(), "best": best, "iterations": rows,
-               "wall_s": time.perf_counter() - t0, "command": command}
+    summary = {
+        "config": _jsonable(dataclasses.asdict(cfg)),
+        "policy": str(policy_path),
+        "initial": cfg.initial_values(),
+        "tuned": final,
+        "last": tuner.values(),
+        "best": best,
+        "iterations": rows,
+        "wall_s": time.perf_counter() - t0,
+        "command": command,
+    }
     (out / "history.json").write_text(json.dumps(summary, indent=2, default=float) + "\n")
     _write_csv(out / "history.csv", rows, tuner.names)
-    plot_history(rows, tuner.names, cfg.initial_values(), out / "reward_tune.png",
-                 best["iteration"] if best and cfg.select == "best" else None)
-    save_reward_weights(out / "reward_weights_tuned.json", {k: final[k] for k in tuner.names},
-                        command=command, policy=str(policy_path), policy_sha256=_sha256(policy_path),
-                        iterations=cfg.iterations, select=cfg.select,
-                        selected_iteration=best["iteration"] if best and cfg.select == "best" else cfg.iterations,
-                        validation_first=_val0(rows), validation_selected=best["objective"] if best else None,
-                        paper={k: PAPER_WEIGHTS[k] for k in tuner.names})
+    plot_history(
+        rows,
+        tuner.names,
+        cfg.initial_values(),
+        out / "reward_tune.png",
+        best["iteration"] if best and cfg.select == "best" else None,
+    )
+    save_reward_weights(
+        out / "reward_weights_tuned.json",
+        {k: final[k] for k in tuner.names},
+        command=command,
+        policy=str(policy_path),
+        policy_sha256=_sha256(policy_path),
+        iterations=cfg.iterations,
+        select=cfg.select,
+        selected_iteration=best["iteration"] if best and cfg.select == "best" else cfg.iterations,
+        validation_first=_val0(rows),
+        validation_selected=best["objective"] if best else None,
+        paper={k: PAPER_WEIGHTS[k] for k in tuner.names},
+    )
     return summary
 
 
@@ -307,7 +375,7 @@ def select_best(rows: list) -> dict | None:
     if not idx:
         return None
     y = np.asarray([rows[i]["validation"]["objective"] for i in idx], np.float64)
-    sm = np.array([y[max(0, j - 1):j + 2].mean() for j in range(len(y))])
+    sm = np.array([y[max(0, j - 1) : j + 2].mean() for j in range(len(y))])
     j = int(np.argmin(sm))
     r = rows[idx[j]]
     return {"iteration": r["iteration"], "values": r["values"], "objective": float(sm[j]), "objective_raw": float(y[j])}
@@ -325,8 +393,10 @@ def _jsonable(d):
 def _print_progress(rec, k, n, names, elapsed):
     if rec["ok"]:
         o = rec["outer"]
-        msg = (f"iter {k + 1}/{n}  O {rec['O_inner']:.3f} -> {rec['O_outer']:.3f}  (E_hop {o['energy_per_hop']:.2f} J, "
-               f"apex {o['apex_rmse']:.3f} m, fail {o['failed']:.0%})  ")
+        msg = (
+            f"iter {k + 1}/{n}  O {rec['O_inner']:.3f} -> {rec['O_outer']:.3f}  (E_hop {o['energy_per_hop']:.2f} J, "
+            f"apex {o['apex_rmse']:.3f} m, fail {o['failed']:.0%})  "
+        )
     else:
         msg = f"iter {k + 1}/{n}  skipped: {rec['reason']}  "
     if "validation" in rec:
@@ -337,20 +407,51 @@ def _print_progress(rec, k, n, names, elapsed):
 
 
 def _write_csv(path, rows, names):
-    cols = ["iteration", "ok", "O_inner", "O_outer", "J_inner", "J_outer", "energy_per_hop", "apex_rmse", "apexes",
-            "failed", "power_mean", "grad_norm", "O_validation"] + list(names) + [f"dO_dlog_{k}" for k in names] + \
-        ["wall_s"]
+    cols = (
+        [
+            "iteration",
+            "ok",
+            "O_inner",
+            "O_outer",
+            "J_inner",
+            "J_outer",
+            "energy_per_hop",
+            "apex_rmse",
+            "apexes",
+            "failed",
+            "power_mean",
+            "grad_norm",
+            "O_validation",
+        ]
+        + list(names)
+        + [f"dO_dlog_{k}" for k in names]
+        + ["wall_s"]
+    )
     with open(path, "w", newline="") as fh:
         wr = csv.writer(fh)
         wr.writerow(cols)
         for r in rows:
             o = r.get("outer", {})
-            wr.writerow([r["iteration"], int(r["ok"]), r.get("O_inner"), r.get("O_outer"), r.get("J_inner"),
-                         r.get("J_outer"), o.get("energy_per_hop"), o.get("apex_rmse"), o.get("apexes"),
-                         o.get("failed"), o.get("power_mean"), r.get("grad_norm"),
-                         r.get("validation", {}).get("objective")]
-                        + [r["values"][k] for k in names] + [r.get("meta_grad", {}).get(k) for k in names]
-                        + [r["wall_s"]])
+            wr.writerow(
+                [
+                    r["iteration"],
+                    int(r["ok"]),
+                    r.get("O_inner"),
+                    r.get("O_outer"),
+                    r.get("J_inner"),
+                    r.get("J_outer"),
+                    o.get("energy_per_hop"),
+                    o.get("apex_rmse"),
+                    o.get("apexes"),
+                    o.get("failed"),
+                    o.get("power_mean"),
+                    r.get("grad_norm"),
+                    r.get("validation", {}).get("objective"),
+                ]
+                + [r["values"][k] for k in names]
+                + [r.get("meta_grad", {}).get(k) for k in names]
+                + [r["wall_s"]]
+            )
 
 
 def plot_history(rows, names, init: dict, path, selected: int | None = None) -> pathlib.Path:
@@ -369,8 +470,13 @@ def plot_history(rows, names, init: dict, path, selected: int | None = None) -> 
         kept = f"; kept {rows[selected]['values'][k]:.3g}" if selected is not None else ""
         # dashes keep coinciding trajectories visible (weights whose meta-gradients share a sign
         # move at the same Adam rate)
-        a1.plot(it, np.asarray(vals) / init[k], ls=("-", "--", "-.", ":")[j % 4], lw=1.6,
-                label=f"{k} ({init[k]:g} -> {vals[-1]:.3g}{kept})")
+        a1.plot(
+            it,
+            np.asarray(vals) / init[k],
+            ls=("-", "--", "-.", ":")[j % 4],
+            lw=1.6,
+            label=f"{k} ({init[k]:g} -> {vals[-1]:.3g}{kept})",
+        )
     a1.set_yscale("log")
     a1.axhline(1.0, color="k", lw=0.6)
     a1.set_ylabel("value / paper value")
@@ -384,11 +490,16 @@ def plot_history(rows, names, init: dict, path, selected: int | None = None) -> 
         if len(y) >= 3:
             w = min(5, len(y))
             ma = np.convolve(y, np.ones(w) / w, mode="valid")
-            a2.plot(x[w - 1:], ma, color="C0", label=f"moving average ({w})")
+            a2.plot(x[w - 1 :], ma, color="C0", label=f"moving average ({w})")
     val = [r for r in rows if "validation" in r]
     if val:
-        a2.plot([r["iteration"] + 1 for r in val], [r["validation"]["objective"] for r in val], "-", color="C3",
-                label="O of the carried policy, fixed validation starts")
+        a2.plot(
+            [r["iteration"] + 1 for r in val],
+            [r["validation"]["objective"] for r in val],
+            "-",
+            color="C3",
+            label="O of the carried policy, fixed validation starts",
+        )
     if selected is not None:
         for ax in (a1, a2):
             ax.axvline(selected, color="k", ls=":", lw=1)
@@ -405,9 +516,20 @@ def plot_history(rows, names, init: dict, path, selected: int | None = None) -> 
 
 # -- evaluation: PPO with tuned vs paper weights ---------------------------------------------
 
-def compare_ppo(weights: dict, out_dir, seeds=(42,), iterations: int = 20, eval_per_height: int = 2,
-                eval_duration: float = 15.0, heights=(1.0, 1.1, 1.2, 1.3, 1.4, 1.5), eval_seed: int = 2026,
-                train_overrides: dict | None = None, progress=True, eval_checkpoints: bool = False) -> dict:
+
+def compare_ppo(
+    weights: dict,
+    out_dir,
+    seeds=(42,),
+    iterations: int = 20,
+    eval_per_height: int = 2,
+    eval_duration: float = 15.0,
+    heights=(1.0, 1.1, 1.2, 1.3, 1.4, 1.5),
+    eval_seed: int = 2026,
+    train_overrides: dict | None = None,
+    progress=True,
+    eval_checkpoints: bool = False,
+) -> dict:
     """Train PPO (``cpu`` preset, ``iterations`` iterations, same seeds) with the paper's reward
     weights and with ``weights``; evaluate both final policies and their common warm start
     (``model_0.pt``, the behaviour-cloned PID: reward weights do not enter it) with
@@ -438,27 +560,51 @@ def compare_ppo(weights: dict, out_dir, seeds=(42,), iterations: int = 20, eval_
             cfg = preset("cpu", seed=int(seed), max_iterations=int(iterations), **over_train)
             t0 = time.perf_counter()
             train(cfg, run, env_overrides=over, quiet=True)
-            row = {"arm": arm, "seed": int(seed), "weights": {k: over.get(k, PAPER_WEIGHTS[k]) for k in weights},
-                   **metrics(run / "policy.pt"), "train_wall_s": time.perf_counter() - t0}
+            row = {
+                "arm": arm,
+                "seed": int(seed),
+                "weights": {k: over.get(k, PAPER_WEIGHTS[k]) for k in weights},
+                **metrics(run / "policy.pt"),
+                "train_wall_s": time.perf_counter() - t0,
+            }
             rows.append(row)
             if eval_checkpoints:
-                curves[f"{arm}_seed{seed}"] = evaluate_run_checkpoints(run, heights, eval_per_height, eval_seed,
-                                                                       eval_duration)
+                curves[f"{arm}_seed{seed}"] = evaluate_run_checkpoints(run, heights, eval_per_height, eval_seed, eval_duration)
             if progress:
-                logger.info(f"compare: {arm} seed {seed}: sustained {row['sustained_fraction']:.0%}, apex error "
-                            f"{row['apex_error_mean']:.3f} m, cycle power {row['cycle_power_mean']:.2f} W")
+                logger.info(
+                    f"compare: {arm} seed {seed}: sustained {row['sustained_fraction']:.0%}, apex error "
+                    f"{row['apex_error_mean']:.3f} m, cycle power {row['cycle_power_mean']:.2f} W"
+                )
         init = {arm: load_checkpoint(out / f"ppo_{arm}_seed{seed}" / "model_0.pt")["actor_state_dict"] for arm in arms}
         same = all(torch.equal(init["paper"][k], init["tuned"][k]) for k in init["paper"])
-        rows.append({"arm": "warm_start", "seed": int(seed), "same_for_both_arms": same,
-                     **metrics(out / f"ppo_paper_seed{seed}" / "model_0.pt")})
+        rows.append(
+            {
+                "arm": "warm_start",
+                "seed": int(seed),
+                "same_for_both_arms": same,
+                **metrics(out / f"ppo_paper_seed{seed}" / "model_0.pt"),
+            }
+        )
     agg = {}
     for arm in ("warm_start", *arms):
         rs = [r for r in rows if r["arm"] == arm]
-        agg[arm] = {k: float(np.nanmean([np.nan if r[k] is None else r[k] for r in rs]))
-                    for k in ("sustained_fraction", "apex_error_mean", "cycle_power_mean", "thrust_ratio_mean")}
-    res = {"seeds": list(seeds), "iterations": iterations, "heights": list(heights), "per_height": eval_per_height,
-           "eval_seed": eval_seed, "eval_duration_s": eval_duration, "train_overrides": over_train, "weights": weights,
-           "runs": rows, "mean": agg, "curves": curves}
+        agg[arm] = {
+            k: float(np.nanmean([np.nan if r[k] is None else r[k] for r in rs]))
+            for k in ("sustained_fraction", "apex_error_mean", "cycle_power_mean", "thrust_ratio_mean")
+        }
+    res = {
+        "seeds": list(seeds),
+        "iterations": iterations,
+        "heights": list(heights),
+        "per_height": eval_per_height,
+        "eval_seed": eval_seed,
+        "eval_duration_s": eval_duration,
+        "train_overrides": over_train,
+        "weights": weights,
+        "runs": rows,
+        "mean": agg,
+        "curves": curves,
+    }
     (out / "comparison.json").write_text(json.dumps(res, indent=2, default=float) + "\n")
     return res
 
@@ -495,14 +641,18 @@ def _eval_metrics(ck, heights, per_height, seed, duration) -> dict:
 
     _, m = evaluate(f"ppo:{ck}", heights=heights, per_height=per_height, seed=seed, duration=duration)
     s = m["summary"]
-    return {"sustained_fraction": s["sustained_fraction"], "apex_error_mean": s["apex_error_mean"],
-            "cycle_power_mean": s.get("cycle_power_mean"), "thrust_ratio_mean": s.get("thrust_ratio_mean")}
+    return {
+        "sustained_fraction": s["sustained_fraction"],
+        "apex_error_mean": s["apex_error_mean"],
+        "cycle_power_mean": s.get("cycle_power_mean"),
+        "thrust_ratio_mean": s.get("thrust_ratio_mean"),
+    }
 
 
-def evaluate_run_checkpoints(run_dir, heights=(1.0, 1.1, 1.2, 1.3, 1.4, 1.5), per_height: int = 2,
-                             seed: int = 2026, duration: float = 15.0) -> list[dict]:
+def evaluate_run_checkpoints(
+    run_dir, heights=(1.0, 1.1, 1.2, 1.3, 1.4, 1.5), per_height: int = 2, seed: int = 2026, duration: float = 15.0
+) -> list[dict]:
     """``warphop evaluate`` metrics of every ``model_<it>.pt`` of a training run, by iteration."""
     run_dir = pathlib.Path(run_dir)
     cks = sorted(run_dir.glob("model_*.pt"), key=lambda p: int(p.stem.split("_")[1]))
-    return [{"iteration": int(ck.stem.split("_")[1]), **_eval_metrics(ck, heights, per_height, seed, duration)}
-            for ck in cks]
+    return [{"iteration": int(ck.stem.split("_")[1]), **_eval_metrics(ck, heights, per_height, seed, duration)} for ck in cks]

@@ -14,8 +14,15 @@ from typing import Literal
 
 from warphop.task import PARAMS, RESET
 
-__all__ = ["RewardTuneConfig", "TUNABLE", "PAPER_WEIGHTS", "WEIGHTS_FORMAT", "RewardWeightsError",
-           "load_reward_weights", "save_reward_weights"]
+__all__ = [
+    "RewardTuneConfig",
+    "TUNABLE",
+    "PAPER_WEIGHTS",
+    "WEIGHTS_FORMAT",
+    "RewardWeightsError",
+    "load_reward_weights",
+    "save_reward_weights",
+]
 
 TUNABLE = ("w_E", "w_A", "lambda_P", "lambda_air", "lambda_hov", "sigma_E", "sigma_z", "sigma_v")
 """Reward parameters the tuner may move (``EnvConfig`` field names; all positive)."""
@@ -116,8 +123,17 @@ class RewardTuneConfig:
                 raise ValueError(f"RewardTuneConfig.{name} must be > 0, got {getattr(self, name)}")
         if self.max_ratio < 1:
             raise ValueError(f"RewardTuneConfig.max_ratio must be >= 1, got {self.max_ratio}")
-        for name in ("burn_in_s", "burn_in_spread_s", "w_energy", "w_apex", "w_fail", "hover_z", "hover_v",
-                     "contact_smooth", "obs_noise_std"):
+        for name in (
+            "burn_in_s",
+            "burn_in_spread_s",
+            "w_energy",
+            "w_apex",
+            "w_fail",
+            "hover_z",
+            "hover_v",
+            "contact_smooth",
+            "obs_noise_std",
+        ):
             if getattr(self, name) < 0:
                 raise ValueError(f"RewardTuneConfig.{name} must be >= 0, got {getattr(self, name)}")
         for name in ("fail_scale_z", "fail_scale_tilt"):
@@ -140,6 +156,7 @@ class RewardTuneConfig:
 
 
 # -- weights files ----------------------------------------------------------------------------
+
 
 class RewardWeightsError(ValueError):
     """A reward-weights file that is missing, malformed or names unknown parameters."""

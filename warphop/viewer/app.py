@@ -210,8 +210,9 @@ class Viewer:
         with self.lock:
             return tuple(self.settings.target)
 
-    def set_randomisation(self, delay: bool | None = None, tau: bool | None = None,
-                          effectiveness: bool | None = None, seed: int | None = None) -> None:
+    def set_randomisation(
+        self, delay: bool | None = None, tau: bool | None = None, effectiveness: bool | None = None, seed: int | None = None
+    ) -> None:
         """Domain-randomisation toggles; they take effect on the next reset."""
         with self.lock:
             s = self.settings
@@ -298,24 +299,38 @@ class Viewer:
     def next_spring(self) -> tuple[float, float]:
         """The spring (k_s [N/m], d_s [N s/m]) the next reset applies: the overrides, else the asset's."""
         s, a = self.settings, self.asset
-        return (float(a.spring_stiffness if s.spring_stiffness is None else s.spring_stiffness),
-                float(a.spring_damping if s.spring_damping is None else s.spring_damping))
+        return (
+            float(a.spring_stiffness if s.spring_stiffness is None else s.spring_stiffness),
+            float(a.spring_damping if s.spring_damping is None else s.spring_damping),
+        )
 
     def state_summary(self) -> dict:
         """A consistent snapshot of what the simulation is doing (tests and status line)."""
         with self.lock:
             return {
-                "mode": self.mode, "paused": self.paused, "speed": self.speed, "reset_count": self.reset_count,
-                "target": tuple(self.settings.target), "settings": dataclasses.asdict(self.settings),
-                "hoppers": [{"spec": h.spec, "name": h.name, "time": h.time, "error": h.error,
-                             "target": tuple(float(x) for x in h.target),
-                             "controller_target": None if h.controller.target is None
-                             else tuple(float(x) for x in np.asarray(h.controller.target).reshape(-1, 3)[0]),
-                             "leg_ke": float(h.sim.model.leg_ke.numpy()[0]),
-                             "leg_kd": float(h.sim.model.leg_kd.numpy()[0]),
-                             "motor_delay": int(h.sim.actuation.motor_delay.numpy()[0]),
-                             "motor_tau": float(h.sim.actuation.motor_tau.numpy()[0])}
-                            for h in self.hoppers],
+                "mode": self.mode,
+                "paused": self.paused,
+                "speed": self.speed,
+                "reset_count": self.reset_count,
+                "target": tuple(self.settings.target),
+                "settings": dataclasses.asdict(self.settings),
+                "hoppers": [
+                    {
+                        "spec": h.spec,
+                        "name": h.name,
+                        "time": h.time,
+                        "error": h.error,
+                        "target": tuple(float(x) for x in h.target),
+                        "controller_target": None
+                        if h.controller.target is None
+                        else tuple(float(x) for x in np.asarray(h.controller.target).reshape(-1, 3)[0]),
+                        "leg_ke": float(h.sim.model.leg_ke.numpy()[0]),
+                        "leg_kd": float(h.sim.model.leg_kd.numpy()[0]),
+                        "motor_delay": int(h.sim.actuation.motor_delay.numpy()[0]),
+                        "motor_tau": float(h.sim.actuation.motor_tau.numpy()[0]),
+                    }
+                    for h in self.hoppers
+                ],
                 "playback": None if self.playback is None else {"path": self.playback.path, "time": self._pb_time},
                 "errors": list(self.errors),
             }
@@ -357,14 +372,16 @@ class Viewer:
     def _make_live_nodes(self) -> None:
         for nodes in self.live_nodes:
             nodes.remove()
-        self.live_nodes = make_lane_nodes(self.server.scene, "/live/h", self.visuals, [h.name for h in self.hoppers],
-                                          self.config.lane_spacing)
+        self.live_nodes = make_lane_nodes(
+            self.server.scene, "/live/h", self.visuals, [h.name for h in self.hoppers], self.config.lane_spacing
+        )
 
     def _make_playback_nodes(self, pb: Playback) -> None:
         for nodes in self.playback_nodes:
             nodes.remove()
-        self.playback_nodes = make_lane_nodes(self.server.scene, "/playback/e", self.visuals,
-                                              [pb.label(i) for i in range(pb.num_envs)], self.config.lane_spacing)
+        self.playback_nodes = make_lane_nodes(
+            self.server.scene, "/playback/e", self.visuals, [pb.label(i) for i in range(pb.num_envs)], self.config.lane_spacing
+        )
 
     # -- GUI -----------------------------------------------------------------------------------
     def _build_gui(self) -> None:
@@ -455,8 +472,11 @@ class Viewer:
                         next_plot = now + 1.0 / self.config.plot_hz
                         last_plot_key = plot_key
                         if self._plots_dirty:
-                            labels = ([h.name for h in self.hoppers] if self.mode == "live"
-                                      else [self.playback.label(i) for i in range(self.playback.num_envs)])
+                            labels = (
+                                [h.name for h in self.hoppers]
+                                if self.mode == "live"
+                                else [self.playback.label(i) for i in range(self.playback.num_envs)]
+                            )
                             self.plots.rebuild(labels)
                             self._plots_dirty = False
                         if self.mode == "live":
@@ -525,14 +545,16 @@ class Viewer:
             t = self.hoppers[0].time if self.hoppers else 0.0
             state = "paused" if self.paused else f"running x{self.speed:.1f} (achieved x{self.achieved_speed:.2f})"
             r = self.hoppers[0].randomisation if self.hoppers else None
-            rs = (f"d = {r.motor_delay}, tau_m = {r.motor_tau:.3f} s, eta_F = {r.eff_force:.3f}" if r else "")
+            rs = f"d = {r.motor_delay}, tau_m = {r.motor_tau:.3f} s, eta_F = {r.eff_force:.3f}" if r else ""
             s = self.settings
             ks, kd = self.next_spring()
             self.messages.show_status(
                 f"**Live** t = {t:.2f} s, {state}  \n"
                 f"target ({s.target[0]:.2f}, {s.target[1]:.2f}, {s.target[2]:.2f}) m; {rs}; "
-                f"next reset k_s = {ks:g} N/m, d_s = {kd:g} N s/m")
+                f"next reset k_s = {ks:g} N/m, d_s = {kd:g} N s/m"
+            )
         else:
             pb = self.playback
-            self.messages.show_status(f"**Playback** t = {self._pb_time:.2f} / {pb.t[-1]:.2f} s, "
-                                      f"{'playing' if self._pb_playing else 'stopped'}")
+            self.messages.show_status(
+                f"**Playback** t = {self._pb_time:.2f} / {pb.t[-1]:.2f} s, " f"{'playing' if self._pb_playing else 'stopped'}"
+            )

@@ -12,11 +12,18 @@ import os
 import shutil
 import time
 
-__all__ = ["CHROMIUM_ARGS", "find_chromium", "open_page", "wait_for_viewer", "dismiss_notifications", "scene_box",
-           "screenshot"]
+__all__ = ["CHROMIUM_ARGS", "find_chromium", "open_page", "wait_for_viewer", "dismiss_notifications", "scene_box", "screenshot"]
 
-CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
-                 "--disable-background-networking", "--disable-component-update", "--disable-sync"]
+CHROMIUM_ARGS = [
+    "--headless",
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-quic",
+    "--no-first-run",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+]
 """Headless, no sandbox (CI runs as root), software WebGL, and no calls home."""
 
 

@@ -40,15 +40,18 @@ class View:
 VIEW_FLAGS = {ViewerConfig: {"start_paused": Flag(aliases=("--paused",))}}
 """Where a view flag's spelling differs from its field."""
 
-_DESCRIPTION = ("Start a viser server showing PPO, PID and tuned-PID hoppers simulated live side by side (or any "
-                "--controllers), with GUI controls, live plots and playback of saved trajectories. Open the printed "
-                "URL in a browser; Ctrl-C stops it.")
+_DESCRIPTION = (
+    "Start a viser server showing PPO, PID and tuned-PID hoppers simulated live side by side (or any "
+    "--controllers), with GUI controls, live plots and playback of saved trajectories. Open the printed "
+    "URL in a browser; Ctrl-C stops it."
+)
 
 
 def view_args(argv) -> View:
     """The parsed ``warphop view`` command line."""
-    return parse(View, argv, prog="warphop view", description=_DESCRIPTION, flags=VIEW_FLAGS,
-                 default=View(ViewerConfig(), ViewRun()))
+    return parse(
+        View, argv, prog="warphop view", description=_DESCRIPTION, flags=VIEW_FLAGS, default=View(ViewerConfig(), ViewRun())
+    )
 
 
 def view_main(argv) -> int:

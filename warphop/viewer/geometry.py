@@ -59,14 +59,22 @@ def _box(size: float):
     h = 0.5 * size
     v = np.array([[x, y, z] for x in (-h, h) for y in (-h, h) for z in (-h, h)], np.float64)
     # vertex index = 4*ix + 2*iy + iz; two triangles per face, outward winding
-    f = np.array([
-        [0, 1, 3], [0, 3, 2],  # -x
-        [4, 6, 7], [4, 7, 5],  # +x
-        [0, 4, 5], [0, 5, 1],  # -y
-        [2, 3, 7], [2, 7, 6],  # +y
-        [0, 2, 6], [0, 6, 4],  # -z
-        [1, 5, 7], [1, 7, 3],  # +z
-    ])
+    f = np.array(
+        [
+            [0, 1, 3],
+            [0, 3, 2],  # -x
+            [4, 6, 7],
+            [4, 7, 5],  # +x
+            [0, 4, 5],
+            [0, 5, 1],  # -y
+            [2, 3, 7],
+            [2, 7, 6],  # +y
+            [0, 2, 6],
+            [0, 6, 4],  # -z
+            [1, 5, 7],
+            [1, 7, 3],  # +z
+        ]
+    )
     return v, f
 
 
@@ -152,7 +160,7 @@ def _primitive(prim):
         idx = list(get("faceVertexIndices", []))
         tris, k = [], 0
         for c in counts:  # fan-triangulate polygons
-            poly = idx[k:k + c]
+            poly = idx[k : k + c]
             tris += [[poly[0], poly[i], poly[i + 1]] for i in range(1, c - 1)]
             k += c
         if str(get("orientation", "rightHanded")) == "leftHanded":
@@ -215,8 +223,11 @@ def load_visuals(path: str | os.PathLike | None = None) -> HopperVisuals:
             vh = np.concatenate([v, np.ones((len(v), 1))], axis=1) @ M
             if np.linalg.det(M[:3, :3]) < 0:  # a mirroring transform flips the winding
                 f = f[:, ::-1]
-            parts.append(VisualPart(str(prim.GetPath()), key, vh[:, :3].astype(np.float32),
-                                    np.ascontiguousarray(f, dtype=np.uint32), _color(prim)))
+            parts.append(
+                VisualPart(
+                    str(prim.GetPath()), key, vh[:, :3].astype(np.float32), np.ascontiguousarray(f, dtype=np.uint32), _color(prim)
+                )
+            )
     ground_size, ground_color = (20.0, 20.0), (140, 145, 153)
     for prim in stage.Traverse():
         if prim.IsA(UsdGeom.Plane) and prim.HasAPI(UsdPhysics.CollisionAPI):

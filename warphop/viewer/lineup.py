@@ -30,8 +30,7 @@ def _shipped_policy() -> str | None:
     """The shipped PPO policy (``assets/policy/*.pt`` first, then ``.onnx``), as a controller spec."""
     root = _asset_dir()
     # the names warphop.rl.policy ships first, then anything else that looks like a policy
-    for pattern in ("policy/ppo_hopper.pt", "policy/ppo_hopper.onnx", "policy/*.pt", "policy/*.onnx", "*ppo*.pt",
-                    "*ppo*.onnx"):
+    for pattern in ("policy/ppo_hopper.pt", "policy/ppo_hopper.onnx", "policy/*.pt", "policy/*.onnx", "*ppo*.pt", "*ppo*.onnx"):
         for path in sorted(glob.glob(os.path.join(root, pattern))):
             if "estimator" in os.path.basename(path):  # assets/power_estimator.pt is not a policy
                 continue

@@ -19,8 +19,16 @@ import warp as wp
 
 from warphop.asset import HopperAsset
 
-__all__ = ["RunSettings", "Randomisation", "actuation_distribution", "randomisation_hints", "draw_randomisation",
-           "make_simulator", "CycleTracker", "LiveHopper"]
+__all__ = [
+    "RunSettings",
+    "Randomisation",
+    "actuation_distribution",
+    "randomisation_hints",
+    "draw_randomisation",
+    "make_simulator",
+    "CycleTracker",
+    "LiveHopper",
+]
 
 
 @dataclasses.dataclass
@@ -66,15 +74,16 @@ class Randomisation:
 def actuation_distribution(settings: RunSettings, asset: HopperAsset):
     """The asset's :class:`~warphop.actuation.ActuationDistribution` (paper §II-C), the one training
     draws from, with the effectiveness ranges of ``settings`` where given."""
-    return asset.actuation.replace(eff_force_range=settings.eff_force_range,
-                                   eff_torque_range=settings.eff_torque_range)
+    return asset.actuation.replace(eff_force_range=settings.eff_force_range, eff_torque_range=settings.eff_torque_range)
 
 
 def randomisation_hints(dist) -> dict:
     """The viewer's hint texts for the randomisation toggles, from an ActuationDistribution."""
-    return {"delay": "d ~ U{%d..%d} steps (nominal %d)" % (*dist.delay_range, dist.nominal_delay),
-            "tau": "tau_m ~ U(%g, %g) s (nominal %g s)" % (*dist.motor_tau_range, dist.nominal_motor_tau),
-            "effectiveness": "eta_F ~ U(%g, %g), eta_tau ~ U(%g, %g)" % (*dist.eff_force_range, *dist.eff_torque_range)}
+    return {
+        "delay": "d ~ U{%d..%d} steps (nominal %d)" % (*dist.delay_range, dist.nominal_delay),
+        "tau": "tau_m ~ U(%g, %g) s (nominal %g s)" % (*dist.motor_tau_range, dist.nominal_motor_tau),
+        "effectiveness": "eta_F ~ U(%g, %g), eta_tau ~ U(%g, %g)" % (*dist.eff_force_range, *dist.eff_torque_range),
+    }
 
 
 def draw_randomisation(settings: RunSettings, asset: HopperAsset, rng: np.random.Generator) -> Randomisation:
@@ -109,8 +118,10 @@ def make_simulator(controller, asset: HopperAsset, device=None, num_envs: int = 
         if "control_dt" in {f.name for f in dataclasses.fields(SimConfig)}:
             config = SimConfig(control_dt=float(cdt))
         else:
-            note = (f"{getattr(controller, 'name', 'controller')} wants control_dt = {cdt} s; this simulator "
-                    f"steps at the asset's {asset.control_dt} s")
+            note = (
+                f"{getattr(controller, 'name', 'controller')} wants control_dt = {cdt} s; this simulator "
+                f"steps at the asset's {asset.control_dt} s"
+            )
     return Simulator(num_envs=num_envs, asset=asset, config=config, device=device), note
 
 
@@ -147,16 +158,22 @@ class CycleTracker:
                 self._stance_min = (len(self._buf) - 1, z)
             if not self._prev_contact and self._flight_max is not None:
                 self.apexes.append(self._flight_max)
-                del self.apexes[:-self.keep]
+                del self.apexes[: -self.keep]
             self._flight_max = None
         else:
             if self._prev_contact:  # lift-off: the stance that just ended gives a lowest point
                 k = self._stance_min[0]
                 if self._have_bottom and k > 0:
                     c = np.asarray(self._buf[:k])
-                    self.cycles.append({"t_start": float(c[0, 0]), "duration": float(self._buf[k][0] - c[0, 0]),
-                                        "power": float(c[:, 1].mean()), "fz_mg": float(c[:, 2].mean())})
-                    del self.cycles[:-self.keep]
+                    self.cycles.append(
+                        {
+                            "t_start": float(c[0, 0]),
+                            "duration": float(self._buf[k][0] - c[0, 0]),
+                            "power": float(c[:, 1].mean()),
+                            "fz_mg": float(c[:, 2].mean()),
+                        }
+                    )
+                    del self.cycles[: -self.keep]
                 self._buf = self._buf[k:]
                 self._have_bottom = True
                 self._stance_min = None
@@ -201,7 +218,7 @@ class _Ring:
         """Rows oldest first, shape (n, width) (a copy)."""
         if self.n < len(self.data):
             return self.data[: self.n].copy()
-        return np.concatenate([self.data[self.i:], self.data[: self.i]])
+        return np.concatenate([self.data[self.i :], self.data[: self.i]])
 
 
 SIGNALS = ("t", "z", "power", "fz_mg", "qs", "x", "y", "contact")
@@ -223,8 +240,9 @@ class LiveHopper:
     (``ControllerSpecError``, a missing file, an import error of an optional dependency).
     """
 
-    def __init__(self, spec: str, asset: HopperAsset, device=None, history_s: float = 8.0, frame_dt: float = 0.01,
-                 controller=None):
+    def __init__(
+        self, spec: str, asset: HopperAsset, device=None, history_s: float = 8.0, frame_dt: float = 0.01, controller=None
+    ):
         from warphop.controllers import parse_controller
         from warphop.power import PowerPlant
 
@@ -329,15 +347,29 @@ class LiveHopper:
         self.trail_ring.push(p)
         if self.step_count > 0:
             self.cycles.update(self.time, p[2], contact > 0.5, power, fz_mg)
-        self._snap = {"p": p, "q": q, "qs": qs, "contact": contact > 0.5,
-                      "foot": s.foot_p.numpy()[0].astype(np.float64), "power": power, "fz_mg": fz_mg}
+        self._snap = {
+            "p": p,
+            "q": q,
+            "qs": qs,
+            "contact": contact > 0.5,
+            "foot": s.foot_p.numpy()[0].astype(np.float64),
+            "power": power,
+            "fz_mg": fz_mg,
+        }
 
     # -- reading ------------------------------------------------------------------------------
     def snapshot(self) -> dict:
         """Pose and signals of the latest sample (host numpy, safe to hand to another thread)."""
         snap = dict(self._snap or {})
-        snap.update(time=self.time, name=self.name, spec=self.spec, error=self.error, fell_at=self.fell_at,
-                    trail=self.trail_ring.view(), target=self.target.copy())
+        snap.update(
+            time=self.time,
+            name=self.name,
+            spec=self.spec,
+            error=self.error,
+            fell_at=self.fell_at,
+            trail=self.trail_ring.view(),
+            target=self.target.copy(),
+        )
         return snap
 
     def signals(self) -> np.ndarray:

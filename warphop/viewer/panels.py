@@ -37,6 +37,7 @@ def finite(x) -> float:
 def guard(report: Callable[[str], None], fn, revert=None):
     """Wrap a GUI callback: exceptions go to ``report`` (the error box) and ``revert()`` restores
     the widget."""
+
     def cb(event):
         if getattr(event, "client", None) is None:
             # an assignment from the server (e.g. a revert) re-enters here; it is not user input
@@ -50,6 +51,7 @@ def guard(report: Callable[[str], None], fn, revert=None):
                     revert()
                 except Exception:  # pragma: no cover - reverting is best effort
                     pass
+
     return cb
 
 
@@ -94,8 +96,14 @@ class LivePanel:
             self._pause_btn = gui.add_button("Resume" if v.paused else "Pause")
             step_btn = gui.add_button("Step", hint="advance 10 ms (while paused)")
             reset_btn = gui.add_button("Reset", hint="restart all hoppers; applies randomisation and spring")
-            speed = gui.add_slider("Speed", min=0.1, max=4.0, step=0.1, initial_value=min(max(v.config.speed, 0.1), 4.0),
-                                   hint="simulated time per wall-clock time")
+            speed = gui.add_slider(
+                "Speed",
+                min=0.1,
+                max=4.0,
+                step=0.1,
+                initial_value=min(max(v.config.speed, 0.1), 4.0),
+                hint="simulated time per wall-clock time",
+            )
         self._pause_btn.on_click(g(lambda e: v.pause(not v.paused)))
         step_btn.on_click(g(lambda e: v.step(1)))
         reset_btn.on_click(g(lambda e: v.reset()))
@@ -103,23 +111,39 @@ class LivePanel:
 
         with gui.add_folder("Target"):
             tx, ty, tz = v.settings.target
-            apex = gui.add_number("Apex height [m]", initial_value=float(tz), min=0.35, max=2.9, step=0.05,
-                                  hint="commanded apex z* (effective at once)")
-            xy = gui.add_vector2("Target x y [m]", initial_value=(float(tx), float(ty)), step=0.05,
-                                 hint="commanded landing point in each hopper's lane")
-        apex.on_update(g(lambda e: v.set_target(z=apex.value),
-                         revert=lambda: setattr(apex, "value", v.settings.target[2])))
-        xy.on_update(g(lambda e: v.set_target(x=xy.value[0], y=xy.value[1]),
-                       revert=lambda: setattr(xy, "value", tuple(v.settings.target[:2]))))
+            apex = gui.add_number(
+                "Apex height [m]",
+                initial_value=float(tz),
+                min=0.35,
+                max=2.9,
+                step=0.05,
+                hint="commanded apex z* (effective at once)",
+            )
+            xy = gui.add_vector2(
+                "Target x y [m]",
+                initial_value=(float(tx), float(ty)),
+                step=0.05,
+                hint="commanded landing point in each hopper's lane",
+            )
+        apex.on_update(g(lambda e: v.set_target(z=apex.value), revert=lambda: setattr(apex, "value", v.settings.target[2])))
+        xy.on_update(
+            g(
+                lambda e: v.set_target(x=xy.value[0], y=xy.value[1]),
+                revert=lambda: setattr(xy, "value", tuple(v.settings.target[:2])),
+            )
+        )
 
         with gui.add_folder("Hoppers"):
-            gui.add_markdown("One `--controller` spec per hopper: `ppo:FILE.pt`, `onnx:FILE.onnx`, `pid`, "
-                             "`pid:GAINS.json`, `scripted:APEX`, `constant:U`, `zero`, `off`. Apply restarts all.")
+            gui.add_markdown(
+                "One `--controller` spec per hopper: `ppo:FILE.pt`, `onnx:FILE.onnx`, `pid`, "
+                "`pid:GAINS.json`, `scripted:APEX`, `constant:U`, `zero`, `off`. Apply restarts all."
+            )
             self.spec_inputs = []
             for i, h in enumerate(v.hoppers):
                 color = hex_color(lane_color(i))
-                preset = gui.add_dropdown(f"Preset {i + 1}", options=v.presets,
-                                          initial_value=h.spec if h.spec in v.presets else v.presets[0])
+                preset = gui.add_dropdown(
+                    f"Preset {i + 1}", options=v.presets, initial_value=h.spec if h.spec in v.presets else v.presets[0]
+                )
                 text = gui.add_text(f"Hopper {i + 1}", initial_value=h.spec, hint=f"lane colour {color}")
                 apply = gui.add_button(f"Apply {i + 1}")
                 self.spec_inputs.append(text)
@@ -144,8 +168,7 @@ class LivePanel:
         rand_delay.on_update(g(lambda e: v.set_randomisation(delay=rand_delay.value)))
         rand_tau.on_update(g(lambda e: v.set_randomisation(tau=rand_tau.value)))
         rand_eff.on_update(g(lambda e: v.set_randomisation(effectiveness=rand_eff.value)))
-        seed.on_update(g(lambda e: v.set_randomisation(seed=seed.value),
-                         revert=lambda: setattr(seed, "value", v.settings.seed)))
+        seed.on_update(g(lambda e: v.set_randomisation(seed=seed.value), revert=lambda: setattr(seed, "value", v.settings.seed)))
 
         with gui.add_folder("Spring (on reset)"):
             a = v.asset
@@ -159,6 +182,7 @@ class LivePanel:
             v.use_asset_spring()
             ks.value = float(v.asset.spring_stiffness)
             kd.value = float(v.asset.spring_damping)
+
         spring_default.on_click(g(asset_spring))
 
     def sync_pause(self, paused: bool) -> None:
@@ -208,8 +232,7 @@ class PlaybackPanel:
         self._slider.value = float(t)
 
 
-PLOTS = (("z", "height z [m]"), ("power", "plant power [W]"), ("fz_mg", "F_z / (m g)"),
-         ("qs", "spring compression q_s [m]"))
+PLOTS = (("z", "height z [m]"), ("power", "plant power [W]"), ("fz_mg", "F_z / (m g)"), ("qs", "spring compression q_s [m]"))
 """The rolling plots, (signal key, title); the keys index ``LiveHopper.signals`` columns 1-4 and
 ``Playback.signals``."""
 
@@ -236,12 +259,16 @@ class PlotsPanel:
         with self._container:
             for key, title in PLOTS:
                 series = [up.Series(label="t [s]")] + [
-                    up.Series(label=lab[:24], stroke=hex_color(lane_color(i)), width=1.5)
-                    for i, lab in enumerate(labels)]
+                    up.Series(label=lab[:24], stroke=hex_color(lane_color(i)), width=1.5) for i, lab in enumerate(labels)
+                ]
                 self._plots[key] = self._gui.add_uplot(
-                    data=(x,) + tuple(np.zeros(2) for _ in labels), series=tuple(series), title=title,
+                    data=(x,) + tuple(np.zeros(2) for _ in labels),
+                    series=tuple(series),
+                    title=title,
                     scales={"x": up.Scale(time=False, auto=True), "y": up.Scale(auto=True)},
-                    legend=up.Legend(show=True), aspect=2.0)
+                    legend=up.Legend(show=True),
+                    aspect=2.0,
+                )
 
     def update_live(self, hoppers: list["LiveHopper"]) -> None:
         """The live hoppers' rolling windows and their cycle averages (paper §III-B)."""
@@ -261,16 +288,19 @@ class PlotsPanel:
                 else:
                     ys.append(np.zeros(n))
             handle.data = (t,) + tuple(ys)
-        rows = ["| hopper | P cycle [W] | P avg 3 [W] | F_z/mg avg | period [s] | apex [m] |",
-                "| --- | ---: | ---: | ---: | ---: | ---: |"]
+        rows = [
+            "| hopper | P cycle [W] | P avg 3 [W] | F_z/mg avg | period [s] | apex [m] |",
+            "| --- | ---: | ---: | ---: | ---: | ---: |",
+        ]
         for i, h in enumerate(hoppers):
             c = h.cycles.summary()
             f = lambda v, d=2: "–" if not np.isfinite(v) else f"{v:.{d}f}"  # noqa: E731
             mark = "" if h.fell_at is None else f" (fell {h.fell_at:.1f} s)"
-            rows.append(f"| {i + 1} {h.name[:18]}{mark} | {f(c['power_last'])} | {f(c['power_mean'])} | "
-                        f"{f(c['fz_mg_mean'])} | {f(c['period'])} | {f(c['apex_last'])} |")
-        self._cycle_md.content = ("**Cycle averages** (between successive lowest points, paper §III-B)\n\n"
-                                  + "\n".join(rows))
+            rows.append(
+                f"| {i + 1} {h.name[:18]}{mark} | {f(c['power_last'])} | {f(c['power_mean'])} | "
+                f"{f(c['fz_mg_mean'])} | {f(c['period'])} | {f(c['apex_last'])} |"
+            )
+        self._cycle_md.content = "**Cycle averages** (between successive lowest points, paper §III-B)\n\n" + "\n".join(rows)
 
     def update_playback(self, pb: "Playback", k: int, window_s: float) -> None:
         """The file's signals in the ``window_s`` [s] up to its frame ``k``."""
@@ -279,5 +309,4 @@ class PlotsPanel:
             return
         for key, handle in self._plots.items():
             handle.data = (s["t"],) + tuple(s[key][:, i] for i in range(pb.num_envs))
-        self._cycle_md.content = (f"**Playback** t = {pb.t[k]:.2f} s" +
-                                  ("" if pb.has_power else " (file has no power_plant)"))
+        self._cycle_md.content = f"**Playback** t = {pb.t[k]:.2f} s" + ("" if pb.has_power else " (file has no power_plant)")

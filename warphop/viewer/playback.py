@@ -58,12 +58,17 @@ class Playback:
         a = self.arrays
         out = []
         for i in range(self.num_envs):
-            out.append({
-                "p": a["p"][k, i].astype(np.float64), "q": a["q"][k, i].astype(np.float64),
-                "qs": float(a["qs"][k, i]), "contact": bool(a["contact"][k, i] > 0.5),
-                "foot": a["foot"][k, i].astype(np.float64), "target": a["target"][k, i].astype(np.float64),
-                "trail": a["p"][max(0, k - int(round(3.0 / self.dt))):k + 1, i].astype(np.float64),
-            })
+            out.append(
+                {
+                    "p": a["p"][k, i].astype(np.float64),
+                    "q": a["q"][k, i].astype(np.float64),
+                    "qs": float(a["qs"][k, i]),
+                    "contact": bool(a["contact"][k, i] > 0.5),
+                    "foot": a["foot"][k, i].astype(np.float64),
+                    "target": a["target"][k, i].astype(np.float64),
+                    "trail": a["p"][max(0, k - int(round(3.0 / self.dt))) : k + 1, i].astype(np.float64),
+                }
+            )
         return out
 
     def signals(self, k: int, window_s: float) -> dict[str, np.ndarray]:
@@ -88,5 +93,7 @@ class Playback:
     def describe(self) -> str:
         m = {k: self.meta[k] for k in ("controller", "backend", "dt", "seed") if k in self.meta}
         shown = f"{self.num_envs} of {self.num_envs_total}" if self.num_envs < self.num_envs_total else f"{self.num_envs}"
-        return (f"`{os.path.basename(self.path)}`: {self.num_samples} samples, {self.duration:.2f} s, "
-                f"{shown} env(s); {json.dumps(m)}")
+        return (
+            f"`{os.path.basename(self.path)}`: {self.num_samples} samples, {self.duration:.2f} s, "
+            f"{shown} env(s); {json.dumps(m)}"
+        )

@@ -13,8 +13,16 @@ from warphop.viewer.geometry import _cone_frustum, leg_pose
 
 __all__ = ["PALETTE", "lane_color", "hex_color", "lane_offset", "HopperNodes", "make_lane_nodes", "build_stage"]
 
-PALETTE = ((31, 119, 180), (255, 127, 14), (44, 160, 44), (214, 39, 40), (148, 103, 189), (140, 86, 75),
-           (227, 119, 194), (127, 127, 127))
+PALETTE = (
+    (31, 119, 180),
+    (255, 127, 14),
+    (44, 160, 44),
+    (214, 39, 40),
+    (148, 103, 189),
+    (140, 86, 75),
+    (227, 119, 194),
+    (127, 127, 127),
+)
 """Lane colours (trail, target, plot line), one per hopper in order."""
 
 
@@ -43,20 +51,31 @@ class HopperNodes:
         self.leg = scene.add_frame(f"{prefix}/leg", show_axes=False)
         for k, part in enumerate(visuals.parts):
             parent = self.body if part.body == "body" else self.leg
-            scene.add_mesh_simple(f"{parent.name}/part{k}", part.vertices, part.faces, color=part.color,
-                                  flat_shading=part.faces.shape[0] <= 12)
+            scene.add_mesh_simple(
+                f"{parent.name}/part{k}", part.vertices, part.faces, color=part.color, flat_shading=part.faces.shape[0] <= 12
+            )
         v, f = _cone_frustum(0.07, 0.07, 0.004)
-        self.contact = scene.add_mesh_simple(f"{prefix}/contact", v.astype(np.float32), f.astype(np.uint32),
-                                             color=(255, 80, 30), visible=False, cast_shadow=False)
+        self.contact = scene.add_mesh_simple(
+            f"{prefix}/contact", v.astype(np.float32), f.astype(np.uint32), color=(255, 80, 30), visible=False, cast_shadow=False
+        )
         v, f = _cone_frustum(0.12, 0.12, 0.003)
-        self.target = scene.add_mesh_simple(f"{prefix}/target", v.astype(np.float32), f.astype(np.uint32),
-                                            color=color, opacity=0.35, cast_shadow=False, receive_shadow=False)
+        self.target = scene.add_mesh_simple(
+            f"{prefix}/target",
+            v.astype(np.float32),
+            f.astype(np.uint32),
+            color=color,
+            opacity=0.35,
+            cast_shadow=False,
+            receive_shadow=False,
+        )
         # the pole is drawn pale so that it does not read as the trail
         pale = tuple(int(c + 0.6 * (255 - c)) for c in color)
-        self.pole = scene.add_line_segments(f"{prefix}/target_pole", np.zeros((1, 2, 3), np.float32), pale,
-                                            thickness=1.0, thickness_units="screen")
-        self.trail = scene.add_line_segments(f"{prefix}/trail", np.zeros((1, 2, 3), np.float32), color,
-                                             thickness=2.5, thickness_units="screen", visible=False)
+        self.pole = scene.add_line_segments(
+            f"{prefix}/target_pole", np.zeros((1, 2, 3), np.float32), pale, thickness=1.0, thickness_units="screen"
+        )
+        self.trail = scene.add_line_segments(
+            f"{prefix}/trail", np.zeros((1, 2, 3), np.float32), color, thickness=2.5, thickness_units="screen", visible=False
+        )
         self.label = scene.add_label(f"{prefix}/label", label, position=(0.0, -0.35, 0.02), anchor="top-center")
         self._label_text = label
         self._target = None
@@ -83,7 +102,7 @@ class HopperNodes:
         if len(tr) >= 2:
             # every third 10 ms sample: smooth enough at hopping speeds, and a third of the bytes and
             # of the browser's geometry rebuild (the trail is the costliest node to update)
-            tr = tr[(len(tr) - 1) % 3::3] if len(tr) > 60 else tr  # keeps the newest sample
+            tr = tr[(len(tr) - 1) % 3 :: 3] if len(tr) > 60 else tr  # keeps the newest sample
             self.trail.points = np.stack([tr[:-1], tr[1:]], axis=1).astype(np.float32)
             self.trail.visible = True
         else:
@@ -104,8 +123,10 @@ class HopperNodes:
 def make_lane_nodes(scene, prefix: str, visuals, labels: list[str], spacing: float) -> list[HopperNodes]:
     """One :class:`HopperNodes` per label, under ``{prefix}{i}``, lane ``i`` of ``len(labels)``."""
     n = len(labels)
-    return [HopperNodes(scene, f"{prefix}{i}", visuals, lane_offset(i, n, spacing), lane_color(i), label)
-            for i, label in enumerate(labels)]
+    return [
+        HopperNodes(scene, f"{prefix}{i}", visuals, lane_offset(i, n, spacing), lane_color(i), label)
+        for i, label in enumerate(labels)
+    ]
 
 
 def build_stage(server, visuals, lanes: int, spacing: float, shadows: bool = True) -> None:
@@ -115,12 +136,16 @@ def build_stage(server, visuals, lanes: int, spacing: float, shadows: bool = Tru
     sc.configure_default_lights(True, cast_shadow=shadows)
     lx, ly = visuals.ground_size
     lx, ly = min(lx, 40.0), min(ly, 40.0)  # the plane is a collision proxy; keep the drawn one finite
-    v = np.array([[-lx / 2, -ly / 2, 0], [lx / 2, -ly / 2, 0], [lx / 2, ly / 2, 0], [-lx / 2, ly / 2, 0]],
-                 np.float32)
-    sc.add_mesh_simple("/ground", v, np.array([[0, 1, 2], [0, 2, 3]], np.uint32), color=visuals.ground_color,
-                       cast_shadow=False, receive_shadow=0.3)
-    sc.add_grid("/ground_grid", width=lx, height=ly, cell_size=0.25, section_size=1.0, position=(0, 0, 0.001),
-                plane="xy")
+    v = np.array([[-lx / 2, -ly / 2, 0], [lx / 2, -ly / 2, 0], [lx / 2, ly / 2, 0], [-lx / 2, ly / 2, 0]], np.float32)
+    sc.add_mesh_simple(
+        "/ground",
+        v,
+        np.array([[0, 1, 2], [0, 2, 3]], np.uint32),
+        color=visuals.ground_color,
+        cast_shadow=False,
+        receive_shadow=0.3,
+    )
+    sc.add_grid("/ground_grid", width=lx, height=ly, cell_size=0.25, section_size=1.0, position=(0, 0, 0.001), plane="xy")
     span = max(1.0, (lanes - 1) * spacing)
     # a three-quarter view from the front, close enough that a 0.3 m robot fills its lane
     server.initial_camera.position = (0.0, -1.1 - 0.8 * span, 1.35)
