@@ -25,35 +25,52 @@ from __future__ import annotations
 import argparse
 import csv
 import json
+import logging
 import math
 import os
 import pathlib
 import sys
-import time
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 """The checkout (experiments/ lives at its top)."""
+
+logger = logging.getLogger("warphop.experiments")  # under warphop: the CLI's log handler applies
 
 SHIPPED_POLICY = pathlib.Path("assets/policy/ppo_hopper.pt")
 SHIPPED_PID_TUNED = pathlib.Path("assets/pid_tuned.json")
 
 
 def parser(name: str, doc: str) -> argparse.ArgumentParser:
-    """The options every experiment has; scripts add their own."""
-    ap = argparse.ArgumentParser(prog=f"experiments/{name}.py", description=doc.strip().splitlines()[0],
-                                 formatter_class=argparse.RawDescriptionHelpFormatter,
-                                 epilog="\n".join(doc.strip().splitlines()[1:]))
+    """The options every experiment has; scripts add their own. Sets up logging to stderr."""
+    from warphop.progress import configure_logging
+
+    configure_logging()
+    ap = argparse.ArgumentParser(
+        prog=f"experiments/{name}.py",
+        description=doc.strip().splitlines()[0],
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog="\n".join(doc.strip().splitlines()[1:]),
+    )
     ap.add_argument("--test", action="store_true", help="tiny mode (seconds): structure and sanity, not the paper's scale")
-    ap.add_argument("--out-dir", default=f"out/experiments/{name}", help="where the figure and tables go "
-                                                                           "(default %(default)s)")
-    ap.add_argument("--policy", default=str(SHIPPED_POLICY),
-                    help="PPO checkpoint for the PPO stack (default %(default)s, the shipped policy)")
-    ap.add_argument("--pid-tuned", default=str(SHIPPED_PID_TUNED),
-                    help="gradient-tuned PID gains, used where the file exists (default %(default)s)")
+    ap.add_argument(
+        "--out-dir", default=f"out/experiments/{name}", help="where the figure and tables go " "(default %(default)s)"
+    )
+    ap.add_argument(
+        "--policy", default=str(SHIPPED_POLICY), help="PPO checkpoint for the PPO stack (default %(default)s, the shipped policy)"
+    )
+    ap.add_argument(
+        "--pid-tuned",
+        default=str(SHIPPED_PID_TUNED),
+        help="gradient-tuned PID gains, used where the file exists (default %(default)s)",
+    )
     ap.add_argument("--seed", type=int, default=0, help="seed of noise, starts and randomisation (default 0)")
-    ap.add_argument("--threads", type=int, default=1,
-                    help="torch threads for policy inference (default 1: faster than 2 for one small MLP "
-                         "per 10 ms step, and it leaves the other core to a concurrent job)")
+    ap.add_argument(
+        "--threads",
+        type=int,
+        default=1,
+        help="torch threads for policy inference (default 1: faster than 2 for one small MLP "
+        "per 10 ms step, and it leaves the other core to a concurrent job)",
+    )
     ap.add_argument("--json", action="store_true", help="print the result JSON on stdout")
     ap.add_argument("--no-progress", dest="progress", action="store_false", help="no progress display on stderr")
     return ap
@@ -105,8 +122,11 @@ def resolve_ppo(args) -> tuple[str | None, str, str | None]:
     if p.is_file():
         return f"ppo:{p}", "PPO", None
     if args.test:
-        return ("scripted", "PPO slot: scripted stand-in",
-                f"no policy at {rel(args.policy)}: the scripted hopper stands in (--test)")
+        return (
+            "scripted",
+            "PPO slot: scripted stand-in",
+            f"no policy at {rel(args.policy)}: the scripted hopper stands in (--test)",
+        )
     return None, "PPO", f"no policy at {rel(args.policy)}: PPO skipped (train one or pass --policy)"
 
 
@@ -141,25 +161,16 @@ def command_line(script: str, argv) -> str:
     return " ".join(parts)
 
 
-def progress(enabled: bool, label: str):
-    """A ``progress(k, n)`` callback that redraws one stderr line every 5%, or None."""
-    if not enabled:
-        return None
-    state = {"last": -1, "t0": time.perf_counter()}
+def progress(enabled: bool, label: str, unit: str = "steps"):
+    """A ``progress(k, n)`` callback drawing one stderr line (:func:`warphop.progress.progress_line`), or None."""
+    from warphop.progress import progress_line
 
-    def cb(k, n):
-        pct = int(100 * k / max(n, 1))
-        if pct // 5 != state["last"] // 5 or k == n:
-            state["last"] = pct
-            el = time.perf_counter() - state["t0"]
-            eta = el / max(k, 1) * (n - k)
-            print(f"\r{label}: {pct:3d}% ({k}/{n}, {el:.0f} s, eta {eta:.0f} s)", end="" if k < n else "\n",
-                  file=sys.stderr, flush=True)
-    return cb
+    return progress_line(enabled, label, unit)
 
 
 def log(msg: str) -> None:
-    print(msg, file=sys.stderr, flush=True)
+    """A line on stderr, through the ``warphop.experiments`` logger (:func:`parser` configures it)."""
+    logger.info(msg)
 
 
 def _clean(x):
@@ -182,8 +193,9 @@ def _clean(x):
     return x
 
 
-def comparison(quantity: str, paper, ours, unit: str = "", note: str = "", tol: float | None = None,
-               bound: str | None = None) -> dict:
+def comparison(
+    quantity: str, paper, ours, unit: str = "", note: str = "", tol: float | None = None, bound: str | None = None
+) -> dict:
     """One row of a result's ``comparisons``: a paper number beside ours.
 
     How ``warphop report`` judges it: by default the relative difference of the (first) values;
@@ -199,9 +211,19 @@ def comparison(quantity: str, paper, ours, unit: str = "", note: str = "", tol: 
     return row
 
 
-def write_result(out: pathlib.Path, name: str, script: str, argv, args, comparisons: list[dict], data: dict,
-                 config: dict, notes: list[str] | None = None, figures: list[str] | None = None,
-                 tables: list[str] | None = None) -> dict:
+def write_result(
+    out: pathlib.Path,
+    name: str,
+    script: str,
+    argv,
+    args,
+    comparisons: list[dict],
+    data: dict,
+    config: dict,
+    notes: list[str] | None = None,
+    figures: list[str] | None = None,
+    tables: list[str] | None = None,
+) -> dict:
     """Write ``<out>/<name>.json``: the comparisons with the paper, the data behind the figure, the
     configuration, the command and mode; returns the dict."""
     res = {
@@ -225,8 +247,12 @@ def write_result(out: pathlib.Path, name: str, script: str, argv, args, comparis
 def write_study(out: pathlib.Path, name: str, argv, args, payload: dict) -> dict:
     """Write ``<out>/<name>.json`` for a study that is not a result of the paper (no comparisons):
     the payload plus the name, the mode and the command; print it with ``--json``; return it."""
-    res = {"name": name, "mode": "test" if args.test else "full",
-           "command": command_line(name, sys.argv[1:] if argv is None else argv), **payload}
+    res = {
+        "name": name,
+        "mode": "test" if args.test else "full",
+        "command": command_line(name, sys.argv[1:] if argv is None else argv),
+        **payload,
+    }
     (out / f"{name}.json").write_text(json.dumps(res, indent=2))
     if getattr(args, "json", False):
         print(json.dumps(res, indent=2))
@@ -265,8 +291,15 @@ def mass_g():
     return a.body_mass + a.leg_mass, a.g
 
 
-def play_record(spec: str, target, init_pos=(0.0, 0.0, 1.0), duration: float = 15.0, seed: int = 0,
-                show_progress: bool = False, label: str = "") -> dict:
+def play_record(
+    spec: str,
+    target,
+    init_pos=(0.0, 0.0, 1.0),
+    duration: float = 15.0,
+    seed: int = 0,
+    show_progress: bool = False,
+    label: str = "",
+) -> dict:
     """Trajectory arrays (warphop.trajectory keys, plant power included) of one or more hoppers
     under the paper's play actuation. ``target``/``init_pos``: (3,) or (N, 3) [m]."""
     import numpy as np
@@ -278,8 +311,15 @@ def play_record(spec: str, target, init_pos=(0.0, 0.0, 1.0), duration: float = 1
     n = max(target.reshape(-1, 3).shape[0], init.reshape(-1, 3).shape[0])
     target = np.broadcast_to(target.reshape(-1, 3), (n, 3)).copy()
     init = np.broadcast_to(init.reshape(-1, 3), (n, 3)).copy()
-    arrays, _ = play(spec, seed=seed, duration=duration, num_envs=n, target=target, init_pos=init,
-                     progress=progress(show_progress, label or spec_label(spec)))
+    arrays, _ = play(
+        spec,
+        seed=seed,
+        duration=duration,
+        num_envs=n,
+        target=target,
+        init_pos=init,
+        progress=progress(show_progress, label or spec_label(spec)),
+    )
     return arrays
 
 
