@@ -20,9 +20,9 @@ def test_controllers_see_identical_starts_and_the_outputs_are_written(tmp_path):
     assert not np.array_equal(a["p"][0], c["p"][0])
 
     # against the shipped results: the headline comparison (docs/figures/experiments/headline_compare,
-    # 1.0-1.5 m, 20 starts each) has both controllers sustain every start at 1.3 m; Fig. 3's shipped
-    # ten-cycle record at 1.2 m (PPO 13.2 W, F_z/(m g) 0.431; PID 14.0 W, 0.442) sets cycle power and
-    # thrust ratio within 5 % (they vary by about 2 % between 1.2 m and the 1.0-1.5 m mean)
+    # 1.0-1.5 m, 4 starts each) has both controllers sustain every start at 1.2 m; Fig. 3's shipped
+    # record at the same height (PPO 10.3 W, F_z/(m g) 0.378; PID 14.0 W, 0.442) sets cycle power and
+    # thrust ratio within 5 % (other starts: the drops differ, the commanded apex is the same)
     root = "docs/figures/experiments/"
     head = json.loads(open(root + "headline_compare/compare.json").read())["controllers"]
     fig2 = json.loads(open(root + "fig2_power_cycles/fig2_power_cycles.json").read())["data"]["stacks"]
@@ -30,18 +30,18 @@ def test_controllers_see_identical_starts_and_the_outputs_are_written(tmp_path):
         "ppo": (next(r for k, r in head.items() if k.startswith("ppo") and "apg" not in k), fig2["PPO"]),
         "pid": (head["pid"], fig2["PID"]),
     }
-    table = compare(["ppo", "pid"], heights=(1.3,), per_height=2, seed=0, duration=6.0, out_dir=tmp_path)
+    table = compare(["ppo", "pid"], heights=(1.2,), per_height=2, seed=0, duration=6.0, out_dir=tmp_path)
     rows = table["controllers"]
     assert set(rows) == {"ppo", "pid"} and rows["ppo"]["label"] == "PPO"
     for spec, r in rows.items():
         h, f2 = ref[spec]
-        assert h["per_target"]["1.30"]["sustained_fraction"] == 1.0
-        assert r["sustained_fraction"] == 1.0 and r["per_target"]["1.30"]["n"] == 2
+        assert h["per_target"]["1.20"]["sustained_fraction"] == 1.0
+        assert r["sustained_fraction"] == 1.0 and r["per_target"]["1.20"]["n"] == 2
         p_ref = float(np.mean(f2["cycle_power_w"]))
         f_ref = float(np.mean(f2["cycle_thrust_ratio"]))
         assert abs(r["cycle_power_mean"] / p_ref - 1) < 0.05, (spec, r["cycle_power_mean"], p_ref)
         assert abs(r["cycle_thrust_ratio_mean"] / f_ref - 1) < 0.05, (spec, r["cycle_thrust_ratio_mean"], f_ref)
-        assert abs(r["apex_mean"] - 1.3) < 0.1, (spec, r["apex_mean"])
+        assert abs(r["apex_mean"] - 1.2) < 0.1, (spec, r["apex_mean"])
     saved = json.loads((tmp_path / "compare.json").read_text())
     assert saved["controllers"]["pid"]["cycle_power_mean"] == rows["pid"]["cycle_power_mean"]
     assert (tmp_path / "compare.png").stat().st_size > 10_000
