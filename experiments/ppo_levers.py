@@ -142,6 +142,14 @@ ARMS: dict[str, dict] = {
         "num_steps_per_env": 192,
         "max_iterations": 40,
     },
+    "priv_kl0.003_anchor_lam1_batch4x": {
+        "privileged_critic": True,
+        "desired_kl": 0.003,
+        "anchor_epochs": 1,
+        "lam": 1.0,
+        "num_steps_per_env": 192,
+        "max_iterations": 40,
+    },
     "apg_coll0.2_priv_kl0.003_anchor_lam1": {
         "init_actor": "assets/policy/apg_hopper.pt",
         "action_noise": "collective",
