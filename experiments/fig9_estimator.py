@@ -55,12 +55,13 @@ def explain(r: dict, verdicts) -> list[str]:
             f"the ordering {'agrees' if (ha < d4) == (pha < pd4) else 'disagrees'}."
         )
     sa, ha_a = E.ours(r, "(A) hopping MAE, static"), E.ours(r, "(A) hopping MAE, history-aware")
+    u_max = ((r.get("data") or {}).get("hopping_1p3m") or {}).get("record", {}).get("u_max", 0.9)
     if E.ok(sa, ha_a):
         psa, pha_a = E.paper(r, "(A) hopping MAE, static"), E.paper(r, "(A) hopping MAE, history-aware")
         out.append(
             f"On the hopping record the history-aware estimator's MAE is {abs(sa - ha_a):.2f} W "
             f"{'below' if sa >= ha_a else 'above'} the scaled static quartic's (paper {psa - pha_a:.2f} W "
-            "below). That record's scripted pulses (u = 0.9) lie above "
+            f"below). That record's commands reach u = {u_max:.2f}, above "
             "the bench's 0-0.85 range, so both estimators extrapolate there."
         )
     b = E.ours(r, "(A) beta_oracle")
@@ -80,11 +81,16 @@ def main(argv=None) -> int:
     out = C.setup(args)
     from warphop.power.validate import run_validation
 
+    # the 1.3 m record is hopped by the shipped PPO policy (the paper's record is its policy's
+    # hopping); without a policy file the scripted pulse controller hops it
+    spec, _, _ = C.resolve_ppo(args)
+    hop_controller = spec if spec is not None and spec.startswith("ppo:") else "scripted"
     res = run_validation(
         str(out),
         estimator=args.estimator,
         hop_seconds=6.0 if args.test else 35.1,
         heldout_samples=200 if args.test else PAPER["heldout_n"],
+        hop_controller=hop_controller,
     )
     h, hop = res["heldout"], res["hopping_1p3m"]
     comps = [
@@ -134,11 +140,13 @@ def main(argv=None) -> int:
         {
             "estimator": args.estimator or "assets/power_estimator.pt",
             "hopping_record": hop["record"],
+            "hopping_controller": C.spec_label(hop_controller),
             "heldout_samples": h["history_aware"]["n"],
         },
         notes=[
-            "records come from the electrical plant (docs/power.md); the 1.3 m record is hopped by the "
-            "scripted controller (warphop.power.records)"
+            "records come from the electrical plant (docs/power.md); the 1.3 m record is hopped by "
+            + ("the shipped PPO policy" if hop_controller != "scripted" else "the scripted controller")
+            + " (warphop.power.records)"
         ],
         figures=["fig9a_hopping.png", "fig9b_threshold.png", "fig9c_heldout.png"],
         tables=[f"{NAME}.json", "fig9.json"],

@@ -133,3 +133,16 @@ def test_malformed_logs_fail_clearly(tmp_path, case, match):
         load_log(p)
     with pytest.raises(BenchLogError, match="file not found"):
         load_log(str(tmp_path / "absent.csv"))
+
+
+def test_a_hopping_record_from_any_controller_keeps_each_motor_command_delayed_by_the_motor_delay():
+    import numpy as np
+
+    import warphop
+    from warphop.power.records import hopping_pwm
+
+    pwm, sim = hopping_pwm(duration=0.3, controller="constant:0.5,0.6,0.7,0.8")
+    d = int(warphop.Simulator(num_envs=1).asset.motor_delay_steps)
+    assert pwm.shape[1] == 4 and np.all(pwm[:d] == 0)  # nothing reaches the drivers before the delay
+    np.testing.assert_array_equal(pwm[d + 1 :], np.tile([500.0, 600.0, 700.0, 800.0], (len(pwm) - d - 1, 1)))
+    assert len(sim["t"]) == len(pwm) and sim["apexes"] == []  # no flight phase between two contacts

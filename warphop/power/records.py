@@ -1,7 +1,9 @@
 """Plant records the estimator never saw (Fig. 10 validation) and a scripted hopping controller.
 
-* :func:`hopping_record` -- the "independent 1.3 m hopping record" of Fig. 10(A). A scripted,
-  height-regulated pulse controller makes the hops, so the record depends on no trained policy:
+* :func:`hopping_record` -- the "independent 1.3 m hopping record" of Fig. 10(A), hopped by any
+  controller (``experiments/fig9_estimator.py`` uses the shipped PPO policy, as the paper's record
+  is a policy's hopping). Its default, the scripted height-regulated pulse controller, depends on
+  no trained policy:
   u = 0 in stance until the body moves up (positive rebound velocity, as the paper's PID), then a
   pulse at u = 0.9 whose length adapts once per cycle to the last apex error, then u = 0.15 in
   flight until touchdown. It runs in :class:`warphop.Simulator`; the PWM at the motors (the target command
@@ -16,6 +18,8 @@ Every record starts from a fully charged battery (soc = 1, consistent with s_0 =
 
 from __future__ import annotations
 
+import os
+
 import numpy as np
 
 from warphop.power.bench import PLANT_DT, RESAMPLE_DT, Record, load_record, simulate_log, write_log
@@ -23,26 +27,51 @@ from warphop.power.bench import PLANT_DT, RESAMPLE_DT, Record, load_record, simu
 __all__ = ["hopping_pwm", "hopping_record", "heldout_pwm", "heldout_record"]
 
 
-def hopping_pwm(duration: float = 35.1, target_apex: float = 1.3, init_z: float = 1.0, asset=None):
-    """Simulate scripted hopping; returns (PWM counts at the motors (T, 4) at 100 Hz, sim arrays)."""
+def _apexes(t: np.ndarray, z: np.ndarray, contact: np.ndarray) -> list[tuple[float, float]]:
+    """(time, height) of the highest point of every flight phase (contact 0 between two contacts)."""
+    out, start = [], None
+    for k in range(1, len(z)):
+        if contact[k - 1] > 0.5 and contact[k] < 0.5:
+            start = k
+        elif contact[k - 1] < 0.5 and contact[k] > 0.5 and start is not None:
+            j = start + int(np.argmax(z[start:k]))
+            out.append((float(t[j]), float(z[j])))
+            start = None
+    return out
+
+
+def _label(controller: str) -> str:
+    """A controller spec without directories (records are committed: no machine paths in them)."""
+    prefix, sep, rest = controller.partition(":")
+    return f"{prefix}{sep}{os.path.basename(rest)}" if sep else controller
+
+
+def hopping_pwm(duration: float = 35.1, target_apex: float = 1.3, init_z: float = 1.0, asset=None, controller: str = "scripted"):
+    """Simulate hopping; returns (PWM counts at the motors (T, 4) at 100 Hz, sim arrays).
+
+    ``controller``: ``"scripted"`` (the height-regulated pulse controller, the same command on every
+    motor) or a ``--controller`` spec (e.g. ``"ppo"``, the shipped policy: four commands)."""
     import warphop
-    from warphop.controllers import ScriptedHopController
+    from warphop.controllers import ScriptedHopController, parse_controller
     from warphop.rollout import run_rollout
 
     sim = warphop.Simulator(num_envs=1, asset=asset)
-    ctrl = ScriptedHopController(target_apex)
-    a = run_rollout(sim, ctrl, duration, init_pos=(0.0, 0.0, init_z), plant=False)
+    ctrl = ScriptedHopController(target_apex) if controller == "scripted" else parse_controller(controller)
+    a = run_rollout(sim, ctrl, duration, init_pos=(0.0, 0.0, init_z), target=(0.0, 0.0, target_apex), plant=False)
     steps = len(a["t"]) - 1
-    ut = a["u_target"][1:, 0, 0].astype(np.float64)  # sample k + 1 holds the command of step k
+    ut = a["u_target"][1:, 0, :].astype(np.float64)  # sample k + 1 holds the command of step k, (T, 4)
     d = int(sim.asset.motor_delay_steps)
-    pwm_motor = np.concatenate([np.zeros(d), ut[: len(ut) - d]])  # u_target[t - d] reaches the driver
-    pwm = np.repeat(np.round(1000 * pwm_motor)[:, None], 4, axis=1)
+    pwm_motor = np.concatenate([np.zeros((d, ut.shape[1])), ut[: len(ut) - d]])  # u_target[t - d] reaches the driver
+    pwm = np.round(1000 * pwm_motor)
+    t = np.arange(steps) * sim.dt
+    z = a["p"][:-1, 0, 2].astype(np.float64)
+    contact = a["contact"][:-1, 0].astype(np.float64)
     return pwm, {
-        "t": np.arange(steps) * sim.dt,
-        "z": a["p"][:-1, 0, 2].astype(np.float64),
-        "contact": a["contact"][:-1, 0].astype(np.float64),
-        "apexes": ctrl.apexes[0],
-        "u_target": ut,
+        "t": t,
+        "z": z,
+        "contact": contact,
+        "apexes": ctrl.apexes[0] if controller == "scripted" else _apexes(t, z, contact),
+        "u_target": ut[:, 0] if controller == "scripted" else ut.mean(axis=1),
     }
 
 
@@ -54,10 +83,14 @@ def _log_and_load(pwm_100hz, seed, path, comment, asset=None, plant_dt=PLANT_DT,
     return load_record(path)
 
 
-def hopping_record(path: str, seed: int = 1, duration: float = 35.1, target_apex: float = 1.3, asset=None):
-    """Write the hopping record's bench-schema CSV to ``path``; returns (Record, info)."""
-    pwm, sim = hopping_pwm(duration, target_apex, asset=asset)
-    rec = _log_and_load(pwm, seed, path, f"warphop scripted hopping record, target apex {target_apex} m, seed {seed}", asset)
+def hopping_record(
+    path: str, seed: int = 1, duration: float = 35.1, target_apex: float = 1.3, asset=None, controller: str = "scripted"
+):
+    """Write the hopping record's bench-schema CSV to ``path``; returns (Record, info, sim arrays).
+    ``controller`` as :func:`hopping_pwm`."""
+    pwm, sim = hopping_pwm(duration, target_apex, asset=asset, controller=controller)
+    comment = f"warphop {_label(controller)} hopping record, target apex {target_apex} m, seed {seed}"
+    rec = _log_and_load(pwm, seed, path, comment, asset)
     ap = np.array([h for t, h in sim["apexes"] if t > 3.0])
     info = {
         "samples": len(rec),
@@ -65,6 +98,8 @@ def hopping_record(path: str, seed: int = 1, duration: float = 35.1, target_apex
         "apex_mean_m": float(ap.mean()) if len(ap) else None,
         "apex_std_m": float(ap.std()) if len(ap) else None,
         "hops": int(len(sim["apexes"])),
+        "controller": _label(controller),
+        "u_max": float(rec.u.max()),
     }
     return rec, info, sim
 

@@ -37,6 +37,7 @@ def run_validation(
     heldout_samples: int = 1082,
     plots: bool = True,
     model=None,
+    hop_controller: str = "scripted",
 ) -> dict:
     os.makedirs(out_dir, exist_ok=True)
     model = model if model is not None else load_estimator(estimator)
@@ -46,7 +47,9 @@ def run_validation(
         fit = fit_record(fit_csv, int(info.get("seed", 0)), float(info.get("hold_s", 1.5)))
     else:
         fit = load_record(fit_csv)
-    hop, hop_info, sim = hopping_record(os.path.join(out_dir, "hop_1p3m.csv"), seed=1001, duration=hop_seconds)
+    hop, hop_info, sim = hopping_record(
+        os.path.join(out_dir, "hop_1p3m.csv"), seed=1001, duration=hop_seconds, controller=hop_controller
+    )
     hop = hop.slice(0, min(len(hop), 1754))
     held = heldout_record(os.path.join(out_dir, "heldout.csv"), seed=1002, n_samples=heldout_samples)
 
