@@ -27,6 +27,8 @@ import sys
 
 import _common as C
 
+from warphop.rl.evaluate import FIXED_SET
+
 NAME = "ppo_levers"
 
 BASE = {
@@ -130,9 +132,9 @@ def run_arm(arm: str, seed: int, runs_dir, test: bool, threads: int = 0) -> dict
     return train(cfg, run_dir, quiet=True)
 
 
-EVAL = {"env_seed": 1234, "num_envs": 256, "seconds": 8.0}
-"""The fixed evaluation set of every checkpoint: the same resets and observation noise for every
-arm and checkpoint, the deterministic actor (its mean), curriculum difficulty 0."""
+EVAL = FIXED_SET
+"""The fixed evaluation set of every checkpoint (``warphop.rl.evaluate.FIXED_SET``): the same resets
+and observation noise for every arm and checkpoint, the deterministic actor (its mean)."""
 
 
 def fixed_eval(run_dir, test: bool = False) -> list[dict]:
@@ -143,8 +145,7 @@ def fixed_eval(run_dir, test: bool = False) -> list[dict]:
     frozen actor. Cached in ``fixed_eval.json`` of the run folder."""
     import pathlib as _p
 
-    from ppo_update_check import score
-
+    from warphop.rl.evaluate import fixed_set_reward
     from warphop.rl.policy import load_actor_model
 
     run_dir = _p.Path(run_dir)
@@ -158,7 +159,7 @@ def fixed_eval(run_dir, test: bool = False) -> list[dict]:
     rows = []
     for ck in cks:
         actor, _ = load_actor_model(ck)
-        sc = score(actor, 0.0, EVAL["env_seed"], n, int(round(secs / 0.01)), 0)
+        sc = fixed_set_reward(actor, EVAL["env_seed"], n, secs)
         rows.append({"checkpoint": ck.name, "iteration": int(ck.stem.split("_")[1]), **sc})
     cache.write_text(json.dumps(rows, indent=1))
     return rows

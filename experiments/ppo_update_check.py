@@ -29,28 +29,11 @@ NAME = "ppo_update_check"
 
 
 def score(actor, std: float, env_seed: int, num_envs: int, steps: int, noise_seed: int) -> dict:
-    """Reward per second alive (total and by term) of ``actor`` + N(0, std^2) action noise."""
-    import torch
+    """Reward per second alive (total and by term) of ``actor`` + N(0, std^2) action noise over
+    ``steps`` control steps (``warphop.rl.evaluate.fixed_set_reward``)."""
+    from warphop.rl.evaluate import fixed_set_reward
 
-    from warphop.env import TERM_NAMES, EnvConfig, HopperEnv
-
-    env = HopperEnv(EnvConfig(num_envs=num_envs, seed=env_seed))
-    env.difficulty_override, env.auto_reset = 0.0, False
-    env.reset()
-    g = torch.Generator().manual_seed(noise_seed)
-    alive = torch.ones(num_envs, dtype=torch.bool)
-    total = torch.zeros(len(TERM_NAMES), dtype=torch.float64)
-    life = 0.0
-    for _ in range(steps):
-        with torch.inference_mode():
-            a = actor(env.get_observations())
-        eps = torch.randn(a.shape, generator=g)
-        _, _, done, _ = env.step(a + std * eps)
-        total += (env.terms * alive[:, None]).sum(0).double()
-        life += float(alive.sum())
-        alive &= ~done.bool()
-    rate = (total / (life * env.dt)).tolist()
-    return {"reward_per_s": float(sum(rate)), "alive_fraction": float(alive.float().mean()), "terms": dict(zip(TERM_NAMES, rate))}
+    return fixed_set_reward(actor, env_seed, num_envs, std=std, noise_seed=noise_seed, steps=steps)
 
 
 def main(argv=None) -> int:

@@ -77,6 +77,7 @@ SLOW_TESTS = (
     "tests/test_exploration.py::test_noise_state_advances_in_rollouts_only_not_in_ppo_updates",
     "tests/test_exploration.py::test_privileged_critic_sees_the_group_and_the_actor_and_onnx_do_not",
     "tests/test_exploration.py::test_a_mode_noise_run_resumes_and_its_checkpoint_loads_as_a_plain_deterministic_actor",
+    "tests/test_exploration.py::test_the_collective_preset_learns_to_spend_less_thrust_and_the_fixed_set_reward_rises",
     # analytic-policy-gradient training runs
     "tests/test_apg.py::test_apg_steps_lower_the_loss_on_a_fixed_batch",
     "tests/test_apg.py::test_apg_same_seed_gives_identical_parameters",

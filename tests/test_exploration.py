@@ -383,3 +383,40 @@ def test_the_collective_preset_is_the_lever_arm_it_was_measured_as():
     # bc_* fields do nothing with init_actor (no cloning)
     assert differ <= {"preset", "max_iterations", "select_by", "bc_dagger_rounds", "bc_episodes", "bc_epochs"}, differ
     assert rec["init_actor"] == arm["init_actor"] != "" and rec["bc_teacher"] == arm["bc_teacher"] == ""
+
+
+def test_the_collective_preset_learns_to_spend_less_thrust_and_the_fixed_set_reward_rises(tmp_path):
+    """The ``collective`` recipe learns in the direction of the paper's reward: started from the
+    shipped PID clone whose four motor outputs are all biased up by 0.3 (a hopper that wastes thrust
+    in flight, fixed-set reward about 9/s against the clone's 18/s), twelve seeded iterations on
+    128 envs (two of them critic-only) raise the deterministic actor's reward per second on the
+    fixed evaluation set, through the power terms: the estimated power it pays in flight falls.
+    The preset's other settings (collective noise 0.2, anchor, lambda 1, KL 0.003, privileged
+    critic) are the ones the shipped policy was trained with."""
+    from conftest import ROOT
+
+    from warphop.rl.evaluate import fixed_set_reward
+    from warphop.rl.policy import load_actor_model
+    from warphop.rl.runner import train
+
+    d = torch.load(f"{ROOT}/assets/policy/pid_clone.pt", weights_only=True)
+    d["actor_state_dict"]["mlp.4.bias"] = d["actor_state_dict"]["mlp.4.bias"] + 0.3
+    start = tmp_path / "overthrust.pt"
+    torch.save(d, start)
+    cfg = preset(
+        "collective",
+        init_actor=str(start),
+        num_envs=128,
+        num_steps_per_env=96,
+        max_iterations=12,
+        critic_warmup_iterations=2,
+        save_interval=12,
+        select_best=False,
+        seed=0,
+    )
+    train(cfg, tmp_path / "run", quiet=True)
+    before = fixed_set_reward(load_actor_model(tmp_path / "run" / "model_0.pt")[0], num_envs=64, seconds=3.0)
+    after = fixed_set_reward(load_actor_model(tmp_path / "run" / "model_11.pt")[0], num_envs=64, seconds=3.0)
+    assert after["alive_fraction"] == before["alive_fraction"] == 1.0
+    assert after["reward_per_s"] > before["reward_per_s"] + 0.5, (before["reward_per_s"], after["reward_per_s"])
+    assert after["terms"]["air_power"] > before["terms"]["air_power"] + 0.2, (before["terms"], after["terms"])

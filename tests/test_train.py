@@ -181,6 +181,28 @@ def test_train_rejects_an_out_of_range_curriculum_cap_naming_the_flag(tmp_path, 
         preset("cpu", curriculum_max=-0.1)
 
 
+def test_a_wider_effectiveness_range_reaches_the_env_draws_and_bad_ranges_are_refused(tmp_path, capsys):
+    """``--eff-force-range`` / ``--eff-torque-range`` (training for the battery's sag) replace the
+    asset's U[0.95, 1.05] / U[0.9, 1.1] in the env the run trains on: every episode's draw lies in
+    the new range and some lie beyond the paper's. An empty or non-positive range is refused."""
+    from warphop.cli import main
+    from warphop.env import HopperEnv
+    from warphop.rl.runner import make_env_config
+
+    cfg = preset("collective", num_envs=256, eff_force_range=(0.95, 1.25), eff_torque_range=(0.9, 1.25))
+    env = HopperEnv(make_env_config(cfg))
+    env.reset()
+    eta_f, eta_t = env._act["eta_f"].numpy(), env._act["eta_t"].numpy()
+    assert env.cfg.eff_force_range == (0.95, 1.25) and env.cfg.eff_torque_range == (0.9, 1.25)
+    assert 0.95 <= eta_f.min() and eta_f.max() <= 1.25 and (eta_f > 1.05).mean() > 0.5
+    assert 0.9 <= eta_t.min() and eta_t.max() <= 1.25 and (eta_t > 1.1).mean() > 0.3
+    assert main(["train", "--eff-force-range", "1.2", "1.0", "--run-dir", str(tmp_path / "r"), "--quiet"]) == 2
+    assert "eff_force_range" in capsys.readouterr().err
+    assert not (tmp_path / "r").exists()
+    with pytest.raises(ValueError, match="eff_torque_range"):
+        preset("cpu", eff_torque_range=(0.0, 1.1))
+
+
 def test_a_tiny_training_run_raises_the_reward():
     """The whole pipeline (env -> reward kernel -> estimator -> rsl-rl PPO) learns: with every
     reward weight zeroed except the estimated-power terms (lambda_P, lambda_air), PPO on 64 envs

@@ -101,6 +101,14 @@ class TrainConfig:
     """Reward ablation of the env."""
     curriculum_max: float = 1.0
     """Cap on the env's curriculum difficulty (``EnvConfig.curriculum_max``; 1 = the paper's §II-L)."""
+    eff_force_range: tuple[float, float] | None = None
+    """Training range of the thrust effectiveness eta_F (F_z / eta_F applied, drawn per episode;
+    ``EnvConfig.eff_force_range``); None = the asset's, the paper's U[0.95, 1.05] (§II-C). A wider
+    upper bound trains for the battery's sag: Fig. 8's endurance run weakens the thrust to
+    eta_F = 1.24 before the PID falls (docs/ppo.md, "Endurance")."""
+    eff_torque_range: tuple[float, float] | None = None
+    """Training range of each torque effectiveness eta_tau,j (``EnvConfig.eff_torque_range``); None =
+    the asset's, the paper's U[0.9, 1.1]."""
     seed: int = 42
     """Seeds torch (actions, initialisation) and the env (resets, noise)."""
     device: str = "cpu"
@@ -153,6 +161,10 @@ class TrainConfig:
                 raise ValueError(f"TrainConfig.{name} must be >= 1, got {getattr(self, name)}")
         if not 0.0 <= self.curriculum_max <= 1.0:
             raise ValueError(f"TrainConfig.curriculum_max must be in [0, 1], got {self.curriculum_max}")
+        for name in ("eff_force_range", "eff_torque_range"):
+            r = getattr(self, name)
+            if r is not None and (len(r) != 2 or not all(math.isfinite(x) for x in r) or not 0.0 < r[0] <= r[1]):
+                raise ValueError(f"TrainConfig.{name} must be (low, high) with 0 < low <= high, got {r}")
         if self.init_actor and self.bc_teacher:
             raise ValueError("TrainConfig.init_actor and bc_teacher are exclusive warm starts; set one of them to ''")
         if self.critic_warmup_iterations < 0:

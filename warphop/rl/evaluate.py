@@ -18,7 +18,7 @@ from warphop.metrics import SustainedCriterion, summarize_batch
 from warphop.power.rollout import run_rollout
 from warphop.sim import SimConfig, Simulator
 
-__all__ = ["PLAY_PROTOCOL", "make_controller", "play", "evaluate", "play_actuation"]
+__all__ = ["PLAY_PROTOCOL", "FIXED_SET", "make_controller", "play", "evaluate", "play_actuation", "fixed_set_reward"]
 
 PLAY_PROTOCOL = {"target": (0.0, 0.0, 1.3), "init_pos": (0.0, 0.0, 1.0), "duration": 15.0}
 """Paper §II-L (last paragraph): the default play protocol; its actuation is the asset's nominal one (:func:`play_actuation`)."""
@@ -127,3 +127,57 @@ def evaluate(
     arrays = run_rollout(sim, ctrl, duration, init_pos=init, target=target, progress=progress)
     arrays["meta"] = {"controller": spec, "seed": seed, "protocol": "evaluate", "randomize": randomize}
     return arrays, summarize_batch(arrays, asset.body_mass + asset.leg_mass, asset.g, crit)
+
+
+FIXED_SET = {"env_seed": 1234, "num_envs": 256, "seconds": 8.0}
+"""The fixed evaluation set of PPO checkpoints (docs/ppo.md, "A fixed evaluation set"): the env's
+training reset distribution at curriculum difficulty 0 with this env seed, so every checkpoint
+meets the same resets and the same observation noise."""
+
+
+def fixed_set_reward(
+    actor,
+    env_seed: int = FIXED_SET["env_seed"],
+    num_envs: int = FIXED_SET["num_envs"],
+    seconds: float = FIXED_SET["seconds"],
+    std: float = 0.0,
+    noise_seed: int = 0,
+    env_cfg=None,
+    steps: int | None = None,
+) -> dict:
+    """Reward per second alive of ``actor`` (a torch module, observation -> action) on a fixed
+    evaluation set: the paper's env (``warphop.env.HopperEnv``, or ``env_cfg``'s) seeded with
+    ``env_seed``, no automatic resets, curriculum difficulty 0, ``seconds`` of control steps; the
+    actions are the actor's plus N(0, ``std``^2) noise drawn from a generator seeded with
+    ``noise_seed`` (``std`` 0: the deterministic actor); ``steps`` control steps instead of
+    ``seconds`` where given. An env stops counting after its first
+    termination.
+
+    Returns ``{"reward_per_s": total [1/s], "alive_fraction": envs never terminated,
+    "terms": {term: reward per second}}``: the rollout reward of a training history is no learning
+    curve while the population's episode ages settle, this is."""
+    import dataclasses
+
+    import torch
+
+    from warphop.env import TERM_NAMES, EnvConfig, HopperEnv
+
+    base = env_cfg if env_cfg is not None else EnvConfig()
+    env = HopperEnv(dataclasses.replace(base, num_envs=num_envs, seed=env_seed))
+    env.difficulty_override, env.auto_reset = 0.0, False
+    env.reset()
+    g = torch.Generator().manual_seed(noise_seed)
+    alive = torch.ones(num_envs, dtype=torch.bool)
+    total = torch.zeros(len(TERM_NAMES), dtype=torch.float64)
+    life = 0.0
+    for _ in range(int(steps) if steps is not None else int(round(seconds / env.dt))):
+        with torch.inference_mode():
+            a = actor(env.get_observations())
+        if std > 0.0:
+            a = a + std * torch.randn(a.shape, generator=g)
+        _, _, done, _ = env.step(a)
+        total += (env.terms * alive[:, None]).sum(0).double()
+        life += float(alive.sum())
+        alive &= ~done.bool()
+    rate = (total / (life * env.dt)).tolist()
+    return {"reward_per_s": float(sum(rate)), "alive_fraction": float(alive.float().mean()), "terms": dict(zip(TERM_NAMES, rate))}

@@ -34,6 +34,9 @@ def make_env_config(cfg: TrainConfig, **overrides) -> EnvConfig:
         curriculum_steps=cfg.max_iterations * cfg.num_steps_per_env,
         curriculum_max=cfg.curriculum_max,
     )
+    for name in ("eff_force_range", "eff_torque_range"):
+        if getattr(cfg, name) is not None:
+            setattr(env, name, tuple(float(x) for x in getattr(cfg, name)))
     for k, v in overrides.items():
         setattr(env, k, v)
     return env
