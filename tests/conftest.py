@@ -71,6 +71,7 @@ SLOW_TESTS = (
     "tests/test_train.py::test_resume_restores_optimizer_iteration_normaliser_and_rng",
     "tests/test_train.py::test_critic_warm_up_freezes_the_actor_and_a_resume_does_not_repeat_it",
     "tests/test_train.py::test_ppo_storage_holds_the_observation_each_action_was_sampled_from",
+    "tests/test_train.py::test_ship_writes_the_four_files_with_segments_lineage_and_totals",
     "tests/test_train.py::test_a_tiny_training_run_raises_the_reward",
     "tests/test_train.py::test_onnx_export_matches_torch_and_drives_the_same_rollout",
     "tests/test_train.py::test_behaviour_cloning_imitates_the_teacher_and_freezes_the_normaliser",

@@ -54,10 +54,12 @@ def _cases(d, out):
         (["min-energy-hop", "--height", "0.2", "--out-dir", f"{out}/m"], "--height", f"{out}/m"),
         (["pid-tune", "--init", f"{d}/negative_gain.json", "--iters", "1", "--out-dir", f"{out}/pt"], "pulse_u", f"{out}/pt"),
         (["simulate", "--asset", f"{d}/bad.usda", "--out", f"{out}/a.npz"], "bad.usda", f"{out}/a.npz"),
+        (["train", "--eff-force-range", "1.2", "1.0", "--run-dir", f"{out}/r6"], "eff_force_range", f"{out}/r6"),
+        (["ship", "--run-dir", str(d), "--out-dir", f"{out}/sp"], "training_record.json", f"{out}/sp"),
     ]
 
 
-N_CASES = 24
+N_CASES = 26
 
 
 @pytest.mark.parametrize("k", range(N_CASES))

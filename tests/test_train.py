@@ -134,6 +134,48 @@ def test_cli_reports_a_bad_checkpoint_with_exit_code_2(tmp_path, capsys):
     assert "x.pt" in capsys.readouterr().err
 
 
+def test_ship_writes_the_four_files_with_segments_lineage_and_totals(tmp_path, capsys):
+    """``warphop ship``: a run trained in two segments (a ``--resume`` adds one) from a shipped
+    policy becomes ``<name>.{pt,onnx,json,training.json}``: the .pt is the checkpoint byte for byte,
+    the sidecar names its hash, the record lists both segments with their command lines, counts the
+    transitions and the wall time to the checkpoint and embeds the parent's record; a folder
+    without a run record is refused naming the file, and nothing is written."""
+    from warphop.cli import main
+
+    parent_dir = tmp_path / "shipped"
+    parent_dir.mkdir()
+    parent = parent_dir / "parent.pt"
+    first = tmp_path / "first"
+    train(preset("cpu", seed=5, **TINY), first, quiet=True)
+    assert main(["ship", "--run-dir", str(first), "--name", "parent", "--out-dir", str(parent_dir)]) == 0
+    run = tmp_path / "run"
+    args = ["--preset", "finetune", "--init-actor", str(parent), "--num-envs", "32", "--steps", "8", "--save-interval", "1"]
+    args += ["--critic-warmup", "0", "--no-select-best", "--quiet", "--run-dir", str(run)]
+    assert main(["train", *args, "--iterations", "2"]) == 0
+    assert main(["train", *args, "--iterations", "3", "--resume", str(run / "model_1.pt")]) == 0
+    out = tmp_path / "out"
+    assert main(["ship", "--run-dir", str(run), "--checkpoint", "model_2.pt", "--name", "p", "--out-dir", str(out)]) == 0
+    assert (out / "p.pt").read_bytes() == (run / "model_2.pt").read_bytes()
+    side = json.loads((out / "p.json").read_text())
+    import hashlib
+
+    assert side["source"]["sha256"] == hashlib.sha256((run / "model_2.pt").read_bytes()).hexdigest()
+    assert (out / "p.onnx").stat().st_size > 0
+    rec = json.loads((out / "p.training.json").read_text())
+    assert rec["checkpoint_iteration"] == 2 and rec["transitions_to_checkpoint"] == 3 * 32 * 8
+    assert [s["iterations"] for s in rec["segments"]] == [[0, 1], [2, 2]]
+    assert "--iterations 2" in rec["segments"][0]["command"] and "--resume" in rec["segments"][1]["command"]
+    walls = [r["wall_s"] for r in rec["history"]]
+    assert [r["iteration"] for r in rec["history"]] == [0, 1, 2] and walls == sorted(walls)
+    assert rec["wall_time_to_checkpoint_s"] == round(walls[-1], 1) > 0
+    assert rec["warm_start"]["seed"] == 5 and rec["warm_start"]["transitions_to_checkpoint"] == 2 * 32 * 8
+    assert rec["transitions_total"] == (3 + 2) * 32 * 8
+    capsys.readouterr()
+    assert main(["ship", "--run-dir", str(tmp_path / "shipped"), "--out-dir", str(tmp_path / "none")]) == 2
+    assert "training_record.json" in capsys.readouterr().err
+    assert not (tmp_path / "none").exists()
+
+
 def test_ppo_storage_holds_the_observation_each_action_was_sampled_from():
     """rsl-rl's ``PPO.act`` keeps a reference to the observations and stores them after
     ``env.step``; the env must hand out fresh tensors or storage would hold o_{t+1} beside a_t

@@ -51,6 +51,9 @@ COMMANDS: dict[str, Command] = {
     "evaluate": Command("warphop.rl.cli:evaluate_main", "sustained hopping, apex error per height, power, landing"),
     "compare": Command("warphop.rl.cli:compare_main", "PPO vs hand-tuned vs gradient-tuned PID on identical seeded starts"),
     "export-onnx": Command("warphop.rl.cli:add_export_subcommand", "write the actor as ONNX plus a JSON sidecar", argparse=True),
+    "ship": Command(
+        "warphop.rl.cli:ship_main", "make a training run's checkpoint a shipped policy (.pt, .onnx, .json, .training.json)"
+    ),
     "view": Command(
         "warphop.viewer.cli:view_main", "interactive browser viewer: live hoppers side by side, plots, " "trajectory playback"
     ),

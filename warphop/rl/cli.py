@@ -10,6 +10,7 @@ import dataclasses
 import json
 import logging
 import pathlib
+import shlex
 import time
 from typing import Literal
 
@@ -30,6 +31,8 @@ __all__ = [
     "PlayConfig",
     "EvaluateConfig",
     "CompareConfig",
+    "ShipConfig",
+    "ship_main",
     "DEFAULT_PRESET",
 ]
 
@@ -136,10 +139,12 @@ def train_args(argv) -> PPOTrain | APGTrain:
 def train_main(argv) -> int:
     cmd = train_args(argv)
     configure_logging(quiet=cmd.run.quiet)
-    return report_errors("train", _train_apg if isinstance(cmd, APGTrain) else _train_ppo, cmd)
+    if isinstance(cmd, APGTrain):
+        return report_errors("train", _train_apg, cmd)
+    return report_errors("train", _train_ppo, cmd, command=shlex.join(["warphop", "train", *argv]))
 
 
-def _train_ppo(cmd: PPOTrain) -> int:
+def _train_ppo(cmd: PPOTrain, command: str | None = None) -> int:
     from warphop.rl.runner import train
 
     cfg, run = cmd.training, cmd.run
@@ -152,7 +157,7 @@ def _train_ppo(cmd: PPOTrain) -> int:
         from warphop.tuning.reward_config import load_reward_weights
 
         env_overrides = load_reward_weights(cmd.reward_weights)
-    record = train(cfg, run_dir, resume=run.resume, quiet=run.quiet, env_overrides=env_overrides)
+    record = train(cfg, run_dir, resume=run.resume, quiet=run.quiet, env_overrides=env_overrides, command=command)
     record["run_dir"] = str(run_dir)
     if run.evaluate:
         from warphop.rl.evaluate import play
@@ -279,6 +284,46 @@ class CompareConfig:
         check_finite(self, "duration", "heights", positive=True)
         check_at_least(self, 1, "per_height")
         return self
+
+
+@dataclasses.dataclass
+class ShipConfig:
+    """Make a training run's checkpoint a shipped policy: ``<out-dir>/<name>.pt`` (the checkpoint),
+    ``.onnx`` and ``.json`` (``export-onnx``) and ``.training.json`` (segments and their commands,
+    iteration, transitions and wall time to the checkpoint, selection, configs, history, and the
+    record of the shipped policy it started from)."""
+
+    run_dir: str
+    """The `warphop train` run folder (training_record.json, config.json, model_<it>.pt)."""
+    checkpoint: str | None = None
+    """Checkpoint file in the run folder (None: the one the run's selection picked, else policy.pt)."""
+    name: str = "ppo_hopper"
+    """File stem of the shipped policy (ppo_hopper: the default policy of every command and the viewer)."""
+    out_dir: str = "assets/policy"
+    """Where the four files go."""
+    machine: str | None = None
+    """Where it trained, in words, for the record (None: this machine's cores, architecture, torch threads)."""
+    json: bool = False
+    """Print the training summary (without its history) as JSON."""
+
+
+def ship_main(argv) -> int:
+    cfg = parse(ShipConfig, argv, prog="warphop ship")
+    return report_errors("ship", cmd_ship, cfg)
+
+
+def cmd_ship(cfg: ShipConfig) -> int:
+    from warphop.rl.ship import ship
+
+    summary = ship(cfg.run_dir, cfg.name, cfg.out_dir, cfg.checkpoint, cfg.machine)
+    if cfg.json:
+        print(json.dumps({k: v for k, v in summary.items() if k not in ("history", "config")}, indent=2))
+    else:
+        print(
+            f"shipped {cfg.run_dir}/{summary['checkpoint']} (iteration {summary['checkpoint_iteration']}, "
+            f"{summary['transitions_to_checkpoint']:,} transitions) as {cfg.out_dir}/{cfg.name}.pt, .onnx, .json, .training.json"
+        )
+    return 0
 
 
 def play_main(argv) -> int:

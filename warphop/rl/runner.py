@@ -87,11 +87,21 @@ class HopperRunner(OnPolicyRunner):
         return d["infos"]
 
 
-def train(cfg: TrainConfig, run_dir, resume: str | None = None, env_overrides: dict | None = None, quiet: bool = False) -> dict:
+def train(
+    cfg: TrainConfig,
+    run_dir,
+    resume: str | None = None,
+    env_overrides: dict | None = None,
+    quiet: bool = False,
+    command: str | None = None,
+) -> dict:
     """Train a policy; returns the run record (also written to ``run_dir/training_record.json``).
 
     ``run_dir`` receives ``config.json`` (the resolved train and env configs), tensorboard events,
-    ``model_<it>.pt`` checkpoints and ``policy.pt`` (the final checkpoint).
+    ``model_<it>.pt`` checkpoints and ``policy.pt`` (the final checkpoint). The record's
+    ``segments`` list every call that trained this run (a resume adds one): its iterations, wall
+    time and ``command`` (the command line, where the caller gives it); each history row has
+    ``wall_s``, the training wall time up to the end of that iteration over all segments.
     """
     cfg.validate()
     if cfg.torch_threads > 0:
@@ -101,7 +111,7 @@ def train(cfg: TrainConfig, run_dir, resume: str | None = None, env_overrides: d
     created = not run_dir.exists()
     run_dir.mkdir(parents=True, exist_ok=True)
     try:
-        return _train(cfg, run_dir, resume, env_overrides, quiet)
+        return _train(cfg, run_dir, resume, env_overrides, quiet, command)
     except BaseException:
         if created and not any(run_dir.glob("model_*.pt")):  # nothing worth keeping: leave no partial run
             import shutil
@@ -110,7 +120,7 @@ def train(cfg: TrainConfig, run_dir, resume: str | None = None, env_overrides: d
         raise
 
 
-def _train(cfg: TrainConfig, run_dir: pathlib.Path, resume, env_overrides, quiet) -> dict:
+def _train(cfg: TrainConfig, run_dir: pathlib.Path, resume, env_overrides, quiet, command=None) -> dict:
     env_cfg = make_env_config(cfg, **(env_overrides or {}))
     env = HopperEnv(env_cfg)
     (run_dir / "config.json").write_text(
@@ -119,7 +129,9 @@ def _train(cfg: TrainConfig, run_dir: pathlib.Path, resume, env_overrides, quiet
     t_start = time.perf_counter()
     runner = HopperRunner(env, cfg, str(run_dir))
     history: list[dict] = []
-    runner.logger.log = _history_log(runner.logger.log, runner, history)
+    segments: list[dict] = []
+    clock = {"t0": time.perf_counter(), "offset": 0.0}
+    runner.logger.log = _history_log(runner.logger.log, runner, history, clock)
     if quiet:
         runner.logger.log = _quiet_log(runner.logger.log)
     bc_stats = None
@@ -128,10 +140,15 @@ def _train(cfg: TrainConfig, run_dir: pathlib.Path, resume, env_overrides, quiet
         previous = run_dir / "training_record.json"
         if previous.is_file():  # keep the earlier part of the learning curve
             try:
-                rows = json.loads(previous.read_text()).get("history") or []
+                prev = json.loads(previous.read_text())
+                rows, segs = prev.get("history") or [], prev.get("segments") or []
             except (json.JSONDecodeError, AttributeError):
-                rows = []
+                rows, segs = [], []
             history.extend(r for r in rows if isinstance(r, dict) and r.get("iteration", 1e9) < runner.current_learning_iteration)
+            segments.extend(
+                s for s in segs if isinstance(s, dict) and s.get("iterations", [1e9])[0] < runner.current_learning_iteration
+            )
+            clock["offset"] = float(sum(s.get("wall_s", 0.0) for s in segments))
         if cfg.bc_teacher or cfg.init_actor:  # the warm-started actor's normaliser stays frozen
             freeze_normaliser(runner.alg.get_policy())
     elif cfg.bc_teacher:
@@ -140,12 +157,20 @@ def _train(cfg: TrainConfig, run_dir: pathlib.Path, resume, env_overrides, quiet
         init_actor_from(runner.alg.get_policy(), cfg.init_actor)
     start = runner.current_learning_iteration
     remaining = cfg.max_iterations - start
-    t0 = time.perf_counter()
+    t0 = clock["t0"] = time.perf_counter()
     if remaining > 0:
         # a resumed run restores the RNGs but not the environments' states: they start from reset,
         # so their episode lengths are spread again, or every episode would time out in the same step
         runner.learn(remaining, init_at_random_ep_len=True)
     wall = time.perf_counter() - t0
+    segments.append(
+        {
+            "iterations": [start, cfg.max_iterations - 1],
+            "wall_s": wall,
+            "command": command,
+            "resumed_from": str(resume) if resume else None,
+        }
+    )
     final = run_dir / "policy.pt"
     runner.save(str(final))
     selection = (
@@ -165,6 +190,7 @@ def _train(cfg: TrainConfig, run_dir: pathlib.Path, resume, env_overrides, quiet
         "behaviour_cloning": bc_stats,
         "selected": selection["best"] if selection else None,
         "selection": selection["candidates"] if selection else None,
+        "segments": segments,
         "history": history,
     }
     (run_dir / "training_record.json").write_text(json.dumps(record, indent=2))
@@ -285,7 +311,7 @@ def freeze_normaliser(actor) -> None:
         norm.until = int(norm.count)
 
 
-def _history_log(log, runner: HopperRunner, history: list):
+def _history_log(log, runner: HopperRunner, history: list, clock: dict | None = None):
     """Wrap rsl-rl's per-iteration log: also pop the env's rollout statistics (reward per second by
     term, P_hat, thrust, falls; ``RolloutStats.pop``), write them to tensorboard under ``Rollout/``
     and append one row per iteration (with the losses, KL, learning rate and noise std) to
@@ -300,6 +326,8 @@ def _history_log(log, runner: HopperRunner, history: list):
         row.update({f"loss/{k}": float(v) for k, v in (loss_dict or {}).items()})
         row["learning_rate"] = float(learning_rate) if learning_rate is not None else None
         row["noise_std"] = float(action_std.mean()) if action_std is not None else None
+        if clock is not None:  # training wall time to the end of this iteration, earlier segments included
+            row["wall_s"] = clock["offset"] + time.perf_counter() - clock["t0"]
         writer = runner.logger.writer
         if writer is not None:
             for k, v in row.items():
