@@ -77,6 +77,15 @@ def training_summary(run_dir, checkpoint: str | None = None, machine: str | None
     per_it = int(train_cfg.get("num_envs", 0)) * int(train_cfg.get("num_steps_per_env", 0))
     history = [r for r in rec.get("history") or [] if isinstance(r, dict) and r.get("iteration", 1e9) <= it]
     walls = [r["wall_s"] for r in history if r.get("wall_s") is not None]
+    segments = rec.get("segments")
+    wall_note = None
+    if segments is None and rec.get("resumed_from") is None and rec.get("iterations"):
+        # a record written before runs kept their segments: one segment from iteration 0
+        segments = [{"iterations": [0, int(rec["iterations"]) - 1], "wall_s": rec.get("wall_time_s"), "command": None}]
+    if not walls and segments and len(segments) == 1 and segments[0].get("wall_s"):
+        n = segments[0]["iterations"][1] - segments[0]["iterations"][0] + 1
+        walls = [segments[0]["wall_s"] * (it + 1) / n]
+        wall_note = "pro rata of the segment's wall time (its history has no per-iteration wall_s)"
     parent = _parent_record(train_cfg.get("init_actor", ""), root)
     out = {
         "preset": rec.get("preset"),
@@ -86,7 +95,7 @@ def training_summary(run_dir, checkpoint: str | None = None, machine: str | None
         "checkpoint_iteration": it,
         "transitions_to_checkpoint": (it + 1) * per_it,
         "wall_time_to_checkpoint_s": round(walls[-1], 1) if walls else None,
-        "segments": rec.get("segments") or [],
+        "segments": segments or [],
         "torch_threads": rec.get("torch_threads"),
         "behaviour_cloning": rec.get("behaviour_cloning"),
         "init_actor": train_cfg.get("init_actor") or None,
@@ -96,6 +105,8 @@ def training_summary(run_dir, checkpoint: str | None = None, machine: str | None
         "config": cfg,
         "history": history,
     }
+    if wall_note:
+        out["wall_time_note"] = wall_note
     sel = run_dir / "selection.json"
     if sel.is_file():
         try:
