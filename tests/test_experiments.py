@@ -636,3 +636,18 @@ def test_apg_vs_ppo_starts_both_learners_from_one_clone_and_compares_at_equal_wa
         picked = next(r for r in res["curves"][label] if r["checkpoint"] == best["checkpoint"])
         assert picked["wall_s"] <= res["equal_wall_s"] + 1e-9
     assert res["reference"]["pid_W"] > 0 and (out / "apg_vs_ppo.png").stat().st_size > 0
+
+
+def test_derating_robustness_every_controller_hops_at_unit_effectiveness_and_none_at_two_thirds_thrust(runner):
+    """experiments/derating_robustness.py --test: at eta = 1 every hopper of every controller is
+    still hopping after 6 s; with thrust and torques divided by 1.5 none reaches the 1.2 m command
+    after t = 2 s, so each fails at the 2 s mark."""
+    res, out = runner("derating_robustness")
+    assert res["name"] == "derating_robustness" and res["mode"] == "test"
+    assert (out / "derating_robustness.png").stat().st_size > 0
+    assert set(res["rows"]) == set(res["controllers"]) and len(res["rows"]) >= 3
+    assert not any(v.startswith("ppo:/") for v in res["controllers"].values())  # relative paths only
+    for rows in res["rows"].values():
+        by_eta = {r["eta"]: r for r in rows}
+        assert by_eta[1.0]["hopping_fraction"] == 1.0 and by_eta[1.0]["failure_s"] == [None] * 4
+        assert by_eta[1.5]["hopping_fraction"] == 0.0 and all(f == 2.0 for f in by_eta[1.5]["failure_s"])
