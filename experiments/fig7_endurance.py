@@ -3,6 +3,7 @@
     python experiments/fig7_endurance.py                  # full: from soc 1 (about 15-20 min simulated per condition)
     python experiments/fig7_endurance.py --test           # from soc 0.01, at most 20 s simulated (seconds)
     python experiments/fig7_endurance.py --conditions pid-hover --soc0 0.5
+    python experiments/fig7_endurance.py --runs 16          # hoppers per condition (default 8)
 
 Paper (§IV-E, one run per condition): 18.16 min PPO hopping, 11.49 min PID hopping, 3.58 min PID
 hovering, ending at 2.24, 3.34 and 3.45 V (3.00 V: the manufacturer's reference); ratios 1.58 and
@@ -26,6 +27,12 @@ Physical failure (choice, documented in docs/experiments.md), the first of:
 The voltage curve is the midpoint of the upper and lower terminal-voltage envelopes over 5 s windows
 (several hop cycles); the end voltage is that midpoint over the last 5 s before failure. The time
 the 1 s mean terminal voltage first falls below the 3.0 V reference is reported too.
+
+Each condition runs ``--runs`` hoppers at once, each with its own battery and its own observation
+noise, since one run is one draw: over a long horizon a hop controller's failure time is a random
+variable (experiments/derating_robustness.py measures it at constant derating). The endurance is
+the median over the runs (range in the table), and the voltage curve and end voltage are those of
+the run of median endurance.
 
 Conditions: PPO hopping and PID hopping at the Fig. 3 protocol (start (0, 0, 1.0) m, command
 1.2 m; play actuation), PID hovering at (0, 0, 1.0) m with the cascaded hover PID of
@@ -74,8 +81,11 @@ def derating_table(spec, u_ref: float = 0.669, n: int = 201):
     return soc, d
 
 
-def endurance(condition: str, spec: str | None, soc0: float, max_s: float, seed: int, show: bool) -> dict:
-    """Simulate one condition from ``soc0`` until physical failure or ``max_s`` simulated seconds."""
+def endurance(condition: str, spec: str | None, soc0: float, max_s: float, seed: int, show: bool, runs: int = 1) -> dict:
+    """Simulate one condition from ``soc0`` until physical failure or ``max_s`` simulated seconds,
+    ``runs`` hoppers at once (each with its own battery and its own observation noise). Returns the
+    run of median endurance (its voltage envelope, end voltage, energy) with every run's summary
+    under ``runs`` and the median, minimum and maximum endurance over them."""
     import numpy as np
     import warp as wp
 
@@ -84,41 +94,46 @@ def endurance(condition: str, spec: str | None, soc0: float, max_s: float, seed:
     from warphop.rl.evaluate import _sim_for, make_controller, play_actuation
 
     hover = condition == "pid-hover"
+    n = int(runs)
     if hover:
         from _hover import HoverPID
 
         ctrl, z_cmd, init, u0 = HoverPID(), HOVER_HEIGHT, (0.0, 0.0, HOVER_HEIGHT), 0.669
     else:
         ctrl, z_cmd, init, u0 = make_controller(C.spec_at(spec, HOP_HEIGHT), seed), HOP_HEIGHT, (0.0, 0.0, 1.0), 0.0
-    sim = _sim_for(ctrl, 1)
+    sim = _sim_for(ctrl, n)
     play_actuation(sim)
     dt = sim.dt
     s0, s1 = sim.state(), sim.state()
     sim.reset(s0, pos=init, u0=u0)
     control = sim.control()
-    ctrl.set_target(np.array([[0.0, 0.0, z_cmd]], np.float32))
+    ctrl.set_target(np.tile(np.array([[0.0, 0.0, z_cmd]], np.float32), (n, 1)))
     ctrl.reset(sim, s0, control)
-    plant = PowerPlant(sim.asset.path, 1, sim.device)
+    plant = PowerPlant(sim.asset.path, n, sim.device)
     p0, p1 = plant.state(), plant.state()
     w0 = steady_state(plant.spec, np.array([u0]))["rotor_speed"][0] if u0 > 0 else 0.0
     plant.reset(p0, soc=soc0, rotor_speed=w0)
-    pwm = wp.zeros(1, dtype=wp.vec4, device=sim.device)
+    pwm = wp.zeros(n, dtype=wp.vec4, device=sim.device)
     soc_grid, d_grid = derating_table(plant.spec)
     steps = int(round(max_s / dt))
     every = max(int(round(DERATE_EVERY_S / dt)), 1)
-    log = {k: np.zeros(steps, np.float32) for k in ("z", "v", "soc", "p", "d")}
-    cb = C.progress(show, f"{condition} (simulated {max_s / 60:.1f} min at most)")
-    # online apex detection (as warphop.metrics.apexes: the maximum of z over a flight phase that
-    # starts after a contact), so the run stops at failure instead of simulating to max_s
-    seen_contact, in_flight, zmax, tmax = False, False, -1.0, 0.0
-    last_good, out_since = 0.0, None
-    reason, k_fail, t_fail = "no failure within the simulated time", None, None
+    log = {k: np.zeros((steps, n), np.float32) for k in ("v", "soc", "p", "d")}
+    cb = C.progress(show, f"{condition} x {n} (simulated {max_s / 60:.1f} min at most)")
+    # online apex detection per hopper (as warphop.metrics.apexes: the maximum of z over a flight
+    # phase that starts after a contact), so the run stops once every hopper has failed
+    seen_contact, in_flight = np.zeros(n, bool), np.zeros(n, bool)
+    zmax, tmax, last_good = np.full(n, -1.0), np.zeros(n), np.zeros(n)
+    out_since = np.full(n, np.nan)
+    reason = ["no failure within the simulated time"] * n
+    t_fail, k_fail = np.full(n, np.nan), np.full(n, -1)
     thr = sim.asset.contact_threshold
+    d = np.ones(n)
+    k = -1
     for k in range(steps):
         if k % every == 0:
-            d = float(np.interp(float(p0.soc.numpy()[0]), soc_grid, d_grid))
-            sim.actuation.eff_force.fill_(1.0 / d)
-            sim.actuation.eff_torque.fill_(wp.vec3(1.0 / d, 1.0 / d, 1.0 / d))
+            d = np.interp(p0.soc.numpy(), soc_grid, d_grid)
+            sim.actuation.eff_force.assign((1.0 / d).astype(np.float32))
+            sim.actuation.eff_torque.assign(np.repeat((1.0 / d)[:, None], 3, 1).astype(np.float32))
         ctrl.compute(sim, s0, k, control)
         plant.pwm_from_sim(sim.actuation, s0, control, pwm)
         sim.step(s0, s1, control)
@@ -126,50 +141,80 @@ def endurance(condition: str, spec: str | None, soc0: float, max_s: float, seed:
         plant.step(p0, p1, pwm, dt)
         p0, p1 = p1, p0
         t = (k + 1) * dt
-        pos = s0.body_p.numpy()[0]
-        q = s0.body_q.numpy()[0]  # x, y, z, w
-        z = float(pos[2])
-        soc = float(p0.soc.numpy()[0])
-        log["z"][k], log["v"][k], log["soc"][k] = z, float(p0.voltage.numpy()[0]), soc
-        log["p"][k], log["d"][k] = float(p0.power.numpy()[0]), d
+        pos, q = s0.body_p.numpy(), s0.body_q.numpy()  # q: x, y, z, w
+        z, soc = pos[:, 2].astype(np.float64), p0.soc.numpy()
+        log["v"][k], log["soc"][k], log["p"][k], log["d"][k] = p0.voltage.numpy(), soc, p0.power.numpy(), d
         if cb and k % 1000 == 0:
             cb(k, steps)
-        if z < 0.05 or q[0] ** 2 + q[1] ** 2 > 0.5:
-            reason, t_fail = "fall (termination rule)", t
-        elif soc <= 0.0:
-            reason, t_fail = "battery exhausted (soc 0)", t
-        elif hover:
-            if abs(z - z_cmd) > APEX_TOL:
-                out_since = t if out_since is None else out_since
-                if t - out_since >= HOVER_BAND_S:
-                    reason, t_fail = f"loss of stable hovering (|z - z*| > {APEX_TOL} m for {HOVER_BAND_S} s)", out_since
-            else:
-                out_since = None
+        alive = np.isnan(t_fail)
+        new = {}
+        for e in np.nonzero(alive & ((z < 0.05) | (q[:, 0] ** 2 + q[:, 1] ** 2 > 0.5)))[0]:
+            new[e] = ("fall (termination rule)", t)
+        for e in np.nonzero(alive & (soc <= 0.0))[0]:
+            new.setdefault(e, ("battery exhausted (soc 0)", t))
+        if hover:
+            out = np.abs(z - z_cmd) > APEX_TOL
+            out_since = np.where(out, np.where(np.isnan(out_since), t, out_since), np.nan)
+            for e in np.nonzero(alive & out & (t - out_since >= HOVER_BAND_S))[0]:
+                new.setdefault(e, (f"loss of stable hovering (|z - z*| > {APEX_TOL} m for {HOVER_BAND_S} s)", out_since[e]))
         else:
-            contact = float(s0.leg_q.numpy()[0]) > thr
-            if contact:
-                if in_flight and seen_contact and abs(zmax - z_cmd) <= APEX_TOL:
-                    last_good = tmax
-                seen_contact, in_flight, zmax = True, False, -1.0
-            else:
-                in_flight = True
-                if z > zmax:
-                    zmax, tmax = z, t
-            if t - max(last_good, 2.0) > HOP_GAP_S:
-                reason = f"loss of stable hopping (no apex within {APEX_TOL} m of the command for {HOP_GAP_S} s)"
-                t_fail = last_good if last_good > 0 else t
-        if t_fail is not None:
-            k_fail = k
+            contact = s0.leg_q.numpy() > thr
+            good = contact & in_flight & seen_contact & (np.abs(zmax - z_cmd) <= APEX_TOL)
+            last_good = np.where(good, tmax, last_good)
+            higher = ~contact & (z > zmax)
+            zmax = np.where(contact, -1.0, np.where(higher, z, zmax))
+            tmax = np.where(~contact & higher, t, tmax)
+            seen_contact |= contact
+            in_flight = ~contact
+            lost = alive & (t - np.maximum(last_good, 2.0) > HOP_GAP_S)
+            for e in np.nonzero(lost)[0]:
+                new.setdefault(
+                    e,
+                    (
+                        f"loss of stable hopping (no apex within {APEX_TOL} m of the command for {HOP_GAP_S} s)",
+                        last_good[e] if last_good[e] > 0 else t,
+                    ),
+                )
+        for e, (why, tf) in new.items():
+            reason[e], t_fail[e], k_fail[e] = why, tf, k
+        if not np.isnan(t_fail).any():
             break
-    n = (k_fail + 1) if k_fail is not None else steps
-    log = {key: v[:n] for key, v in log.items()}
     if cb:
         cb(steps, steps)
+    summaries = [
+        _run_summary(log, e, int(k_fail[e]) if k_fail[e] >= 0 else k, t_fail[e], reason[e], dt, plant.spec) for e in range(n)
+    ]
+    ends = np.array([r["endurance_min"] for r in summaries])
+    rep = int(np.argsort(ends)[(n - 1) // 2])  # the run of median endurance (the lower middle one for even n)
+    out = dict(summaries[rep])
+    out.update(
+        condition=condition,
+        controller="pid-hover (experiments/_hover.py)" if hover else C.spec_label(C.spec_at(spec, HOP_HEIGHT)),
+        command_z_m=z_cmd,
+        soc0=soc0,
+        representative_run=rep,
+        endurance_min_median=float(np.median(ends)),
+        endurance_min_min=float(ends.min()),
+        endurance_min_max=float(ends.max()),
+        runs=[{k2: v for k2, v in r.items() if k2 != "envelope"} for r in summaries],
+    )
+    return out
+
+
+def _run_summary(log: dict, e: int, k_last: int, t_fail: float, reason: str, dt: float, spec) -> dict:
+    """One hopper's endurance record from the batch logs: the samples up to its failure."""
+    import math
+
+    import numpy as np
+
+    failed = not math.isnan(t_fail)
+    n = k_last + 1
+    v, soc, p, d = log["v"][:n, e], log["soc"][:n, e], log["p"][:n, e], log["d"][:n, e]
     # voltage envelopes over windows of several hop cycles (a 1.2 s cycle swings the terminal voltage
     # between its no-load and pulse values; the paper plots the midpoint of the upper and lower envelopes)
     win = max(int(round(ENVELOPE_S / dt)), 1)
     m = n // win
-    V = log["v"][: m * win].reshape(m, win)
+    V = v[: m * win].reshape(m, win)
     env = {
         "window_s": ENVELOPE_S,
         "t_min": ((np.arange(m) + 1) * win * dt / 60.0).tolist(),
@@ -180,25 +225,21 @@ def endurance(condition: str, spec: str | None, soc0: float, max_s: float, seed:
     env["v_mid"] = [(a + b) / 2 for a, b in zip(env["v_upper"], env["v_lower"])]
     sec = max(int(round(1.0 / dt)), 1)
     k1 = n // sec
-    v1 = log["v"][: k1 * sec].reshape(k1, sec).mean(1)  # 1 s means for the 3.0 V reference crossing
-    cut = np.nonzero(v1 < plant.spec.cutoff_voltage)[0]
-    t_end = t_fail if t_fail is not None else n * dt
+    v1 = v[: k1 * sec].reshape(k1, sec).mean(1)  # 1 s means for the 3.0 V reference crossing
+    cut = np.nonzero(v1 < spec.cutoff_voltage)[0]
+    t_end = t_fail if failed else n * dt
     k_end = max(int(round(t_end / dt)), 1)
-    last = log["v"][max(k_end - win, 0) : k_end]  # the last envelope window before failure
+    last = v[max(k_end - win, 0) : k_end]  # the last envelope window before failure
     return {
-        "condition": condition,
-        "controller": "pid-hover (experiments/_hover.py)" if hover else C.spec_label(C.spec_at(spec, HOP_HEIGHT)),
-        "command_z_m": z_cmd,
-        "soc0": soc0,
-        "failed": t_fail is not None,
+        "failed": failed,
         "reason": reason,
-        "endurance_min": t_end / 60.0,
+        "endurance_min": float(t_end / 60.0),
         "end_voltage_v": float(0.5 * (last.max() + last.min())) if len(last) else None,
         "cutoff_3v_min": float((cut[0] + 1) / 60.0) if len(cut) else None,
-        "final_soc": float(log["soc"][-1]) if n else soc0,
-        "mean_power_w": float(log["p"].mean()) if n else None,
-        "energy_wh": float(log["p"].sum() * dt / 3600.0),
-        "thrust_derating_final": float(log["d"][-1]) if n else 1.0,
+        "final_soc": float(soc[-1]) if n else None,
+        "mean_power_w": float(p.mean()) if n else None,
+        "energy_wh": float(p.sum() * dt / 3600.0),
+        "thrust_derating_final": float(d[-1]) if n else 1.0,
         "simulated_s": n * dt,
         "envelope": env,
     }
@@ -319,11 +360,21 @@ def main(argv=None) -> int:
     ap.add_argument(
         "--max-min", type=float, default=None, help="simulated minutes at most per condition (default 40, --test 0.33)"
     )
+    ap.add_argument(
+        "--runs",
+        type=int,
+        default=None,
+        help="hoppers per condition, each with its own battery and observation noise (default 8, --test 2); "
+        "the endurance is their median",
+    )
     args = ap.parse_args(argv)
     out = C.setup(args)
     from warphop.power.plant import load_plant_spec
 
     soc0 = args.soc0 if args.soc0 is not None else (0.01 if args.test else 1.0)
+    runs = args.runs if args.runs is not None else (2 if args.test else 8)
+    if runs < 1:
+        raise SystemExit(f"--runs must be >= 1, got {runs}")
     max_s = 60.0 * (args.max_min if args.max_min is not None else (20.0 / 60.0 if args.test else 40.0))
     ppo, ppo_label, note = C.resolve_ppo(args)
     rows = {}
@@ -333,10 +384,11 @@ def main(argv=None) -> int:
         spec = {"ppo-hop": ppo, "pid-hop": "pid", "pid-hover": None}[c]
         if c == "ppo-hop" and spec is None:
             continue
-        r = endurance(c, spec, soc0, max_s, args.seed, args.progress)
+        r = endurance(c, spec, soc0, max_s, args.seed, args.progress, runs)
         rows[c] = r
         C.log(
-            f"{c:9s} {r['endurance_min']:.2f} min ({r['reason']}), end {r['end_voltage_v']:.2f} V, "
+            f"{c:9s} median {r['endurance_min_median']:.2f} min (range {r['endurance_min_min']:.2f}-"
+            f"{r['endurance_min_max']:.2f} over {runs}); median run: {r['reason']}, end {r['end_voltage_v']:.2f} V, "
             f"mean {r['mean_power_w']:.1f} W, {r['energy_wh']:.2f} Wh, thrust derating {r['thrust_derating_final']:.3f}"
         )
     cutoff = load_plant_spec().cutoff_voltage
@@ -348,7 +400,17 @@ def main(argv=None) -> int:
     C.write_csv(out / "fig7_voltage.csv", ["condition", "t_min", "v_lower", "v_upper", "v_mid"], csv_rows)
     comps = []
     for c, r in rows.items():
-        comps.append(C.comparison(f"{c} endurance", PAPER[c]["min"], r["endurance_min"], "min", r["reason"]))
+        why = sorted({x["reason"].split(" (")[0] for x in r["runs"]})
+        comps.append(
+            C.comparison(
+                f"{c} endurance",
+                PAPER[c]["min"],
+                r["endurance_min_median"],
+                "min",
+                f"median of {len(r['runs'])} runs, range {r['endurance_min_min']:.2f}-{r['endurance_min_max']:.2f} min; "
+                f"ended by {', '.join(why)}",
+            )
+        )
         comps.append(
             C.comparison(
                 f"{c} end voltage",
@@ -364,7 +426,7 @@ def main(argv=None) -> int:
             C.comparison(
                 "endurance ratio PPO hop / PID hop",
                 PAPER["ratio_ppo_pid"],
-                rows["ppo-hop"]["endurance_min"] / rows["pid-hop"]["endurance_min"],
+                rows["ppo-hop"]["endurance_min_median"] / rows["pid-hop"]["endurance_min_median"],
                 "",
             )
         )
@@ -373,7 +435,7 @@ def main(argv=None) -> int:
             C.comparison(
                 "endurance ratio PID hop / PID hover",
                 PAPER["ratio_pidhop_hover"],
-                rows["pid-hop"]["endurance_min"] / rows["pid-hover"]["endurance_min"],
+                rows["pid-hop"]["endurance_min_median"] / rows["pid-hover"]["endurance_min_median"],
                 "",
             )
         )
@@ -389,6 +451,7 @@ def main(argv=None) -> int:
             "soc0": soc0,
             "max_simulated_s": max_s,
             "seed": args.seed,
+            "runs_per_condition": runs,
             "hop_command_m": HOP_HEIGHT,
             "hover_command_m": HOVER_HEIGHT,
             "apex_tol_m": APEX_TOL,
