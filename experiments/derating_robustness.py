@@ -103,6 +103,7 @@ def main(argv=None) -> int:
     ap.add_argument("--envs", type=int, default=None, help="hoppers per controller and eta (default 32; --test 4)")
     ap.add_argument("--duration", type=float, default=None, help="simulated seconds (default 60; --test 6)")
     ap.add_argument("--extra", nargs="*", default=[], help="further controller specs, e.g. ppo:runs/x/model_20.pt")
+    ap.add_argument("--only-extra", action="store_true", help="run the --extra controllers alone (no PID, clone, shipped policy)")
     args = ap.parse_args(argv)
     out = C.setup(args)
     etas = tuple(args.etas or ((1.0, 1.5) if args.test else ETAS))
@@ -114,6 +115,8 @@ def main(argv=None) -> int:
     specs = {"PID (hand-tuned)": "pid", "PID clone": f"ppo:{C.ROOT / 'assets' / 'policy' / 'pid_clone.pt'}"}
     if ppo is not None:
         specs[f"{ppo_label} (shipped)" if ppo_label == "PPO" else ppo_label] = ppo
+    if args.only_extra:
+        specs = {}
     specs.update({s: s for s in args.extra})
     rows = {}
     for label, spec in specs.items():

@@ -141,14 +141,17 @@ def _train(cfg: TrainConfig, run_dir: pathlib.Path, resume, env_overrides, quiet
         if previous.is_file():  # keep the earlier part of the learning curve
             try:
                 prev = json.loads(previous.read_text())
-                rows, segs = prev.get("history") or [], prev.get("segments") or []
+                rows, segs = prev.get("history") or [], prev.get("segments")
+                if segs is None and prev.get("resumed_from") is None and prev.get("iterations"):
+                    # a record written before runs kept their segments: its one segment from iteration 0
+                    segs = [{"iterations": [0, int(prev["iterations"]) - 1], "wall_s": prev.get("wall_time_s"), "command": None}]
             except (json.JSONDecodeError, AttributeError):
                 rows, segs = [], []
             history.extend(r for r in rows if isinstance(r, dict) and r.get("iteration", 1e9) < runner.current_learning_iteration)
             segments.extend(
                 s for s in segs if isinstance(s, dict) and s.get("iterations", [1e9])[0] < runner.current_learning_iteration
             )
-            clock["offset"] = float(sum(s.get("wall_s", 0.0) for s in segments))
+            clock["offset"] = float(sum(s.get("wall_s") or 0.0 for s in segments))
         if cfg.bc_teacher or cfg.init_actor:  # the warm-started actor's normaliser stays frozen
             freeze_normaliser(runner.alg.get_policy())
     elif cfg.bc_teacher:
