@@ -304,16 +304,24 @@ def explain(r: dict, verdicts) -> list[str]:
     for c, lab in (("pid-hover", "PID hovering"), ("pid-hop", "PID hopping"), ("ppo-hop", "PPO hopping")):
         if c in d:
             x = d[c]
+            runs = x.get("runs") or [x]
+            spread = (
+                f"median of {len(runs)} runs {x['endurance_min_median']:.2f} min (range {x['endurance_min_min']:.2f}-"
+                f"{x['endurance_min_max']:.2f}; {sum(not y['failed'] or y['reason'].startswith('battery') for y in runs)} "
+                "ended by the battery or the time limit); the median run: "
+                if len(runs) > 1
+                else ""
+            )
             out.append(
-                f"{lab}: {x['endurance_min']:.2f} min, {x['reason']}, {x['mean_power_w']:.1f} W mean, "
+                f"{lab}: {spread}{x['endurance_min']:.2f} min, {x['reason']}, {x['mean_power_w']:.1f} W mean, "
                 f"{x['energy_wh']:.2f} Wh delivered, final soc {x['final_soc']:.3f}."
             )
     if "ppo-hop" in d and "pid-hop" in d and not d["ppo-hop"]["reason"].startswith("battery"):
         e, pw = d["pid-hop"]["energy_wh"], d["ppo-hop"]["mean_power_w"]
         if E.ok(e, pw) and pw > 0:
             out.append(
-                f"PPO's run ended with soc {d['ppo-hop']['final_soc']:.3f} left, not by the battery (reason: "
-                f"{d['ppo-hop']['reason']}): the {e:.2f} Wh the PID-hop run delivered would carry PPO's "
+                f"PPO's median run ended with soc {d['ppo-hop']['final_soc']:.3f} left, not by the battery (reason: "
+                f"{d['ppo-hop']['reason']}): the {e:.2f} Wh the median PID-hop run delivered would carry PPO's "
                 f"{pw:.1f} W for {60 * e / pw:.1f} min."
             )
     cap = (r.get("config") or {}).get("battery_wh")
