@@ -1,281 +1,146 @@
 """Reward and termination kernels of the hopping env (paper §II-F, §II-H, §II-I, Table III, eq. 20-21).
 
 One launch per control step computes every reward term of every environment from the new state.
-Which terms, in which order, with which numbers is the task's (``warphop.task``): the kernel is
-built for a task's term list by :func:`make_hop_reward`, from one ``@wp.func`` per term
-(:data:`TERM_FUNCS`, each returning the term's *contribution*: already weighted, and multiplied
-by dt where eq. 21 does), so a task without a term compiles without it. Weights and thresholds
-enter through :class:`RewardParams` (``warphop.task.Task.reward_params``); each contribution is
-written to its own column so the env can log ``Episode_Reward/<term>`` and the reward-weight
-tuner can take the per-term returns.
+Which terms, in which order, with which numbers and formulas is the task's (``warphop.task``):
+each term's formula is a plain Python function there (``warphop.task.TERMS``), as are the
+quantities the terms share (``warphop.task.reward_inputs``) and what they read
+(``warphop.task.RewardInputs``). :func:`warp_formula` makes a ``@wp.func`` of such a function:
+the same code with its module-level names rebound to Warp's (``m`` to :class:`warp_math`, the
+declarations to the structs below), so Warp compiles the very source that the torch mirror
+(``warphop.tuning.differentiable``) runs. :func:`make_hop_reward` builds the kernel of a task's
+term list from them, so a task without a term compiles without it. Weights and thresholds enter
+through :class:`RewardParams` (``warphop.task.Task.reward_params``); each contribution is written
+to its own column so the env can log ``Episode_Reward/<term>`` and the reward-weight tuner can
+take the per-term returns.
 """
 
 from __future__ import annotations
 
+import hashlib
+import inspect
+import re
+
 import warp as wp
 
-from warphop.task import TERM_NAMES
+from warphop import task
+from warphop.task import PARAMS, TERM_NAMES, TERMS, term_formulas
 
 # column of each term in the (num_envs, NUM_TERMS) contribution array of the paper's task
 NUM_TERMS = wp.constant(len(TERM_NAMES))
 
-
-@wp.struct
-class RewardParams:
-    """Weights (signed as they enter eq. 20-21) and scales of the reward terms (``warphop.task.PARAMS``)."""
-
-    dt: float  # control step [s]; eq. 21 multiplies the rate-like terms by it
-    g: float  # gravity magnitude [m/s^2] (specific energy)
-    # baseline weights, eq. 20 (signs included)
-    w_surv: float
-    w_dxy: float
-    w_dz: float
-    w_yaw: float
-    w_att: float
-    w_omega: float
-    w_lazy: float
-    w_xy_err: float
-    w_goal: float
-    w_lat: float
-    w_rate: float
-    w_progress: float
-    w_term: float
-    # Table III scales and thresholds
-    dxy_scale: float  # 0.5 m
-    dz_scale: float  # 0.4 m
-    lazy_z: float  # 0.30 m
-    goal_radius: float  # 0.35 m
-    xy_err_cap: float  # 1 m
-    term_z: float  # 0.05 m
-    term_tilt: float  # 0.5 (q_x^2 + q_y^2)
-    # Energy-Manifold Shaping, eq. 10-14
-    w_E: float
-    sigma_E: float
-    w_A: float
-    sigma_z: float
-    sigma_v: float
-    # Efficiency Shaping, eq. 18
-    lambda_P: float
-    lambda_air: float
-    lambda_hov: float
-    z_hov: float
-    v_hov: float
+_WARP_TYPES = {task.Vec3: wp.vec3, task.Vec4: wp.vec4, task.Quat: wp.quat, float: float}
 
 
-@wp.struct
-class RewardInputs:
-    """What the terms read, per environment: the new state and the quantities several terms share."""
+def _struct(decl_name: str, fields: dict, doc: str):
+    """A ``@wp.struct`` named ``decl_name`` with ``fields`` (name -> Warp type)."""
+    cls = type(decl_name, (), {"__annotations__": fields, "__module__": __name__, "__qualname__": decl_name, "__doc__": doc})
+    return wp.struct(cls)
 
-    p: wp.vec3
-    v: wp.vec3
-    w: wp.vec3
-    tgt: wp.vec3
-    z: float
-    vz: float
-    tilt: float  # q_x^2 + q_y^2
-    term: float  # 1 if terminated
-    d_xy: float
-    psi: float  # wrapped yaw
-    r_att: float
-    r_lazy: float
-    r_goal: float
-    rate: float  # |a_t - a_t-1|^2
-    progress: float
-    r_E: float  # w_E exp(-|eps - eps*| / sigma_E)
-    r_A: float
-    ph: float  # P_hat [W]
-    air: float  # 1 - c_t
-    hov: float
+
+def _declared(decl) -> dict:
+    return {k: _WARP_TYPES[t] for k, t in inspect.get_annotations(decl, eval_str=True).items()}
+
+
+RewardParams = _struct("RewardParams", dict.fromkeys(("dt", "g", *PARAMS), float), task.RewardParams.__doc__)
+"""``warphop.task.RewardParams``: dt [s], g [m/s^2] and every ``warphop.task.PARAMS`` entry."""
+
+GateTemperatures = _struct("GateTemperatures", _declared(task.GateTemperatures), task.GateTemperatures.__doc__)
+"""``warphop.task.GateTemperatures`` (the kernel passes zeros: hard gates)."""
+
+RewardInputs = _struct("RewardInputs", _declared(task.RewardInputs), task.RewardInputs.__doc__)
+"""``warphop.task.RewardInputs``: what the terms read, per environment."""
 
 
 @wp.func
-def wrap_angle(a: float):
-    return wp.atan2(wp.sin(a), wp.cos(a))
+def _lt(a: float, b: float):
+    if a < b:
+        return 1.0
+    return 0.0
 
 
 @wp.func
-def _survival(P: RewardParams, x: RewardInputs):
-    return P.dt * P.w_surv * (1.0 - x.term)
+def _gt(a: float, b: float):
+    if a > b:
+        return 1.0
+    return 0.0
 
 
 @wp.func
-def _xy_distance(P: RewardParams, x: RewardInputs):
-    return P.dt * P.w_dxy * wp.exp(-x.d_xy / P.dxy_scale)
+def _soft_lt(a: float, b: float, t: float):
+    return _lt(a, b)  # the env takes the hard gate
 
 
 @wp.func
-def _z_distance(P: RewardParams, x: RewardInputs):
-    return P.dt * P.w_dz * wp.exp(-wp.abs(x.tgt[2] - x.z) / P.dz_scale)
+def _soft_gt(a: float, b: float, t: float):
+    return _gt(a, b)  # the env takes the hard gate
 
 
-@wp.func
-def _yaw(P: RewardParams, x: RewardInputs):
-    return P.dt * P.w_yaw * x.psi * x.psi
+class warp_math:
+    """``m`` of the reward formulas in the kernel (the vocabulary of ``warphop.task._Vocabulary``)."""
+
+    exp = wp.exp
+    abs = wp.abs
+    sqrt = wp.sqrt
+    sin = wp.sin
+    cos = wp.cos
+    atan2 = wp.atan2
+    min = wp.min
+    max = wp.max
+    clamp = wp.clamp
+    dot = wp.dot
+    lt = _lt
+    gt = _gt
+    soft_lt = _soft_lt
+    soft_gt = _soft_gt
 
 
-@wp.func
-def _attitude(P: RewardParams, x: RewardInputs):
-    return P.dt * P.w_att * x.r_att
-
-
-@wp.func
-def _ang_vel(P: RewardParams, x: RewardInputs):
-    return P.dt * P.w_omega * wp.dot(x.w, x.w)
-
-
-@wp.func
-def _lazy(P: RewardParams, x: RewardInputs):
-    return P.dt * P.w_lazy * x.r_lazy
-
-
-@wp.func
-def _xy_error(P: RewardParams, x: RewardInputs):
-    return P.dt * P.w_xy_err * wp.min(x.d_xy, P.xy_err_cap)
-
-
-@wp.func
-def _goal(P: RewardParams, x: RewardInputs):
-    return P.dt * P.w_goal * x.r_goal
-
-
-@wp.func
-def _lateral_vel(P: RewardParams, x: RewardInputs):
-    return P.dt * P.w_lat * (x.v[0] * x.v[0] + x.v[1] * x.v[1])
-
-
-@wp.func
-def _action_rate(P: RewardParams, x: RewardInputs):
-    return P.dt * P.w_rate * x.rate
-
-
-@wp.func
-def _energy_manifold(P: RewardParams, x: RewardInputs):
-    return P.dt * x.r_E
-
-
-@wp.func
-def _apex_anchor(P: RewardParams, x: RewardInputs):
-    return P.dt * x.r_A
-
-
-@wp.func
-def _power(P: RewardParams, x: RewardInputs):
-    return -P.dt * P.lambda_P * x.ph
-
-
-@wp.func
-def _air_power(P: RewardParams, x: RewardInputs):
-    return -P.dt * P.lambda_air * x.air * x.ph
-
-
-@wp.func
-def _hover(P: RewardParams, x: RewardInputs):
-    return -P.dt * P.lambda_hov * x.air * x.hov
-
-
-@wp.func
-def _progress(P: RewardParams, x: RewardInputs):
-    return P.w_progress * x.progress  # eq. 21: outside the dt bracket
-
-
-@wp.func
-def _termination(P: RewardParams, x: RewardInputs):
-    return P.w_term * x.term  # eq. 21: outside the dt bracket
-
-
-TERM_FUNCS = {
-    "survival": _survival,
-    "xy_distance": _xy_distance,
-    "z_distance": _z_distance,
-    "yaw": _yaw,
-    "attitude": _attitude,
-    "ang_vel": _ang_vel,
-    "lazy": _lazy,
-    "xy_error": _xy_error,
-    "goal": _goal,
-    "lateral_vel": _lateral_vel,
-    "action_rate": _action_rate,
-    "energy_manifold": _energy_manifold,
-    "apex_anchor": _apex_anchor,
-    "power": _power,
-    "air_power": _air_power,
-    "hover": _hover,
-    "progress": _progress,
-    "termination": _termination,
+_NAMES = {
+    "m": warp_math,
+    "RewardParams": RewardParams,
+    "GateTemperatures": GateTemperatures,
+    "RewardInputs": RewardInputs,
+    "Vec3": wp.vec3,
+    "Vec4": wp.vec4,
+    "Quat": wp.quat,
 }
-"""The Warp formula of each term of ``warphop.task.TERMS`` (its contribution to R_t)."""
+_funcs: dict = {}
 
 
-@wp.func
-def reward_inputs(
-    P: RewardParams,
-    p: wp.vec3,
-    v: wp.vec3,
-    q: wp.quat,
-    w: wp.vec3,
-    c: float,
-    tgt: wp.vec3,
-    rate: float,
-    ph: float,
-    d_prev: float,
-):
-    """The shared quantities of the terms for the new state (``q`` as x, y, z, w)."""
-    x = RewardInputs()
-    z = p[2]
-    x.p = p
-    x.v = v
-    x.w = w
-    x.tgt = tgt
-    x.z = z
-    # --- termination (Table III r_term) ---
-    tilt = q[0] * q[0] + q[1] * q[1]
-    term = 0.0
-    if z < P.term_z or tilt > P.term_tilt:
-        term = 1.0
-    x.tilt = tilt
-    x.term = term
-    # --- baseline terms (Table III) ---
-    dx = p[0] - tgt[0]
-    dy = p[1] - tgt[1]
-    d_xy = wp.sqrt(dx * dx + dy * dy)
-    x.d_xy = d_xy
-    # yaw of a z-y-x rotation; the commanded yaw is 0 (choice: the paper's target has no heading)
-    yaw = wp.atan2(2.0 * (q[3] * q[2] + q[0] * q[1]), 1.0 - 2.0 * (q[1] * q[1] + q[2] * q[2]))
-    x.psi = wrap_angle(yaw)
-    x.r_att = tilt * (1.0 + 5.0 * wp.clamp(1.0 - z, 0.0, 1.0))
-    r_lazy = 0.0
-    if z < P.lazy_z:
-        r_lazy = 1.0
-    x.r_lazy = r_lazy
-    r_goal = 0.0
-    if d_xy < P.goal_radius:
-        r_goal = 1.0
-    x.r_goal = r_goal
-    x.rate = rate
-    x.progress = wp.clamp(d_prev - d_xy, -1.0, 1.0)
-    # --- Energy-Manifold Shaping (eq. 10-14) ---
-    vz = v[2]
-    x.vz = vz
-    eps = P.g * wp.max(z, 0.0) + 0.5 * vz * vz
-    eps_star = P.g * tgt[2]
-    x.r_E = P.w_E * wp.exp(-wp.abs(eps - eps_star) / P.sigma_E)
-    x.r_A = P.w_A * wp.exp(-wp.abs(z - tgt[2]) / P.sigma_z) * wp.exp(-wp.abs(vz) / P.sigma_v)
-    # --- Efficiency Shaping (eq. 18) ---
-    x.ph = ph
-    x.air = 1.0 - c
-    hov = 0.0
-    if z > P.z_hov and wp.abs(vz) < P.v_hov:
-        hov = 1.0
-    x.hov = hov
-    return x
+def warp_formula(f, term: bool = True):
+    """The ``@wp.func`` of a reward formula of ``warphop.task`` (a term's, (P, x) -> its
+    contribution, or with ``term=False`` one typed by its own annotations, e.g.
+    ``reward_inputs``): ``f``'s code with ``m`` and the declarations bound to Warp's; cached per
+    function. Its key carries the function's name and a digest of its source, so that two
+    formulas of one name (a task's replacement) compile side by side."""
+    g = _funcs.get(f)
+    if g is not None:
+        return g
+    b = task.bind(f, _NAMES)
+    if term:
+        names = f.__code__.co_varnames[: f.__code__.co_argcount]
+        if len(names) != 2:
+            raise TypeError(f"a term's formula takes (P, x); {f.__qualname__} takes {names}")
+        b.__annotations__ = {names[0]: RewardParams, names[1]: RewardInputs}
+    digest = hashlib.sha1(inspect.getsource(f).encode()).hexdigest()[:8]
+    key = re.sub(r"\W", "_", f"{f.__module__}.{f.__qualname__}") + "_" + digest
+    g = _funcs[f] = wp.func(b, name=key, module="unique")
+    return g
+
+
+TERM_FUNCS = {t.name: warp_formula(t.formula) for t in TERMS}
+"""The Warp form of each term of ``warphop.task.TERMS`` (its contribution to R_t), built from its formula."""
+
+reward_inputs = warp_formula(task.reward_inputs, term=False)
+"""``warphop.task.reward_inputs`` in Warp: the shared quantities of the terms for the new state."""
 
 
 _kernels: dict = {}
 
 
-def make_hop_reward(terms: tuple[str, ...] = TERM_NAMES):
-    """The reward kernel of a task's term list (``warphop.task.Task.terms``, in ``TERMS`` order);
-    cached per list. Its signature::
+def make_hop_reward(terms: tuple[str, ...] = TERM_NAMES, formulas=None):
+    """The reward kernel of a task's term list (``warphop.task.Task.terms``, in ``TERMS`` order)
+    and formulas (``Task.formulas``: name -> function; a term not in it takes its ``TERMS``
+    formula); cached per list of (term, formula). Its signature::
 
         hop_reward(P, body_p, body_v, body_q, body_w, contact, target, action, action_hist,
                    power_hat, d_xy_prev, terms, reward, terminated)
@@ -287,14 +152,12 @@ def make_hop_reward(terms: tuple[str, ...] = TERM_NAMES):
     the new one. Writes each term's contribution to ``terms`` (one column per term of the list),
     their sum to ``reward`` and z < term_z or q_x^2 + q_y^2 > term_tilt to ``terminated``.
     """
-    key = tuple(terms)
+    formulas = term_formulas(tuple(terms), formulas)
+    key = tuple(zip(terms, formulas))
     k = _kernels.get(key)
     if k is not None:
         return k
-    missing = [t for t in key if t not in TERM_FUNCS]
-    if missing:
-        raise KeyError(f"reward terms without a Warp formula in kernels/env.py TERM_FUNCS: {missing}")
-    funcs = [TERM_FUNCS[t] for t in key]
+    funcs = [warp_formula(f) for f in formulas]
     n_terms = len(funcs)
 
     @wp.kernel(module="unique", module_options={"max_unroll": 64})
@@ -316,11 +179,12 @@ def make_hop_reward(terms: tuple[str, ...] = TERM_NAMES):
         terminated: wp.array(dtype=wp.bool),
     ):
         i = wp.tid()
-        rate = float(0.0)
-        for j in range(4):
-            da = action[i, j] - action_hist[i, 16 + j]
-            rate += da * da
-        x = reward_inputs(P, body_p[i], body_v[i], body_q[i], body_w[i], contact[i], target[i], rate, power_hat[i], d_xy_prev[i])
+        a = wp.vec4(action[i, 0], action[i, 1], action[i, 2], action[i, 3])
+        a_prev = wp.vec4(action_hist[i, 16], action_hist[i, 17], action_hist[i, 18], action_hist[i, 19])
+        T = GateTemperatures()  # zeros: the hard gates
+        x = reward_inputs(
+            P, T, body_p[i], body_v[i], body_q[i], body_w[i], contact[i], target[i], a, a_prev, power_hat[i], d_xy_prev[i]
+        )
         terminated[i] = x.term > 0.5
         d_xy_prev[i] = x.d_xy
         for j in range(wp.static(n_terms)):

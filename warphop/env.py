@@ -343,7 +343,7 @@ class HopperEnv(VecEnv):
             )
         }
         self._params = self.task.reward_params(self.dt, self.asset.g)
-        self._hop_reward = make_hop_reward(self.task.terms)
+        self._hop_reward = make_hop_reward(self.task.terms, self.task.formulas)
         self.privileged_layout = privileged_layout(self.sim.model.history_len)
         self.privileged_dim = max(stop for _, stop, _ in self.privileged_layout.values())
         self.rollout_stats = RolloutStats(dev, self.term_names)

@@ -32,6 +32,8 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import types
+from collections.abc import Callable
 from types import MappingProxyType
 from typing import Protocol
 
@@ -39,6 +41,16 @@ __all__ = [
     "RewardTerm",
     "TERMS",
     "TERM_NAMES",
+    "term_formulas",
+    "reward_inputs",
+    "RewardInputs",
+    "RewardParams",
+    "GateTemperatures",
+    "Vec3",
+    "Vec4",
+    "Quat",
+    "m",
+    "bind",
     "PARAMS",
     "CONFIG_PARAMS",
     "Task",
@@ -71,31 +83,295 @@ class RewardTerm:
     """Inside eq. 21's dt bracket (a rate) or outside it (progress, termination)."""
     paper: str
     """Where the paper defines it."""
+    formula: Callable
+    """Its contribution to R_t as a function of (P, x) (:class:`RewardParams`, :class:`RewardInputs`),
+    already weighted and multiplied by dt where eq. 21 does; both backends are built from it."""
+
+
+# -- the reward's formulas, written once for both backends ---------------------------------------
+
+
+class Vec3:
+    """A 3-vector: ``wp.vec3`` in the kernel, a (3, N) tensor (component first) in torch."""
+
+
+class Vec4:
+    """A 4-vector: ``wp.vec4`` in the kernel, a (4, N) tensor in torch."""
+
+
+class Quat:
+    """A unit quaternion (x, y, z, w): ``wp.quat`` in the kernel, a (4, N) tensor in torch."""
+
+
+class RewardParams:
+    """``P``: the reward's numbers by name, :data:`PARAMS` plus ``dt`` [s] (the control step) and
+    ``g`` [m/s^2] (:meth:`Task.param_dict`). The kernel's ``kernels/env.py::RewardParams`` struct
+    has these fields; torch reads the dict (floats or 0-d tensors) through attributes."""
+
+
+class GateTemperatures:
+    """``T``: the temperatures of the gates a differentiable rollout may smooth (``m.soft_gt``,
+    ``m.soft_lt``; ``warphop.tuning.differentiable.Smoothing``). 0 is the hard indicator, the
+    only one the env's kernel takes."""
+
+    hover_z: float
+    """[m] of 1[z > z_hov] in the hover penalty."""
+    hover_v: float
+    """[m/s] of 1[|v_z| < v_hov] in the hover penalty."""
+
+
+class RewardInputs:
+    """``x``: what the terms read, per environment (:func:`reward_inputs`): the new state and the
+    quantities several terms share."""
+
+    p: Vec3
+    """COM position [m]."""
+    v: Vec3
+    """COM velocity [m/s]."""
+    w: Vec3
+    """Body angular velocity [rad/s]."""
+    tgt: Vec3
+    """Target position p* [m]."""
+    z: float
+    vz: float
+    tilt: float
+    """q_x^2 + q_y^2."""
+    term: float
+    """1 if terminated (Table III r_term), else 0."""
+    d_xy: float
+    """Horizontal distance to the target [m]."""
+    psi: float
+    """Yaw, wrapped to (-pi, pi] (the commanded yaw is 0: the paper's target has no heading)."""
+    r_att: float
+    """eq. 19 r_att."""
+    r_lazy: float
+    r_goal: float
+    rate: float
+    """|a_t - a_t-1|^2."""
+    progress: float
+    """clip(d_xy,t-1 - d_xy,t, -1, 1)."""
+    r_E: float
+    """w_E exp(-|eps - eps*| / sigma_E), eq. 10-13."""
+    r_A: float
+    """w_A exp(-|z - z*| / sigma_z) exp(-|v_z| / sigma_v), eq. 14."""
+    ph: float
+    """P_hat [W]."""
+    air: float
+    """1 - c_t."""
+    hov: float
+    """1[z > z_hov] 1[|v_z| < v_hov] (eq. 18)."""
+
+
+class _Vocabulary:
+    """``m``, the operations a formula may use, bound per backend (``kernels/env.py::warp_math``,
+    ``warphop.tuning.differentiable.TORCH_MATH``); the formulas are not called unbound.
+
+    * ``exp``, ``abs``, ``sin``, ``cos``, ``atan2(y, x)``, ``sqrt`` (torch takes sqrt(u + 1e-12),
+      so its derivative stays finite at 0, a distance at its target);
+    * ``min(a, b)``, ``max(a, b)``, ``clamp(a, lo, hi)``; ``dot(a, b)`` of two vectors;
+    * ``lt(a, b)``, ``gt(a, b)``: 1.0 where a < b (a > b), else 0.0 (an indicator carries no
+      gradient);
+    * ``soft_gt(a, b, t)``, ``soft_lt(a, b, t)``: the same gates with a temperature t (a field
+      of ``T``): torch takes sigmoid((a - b) / t) (sigmoid((b - a) / t)) where t > 0, the kernel
+      always the hard gate.
+
+    Besides: arithmetic, comparisons inside these calls, ``float(0.0)`` accumulators over ``for j
+    in range(n)``, a vector's components ``v[i]``, and attributes of ``P``, ``T`` and ``x``.
+    """
+
+    def __getattr__(self, name):
+        raise RuntimeError(
+            f"m.{name}: warphop.task's reward formulas run through a backend, the env's kernel "
+            "(kernels/env.py::warp_formula) or torch (warphop.tuning.differentiable.torch_formula)"
+        )
+
+
+m = _Vocabulary()
+"""The math vocabulary of the reward formulas (:class:`_Vocabulary`); each backend rebinds it."""
+
+
+def bind(f, names: dict):
+    """A copy of the formula ``f`` whose module-level names ``names`` (``m``, the declarations
+    above) resolve to a backend's: the same code object, other globals. Warp reads the copy's
+    source and resolves its names through these globals; torch calls it."""
+    g = types.FunctionType(f.__code__, {**f.__globals__, **names}, f.__name__, f.__defaults__, f.__closure__)
+    g.__annotations__ = dict(getattr(f, "__annotations__", {}))
+    g.__qualname__, g.__doc__ = f.__qualname__, f.__doc__
+    return g
+
+
+def reward_inputs(
+    P: RewardParams,
+    T: GateTemperatures,
+    p: Vec3,
+    v: Vec3,
+    q: Quat,
+    w: Vec3,
+    c: float,
+    tgt: Vec3,
+    a: Vec4,
+    a_prev: Vec4,
+    ph: float,
+    d_prev: float,
+):
+    """:class:`RewardInputs` of the transition into the state (p, v, q, w) with contact flag c
+    (c_t), target tgt, actions a = a_t and a_prev = a_t-1, P_hat ph [W] and the horizontal target
+    distance d_prev before the step [m]."""
+    x = RewardInputs()
+    z = p[2]
+    x.p = p
+    x.v = v
+    x.w = w
+    x.tgt = tgt
+    x.z = z
+    # --- termination (Table III r_term) ---
+    tilt = q[0] * q[0] + q[1] * q[1]
+    x.tilt = tilt
+    x.term = m.max(m.lt(z, P.term_z), m.gt(tilt, P.term_tilt))
+    # --- baseline terms (Table III) ---
+    dx = p[0] - tgt[0]
+    dy = p[1] - tgt[1]
+    d_xy = m.sqrt(dx * dx + dy * dy)
+    x.d_xy = d_xy
+    # yaw of a z-y-x rotation, wrapped
+    yaw = m.atan2(2.0 * (q[3] * q[2] + q[0] * q[1]), 1.0 - 2.0 * (q[1] * q[1] + q[2] * q[2]))
+    x.psi = m.atan2(m.sin(yaw), m.cos(yaw))
+    x.r_att = tilt * (1.0 + 5.0 * m.clamp(1.0 - z, 0.0, 1.0))
+    x.r_lazy = m.lt(z, P.lazy_z)
+    x.r_goal = m.lt(d_xy, P.goal_radius)
+    rate = float(0.0)
+    for j in range(4):
+        da = a[j] - a_prev[j]
+        rate += da * da
+    x.rate = rate
+    x.progress = m.clamp(d_prev - d_xy, -1.0, 1.0)
+    # --- Energy-Manifold Shaping (eq. 10-14) ---
+    vz = v[2]
+    x.vz = vz
+    eps = P.g * m.max(z, 0.0) + 0.5 * vz * vz
+    eps_star = P.g * tgt[2]
+    x.r_E = P.w_E * m.exp(-m.abs(eps - eps_star) / P.sigma_E)
+    x.r_A = P.w_A * m.exp(-m.abs(z - tgt[2]) / P.sigma_z) * m.exp(-m.abs(vz) / P.sigma_v)
+    # --- Efficiency Shaping (eq. 18) ---
+    x.ph = ph
+    x.air = 1.0 - c
+    x.hov = m.soft_gt(z, P.z_hov, T.hover_z) * m.soft_lt(m.abs(vz), P.v_hov, T.hover_v)
+    return x
+
+
+# each term's contribution to R_t: already weighted, and multiplied by dt where eq. 21 does
+
+
+def r_survival(P: RewardParams, x: RewardInputs):
+    return P.dt * P.w_surv * (1.0 - x.term)
+
+
+def r_xy_distance(P: RewardParams, x: RewardInputs):
+    return P.dt * P.w_dxy * m.exp(-x.d_xy / P.dxy_scale)
+
+
+def r_z_distance(P: RewardParams, x: RewardInputs):
+    return P.dt * P.w_dz * m.exp(-m.abs(x.tgt[2] - x.z) / P.dz_scale)
+
+
+def r_yaw(P: RewardParams, x: RewardInputs):
+    return P.dt * P.w_yaw * x.psi * x.psi
+
+
+def r_attitude(P: RewardParams, x: RewardInputs):
+    return P.dt * P.w_att * x.r_att
+
+
+def r_ang_vel(P: RewardParams, x: RewardInputs):
+    return P.dt * P.w_omega * m.dot(x.w, x.w)
+
+
+def r_lazy(P: RewardParams, x: RewardInputs):
+    return P.dt * P.w_lazy * x.r_lazy
+
+
+def r_xy_error(P: RewardParams, x: RewardInputs):
+    return P.dt * P.w_xy_err * m.min(x.d_xy, P.xy_err_cap)
+
+
+def r_goal(P: RewardParams, x: RewardInputs):
+    return P.dt * P.w_goal * x.r_goal
+
+
+def r_lateral_vel(P: RewardParams, x: RewardInputs):
+    return P.dt * P.w_lat * (x.v[0] * x.v[0] + x.v[1] * x.v[1])
+
+
+def r_action_rate(P: RewardParams, x: RewardInputs):
+    return P.dt * P.w_rate * x.rate
+
+
+def r_energy_manifold(P: RewardParams, x: RewardInputs):
+    return P.dt * x.r_E
+
+
+def r_apex_anchor(P: RewardParams, x: RewardInputs):
+    return P.dt * x.r_A
+
+
+def r_power(P: RewardParams, x: RewardInputs):
+    return -P.dt * P.lambda_P * x.ph
+
+
+def r_air_power(P: RewardParams, x: RewardInputs):
+    return -P.dt * P.lambda_air * x.air * x.ph
+
+
+def r_hover(P: RewardParams, x: RewardInputs):
+    return -P.dt * P.lambda_hov * x.air * x.hov
+
+
+def r_progress(P: RewardParams, x: RewardInputs):
+    return P.w_progress * x.progress  # eq. 21: outside the dt bracket
+
+
+def r_termination(P: RewardParams, x: RewardInputs):
+    return P.w_term * x.term  # eq. 21: outside the dt bracket
 
 
 TERMS: tuple[RewardTerm, ...] = (
-    RewardTerm("survival", "w_surv", True, "Table III r_surv"),
-    RewardTerm("xy_distance", "w_dxy", True, "Table III exp(-d_xy / 0.5)"),
-    RewardTerm("z_distance", "w_dz", True, "Table III exp(-|z* - z| / 0.4)"),
-    RewardTerm("yaw", "w_yaw", True, "Table III yaw error^2"),
-    RewardTerm("attitude", "w_att", True, "eq. 19 r_att"),
-    RewardTerm("ang_vel", "w_omega", True, "Table III |omega|^2"),
-    RewardTerm("lazy", "w_lazy", True, "Table III 1[z < 0.30 m]"),
-    RewardTerm("xy_error", "w_xy_err", True, "Table III min(d_xy, 1)"),
-    RewardTerm("goal", "w_goal", True, "Table III 1[d_xy < 0.35 m]"),
-    RewardTerm("lateral_vel", "w_lat", True, "Table III |v_xy|^2"),
-    RewardTerm("action_rate", "w_rate", True, "Table III |a_t - a_t-1|^2"),
-    RewardTerm("energy_manifold", "w_E", True, "eq. 10-13 r_E"),
-    RewardTerm("apex_anchor", "w_A", True, "eq. 14 r_A"),
-    RewardTerm("power", "lambda_P", True, "eq. 18 -lambda_P P_hat"),
-    RewardTerm("air_power", "lambda_air", True, "eq. 18 -lambda_air (1 - c_t) P_hat"),
-    RewardTerm("hover", "lambda_hov", True, "eq. 18 -lambda_hov (1 - c_t) 1[z > z_hov] 1[|v_z| < v_hov]"),
-    RewardTerm("progress", "w_progress", False, "eq. 21 clip(d_xy,t-1 - d_xy,t, -1, 1)"),
-    RewardTerm("termination", "w_term", False, "eq. 21 r_term"),
+    RewardTerm("survival", "w_surv", True, "Table III r_surv", r_survival),
+    RewardTerm("xy_distance", "w_dxy", True, "Table III exp(-d_xy / 0.5)", r_xy_distance),
+    RewardTerm("z_distance", "w_dz", True, "Table III exp(-|z* - z| / 0.4)", r_z_distance),
+    RewardTerm("yaw", "w_yaw", True, "Table III yaw error^2", r_yaw),
+    RewardTerm("attitude", "w_att", True, "eq. 19 r_att", r_attitude),
+    RewardTerm("ang_vel", "w_omega", True, "Table III |omega|^2", r_ang_vel),
+    RewardTerm("lazy", "w_lazy", True, "Table III 1[z < 0.30 m]", r_lazy),
+    RewardTerm("xy_error", "w_xy_err", True, "Table III min(d_xy, 1)", r_xy_error),
+    RewardTerm("goal", "w_goal", True, "Table III 1[d_xy < 0.35 m]", r_goal),
+    RewardTerm("lateral_vel", "w_lat", True, "Table III |v_xy|^2", r_lateral_vel),
+    RewardTerm("action_rate", "w_rate", True, "Table III |a_t - a_t-1|^2", r_action_rate),
+    RewardTerm("energy_manifold", "w_E", True, "eq. 10-13 r_E", r_energy_manifold),
+    RewardTerm("apex_anchor", "w_A", True, "eq. 14 r_A", r_apex_anchor),
+    RewardTerm("power", "lambda_P", True, "eq. 18 -lambda_P P_hat", r_power),
+    RewardTerm("air_power", "lambda_air", True, "eq. 18 -lambda_air (1 - c_t) P_hat", r_air_power),
+    RewardTerm("hover", "lambda_hov", True, "eq. 18 -lambda_hov (1 - c_t) 1[z > z_hov] 1[|v_z| < v_hov]", r_hover),
+    RewardTerm("progress", "w_progress", False, "eq. 21 clip(d_xy,t-1 - d_xy,t, -1, 1)", r_progress),
+    RewardTerm("termination", "w_term", False, "eq. 21 r_term", r_termination),
 )
 """Every reward term, in column order (the order of the logs and of the sum)."""
 
 TERM_NAMES: tuple[str, ...] = tuple(t.name for t in TERMS)
+
+
+def term_formulas(terms=TERM_NAMES, formulas=None) -> tuple:
+    """The formula of each of ``terms``: ``formulas[name]`` where given (``Task.formulas``), else
+    the term's :data:`TERMS` entry's. What both backends build their reward from."""
+    formulas = {} if formulas is None else formulas
+    missing = [t for t in terms if t not in formulas and t not in TERM_NAMES]
+    if missing:
+        raise KeyError(f"reward terms without a formula (neither in warphop.task.TERMS nor given): {missing}")
+    out = tuple(formulas[t] if t in formulas else TERMS[TERM_NAMES.index(t)].formula for t in terms)
+    bad = [t for t, f in zip(terms, out) if not isinstance(f, types.FunctionType) or f.__name__ == "<lambda>"]
+    if bad:
+        raise TypeError(f"the formulas of {bad} are not Python functions (def, not lambda or a builtin)")
+    return out
+
 
 PARAMS = MappingProxyType(
     {
@@ -151,10 +427,13 @@ VARIANT_ZEROS = MappingProxyType(
 
 @dataclasses.dataclass(frozen=True)
 class Task:
-    """A choice of reward terms (names from :data:`TERMS`, in that order) and numbers (:data:`PARAMS`)."""
+    """A choice of reward terms (names from :data:`TERMS`, in that order), numbers (:data:`PARAMS`)
+    and formulas (each term's from :data:`TERMS` unless :meth:`with_formula` replaced it)."""
 
     terms: tuple[str, ...] = TERM_NAMES
     params: MappingProxyType = dataclasses.field(default_factory=lambda: PARAMS)
+    formulas: MappingProxyType = dataclasses.field(default_factory=lambda: MappingProxyType({}))
+    """Each term's formula by name; given entries replace the :data:`TERMS` ones."""
 
     def __post_init__(self):
         unknown = [t for t in self.terms if t not in TERM_NAMES]
@@ -165,22 +444,35 @@ class Task:
         missing = [k for k in PARAMS if k not in self.params]
         if missing:
             raise ValueError(f"task parameters missing: {missing}")
+        stray = [k for k in self.formulas if k not in self.terms]
+        if stray:
+            raise ValueError(f"formulas {stray} are not of terms of this task ({self.terms})")
         object.__setattr__(self, "terms", tuple(t for t in TERM_NAMES if t in self.terms))
         object.__setattr__(self, "params", MappingProxyType({k: float(self.params[k]) for k in PARAMS}))
+        object.__setattr__(self, "formulas", MappingProxyType(dict(zip(self.terms, term_formulas(self.terms, self.formulas)))))
 
     def replace(self, **params: float) -> "Task":
         """The same terms with some numbers changed (``PARAMS`` keys)."""
         bad = [k for k in params if k not in PARAMS]
         if bad:
             raise ValueError(f"unknown task parameters {bad}")
-        return Task(self.terms, {**self.params, **params})
+        return Task(self.terms, {**self.params, **params}, self.formulas)
 
     def without(self, *names: str) -> "Task":
         """The task without the named terms (their columns disappear from the env and the mirror)."""
         bad = [k for k in names if k not in self.terms]
         if bad:
             raise ValueError(f"{bad} are not terms of this task ({self.terms})")
-        return Task(tuple(t for t in self.terms if t not in names), self.params)
+        keep = tuple(t for t in self.terms if t not in names)
+        return Task(keep, self.params, {k: self.formulas[k] for k in keep})
+
+    def with_formula(self, name: str, formula: Callable) -> "Task":
+        """The task with term ``name`` computed by ``formula`` instead, a function of (P, x) written
+        as the :data:`TERMS` formulas are (through ``m``); the env's kernel and the torch mirror
+        are both built from it."""
+        if name not in self.terms:
+            raise ValueError(f"{name!r} is not a term of this task ({self.terms})")
+        return Task(self.terms, self.params, {**self.formulas, name: formula})
 
     def configured(self, cfg) -> "Task":
         """This task with an ``EnvConfig``'s explicit reward numbers (fields that differ from
@@ -203,7 +495,8 @@ class Task:
         return P
 
     def term(self, name: str) -> RewardTerm:
-        return TERMS[TERM_NAMES.index(name)]
+        """The :data:`TERMS` entry of ``name`` with this task's formula."""
+        return dataclasses.replace(TERMS[TERM_NAMES.index(name)], formula=self.formulas[name])
 
 
 TASK = Task()

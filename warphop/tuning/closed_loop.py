@@ -366,6 +366,7 @@ class _TapedStages:
             loop.smooth if self.smooth else None,
             loop.contact_threshold,
             loop.task.terms,
+            loop.task.formulas,
         )
         return terms, term
 

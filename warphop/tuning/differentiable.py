@@ -9,12 +9,14 @@ bookkeeping over time (many backward passes through one graph with ``retain_grap
 paths that do not reach the requested inputs) and everything around the physics stays plain,
 readable torch.
 
-What is written in torch here mirrors a Warp kernel of the env, and the tests check they agree:
+What is computed in torch here mirrors a Warp kernel of the env, and the tests check they agree:
 
 * :func:`observation` = ``kernels/observation.py::compose_observation`` (the 37-d o_t);
-* :func:`reward_terms` = ``kernels/env.py::make_hop_reward`` (the terms of a ``warphop.task.Task``,
-  one formula per term in :data:`TORCH_TERMS`), with optional smooth surrogates for the indicator
-  terms that would otherwise carry no gradient;
+* :func:`reward_terms` = ``kernels/env.py::make_hop_reward`` (the terms of a ``warphop.task.Task``):
+  not a second copy but the task's own formulas (``warphop.task.reward_inputs`` and each term's,
+  plain Python functions) with their math vocabulary ``m`` bound to torch (:data:`TORCH_MATH`,
+  :func:`torch_formula`), the code that the kernel compiles with ``m`` bound to Warp; with optional
+  smooth surrogates for the indicator gates that would otherwise carry no gradient;
 * :class:`PowerFeatures` = ``warphop.power.estimator.BatchedPowerEstimator`` (eq. 16 features).
 
 Units: SI throughout; shapes (N, ...) with N environments.
@@ -29,6 +31,7 @@ from types import SimpleNamespace
 import torch
 import warp as wp
 
+from warphop import task
 from warphop.power.features import HIST, MEAN_LONG, MEAN_SHORT, S_GAIN
 from warphop.sim import STATE_FIELDS, STEP_FIELDS
 
@@ -44,6 +47,8 @@ __all__ = [
     "quat_rotate_inv",
     "SIM_FIELDS",
     "TORCH_TERMS",
+    "TORCH_MATH",
+    "torch_formula",
 ]
 
 SIM_FIELDS = STEP_FIELDS
@@ -242,11 +247,6 @@ class Smoothing:
                 raise ValueError(f"Smoothing.{f.name} must be a finite number >= 0, got {x}")
 
 
-def _step_fn(x: torch.Tensor, temp: float) -> torch.Tensor:
-    """1[x > 0] (temp = 0) or sigmoid(x / temp)."""
-    return (x > 0).to(x.dtype) if temp <= 0 else torch.sigmoid(x / temp)
-
-
 def reward_params(struct) -> dict:
     """The reward kernel's parameters (a ``kernels/env.py::RewardParams``, e.g. from
     ``warphop.task.Task.reward_params``) as the dict :func:`reward_terms` reads; the same dict as
@@ -256,28 +256,88 @@ def reward_params(struct) -> dict:
     return {k: float(getattr(struct, k)) for k in RewardParams.vars}
 
 
-# the torch formula of each term of warphop.task.TERMS (its contribution to R_t), the mirror of
-# kernels/env.py TERM_FUNCS; ``x`` holds the shared quantities of :func:`reward_terms`
-TORCH_TERMS = {
-    "survival": lambda P, x: x.dt * P["w_surv"] * (1.0 - x.termf),
-    "xy_distance": lambda P, x: x.dt * P["w_dxy"] * torch.exp(-x.d_xy / P["dxy_scale"]),
-    "z_distance": lambda P, x: x.dt * P["w_dz"] * torch.exp(-torch.abs(x.tz - x.z) / P["dz_scale"]),
-    "yaw": lambda P, x: x.dt * P["w_yaw"] * x.yaw * x.yaw,
-    "attitude": lambda P, x: x.dt * P["w_att"] * x.r_att,
-    "ang_vel": lambda P, x: x.dt * P["w_omega"] * (x.w * x.w).sum(1),
-    "lazy": lambda P, x: x.dt * P["w_lazy"] * x.r_lazy,
-    "xy_error": lambda P, x: x.dt * P["w_xy_err"] * torch.clamp(x.d_xy, max=P["xy_err_cap"]),
-    "goal": lambda P, x: x.dt * P["w_goal"] * x.r_goal,
-    "lateral_vel": lambda P, x: x.dt * P["w_lat"] * (x.v[:, 0] ** 2 + x.v[:, 1] ** 2),
-    "action_rate": lambda P, x: x.dt * P["w_rate"] * x.rate,
-    "energy_manifold": lambda P, x: x.dt * x.r_E,
-    "apex_anchor": lambda P, x: x.dt * x.r_A,
-    "power": lambda P, x: -x.dt * P["lambda_P"] * x.ph,
-    "air_power": lambda P, x: -x.dt * P["lambda_air"] * x.air * x.ph,
-    "hover": lambda P, x: -x.dt * P["lambda_hov"] * x.air * x.hov,
-    "progress": lambda P, x: P["w_progress"] * x.progress,
-    "termination": lambda P, x: P["w_term"] * x.termf,
-}
+def _tensor(u):
+    return u if torch.is_tensor(u) else torch.as_tensor(u, dtype=torch.get_default_dtype())
+
+
+def _indicator(c, a, b):
+    """A comparison as 1.0 / 0.0 in the operands' floating dtype."""
+    return c.to(torch.result_type(a, b)) if torch.is_tensor(c) else float(c)
+
+
+def _min(a, b):
+    if not torch.is_tensor(b):
+        return torch.clamp(a, max=b) if torch.is_tensor(a) else min(a, b)
+    return torch.clamp(b, max=a) if not torch.is_tensor(a) else torch.minimum(a, b)
+
+
+def _max(a, b):
+    if not torch.is_tensor(b):
+        return torch.clamp(a, min=b) if torch.is_tensor(a) else max(a, b)
+    return torch.clamp(b, min=a) if not torch.is_tensor(a) else torch.maximum(a, b)
+
+
+def _soft_gt(a, b, t):
+    return _indicator(a > b, a, b) if t <= 0 else torch.sigmoid((a - b) / t)
+
+
+def _soft_lt(a, b, t):
+    return _indicator(a < b, a, b) if t <= 0 else torch.sigmoid((b - a) / t)
+
+
+TORCH_MATH = SimpleNamespace(
+    exp=lambda u: torch.exp(_tensor(u)),
+    abs=lambda u: torch.abs(_tensor(u)),
+    sqrt=lambda u: torch.sqrt(_tensor(u) + 1e-12),
+    sin=lambda u: torch.sin(_tensor(u)),
+    cos=lambda u: torch.cos(_tensor(u)),
+    atan2=lambda y, x: torch.atan2(_tensor(y), _tensor(x)),
+    min=_min,
+    max=_max,
+    clamp=lambda a, lo, hi: torch.clamp(_tensor(a), lo, hi),
+    dot=lambda a, b: (a * b).sum(0),
+    lt=lambda a, b: _indicator(a < b, a, b),
+    gt=lambda a, b: _indicator(a > b, a, b),
+    soft_gt=_soft_gt,
+    soft_lt=_soft_lt,
+)
+"""``m`` of the reward formulas in torch (the vocabulary of ``warphop.task._Vocabulary``): vectors
+are (3, N) or (4, N) tensors, component first, so ``v[i]`` reads a component as in Warp."""
+
+_funcs: dict = {}
+
+
+def torch_formula(f):
+    """The torch form of a reward formula of ``warphop.task`` (a term's or ``reward_inputs``):
+    ``f``'s code with ``m`` bound to :data:`TORCH_MATH`; cached per function."""
+    g = _funcs.get(f)
+    if g is None:
+        g = _funcs[f] = task.bind(f, {"m": TORCH_MATH})
+    return g
+
+
+TORCH_TERMS = {t.name: torch_formula(t.formula) for t in task.TERMS}
+"""The torch form of each term of ``warphop.task.TERMS`` (its contribution to R_t), built from its formula."""
+
+_reward_inputs = torch_formula(task.reward_inputs)
+
+
+class _Params:
+    """Attribute access to the parameter dict (``P.w_E``), as the formulas read ``RewardParams``."""
+
+    __slots__ = ("_d",)
+
+    def __init__(self, d: dict):
+        self._d = d
+
+    def __getattr__(self, k):
+        try:
+            return self._d[k]
+        except KeyError:
+            raise AttributeError(f"reward parameter {k!r} is not in P") from None
+
+
+_HARD = SimpleNamespace(hover_z=0.0, hover_v=0.0)
 
 
 def reward_terms(
@@ -292,51 +352,44 @@ def reward_terms(
     smooth: Smoothing | None = None,
     contact_threshold: float = 0.002,
     terms=None,
+    formulas=None,
 ):
-    """Every reward term's contribution (eq. 20-21) for the transition into ``state``.
+    """Every reward term's contribution (eq. 20-21) for the transition into ``state``: the
+    formulas of ``warphop.task`` (``reward_inputs`` and each term's) run in torch.
 
     ``P``: the reward kernel's parameters by ``RewardParams`` field name (``Task.param_dict``;
     floats or 0-d tensors, e.g. the tuned ones as functions of their logs); ``contact`` (N,) c_t;
     ``target`` (N, 3) [m]; ``action``/``prev_action`` (N, 4) a_t, a_{t-1}; ``power_hat`` (N,) [W];
     ``d_xy_prev`` (N,) [m]; ``terms`` the task's term list (``Task.terms``; default every term of
-    ``warphop.task.TERMS``). ``smooth`` None reproduces the env's kernel exactly (up to the
-    1e-12 m^2 inside the distance's square root, which keeps its gradient finite at the target).
+    ``warphop.task.TERMS``) and ``formulas`` its formulas (``Task.formulas``; default the
+    ``TERMS`` ones). ``smooth`` None reproduces the env's kernel exactly (up to the 1e-12 m^2
+    inside the distance's square root, which keeps its gradient finite at the target); otherwise
+    its temperatures smooth the hover gates and, with ``smooth.contact`` > 0, c_t becomes
+    sigmoid((q_s - contact_threshold) / smooth.contact).
 
     Returns (terms (N, len(terms)) in that order, terminated (N,) bool, d_xy (N,) [m]).
     """
-    from warphop.task import TERM_NAMES
-
-    names = TERM_NAMES if terms is None else tuple(terms)
-    missing = [t for t in names if t not in TORCH_TERMS]
-    if missing:
-        raise KeyError(f"reward terms without a torch formula in warphop.tuning.differentiable.TORCH_TERMS: {missing}")
-    p, v, q, w = state["body_p"], state["body_v"], state["body_q"], state["body_w"]
-    z, vz = p[:, 2], v[:, 2]
-    x = SimpleNamespace(dt=P["dt"], z=z, vz=vz, v=v, w=w, tz=target[:, 2], ph=power_hat)
-    x.tilt = q[:, 0] ** 2 + q[:, 1] ** 2
-    term = (z < P["term_z"]) | (x.tilt > P["term_tilt"])
-    x.termf = term.to(z.dtype)
-    dxy = p[:, :2] - target[:, :2]
-    x.d_xy = torch.sqrt((dxy * dxy).sum(1) + 1e-12)
-    x.yaw = torch.atan2(2.0 * (q[:, 3] * q[:, 2] + q[:, 0] * q[:, 1]), 1.0 - 2.0 * (q[:, 1] ** 2 + q[:, 2] ** 2))
-    x.r_att = x.tilt * (1.0 + 5.0 * torch.clamp(1.0 - z, 0.0, 1.0))
-    x.r_lazy = (z < P["lazy_z"]).to(z.dtype)
-    x.r_goal = (x.d_xy < P["goal_radius"]).to(z.dtype)
-    x.rate = ((action - prev_action) ** 2).sum(1)
-    x.progress = torch.clamp(d_xy_prev - x.d_xy, -1.0, 1.0)
-    eps = P["g"] * torch.clamp(z, min=0.0) + 0.5 * vz * vz
-    eps_star = P["g"] * target[:, 2]
-    x.r_E = P["w_E"] * torch.exp(-torch.abs(eps - eps_star) / P["sigma_E"])
-    x.r_A = P["w_A"] * torch.exp(-torch.abs(z - target[:, 2]) / P["sigma_z"]) * torch.exp(-torch.abs(vz) / P["sigma_v"])
-    if smooth is None or smooth.contact <= 0:
-        x.air = 1.0 - contact
-    else:
-        x.air = 1.0 - torch.sigmoid((state["leg_q"] - contact_threshold) / smooth.contact)
-    if smooth is None:
-        x.hov = ((z > P["z_hov"]) & (torch.abs(vz) < P["v_hov"])).to(z.dtype)
-    else:
-        x.hov = _step_fn(z - P["z_hov"], smooth.hover_z) * _step_fn(P["v_hov"] - torch.abs(vz), smooth.hover_v)
-    return torch.stack([TORCH_TERMS[k](P, x) for k in names], 1), term, x.d_xy
+    names = task.TERM_NAMES if terms is None else tuple(terms)
+    fs = [torch_formula(f) for f in task.term_formulas(names, formulas)]
+    if smooth is not None and smooth.contact > 0:
+        contact = torch.sigmoid((state["leg_q"] - contact_threshold) / smooth.contact)
+    Pa = _Params(P)
+    x = _reward_inputs(
+        Pa,
+        _HARD if smooth is None else smooth,
+        state["body_p"].T,
+        state["body_v"].T,
+        state["body_q"].T,
+        state["body_w"].T,
+        contact,
+        target.T,
+        action.T,
+        prev_action.T,
+        power_hat,
+        d_xy_prev,
+    )
+    n = contact.shape
+    return torch.stack([torch.broadcast_to(_tensor(f(Pa, x)), n) for f in fs], 1), x.term > 0.5, x.d_xy
 
 
 class PowerFeatures:
