@@ -1,7 +1,8 @@
-"""warphop.task: one task definition. A modified task (a weight doubled, a term removed) changes the
-env's reward kernel and the differentiable mirror alike, and the two still agree at every gate;
-every term has both formulas; the env's step and the closed loop's step agree term by term on the
-same inputs; the PID loss and the metrics measure the same energy per hop."""
+"""warphop.task: one task definition. Each reward formula is written once (warphop.task) and both
+backends run its code; a modified task (a weight doubled, a term removed, a formula replaced)
+changes the env's reward kernel and the differentiable mirror alike, and the two still agree at
+every gate; the env's step and the closed loop's step agree term by term on the same inputs; the
+PID loss and the metrics measure the same energy per hop."""
 
 from __future__ import annotations
 
@@ -12,8 +13,8 @@ import pytest
 import torch
 import warp as wp
 
-from warphop import metrics
-from warphop.task import PARAMS, TASK, TERM_NAMES, TERMS, Task, cycle_energy
+from warphop import metrics, task
+from warphop.task import PARAMS, TASK, TERM_NAMES, TERMS, Task, cycle_energy, m, term_formulas
 
 
 def test_every_term_has_a_warp_and_a_torch_formula_and_a_weight():
@@ -27,6 +28,87 @@ def test_every_term_has_a_warp_and_a_torch_formula_and_a_weight():
         Task(("survival", "no_such_term"))
     with pytest.raises(ValueError, match="unknown task parameters"):
         TASK.replace(w_nope=1.0)
+    with pytest.raises(KeyError, match="no_such_term"):
+        term_formulas(("survival", "no_such_term"))
+    with pytest.raises(ValueError, match="not a term of this task"):
+        TASK.without("hover").with_formula("hover", _steep_hover)
+    with pytest.raises(TypeError, match="hover"):
+        TASK.with_formula("hover", lambda P, x: 0.0 * x.hov)
+
+
+def test_each_formula_is_written_once_and_both_backends_run_its_code():
+    """The kernel's wp.func and the torch callable of every term, and of the shared quantities,
+    are the one function of warphop.task with other globals (the same code object); neither
+    backend's source reads a reward parameter, so neither holds a formula of its own."""
+    import inspect
+    import re
+
+    from warphop.kernels import env as K
+    from warphop.tuning import differentiable as D
+
+    for t in TERMS:
+        assert K.TERM_FUNCS[t.name].func.__code__ is t.formula.__code__, t.name
+        assert D.TORCH_TERMS[t.name].__code__ is t.formula.__code__, t.name
+        assert K.warp_formula(t.formula) is K.TERM_FUNCS[t.name] and D.torch_formula(t.formula) is D.TORCH_TERMS[t.name]
+    assert K.reward_inputs.func.__code__ is task.reward_inputs.__code__
+    assert D.torch_formula(task.reward_inputs).__code__ is task.reward_inputs.__code__
+    reads = re.compile(r"\bP(?:\.|\[[\"'])(" + "|".join(PARAMS) + r")\b")
+    for mod in (K, D):
+        assert not reads.findall(inspect.getsource(mod)), mod.__name__
+    assert set(reads.findall(inspect.getsource(task))) == set(PARAMS)  # every number is read there
+
+
+def _steep_hover(P, x):
+    """A replacement of the hover term (test-local): a smooth penalty of slow flight above z_hov."""
+    return -P.dt * P.lambda_hov * x.air * m.gt(x.z, P.z_hov) * m.exp(-m.abs(x.vz) / P.v_hov)
+
+
+def _double_survival(P, x):
+    return 2.0 * P.dt * P.w_surv * (1.0 - x.term)
+
+
+def test_a_replaced_formula_changes_env_and_mirror_alike():
+    """Task.with_formula swaps a term's formula: the env's kernel and the torch mirror both follow
+    it (and agree), the other columns stay bit for bit, the base task's kernel is unaffected, and
+    the mirror of the new formula is differentiable in its parameters."""
+    _, base, _, _ = _env_and_mirror(TASK)
+    task2 = TASK.with_formula("hover", _steep_hover).with_formula("survival", _double_survival)
+    assert task2.formulas["hover"] is _steep_hover and task2.term("hover").formula is _steep_hover
+    assert task2.without("lazy").formulas["survival"] is _double_survival  # edits keep the formulas
+    env, got, mirror, st = _env_and_mirror(task2)
+    np.testing.assert_allclose(mirror.numpy(), got.numpy(), rtol=1e-5, atol=1e-6)
+    h, s = TERM_NAMES.index("hover"), TERM_NAMES.index("survival")
+    for j in range(len(TERM_NAMES)):
+        if j not in (h, s):
+            assert torch.equal(got[:, j], base[:, j]), TERM_NAMES[j]
+    assert torch.equal(got[:, s], 2 * base[:, s])
+    z, vz, c = (st["body_p"][:, 2].double(), st["body_v"][:, 2].double(), st["contact"].double())
+    want = -env.dt * PARAMS["lambda_hov"] * (1 - c) * (z > PARAMS["z_hov"]) * torch.exp(-vz.abs() / PARAMS["v_hov"])
+    np.testing.assert_allclose(got[:, h].numpy(), want.numpy(), rtol=1e-5, atol=1e-7)
+    assert not torch.equal(got[:, h], base[:, h]) and (got[:, h] != 0).any()
+    _, again, _, _ = _env_and_mirror(TASK)  # the paper's kernel still has the paper's formulas
+    assert torch.equal(again, base)
+    # the mirror is torch: d(sum of the hover column)/d lambda_hov = its sum / lambda_hov
+    from warphop.tuning import differentiable as D
+
+    P = env.task.param_dict(env.dt, env.asset.g)
+    lam = torch.tensor(P["lambda_hov"], requires_grad=True)
+    P["lambda_hov"] = lam
+    prev = torch.rand(env.action.shape[0], 4, generator=torch.Generator().manual_seed(1))
+    cols, _, _ = D.reward_terms(
+        P,
+        st,
+        st["contact"],
+        env.target,
+        env.action,
+        prev,
+        env.power_hat,
+        env.d_xy_prev,
+        terms=task2.terms,
+        formulas=task2.formulas,
+    )
+    (g,) = torch.autograd.grad(cols[:, h].sum(), lam)
+    assert g.item() == pytest.approx(cols[:, h].sum().item() / P["lambda_hov"].item(), rel=1e-5)
 
 
 def _gate_env(task):
@@ -64,7 +146,16 @@ def _env_and_mirror(task):
     st = {k: t for k, t in v.items()}
     P = env.task.param_dict(env.dt, env.asset.g)
     mirror, term, _ = D.reward_terms(
-        P, st, st["contact"], env.target, env.action, prev, env.power_hat, dxy_prev, terms=env.task.terms
+        P,
+        st,
+        st["contact"],
+        env.target,
+        env.action,
+        prev,
+        env.power_hat,
+        dxy_prev,
+        terms=env.task.terms,
+        formulas=env.task.formulas,
     )
     assert torch.equal(term, env.terminated)
     return env, env.terms.clone(), mirror, st

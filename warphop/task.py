@@ -9,13 +9,24 @@ and the metrics (``warphop.metrics``).
 * **Reward** (paper eq. 20-21, Table III, eq. 10-14 and 18): :data:`TERMS` lists the terms in
   their column order, each with the weight that scales it and whether eq. 21 multiplies it by dt;
   :data:`PARAMS` holds every number (the weights as they enter the sum, signs included, and the
-  scales and thresholds). A :class:`Task` is a choice of terms and numbers; :data:`TASK` is the
-  paper's. Changing a weight is an edit of :data:`PARAMS` (or ``TASK.replace(w_E=...)``);
-  removing a term is ``TASK.without("hover")`` (or deleting its line of :data:`TERMS`): the env's
-  kernel and the differentiable mirror are both built from the task's term list. A new term is a
-  line of :data:`TERMS` plus its formula in both backends, ``kernels/env.py::TERM_FUNCS`` (Warp)
-  and ``warphop.tuning.differentiable.TORCH_TERMS`` (torch); ``tests/test_task.py`` fails naming
-  a term that lacks one and checks the two agree.
+  scales and thresholds). A :class:`Task` is a choice of terms, numbers and formulas;
+  :data:`TASK` is the paper's. Changing a weight is an edit of :data:`PARAMS` (or
+  ``TASK.replace(w_E=...)``); removing a term is ``TASK.without("hover")`` (or deleting its line
+  of :data:`TERMS`): the env's kernel and the differentiable mirror are both built from the
+  task's term list.
+* **Reward formulas**, written once for both backends: each term's contribution is a plain
+  Python function of (P, x) here (:func:`r_survival`, ...; :data:`TERMS` names it), and so are
+  the quantities the terms share (:func:`reward_inputs`, filling :class:`RewardInputs`). They
+  compute through the module-level name :data:`m` (``m.exp``, ``m.min``, ``m.lt``, ...; the
+  vocabulary is :class:`_Vocabulary`), which each backend rebinds (:func:`bind`): the env's
+  kernel compiles the function's own source as a ``wp.func`` with ``m`` bound to Warp
+  (``kernels/env.py::warp_formula``), the torch mirror calls it with ``m`` bound to torch
+  (``warphop.tuning.differentiable.torch_formula``, differentiable in P and the state). Changing a
+  formula is one edit here; a new term is its function, a line of :data:`TERMS` and its numbers
+  in :data:`PARAMS`; ``TASK.with_formula("hover", f)`` replaces one for a single task.
+  Indicators are expressions (``m.lt``, ``m.gt``), not ``if``; the gates a differentiable rollout
+  may smooth take a temperature of :class:`GateTemperatures` (``m.soft_gt``, ``m.soft_lt``).
+  ``tests/test_task.py`` checks that both backends run the same code and agree at every gate.
 * **Terminations** (Table III r_term): :data:`TERMINATION`.
 * **Observation** (§II-D): :data:`OBS_LAYOUT`, the 37-d o_t that ``kernels/observation.py``
   composes.

@@ -13,8 +13,8 @@ What is computed in torch here mirrors a Warp kernel of the env, and the tests c
 
 * :func:`observation` = ``kernels/observation.py::compose_observation`` (the 37-d o_t);
 * :func:`reward_terms` = ``kernels/env.py::make_hop_reward`` (the terms of a ``warphop.task.Task``):
-  not a second copy but the task's own formulas (``warphop.task.reward_inputs`` and each term's,
-  plain Python functions) with their math vocabulary ``m`` bound to torch (:data:`TORCH_MATH`,
+  it runs the task's formulas themselves (``warphop.task.reward_inputs`` and each term's, plain
+  Python functions) with their math vocabulary ``m`` bound to torch (:data:`TORCH_MATH`,
   :func:`torch_formula`), the code that the kernel compiles with ``m`` bound to Warp; with optional
   smooth surrogates for the indicator gates that would otherwise carry no gradient;
 * :class:`PowerFeatures` = ``warphop.power.estimator.BatchedPowerEstimator`` (eq. 16 features).
@@ -230,7 +230,9 @@ class Smoothing:
     """Temperatures of the smooth surrogates of indicator terms (0 = the env's hard indicator).
 
     An indicator 1[x > x0] has zero derivative almost everywhere, so an analytic policy gradient
-    never sees it; ``sigmoid((x - x0) / T)`` does. Only the differentiable rollouts use these.
+    never sees it; ``sigmoid((x - x0) / T)`` does. Only the differentiable rollouts use these:
+    ``hover_z`` and ``hover_v`` are the ``T`` (``warphop.task.GateTemperatures``) of the formulas'
+    soft gates, ``contact`` replaces the input c_t.
     """
 
     hover_z: float = 0.05
@@ -323,7 +325,7 @@ _reward_inputs = torch_formula(task.reward_inputs)
 
 
 class _Params:
-    """Attribute access to the parameter dict (``P.w_E``), as the formulas read ``RewardParams``."""
+    """Attribute access to the parameter dict (``P.<name>``), as the formulas read ``RewardParams``."""
 
     __slots__ = ("_d",)
 
