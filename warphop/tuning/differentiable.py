@@ -279,6 +279,12 @@ def _max(a, b):
     return torch.clamp(b, min=a) if not torch.is_tensor(a) else torch.maximum(a, b)
 
 
+def _clamp(a, lo, hi):
+    if torch.is_tensor(lo) or torch.is_tensor(hi):
+        return _min(_max(a, lo), hi)
+    return torch.clamp(_tensor(a), lo, hi)
+
+
 def _soft_gt(a, b, t):
     return _indicator(a > b, a, b) if t <= 0 else torch.sigmoid((a - b) / t)
 
@@ -296,7 +302,7 @@ TORCH_MATH = SimpleNamespace(
     atan2=lambda y, x: torch.atan2(_tensor(y), _tensor(x)),
     min=_min,
     max=_max,
-    clamp=lambda a, lo, hi: torch.clamp(_tensor(a), lo, hi),
+    clamp=_clamp,
     dot=lambda a, b: (a * b).sum(0),
     lt=lambda a, b: _indicator(a < b, a, b),
     gt=lambda a, b: _indicator(a > b, a, b),
