@@ -15,8 +15,9 @@ A hopper has failed at the first of: a fall (the env's termination rule) or no a
 of the command for 3 s after t = 2 s (the endurance run's rules). The paper's training randomises
 eta_F in U[0.95, 1.05] and eta_tau in U[0.9, 1.1] (§II-C).
 
-Controllers: the hand-tuned PID, the PID clone (assets/policy/pid_clone.pt), the shipped PPO policy
-(``--policy``) and any ``--extra`` specs (e.g. ``ppo:runs/x/model_20.pt``).
+Controllers: the hand-tuned PID, the same PID without its hop-to-hop apex integral (``apex_ki`` 0:
+the PID's only memory across hops, docs/pid.md), the PID clone (assets/policy/pid_clone.pt), the
+shipped PPO policy (``--policy``) and any ``--extra`` specs (e.g. ``ppo:runs/x/model_20.pt``).
 
 Writes derating_robustness.json (per controller and eta: the fraction still hopping at the end,
 each hopper's failure time) and derating_robustness.png (the fraction hopping against eta, one line
@@ -25,7 +26,9 @@ per controller).
 
 from __future__ import annotations
 
+import json
 import pathlib
+import tempfile
 
 import _common as C
 
@@ -34,6 +37,8 @@ ETAS = (1.0, 1.04, 1.08, 1.12, 1.16, 1.20, 1.24)
 APEX_TOL = 0.25
 HOP_GAP_S = 3.0
 START, COMMAND = (0.0, 0.0, 1.0), 1.2
+NO_INTEGRAL = {"apex_ki": 0.0}
+"""PID gains of the variant without the hop-to-hop apex integral (the rest: the hand-tuned values)."""
 
 
 def failure_times(arrays: dict, dt: float) -> list[float | None]:
@@ -112,7 +117,14 @@ def main(argv=None) -> int:
     if envs < 1 or duration <= 2.0 or any(not 0.5 <= e <= 3.0 for e in etas):
         raise SystemExit("--envs must be >= 1, --duration > 2 s and every --etas value in [0.5, 3]")
     ppo, ppo_label, _ = C.resolve_ppo(args)
-    specs = {"PID (hand-tuned)": "pid", "PID clone": f"ppo:{C.ROOT / 'assets' / 'policy' / 'pid_clone.pt'}"}
+    tmp = tempfile.TemporaryDirectory()
+    no_int = pathlib.Path(tmp.name) / "pid_no_apex_integral.json"
+    no_int.write_text(json.dumps({"format": "warphop-pid-gains", "version": 1, "gains": NO_INTEGRAL}))
+    specs = {
+        "PID (hand-tuned)": "pid",
+        "PID, apex integral off": f"pid:{no_int}",
+        "PID clone": f"ppo:{C.ROOT / 'assets' / 'policy' / 'pid_clone.pt'}",
+    }
     if ppo is not None:
         specs[f"{ppo_label} (shipped)" if ppo_label == "PPO" else ppo_label] = ppo
     if args.only_extra:
@@ -128,11 +140,15 @@ def main(argv=None) -> int:
     figure(rows, duration, pathlib.Path(out) / f"{NAME}.png")
     payload = {
         "config": {"envs": envs, "duration_s": duration, "etas": list(etas), "start": START, "command_z_m": COMMAND},
-        "controllers": {k: (f"ppo:{C.rel(v[4:])}" if v.startswith("ppo:") else v) for k, v in specs.items()},
+        "controllers": {
+            k: (f"ppo:{C.rel(v[4:])}" if v.startswith("ppo:") else "pid" if v == f"pid:{no_int}" else v) for k, v in specs.items()
+        },
+        "gains": {"PID, apex integral off": NO_INTEGRAL},
         "rows": rows,
         "figures": [f"{NAME}.png"],
     }
     C.write_study(pathlib.Path(out), NAME, argv, args, payload)
+    tmp.cleanup()
     return 0
 
 
