@@ -259,14 +259,21 @@ def figure(rows: dict, cutoff: float, path) -> None:
             e["v_mid"],
             color=cols.get(c, "C3"),
             lw=1.2,
-            label=f"{c}: {r['endurance_min']:.2f} min, end {r['end_voltage_v']:.2f} V ({r['reason'].split(' (')[0]})",
+            label=f"{c}: median run {r['endurance_min']:.2f} min, end {r['end_voltage_v']:.2f} V "
+            f"({r['reason'].split(' (')[0]}); {len(r.get('runs') or [r])} runs "
+            f"{r.get('endurance_min_min', r['endurance_min']):.2f}-{r.get('endurance_min_max', r['endurance_min']):.2f} min",
         )
         ax.plot([r["endurance_min"]], [r["end_voltage_v"]], "x", color=cols.get(c, "C3"), ms=9, mew=2)
+        ends = [x["endurance_min"] for x in r.get("runs") or []]
+        ax.plot(ends, [2.3] * len(ends), "|", color=cols.get(c, "C3"), ms=14, mew=1.5)  # every run's end
     ax.axhline(cutoff, color="k", ls="--", lw=0.8, label=f"{cutoff:.2f} V reference")
     ax.set_xlabel("time [min] (simulated)")
     ax.set_ylabel("battery terminal voltage [V]")
-    ax.set_title("Endurance from full charge to physical failure (band: 5 s voltage envelope; line: its midpoint)", fontsize=9)
-    ax.legend(fontsize=7, loc="lower left")
+    ax.set_title(
+        "Endurance to physical failure, median run (band: 5 s voltage envelope; line: midpoint); ticks: each run's end",
+        fontsize=8,
+    )
+    ax.legend(fontsize=6.5, loc="upper right")
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
