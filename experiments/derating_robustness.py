@@ -89,8 +89,9 @@ def run(spec: str, eta: float, envs: int, duration: float, seed: int) -> dict:
 def figure(rows: dict, duration: float, path) -> None:
     plt = C.pyplot()
     fig, ax = plt.subplots(figsize=(7.0, 4.2))
-    for label, r in rows.items():
-        ax.plot([x["eta"] for x in r], [x["hopping_fraction"] for x in r], "o-", label=label)
+    for i, (label, r) in enumerate(rows.items()):
+        style = ("o-", "s--", "^-", "D-", "v:", "P-")[i % 6]  # distinct markers: identical curves stay visible
+        ax.plot([x["eta"] for x in r], [x["hopping_fraction"] for x in r], style, label=label, ms=7 - i, alpha=0.85)
     ax.axvspan(0.95, 1.05, color="0.85", zorder=0, label="trained eta_F (paper §II-C)")
     ax.set_xlabel("thrust and torque effectiveness eta (F / eta applied; the battery's sag)")
     ax.set_ylabel(f"fraction still hopping after {duration:g} s")
