@@ -263,3 +263,21 @@ def test_bad_actuation_attributes_are_refused_naming_file_prim_and_attribute(tmp
     msg = str(ei.value)
     for fragment in (path, "prim /Hopper", f"attribute '{attr}'", problem):
         assert fragment in msg, f"{fragment!r} not in {msg!r}"
+
+
+def test_evaluate_at_a_held_effectiveness_weakens_the_vehicle_and_one_changes_nothing():
+    """``evaluate(..., effectiveness=eta)`` holds eta_F and every eta_tau at eta: eta 1 reproduces
+    the play actuation bit for bit; at eta 1.5 (a third less thrust) no PID hopper reaches the
+    1.2 m command, so none is sustained, and its apexes sink below the nominal run's."""
+    import numpy as np
+
+    from warphop.rl.evaluate import evaluate
+
+    kw = dict(heights=(1.2,), per_height=2, seed=3, duration=6.0)
+    a0, m0 = evaluate("pid", **kw)
+    a1, _ = evaluate("pid", effectiveness=1.0, **kw)
+    a2, m2 = evaluate("pid", effectiveness=1.5, **kw)
+    assert np.array_equal(a0["p"], a1["p"]) and np.array_equal(a0["u_target"], a1["u_target"])
+    assert m0["summary"]["sustained_fraction"] == 1.0 and m2["summary"]["sustained_fraction"] == 0.0
+    assert a2["p"][200:, :, 2].max() < a0["p"][200:, :, 2].max() - 0.2
+    assert a2["meta"]["effectiveness"] == 1.5

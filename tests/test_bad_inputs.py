@@ -56,10 +56,11 @@ def _cases(d, out):
         (["simulate", "--asset", f"{d}/bad.usda", "--out", f"{out}/a.npz"], "bad.usda", f"{out}/a.npz"),
         (["train", "--eff-force-range", "1.2", "1.0", "--run-dir", f"{out}/r6"], "eff_force_range", f"{out}/r6"),
         (["ship", "--run-dir", str(d), "--out-dir", f"{out}/sp"], "training_record.json", f"{out}/sp"),
+        (["evaluate", "--effectiveness", "0", "--out", f"{out}/e.npz"], "effectiveness", f"{out}/e.npz"),
     ]
 
 
-N_CASES = 26
+N_CASES = 27
 
 
 @pytest.mark.parametrize("k", range(N_CASES))

@@ -250,10 +250,16 @@ class EvaluateConfig(_Rollouts):
     """Seeded starts per height."""
     randomize: bool = False
     """Training's delay / tau / effectiveness randomisation."""
+    effectiveness: float | None = None
+    """Hold every thrust and torque effectiveness at this value (F / eta applied: 1.1 is a vehicle
+    10 % weaker, as a sagging battery makes it; docs/ppo.md, "Endurance"); None = the protocol's
+    (unit, or drawn with --randomize)."""
 
     def validate(self) -> "EvaluateConfig":
         check_finite(self, "duration", "heights", positive=True)
         check_at_least(self, 1, "per_height")
+        if self.effectiveness is not None:
+            check_finite(self, "effectiveness", positive=True)
         return self
 
 
@@ -384,6 +390,7 @@ def cmd_evaluate(args: EvaluateConfig) -> int:
         seed=args.seed,
         duration=args.duration,
         randomize=args.randomize,
+        effectiveness=args.effectiveness,
         progress=prog,
     )
     _write_outputs(args, arrays, metrics, f"evaluate {args.controller}")

@@ -10,6 +10,8 @@ nominal in the shipped asset), the same object training draws from.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from warphop.asset import load_asset
@@ -104,13 +106,17 @@ def evaluate(
     crit: SustainedCriterion | None = None,
     progress=None,
     device="cpu",
+    effectiveness: float | None = None,
 ) -> tuple[dict, dict]:
     """(trajectory arrays, metrics) over ``per_height`` seeded starts at each commanded height.
 
     Starts: COM at (0, 0, z0), z0 uniform in ``init_z_range`` (seeded), level and at rest.
     ``randomize``: sample delay, tau_m and effectiveness as in training; otherwise the play
-    protocol's nominal actuation.
+    protocol's nominal actuation. ``effectiveness``: then hold eta_F and every eta_tau at this
+    value (F / eta applied; the battery's sag of Fig. 8 reaches about 1.24).
     """
+    if effectiveness is not None and not (math.isfinite(effectiveness) and effectiveness > 0):
+        raise ValueError(f"effectiveness must be a finite number > 0, got {effectiveness}")
     rng = np.random.default_rng(seed)
     heights = np.asarray(heights, np.float64)
     if heights.ndim != 1 or len(heights) == 0 or not np.all(np.isfinite(heights)) or np.any(heights <= 0.3):
@@ -124,8 +130,19 @@ def evaluate(
     sim = _sim_for(ctrl, n, asset, device)
     dist = asset.actuation
     dist.apply(sim.actuation, dist.draw(randomize, rng, n))
+    if effectiveness is not None:
+        import warp as wp
+
+        sim.actuation.eff_force.fill_(float(effectiveness))
+        sim.actuation.eff_torque.fill_(wp.vec3(*(3 * [float(effectiveness)])))
     arrays = run_rollout(sim, ctrl, duration, init_pos=init, target=target, progress=progress)
-    arrays["meta"] = {"controller": spec, "seed": seed, "protocol": "evaluate", "randomize": randomize}
+    arrays["meta"] = {
+        "controller": spec,
+        "seed": seed,
+        "protocol": "evaluate",
+        "randomize": randomize,
+        "effectiveness": effectiveness,
+    }
     return arrays, summarize_batch(arrays, asset.body_mass + asset.leg_mass, asset.g, crit)
 
 
