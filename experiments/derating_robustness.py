@@ -31,17 +31,16 @@ import pathlib
 import tempfile
 
 import _common as C
+from fig7_endurance import APEX_TOL, HOP_GAP_S  # the endurance run's failure rules
 
 NAME = "derating_robustness"
 ETAS = (1.0, 1.04, 1.08, 1.12, 1.16, 1.20, 1.24)
-APEX_TOL = 0.25
-HOP_GAP_S = 3.0
 START, COMMAND = (0.0, 0.0, 1.0), 1.2
 NO_INTEGRAL = {"apex_ki": 0.0}
 """PID gains of the variant without the hop-to-hop apex integral (the rest: the hand-tuned values)."""
 
 
-def failure_times(arrays: dict, dt: float) -> list[float | None]:
+def failure_times(arrays: dict) -> list[float | None]:
     """Per hopper: the time [s] of its first failure (a fall, or the last good apex before a gap of
     ``HOP_GAP_S`` without one after t = 2 s), None if it hopped to the end."""
     import numpy as np
@@ -65,18 +64,16 @@ def failure_times(arrays: dict, dt: float) -> list[float | None]:
 
 def run(spec: str, eta: float, envs: int, duration: float, seed: int) -> dict:
     import numpy as np
-    import warp as wp
 
-    from warphop.rl.evaluate import _sim_for, make_controller, play_actuation
+    from warphop.rl.evaluate import _sim_for, hold_effectiveness, make_controller, play_actuation
     from warphop.rollout import run_rollout
 
     ctrl = make_controller(spec, seed)
     sim = _sim_for(ctrl, envs)
     play_actuation(sim)
-    sim.actuation.eff_force.fill_(eta)
-    sim.actuation.eff_torque.fill_(wp.vec3(eta, eta, eta))
+    hold_effectiveness(sim, eta)
     a = run_rollout(sim, ctrl, duration, init_pos=START, target=(0.0, 0.0, COMMAND))
-    fails = failure_times(a, sim.dt)
+    fails = failure_times(a)
     done = [f for f in fails if f is not None]
     return {
         "eta": eta,

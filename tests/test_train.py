@@ -377,3 +377,15 @@ def test_hopper_env_is_an_rsl_rl_vecenv_with_the_declared_sizes():
     assert isinstance(env, VecEnv)
     assert (env.num_envs, env.num_actions, env.max_episode_length) == (3, 4, 1500)
     assert env.get_observations()["policy"].shape == (3, 37) and env.episode_length_buf.shape == (3,)
+
+
+def test_a_run_record_without_segments_reads_as_one_segment_from_iteration_zero():
+    """Run records written before runs kept their segments: one that never resumed is one segment
+    of all its iterations (its wall time, its command unknown); a resumed one has none to infer."""
+    from warphop.rl.runner import record_segments
+
+    old = {"iterations": 40, "wall_time_s": 956.0, "resumed_from": None}
+    assert record_segments(old) == [{"iterations": [0, 39], "wall_s": 956.0, "command": None}]
+    assert record_segments({**old, "resumed_from": "runs/x/model_39.pt"}) == []
+    segs = [{"iterations": [0, 1], "wall_s": 1.0, "command": "warphop train"}]
+    assert record_segments({**old, "segments": segs}) == segs

@@ -20,7 +20,16 @@ from warphop.metrics import SustainedCriterion, summarize_batch
 from warphop.power.rollout import run_rollout
 from warphop.sim import SimConfig, Simulator
 
-__all__ = ["PLAY_PROTOCOL", "FIXED_SET", "make_controller", "play", "evaluate", "play_actuation", "fixed_set_reward"]
+__all__ = [
+    "PLAY_PROTOCOL",
+    "FIXED_SET",
+    "make_controller",
+    "play",
+    "evaluate",
+    "play_actuation",
+    "hold_effectiveness",
+    "fixed_set_reward",
+]
 
 PLAY_PROTOCOL = {"target": (0.0, 0.0, 1.3), "init_pos": (0.0, 0.0, 1.0), "duration": 15.0}
 """Paper §II-L (last paragraph): the default play protocol; its actuation is the asset's nominal one (:func:`play_actuation`)."""
@@ -32,6 +41,15 @@ def play_actuation(sim):
     dist = sim.asset.actuation
     dist.apply(sim.actuation, dist.nominal(sim.num_envs))
     return dist
+
+
+def hold_effectiveness(sim, eta: float) -> None:
+    """Hold the thrust effectiveness eta_F and every torque effectiveness eta_tau of ``sim`` at
+    ``eta`` (F / eta applied: above 1 a weaker vehicle, as a sagging battery makes it)."""
+    import warp as wp
+
+    sim.actuation.eff_force.fill_(float(eta))
+    sim.actuation.eff_torque.fill_(wp.vec3(float(eta), float(eta), float(eta)))
 
 
 def make_controller(spec: str, seed: int = 0, obs_noise_std: float | None = None):
@@ -131,10 +149,7 @@ def evaluate(
     dist = asset.actuation
     dist.apply(sim.actuation, dist.draw(randomize, rng, n))
     if effectiveness is not None:
-        import warp as wp
-
-        sim.actuation.eff_force.fill_(float(effectiveness))
-        sim.actuation.eff_torque.fill_(wp.vec3(*(3 * [float(effectiveness)])))
+        hold_effectiveness(sim, effectiveness)
     arrays = run_rollout(sim, ctrl, duration, init_pos=init, target=target, progress=progress)
     arrays["meta"] = {
         "controller": spec,

@@ -18,7 +18,7 @@ from warphop.progress import progress_line
 from warphop.rl.checkpoint import FORMAT, CheckpointError, load_checkpoint, save_checkpoint
 from warphop.rl.config import TrainConfig
 
-__all__ = ["HopperRunner", "make_env_config", "train"]
+__all__ = ["HopperRunner", "make_env_config", "record_segments", "train"]
 
 logger = logging.getLogger(__name__)
 
@@ -141,10 +141,7 @@ def _train(cfg: TrainConfig, run_dir: pathlib.Path, resume, env_overrides, quiet
         if previous.is_file():  # keep the earlier part of the learning curve
             try:
                 prev = json.loads(previous.read_text())
-                rows, segs = prev.get("history") or [], prev.get("segments")
-                if segs is None and prev.get("resumed_from") is None and prev.get("iterations"):
-                    # a record written before runs kept their segments: its one segment from iteration 0
-                    segs = [{"iterations": [0, int(prev["iterations"]) - 1], "wall_s": prev.get("wall_time_s"), "command": None}]
+                rows, segs = prev.get("history") or [], record_segments(prev)
             except (json.JSONDecodeError, AttributeError):
                 rows, segs = [], []
             history.extend(r for r in rows if isinstance(r, dict) and r.get("iteration", 1e9) < runner.current_learning_iteration)
@@ -198,6 +195,15 @@ def _train(cfg: TrainConfig, run_dir: pathlib.Path, resume, env_overrides, quiet
     }
     (run_dir / "training_record.json").write_text(json.dumps(record, indent=2))
     return record
+
+
+def record_segments(record: dict) -> list[dict]:
+    """The ``segments`` of a run record; a record written before runs kept their segments and never
+    resumed has one, from iteration 0 (its command unknown)."""
+    segs = record.get("segments")
+    if segs is None and record.get("resumed_from") is None and record.get("iterations"):
+        segs = [{"iterations": [0, int(record["iterations"]) - 1], "wall_s": record.get("wall_time_s"), "command": None}]
+    return segs or []
 
 
 def select_best(

@@ -22,6 +22,7 @@ import platform
 import shutil
 
 from warphop.rl.checkpoint import CheckpointError, load_checkpoint
+from warphop.rl.runner import record_segments
 
 __all__ = ["ship", "training_summary"]
 
@@ -77,11 +78,8 @@ def training_summary(run_dir, checkpoint: str | None = None, machine: str | None
     per_it = int(train_cfg.get("num_envs", 0)) * int(train_cfg.get("num_steps_per_env", 0))
     history = [r for r in rec.get("history") or [] if isinstance(r, dict) and r.get("iteration", 1e9) <= it]
     walls = [r["wall_s"] for r in history if r.get("wall_s") is not None]
-    segments = rec.get("segments")
+    segments = record_segments(rec)
     wall_note = None
-    if segments is None and rec.get("resumed_from") is None and rec.get("iterations"):
-        # a record written before runs kept their segments: one segment from iteration 0
-        segments = [{"iterations": [0, int(rec["iterations"]) - 1], "wall_s": rec.get("wall_time_s"), "command": None}]
     if not walls and segments and len(segments) == 1 and segments[0].get("wall_s"):
         n = segments[0]["iterations"][1] - segments[0]["iterations"][0] + 1
         walls = [segments[0]["wall_s"] * (it + 1) / n]
@@ -95,7 +93,7 @@ def training_summary(run_dir, checkpoint: str | None = None, machine: str | None
         "checkpoint_iteration": it,
         "transitions_to_checkpoint": (it + 1) * per_it,
         "wall_time_to_checkpoint_s": round(walls[-1], 1) if walls else None,
-        "segments": segments or [],
+        "segments": segments,
         "torch_threads": rec.get("torch_threads"),
         "behaviour_cloning": rec.get("behaviour_cloning"),
         "init_actor": train_cfg.get("init_actor") or None,
@@ -138,7 +136,7 @@ def ship(run_dir, name: str = "ppo_hopper", out_dir="assets/policy", checkpoint:
     if not name or "/" in name or name.startswith("."):
         raise ValueError(f"--name: a file stem without folders, got {name!r}")
     summary = training_summary(run_dir, checkpoint, machine)
-    src = pathlib.Path(run_dir) / (checkpoint or (summary.get("selected") or {}).get("checkpoint") or "policy.pt")
+    src = pathlib.Path(run_dir) / summary["checkpoint"]
     out_dir = pathlib.Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     dst = out_dir / f"{name}.pt"
