@@ -3,6 +3,7 @@
     python experiments/derating_robustness.py              # 32 hoppers x 60 s per controller and eta (about 8 min)
     python experiments/derating_robustness.py --test       # 4 hoppers x 6 s, two etas (seconds)
     python experiments/derating_robustness.py --etas 1.0 1.04 1.08 --duration 300
+    python experiments/derating_robustness.py --derate thrust   # eta on the thrust alone (eta_tau 1)
 
 Not a figure of the paper: the measurement behind the endurance result (Fig. 8, §IV-E,
 experiments/fig7_endurance.py). There the battery's sag weakens the vehicle as it discharges:
@@ -11,6 +12,8 @@ where the PID hop falls. Here that weakening is held constant, so a controller's
 measured apart from the discharge: for each eta, ``--envs`` hoppers start at (0, 0, 1.0) m commanded
 to 1.2 m under the play actuation (delay 3 steps, tau_m 0.125 s) with every effectiveness set to
 eta, each with its own observation noise, for ``--duration`` seconds (dynamics only, no plant).
+``--derate thrust`` holds eta on the thrust alone (eta_tau 1), ``--derate torque`` on the torques
+alone (eta_F 1), so the two halves of the battery's weakening are measured apart.
 A hopper has failed at the first of: a fall (the env's termination rule) or no apex within 0.25 m
 of the command for 3 s after t = 2 s (the endurance run's rules). The paper's training randomises
 eta_F in U[0.95, 1.05] and eta_tau in U[0.9, 1.1] (§II-C).
@@ -62,7 +65,11 @@ def failure_times(arrays: dict) -> list[float | None]:
     return out
 
 
-def run(spec: str, eta: float, envs: int, duration: float, seed: int) -> dict:
+DERATE = ("both", "thrust", "torque")
+"""Which effectiveness ``--derate`` holds at eta; the other stays at 1."""
+
+
+def run(spec: str, eta: float, envs: int, duration: float, seed: int, derate: str = "both") -> dict:
     import numpy as np
 
     from warphop.rl.evaluate import _sim_for, hold_effectiveness, make_controller, play_actuation
@@ -71,7 +78,7 @@ def run(spec: str, eta: float, envs: int, duration: float, seed: int) -> dict:
     ctrl = make_controller(spec, seed)
     sim = _sim_for(ctrl, envs)
     play_actuation(sim)
-    hold_effectiveness(sim, eta)
+    hold_effectiveness(sim, 1.0 if derate == "torque" else eta, 1.0 if derate == "thrust" else eta)
     a = run_rollout(sim, ctrl, duration, init_pos=START, target=(0.0, 0.0, COMMAND))
     fails = failure_times(a)
     done = [f for f in fails if f is not None]
@@ -83,14 +90,20 @@ def run(spec: str, eta: float, envs: int, duration: float, seed: int) -> dict:
     }
 
 
-def figure(rows: dict, duration: float, path) -> None:
+def figure(rows: dict, duration: float, path, derate: str = "both") -> None:
     plt = C.pyplot()
     fig, ax = plt.subplots(figsize=(7.0, 4.2))
     for i, (label, r) in enumerate(rows.items()):
         style = ("o-", "s--", "^-", "D-", "v:", "P-")[i % 6]  # distinct markers: identical curves stay visible
         ax.plot([x["eta"] for x in r], [x["hopping_fraction"] for x in r], style, label=label, ms=7 - i, alpha=0.85)
-    ax.axvspan(0.95, 1.05, color="0.85", zorder=0, label="trained eta_F (paper §II-C)")
-    ax.set_xlabel("thrust and torque effectiveness eta (F / eta applied; the battery's sag)")
+    lo, hi, name = (0.9, 1.1, "eta_tau") if derate == "torque" else (0.95, 1.05, "eta_F")
+    ax.axvspan(lo, hi, color="0.85", zorder=0, label=f"trained {name} (paper §II-C)")
+    held = {
+        "both": "thrust and torque effectiveness",
+        "thrust": "thrust effectiveness (eta_tau 1)",
+        "torque": "torque effectiveness (eta_F 1)",
+    }[derate]
+    ax.set_xlabel(f"{held} eta (F / eta applied; the battery's sag)")
     ax.set_ylabel(f"fraction still hopping after {duration:g} s")
     ax.set_ylim(-0.05, 1.05)
     ax.set_title("Constant derating: start 1.0 m, command 1.2 m, play actuation", fontsize=9)
@@ -106,6 +119,12 @@ def main(argv=None) -> int:
     ap.add_argument("--envs", type=int, default=None, help="hoppers per controller and eta (default 32; --test 4)")
     ap.add_argument("--duration", type=float, default=None, help="simulated seconds (default 60; --test 6)")
     ap.add_argument("--extra", nargs="*", default=[], help="further controller specs, e.g. ppo:runs/x/model_20.pt")
+    ap.add_argument(
+        "--derate",
+        choices=DERATE,
+        default="both",
+        help="hold eta on thrust and torques (both), the thrust alone or the torques alone",
+    )
     ap.add_argument("--only-extra", action="store_true", help="run the --extra controllers alone (no PID, clone, shipped policy)")
     args = ap.parse_args(argv)
     out = C.setup(args)
@@ -132,12 +151,19 @@ def main(argv=None) -> int:
     for label, spec in specs.items():
         rows[label] = []
         for eta in etas:
-            r = run(spec, eta, envs, duration, args.seed)
+            r = run(spec, eta, envs, duration, args.seed, args.derate)
             rows[label].append(r)
             C.log(f"{label:28s} eta {eta:.2f}: {r['hopping_fraction']:.0%} hopping after {duration:g} s")
-    figure(rows, duration, pathlib.Path(out) / f"{NAME}.png")
+    figure(rows, duration, pathlib.Path(out) / f"{NAME}.png", args.derate)
     payload = {
-        "config": {"envs": envs, "duration_s": duration, "etas": list(etas), "start": START, "command_z_m": COMMAND},
+        "config": {
+            "envs": envs,
+            "duration_s": duration,
+            "etas": list(etas),
+            "derate": args.derate,
+            "start": START,
+            "command_z_m": COMMAND,
+        },
         "controllers": {
             k: (f"ppo:{C.rel(v[4:])}" if v.startswith("ppo:") else "pid" if v == f"pid:{no_int}" else v) for k, v in specs.items()
         },

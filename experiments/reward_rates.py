@@ -34,50 +34,18 @@ EFFICIENT_TIMING = {"pulse_u": 0.9, "aerial_u": 0.05, "rebound_vz": -3.0}
 
 
 def reward_rate(spec: str, num_envs: int, steps: int, seed: int) -> dict:
-    import torch
-    import warp as wp
-
+    """Reward per second by term of controller ``spec`` on ``num_envs`` training resets of env seed
+    ``seed`` (``warphop.rl.evaluate.fixed_set_reward``)."""
     from warphop.controllers import parse_controller
-    from warphop.env import TERM_NAMES, EnvConfig, HopperEnv
-    from warphop.rl.bc import _Ctl
+    from warphop.rl.evaluate import fixed_set_reward
 
-    env = HopperEnv(EnvConfig(num_envs=num_envs, seed=seed))
-    env.difficulty_override, env.auto_reset = 0.0, False
-    env.reset()
-    alive = torch.ones(num_envs, dtype=torch.bool)
-    total = torch.zeros(len(TERM_NAMES), dtype=torch.float64)
-    life, power = 0.0, 0.0
     if spec.startswith("ppo:"):
-        from warphop.rl.policy import load_actor
+        from warphop.rl.policy import load_actor_model
 
-        actor, _ = load_actor(spec.split(":", 1)[1])
-        teacher = None
+        actor, _ = load_actor_model(spec.split(":", 1)[1])
     else:
-        teacher = parse_controller(spec)
-        teacher.set_target(env.target.numpy())
-        ctl = _Ctl(num_envs, env.sim.device)
-        teacher.reset(env.sim, env.state, ctl)
-        u = wp.to_torch(ctl.u_target)
-    for t in range(steps):
-        if teacher is None:
-            with torch.no_grad():
-                a = actor(env.obs)
-        else:
-            teacher.compute(env.sim, env.state, t, ctl)
-            a = (2.0 * u - 1.0).clamp(-1.0, 1.0)
-        _, _, done, _ = env.step(a)
-        total += (env.terms * alive[:, None]).sum(0).double()
-        life += float(alive.sum())
-        power += float((env.power_hat * alive).sum())
-        alive &= ~done.bool()
-    rate = (total / (life * env.dt)).tolist()
-    return {
-        "controller": spec,
-        "alive_fraction": float(alive.float().mean()),
-        "reward_per_s": float(sum(rate)),
-        "power_hat_W": power / life,
-        "terms": dict(zip(TERM_NAMES, rate)),
-    }
+        actor = parse_controller(spec)
+    return {"controller": spec, **fixed_set_reward(actor, seed, num_envs, steps=steps)}
 
 
 def figure(rows: list[dict], path) -> None:

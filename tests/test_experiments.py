@@ -651,3 +651,48 @@ def test_derating_robustness_every_controller_hops_at_unit_effectiveness_and_non
         by_eta = {r["eta"]: r for r in rows}
         assert by_eta[1.0]["hopping_fraction"] == 1.0 and by_eta[1.0]["failure_s"] == [None] * 4
         assert by_eta[1.5]["hopping_fraction"] == 0.0 and all(f == 2.0 for f in by_eta[1.5]["failure_s"])
+
+
+def test_derating_robustness_two_thirds_torque_alone_keeps_the_pid_hopping_where_two_thirds_thrust_alone_drops_it(tmp_path):
+    """--derate splits the battery's weakening: with the torques divided by 1.5 (thrust nominal) the
+    hand-tuned PID still reaches the command for 6 s, with the thrust divided by 1.5 (torques
+    nominal) it does not; each run records which channel it derated."""
+    import torch
+
+    threads = torch.get_num_threads()  # the script sets 1 thread; give later tests theirs back
+    sys.path.insert(0, str(EXP))
+    try:
+        mod = importlib.import_module("derating_robustness")
+        res = {}
+        for derate in ("torque", "thrust"):
+            out = tmp_path / derate
+            argv = ["--test", "--out-dir", str(out), "--no-progress", "--only-extra", "--extra", "pid", "--etas", "1.5"]
+            argv += ["--derate", derate]
+            assert mod.main(argv) == 0
+            res[derate] = json.loads((out / "derating_robustness.json").read_text())
+    finally:
+        sys.path.remove(str(EXP))
+        torch.set_num_threads(threads)
+    assert [res[d]["config"]["derate"] for d in ("torque", "thrust")] == ["torque", "thrust"]
+    assert res["torque"]["rows"]["pid"][0]["hopping_fraction"] == 1.0
+    assert res["thrust"]["rows"]["pid"][0]["hopping_fraction"] == 0.0
+
+
+def test_reward_rates_a_pid_acting_from_the_simulator_drives_its_motors_and_its_terms_sum_to_its_rate(runner):
+    """experiments/reward_rates.py --test (``fixed_set_reward`` with a PID teacher): every
+    controller stays alive for the 0.5 s at difficulty 0, each row's per-term rates sum to its total
+    rate, and the hand-tuned PID's commands reach the motors: its estimated power is several times
+    that of the same resets with every motor off (the estimator's idle draw, about 1 W)."""
+    import torch
+
+    from warphop.rl.evaluate import fixed_set_reward
+
+    res, out = runner("reward_rates")
+    assert (out / "reward_rates.png").stat().st_size > 0
+    rows = {r["label"]: r for r in res["rows"]}
+    for r in rows.values():
+        assert r["alive_fraction"] == 1.0
+        assert sum(r["terms"].values()) == pytest.approx(r["reward_per_s"], rel=1e-9)
+    steps = int(round(res["duration_s"] * 100))
+    off = fixed_set_reward(lambda obs: -torch.ones(obs.batch_size[0], 4), res["seed"], res["num_envs"], steps=steps)
+    assert rows["PID (hand-tuned)"]["power_hat_W"] > 3.0 * off["power_hat_W"]

@@ -43,13 +43,15 @@ def play_actuation(sim):
     return dist
 
 
-def hold_effectiveness(sim, eta: float) -> None:
-    """Hold the thrust effectiveness eta_F and every torque effectiveness eta_tau of ``sim`` at
-    ``eta`` (F / eta applied: above 1 a weaker vehicle, as a sagging battery makes it)."""
+def hold_effectiveness(sim, eta: float, eta_torque: float | None = None) -> None:
+    """Hold the thrust effectiveness eta_F of ``sim`` at ``eta`` and every torque effectiveness
+    eta_tau at ``eta_torque`` (None: also ``eta``). F / eta applied: above 1 a weaker vehicle, as a
+    sagging battery makes it; 1 leaves that channel nominal."""
     import warp as wp
 
+    et = float(eta if eta_torque is None else eta_torque)
     sim.actuation.eff_force.fill_(float(eta))
-    sim.actuation.eff_torque.fill_(wp.vec3(float(eta), float(eta), float(eta)))
+    sim.actuation.eff_torque.fill_(wp.vec3(et, et, et))
 
 
 def make_controller(spec: str, seed: int = 0, obs_noise_std: float | None = None):
@@ -177,17 +179,20 @@ def fixed_set_reward(
     env_cfg=None,
     steps: int | None = None,
 ) -> dict:
-    """Reward per second alive of ``actor`` (a torch module, observation -> action) on a fixed
-    evaluation set: the paper's env (``warphop.env.HopperEnv``, or ``env_cfg``'s) seeded with
-    ``env_seed``, no automatic resets, curriculum difficulty 0, ``seconds`` of control steps; the
-    actions are the actor's plus N(0, ``std``^2) noise drawn from a generator seeded with
-    ``noise_seed`` (``std`` 0: the deterministic actor); ``steps`` control steps instead of
-    ``seconds`` where given. An env stops counting after its first
-    termination.
+    """Reward per second alive of ``actor`` on a fixed evaluation set: the paper's env
+    (``warphop.env.HopperEnv``, or ``env_cfg``'s) seeded with ``env_seed``, no automatic resets,
+    curriculum difficulty 0, ``seconds`` of control steps (``steps`` instead where given). An env
+    stops counting after its first termination.
+
+    ``actor`` is a torch module (observation -> action in [-1, 1]^4), to whose actions N(0,
+    ``std``^2) noise drawn from a generator seeded with ``noise_seed`` is added (``std`` 0: the
+    deterministic actor), or a controller of ``warphop.controllers`` (a PID: it acts from the
+    simulator's true state, its motor commands u mapped to a = 2u - 1).
 
     Returns ``{"reward_per_s": total [1/s], "alive_fraction": envs never terminated,
-    "terms": {term: reward per second}}``: the rollout reward of a training history is no learning
-    curve while the population's episode ages settle, this is."""
+    "power_hat_W": the estimated power P_hat per env-second alive [W], "terms": {term: reward per
+    second}}``: the rollout reward of a training history is no learning curve while the
+    population's episode ages settle, this is."""
     import dataclasses
 
     import torch
@@ -198,18 +203,47 @@ def fixed_set_reward(
     env = HopperEnv(dataclasses.replace(base, num_envs=num_envs, seed=env_seed))
     env.difficulty_override, env.auto_reset = 0.0, False
     env.reset()
+    act = _teacher_actions(actor, env) if hasattr(actor, "compute") else None
     g = torch.Generator().manual_seed(noise_seed)
     alive = torch.ones(num_envs, dtype=torch.bool)
     total = torch.zeros(len(TERM_NAMES), dtype=torch.float64)
-    life = 0.0
-    for _ in range(int(steps) if steps is not None else int(round(seconds / env.dt))):
-        with torch.inference_mode():
-            a = actor(env.get_observations())
+    life, power = 0.0, 0.0
+    for t in range(int(steps) if steps is not None else int(round(seconds / env.dt))):
+        if act is not None:
+            a = act(t)
+        else:
+            with torch.inference_mode():
+                a = actor(env.get_observations())
         if std > 0.0:
             a = a + std * torch.randn(a.shape, generator=g)
         _, _, done, _ = env.step(a)
         total += (env.terms * alive[:, None]).sum(0).double()
         life += float(alive.sum())
+        power += float((env.power_hat * alive).sum())
         alive &= ~done.bool()
     rate = (total / (life * env.dt)).tolist()
-    return {"reward_per_s": float(sum(rate)), "alive_fraction": float(alive.float().mean()), "terms": dict(zip(TERM_NAMES, rate))}
+    return {
+        "reward_per_s": float(sum(rate)),
+        "alive_fraction": float(alive.float().mean()),
+        "power_hat_W": power / life,
+        "terms": dict(zip(TERM_NAMES, rate)),
+    }
+
+
+def _teacher_actions(controller, env):
+    """t -> the env action of ``controller`` (a PID of ``warphop.controllers``) at control step t:
+    its motor commands u computed from the simulator's state, as a = 2u - 1."""
+    import warp as wp
+
+    from warphop.rl.bc import _Ctl
+
+    controller.set_target(env.target.numpy())
+    ctl = _Ctl(env.num_envs, env.sim.device)
+    controller.reset(env.sim, env.state, ctl)
+    u = wp.to_torch(ctl.u_target)
+
+    def act(t: int):
+        controller.compute(env.sim, env.state, t, ctl)
+        return (2.0 * u - 1.0).clamp(-1.0, 1.0)
+
+    return act
