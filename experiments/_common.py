@@ -148,6 +148,8 @@ def spec_at(spec: str, height: float) -> str:
 def spec_label(spec: str) -> str:
     """A spec without machine paths (for tables): ppo:/x/y/policy.pt -> ppo:policy.pt."""
     prefix, _, rest = spec.partition(":")
+    if prefix == "adapt":  # a wrapper: the spec inside it carries the path
+        return f"adapt:{spec_label(rest)}"
     if rest and ("/" in rest or os.sep in rest):
         return f"{prefix}:{rel(rest)}"
     return spec

@@ -20,7 +20,9 @@ eta_F in U[0.95, 1.05] and eta_tau in U[0.9, 1.1] (§II-C).
 
 Controllers: the hand-tuned PID, the same PID without its hop-to-hop apex integral (``apex_ki`` 0:
 the PID's only memory across hops, docs/pid.md), the PID clone (assets/policy/pid_clone.pt), the
-shipped PPO policy (``--policy``) and any ``--extra`` specs (e.g. ``ppo:runs/x/model_20.pt``).
+shipped PPO policy (``--policy``), the same policy inside the thrust adaptation (``adapt:ppo``,
+warphop/adaptation.py: a hop-to-hop thrust gain learned from the apex error) and any ``--extra``
+specs (e.g. ``ppo:runs/x/model_20.pt``).
 
 Writes derating_robustness.json (per controller and eta: the fraction still hopping at the end,
 each hopper's failure time) and derating_robustness.png (the fraction hopping against eta, one line
@@ -144,6 +146,7 @@ def main(argv=None) -> int:
     }
     if ppo is not None:
         specs[f"{ppo_label} (shipped)" if ppo_label == "PPO" else ppo_label] = ppo
+        specs[f"{ppo_label} + thrust adaptation"] = f"adapt:{ppo}"
     if args.only_extra:
         specs = {}
     specs.update({s: s for s in args.extra})
@@ -164,9 +167,7 @@ def main(argv=None) -> int:
             "start": START,
             "command_z_m": COMMAND,
         },
-        "controllers": {
-            k: (f"ppo:{C.rel(v[4:])}" if v.startswith("ppo:") else "pid" if v == f"pid:{no_int}" else v) for k, v in specs.items()
-        },
+        "controllers": {k: ("pid" if v == f"pid:{no_int}" else C.spec_label(v)) for k, v in specs.items()},
         "gains": {"PID, apex integral off": NO_INTEGRAL},
         "rows": rows,
         "figures": [f"{NAME}.png"],

@@ -36,7 +36,10 @@ the run of median endurance.
 
 Conditions: PPO hopping and PID hopping at the Fig. 3 protocol (start (0, 0, 1.0) m, command
 1.2 m; play actuation), PID hovering at (0, 0, 1.0) m with the cascaded hover PID of
-experiments/_hover.py (the paper gives no hover gains), starting in hover.
+experiments/_hover.py (the paper gives no hover gains), starting in hover. A fourth, not in the
+paper: PPO hopping inside the thrust adaptation (``ppo-hop-adapt``, ``--controller adapt:ppo``,
+warphop/adaptation.py): a hop-to-hop thrust gain learned from the apex error, the memory across
+hops the paper's observation lacks (the PID's apex integral is its own).
 
 Writes fig7_endurance.png (terminal voltage over minutes: midpoint of the 5 s upper and lower
 envelopes with the band, failure markers, 3.0 V line), fig7_endurance.json and
@@ -54,12 +57,16 @@ import _explain as E
 NAME = "fig7_endurance"
 PAPER = {
     "ppo-hop": {"min": 18.16, "end_v": 2.24},
+    "ppo-hop-adapt": {"min": 18.16, "end_v": 2.24},
     "pid-hop": {"min": 11.49, "end_v": 3.34},
     "pid-hover": {"min": 3.58, "end_v": 3.45},
     "ratio_ppo_pid": 1.58,
     "ratio_pidhop_hover": 5.07,
 }
-CONDITIONS = ("ppo-hop", "pid-hop", "pid-hover")
+CONDITIONS = ("ppo-hop", "ppo-hop-adapt", "pid-hop", "pid-hover")
+"""ppo-hop-adapt: the same policy inside the thrust adaptation (``--controller adapt:ppo``,
+warphop/adaptation.py), the memory across hops that the paper's o_t lacks; not a condition of the
+paper, whose PPO row it is compared with."""
 HOP_HEIGHT = 1.2
 HOVER_HEIGHT = 1.0
 APEX_TOL = 0.25
@@ -248,7 +255,7 @@ def _run_summary(log: dict, e: int, k_last: int, t_fail: float, reason: str, dt:
 def figure(rows: dict, cutoff: float, path) -> None:
     plt = C.pyplot()
     fig, ax = plt.subplots(figsize=(8.0, 4.4))
-    cols = {"ppo-hop": "C0", "pid-hop": "C1", "pid-hover": "C2"}
+    cols = {"ppo-hop": "C0", "ppo-hop-adapt": "C4", "pid-hop": "C1", "pid-hover": "C2"}
     for c, r in rows.items():
         e = r["envelope"]
         if not e["t_min"]:
@@ -308,7 +315,12 @@ def explain(r: dict, verdicts) -> list[str]:
 
     out = []
     d = (r.get("data") or {}).get("conditions", {})
-    for c, lab in (("pid-hover", "PID hovering"), ("pid-hop", "PID hopping"), ("ppo-hop", "PPO hopping")):
+    for c, lab in (
+        ("pid-hover", "PID hovering"),
+        ("pid-hop", "PID hopping"),
+        ("ppo-hop", "PPO hopping"),
+        ("ppo-hop-adapt", "PPO hopping with thrust adaptation"),
+    ):
         if c in d:
             x = d[c]
             runs = x.get("runs") or [x]
@@ -396,8 +408,8 @@ def main(argv=None) -> int:
     for c in [c.strip() for c in args.conditions.split(",") if c.strip()]:
         if c not in CONDITIONS:
             raise SystemExit(f"unknown condition {c!r}; choose from {CONDITIONS}")
-        spec = {"ppo-hop": ppo, "pid-hop": "pid", "pid-hover": None}[c]
-        if c == "ppo-hop" and spec is None:
+        spec = {"ppo-hop": ppo, "ppo-hop-adapt": ppo and f"adapt:{ppo}", "pid-hop": "pid", "pid-hover": None}[c]
+        if c.startswith("ppo-hop") and spec is None:
             continue
         r = endurance(c, spec, soc0, max_s, args.seed, args.progress, runs)
         rows[c] = r
@@ -442,6 +454,15 @@ def main(argv=None) -> int:
                 "endurance ratio PPO hop / PID hop",
                 PAPER["ratio_ppo_pid"],
                 rows["ppo-hop"]["endurance_min_median"] / rows["pid-hop"]["endurance_min_median"],
+                "",
+            )
+        )
+    if "ppo-hop-adapt" in rows and "pid-hop" in rows:
+        comps.append(
+            C.comparison(
+                "endurance ratio PPO hop with thrust adaptation / PID hop",
+                PAPER["ratio_ppo_pid"],
+                rows["ppo-hop-adapt"]["endurance_min_median"] / rows["pid-hop"]["endurance_min_median"],
                 "",
             )
         )

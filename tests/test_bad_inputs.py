@@ -57,10 +57,11 @@ def _cases(d, out):
         (["train", "--eff-force-range", "1.2", "1.0", "--run-dir", f"{out}/r6"], "eff_force_range", f"{out}/r6"),
         (["ship", "--run-dir", str(d), "--out-dir", f"{out}/sp"], "training_record.json", f"{out}/sp"),
         (["evaluate", "--effectiveness", "0", "--out", f"{out}/e.npz"], "effectiveness", f"{out}/e.npz"),
+        (["simulate", "--controller", "adapt:adapt:ppo", "--out", f"{out}/ad.npz"], "adapt:adapt:ppo", f"{out}/ad.npz"),
     ]
 
 
-N_CASES = 27
+N_CASES = 28
 
 
 @pytest.mark.parametrize("k", range(N_CASES))

@@ -32,6 +32,8 @@ SPECS = [
     "pid:assets/pid_tuned.json",
     "ppo",
     "onnx",
+    "adapt:ppo",
+    "adapt:pid",
 ]
 
 

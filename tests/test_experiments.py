@@ -189,7 +189,8 @@ def test_fig7_endurance(runner):
     res, out = runner("fig7_endurance")
     _check_common(res, out, "fig7_endurance")
     cond = res["data"]["conditions"]
-    assert list(cond) == ["ppo-hop", "pid-hop", "pid-hover"]
+    assert list(cond) == ["ppo-hop", "ppo-hop-adapt", "pid-hop", "pid-hover"]
+    assert cond["ppo-hop-adapt"]["controller"].startswith("adapt:ppo:")
     from warphop.power.plant import load_plant_spec
 
     import numpy as np
@@ -215,7 +216,7 @@ def test_fig7_endurance(runner):
         # (PID hop about 13 W, hover about 49 W); not the PPO hop's: its gait breaks down as the
         # battery sags (docs/ppo.md, the shipped policy's endurance), so on an almost empty battery
         # it is not the full-battery run's
-        if c != "ppo-hop":
+        if c in shipped and not c.startswith("ppo-hop"):
             assert abs(r["mean_power_w"] / shipped[c]["mean_power_w"] - 1) < 0.15, (c, r["mean_power_w"])
     # an almost empty battery: hover (the plant's calibrated 50 W) fails first, and within seconds
     assert cond["pid-hover"]["failed"] and cond["pid-hover"]["endurance_min"] < cond["pid-hop"]["endurance_min"]

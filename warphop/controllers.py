@@ -14,6 +14,9 @@ control step. ``parse_controller`` turns the command line's ``--controller`` spe
 * ``pid`` / ``pid:GAINS.json``, ``ppo:CHECKPOINT.pt``, ``onnx:POLICY.onnx``: registered in
   ``CONTROLLER_FACTORIES`` below as lazily imported ``module:function`` factories, each taking the
   text after the colon (``""`` when absent) and returning a :class:`Controller`.
+* ``adapt:SPEC`` (e.g. ``adapt:ppo``): the controller of ``SPEC`` with a hop-to-hop thrust gain
+  learned from the apex error (``warphop.adaptation``: memory across hops outside the policy,
+  which the battery's sag calls for), also registered there.
 
 Controllers that need the commanded target (PPO, PID) read ``self.target`` (N, 3) [m], which
 rollouts set through :meth:`Controller.set_target` before ``reset``.
@@ -237,6 +240,7 @@ CONTROLLER_FACTORIES: dict[str, str] = {
     "pid": "warphop.pid.controller:controller_from_spec",
     "ppo": "warphop.rl.policy:ppo_controller_from_spec",
     "onnx": "warphop.rl.policy:onnx_controller_from_spec",
+    "adapt": "warphop.adaptation:adaptive_from_spec",
 }
 """``--controller`` prefix -> ``module:function`` building that controller from the text after the
 colon; what it returns must satisfy :class:`ControllerProtocol` (:func:`check_controller`)."""
@@ -281,5 +285,5 @@ def parse_controller(spec: str) -> ControllerProtocol:
         return ScriptedHopController(z)
     raise ControllerSpecError(
         f"--controller {spec!r}: unknown controller; expected off, zero, constant:U, constant:U1,U2,U3,U4 "
-        "scripted[:APEX], pid[:GAINS], ppo:PATH or onnx:PATH"
+        "scripted[:APEX], pid[:GAINS], ppo:PATH, onnx:PATH or adapt:SPEC"
     )

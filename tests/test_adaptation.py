@@ -1,0 +1,126 @@
+"""Thrust adaptation (warphop/adaptation.py, kernels/adaptation.py): the rewritten command gives the
+gain times the commanded thrust through the asset's thrust map, a touchdown moves the gain by ki
+times the apex shortfall, and under a constant derating the adapted policy keeps hopping where the
+policy alone does not."""
+
+from __future__ import annotations
+
+import pathlib
+import sys
+
+import numpy as np
+import pytest
+import warp as wp
+
+from warphop.adaptation import ADAPT_KI, ThrustAdaptation
+from warphop.asset import load_asset
+from warphop.controllers import ControllerSpecError, parse_controller
+from warphop.kernels.adaptation import adapt_thrust
+
+
+def _params(ki=ADAPT_KI, lo=0.9, hi=1.5):
+    """The kernel's parameters as ThrustAdaptation builds them for the shipped asset."""
+    from warphop.sim import Simulator
+
+    ctrl = ThrustAdaptation(parse_controller("zero"), ki=ki, gain_range=(lo, hi))
+    sim = Simulator(1)
+    ctrl.reset(sim, sim.state(), sim.control())
+    return ctrl._params, sim.asset
+
+
+def _launch(P, z, leg_q, target_z, gain, apex, flying, u):
+    n = len(z)
+    arrs = dict(
+        body_p=wp.array([[0.0, 0.0, float(x)] for x in z], dtype=wp.vec3),
+        leg_q=wp.array(np.asarray(leg_q, np.float32), dtype=float),
+        target=wp.array([[0.0, 0.0, float(target_z)]] * n, dtype=wp.vec3),
+    )
+    u_arr = wp.array(np.asarray(u, np.float32), dtype=wp.vec4)
+    wp.launch(adapt_thrust, dim=n, inputs=[P, arrs["body_p"], arrs["leg_q"], arrs["target"], gain, apex, flying], outputs=[u_arr])
+    return u_arr.numpy()
+
+
+def _thrust(asset, u):
+    c = np.array([r.thrust_coeffs for r in asset.rotors], np.float64)  # (4, 3)
+    return c[:, 0] * u * u + c[:, 1] * u + c[:, 2]
+
+
+def test_the_rewritten_command_gives_the_gain_times_the_thrust_capped_at_a_full_command():
+    P, asset = _params()
+    u = np.array([[0.0, 0.3, 0.7, 0.95]] * 4, np.float64)
+    g = np.array([1.0, 1.2, 0.9, 1.5])
+    gain = wp.array(g.astype(np.float32), dtype=float)
+    out = _launch(P, [0.2] * 4, [0.01] * 4, 1.2, gain, wp.zeros(4, dtype=float), wp.zeros(4, dtype=int), u)
+    for i in range(4):
+        want = np.minimum(g[i] * _thrust(asset, u[i]), _thrust(asset, np.ones(4)))
+        below = g[i] * _thrust(asset, u[i]) < _thrust(asset, np.zeros(4))  # under the map's offset: u = 0
+        got = _thrust(asset, out[i].astype(np.float64))
+        np.testing.assert_allclose(got[~below], want[~below], rtol=2e-5)
+        assert np.all(out[i][below] == 0.0)
+    np.testing.assert_allclose(out[0], u[0], atol=2e-6)  # gain 1 leaves the command as it is
+    assert out[3][3] == pytest.approx(1.0)  # 1.5 x F(0.95) is above F(1): a full command
+
+
+def test_a_touchdown_moves_the_gain_by_ki_times_the_apex_shortfall_once():
+    ki = 0.1
+    P, _ = _params(ki=ki)
+    gain, apex, flying = wp.ones(1, dtype=float), wp.zeros(1, dtype=float), wp.zeros(1, dtype=int)
+    u = [[0.2, 0.2, 0.2, 0.2]]
+    # a flight through 0.5, 1.05, 0.98 m (the spring unloaded), then two steps in contact
+    for z, q in ((0.5, 0.0), (1.05, 0.0), (0.98, 0.0), (0.3, 0.01), (0.29, 0.02)):
+        _launch(P, [z], [q], 1.2, gain, apex, flying, u)
+    assert apex.numpy()[0] == pytest.approx(1.05)
+    assert gain.numpy()[0] == pytest.approx(1.0 + ki * (1.2 - 1.05), rel=1e-6)
+    # an apex above the command lowers it, no lower than the range allows
+    P2, _ = _params(ki=10.0, lo=0.9)
+    for z, q in ((2.0, 0.0), (0.3, 0.01)):
+        _launch(P2, [z], [q], 1.2, gain, apex, flying, u)
+    assert gain.numpy()[0] == pytest.approx(0.9)
+
+
+def test_under_constant_derating_the_adapted_policy_keeps_hopping_where_the_policy_alone_falls(tmp_path):
+    """Thrust and torques divided by 1.08 (the battery's sag at about half its charge), start
+    1.0 m, command 1.2 m, 4 hoppers for 40 s: the shipped policy loses its hop on every one, the
+    same policy inside the thrust adaptation keeps every one hopping (experiments/derating_robustness.py)."""
+    import json
+
+    import torch
+
+    from conftest import ROOT
+
+    sys.path.insert(0, str(pathlib.Path(ROOT) / "experiments"))
+    threads = torch.get_num_threads()
+    try:
+        import derating_robustness as D
+
+        argv = ["--out-dir", str(tmp_path), "--no-progress", "--only-extra", "--extra", "ppo", "adapt:ppo"]
+        assert D.main(argv + ["--etas", "1.08", "--envs", "4", "--duration", "40"]) == 0
+    finally:
+        sys.path.remove(str(pathlib.Path(ROOT) / "experiments"))
+        torch.set_num_threads(threads)
+    rows = json.loads((tmp_path / "derating_robustness.json").read_text())["rows"]
+    assert rows["ppo"][0]["hopping_fraction"] == 0.0
+    assert rows["adapt:ppo"][0]["hopping_fraction"] == 1.0
+
+
+@pytest.mark.parametrize(
+    "spec, words",
+    [("adapt:", "name the controller"), ("adapt:adapt:ppo", "one thrust adaptation"), ("adapt:bogus", "unknown controller")],
+)
+def test_a_bad_adapt_spec_is_refused_naming_it(spec, words):
+    with pytest.raises(ControllerSpecError, match=words):
+        parse_controller(spec)
+
+
+def test_bad_adaptation_options_are_refused_naming_the_field():
+    inner = parse_controller("zero")
+    with pytest.raises(ValueError, match="ki"):
+        ThrustAdaptation(inner, ki=float("nan"))
+    with pytest.raises(ValueError, match="gain_range"):
+        ThrustAdaptation(inner, gain_range=(1.1, 1.5))
+
+
+def test_the_asset_thrust_map_is_what_the_adaptation_inverts():
+    P, asset = _params()
+    c = np.array([r.thrust_coeffs for r in load_asset().rotors], np.float32)
+    assert tuple(P.c2) == pytest.approx(tuple(c[:, 0])) and tuple(P.c0) == pytest.approx(tuple(c[:, 2]))
