@@ -250,6 +250,8 @@ RULES: list[tuple[str, str, Rule]] = [
         "ppo-hop end voltage",
         Rule("abs", 0.15, "a choice: 0.15 V; the paper's end voltages " "come from single hardware runs ended by a fall"),
     ),
+    ("fig7_endurance", "ppo-hop-adapt endurance", _REL),
+    ("fig7_endurance", "ppo-hop-adapt end voltage", Rule("abs", 0.15, "as ppo-hop end voltage")),
     ("fig7_endurance", "pid-hop end voltage", Rule("abs", 0.15, "as ppo-hop end voltage")),
     ("fig7_endurance", "pid-hover end voltage", Rule("abs", 0.15, "as ppo-hop end voltage")),
     ("fig7_endurance", "endurance ratio", _REL),
