@@ -448,24 +448,10 @@ def main(argv=None) -> int:
                 tol=0.15,
             )
         )
-    if "ppo-hop" in rows and "pid-hop" in rows:
-        comps.append(
-            C.comparison(
-                "endurance ratio PPO hop / PID hop",
-                PAPER["ratio_ppo_pid"],
-                rows["ppo-hop"]["endurance_min_median"] / rows["pid-hop"]["endurance_min_median"],
-                "",
-            )
-        )
-    if "ppo-hop-adapt" in rows and "pid-hop" in rows:
-        comps.append(
-            C.comparison(
-                "endurance ratio PPO hop with thrust adaptation / PID hop",
-                PAPER["ratio_ppo_pid"],
-                rows["ppo-hop-adapt"]["endurance_min_median"] / rows["pid-hop"]["endurance_min_median"],
-                "",
-            )
-        )
+    for c, label in (("ppo-hop", "PPO hop"), ("ppo-hop-adapt", "PPO hop with thrust adaptation")):
+        if c in rows and "pid-hop" in rows:
+            ratio = rows[c]["endurance_min_median"] / rows["pid-hop"]["endurance_min_median"]
+            comps.append(C.comparison(f"endurance ratio {label} / PID hop", PAPER["ratio_ppo_pid"], ratio, ""))
     if "pid-hop" in rows and "pid-hover" in rows:
         comps.append(
             C.comparison(
