@@ -124,3 +124,28 @@ def test_the_asset_thrust_map_is_what_the_adaptation_inverts():
     P, asset = _params()
     c = np.array([r.thrust_coeffs for r in load_asset().rotors], np.float32)
     assert tuple(P.c2) == pytest.approx(tuple(c[:, 0])) and tuple(P.c0) == pytest.approx(tuple(c[:, 2]))
+
+
+def test_the_adapted_policy_hops_on_estimated_state_and_its_gain_reads_the_estimated_apex():
+    """In the deployment stack (ESKF estimates, radio, safety) the adaptation runs with the policy
+    on the shadow State filled from the estimates: both hop for 8 s toward 1.3 m with no safety
+    trip. On estimates the policy alone hops low (docs/ppo.md: about 0.08 m under the command), so
+    the gain rises above 1, and the adapted hop ends nearer the command than the policy alone."""
+    import warphop
+    from warphop import metrics
+    from warphop.estimation import EstimatedController
+    from warphop.rollout import run_rollout
+
+    late = {}
+    for spec in ("adapt:ppo", "ppo"):
+        sim = warphop.Simulator(num_envs=1)
+        ctrl = EstimatedController(spec, seed=0)
+        a = run_rollout(sim, ctrl, 8.0, init_pos=(0.0, 0.0, 1.0), target=(0.0, 0.0, 1.3), plant=False)
+        assert not ctrl.stack.safety.tripped.any() and a["p"][:, 0, 2].min() > 0.05
+        ap = [h for t, h in metrics.apexes(a["t"], a["p"][:, 0, 2], a["contact"][:, 0]) if t > 2.0]
+        assert len(ap) >= 4 and all(abs(h - 1.3) < 0.25 for h in ap), (spec, ap)
+        late[spec] = float(np.mean(ap[-3:]))
+        if spec == "adapt:ppo":
+            assert ctrl.protocol == "state" and isinstance(ctrl.inner, ThrustAdaptation)
+            assert ctrl.inner.gain.numpy()[0] > 1.0
+    assert abs(late["adapt:ppo"] - 1.3) < abs(late["ppo"] - 1.3), late

@@ -8,9 +8,10 @@ metre of apex shortfall at each touchdown, applied by rewriting the controller's
 rotors give g times the thrust it asked for (kernels/adaptation.py). The policy, its 37 inputs and
 its ONNX file are unchanged; the loop is host-side deployment logic, like the ESKF.
 
-It reads the simulator's COM height and spring compression for the apex (motion capture measures
-the height to millimetres), so it runs in truth rollouts (simulate, play, evaluate, the viewer, the
-experiments), not inside the estimated-state stack (``--estimated``).
+It reads the COM height and spring compression of the State it is given for the apex: simulator
+truth in truth rollouts (simulate, play, evaluate, the viewer, the experiments), the estimates in
+the deployment stack (``--estimated``), which runs it and the controller inside it on its shadow
+State (the ``state_inputs`` protocol, docs/deployment.md).
 """
 
 from __future__ import annotations
@@ -35,6 +36,10 @@ a vehicle derated by 1.12 from the start falls before the gain has risen."""
 
 ADAPT_GAIN_RANGE = (0.9, 1.5)
 """Default (lowest, highest) gain: the battery's sag needs up to about 1.25 (fig7_endurance)."""
+
+
+OBSERVED_FIELDS = ("body_p", "body_v", "body_q", "body_w", "leg_q", "leg_qd", "contact")
+"""The ``State`` fields a policy's observation o_t is built from (paper §II-D)."""
 
 
 class ThrustAdaptation(Controller):
@@ -74,6 +79,22 @@ class ThrustAdaptation(Controller):
     def obs_noise_std(self, value):
         if hasattr(self.inner, "obs_noise_std"):
             self.inner.obs_noise_std = value
+
+    @property
+    def state_inputs(self) -> tuple[str, ...] | None:
+        """The ``State`` fields this loop and its controller read, so that the deployment stack
+        (``--estimated``) can run both on its shadow State filled from the estimates
+        (docs/deployment.md); None where the inner controller does not say what it reads."""
+        from warphop.estimation.loop import STATE_INPUTS
+
+        if hasattr(self.inner, "compute_from_obs"):  # a policy: it observes through warphop.observation.observe
+            fields = OBSERVED_FIELDS
+        else:
+            fields = getattr(self.inner, "state_inputs", None)
+            qual = f"{type(self.inner).__module__}.{type(self.inner).__qualname__}"
+            if fields is None and qual in STATE_INPUTS:
+                fields = STATE_INPUTS[qual][0]
+        return None if fields is None else tuple(dict.fromkeys((*fields, "body_p", "leg_q")))
 
     def set_target(self, target) -> None:
         super().set_target(target)
