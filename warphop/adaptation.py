@@ -30,9 +30,9 @@ ADAPT_KI = 0.03
 """Default gain change per metre of apex shortfall [1/m]. The policy's apex moves about 6 m per
 unit of thrust gain (at eta 1.08 it sinks by about 0.25 m), so this is a loop gain of about 0.2 per
 hop: the battery's sag (minutes) is followed, while 2-3 cm of apex noise moves the gain by 0.1 %.
-At 0.05 one of the 24 drops of ``warphop evaluate --per-height 4`` and at 0.1 four of them
-oscillate (the apex map is nearly integrating, docs/pid.md); the cost is a slow answer to a step:
-a vehicle derated by 1.12 from the start falls before the gain has risen."""
+Larger gains oscillate on the evaluation drops (the apex map is nearly integrating, docs/pid.md);
+the cost is a slow answer to a step: a vehicle derated by 1.12 from the start falls before the
+gain has risen (docs/ppo.md, "Thrust adaptation")."""
 
 ADAPT_GAIN_RANGE = (0.9, 1.5)
 """Default (lowest, highest) gain: the battery's sag needs up to about 1.25 (fig7_endurance)."""
