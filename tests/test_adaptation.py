@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 import warp as wp
 
-from warphop.adaptation import ADAPT_KI, ThrustAdaptation
+from warphop.adaptation import ADAPT_GAIN_RANGE, ADAPT_KI, ThrustAdaptation
 from warphop.asset import load_asset
 from warphop.controllers import ControllerSpecError, parse_controller
 from warphop.kernels.adaptation import adapt_thrust
@@ -105,11 +105,29 @@ def test_under_constant_derating_the_adapted_policy_keeps_hopping_where_the_poli
 
 @pytest.mark.parametrize(
     "spec, words",
-    [("adapt:", "name the controller"), ("adapt:adapt:ppo", "one thrust adaptation"), ("adapt:bogus", "unknown controller")],
+    [
+        ("adapt:", "name the controller"),
+        ("adapt:adapt:ppo", "one thrust adaptation"),
+        ("adapt:bogus", "unknown controller"),
+        ("adapt:ki=0.1:", "name the controller"),
+        ("adapt:kp=0.1:zero", "'kp=0.1' is not one of ki=VALUE"),
+        ("adapt:ki=fast:zero", "ki='fast' is not a number"),
+        ("adapt:ki=nan:zero", "not finite"),
+        ("adapt:ki=0.1,ki=0.2:zero", "'ki' given twice"),
+        ("adapt:ki=-0.1:zero", "ki must be finite and >= 0"),
+        ("adapt:gmin=1.1:zero", "gain_range must hold 1"),
+    ],
 )
 def test_a_bad_adapt_spec_is_refused_naming_it(spec, words):
     with pytest.raises(ControllerSpecError, match=words):
         parse_controller(spec)
+
+
+def test_the_spec_options_set_the_loop_gain_and_range_and_the_rest_keep_their_defaults():
+    a = parse_controller("adapt:ki=0.1,gmax=1.6:zero")
+    assert (a.ki, a.gain_range, a.inner.name) == (0.1, (ADAPT_GAIN_RANGE[0], 1.6), "zero")
+    b = parse_controller("adapt:zero")
+    assert (b.ki, b.gain_range) == (ADAPT_KI, ADAPT_GAIN_RANGE)
 
 
 def test_bad_adaptation_options_are_refused_naming_the_field():

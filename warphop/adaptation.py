@@ -24,7 +24,7 @@ import warp as wp
 from warphop.controllers import Controller, ControllerSpecError
 from warphop.kernels.adaptation import ThrustAdaptationParams, adapt_thrust
 
-__all__ = ["ThrustAdaptation", "adaptive_from_spec", "ADAPT_KI", "ADAPT_GAIN_RANGE"]
+__all__ = ["ThrustAdaptation", "adaptive_from_spec", "ADAPT_KI", "ADAPT_GAIN_RANGE", "ADAPT_OPTIONS"]
 
 ADAPT_KI = 0.03
 """Default gain change per metre of apex shortfall [1/m]. The policy's apex moves about 6 m per
@@ -126,14 +126,50 @@ class ThrustAdaptation(Controller):
         )
 
 
+ADAPT_OPTIONS = ("ki", "gmin", "gmax")
+"""Options of ``adapt:OPTIONS:SPEC`` (comma-separated ``name=value``): ``ki`` [1/m] and the gain
+range ``gmin``, ``gmax``; the others keep their defaults (:data:`ADAPT_KI`, :data:`ADAPT_GAIN_RANGE`)."""
+
+
+def _parse_options(spec: str, text: str) -> dict:
+    opts = {}
+    for item in text.split(","):
+        name, eq, value = (x.strip() for x in item.partition("="))
+        if not eq or name not in ADAPT_OPTIONS:
+            raise ControllerSpecError(
+                f"--controller 'adapt:{spec}': option {item.strip()!r} is not one of "
+                f"{', '.join(o + '=VALUE' for o in ADAPT_OPTIONS)}"
+            )
+        if name in opts:
+            raise ControllerSpecError(f"--controller 'adapt:{spec}': option {name!r} given twice")
+        try:
+            opts[name] = float(value)
+        except ValueError:
+            raise ControllerSpecError(f"--controller 'adapt:{spec}': option {name}={value!r} is not a number") from None
+        if not math.isfinite(opts[name]):
+            raise ControllerSpecError(f"--controller 'adapt:{spec}': option {name}={value!r} is not finite")
+    return opts
+
+
 def adaptive_from_spec(spec: str) -> ThrustAdaptation:
     """``adapt:SPEC``: the controller of ``SPEC`` (pid, ppo, ppo:PATH, onnx, ...) with thrust
-    adaptation at the default gains."""
+    adaptation at the default gains; ``adapt:ki=0.1,gmax=1.6:SPEC`` sets some of them
+    (:data:`ADAPT_OPTIONS`)."""
     from warphop.controllers import parse_controller
 
     inner = spec.strip()
+    head, colon, rest = inner.partition(":")
+    opts = {}
+    if "=" in head:  # an option list comes first; controller specs never have '=' before their first ':'
+        opts = _parse_options(spec, head)
+        inner = rest.strip()
     if not inner:
-        raise ControllerSpecError("--controller 'adapt:': name the controller to adapt, e.g. adapt:ppo or adapt:pid")
+        raise ControllerSpecError(f"--controller 'adapt:{spec}': name the controller to adapt, e.g. adapt:ppo or adapt:ki=0.05:pid")
     if inner.partition(":")[0] == "adapt":
         raise ControllerSpecError(f"--controller 'adapt:{spec}': one thrust adaptation per controller")
-    return ThrustAdaptation(parse_controller(inner))
+    lo, hi = opts.get("gmin", ADAPT_GAIN_RANGE[0]), opts.get("gmax", ADAPT_GAIN_RANGE[1])
+    built = parse_controller(inner)
+    try:
+        return ThrustAdaptation(built, ki=opts.get("ki", ADAPT_KI), gain_range=(lo, hi))
+    except ValueError as e:  # the options' ranges: ki >= 0, gmin <= 1 <= gmax
+        raise ControllerSpecError(f"--controller 'adapt:{spec}': {e}") from None

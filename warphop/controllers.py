@@ -14,9 +14,10 @@ control step. ``parse_controller`` turns the command line's ``--controller`` spe
 * ``pid`` / ``pid:GAINS.json``, ``ppo:CHECKPOINT.pt``, ``onnx:POLICY.onnx``: registered in
   ``CONTROLLER_FACTORIES`` below as lazily imported ``module:function`` factories, each taking the
   text after the colon (``""`` when absent) and returning a :class:`Controller`.
-* ``adapt:SPEC`` (e.g. ``adapt:ppo``): the controller of ``SPEC`` with a hop-to-hop thrust gain
-  learned from the apex error (``warphop.adaptation``: memory across hops outside the policy,
-  which the battery's sag calls for), also registered there.
+* ``adapt:SPEC`` (e.g. ``adapt:ppo``; ``adapt:ki=0.1,gmax=1.6:ppo`` sets the loop gain and the
+  gain range): the controller of ``SPEC`` with a hop-to-hop thrust gain learned from the apex
+  error (``warphop.adaptation``: memory across hops outside the policy, which the battery's sag
+  calls for), also registered there.
 
 Controllers that need the commanded target (PPO, PID) read ``self.target`` (N, 3) [m], which
 rollouts set through :meth:`Controller.set_target` before ``reset``.
@@ -285,5 +286,5 @@ def parse_controller(spec: str) -> ControllerProtocol:
         return ScriptedHopController(z)
     raise ControllerSpecError(
         f"--controller {spec!r}: unknown controller; expected off, zero, constant:U, constant:U1,U2,U3,U4 "
-        "scripted[:APEX], pid[:GAINS], ppo:PATH, onnx:PATH or adapt:SPEC"
+        "scripted[:APEX], pid[:GAINS], ppo:PATH, onnx:PATH or adapt[:ki=K,gmin=G,gmax=G]:SPEC"
     )
