@@ -1,11 +1,13 @@
 """PPO and analytic policy gradients from the same PID clone: learning curves against wall-clock time.
 
-    python experiments/apg_vs_ppo.py --ppo-run runs/finetune_s42 --apg-run runs/apg_s42   # compare two finished runs
-    python experiments/apg_vs_ppo.py                 # train both first (PPO finetune preset, APG defaults; ~30 min)
+    python experiments/apg_vs_ppo.py --ppo-run runs/collective_s42 --apg-run runs/apg_s42   # compare two finished runs
+    python experiments/apg_vs_ppo.py                 # train both first (PPO collective preset, APG defaults; ~45 min)
+    python experiments/apg_vs_ppo.py --ppo-preset finetune   # PPO by another recipe
     python experiments/apg_vs_ppo.py --test          # tiny runs of both (under a minute)
 
-Not a figure of the paper: the comparison of ``warphop train --preset finetune`` (PPO, docs/ppo.md)
-and ``warphop train --algo apg`` (docs/apg.md) on this model. Both start from the shipped behaviour
+Not a figure of the paper: the comparison of ``warphop train --preset collective`` (PPO, the
+shipped policy's recipe, docs/ppo.md; ``--ppo-preset`` picks another) and ``warphop train --algo
+apg`` (docs/apg.md) on this model. Both start from the shipped behaviour
 clone of the hand-tuned PID (``assets/policy/pid_clone.pt``), train on the paper's full reward with
 the training randomisation, and are judged by one protocol: every saved checkpoint runs
 ``warphop evaluate`` at 1.0 / 1.3 / 1.5 m (two seeded drops each, 10 s, nominal actuation, the
@@ -70,7 +72,16 @@ def best_until(rows: list[dict], wall: float) -> dict | None:
     return pick_checkpoint(ok, "power", 0.06) if ok else None
 
 
-def train_both(out: pathlib.Path, test: bool, seed: int) -> tuple[pathlib.Path, pathlib.Path]:
+def ppo_label(run: pathlib.Path, default: str) -> str:
+    """``PPO (<preset>)`` from the run record's preset, else from ``default``."""
+    try:
+        name = json.loads((run / "training_record.json").read_text()).get("preset") or default
+    except (OSError, json.JSONDecodeError):
+        name = default
+    return f"PPO ({name})"
+
+
+def train_both(out: pathlib.Path, test: bool, seed: int, ppo_preset: str) -> tuple[pathlib.Path, pathlib.Path]:
     from warphop.rl.apg import APGConfig, train_apg
     from warphop.rl.config import preset
     from warphop.rl.runner import train
@@ -82,8 +93,8 @@ def train_both(out: pathlib.Path, test: bool, seed: int) -> tuple[pathlib.Path, 
         apg_kw.update(
             num_envs=16, horizon=8, max_iterations=2, save_interval=1, critic_warmup_iterations=1, eval_interval=1, eval_s=0.5
         )
-    ppo_dir, apg_dir = out / "runs" / f"ppo_finetune_s{seed}", out / "runs" / f"apg_s{seed}"
-    train(preset("finetune", **ppo_kw), ppo_dir, quiet=True)
+    ppo_dir, apg_dir = out / "runs" / f"ppo_{ppo_preset}_s{seed}", out / "runs" / f"apg_s{seed}"
+    train(preset(ppo_preset, **ppo_kw), ppo_dir, quiet=True)
     train_apg(APGConfig(**apg_kw), apg_dir, progress=None)
     return ppo_dir, apg_dir
 
@@ -117,6 +128,12 @@ def main(argv=None) -> int:
     ap = C.parser(NAME, __doc__)
     ap.add_argument("--ppo-run", default=None, help="a finished PPO run folder (default: train one)")
     ap.add_argument("--apg-run", default=None, help="a finished APG run folder (default: train one)")
+    ap.add_argument(
+        "--ppo-preset",
+        default="collective",
+        choices=["collective", "finetune", "cpu"],
+        help="the PPO recipe trained when no --ppo-run is given (default %(default)s, the shipped policy's)",
+    )
     args = ap.parse_args(argv)
     out = C.setup(args)
     seed = 42 if args.seed == 0 else args.seed
@@ -124,8 +141,9 @@ def main(argv=None) -> int:
     if args.ppo_run and args.apg_run:
         ppo_dir, apg_dir = pathlib.Path(args.ppo_run), pathlib.Path(args.apg_run)
     else:
-        ppo_dir, apg_dir = train_both(out, args.test, seed)
-    curves = {"PPO (finetune)": curve(ppo_dir, seed, duration), "APG": curve(apg_dir, seed, duration)}
+        ppo_dir, apg_dir = train_both(out, args.test, seed, args.ppo_preset)
+    ppo = ppo_label(ppo_dir, args.ppo_preset)
+    curves = {ppo: curve(ppo_dir, seed, duration), "APG": curve(apg_dir, seed, duration)}
     wall = min(rows[-1]["wall_s"] for rows in curves.values())
     table = {label: best_until(rows, wall) for label, rows in curves.items()}
     from warphop.compare import model_limit
@@ -181,7 +199,8 @@ def main(argv=None) -> int:
             "seed": seed,
             "heights": list(HEIGHTS),
             "duration_s": duration,
-            "runs": {"PPO (finetune)": str(ppo_dir), "APG": str(apg_dir)},
+            "runs": {ppo: str(ppo_dir), "APG": str(apg_dir)},
+            "ppo_label": ppo,
             "equal_wall_s": wall,
             "at_equal_wall": table,
             "reference": ref,
