@@ -394,6 +394,12 @@ def main(argv=None) -> int:
         help="hoppers per condition, each with its own battery and observation noise (default 8, --test 2); "
         "the endurance is their median",
     )
+    ap.add_argument(
+        "--adapt-options",
+        default="",
+        help="options of the ppo-hop-adapt condition's thrust adaptation, e.g. ki=0.1 (--controller "
+        "adapt:OPTIONS:SPEC; default: its defaults)",
+    )
     args = ap.parse_args(argv)
     out = C.setup(args)
     from warphop.power.plant import load_plant_spec
@@ -408,7 +414,8 @@ def main(argv=None) -> int:
     for c in [c.strip() for c in args.conditions.split(",") if c.strip()]:
         if c not in CONDITIONS:
             raise SystemExit(f"unknown condition {c!r}; choose from {CONDITIONS}")
-        spec = {"ppo-hop": ppo, "ppo-hop-adapt": ppo and f"adapt:{ppo}", "pid-hop": "pid", "pid-hover": None}[c]
+        adapt = f"adapt:{args.adapt_options.strip()}:{ppo}" if args.adapt_options.strip() else f"adapt:{ppo}"
+        spec = {"ppo-hop": ppo, "ppo-hop-adapt": ppo and adapt, "pid-hop": "pid", "pid-hover": None}[c]
         if c.startswith("ppo-hop") and spec is None:
             continue
         r = endurance(c, spec, soc0, max_s, args.seed, args.progress, runs)

@@ -223,6 +223,22 @@ def test_fig7_endurance(runner):
     assert abs(cond["pid-hover"]["mean_power_w"] / 50.0 - 1) < 0.10
 
 
+def test_fig7_adapt_options_reach_the_adapted_condition_and_a_bad_one_is_refused_naming_it(tmp_path):
+    from warphop.controllers import ControllerSpecError
+
+    sys.path.insert(0, str(EXP))
+    try:
+        fig7 = importlib.import_module("fig7_endurance")
+        common = ["--test", "--no-progress", "--conditions", "ppo-hop-adapt", "--runs", "1", "--max-min", "0.05"]
+        assert fig7.main([*common, "--out-dir", str(tmp_path / "a"), "--adapt-options", "ki=0.1"]) == 0
+        res = json.loads((tmp_path / "a" / "fig7_endurance.json").read_text())
+        assert res["data"]["conditions"]["ppo-hop-adapt"]["controller"].startswith("adapt:ki=0.1:ppo:")
+        with pytest.raises(ControllerSpecError, match="'kp=0.1' is not one of"):
+            fig7.main([*common, "--out-dir", str(tmp_path / "b"), "--adapt-options", "kp=0.1"])
+    finally:
+        sys.path.remove(str(EXP))
+
+
 def test_fig7_derating_matches_the_plant():
     """The derating table is the plant's steady-state thrust ratio: 1 at full charge, falling with soc."""
     sys.path.insert(0, str(EXP))
