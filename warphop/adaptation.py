@@ -164,7 +164,9 @@ def adaptive_from_spec(spec: str) -> ThrustAdaptation:
         opts = _parse_options(spec, head)
         inner = rest.strip()
     if not inner:
-        raise ControllerSpecError(f"--controller 'adapt:{spec}': name the controller to adapt, e.g. adapt:ppo or adapt:ki=0.05:pid")
+        raise ControllerSpecError(
+            f"--controller 'adapt:{spec}': name the controller to adapt, e.g. adapt:ppo or adapt:ki=0.05:pid"
+        )
     if inner.partition(":")[0] == "adapt":
         raise ControllerSpecError(f"--controller 'adapt:{spec}': one thrust adaptation per controller")
     lo, hi = opts.get("gmin", ADAPT_GAIN_RANGE[0]), opts.get("gmax", ADAPT_GAIN_RANGE[1])
