@@ -411,10 +411,11 @@ def main(argv=None) -> int:
     max_s = 60.0 * (args.max_min if args.max_min is not None else (20.0 / 60.0 if args.test else 40.0))
     ppo, ppo_label, note = C.resolve_ppo(args)
     rows = {}
+    options = args.adapt_options.strip()
+    adapt = f"adapt:{options}:{ppo}" if options else f"adapt:{ppo}"
     for c in [c.strip() for c in args.conditions.split(",") if c.strip()]:
         if c not in CONDITIONS:
             raise SystemExit(f"unknown condition {c!r}; choose from {CONDITIONS}")
-        adapt = f"adapt:{args.adapt_options.strip()}:{ppo}" if args.adapt_options.strip() else f"adapt:{ppo}"
         spec = {"ppo-hop": ppo, "ppo-hop-adapt": ppo and adapt, "pid-hop": "pid", "pid-hover": None}[c]
         if c.startswith("ppo-hop") and spec is None:
             continue

@@ -158,7 +158,7 @@ def adaptive_from_spec(spec: str) -> ThrustAdaptation:
     from warphop.controllers import parse_controller
 
     inner = spec.strip()
-    head, colon, rest = inner.partition(":")
+    head, _, rest = inner.partition(":")
     opts = {}
     if "=" in head:  # an option list comes first; controller specs never have '=' before their first ':'
         opts = _parse_options(spec, head)
