@@ -83,6 +83,8 @@ def test_default_lineup_adds_the_apg_policy_when_one_is_shipped(tmp_path):
     shutil.copyfile(default_policy_path(), tmp_path / "policy" / "apg_hopper.pt")
     lineup = default_lineup(tmp_path)
     assert lineup[0].endswith("ppo_hopper.pt") and lineup[1] == f"ppo:{tmp_path / 'policy' / 'apg_hopper.pt'}"
+    (tmp_path / "pid_burst.json").write_text("{}")
+    assert default_lineup(tmp_path)[-1] == f"pid:{tmp_path / 'pid_burst.json'}"
 
 
 def test_rows_are_labelled_by_the_learner_that_wrote_the_checkpoint():
@@ -92,6 +94,9 @@ def test_rows_are_labelled_by_the_learner_that_wrote_the_checkpoint():
     assert _label(f"ppo:{default_policy_path()}") == "PPO"
     assert _label(f"ppo:{default_policy_path().with_name('apg_hopper.pt')}") == "APG"
     assert _label("pid") == "PID (hand-tuned)"
+    assert _label("pid:assets/pid_tuned.json") == "PID (gradient-tuned)"
+    assert _label("pid:assets/pid_burst.json") == "PID (burst-shaped)"
+    assert _label("pid:out/my_gains.json") == "PID (my_gains.json)"
 
 
 def test_compare_reports_the_models_limit_from_a_min_energy_result(tmp_path):

@@ -714,3 +714,35 @@ def test_reward_rates_a_pid_acting_from_the_simulator_drives_its_motors_and_its_
     steps = int(round(res["duration_s"] * 100))
     off = fixed_set_reward(lambda obs: -torch.ones(obs.batch_size[0], 4), res["seed"], res["num_envs"], steps=steps)
     assert rows["PID (hand-tuned)"]["power_hat_W"] > 3.0 * off["power_hat_W"]
+
+
+def test_pid_burst_search_best_is_the_least_power_feasible_draw_and_one_seed_repeats_it(runner, tmp_path):
+    """experiments/pid_burst_search.py --test: every draw has the burst shape (full-duty stance, the
+    contact band raised, the 5 mm hysteresis); the best is the feasible draw of least power; the
+    gains file it writes loads as the PID and holds the best draw's gains; a second run with the
+    same seed repeats every draw's score."""
+    from warphop.pid.config import load_gains
+
+    res, out = runner("pid_burst_search")
+    assert res["name"] == "pid_burst_search" and (out / "pid_burst_search.png").stat().st_size > 0
+    draws = res["draws"]
+    assert len(draws) == res["config"]["global"] + res["config"]["rounds"] * res["config"]["local"]
+    for d in draws:
+        g = d["gains"]
+        assert g["stance_u"] == 1.0 and g["contact_off_z"] == pytest.approx(g["contact_on_z"] + 0.005)
+        assert 0.30 <= g["contact_on_z"] <= 0.37 and g["pulse_max_s"] >= g["pulse_s"]
+    ok = [d for d in draws if d["feasible"]]
+    if ok:
+        assert res["best"]["power_w"] == min(d["power_w"] for d in ok)
+    sys.path.insert(0, str(EXP))
+    try:
+        mod = importlib.import_module("pid_burst_search")
+        gains = tmp_path / "g.json"
+        assert mod.main(["--test", "--out-dir", str(tmp_path), "--no-progress", "--gains-out", str(gains)]) == 0
+    finally:
+        sys.path.remove(str(EXP))
+    again = json.loads((tmp_path / "pid_burst_search.json").read_text())
+    assert [d["power_w"] for d in again["draws"]] == [d["power_w"] for d in draws]
+    if ok:
+        cfg = load_gains(gains)
+        assert all(getattr(cfg, k) == pytest.approx(v) for k, v in res["best"]["gains"].items())

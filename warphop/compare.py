@@ -34,8 +34,9 @@ APG_POLICY = pathlib.Path("policy") / "apg_hopper.pt"
 
 
 def default_lineup(root=None) -> list[str]:
-    """The shipped PPO policy, the shipped APG policy, the paper's PID and the shipped
-    gradient-tuned gains, each where present (``root``: the assets folder, default the shipped one)."""
+    """The shipped PPO policy, the shipped APG policy, the paper's PID, the shipped gradient-tuned
+    gains and the shipped burst-shaped gains (``pid_burst.json``, experiments/pid_burst_search.py),
+    each where present (``root``: the assets folder, default the shipped one)."""
     from warphop.rl.policy import default_policy_path
 
     root = pathlib.Path(root) if root is not None else default_policy_path().parents[1]
@@ -47,6 +48,8 @@ def default_lineup(root=None) -> list[str]:
     out.append("pid")
     if (root / "pid_tuned.json").is_file():
         out.append(f"pid:{(root / 'pid_tuned.json')}")
+    if (root / "pid_burst.json").is_file():
+        out.append(f"pid:{(root / 'pid_burst.json')}")
     return out
 
 
@@ -89,7 +92,11 @@ def _label(spec: str) -> str:
     if spec == "pid":
         return "PID (hand-tuned)"
     if spec.startswith("pid:"):
-        return "PID (gradient-tuned)"
+        if spec.endswith("pid_tuned.json"):
+            return "PID (gradient-tuned)"
+        if spec.endswith("pid_burst.json"):
+            return "PID (burst-shaped)"
+        return f"PID ({pathlib.Path(spec.partition(':')[2]).name})"
     return spec
 
 
