@@ -385,6 +385,27 @@ def test_the_collective_preset_is_the_lever_arm_it_was_measured_as():
     assert rec["init_actor"] == arm["init_actor"] != "" and rec["bc_teacher"] == arm["bc_teacher"] == ""
 
 
+def test_the_burst_preset_is_the_collective_recipe_from_the_burst_clone_whose_teacher_ships():
+    """``burst`` differs from ``collective`` only in its start (docs/ppo.md, "The burst-shaped
+    teacher"): the shipped clone of a burst-shaped PID, whose gains file ships beside it, names
+    no machine path and gives the burst shape (full-duty stance entered above the touchdown height)."""
+    import dataclasses
+
+    from conftest import ROOT
+
+    from warphop.pid.config import load_gains
+    from warphop.rl.checkpoint import load_checkpoint
+
+    a, b = dataclasses.asdict(preset("collective")), dataclasses.asdict(preset("burst"))
+    assert {k for k in a if a[k] != b[k]} == {"preset", "init_actor"}
+    assert b["init_actor"] == "assets/policy/burst_clone.pt" and b["bc_teacher"] == ""
+    clone = load_checkpoint(f"{ROOT}/{b['init_actor']}")["warphop"]
+    teacher = clone["train_cfg"]["bc_teacher"]
+    assert teacher == "pid:assets/policy/burst_clone_teacher.json" and "/work" not in clone["note"]
+    g = load_gains(f"{ROOT}/{teacher.partition(':')[2]}")
+    assert g.stance_u == 1.0 and g.contact_on_z > g.touchdown_z and g.rebound_vz < 0 and g.aerial_u < 0.15
+
+
 def test_the_collective_preset_learns_to_spend_less_thrust_and_the_fixed_set_reward_rises(tmp_path):
     """The ``collective`` recipe learns in the direction of the paper's reward: started from the
     shipped PID clone whose four motor outputs are all biased up by 0.3 (a hopper that wastes thrust
