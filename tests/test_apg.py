@@ -119,7 +119,8 @@ def test_apg_collective_gradient_moves_only_the_collective_on_the_window():
 
 def test_apg_run_writes_ppo_compatible_checkpoints_and_resumes(tmp_path):
     """A short run writes model_<it>.pt / policy.pt that load as ``ppo:PATH`` controllers and export
-    to ONNX; --resume continues at the next iteration and keeps the earlier history."""
+    to ONNX; --resume continues at the next iteration and keeps the earlier history; its ship record
+    counts the windows' transitions."""
     from warphop.rl.export import export_onnx
     from warphop.rl.policy import load_actor
 
@@ -135,6 +136,14 @@ def test_apg_run_writes_ppo_compatible_checkpoints_and_resumes(tmp_path):
     rec2 = train_apg(cfg2, tmp_path / "run", resume=str(tmp_path / "run" / "model_2.pt"), progress=None)
     assert [r["iteration"] for r in rec2["history"]] == [0, 1, 2, 3]
     assert rec2["resumed_from"].endswith("model_2.pt")
+    # one segment per invocation, the resumed one from the checkpoint's window
+    assert [g["iterations"] for g in rec2["segments"]] == [[0, 1], [2, 3]]
+    assert rec2["segments"][1]["resumed_from"].endswith("model_2.pt") and rec2["segments"][1]["wall_s"] > 0
+    # `warphop ship` counts an APG window as num_envs x horizon transitions (model_2 follows windows 0, 1)
+    from warphop.rl.ship import training_summary
+
+    summary = training_summary(tmp_path / "run", checkpoint="model_2.pt")
+    assert summary["checkpoint_iteration"] == 1 and summary["transitions_to_checkpoint"] == 2 * 16 * 8
 
 
 def test_apg_non_finite_gradient_stops_the_run_naming_iteration_and_window(tmp_path, monkeypatch):

@@ -474,9 +474,13 @@ class APGTrainer:
         self.rng.bit_generator.state = json.loads(meta["reset_rng"])
 
 
-def train_apg(cfg: APGConfig, run_dir, resume: str | None = None, progress=logger.info) -> dict:
+def train_apg(
+    cfg: APGConfig, run_dir, resume: str | None = None, progress=logger.info, command: str | None = None
+) -> dict:
     """Train; write ``config.json``, tensorboard events, ``model_<it>.pt``, ``policy.pt`` and
-    ``training_record.json`` (with the per-iteration history) into ``run_dir``. Returns the record."""
+    ``training_record.json`` (with the per-iteration history and, as PPO's, one segment per
+    invocation with its ``command`` line, where the caller gives it) into ``run_dir``. Returns the
+    record."""
     cfg.validate()
     if cfg.torch_threads > 0:
         torch.set_num_threads(cfg.torch_threads)
@@ -484,7 +488,7 @@ def train_apg(cfg: APGConfig, run_dir, resume: str | None = None, progress=logge
     created = not run_dir.exists()
     run_dir.mkdir(parents=True, exist_ok=True)
     try:
-        return _train(cfg, run_dir, resume, progress)
+        return _train(cfg, run_dir, resume, progress, command)
     except BaseException:
         if created and not any(run_dir.glob("model_*.pt")):
             import shutil
@@ -493,21 +497,24 @@ def train_apg(cfg: APGConfig, run_dir, resume: str | None = None, progress=logge
         raise
 
 
-def _train(cfg: APGConfig, run_dir: pathlib.Path, resume, progress) -> dict:
+def _train(cfg: APGConfig, run_dir: pathlib.Path, resume, progress, command=None) -> dict:
     from torch.utils.tensorboard import SummaryWriter
 
     t_start = time.perf_counter()
     trainer = APGTrainer(cfg)
     history: list[dict] = []
+    segments: list[dict] = []
     if resume:
         trainer.load(resume)
         prev = run_dir / "training_record.json"
         if prev.is_file():
             try:
-                rows = json.loads(prev.read_text()).get("history") or []
+                old = json.loads(prev.read_text())
+                rows, segs = old.get("history") or [], old.get("segments") or []
             except (json.JSONDecodeError, AttributeError):
-                rows = []
+                rows, segs = [], []
             history.extend(r for r in rows if isinstance(r, dict) and r.get("iteration", 1e9) < trainer.iteration_k)
+            segments.extend(g for g in segs if isinstance(g, dict) and g.get("iterations", [1e9])[0] < trainer.iteration_k)
     (run_dir / "config.json").write_text(json.dumps({"algo": "apg", "train": dataclasses.asdict(cfg)}, indent=2))
     writer = SummaryWriter(str(run_dir))
     wall_prev = history[-1]["wall_s"] if history else 0.0
@@ -515,6 +522,8 @@ def _train(cfg: APGConfig, run_dir: pathlib.Path, resume, progress) -> dict:
     start = trainer.iteration_k
     if start == 0:
         trainer.save(run_dir / "model_0.pt")
+    segment = {"iterations": [start, start - 1], "wall_s": 0.0, "command": command, "resumed_from": resume}
+    segments.append(segment)
     error = None
     try:
         for k in range(start, cfg.max_iterations):
@@ -524,13 +533,14 @@ def _train(cfg: APGConfig, run_dir: pathlib.Path, resume, progress) -> dict:
             rec["wall_s"] = wall_prev + time.perf_counter() - t0
             rec["transitions"] = (k + 1) * cfg.num_envs * cfg.horizon
             history.append(rec)
+            segment["iterations"][1], segment["wall_s"] = k, rec["wall_s"] - wall_prev
             for key, v in rec.items():
                 if key != "iteration" and isinstance(v, (int, float)):
                     tag = key if "/" in key else f"APG/{key}"
                     writer.add_scalar(tag, v, k)
             if (k + 1) % cfg.save_interval == 0:
                 trainer.save(run_dir / f"model_{k + 1}.pt")
-                _write_record(run_dir, cfg, history, resume, t_start, None)
+                _write_record(run_dir, cfg, history, resume, t_start, None, segments=segments)
             if progress and ((k + 1) % cfg.eval_interval == 0 or k == start):
                 progress(
                     f"apg {k + 1}/{cfg.max_iterations}  reward/s {rec['reward_per_s']:+.2f}  |g| "
@@ -541,7 +551,7 @@ def _train(cfg: APGConfig, run_dir: pathlib.Path, resume, progress) -> dict:
                 )
     except APGError as exc:
         error = str(exc)
-        _write_record(run_dir, cfg, history, resume, t_start, error)
+        _write_record(run_dir, cfg, history, resume, t_start, error, segments=segments)
         writer.close()
         raise
     writer.close()
@@ -553,10 +563,10 @@ def _train(cfg: APGConfig, run_dir: pathlib.Path, resume, progress) -> dict:
         from warphop.rl.runner import select_best
 
         selection = select_best(run_dir, seed=cfg.seed, by=cfg.select_by, apex_error=cfg.select_apex_error)
-    return _write_record(run_dir, cfg, history, resume, t_start, None, selection)
+    return _write_record(run_dir, cfg, history, resume, t_start, None, selection, segments)
 
 
-def _write_record(run_dir, cfg, history, resume, t_start, error, selection=None) -> dict:
+def _write_record(run_dir, cfg, history, resume, t_start, error, selection=None, segments=None) -> dict:
     record = {
         "algo": "apg",
         "preset": cfg.preset,
@@ -571,6 +581,7 @@ def _write_record(run_dir, cfg, history, resume, t_start, error, selection=None)
         "error": error,
         "selected": selection["best"] if selection else None,
         "selection": selection["candidates"] if selection else None,
+        "segments": segments or [],
         "history": history,
     }
     (pathlib.Path(run_dir) / "training_record.json").write_text(json.dumps(record, indent=2, default=float))

@@ -140,7 +140,7 @@ def train_main(argv) -> int:
     cmd = train_args(argv)
     configure_logging(quiet=cmd.run.quiet)
     if isinstance(cmd, APGTrain):
-        return report_errors("train", _train_apg, cmd)
+        return report_errors("train", _train_apg, cmd, command=shlex.join(["warphop", "train", *argv]))
     return report_errors("train", _train_ppo, cmd, command=shlex.join(["warphop", "train", *argv]))
 
 
@@ -173,7 +173,7 @@ def _train_ppo(cmd: PPOTrain, command: str | None = None) -> int:
     return 0
 
 
-def _train_apg(cmd: APGTrain) -> int:
+def _train_apg(cmd: APGTrain, command: str | None = None) -> int:
     from warphop.rl.apg import train_apg
 
     cfg, run = cmd.training, cmd.run
@@ -184,7 +184,7 @@ def _train_apg(cmd: APGTrain) -> int:
     except ValueError as exc:
         raise SystemExit(f"warphop train --algo apg: {exc}") from None
     run_dir = pathlib.Path(run.run_dir or f"runs/apg_seed{cfg.seed}_{time.strftime('%Y%m%d-%H%M%S')}")
-    record = train_apg(cfg, run_dir, resume=run.resume, progress=None if run.quiet else logger.info)
+    record = train_apg(cfg, run_dir, resume=run.resume, progress=None if run.quiet else logger.info, command=command)
     record["run_dir"] = str(run_dir)
     if run.evaluate:
         from warphop.rl.evaluate import play
@@ -265,7 +265,7 @@ class EvaluateConfig(_Rollouts):
 
 @dataclasses.dataclass
 class CompareConfig:
-    """PPO vs hand-tuned vs gradient-tuned PID on identical seeded starts: one table and figure."""
+    """PPO vs hand-tuned, gradient-tuned and burst-shaped PID on identical seeded starts: one table and figure."""
 
     controllers: list[str] | None = None
     """Controller specs (None: ppo, pid and pid:assets/pid_tuned.json, where present)."""

@@ -85,13 +85,17 @@ def training_summary(run_dir, checkpoint: str | None = None, machine: str | None
         walls = [segments[0]["wall_s"] * (it + 1) / n]
         wall_note = "pro rata of the segment's wall time (its history has no per-iteration wall_s)"
     parent = _parent_record(train_cfg.get("init_actor", ""), root)
+    # APG rows carry their cumulative transitions (a window is num_envs x horizon steps); PPO's
+    # iterations are num_envs x num_steps_per_env each
+    counted = [r["transitions"] for r in history if isinstance(r.get("transitions"), int)]
+    transitions = counted[-1] if counted else (it + 1) * per_it
     out = {
         "preset": rec.get("preset"),
         "seed": rec.get("seed"),
         "variant": rec.get("variant"),
         "checkpoint": name,
         "checkpoint_iteration": it,
-        "transitions_to_checkpoint": (it + 1) * per_it,
+        "transitions_to_checkpoint": transitions,
         "wall_time_to_checkpoint_s": round(walls[-1], 1) if walls else None,
         "segments": segments,
         "torch_threads": rec.get("torch_threads"),
