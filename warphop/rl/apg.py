@@ -474,9 +474,7 @@ class APGTrainer:
         self.rng.bit_generator.state = json.loads(meta["reset_rng"])
 
 
-def train_apg(
-    cfg: APGConfig, run_dir, resume: str | None = None, progress=logger.info, command: str | None = None
-) -> dict:
+def train_apg(cfg: APGConfig, run_dir, resume: str | None = None, progress=logger.info, command: str | None = None) -> dict:
     """Train; write ``config.json``, tensorboard events, ``model_<it>.pt``, ``policy.pt`` and
     ``training_record.json`` (with the per-iteration history and, as PPO's, one segment per
     invocation with its ``command`` line, where the caller gives it) into ``run_dir``. Returns the
