@@ -1,5 +1,5 @@
 """The library's headline result: PPO (and APG, where shipped) vs hand-tuned PID vs gradient-tuned PID
-on identical seeded starts.
+vs burst-shaped PID on identical seeded starts.
 
     python experiments/headline_compare.py               # full: 1.0-1.5 m, 4 starts per height, 15 s
     python experiments/headline_compare.py --test        # one height, one start, 3 s (seconds)
@@ -7,7 +7,9 @@ on identical seeded starts.
 
 Not a figure of the paper: the paper compares PPO with its hand-tuned PID (30.7 % less cycle power,
 49.8 % less F_z/(m g) in Fig. 3's runs); warphop adds the PID whose gains were tuned by gradients
-through the differentiable simulator (``warphop pid-tune``, shipped as assets/pid_tuned.json).
+through the differentiable simulator (``warphop pid-tune``, shipped as assets/pid_tuned.json) and the
+PID whose gains give its hop the minimum-energy shape (experiments/pid_burst_search.py, shipped as
+assets/pid_burst.json; docs/pid.md, section 8).
 Runs warphop.compare.compare (``warphop compare``): every controller on the same seeded starts
 (rest at (0, 0, z0), z0 ~ U[0.8, 1.5] m) at each commanded height, metrics of warphop.metrics
 (sustained hopping, cycle-averaged plant power and F_z/(m g), apex error, landing error, touchdown
@@ -57,6 +59,12 @@ def explain(r: dict, verdicts) -> list[str]:
         out.append(line + ".")
     elif E.row(r, "gradient-tuned") is None:
         out.append("No gradient-tuned gains were present (assets/pid_tuned.json), so that row is missing.")
+    b = E.ours(r, "PPO cycle-power reduction vs burst-shaped PID")
+    if E.ok(b):
+        out.append(
+            f"Against the burst-shaped PID (the paper's controller with gains that give its hop the minimum-energy "
+            f"shape, docs/pid.md), PPO draws {abs(b):.1f} % {'less' if b >= 0 else 'more'} cycle power."
+        )
     return out
 
 
@@ -78,7 +86,9 @@ def main(argv=None) -> int:
     tuned = C.resolve_pid_tuned(args)
     apg_path = C.ROOT / "assets" / "policy" / "apg_hopper.pt"
     apg = f"ppo:{C.rel(apg_path)}" if apg_path.is_file() else None  # the shipped APG policy (docs/apg.md)
-    specs = ([ppo] if ppo else []) + ([apg] if apg else []) + ["pid"] + ([tuned] if tuned else [])
+    burst_path = C.ROOT / "assets" / "pid_burst.json"
+    burst = f"pid:{C.rel(burst_path)}" if burst_path.is_file() else None  # the burst-shaped PID (docs/pid.md)
+    specs = ([ppo] if ppo else []) + ([apg] if apg else []) + ["pid"] + ([tuned] if tuned else []) + ([burst] if burst else [])
     notes = [note, None if tuned else f"no gradient-tuned gains at {C.rel(args.pid_tuned)}: that row is missing"]
     table = compare(
         specs=specs,
@@ -124,6 +134,16 @@ def main(argv=None) -> int:
                 "APG cycle-power reduction vs hand-tuned PID (warphop, no paper number)",
                 None,
                 100 * (1 - ap_["cycle_power_mean"] / pd_["cycle_power_mean"]),
+                "%",
+                f"{len(heights)} heights x {per_height} starts",
+            )
+        )
+    if ppo and burst and ppo in rows and burst in rows:
+        comps.append(
+            C.comparison(
+                "PPO cycle-power reduction vs burst-shaped PID (warphop, no paper number)",
+                None,
+                100 * (1 - rows[ppo]["cycle_power_mean"] / rows[burst]["cycle_power_mean"]),
                 "%",
                 f"{len(heights)} heights x {per_height} starts",
             )

@@ -21,7 +21,7 @@ def test_controllers_see_identical_starts_and_the_outputs_are_written(tmp_path):
 
     # against the shipped results: the headline comparison (docs/figures/experiments/headline_compare,
     # 1.0-1.5 m, 4 starts each) has both controllers sustain every start at 1.2 m; Fig. 3's shipped
-    # record at the same height (PPO 10.3 W, F_z/(m g) 0.378; PID 14.0 W, 0.442) sets cycle power and
+    # record at the same height (PPO 8.8 W, F_z/(m g) 0.344; PID 14.0 W, 0.442) sets cycle power and
     # thrust ratio within 5 % (other starts: the drops differ, the commanded apex is the same)
     root = "docs/figures/experiments/"
     head = json.loads(open(root + "headline_compare/compare.json").read())["controllers"]
@@ -42,6 +42,10 @@ def test_controllers_see_identical_starts_and_the_outputs_are_written(tmp_path):
         assert abs(r["cycle_power_mean"] / p_ref - 1) < 0.05, (spec, r["cycle_power_mean"], p_ref)
         assert abs(r["cycle_thrust_ratio_mean"] / f_ref - 1) < 0.05, (spec, r["cycle_thrust_ratio_mean"], f_ref)
         assert abs(r["apex_mean"] - 1.2) < 0.1, (spec, r["apex_mean"])
+    # the shipped policy's goals at 1.2 m (docs/ppo.md, "The shipped policy"): at least 20 % less
+    # cycle power than the hand-tuned PID on the same starts, at a mean F_z/(m g) of at most 0.36
+    assert rows["ppo"]["cycle_power_mean"] < 0.8 * rows["pid"]["cycle_power_mean"], rows
+    assert rows["ppo"]["cycle_thrust_ratio_mean"] <= 0.36, rows["ppo"]
     saved = json.loads((tmp_path / "compare.json").read_text())
     assert saved["controllers"]["pid"]["cycle_power_mean"] == rows["pid"]["cycle_power_mean"]
     assert (tmp_path / "compare.png").stat().st_size > 10_000

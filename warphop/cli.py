@@ -49,7 +49,7 @@ COMMANDS: dict[str, Command] = {
         "warphop.rl.cli:play_main", "the paper's play protocol: target (0,0,1.3), start (0,0,1.0), delay 3, " "tau 0.125"
     ),
     "evaluate": Command("warphop.rl.cli:evaluate_main", "sustained hopping, apex error per height, power, landing"),
-    "compare": Command("warphop.rl.cli:compare_main", "PPO vs hand-tuned vs gradient-tuned PID on identical seeded starts"),
+    "compare": Command("warphop.rl.cli:compare_main", "PPO vs hand-tuned, gradient-tuned and burst-shaped PID on paired starts"),
     "export-onnx": Command("warphop.rl.cli:add_export_subcommand", "write the actor as ONNX plus a JSON sidecar", argparse=True),
     "ship": Command(
         "warphop.rl.cli:ship_main", "make a training run's checkpoint a shipped policy (.pt, .onnx, .json, .training.json)"

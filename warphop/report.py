@@ -90,7 +90,7 @@ EXPERIMENTS = [
         ["fig9a_hopping.png", "fig9b_threshold.png", "fig9c_heldout.png"],
         False,
     ),
-    ("headline_compare", "(warphop)", "PPO vs hand-tuned vs gradient-tuned PID", ["compare.png"], False),
+    ("headline_compare", "(warphop)", "PPO vs hand-tuned, gradient-tuned and burst-shaped PID", ["compare.png"], False),
 ]
 NAMES = [e[0] for e in EXPERIMENTS]
 
