@@ -80,8 +80,10 @@ def test_a_touchdown_moves_the_gain_by_ki_times_the_apex_shortfall_once():
 
 def test_under_constant_derating_the_adapted_policy_keeps_hopping_where_the_policy_alone_falls(tmp_path):
     """Thrust and torques divided by 1.08 (the battery's sag at about half its charge), start
-    1.0 m, command 1.2 m, 4 hoppers for 40 s: the shipped policy loses its hop on every one, the
-    same policy inside the thrust adaptation keeps every one hopping (experiments/derating_robustness.py)."""
+    1.0 m, command 1.2 m, 4 hoppers for 40 s: the memoryless policy whose endurance docs/ppo.md
+    analyses (``ppo_collective.pt``: the collective recipe from the paper's PID clone) loses its
+    hop on every one, the same policy inside the thrust adaptation keeps every one hopping
+    (experiments/derating_robustness.py). The shipped policy holds this derating on its own."""
     import json
 
     import torch
@@ -93,14 +95,15 @@ def test_under_constant_derating_the_adapted_policy_keeps_hopping_where_the_poli
     try:
         import derating_robustness as D
 
-        argv = ["--out-dir", str(tmp_path), "--no-progress", "--only-extra", "--extra", "ppo", "adapt:ppo"]
+        policy = f"ppo:{pathlib.Path(ROOT) / 'assets' / 'policy' / 'ppo_collective.pt'}"
+        argv = ["--out-dir", str(tmp_path), "--no-progress", "--only-extra", "--extra", policy, f"adapt:{policy}"]
         assert D.main(argv + ["--etas", "1.08", "--envs", "4", "--duration", "40"]) == 0
     finally:
         sys.path.remove(str(pathlib.Path(ROOT) / "experiments"))
         torch.set_num_threads(threads)
     rows = json.loads((tmp_path / "derating_robustness.json").read_text())["rows"]
-    assert rows["ppo"][0]["hopping_fraction"] == 0.0
-    assert rows["adapt:ppo"][0]["hopping_fraction"] == 1.0
+    assert rows[policy][0]["hopping_fraction"] == 0.0
+    assert rows[f"adapt:{policy}"][0]["hopping_fraction"] == 1.0
 
 
 @pytest.mark.parametrize(
@@ -147,15 +150,17 @@ def test_the_asset_thrust_map_is_what_the_adaptation_inverts():
 def test_the_adapted_policy_hops_on_estimated_state_and_its_gain_reads_the_estimated_apex():
     """In the deployment stack (ESKF estimates, radio, safety) the adaptation runs with the policy
     on the shadow State filled from the estimates: both hop for 8 s toward 1.3 m with no safety
-    trip. On estimates the policy alone hops low (docs/ppo.md: about 0.08 m under the command), so
-    the gain rises above 1, and the adapted hop ends nearer the command than the policy alone."""
+    trip. On estimates ``ppo_collective.pt`` alone hops low (docs/ppo.md: about 0.08 m under the
+    command), so the gain rises above 1, and the adapted hop ends nearer the command than the
+    policy alone."""
     import warphop
     from warphop import metrics
     from warphop.estimation import EstimatedController
     from warphop.rollout import run_rollout
 
+    policy = f"ppo:{pathlib.Path(__file__).resolve().parents[1] / 'assets' / 'policy' / 'ppo_collective.pt'}"
     late = {}
-    for spec in ("adapt:ppo", "ppo"):
+    for spec in (f"adapt:{policy}", policy):
         sim = warphop.Simulator(num_envs=1)
         ctrl = EstimatedController(spec, seed=0)
         a = run_rollout(sim, ctrl, 8.0, init_pos=(0.0, 0.0, 1.0), target=(0.0, 0.0, 1.3), plant=False)
@@ -163,7 +168,7 @@ def test_the_adapted_policy_hops_on_estimated_state_and_its_gain_reads_the_estim
         ap = [h for t, h in metrics.apexes(a["t"], a["p"][:, 0, 2], a["contact"][:, 0]) if t > 2.0]
         assert len(ap) >= 4 and all(abs(h - 1.3) < 0.25 for h in ap), (spec, ap)
         late[spec] = float(np.mean(ap[-3:]))
-        if spec == "adapt:ppo":
+        if spec.startswith("adapt:"):
             assert ctrl.protocol == "state" and isinstance(ctrl.inner, ThrustAdaptation)
             assert ctrl.inner.gain.numpy()[0] > 1.0
-    assert abs(late["adapt:ppo"] - 1.3) < abs(late["ppo"] - 1.3), late
+    assert abs(late[f"adapt:{policy}"] - 1.3) < abs(late[policy] - 1.3), late
