@@ -255,9 +255,10 @@ def add_sweep_options(ap, default_runs: str) -> None:
     ap.add_argument(
         "--preset",
         default="cpu",
-        choices=["cpu", "collective", "paper"],
-        help="training preset (default cpu: BC warm start + short PPO; collective: the shipped policy's recipe "
-        "from the PID clone, about 15 min per 40 iterations on one core; paper: Table II, GPU-sized)",
+        choices=["cpu", "collective", "burst", "paper"],
+        help="training preset (default cpu: BC warm start + short PPO; collective: PPO on the collective mode from "
+        "the paper's PID clone, about 15 min per 40 iterations on one core; burst: the same from the burst-shaped "
+        "PID's clone, the shipped policy's recipe; paper: Table II, GPU-sized)",
     )
     ap.add_argument("--iterations", type=int, default=None, help="override the preset's PPO iterations")
     ap.add_argument(
