@@ -329,31 +329,11 @@ PRESETS: dict[str, dict] = {
         "select_best": True,
         "select_by": "power",
     },
-    # the collective recipe from the behaviour clone of a burst-shaped PID (full-duty stance from
-    # before touchdown, partial-duty tail, low aerial baseline: the minimum-energy hop's shape)
-    # instead of the paper's PID (docs/ppo.md, "The burst-shaped teacher")
-    "burst": {
-        "num_envs": 1024,
-        "num_steps_per_env": 192,
-        "max_iterations": 80,
-        "init_actor": "assets/policy/burst_clone.pt",
-        "critic_warmup_iterations": 10,
-        "init_noise_std": 0.05,
-        "entropy_coef": 0.0,
-        "learning_rate": 1.0e-4,
-        "desired_kl": 0.003,
-        "privileged_critic": True,
-        "action_noise": "collective",
-        "noise_beta": 0.0,
-        "noise_collective_std": 0.2,
-        "anchor_epochs": 1,
-        "lam": 1.0,
-        "curriculum_max": 0.0,
-        "save_interval": 10,
-        "select_best": True,
-        "select_by": "power",
-    },
 }
+# the collective recipe from the behaviour clone of a burst-shaped PID (full-duty stance from
+# before touchdown, partial-duty tail, low aerial baseline: the minimum-energy hop's shape)
+# instead of the paper's PID (docs/ppo.md, "The burst-shaped teacher")
+PRESETS["burst"] = {**PRESETS["collective"], "init_actor": "assets/policy/burst_clone.pt"}
 
 
 def preset(name: str, **overrides) -> TrainConfig:
