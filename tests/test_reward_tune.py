@@ -5,6 +5,7 @@ and rejects bad weights files clearly."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 
@@ -398,3 +399,57 @@ def test_compare_ppo_trains_both_arms_from_one_warm_start_with_the_given_weights
     assert (env_t["w_E"], env_t["lambda_P"], env_t["w_A"]) == (9.0, 0.2, 8.0)
     assert (env_p["w_E"], env_p["lambda_P"]) == (12.0, 0.08)
     assert json.loads((tmp_path / "comparison.json").read_text())["mean"].keys() == {"warm_start", "paper", "tuned"}
+    # a second comparison into the same folder reuses the finished runs of the same config and
+    # retrains only the arm whose weights changed
+    stamp = {a: (tmp_path / f"ppo_{a}_seed3" / "policy.pt").stat().st_mtime_ns for a in ("paper", "tuned")}
+    again = compare_ppo(
+        {"w_E": 10.0, "lambda_P": 0.2},
+        tmp_path,
+        seeds=(3,),
+        iterations=2,
+        eval_per_height=1,
+        eval_duration=0.5,
+        heights=(1.3,),
+        train_overrides=tiny,
+        progress=False,
+    )
+    rows = {r["arm"]: r for r in again["runs"]}
+    assert rows["paper"]["reused"] and not rows["tuned"]["reused"]
+    assert (tmp_path / "ppo_paper_seed3" / "policy.pt").stat().st_mtime_ns == stamp["paper"]
+    assert (tmp_path / "ppo_tuned_seed3" / "policy.pt").stat().st_mtime_ns != stamp["tuned"]
+    for k in ("sustained_fraction", "apex_error_mean", "cycle_power_mean"):  # the same policy, evaluated again
+        np.testing.assert_equal(rows["paper"][k], arms["paper"][k])
+
+
+def test_finished_run_matches_only_the_same_finished_config(tmp_path):
+    import os
+
+    from warphop.rl.config import preset
+    from warphop.rl.runner import finished_run, make_env_config
+
+    cfg = preset("cpu", seed=5, max_iterations=3, torch_threads=1)
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "config.json").write_text(
+        json.dumps({"train": dataclasses.asdict(cfg), "env": dataclasses.asdict(make_env_config(cfg))})
+    )
+    (run / "policy.pt").write_bytes(b"")
+    (run / "training_record.json").write_text(json.dumps({"iterations": 3, "wall_time_s": 1.5}))
+    assert finished_run(run, cfg)["wall_time_s"] == 1.5
+    assert finished_run(run, preset("cpu", seed=5, max_iterations=3, torch_threads=2)) is not None  # threads aside
+    assert finished_run(run, preset("cpu", seed=6, max_iterations=3)) is None
+    assert finished_run(run, cfg, {"w_E": 9.0}) is None
+    (run / "training_record.json").write_text(json.dumps({"iterations": 2}))  # a shorter run of the same config
+    assert finished_run(run, cfg) is None
+    (run / "training_record.json").write_text(json.dumps({"iterations": 3}))
+    t = (run / "training_record.json").stat().st_mtime
+    os.utime(run / "config.json", (t + 10, t + 10))  # an interrupted retrain: config newer than the record
+    assert finished_run(run, cfg) is None
+
+
+def test_an_unknown_comparison_preset_is_refused_naming_the_flag(capsys):
+    from warphop.cli import main
+
+    assert main(["reward-tune", "--eval-weights", "assets/reward_weights_tuned.json", "--eval-preset", "fast"]) == 2
+    err = capsys.readouterr().err
+    assert "--eval-preset" in err and "'fast'" in err and "burst" in err

@@ -197,6 +197,39 @@ def _train(cfg: TrainConfig, run_dir: pathlib.Path, resume, env_overrides, quiet
     return record
 
 
+def finished_run(run_dir, cfg: TrainConfig, env_overrides: dict | None = None) -> dict | None:
+    """The run record of ``run_dir`` if it holds a finished training of exactly ``cfg`` and
+    ``env_overrides`` (torch threads aside: they change speed, not the task), else None. A run
+    is finished when its ``training_record.json`` and ``policy.pt`` exist and its ``config.json``
+    is not newer than the record (a retrain that was interrupted writes a new config.json beside
+    the old run's record). Lets a comparison reuse a run trained elsewhere (e.g. the Full runs of
+    the reward ablation as the paper-weights arm of ``warphop reward-tune --eval-weights``)."""
+    run_dir = pathlib.Path(run_dir)
+    rec, cj = run_dir / "training_record.json", run_dir / "config.json"
+    try:
+        if not (run_dir / "policy.pt").is_file() or cj.stat().st_mtime > rec.stat().st_mtime:
+            return None
+        done = json.loads(cj.read_text())
+        record = json.loads(rec.read_text())
+    except (OSError, json.JSONDecodeError):
+        return None
+    want = json.loads(
+        json.dumps(
+            {"train": dataclasses.asdict(cfg), "env": dataclasses.asdict(make_env_config(cfg, **(env_overrides or {})))}
+        )
+    )
+    if not isinstance(done, dict) or not isinstance(done.get("train"), dict):
+        return None
+    for d in (done["train"], want["train"]):
+        d.pop("torch_threads", None)
+    env_done = done.get("env") if isinstance(done.get("env"), dict) else {}
+    # None in the env config means "the asset's value": the run's config.json holds it resolved
+    env_same = all(v is None or env_done.get(k) == v for k, v in want["env"].items())
+    if done["train"] != want["train"] or not env_same or record.get("iterations") != cfg.max_iterations:
+        return None
+    return record
+
+
 def record_segments(record: dict) -> list[dict]:
     """The ``segments`` of a run record; a record written before runs kept their segments and never
     resumed has one, from iteration 0 (its command unknown)."""

@@ -32,13 +32,16 @@ class RewardTuneRun:
     weights_out: str | None = None
     """Also write the tuned weights here (e.g. assets/...)."""
     compare: bool = False
-    """After tuning, train PPO (cpu preset) with paper and tuned weights and evaluate both."""
+    """After tuning, train PPO (--eval-preset) with paper and tuned weights and evaluate both."""
     eval_weights: str | None = None
     """Skip tuning: compare PPO with the weights of this file against the paper's."""
     eval_seeds: list[int] = dataclasses.field(default_factory=lambda: [42])
     """Training seeds of the comparison."""
     eval_iterations: int = 20
-    """PPO iterations per comparison run (cpu preset: BC warm start from the PID first)."""
+    """PPO iterations per comparison run."""
+    eval_preset: str = "cpu"
+    """PPO preset of the comparison runs (cpu: BC warm start from the PID first; burst: the shipped
+    policy's recipe, from its clone)."""
     eval_per_height: int = 2
     """Evaluation starts per commanded height (1.0..1.5 m)."""
     eval_duration: float = 15.0
@@ -105,6 +108,11 @@ def cmd_reward_tune(cmd: RewardTune) -> int:
     cfg, args = cmd.tuning, cmd.run
     check_at_least(args, 1, "eval_iterations", "eval_per_height")
     check_finite(args, "eval_duration", positive=True)
+    from warphop.rl.config import PRESETS
+
+    if args.eval_preset not in PRESETS:
+        print(f"warphop reward-tune: --eval-preset: unknown preset {args.eval_preset!r}; choose one of {sorted(PRESETS)}", file=sys.stderr)
+        return 2
     # the command line that made the outputs, recorded in them (None when called in-process, e.g. tests)
     command = "warphop " + " ".join(shlex.quote(a) for a in sys.argv[1:]) if "reward-tune" in sys.argv else None
     try:
@@ -158,6 +166,7 @@ def cmd_reward_tune(cmd: RewardTune) -> int:
             train_overrides={"torch_threads": cfg.torch_threads} if cfg.torch_threads else None,
             progress=args.progress and not args.json,
             eval_checkpoints=args.eval_checkpoints,
+            preset_name=args.eval_preset,
         )
         summary["comparison"] = cmp["mean"]
         summary["comparison_runs"] = [

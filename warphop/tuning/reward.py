@@ -529,17 +529,20 @@ def compare_ppo(
     train_overrides: dict | None = None,
     progress=True,
     eval_checkpoints: bool = False,
+    preset_name: str = "cpu",
 ) -> dict:
-    """Train PPO (``cpu`` preset, ``iterations`` iterations, same seeds) with the paper's reward
+    """Train PPO (preset ``preset_name``, ``iterations`` iterations, same seeds) with the paper's reward
     weights and with ``weights``; evaluate both final policies and their common warm start
     (``model_0.pt``, the behaviour-cloned PID: reward weights do not enter it) with
     ``warphop.rl.evaluate.evaluate`` on the same held-out starts. ``select_best`` is off by
     default: picking the best checkpoint would hide what the weights do to training.
     ``eval_checkpoints`` also evaluates every saved ``model_<it>.pt`` of both arms (the training
-    curve, key ``curves``). Writes ``comparison.json`` into ``out_dir`` and returns it."""
+    curve, key ``curves``). A run folder ``out_dir/ppo_<arm>_seed<seed>`` that already holds a
+    finished training of the same config (``warphop.rl.runner.finished_run``) is evaluated, not
+    retrained (its row says ``reused``). Writes ``comparison.json`` into ``out_dir`` and returns it."""
     from warphop.rl.checkpoint import load_checkpoint
     from warphop.rl.config import preset
-    from warphop.rl.runner import train
+    from warphop.rl.runner import finished_run, train
 
     out = pathlib.Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -555,17 +558,21 @@ def compare_ppo(
     for seed in seeds:
         for arm, over in arms.items():
             run = out / f"ppo_{arm}_seed{seed}"
-            if progress:
-                logger.info(f"compare: training {arm} weights, seed {seed} -> {run}")
-            cfg = preset("cpu", seed=int(seed), max_iterations=int(iterations), **over_train)
+            cfg = preset(preset_name, seed=int(seed), max_iterations=int(iterations), **over_train)
             t0 = time.perf_counter()
-            train(cfg, run, env_overrides=over, quiet=True)
+            record = finished_run(run, cfg, over)
+            reused = record is not None
+            if progress:
+                logger.info(f"compare: {'reusing the finished' if reused else 'training'} {arm} weights, seed {seed} -> {run}")
+            if not reused:
+                record = train(cfg, run, env_overrides=over, quiet=True)
             row = {
                 "arm": arm,
                 "seed": int(seed),
                 "weights": {k: over.get(k, PAPER_WEIGHTS[k]) for k in weights},
                 **metrics(run / "policy.pt"),
-                "train_wall_s": time.perf_counter() - t0,
+                "train_wall_s": float(record.get("wall_time_s") or 0.0) if reused else time.perf_counter() - t0,
+                "reused": reused,
             }
             rows.append(row)
             if eval_checkpoints:
@@ -594,6 +601,7 @@ def compare_ppo(
         }
     res = {
         "seeds": list(seeds),
+        "preset": preset_name,
         "iterations": iterations,
         "heights": list(heights),
         "per_height": eval_per_height,
