@@ -179,6 +179,22 @@ def test_apg_config_refuses_bad_values_naming_the_field(field, value):
         APGConfig(**{field: value}).validate()
 
 
+def test_apg_reward_weights_enter_the_objective_but_not_the_validation(tmp_path):
+    w = tmp_path / "apex.json"
+    w.write_text(json.dumps({"w_A": 16.0}))
+    tr = APGTrainer(_small(reward_weights=str(w)))
+    paper = APGTrainer(_small())
+    assert tr.P["w_A"] == 16.0 and paper.P["w_A"] == 8.0
+    # the same actor on the same batch: a doubled apex anchor changes the window's loss
+    assert not torch.equal(tr.window(tr.carry.detached(), None, None)[0], paper.window(paper.carry.detached(), None, None)[0])
+    tr.validate()
+    assert tr._val[0].base["w_A"] == 8.0  # validation and selection keep the paper's reward
+    bad = tmp_path / "bad.json"
+    bad.write_text(json.dumps({"w_apex": 1.0}))
+    with pytest.raises(ValueError, match="APGConfig.reward_weights: .*bad.json.*w_apex"):
+        APGConfig(reward_weights=str(bad)).validate()
+
+
 def test_apg_cli_refuses_ppo_only_flags(capsys):
     from warphop.cli import main
 

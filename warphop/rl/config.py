@@ -426,6 +426,10 @@ class APGConfig:
     action_noise_std: float = 0.0
     """Std of Gaussian noise added to the actor's mean action in the rollouts (reparameterised:
     the gradient passes through it); 0 = deterministic rollouts."""
+    reward_weights: str = ""
+    """JSON of reward weights for the actor's objective (the format of ``warphop train
+    --reward-weights``: ``assets/reward_weights_tuned.json`` or a flat ``{"w_A": 16.0}``); "" = the
+    paper's (Table III, eq. 10-18). The validation batch and every evaluation keep the paper's."""
     hover_z: float = 0.05
     """Smooth surrogate temperature of 1[z > z_hov] in the hover penalty [m] (0 = the env's hard
     indicator)."""
@@ -499,4 +503,11 @@ class APGConfig:
             raise ValueError(f"APGConfig.select_by must be 'apex' or 'power', got {self.select_by!r}")
         if self.variant != "full":
             raise ValueError(f"APGConfig.variant: APG trains on the full reward only, got {self.variant!r}")
+        if self.reward_weights:
+            from warphop.tuning.reward_config import RewardWeightsError, load_reward_weights
+
+            try:
+                load_reward_weights(self.reward_weights)
+            except RewardWeightsError as exc:
+                raise ValueError(f"APGConfig.reward_weights: {exc}") from None
         return self
