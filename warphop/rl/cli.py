@@ -82,7 +82,7 @@ class APGTrain:
     """``warphop train --algo apg``: analytic policy gradients through the simulator."""
 
     training: APGConfig
-    """APG settings (APGConfig); the defaults are the recipe of assets/policy/apg_hopper.pt."""
+    """APG settings (APGConfig); the defaults are the collective recipe of docs/apg.md."""
     run: TrainRun
 
 
@@ -109,8 +109,8 @@ _TRAIN_HELP = (
 )
 _APG_HELP = (
     "Train the hopping policy by short-horizon analytic policy gradients through the differentiable closed "
-    "loop (SHAC-style, docs/apg.md): every APGConfig field is an option; the defaults are the recipe of the "
-    "shipped assets/policy/apg_hopper.pt."
+    "loop (SHAC-style, docs/apg.md): every APGConfig field is an option; the defaults are the collective recipe; the "
+    "shipped assets/policy/apg_hopper.pt adds --gradient-modes all --init-actor assets/policy/burst_clone.pt."
 )
 
 

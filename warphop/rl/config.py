@@ -351,9 +351,10 @@ def preset(name: str, **overrides) -> TrainConfig:
 
 @dataclasses.dataclass
 class APGConfig:
-    """Settings of ``warphop train --algo apg``. The defaults are the recipe of the shipped
-    ``assets/policy/apg_hopper.pt`` (docs/apg.md): 128-step windows, the trust-region step on the
-    collective mode, no critic in the actor's objective; it fits two CPU cores."""
+    """Settings of ``warphop train --algo apg``. The defaults are the collective recipe of
+    docs/apg.md: 128-step windows, the trust-region step on the collective mode, no critic in the
+    actor's objective; it fits two CPU cores. The shipped ``assets/policy/apg_hopper.pt`` is these
+    defaults with ``gradient_modes = "all"`` from ``assets/policy/burst_clone.pt`` (docs/apg.md)."""
 
     preset: str = "apg"
     """Name written into the run record and the checkpoint (``train_cfg.preset``)."""
