@@ -399,6 +399,7 @@ def test_compare_ppo_trains_both_arms_from_one_warm_start_with_the_given_weights
     assert (env_t["w_E"], env_t["lambda_P"], env_t["w_A"]) == (9.0, 0.2, 8.0)
     assert (env_p["w_E"], env_p["lambda_P"]) == (12.0, 0.08)
     assert json.loads((tmp_path / "comparison.json").read_text())["mean"].keys() == {"warm_start", "paper", "tuned"}
+    assert (tmp_path / "comparison.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     # a second comparison into the same folder reuses the finished runs of the same config and
     # retrains only the arm whose weights changed
     stamp = {a: (tmp_path / f"ppo_{a}_seed3" / "policy.pt").stat().st_mtime_ns for a in ("paper", "tuned")}

@@ -614,7 +614,50 @@ def compare_ppo(
         "curves": curves,
     }
     (out / "comparison.json").write_text(json.dumps(res, indent=2, default=float) + "\n")
+    plot_comparison(res, out / "comparison.png")
     return res
+
+
+def plot_comparison(res: dict, path) -> pathlib.Path:
+    """Bars per seed of a :func:`compare_ppo` result (``comparison.json``): sustained fraction, mean
+    apex error and mean cycle power of the warm start and the two arms."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    arms = ("warm_start", "paper", "tuned")
+    labels = {"warm_start": "warm start", "paper": "PPO, paper weights", "tuned": "PPO, tuned weights"}
+    seeds = list(res["seeds"])
+    fig, axes = plt.subplots(1, 3, figsize=(12, 3.6))
+    keys = (("sustained_fraction", "sustained fraction"), ("apex_error_mean", "apex error [m]"), ("cycle_power_mean", "cycle power [W]"))
+    w = 0.8 / len(arms)
+    for ax, (k, title) in zip(axes, keys):
+        for j, arm in enumerate(arms):
+            vals = [
+                next((r[k] for r in res["runs"] if r["arm"] == arm and r["seed"] == sd), None) for sd in seeds
+            ]
+            ax.bar(
+                [i + (j - 1) * w for i in range(len(seeds))],
+                [np.nan if v is None else v for v in vals],
+                w,
+                label=labels[arm],
+                color=f"C{j}",
+            )
+        ax.set_xticks(range(len(seeds)), [f"seed {sd}" for sd in seeds])
+        ax.set_title(title, fontsize=10)
+    axes[0].legend(fontsize=8, loc="lower left")
+    fig.suptitle(
+        f"PPO with tuned vs paper reward weights ({res.get('preset', 'cpu')} preset, {res['iterations']} iterations; "
+        f"{len(res['heights'])} heights x {res['per_height']} starts, {res['eval_duration_s']:g} s)",
+        fontsize=10,
+    )
+    fig.tight_layout()
+    path = pathlib.Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
 
 
 def plot_validation_curves(histories: dict, path) -> pathlib.Path:
