@@ -214,9 +214,7 @@ def finished_run(run_dir, cfg: TrainConfig, env_overrides: dict | None = None) -
     except (OSError, json.JSONDecodeError):
         return None
     want = json.loads(
-        json.dumps(
-            {"train": dataclasses.asdict(cfg), "env": dataclasses.asdict(make_env_config(cfg, **(env_overrides or {})))}
-        )
+        json.dumps({"train": dataclasses.asdict(cfg), "env": dataclasses.asdict(make_env_config(cfg, **(env_overrides or {})))})
     )
     if not isinstance(done, dict) or not isinstance(done.get("train"), dict):
         return None

@@ -111,7 +111,10 @@ def cmd_reward_tune(cmd: RewardTune) -> int:
     from warphop.rl.config import PRESETS
 
     if args.eval_preset not in PRESETS:
-        print(f"warphop reward-tune: --eval-preset: unknown preset {args.eval_preset!r}; choose one of {sorted(PRESETS)}", file=sys.stderr)
+        print(
+            f"warphop reward-tune: --eval-preset: unknown preset {args.eval_preset!r}; choose one of {sorted(PRESETS)}",
+            file=sys.stderr,
+        )
         return 2
     # the command line that made the outputs, recorded in them (None when called in-process, e.g. tests)
     command = "warphop " + " ".join(shlex.quote(a) for a in sys.argv[1:]) if "reward-tune" in sys.argv else None

@@ -630,13 +630,15 @@ def plot_comparison(res: dict, path) -> pathlib.Path:
     labels = {"warm_start": "warm start", "paper": "PPO, paper weights", "tuned": "PPO, tuned weights"}
     seeds = list(res["seeds"])
     fig, axes = plt.subplots(1, 3, figsize=(12, 3.6))
-    keys = (("sustained_fraction", "sustained fraction"), ("apex_error_mean", "apex error [m]"), ("cycle_power_mean", "cycle power [W]"))
+    keys = (
+        ("sustained_fraction", "sustained fraction"),
+        ("apex_error_mean", "apex error [m]"),
+        ("cycle_power_mean", "cycle power [W]"),
+    )
     w = 0.8 / len(arms)
     for ax, (k, title) in zip(axes, keys):
         for j, arm in enumerate(arms):
-            vals = [
-                next((r[k] for r in res["runs"] if r["arm"] == arm and r["seed"] == sd), None) for sd in seeds
-            ]
+            vals = [next((r[k] for r in res["runs"] if r["arm"] == arm and r["seed"] == sd), None) for sd in seeds]
             ax.bar(
                 [i + (j - 1) * w for i in range(len(seeds))],
                 [np.nan if v is None else v for v in vals],
