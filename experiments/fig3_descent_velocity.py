@@ -57,10 +57,12 @@ def descent_cycles(arrays: dict, n_cycles: int, t_start: float, g: float) -> dic
         if ta < t_start or len(rows) >= n_cycles:
             continue
         ka = int(np.searchsorted(t, ta))
-        on = np.nonzero(foot[ka:] <= 1e-4)[0]
+        # first sample with the foot on the ground: within 1e-4 m of it and the spring compressed (a
+        # foot that ends a step a few micrometres above the ground is still in flight)
+        on = np.nonzero((foot[ka:] <= 1e-4) & (qs[ka:] > 1e-7))[0]
         if not len(on):
             break
-        ktd = ka + int(on[0])  # first sample with the foot on the ground
+        ktd = ka + int(on[0])
         off = np.nonzero(qs[ktd:] <= 1e-7)[0]  # end of this stance
         if not len(off):
             break
