@@ -379,17 +379,10 @@ def test_compare_ppo_trains_both_arms_from_one_warm_start_with_the_given_weights
         num_mini_batches=1,
         torch_threads=1,
     )
-    res = compare_ppo(
-        {"w_E": 9.0, "lambda_P": 0.2},
-        tmp_path,
-        seeds=(3,),
-        iterations=2,
-        eval_per_height=1,
-        eval_duration=0.5,
-        heights=(1.3,),
-        train_overrides=tiny,
-        progress=False,
+    setting = dict(
+        seeds=(3,), iterations=2, eval_per_height=1, eval_duration=0.5, heights=(1.3,), train_overrides=tiny, progress=False
     )
+    res = compare_ppo({"w_E": 9.0, "lambda_P": 0.2}, tmp_path, **setting)
     arms = {r["arm"]: r for r in res["runs"]}
     assert set(arms) == {"paper", "tuned", "warm_start"} and arms["warm_start"]["same_for_both_arms"]
     assert arms["tuned"]["weights"] == {"w_E": 9.0, "lambda_P": 0.2}
@@ -403,17 +396,7 @@ def test_compare_ppo_trains_both_arms_from_one_warm_start_with_the_given_weights
     # a second comparison into the same folder reuses the finished runs of the same config and
     # retrains only the arm whose weights changed
     stamp = {a: (tmp_path / f"ppo_{a}_seed3" / "policy.pt").stat().st_mtime_ns for a in ("paper", "tuned")}
-    again = compare_ppo(
-        {"w_E": 10.0, "lambda_P": 0.2},
-        tmp_path,
-        seeds=(3,),
-        iterations=2,
-        eval_per_height=1,
-        eval_duration=0.5,
-        heights=(1.3,),
-        train_overrides=tiny,
-        progress=False,
-    )
+    again = compare_ppo({"w_E": 10.0, "lambda_P": 0.2}, tmp_path, **setting)
     rows = {r["arm"]: r for r in again["runs"]}
     assert rows["paper"]["reused"] and not rows["tuned"]["reused"]
     assert (tmp_path / "ppo_paper_seed3" / "policy.pt").stat().st_mtime_ns == stamp["paper"]
