@@ -146,13 +146,10 @@ class APGTrainer:
             hover_v=cfg.hover_v,
         )
         self.loop = ClosedLoop(tune_cfg(cfg.num_envs, cfg.randomize), self.actor)
-        if cfg.reward_weights:
-            from warphop.tuning.reward_config import RewardWeightsError, load_reward_weights
+        if cfg.reward_weights:  # cfg.validate() above has checked the file
+            from warphop.tuning.reward_config import load_reward_weights
 
-            try:
-                self.loop.set_values(load_reward_weights(cfg.reward_weights))
-            except RewardWeightsError as exc:
-                raise ValueError(f"APGConfig.reward_weights: {exc}") from None
+            self.loop.set_values(load_reward_weights(cfg.reward_weights))
         self.dev = self.loop.dev
         self.dt = self.loop.dt
         self.P = self.loop.params(None, ())
