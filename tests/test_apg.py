@@ -171,12 +171,32 @@ def test_apg_non_finite_gradient_stops_the_run_naming_iteration_and_window(tmp_p
         ("actor_step", "sgd"),
         ("gradient_modes", "roll"),
         ("action_step", 0.0),
+        ("critic_iterations", -1),
         ("variant", "no_energy"),
     ],
 )
 def test_apg_config_refuses_bad_values_naming_the_field(field, value):
     with pytest.raises(ValueError, match=f"APGConfig.{field}"):
         APGConfig(**{field: value}).validate()
+
+
+def test_apg_without_critic_moves_the_actor_as_with_it_and_refuses_bootstrap():
+    """Without ``bootstrap`` the critic never enters the actor's objective: a window's actor step is
+    the same with the critic fitted or skipped (``critic_iterations = 0``), and the record has no
+    value loss; a bootstrapped objective without a critic is refused."""
+    fitted, skipped = APGTrainer(_small()), APGTrainer(_small(critic_iterations=0))
+    critic0 = [p.clone() for p in skipped.critic.parameters()]
+    rec_f, rec_s = fitted.iteration(), skipped.iteration()
+    moved = False
+    for (k, p), q, p0 in zip(fitted.actor.named_parameters(), skipped.actor.parameters(), APGTrainer(_small()).actor.parameters()):
+        assert torch.equal(p, q), k
+        moved |= not torch.equal(p, p0)
+    assert moved  # the step did move the actor
+    assert all(torch.equal(p, p0) for p, p0 in zip(skipped.critic.parameters(), critic0))
+    assert "value_loss" in rec_f and "value_loss" not in rec_s
+    assert rec_s["loss"] == rec_f["loss"]
+    with pytest.raises(ValueError, match="APGConfig.critic_iterations = 0.*bootstrap"):
+        APGConfig(critic_iterations=0, bootstrap=True).validate()
 
 
 def test_apg_reward_weights_enter_the_objective_but_not_the_validation(tmp_path):

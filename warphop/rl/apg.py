@@ -258,7 +258,8 @@ class APGTrainer:
         alive = carry.alive.clone()
         disc = 1.0
         for t in range(H):
-            feats.append(self._critic_input(carry).detach())
+            if self.cfg.critic_iterations:
+                feats.append(self._critic_input(carry).detach())
             carry, o = self.loop.step(
                 theta,
                 carry,
@@ -309,8 +310,8 @@ class APGTrainer:
         obs_noise = self._noise((H + 1, n, 37), cfg.obs_noise_std)
         act_noise = self._noise((H, n, 4), cfg.action_noise_std)
         loss, carry, data = self.window(self.carry.detached(), obs_noise, act_noise)
-        rewards, masks, terms_done, feats, seen = (data[k] for k in ("rewards", "masks", "terms_done", "feats", "seen"))
-        f_end, term_sum, anchor = data["f_end"], data["term_sum"], data["anchor"]
+        masks, terms_done, seen = data["masks"], data["terms_done"], data["seen"]
+        term_sum, anchor = data["term_sum"], data["anchor"]
         t1 = time.perf_counter()
         self.actor_opt.zero_grad(set_to_none=True)
         loss.backward()
@@ -333,7 +334,34 @@ class APGTrainer:
         self.carry = carry.detached()
         self.ep_len += H
         self.env_steps += H
-        # critic: TD(lambda) targets from the target critic
+        critic = self._fit_critic(data) if cfg.critic_iterations else {}
+        t3 = time.perf_counter()
+        steps = float(torch.stack(masks).sum())
+        rate = (term_sum / max(steps, 1.0) / self.dt).tolist()
+        rec = {
+            "iteration": self.iteration_k,
+            "loss": float(loss.detach()),
+            "grad_norm": gnorm,
+            **critic,
+            "reward_per_s": float(sum(rate)),
+            **{f"reward_per_s/{k}": r for k, r in zip(self.loop.task.terms, rate)},
+            "falls": int(sum(int(d.sum()) for d in terms_done)),
+            "restarts": restarts,
+            "jvp_rms": step_rms,
+            "anchor": float(anchor.detach()),
+            "time_forward_s": t1 - t0,
+            "time_backward_s": t2 - t1,
+            "time_critic_s": t3 - t2,
+        }
+        self.iteration_k += 1
+        return rec
+
+    def _fit_critic(self, data: dict) -> dict:
+        """TD(lambda) targets of the window from the target critic, ``critic_iterations`` epochs of
+        mini-batch regression, then the target critic's Polyak update; returns the logs."""
+        cfg, n, H = self.cfg, self.cfg.num_envs, self.cfg.horizon
+        rewards, masks, terms_done, feats = (data[k] for k in ("rewards", "masks", "terms_done", "feats"))
+        f_end = data["f_end"]
         with torch.no_grad():
             f_all = torch.stack(feats + [f_end])  # (H + 1, n, d)
             v_next = self.target_critic(f_all[1:].reshape(-1, f_all.shape[-1])).reshape(H, n)
@@ -363,27 +391,7 @@ class APGTrainer:
         with torch.no_grad():
             for p_t, p in zip(self.target_critic.mlp.parameters(), self.critic.mlp.parameters()):
                 p_t.mul_(cfg.target_alpha).add_((1.0 - cfg.target_alpha) * p)
-        t3 = time.perf_counter()
-        steps = float(torch.stack(masks).sum())
-        rate = (term_sum / max(steps, 1.0) / self.dt).tolist()
-        rec = {
-            "iteration": self.iteration_k,
-            "loss": float(loss.detach()),
-            "grad_norm": gnorm,
-            "value_loss": vloss,
-            "value_mean": float(y.mean()),
-            "reward_per_s": float(sum(rate)),
-            **{f"reward_per_s/{k}": r for k, r in zip(self.loop.task.terms, rate)},
-            "falls": int(sum(int(d.sum()) for d in terms_done)),
-            "restarts": restarts,
-            "jvp_rms": step_rms,
-            "anchor": float(anchor.detach()),
-            "time_forward_s": t1 - t0,
-            "time_backward_s": t2 - t1,
-            "time_critic_s": t3 - t2,
-        }
-        self.iteration_k += 1
-        return rec
+        return {"value_loss": vloss, "value_mean": float(y.mean())}
 
     # -- validation -------------------------------------------------------------------------------
     def validate(self) -> dict:
@@ -546,7 +554,7 @@ def _train(cfg: APGConfig, run_dir: pathlib.Path, resume, progress, command=None
             if progress and ((k + 1) % cfg.eval_interval == 0 or k == start):
                 progress(
                     f"apg {k + 1}/{cfg.max_iterations}  reward/s {rec['reward_per_s']:+.2f}  |g| "
-                    f"{rec['grad_norm']:.3g}  value loss {rec['value_loss']:.3g}  val power "
+                    f"{rec['grad_norm']:.3g}  value loss {rec.get('value_loss', float('nan')):.3g}  val power "
                     f"{rec.get('val_power_W', float('nan')):.2f} W  apex rmse "
                     f"{rec.get('val_apex_rmse_m', float('nan')):.3f} m  fell {rec.get('val_failed', 0):.0%}  "
                     f"{rec['wall_s']:.0f} s"

@@ -374,7 +374,9 @@ class APGConfig:
     critic_lr: float = 1.0e-3
     """Adam learning rate of the critic."""
     critic_iterations: int = 8
-    """Critic mini-batch steps per window."""
+    """Critic mini-batch steps per window; 0 = no critic (only without ``bootstrap``, whose objective
+    is the window's return alone: the critic is then a diagnostic, and fitting it takes about half of
+    each window's time on a CPU core)."""
     critic_mini_batches: int = 4
     """Mini-batches the window's samples are split into for each critic step."""
     target_alpha: float = 0.2
@@ -475,13 +477,19 @@ class APGConfig:
             "num_envs",
             "horizon",
             "max_iterations",
-            "critic_iterations",
             "critic_mini_batches",
             "eval_interval",
             "save_interval",
         ):
             if getattr(self, name) < 1:
                 raise ValueError(f"APGConfig.{name} must be >= 1, got {getattr(self, name)}")
+        if self.critic_iterations < 0:
+            raise ValueError(f"APGConfig.critic_iterations must be >= 0, got {self.critic_iterations}")
+        if self.critic_iterations == 0 and self.bootstrap:
+            raise ValueError(
+                "APGConfig.critic_iterations = 0 (no critic) cannot go with bootstrap = True: the actor's "
+                "objective would add an untrained critic's value"
+            )
         for name in ("gamma", "lam", "target_alpha"):
             if not 0.0 <= getattr(self, name) <= 1.0:
                 raise ValueError(f"APGConfig.{name} must lie in [0, 1], got {getattr(self, name)}")
