@@ -42,13 +42,10 @@ def curve(run: pathlib.Path, seed: int, duration: float) -> list[dict]:
     from warphop.rl.evaluate import evaluate
 
     rec = json.loads((run / "training_record.json").read_text())
-    hist = {r["iteration"]: r for r in rec.get("history") or []}
-    per_it = rec["wall_time_s"] / max(len(hist), 1)  # PPO's history has no wall clock: its mean pace
     rows = []
     for ck in sorted(run.glob("model_*.pt"), key=_it):
         k = _it(ck)
-        h = hist.get(k - 1, {})
-        wall = float(h["wall_s"]) if "wall_s" in h else k * per_it
+        wall = checkpoint_wall(rec, k)
         _, m = evaluate(f"ppo:{ck}", heights=HEIGHTS, per_height=2, seed=seed + 1000, duration=duration)
         s = m["summary"]
         rows.append(
@@ -63,6 +60,25 @@ def curve(run: pathlib.Path, seed: int, duration: float) -> list[dict]:
             }
         )
     return rows
+
+
+def checkpoint_wall(rec: dict, k: int) -> float:
+    """Wall time [s] the run had spent when it wrote ``model_<k>.pt`` (after k iterations): the
+    history's own clock where it has one (APG); else (PPO, whose history has none) each
+    ``--resume`` segment's mean pace, the segments laid end to end; else the run's mean pace."""
+    hist = {r["iteration"]: r for r in rec.get("history") or []}
+    if k == 0:
+        return 0.0
+    if "wall_s" in hist.get(k - 1, {}):
+        return float(hist[k - 1]["wall_s"])
+    start = 0.0
+    for seg in rec.get("segments") or []:
+        first, last = seg["iterations"]
+        n = last - first + 1
+        if n > 0 and first <= k - 1 <= last:
+            return start + (k - first) * seg["wall_s"] / n
+        start += seg["wall_s"]
+    return k * rec["wall_time_s"] / max(len(hist), 1)
 
 
 def best_until(rows: list[dict], wall: float) -> dict | None:
@@ -118,7 +134,7 @@ def figure(curves: dict, ref: dict, path) -> None:
         ax.set_ylabel(lab)
         ax.grid(alpha=0.3)
         ax.legend(fontsize=7)
-    fig.suptitle("PPO vs APG from the PID clone: selection protocol (1.0 / 1.3 / 1.5 m x 2, 10 s) per checkpoint")
+    fig.suptitle("PPO vs APG from one clone: selection protocol (1.0 / 1.3 / 1.5 m x 2, 10 s) per checkpoint")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)

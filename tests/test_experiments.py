@@ -656,6 +656,25 @@ def test_apg_vs_ppo_starts_both_learners_from_one_clone_and_compares_at_equal_wa
     assert res["reference"]["pid_W"] > 0 and (out / "apg_vs_ppo.png").stat().st_size > 0
 
 
+def test_apg_vs_ppo_places_checkpoints_of_resumed_runs_at_the_segments_wall_time(runner):
+    """A PPO run in two ``--resume`` segments (80 iterations in 1600 s, then 40 in 400 s): a
+    checkpoint of the second segment lies after the whole first one, at the second's pace; APG's
+    history clock is read as it is."""
+    mod = importlib.import_module("apg_vs_ppo")
+    ppo = {
+        "wall_time_s": 400.0,  # the last segment's, as a resumed run records it
+        "history": [{"iteration": i} for i in range(120)],
+        "segments": [{"iterations": [0, 79], "wall_s": 1600.0}, {"iterations": [80, 119], "wall_s": 400.0}],
+    }
+    assert mod.checkpoint_wall(ppo, 0) == 0.0
+    assert mod.checkpoint_wall(ppo, 40) == pytest.approx(800.0)
+    assert mod.checkpoint_wall(ppo, 80) == pytest.approx(1600.0)
+    assert mod.checkpoint_wall(ppo, 100) == pytest.approx(1800.0)
+    assert mod.checkpoint_wall(ppo, 120) == pytest.approx(2000.0)
+    apg = {"wall_time_s": 9.0, "history": [{"iteration": i, "wall_s": 2.0 * i + 1} for i in range(10)]}
+    assert mod.checkpoint_wall(apg, 5) == 9.0
+
+
 def test_derating_robustness_every_controller_hops_at_unit_effectiveness_and_none_at_two_thirds_thrust(runner):
     """experiments/derating_robustness.py --test: at eta = 1 every hopper of every controller is
     still hopping after 6 s; with thrust and torques divided by 1.5 none reaches the 1.2 m command
