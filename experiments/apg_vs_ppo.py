@@ -1,18 +1,20 @@
-"""PPO and analytic policy gradients from the same PID clone: learning curves against wall-clock time.
+"""PPO and analytic policy gradients from the same clone: learning curves against wall-clock time.
 
     python experiments/apg_vs_ppo.py --ppo-run runs/collective_s42 --apg-run runs/apg_s42   # compare two finished runs
+    python experiments/apg_vs_ppo.py --ppo-run runs/burst_s42 --apg-run runs/apg_fast_s42   # the shipped policies' runs (docs/apg.md)
     python experiments/apg_vs_ppo.py                 # train both first (PPO collective preset, APG defaults; ~45 min)
     python experiments/apg_vs_ppo.py --ppo-preset finetune   # PPO by another recipe
     python experiments/apg_vs_ppo.py --test          # tiny runs of both (under a minute)
 
-Not a figure of the paper: the comparison of ``warphop train --preset collective`` (PPO, the
-shipped policy's recipe, docs/ppo.md; ``--ppo-preset`` picks another) and ``warphop train --algo
-apg`` (docs/apg.md) on this model. Both start from the shipped behaviour
-clone of the hand-tuned PID (``assets/policy/pid_clone.pt``), train on the paper's full reward with
-the training randomisation, and are judged by one protocol: every saved checkpoint runs
+Not a figure of the paper: the comparison of ``warphop train --preset collective`` (PPO,
+docs/ppo.md; ``--ppo-preset`` picks another) and ``warphop train --algo apg`` (docs/apg.md) on
+this model. Trained here, both start from the shipped behaviour clone of the hand-tuned PID
+(``assets/policy/pid_clone.pt``); given as finished runs, they should share their start (the
+shipped policies' runs both start from ``assets/policy/burst_clone.pt``). Both train on the
+paper's full reward with the training randomisation, and are judged by one protocol: every saved checkpoint runs
 ``warphop evaluate`` at 1.0 / 1.3 / 1.5 m (two seeded drops each, 10 s, nominal actuation, the
 plant on; the checkpoint selection of ``select_best``), placed on the time axis by the wall time
-its run had spent when it was written (from the run's per-iteration history). The table compares
+its run had spent when it was written (APG's per-iteration clock; PPO's ``--resume`` segments). The table compares
 the two at equal wall time (the shorter run's length): the best checkpoint of each by the
 selection rule (most sustained, then least power at apex error <= 0.06 m), with the hand-tuned PID
 and the model's open-loop limit (docs/min_energy.md) for reference.
@@ -148,7 +150,7 @@ def main(argv=None) -> int:
         "--ppo-preset",
         default="collective",
         choices=["collective", "finetune", "cpu"],
-        help="the PPO recipe trained when no --ppo-run is given (default %(default)s, the shipped policy's)",
+        help="the PPO recipe trained when no --ppo-run is given (default %(default)s, from the PID clone as APG's defaults)",
     )
     args = ap.parse_args(argv)
     out = C.setup(args)

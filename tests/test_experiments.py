@@ -641,7 +641,7 @@ def test_apg_gradients_match_finite_differences_on_short_windows(runner):
 
 def test_apg_vs_ppo_starts_both_learners_from_one_clone_and_compares_at_equal_wall_time(runner):
     res, out = runner("apg_vs_ppo")
-    assert res["ppo_label"] == "PPO (collective)"  # the shipped policy's recipe by default
+    assert res["ppo_label"] == "PPO (collective)"  # the default recipe, from the PID clone as APG's defaults
     ppo, apg = res["curves"][res["ppo_label"]], res["curves"]["APG"]
     assert ppo[0]["checkpoint"] == apg[0]["checkpoint"] == "model_0.pt"
     # model_0 of both runs is the PID clone's actor: the same protocol scores them identically
