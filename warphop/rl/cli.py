@@ -110,7 +110,8 @@ _TRAIN_HELP = (
 _APG_HELP = (
     "Train the hopping policy by short-horizon analytic policy gradients through the differentiable closed "
     "loop (SHAC-style, docs/apg.md): every APGConfig field is an option; the defaults are the collective recipe; the "
-    "shipped assets/policy/apg_hopper.pt adds --gradient-modes all --init-actor assets/policy/burst_clone.pt."
+    "shipped assets/policy/apg_hopper.pt adds --gradient-modes all --action-step 0.0045 --critic-iterations 0 "
+    "--critic-warmup 0 --init-actor assets/policy/burst_clone.pt."
 )
 
 

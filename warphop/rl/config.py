@@ -354,7 +354,8 @@ class APGConfig:
     """Settings of ``warphop train --algo apg``. The defaults are the collective recipe of
     docs/apg.md: 128-step windows, the trust-region step on the collective mode, no critic in the
     actor's objective; it fits two CPU cores. The shipped ``assets/policy/apg_hopper.pt`` is these
-    defaults with ``gradient_modes = "all"`` from ``assets/policy/burst_clone.pt`` (docs/apg.md)."""
+    defaults with ``gradient_modes = "all"``, ``action_step = 0.0045``, ``critic_iterations = 0``
+    and ``critic_warmup_iterations = 0`` from ``assets/policy/burst_clone.pt`` (docs/apg.md)."""
 
     preset: str = "apg"
     """Name written into the run record and the checkpoint (``train_cfg.preset``)."""
