@@ -1,7 +1,7 @@
 """PPO and analytic policy gradients from the same clone: learning curves against wall-clock time.
 
     python experiments/apg_vs_ppo.py --ppo-run runs/collective_s42 --apg-run runs/apg_s42   # compare two finished runs
-    python experiments/apg_vs_ppo.py --ppo-run runs/burst_s42 --apg-run runs/apg_fast_s42   # the shipped policies' runs (docs/apg.md)
+    python experiments/apg_vs_ppo.py --ppo-run runs/burst_s42 --apg-run runs/apg_fast_s42   # the shipped policies' runs
     python experiments/apg_vs_ppo.py                 # train both first (PPO collective preset, APG defaults; ~45 min)
     python experiments/apg_vs_ppo.py --ppo-preset finetune   # PPO by another recipe
     python experiments/apg_vs_ppo.py --test          # tiny runs of both (under a minute)

@@ -187,8 +187,8 @@ def test_apg_without_critic_moves_the_actor_as_with_it_and_refuses_bootstrap():
     fitted, skipped = APGTrainer(_small()), APGTrainer(_small(critic_iterations=0))
     critic0 = [p.clone() for p in skipped.critic.parameters()]
     rec_f, rec_s = fitted.iteration(), skipped.iteration()
-    moved = False
-    for (k, p), q, p0 in zip(fitted.actor.named_parameters(), skipped.actor.parameters(), APGTrainer(_small()).actor.parameters()):
+    moved, start = False, APGTrainer(_small()).actor.parameters()
+    for (k, p), q, p0 in zip(fitted.actor.named_parameters(), skipped.actor.parameters(), start):
         assert torch.equal(p, q), k
         moved |= not torch.equal(p, p0)
     assert moved  # the step did move the actor
