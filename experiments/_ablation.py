@@ -212,11 +212,9 @@ def _same_config(run: pathlib.Path, cfg) -> bool:
             done = json.loads(cj.read_text())["train"]
     except (OSError, KeyError, json.JSONDecodeError):
         return False
-    want = json.loads(json.dumps(dataclasses.asdict(cfg)))
-    done = dict(done)
-    for d in (done, want):
-        d.pop("torch_threads", None)
-    return done == want
+    from warphop.rl.runner import same_train_config
+
+    return isinstance(done, dict) and same_train_config(done, cfg)
 
 
 def make_jobs(

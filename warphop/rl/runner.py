@@ -213,19 +213,25 @@ def finished_run(run_dir, cfg: TrainConfig, env_overrides: dict | None = None) -
         record = json.loads(rec.read_text())
     except (OSError, json.JSONDecodeError):
         return None
-    want = json.loads(
-        json.dumps({"train": dataclasses.asdict(cfg), "env": dataclasses.asdict(make_env_config(cfg, **(env_overrides or {})))})
-    )
     if not isinstance(done, dict) or not isinstance(done.get("train"), dict):
         return None
-    for d in (done["train"], want["train"]):
-        d.pop("torch_threads", None)
+    want_env = json.loads(json.dumps(dataclasses.asdict(make_env_config(cfg, **(env_overrides or {})))))
     env_done = done.get("env") if isinstance(done.get("env"), dict) else {}
     # None in the env config means "the asset's value": the run's config.json holds it resolved
-    env_same = all(v is None or env_done.get(k) == v for k, v in want["env"].items())
-    if done["train"] != want["train"] or not env_same or record.get("iterations") != cfg.max_iterations:
+    env_same = all(v is None or env_done.get(k) == v for k, v in want_env.items())
+    if not same_train_config(done["train"], cfg) or not env_same or record.get("iterations") != cfg.max_iterations:
         return None
     return record
+
+
+def same_train_config(done: dict, cfg) -> bool:
+    """Whether ``done`` (the ``train`` part of a run's config.json) is the training config ``cfg``,
+    torch threads aside: they change the speed, not the run."""
+    want = json.loads(json.dumps(dataclasses.asdict(cfg)))
+    done = dict(done)
+    for d in (done, want):
+        d.pop("torch_threads", None)
+    return done == want
 
 
 def record_segments(record: dict) -> list[dict]:
