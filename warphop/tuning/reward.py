@@ -454,15 +454,33 @@ def _write_csv(path, rows, names):
             )
 
 
-def plot_history(rows, names, init: dict, path, selected: int | None = None) -> pathlib.Path:
-    """Two panels: each tuned value over its initial value (log scale), and the outer objective
-    O(theta') per iteration with its moving average and the fixed-batch validation objective;
-    ``selected`` marks the iteration whose weights were kept."""
+def _pyplot():
+    """matplotlib's pyplot on the file-only Agg backend (no display needed)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    return plt
+
+
+def _save(fig, path, dpi: int) -> pathlib.Path:
+    """Lay out ``fig``, write it to ``path`` (its folder created) and close it."""
+    import matplotlib.pyplot as plt
+
+    fig.tight_layout()
+    path = pathlib.Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=dpi)
+    plt.close(fig)
+    return path
+
+
+def plot_history(rows, names, init: dict, path, selected: int | None = None) -> pathlib.Path:
+    """Two panels: each tuned value over its initial value (log scale), and the outer objective
+    O(theta') per iteration with its moving average and the fixed-batch validation objective;
+    ``selected`` marks the iteration whose weights were kept."""
+    plt = _pyplot()
     it = [r["iteration"] for r in rows] + [rows[-1]["iteration"] + 1]
     fig, (a1, a2) = plt.subplots(2, 1, figsize=(7.5, 6.5), sharex=True)
     for j, k in enumerate(names):
@@ -507,11 +525,7 @@ def plot_history(rows, names, init: dict, path, selected: int | None = None) -> 
     a2.set_xlabel("iteration")
     a2.set_ylabel("outer objective O")
     a2.legend(fontsize=8)
-    fig.tight_layout()
-    path = pathlib.Path(path)
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return path
+    return _save(fig, path, 120)
 
 
 # -- evaluation: PPO with tuned vs paper weights ---------------------------------------------
@@ -621,11 +635,7 @@ def compare_ppo(
 def plot_comparison(res: dict, path) -> pathlib.Path:
     """Bars per seed of a :func:`compare_ppo` result (``comparison.json``): sustained fraction, mean
     apex error and mean cycle power of the warm start and the two arms."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = _pyplot()
     arms = ("warm_start", "paper", "tuned")
     labels = {"warm_start": "warm start", "paper": "PPO, paper weights", "tuned": "PPO, tuned weights"}
     seeds = list(res["seeds"])
@@ -654,39 +664,7 @@ def plot_comparison(res: dict, path) -> pathlib.Path:
         f"{len(res['heights'])} heights x {res['per_height']} starts, {res['eval_duration_s']:g} s)",
         fontsize=10,
     )
-    fig.tight_layout()
-    path = pathlib.Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
-
-
-def plot_validation_curves(histories: dict, path) -> pathlib.Path:
-    """Validation objective and its parts (energy per hop, apex RMSE) per iteration for several
-    ``history.json`` files (``{label: path}``), e.g. tuned weights vs the paper's weights held fixed."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, axes = plt.subplots(1, 3, figsize=(12, 3.6))
-    for label, hp in histories.items():
-        rows = [r for r in json.loads(pathlib.Path(hp).read_text())["iterations"] if "validation" in r]
-        x = [r["iteration"] + 1 for r in rows]
-        for ax, key in zip(axes, ("objective", "energy_per_hop", "apex_rmse")):
-            ax.plot(x, [r["validation"][key] for r in rows], label=label)
-    for ax, title in zip(axes, ("outer objective O", "plant energy per hop [J]", "apex RMSE [m]")):
-        ax.set_title(title, fontsize=10)
-        ax.set_xlabel("iteration (policy after the step)")
-    axes[0].legend(fontsize=8)
-    fig.suptitle("analytic-policy-gradient learner on fixed validation starts", fontsize=10)
-    fig.tight_layout()
-    path = pathlib.Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return path
+    return _save(fig, path, 110)
 
 
 def _eval_metrics(ck, heights, per_height, seed, duration) -> dict:
