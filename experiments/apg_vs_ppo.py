@@ -14,7 +14,7 @@ shipped policies' runs both start from ``assets/policy/burst_clone.pt``). Both t
 paper's full reward with the training randomisation, and are judged by one protocol: every saved checkpoint runs
 ``warphop evaluate`` at 1.0 / 1.3 / 1.5 m (two seeded drops each, 10 s, nominal actuation, the
 plant on; the checkpoint selection of ``select_best``), placed on the time axis by the wall time
-its run had spent when it was written (APG's per-iteration clock; PPO's ``--resume`` segments). The table compares
+its run had spent when it was written (the run's per-iteration clock). The table compares
 the two at equal wall time (the shorter run's length): the best checkpoint of each by the
 selection rule (most sustained, then least power at apex error <= 0.06 m), with the hand-tuned PID
 and the model's open-loop limit (docs/min_energy.md) for reference.
@@ -66,15 +66,18 @@ def curve(run: pathlib.Path, seed: int, duration: float) -> list[dict]:
 
 def checkpoint_wall(rec: dict, k: int) -> float:
     """Wall time [s] the run had spent when it wrote ``model_<k>.pt`` (after k iterations): the
-    history's own clock where it has one (APG); else (PPO, whose history has none) each
-    ``--resume`` segment's mean pace, the segments laid end to end; else the run's mean pace."""
+    history's own clock (``wall_s``, cumulative over ``--resume`` segments, in APG's and PPO's
+    records); for a record whose history has none, each segment's mean pace, the segments laid end
+    to end (``warphop.rl.runner.record_segments``); else the run's mean pace."""
+    from warphop.rl.runner import record_segments
+
     hist = {r["iteration"]: r for r in rec.get("history") or []}
     if k == 0:
         return 0.0
     if "wall_s" in hist.get(k - 1, {}):
         return float(hist[k - 1]["wall_s"])
     start = 0.0
-    for seg in rec.get("segments") or []:
+    for seg in record_segments(rec):
         first, last = seg["iterations"]
         n = last - first + 1
         if n > 0 and first <= k - 1 <= last:

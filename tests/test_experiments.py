@@ -657,9 +657,9 @@ def test_apg_vs_ppo_starts_both_learners_from_one_clone_and_compares_at_equal_wa
 
 
 def test_apg_vs_ppo_places_checkpoints_of_resumed_runs_at_the_segments_wall_time(runner):
-    """A PPO run in two ``--resume`` segments (80 iterations in 1600 s, then 40 in 400 s): a
-    checkpoint of the second segment lies after the whole first one, at the second's pace; APG's
-    history clock is read as it is."""
+    """A record whose history has no per-iteration clock, in two ``--resume`` segments (80
+    iterations in 1600 s, then 40 in 400 s): a checkpoint of the second segment lies after the whole
+    first one, at the second's pace; a history clock is read as it is."""
     mod = importlib.import_module("apg_vs_ppo")
     ppo = {
         "wall_time_s": 400.0,  # the last segment's, as a resumed run records it
